@@ -1,0 +1,1 @@
+"""Evaluation: fixed episode suites, KPIs with confidence intervals, tables."""

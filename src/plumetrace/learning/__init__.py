@@ -1,0 +1,1 @@
+"""Learning: the one recurrent Q-learner (DQN..ADDRQN), replay, trainer, checkpoints."""

@@ -1,0 +1,7 @@
+"""Subcommands of the learning area."""
+
+from __future__ import annotations
+
+
+def register(sub) -> None:
+    """Add this area's subcommands to the top-level parser."""

@@ -1,0 +1,68 @@
+"""One protocol for every searcher (classical, Bayesian, learned) over the batched env.
+
+A policy acts for E episodes at once. It may keep memory (LSTM state, beliefs, sweep progress)
+in the ``state`` it returns; the env never does. ``episode_start`` (E,) bool marks rows whose
+episode has just begun, so the policy resets their memory. ``env_state`` is the core's state:
+only privileged policies (the oracle) may read it; a fair searcher must not.
+
+    policy = make_policy("greedy", task, rng)
+    state = policy.initial_state(n_envs)
+    actions, state = policy.act(observation, state, episode_start, env_state)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from plumetrace.envs.core import OBS_PER_AGENT, CoreState, PlumeCore
+
+
+@dataclass(frozen=True)
+class TaskInfo:
+    """What a searcher is told about the task (never the source cells)."""
+
+    grid_shape: tuple[int, int, int]
+    """Cells along x, y, z."""
+    cell_size: float
+    """Cell edge, metres."""
+    n_agents: int
+    """Drones in the swarm."""
+    n_sources: int
+    """Sources to find."""
+    wind_direction: float
+    """Heading the wind blows towards, degrees from +x."""
+    scheme: str
+    """Sigma scheme of the maps' physics."""
+    max_steps: int
+    """The episode step cap."""
+    observe_found_count: bool
+    """Whether the observation ends with the number of sources found."""
+
+    @classmethod
+    def from_core(cls, core: PlumeCore) -> "TaskInfo":
+        cfg = core.dataset.config
+        return cls(grid_shape=tuple(int(n) for n in core.grid_shape), cell_size=cfg.grid.cell_size,
+                   n_agents=core.n_agents, n_sources=core.n_sources, wind_direction=cfg.wind_direction,
+                   scheme=cfg.scheme, max_steps=core.config.max_steps,
+                   observe_found_count=core.config.observe_found_count)
+
+
+def split_observation(observation: np.ndarray, n_agents: int) -> tuple[np.ndarray, np.ndarray]:
+    """Joint observation (E, obs_size) -> readings (E, N) and integer cells (E, N, 3)."""
+    per_agent = observation[:, : n_agents * OBS_PER_AGENT].reshape(observation.shape[0], n_agents, OBS_PER_AGENT)
+    return per_agent[:, :, 0], np.rint(per_agent[:, :, 1:]).astype(np.int64)
+
+
+@runtime_checkable
+class Policy(Protocol):
+    """A batched searcher."""
+
+    def initial_state(self, n_envs: int) -> Any:
+        """Memory for n_envs fresh episodes."""
+
+    def act(self, observation: np.ndarray, state: Any, episode_start: np.ndarray,
+            env_state: CoreState | None = None) -> tuple[np.ndarray, Any]:
+        """Joint actions (E, N) int64 for joint observations (E, obs_size), and the new memory."""

@@ -1,0 +1,1 @@
+"""Reports: figures and tables, reading files only (never training code)."""

@@ -1,0 +1,144 @@
+"""Map generation as in the paper's Experimental Design.
+
+Iterate a parameter grid (wind speed u, emission rate Q, stability class), each combination a
+plume "centred at the origin"; for every map draw M of them (without replacement), put each on
+its own random cell (stack height H = k * dx from the cell), and superpose the fields
+(Eq. multiple-point-source) on the grid points (i, j, k) * dx.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from plumetrace.errors import check
+from plumetrace.physics import STABILITY_CLASSES, Source, concentration
+from plumetrace.physics.dispersion import check_scheme, check_stability
+
+
+@dataclass(frozen=True)
+class GridConfig:
+    """The search volume: a box of cells, cell (i, j, k) is the point (i, j, k) * cell_size."""
+
+    nx: int = 16
+    """Cells along x (the default wind direction)."""
+    ny: int = 16
+    """Cells along y."""
+    nz: int = 16
+    """Cells along z; k = 0 is ground level."""
+    cell_size: float = 1.0
+    """Edge of a cell, metres."""
+
+    def __post_init__(self) -> None:
+        for name in ("nx", "ny", "nz"):
+            value = getattr(self, name)
+            check(isinstance(value, (int, np.integer)) and value >= 1,
+                  f"grid size {name}={value!r} must be an integer >= 1")
+        check(np.isfinite(self.cell_size) and self.cell_size > 0,
+              f"cell_size {self.cell_size!r} must be > 0 metres")
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return (self.nx, self.ny, self.nz)
+
+    @property
+    def n_cells(self) -> int:
+        return self.nx * self.ny * self.nz
+
+    def points(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Metre coordinates of every cell, each of shape (nx, ny, nz)."""
+        i, j, k = np.meshgrid(np.arange(self.nx), np.arange(self.ny), np.arange(self.nz), indexing="ij")
+        return i * self.cell_size, j * self.cell_size, k * self.cell_size
+
+
+@dataclass(frozen=True)
+class GeneratorConfig:
+    """How a map dataset is generated. Defaults reproduce the paper's 40-map, 20/20 dataset."""
+
+    grid: GridConfig = field(default_factory=GridConfig)
+    """The search volume."""
+    n_sources: int = 2
+    """Sources M per map."""
+    n_maps: int = 40
+    """Maps in the dataset."""
+    n_train: int = 20
+    """Maps 0..n_train-1 form the train split, the rest the test split."""
+    wind_speeds: tuple[float, ...] = (2.0, 4.0, 6.0, 8.0, 10.0)
+    """Wind speeds u (m/s) of the parameter grid."""
+    emission_rates: tuple[float, ...] = (5.0, 10.0, 15.0, 20.0)
+    """Emission rates Q (g/s) of the parameter grid."""
+    stabilities: tuple[str, ...] = STABILITY_CLASSES
+    """Stability classes of the parameter grid."""
+    scheme: str = "briggs_rural"
+    """Sigma scheme: briggs_rural, briggs_urban or pasquill_gifford."""
+    wind_direction: float = 0.0
+    """Heading the wind blows towards, degrees from +x (the paper: 0)."""
+    seed: int = 0
+    """Root seed; the same seed gives the same maps bit for bit."""
+
+    def __post_init__(self) -> None:
+        check_scheme(self.scheme)
+        for s in self.stabilities:
+            check_stability(s)
+        check(len(self.stabilities) > 0, "stabilities must name at least one class")
+        check(all(np.isfinite(u) and u > 0 for u in self.wind_speeds) and len(self.wind_speeds) > 0,
+              f"wind speeds {self.wind_speeds!r} must all be > 0 m/s")
+        check(all(np.isfinite(q) and q >= 0 for q in self.emission_rates) and len(self.emission_rates) > 0,
+              f"emission rates {self.emission_rates!r} must all be >= 0 g/s")
+        check(isinstance(self.n_sources, (int, np.integer)) and self.n_sources >= 1,
+              f"n_sources {self.n_sources!r} must be an integer >= 1")
+        check(self.n_sources <= self.grid.n_cells,
+              f"n_sources {self.n_sources} exceeds the {self.grid.n_cells} cells of the grid")
+        check(self.n_sources <= self.n_combinations,
+              f"n_sources {self.n_sources} exceeds the {self.n_combinations} parameter combinations")
+        check(isinstance(self.n_maps, (int, np.integer)) and self.n_maps >= 1,
+              f"n_maps {self.n_maps!r} must be an integer >= 1")
+        check(isinstance(self.n_train, (int, np.integer)) and 0 <= self.n_train <= self.n_maps,
+              f"n_train {self.n_train!r} must be between 0 and n_maps={self.n_maps}")
+        check(np.isfinite(self.wind_direction), f"wind_direction {self.wind_direction!r} must be finite")
+        check(isinstance(self.seed, (int, np.integer)) and self.seed >= 0,
+              f"seed {self.seed!r} must be a non-negative integer")
+
+    @property
+    def n_combinations(self) -> int:
+        return len(self.wind_speeds) * len(self.emission_rates) * len(self.stabilities)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "GeneratorConfig":
+        data = dict(data)
+        grid = GridConfig(**data.pop("grid", {}))
+        for key in ("wind_speeds", "emission_rates", "stabilities"):
+            if key in data:
+                data[key] = tuple(data[key])
+        return cls(grid=grid, **data)
+
+
+def parameter_grid(config: GeneratorConfig) -> list[tuple[float, float, str]]:
+    """Every (wind speed, emission rate, stability) combination, in a fixed order."""
+    return list(itertools.product(config.wind_speeds, config.emission_rates, config.stabilities))
+
+
+def field_of(sources: list[Source], grid: GridConfig, scheme: str, wind_direction: float) -> np.ndarray:
+    """The superposed concentration on every cell of the grid, shape (nx, ny, nz), float64."""
+    x, y, z = grid.points()
+    return concentration(sources, x, y, z, scheme=scheme, wind_direction=wind_direction)
+
+
+def draw_sources(config: GeneratorConfig, rng: np.random.Generator) -> tuple[np.ndarray, list[Source]]:
+    """One map's sources: their cells (M, 3) and Source records."""
+    grid = config.grid
+    combos = parameter_grid(config)
+    picks = rng.choice(len(combos), size=config.n_sources, replace=False)
+    flat = rng.choice(grid.n_cells, size=config.n_sources, replace=False)
+    cells = np.stack(np.unravel_index(flat, grid.shape), axis=-1).astype(np.int64)
+    sources = []
+    for (i, j, k), pick in zip(cells, picks):
+        u, q, stability = combos[pick]
+        sources.append(Source(x=i * grid.cell_size, y=j * grid.cell_size, height=k * grid.cell_size,
+                              emission_rate=q, wind_speed=u, stability=stability))
+    return cells, sources
