@@ -110,6 +110,7 @@ class MapDataset:
 def generate(config: GeneratorConfig | None = None, progress=None) -> MapDataset:
     """Generate a dataset; ``progress`` is an optional callable(n_done) for a progress bar."""
     config = config or GeneratorConfig()
+    config.check_drawable()
     rng = np.random.default_rng(np.random.SeedSequence([config.seed, 0x6D617073]))  # "maps"
     fields, cells, qs, us, stabs = [], [], [], [], []
     for _ in range(config.n_maps):
@@ -128,9 +129,17 @@ def generate(config: GeneratorConfig | None = None, progress=None) -> MapDataset
 
 def from_sources(sources: list[Source], grid: GridConfig | None = None, scheme: str = "briggs_rural",
                  wind_direction: float = 0.0) -> MapDataset:
-    """A one-map dataset from a user's own sources; each must sit on a grid cell."""
+    """A one-map dataset from a user's own sources (your own scenario).
+
+    Each source is moved to its nearest grid cell (x, y, height rounded to multiples of
+    cell_size; the stored cells and the field use the moved positions); two sources may not
+    share a cell, and every source must lie inside the grid.
+    """
     grid = grid or GridConfig()
+    sources = [sources] if isinstance(sources, Source) else list(sources)
     check(len(sources) >= 1, "a scenario needs at least one source")
+    for s in sources:
+        check(isinstance(s, Source), f"source {s!r} is not a plumetrace.physics.Source")
     cells = []
     for s in sources:
         cell = np.rint(np.array([s.x, s.y, s.height]) / grid.cell_size).astype(np.int64)
@@ -138,17 +147,21 @@ def from_sources(sources: list[Source], grid: GridConfig | None = None, scheme: 
         check(on_grid, f"source at ({s.x}, {s.y}, {s.height}) m lies outside the grid "
                        f"0..{[(n - 1) * grid.cell_size for n in grid.shape]} m")
         cells.append(cell)
-    check(len({tuple(c) for c in cells}) == len(cells), "two sources share a cell; each needs its own")
+    seen = set()
+    for cell in cells:
+        check(tuple(cell) not in seen, f"two sources share the cell {tuple(int(c) for c in cell)}; "
+                                       f"each needs its own")
+        seen.add(tuple(cell))
     snapped = [Source(x=float(c[0] * grid.cell_size), y=float(c[1] * grid.cell_size),
                       height=float(c[2] * grid.cell_size), emission_rate=s.emission_rate,
                       wind_speed=s.wind_speed, stability=s.stability) for c, s in zip(cells, sources)]
     config = GeneratorConfig(grid=grid, n_sources=len(sources), n_maps=1, n_train=0, scheme=scheme,
                              wind_direction=float(wind_direction),
                              stabilities=tuple(sorted({s.stability for s in sources})),
-                             wind_speeds=tuple(sorted({s.wind_speed for s in sources})),
-                             emission_rates=tuple(sorted({s.emission_rate for s in sources})))
+                             wind_speeds=tuple(sorted({float(s.wind_speed) for s in sources})),
+                             emission_rates=tuple(sorted({float(s.emission_rate) for s in sources})))
     field = field_of(snapped, grid, scheme, wind_direction)
-    return MapDataset(config, field[None], np.asarray(cells)[None],
+    return MapDataset(config, field[None], np.asarray(cells, dtype=np.int64)[None],
                       np.array([[s.emission_rate for s in sources]], dtype=np.float64),
                       np.array([[s.wind_speed for s in sources]], dtype=np.float64),
                       np.array([[s.stability for s in sources]], dtype="<U1"))
@@ -157,14 +170,18 @@ def from_sources(sources: list[Source], grid: GridConfig | None = None, scheme: 
 def atomic_write(path: Path, write) -> None:
     """Call write(tmp_path) and rename the result to path; nothing half-written is left."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
+    tmp = None
     try:
+        check(not path.is_dir(), f"cannot write {str(path)!r}: it is a directory")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        os.close(fd)
         write(tmp)
         os.replace(tmp, path)
+    except OSError as exc:
+        raise PlumetraceError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from None
     finally:
-        if os.path.exists(tmp):
+        if tmp is not None and os.path.exists(tmp):
             os.remove(tmp)
 
 
@@ -191,18 +208,43 @@ def load(path: str | Path) -> MapDataset:
         with np.load(path, allow_pickle=False) as data:
             metadata = json.loads(str(data["metadata"]))
             arrays = {name: data[name] for name in _ARRAYS}
-    except (OSError, ValueError, KeyError, zipfile.BadZipFile, json.JSONDecodeError, EOFError) as exc:
+    except PermissionError as exc:
+        raise PlumetraceError(f"dataset file {str(path)!r} cannot be read: {exc.strerror}") from None
+    except Exception as exc:  # any failure to parse the bytes means: not a readable dataset
         raise PlumetraceError(f"dataset file {str(path)!r} is damaged or not a plumetrace dataset "
                               f"({type(exc).__name__})") from None
-    check(metadata.get("format") == FORMAT_NAME,
-          f"file {str(path)!r} is not a plumetrace map dataset (format {metadata.get('format')!r})")
+    check(isinstance(metadata, dict) and metadata.get("format") == FORMAT_NAME,
+          f"file {str(path)!r} is not a plumetrace map dataset "
+          f"(format {metadata.get('format') if isinstance(metadata, dict) else None!r})")
     check(metadata.get("version") == FORMAT_VERSION,
           f"dataset file {str(path)!r} has format version {metadata.get('version')!r}; "
           f"this plumetrace reads version {FORMAT_VERSION}")
-    dataset = MapDataset(GeneratorConfig.from_dict(metadata["generator"]), **arrays)
+    try:
+        config = GeneratorConfig.from_dict(metadata["generator"])
+    except (PlumetraceError, KeyError, TypeError) as exc:
+        raise PlumetraceError(f"dataset file {str(path)!r} is damaged: bad generator settings "
+                              f"({exc})") from None
+    dataset = MapDataset(config, **arrays)
     check(dataset.checksum() == metadata.get("checksum"),
           f"dataset file {str(path)!r} is damaged (checksum mismatch)")
+    problem = shape_problem(dataset)
+    check(problem is None, f"dataset file {str(path)!r} is inconsistent: {problem}")
     return dataset
+
+
+def shape_problem(dataset: MapDataset) -> str | None:
+    """What is wrong with the arrays' shapes, dtypes or cell indices, or None if nothing."""
+    c, grid = dataset.config, dataset.config.grid
+    expected = {"fields": ((c.n_maps, *grid.shape), "f"), "cells": ((c.n_maps, c.n_sources, 3), "i"),
+                "emission_rates": ((c.n_maps, c.n_sources), "f"),
+                "wind_speeds": ((c.n_maps, c.n_sources), "f"), "stabilities": ((c.n_maps, c.n_sources), "U")}
+    for name, (shape, kind) in expected.items():
+        arr = getattr(dataset, name)
+        if arr.shape != shape or arr.dtype.kind != kind:
+            return f"{name} has shape {arr.shape} dtype {arr.dtype}, expected {shape} of kind {kind!r}"
+    if dataset.cells.size and ((dataset.cells < 0).any() or (dataset.cells >= np.array(grid.shape)).any()):
+        return "a source cell lies outside the grid"
+    return None
 
 
 def cache_dir() -> Path:

@@ -34,10 +34,9 @@ class GridConfig:
     def __post_init__(self) -> None:
         for name in ("nx", "ny", "nz"):
             value = getattr(self, name)
-            check(isinstance(value, (int, np.integer)) and value >= 1,
-                  f"grid size {name}={value!r} must be an integer >= 1")
-        check(np.isfinite(self.cell_size) and self.cell_size > 0,
-              f"cell_size {self.cell_size!r} must be > 0 metres")
+            check(_is_int(value) and value >= 1, f"grid size {name}={value!r} must be an integer >= 1")
+        check(_is_number(self.cell_size) and np.isfinite(self.cell_size) and self.cell_size > 0,
+              f"cell_size {self.cell_size!r} must be a number > 0 metres")
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -80,42 +79,63 @@ class GeneratorConfig:
 
     def __post_init__(self) -> None:
         check_scheme(self.scheme)
+        check(len(self.stabilities) > 0, "stabilities must name at least one class of A..F")
         for s in self.stabilities:
             check_stability(s)
-        check(len(self.stabilities) > 0, "stabilities must name at least one class")
-        check(all(np.isfinite(u) and u > 0 for u in self.wind_speeds) and len(self.wind_speeds) > 0,
-              f"wind speeds {self.wind_speeds!r} must all be > 0 m/s")
-        check(all(np.isfinite(q) and q >= 0 for q in self.emission_rates) and len(self.emission_rates) > 0,
-              f"emission rates {self.emission_rates!r} must all be >= 0 g/s")
-        check(isinstance(self.n_sources, (int, np.integer)) and self.n_sources >= 1,
+        check(len(self.wind_speeds) > 0, "wind_speeds must list at least one speed (m/s, > 0)")
+        for u in self.wind_speeds:
+            check(_is_number(u) and np.isfinite(u) and u > 0,
+                  f"wind speed {u!r} in wind_speeds must be a number > 0 m/s")
+        check(len(self.emission_rates) > 0, "emission_rates must list at least one rate (g/s, >= 0)")
+        for q in self.emission_rates:
+            check(_is_number(q) and np.isfinite(q) and q >= 0,
+                  f"emission rate {q!r} in emission_rates must be a number >= 0 g/s")
+        check(isinstance(self.grid, GridConfig), f"grid {self.grid!r} must be a GridConfig")
+        check(_is_int(self.n_sources) and self.n_sources >= 1,
               f"n_sources {self.n_sources!r} must be an integer >= 1")
         check(self.n_sources <= self.grid.n_cells,
-              f"n_sources {self.n_sources} exceeds the {self.grid.n_cells} cells of the grid")
-        check(self.n_sources <= self.n_combinations,
-              f"n_sources {self.n_sources} exceeds the {self.n_combinations} parameter combinations")
-        check(isinstance(self.n_maps, (int, np.integer)) and self.n_maps >= 1,
+              f"n_sources {self.n_sources} exceeds the {self.grid.n_cells} cells of the "
+              f"{self.grid.nx}x{self.grid.ny}x{self.grid.nz} grid (each source needs its own cell)")
+        check(_is_int(self.n_maps) and self.n_maps >= 1,
               f"n_maps {self.n_maps!r} must be an integer >= 1")
-        check(isinstance(self.n_train, (int, np.integer)) and 0 <= self.n_train <= self.n_maps,
-              f"n_train {self.n_train!r} must be between 0 and n_maps={self.n_maps}")
-        check(np.isfinite(self.wind_direction), f"wind_direction {self.wind_direction!r} must be finite")
-        check(isinstance(self.seed, (int, np.integer)) and self.seed >= 0,
+        check(_is_int(self.n_train) and 0 <= self.n_train <= self.n_maps,
+              f"n_train {self.n_train!r} must be an integer between 0 and n_maps={self.n_maps}")
+        check(_is_number(self.wind_direction) and np.isfinite(self.wind_direction),
+              f"wind_direction {self.wind_direction!r} must be a finite number of degrees")
+        check(_is_int(self.seed) and self.seed >= 0,
               f"seed {self.seed!r} must be a non-negative integer")
 
     @property
     def n_combinations(self) -> int:
         return len(self.wind_speeds) * len(self.emission_rates) * len(self.stabilities)
 
+    def check_drawable(self) -> None:
+        """Generation draws n_sources distinct parameter combinations per map: enough must exist.
+
+        (Checked at generation, not construction: a user's own scenario may give two sources
+        the same weather.)
+        """
+        check(self.n_sources <= self.n_combinations,
+              f"n_sources {self.n_sources} exceeds the {self.n_combinations} parameter combinations "
+              f"(wind speeds x emission rates x stabilities) it draws from without replacement")
+
     def to_dict(self) -> dict:
         return asdict(self)
 
     @classmethod
     def from_dict(cls, data: dict) -> "GeneratorConfig":
-        data = dict(data)
-        grid = GridConfig(**data.pop("grid", {}))
-        for key in ("wind_speeds", "emission_rates", "stabilities"):
-            if key in data:
-                data[key] = tuple(data[key])
-        return cls(grid=grid, **data)
+        """The config of a to_dict() mapping; unknown keys and wrong types are PlumetraceErrors."""
+        from plumetrace.config import build_dataclass
+
+        return build_dataclass(cls, data, where="generator")
+
+
+def _is_int(value) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
 
 
 def parameter_grid(config: GeneratorConfig) -> list[tuple[float, float, str]]:
@@ -131,6 +151,7 @@ def field_of(sources: list[Source], grid: GridConfig, scheme: str, wind_directio
 
 def draw_sources(config: GeneratorConfig, rng: np.random.Generator) -> tuple[np.ndarray, list[Source]]:
     """One map's sources: their cells (M, 3) and Source records."""
+    config.check_drawable()
     grid = config.grid
     combos = parameter_grid(config)
     picks = rng.choice(len(combos), size=config.n_sources, replace=False)

@@ -1,0 +1,203 @@
+"""Configs from TOML presets: read a file, build a frozen dataclass from a table, strictly.
+
+Every area keeps its settings in frozen dataclasses; presets are TOML files with one table per
+area (``[maps]``, ``[env]``, ...), in ``src/plumetrace/presets/`` for the named ones. This module
+is the generic part:
+
+    data = load_toml("my.toml")                    # or load_preset("maps_paper")
+    env = build_dataclass(EnvConfig, section(data, "env"), where="env")
+
+``build_dataclass`` refuses unknown keys (naming the key and the allowed ones) and values of the
+wrong type (by the type of the field's default), then lets the dataclass check the values. Lists
+become tuples and nested tables become nested dataclasses. ``dumps_toml`` writes a resolved
+config back (plain tables, scalars and lists), so a run folder can hold the exact settings.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from plumetrace.errors import PlumetraceError, check
+
+PRESETS_DIR = Path(__file__).parent / "presets"
+
+
+# ----------------------------------------------------------------------------- reading TOML
+
+def load_toml(path: str | Path) -> dict:
+    """The tables of a TOML file; a missing or malformed file is a PlumetraceError."""
+    path = Path(path)
+    check(path.is_file(), f"config file {str(path)!r} does not exist")
+    try:
+        with open(path, "rb") as f:
+            return tomllib.load(f)
+    except tomllib.TOMLDecodeError as exc:
+        raise PlumetraceError(f"config file {str(path)!r} is not valid TOML: {exc}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise PlumetraceError(f"config file {str(path)!r} cannot be read: {exc}") from None
+
+
+def preset_names() -> list[str]:
+    """Names of the bundled presets (file stems in plumetrace/presets/)."""
+    return sorted(p.stem for p in PRESETS_DIR.glob("*.toml"))
+
+
+def resolve_preset(name_or_path: str | Path) -> Path:
+    """A path as given if it is a file, else the bundled preset of that name."""
+    path = Path(name_or_path)
+    if path.is_file():
+        return path
+    bundled = PRESETS_DIR / f"{name_or_path}.toml"
+    check(bundled.is_file(), f"config {str(name_or_path)!r} is neither a file nor a preset "
+                             f"(presets: {', '.join(preset_names()) or 'none'})")
+    return bundled
+
+
+def load_preset(name_or_path: str | Path) -> dict:
+    """load_toml of a file path or of a bundled preset name."""
+    return load_toml(resolve_preset(name_or_path))
+
+
+def section(data: Mapping, name: str, required: bool = True) -> dict:
+    """Table ``name`` of parsed TOML data ({} when absent and not required)."""
+    if name not in data:
+        check(not required, f"config has no [{name}] table (tables: {', '.join(data) or 'none'})")
+        return {}
+    table = data[name]
+    check(isinstance(table, Mapping), f"config key {name!r} must be a table, got {table!r}")
+    return dict(table)
+
+
+# ----------------------------------------------------------------------------- building dataclasses
+
+def _default_of(f: dataclasses.Field) -> Any:
+    if f.default is not dataclasses.MISSING:
+        return f.default
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory()
+    return dataclasses.MISSING
+
+
+def _coerce(value: Any, like: Any, name: str) -> Any:
+    """value converted to the kind of ``like`` (the field's default), or a PlumetraceError."""
+    if like is None or like is dataclasses.MISSING:
+        return value
+    if dataclasses.is_dataclass(like):
+        check(isinstance(value, Mapping), f"{name} must be a table, got {value!r}")
+        return build_dataclass(type(like), value, where=name)
+    if isinstance(like, bool):
+        check(isinstance(value, (bool, np.bool_)), f"{name} = {value!r} must be true or false")
+        return bool(value)
+    if isinstance(like, (int, np.integer)):
+        check(isinstance(value, (int, np.integer)) and not isinstance(value, bool),
+              f"{name} = {value!r} must be an integer")
+        return int(value)
+    if isinstance(like, float):
+        check(isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool),
+              f"{name} = {value!r} must be a number")
+        return float(value)
+    if isinstance(like, str):
+        check(isinstance(value, str), f"{name} = {value!r} must be a string")
+        return value
+    if isinstance(like, tuple):
+        check(isinstance(value, (list, tuple)), f"{name} = {value!r} must be a list")
+        item = like[0] if like else None
+        return tuple(_coerce(v, item, f"{name}[{i}]") for i, v in enumerate(value))
+    return value
+
+
+def build_dataclass(cls, data: Mapping, where: str = ""):
+    """An instance of dataclass ``cls`` from a mapping: unknown keys and wrong types refused.
+
+    Missing keys take the dataclass defaults; the dataclass's own __post_init__ checks values.
+    ``where`` prefixes key names in messages (e.g. "maps.grid").
+    """
+    check(isinstance(data, Mapping), f"{where or cls.__name__} must be a table, got {data!r}")
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    prefix = f"{where}." if where else ""
+    for key in data:
+        check(key in fields, f"unknown config key {prefix}{key!s} (allowed: {', '.join(fields)})")
+    kwargs = {key: _coerce(value, _default_of(fields[key]), f"{prefix}{key}")
+              for key, value in data.items()}
+    try:
+        return cls(**kwargs)
+    except TypeError as exc:  # a required field without default is missing
+        raise PlumetraceError(f"{where or cls.__name__}: {exc}") from None
+
+
+def to_plain(obj: Any) -> Any:
+    """Dataclasses -> dicts, tuples -> lists, NumPy scalars -> Python: ready for TOML or JSON."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: to_plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, Mapping):
+        return {str(k): to_plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_plain(v) for v in obj]
+    if isinstance(obj, np.generic):
+        return obj.item()
+    return obj
+
+
+# ----------------------------------------------------------------------------- writing TOML
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if math.isnan(value):
+            return "nan"
+        if math.isinf(value):
+            return "inf" if value > 0 else "-inf"
+        return repr(value)
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise PlumetraceError(f"cannot write {value!r} ({type(value).__name__}) to TOML")
+
+
+def dumps_toml(data: Mapping, _table: str = "") -> str:
+    """TOML text of nested dicts of scalars and lists (dataclasses allowed); None values dropped."""
+    data = to_plain(data)
+    lines, tables = [], []
+    for key, value in data.items():
+        if value is None:
+            continue
+        if isinstance(value, Mapping):
+            tables.append((key, value))
+        else:
+            lines.append(f"{key} = {_toml_value(value)}")
+    out = ""
+    if _table and (lines or not tables):
+        out += f"[{_table}]\n"
+    out += "".join(line + "\n" for line in lines)
+    for key, value in tables:
+        name = f"{_table}.{key}" if _table else key
+        out += ("\n" if out else "") + dumps_toml(value, name)
+    return out
+
+
+# ----------------------------------------------------------------------------- the maps generator
+
+def generator_config_from_dict(data: Mapping, where: str = "maps"):
+    """A GeneratorConfig from a [maps] table. If n_maps is set and n_train is not, the split is
+    the paper's 50/50 (n_train = n_maps // 2)."""
+    from plumetrace.scenarios.generate import GeneratorConfig
+
+    data = dict(data)
+    if "n_maps" in data and "n_train" not in data and isinstance(data["n_maps"], int):
+        data["n_train"] = data["n_maps"] // 2
+    return build_dataclass(GeneratorConfig, data, where=where)
+
+
+def generator_config_from_toml(path: str | Path, table: str = "maps"):
+    """The GeneratorConfig in table ``[maps]`` (with ``[maps.grid]``) of a TOML file or preset."""
+    return generator_config_from_dict(section(load_preset(path), table), where=table)
