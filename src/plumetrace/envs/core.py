@@ -7,8 +7,9 @@ applies, agents N. All randomness comes from the Generator passed in.
 Actions (per agent): 0 Forward (+x), 1 Backward (-x), 2 Left (+y), 3 Right (-y), 4 Up (+z),
 5 Down (-z); one cell, and a move off the grid leaves the agent where it is.
 
-Rules (DESIGN.md): a source is found when an agent stands on its cell after a move (start cells
-do not count); the found set is shared. One global reward per joint step: +10 for each source
+Rules (DESIGN.md): a source is found when an agent stands on its cell after a joint step (start
+cells do not count; a blocked move that leaves an agent on a source cell is a step there, so it
+counts); the found set is shared. One global reward per joint step: +10 for each source
 found for the first time in that step, otherwise -1 ("default"). "paper_literal" also pays 0
 while an agent stands on an already-found source; as a global reward that makes parking on a
 found source better than searching, and learners find that out. An episode terminates when all
@@ -82,13 +83,21 @@ class CoreState:
 
 
 class PlumeCore:
-    """Batched dynamics over a fixed set of maps."""
+    """Batched dynamics over a fixed set of maps.
+
+    Speed: the grid is handled as flat cell indices. Lookup tables built once per core give,
+    for every (cell, action), the flat step and the coordinate step (0 when the move would leave
+    the grid), and, for every (map, cell), the concentration and whether any source sits there.
+    A step is then a handful of gathers over (E, N) arrays; the exact found-set update runs only
+    on the rows where some agent stands on a source cell.
+    """
 
     def __init__(self, dataset: MapDataset, config: EnvConfig | None = None, map_ids=None,
                  track_visits: bool = False):
         self.config = config or EnvConfig()
+        check(isinstance(self.config, EnvConfig), f"config {self.config!r} must be an EnvConfig")
         self.dataset = dataset
-        self.map_ids = np.arange(dataset.n_maps) if map_ids is None else np.asarray(map_ids, dtype=np.int64)
+        self.map_ids = np.arange(dataset.n_maps) if map_ids is None else np.asarray(map_ids, dtype=np.int64).reshape(-1)
         check(len(self.map_ids) >= 1, "the env needs at least one map")
         for m in self.map_ids:
             dataset.check_map_id(int(m))
@@ -101,17 +110,39 @@ class PlumeCore:
         self.source_flat = self.source_cells @ self.strides  # (n_maps, M)
         self.n_sources = dataset.n_sources
         self.track_visits = track_visits
+        self.n_cells = int(self.fields.shape[1])
+        self._build_tables()
+
+    def _build_tables(self) -> None:
+        coords = np.stack(np.unravel_index(np.arange(self.n_cells), tuple(self.grid_shape)), axis=-1)
+        new = coords[:, None, :] + MOVES[None]  # (cells, 6, 3)
+        inside = ((new >= 0) & (new < self.grid_shape)).all(axis=-1)  # (cells, 6)
+        self._flat_step = np.where(inside, MOVES @ self.strides, 0).reshape(-1)  # (cells * 6,)
+        self._coord_step = np.where(inside, MOVES.sum(axis=1), 0).reshape(-1)  # -1, 0 or +1
+        self._action_axis = np.abs(MOVES).argmax(axis=1)  # (6,) which coordinate a move changes
+        self._fields_flat = self.fields.reshape(-1)  # (maps * cells,)
+        on_source = np.zeros(self.fields.shape, dtype=bool)
+        np.put_along_axis(on_source, self.source_flat, True, axis=1)
+        self._on_source = on_source.reshape(-1)
+        self._inside = inside  # (cells, 6), for action masks
+        self._offsets: dict[tuple[int, int], np.ndarray] = {}
 
     @property
     def n_agents(self) -> int:
         return self.config.n_agents
 
     def flat(self, positions: np.ndarray) -> np.ndarray:
-        return positions @ self.strides
+        """Flat cell index (...,) of cell coordinates (..., 3)."""
+        s0, s1, _ = (int(s) for s in self.strides)
+        out = positions[..., 0] * s0
+        out += positions[..., 1] * s1
+        out += positions[..., 2]
+        return out
 
     def reset(self, n_envs: int, rng: np.random.Generator, map_index=None, starts=None,
               noise_k=None) -> CoreState:
         """A fresh batch; map_index, starts (E, N, 3) and noise_k (E,) are drawn when not given."""
+        check(isinstance(n_envs, (int, np.integer)) and n_envs >= 1, f"n_envs {n_envs!r} must be an integer >= 1")
         n_agents = self.config.n_agents
         state = CoreState(
             map_index=np.zeros(n_envs, dtype=np.int64),
@@ -120,14 +151,17 @@ class PlumeCore:
             steps=np.zeros(n_envs, dtype=np.int64),
             noise_k=np.zeros(n_envs),
             readings=np.zeros((n_envs, n_agents)),
-            visited=np.zeros((n_envs, self.fields.shape[1]), dtype=bool) if self.track_visits else None,
+            visited=np.zeros((n_envs, self.n_cells), dtype=bool) if self.track_visits else None,
         )
         self.reset_where(state, np.ones(n_envs, dtype=bool), rng, map_index, starts, noise_k)
         return state
 
     def reset_where(self, state: CoreState, mask: np.ndarray, rng: np.random.Generator,
                     map_index=None, starts=None, noise_k=None) -> None:
-        """Start new episodes in the rows where mask is True (for autoreset)."""
+        """Start new episodes in the rows where mask is True (for autoreset).
+
+        Draw order (for reproducibility): map indices, start cells, noise levels, then the first
+        readings; only the ones not given are drawn."""
         rows = np.flatnonzero(mask)
         n = len(rows)
         if n == 0:
@@ -135,9 +169,17 @@ class PlumeCore:
         n_agents = self.config.n_agents
         if map_index is None:
             map_index = rng.integers(len(self.map_ids), size=n)
+        else:
+            map_index = np.broadcast_to(np.asarray(map_index, dtype=np.int64), (n,))
+            check(bool(np.all((map_index >= 0) & (map_index < len(self.map_ids)))),
+                  f"map_index {map_index.tolist()!r} must index the core's {len(self.map_ids)} maps")
         if starts is None:
-            flat = rng.integers(self.fields.shape[1], size=(n, n_agents))
+            flat = rng.integers(self.n_cells, size=(n, n_agents))
             starts = np.stack(np.unravel_index(flat, tuple(self.grid_shape)), axis=-1)
+        else:
+            starts = np.broadcast_to(np.asarray(starts, dtype=np.int64), (n, n_agents, 3))
+            check(bool(np.all((starts >= 0) & (starts < self.grid_shape))),
+                  f"start cells must lie on the grid {tuple(int(g) for g in self.grid_shape)}")
         if noise_k is None:
             noise_k = self.config.sensor.draw_noise_level(n, rng)
         state.map_index[rows] = map_index
@@ -145,56 +187,100 @@ class PlumeCore:
         state.found[rows] = False
         state.steps[rows] = 0
         state.noise_k[rows] = noise_k
+        flat = self.flat(state.positions[rows])
         if state.visited is not None:
-            visited = np.zeros((n, state.visited.shape[1]), dtype=bool)
-            state.visited[rows] = _mark(visited, self.flat(state.positions[rows]))
-        state.readings[rows] = self._read(state.map_index[rows], state.positions[rows],
-                                          state.noise_k[rows], rng)
+            state.visited[rows] = False
+            state.visited[rows[:, None], flat] = True
+        state.readings[rows] = self._read(state.map_index[rows], flat, state.noise_k[rows], rng)
 
-    def _read(self, map_index, positions, noise_k, rng) -> np.ndarray:
-        conc = self.fields[map_index[:, None], self.flat(positions)]
-        return self.config.sensor.read(conc, noise_k, self.field_max[map_index], rng)
+    def _read(self, map_index, flat, noise_k, rng) -> np.ndarray:
+        cells = flat + (map_index * self.n_cells)[:, None]
+        conc = self._fields_flat.take(cells)
+        return self._sense(conc, map_index, noise_k, rng)
+
+    def _sense(self, conc, map_index, noise_k, rng) -> np.ndarray:
+        sensor = self.config.sensor
+        field_max = self.field_max.take(map_index) if sensor.relative_floor > 0 else None
+        return sensor.read(conc, noise_k, field_max, rng)
+
+    def _agent_offsets(self, n_envs: int, n_agents: int) -> np.ndarray:
+        """(E, N) offsets of each agent's x coordinate in positions.reshape(-1), cached."""
+        key = (n_envs, n_agents)
+        if key not in self._offsets:
+            if len(self._offsets) > 8:
+                self._offsets.clear()
+            self._offsets[key] = np.arange(n_envs * n_agents, dtype=np.int64).reshape(n_envs, n_agents) * 3
+        return self._offsets[key]
 
     def step(self, state: CoreState, actions: np.ndarray, rng: np.random.Generator):
         """Apply joint actions (E, N); returns reward (E,), terminated (E,), truncated (E,)."""
-        new = state.positions + MOVES[actions]
-        inside = ((new >= 0) & (new < self.grid_shape)).all(axis=-1, keepdims=True)
-        np.copyto(state.positions, new, where=inside)
-        flat = self.flat(state.positions)  # (E, N)
-        sources = self.source_flat[state.map_index]  # (E, M)
-        on_source = flat[:, :, None] == sources[:, None, :]  # (E, N, M)
-        hit = on_source.any(axis=1)
-        new_found = hit & ~state.found
-        state.found |= hit
-        n_new = new_found.sum(axis=1)
-        reward = np.where(n_new > 0, FIND_REWARD * n_new, STEP_PENALTY)
-        if self.config.reward_rule == "paper_literal":
-            parked = (n_new == 0) & hit.any(axis=1)
-            reward = np.where(parked, 0.0, reward)
+        actions = np.asarray(actions)
+        if not (state.positions.flags.c_contiguous and state.positions.dtype == np.int64):
+            state.positions = np.ascontiguousarray(state.positions, dtype=np.int64)
+        positions = state.positions
+        n_envs, n_agents = positions.shape[:2]
+        check(actions.shape == (n_envs, n_agents), f"actions of shape {actions.shape} must be ({n_envs}, {n_agents})")
+        check(actions.dtype.kind in "iu" and (actions.size == 0 or (actions.min() >= 0 and actions.max() < N_ACTIONS)),
+              f"actions must be integers in 0..{N_ACTIONS - 1}")
+        actions = actions.astype(np.int64, copy=False)
+        flat = self.flat(positions)  # (E, N)
+        table = flat * N_ACTIONS
+        table += actions
+        coord_index = self._action_axis.take(actions)
+        coord_index += self._agent_offsets(n_envs, n_agents)
+        pos_flat = positions.reshape(-1)  # a view: positions is contiguous
+        pos_flat[coord_index] += self._coord_step.take(table)
+        flat += self._flat_step.take(table)
+        cells = flat + (state.map_index * self.n_cells)[:, None]
+        reward = np.full(n_envs, STEP_PENALTY)
+        on_source = self._on_source.take(cells)
+        if on_source.any():
+            self._update_found(state, flat, on_source, reward)
         state.steps += 1
-        terminated = state.found.all(axis=1)
-        truncated = (state.steps >= self.config.max_steps) & ~terminated
+        terminated = state.found[:, 0].copy()
+        for m in range(1, self.n_sources):
+            terminated &= state.found[:, m]
+        truncated = state.steps >= self.config.max_steps
+        truncated &= ~terminated
         if state.visited is not None:
-            state.visited = _mark(state.visited, flat)
-        state.readings = self._read(state.map_index, state.positions, state.noise_k, rng)
+            state.visited.reshape(-1)[flat + (np.arange(n_envs) * self.n_cells)[:, None]] = True
+        state.readings = self._sense(self._fields_flat.take(cells), state.map_index, state.noise_k, rng)
         return reward, terminated, truncated
+
+    def _update_found(self, state: CoreState, flat, on_source, reward) -> None:
+        """The found-set update and reward, on the rows where an agent stands on a source cell."""
+        rows = np.flatnonzero(on_source.any(axis=1))
+        sources = self.source_flat[state.map_index[rows]]  # (R, M)
+        hit = (flat[rows][:, :, None] == sources[:, None, :]).any(axis=1)  # (R, M)
+        found = state.found[rows]
+        n_new = (hit & ~found).sum(axis=1)
+        state.found[rows] = found | hit
+        if self.config.reward_rule == "paper_literal":
+            reward[rows] = np.where(n_new > 0, FIND_REWARD * n_new, 0.0)  # every hit row is parked or new
+        else:
+            reward[rows] = np.where(n_new > 0, FIND_REWARD * n_new, STEP_PENALTY)
 
     def observation(self, state: CoreState) -> np.ndarray:
         """Joint observation (E, obs_size): per agent (reading, x, y, z), then optionally the
         number of sources found. Raw values; scaling belongs to wrappers or networks."""
-        per_agent = np.concatenate([state.readings[:, :, None], state.positions.astype(np.float64)], axis=-1)
-        obs = per_agent.reshape(state.n_envs, -1)
+        n_envs, n_agents = state.positions.shape[:2]
+        obs = np.empty((n_envs, self.config.obs_size))
+        per_agent = obs[:, : n_agents * OBS_PER_AGENT].reshape(n_envs, n_agents, OBS_PER_AGENT)
+        per_agent[:, :, 0] = state.readings
+        per_agent[:, :, 1:] = state.positions
         if self.config.observe_found_count:
-            obs = np.concatenate([obs, state.found.sum(axis=1, keepdims=True).astype(np.float64)], axis=1)
+            obs[:, -1] = found_count(state.found)
         return obs
 
     def action_mask(self, state: CoreState) -> np.ndarray:
         """(E, N, 6) bool: the moves that stay on the grid."""
-        new = state.positions[:, :, None, :] + MOVES[None, None]
-        return ((new >= 0) & (new < self.grid_shape)).all(axis=-1)
+        return self._inside[self.flat(state.positions)]
 
 
-def _mark(visited: np.ndarray, flat: np.ndarray) -> np.ndarray:
-    rows = np.repeat(np.arange(visited.shape[0]), flat.shape[1])
-    visited[rows, flat.ravel()] = True
-    return visited
+def found_count(found: np.ndarray) -> np.ndarray:
+    """Sources found per episode, (E,) int64, from the (E, M) mask (a loop over the few
+    sources: NumPy's reductions over a short last axis are slow)."""
+    count = found[:, 0].astype(np.int64)
+    for m in range(1, found.shape[1]):
+        count += found[:, m]
+    return count

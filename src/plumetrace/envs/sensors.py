@@ -8,17 +8,43 @@ negative. Beyond the paper, for realistic studies (all off by default):
 - ``relative_floor``: the same, as a fraction of the map's largest concentration;
 - ``background_std``: additive Gaussian noise (g/m^3) on every reading, before the floor;
 - ``miss_probability``: chance that a reading is lost and reports 0.
+
+Order of operations per reading: multiplicative noise, additive background, clip at 0, floor,
+miss. The standard normals come from :func:`standard_normal`, a float32 Box-Muller transform of
+the Generator's uniforms (three times faster than NumPy's float64 ziggurat on this workload;
+exact in law up to float32 resolution, so |z| is capped near 5.8, i.e. 0.58 C at k = 0.10).
+Readings themselves are float64.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from numbers import Real
 
 import numpy as np
 
 from plumetrace.errors import check
 
 SENSOR_MODELS = ("paper", "ideal", "realistic")
+_TWO_PI = np.float32(2 * np.pi)
+
+
+def standard_normal(rng: np.random.Generator, shape) -> np.ndarray:
+    """Standard normal float32 draws of the given shape (Box-Muller over rng's uniforms)."""
+    shape = (shape,) if isinstance(shape, (int, np.integer)) else tuple(shape)
+    n = int(np.prod(shape, dtype=np.int64))
+    half = (n + 1) // 2
+    u = rng.random((2, half), dtype=np.float32)
+    radius = np.log1p(-u[0])  # 1 - u lies in (0, 1], so the log is finite
+    radius *= -2.0
+    np.sqrt(radius, out=radius)
+    angle = u[1]
+    angle *= _TWO_PI
+    z = np.empty((2, half), dtype=np.float32)
+    np.cos(angle, out=z[0])
+    np.sin(angle, out=z[1])
+    z *= radius
+    return z.reshape(-1)[:n].reshape(shape)
 
 
 @dataclass(frozen=True)
@@ -39,12 +65,15 @@ class SensorConfig:
     """Probability that a reading is missed (reports 0)."""
 
     def __post_init__(self) -> None:
-        for name in ("noise_low", "noise_high", "detection_floor", "relative_floor", "background_std"):
+        for name in ("noise_low", "noise_high", "detection_floor", "relative_floor", "background_std",
+                     "miss_probability"):
             value = getattr(self, name)
-            check(np.isfinite(value) and value >= 0, f"sensor {name}={value!r} must be >= 0")
+            check(isinstance(value, Real) and not isinstance(value, bool) and bool(np.isfinite(value)),
+                  f"sensor {name}={value!r} must be a finite number")
+            check(value >= 0, f"sensor {name}={value!r} must be >= 0")
         check(self.noise_low <= self.noise_high,
               f"sensor noise_low={self.noise_low!r} must not exceed noise_high={self.noise_high!r}")
-        check(0 <= self.miss_probability < 1,
+        check(self.miss_probability < 1,
               f"sensor miss_probability={self.miss_probability!r} must be in [0, 1)")
 
     @classmethod
@@ -58,19 +87,33 @@ class SensorConfig:
             return cls(relative_floor=1e-3, miss_probability=0.05)
         return cls()
 
+    @property
+    def noisy(self) -> bool:
+        """Whether the multiplicative (paper) noise is on."""
+        return self.noise_high > 0
+
     def draw_noise_level(self, n: int, rng: np.random.Generator) -> np.ndarray:
         """Per-episode k, shape (n,)."""
         return rng.uniform(self.noise_low, self.noise_high, size=n)
 
-    def read(self, concentration: np.ndarray, noise_k: np.ndarray, field_max: np.ndarray,
+    def read(self, concentration: np.ndarray, noise_k: np.ndarray, field_max: np.ndarray | None,
              rng: np.random.Generator) -> np.ndarray:
-        """Readings for true concentrations (E, N), per-episode k (E,) and map maxima (E,)."""
-        reading = concentration * (1.0 + noise_k[:, None] * rng.standard_normal(concentration.shape))
+        """Readings (E, N) float64 for true concentrations (E, N), per-episode k (E,) and map
+        maxima (E,) (only used by ``relative_floor``; may be None when that is 0)."""
+        if self.noisy:
+            reading = standard_normal(rng, concentration.shape) * noise_k[:, None]
+            reading += 1.0
+            reading *= concentration
+        else:
+            reading = np.array(concentration, dtype=np.float64)
         if self.background_std > 0:
-            reading = reading + self.background_std * rng.standard_normal(concentration.shape)
+            reading += self.background_std * standard_normal(rng, concentration.shape)
         np.maximum(reading, 0.0, out=reading)
-        floor = np.maximum(self.detection_floor, self.relative_floor * field_max)
-        if np.any(floor > 0):
+        if self.detection_floor > 0 or self.relative_floor > 0:
+            floor = self.detection_floor
+            if self.relative_floor > 0:
+                check(field_max is not None, "the relative_floor sensor needs each map's maximum")
+                floor = np.maximum(floor, self.relative_floor * np.asarray(field_max))
             reading[reading < np.broadcast_to(floor, (reading.shape[0],))[:, None]] = 0.0
         if self.miss_probability > 0:
             reading[rng.random(concentration.shape) < self.miss_probability] = 0.0

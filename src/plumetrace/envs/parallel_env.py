@@ -1,0 +1,122 @@
+"""PettingZoo shell: the swarm as a ``ParallelEnv`` over PlumeCore with n_envs = 1.
+
+Agents are "drone_0".."drone_{N-1}"; each takes a Discrete(6) move and receives the joint
+observation (the paper's mesh radio) and the shared global reward. ``state()`` is the global
+state: positions (N*3), found mask (M), readings (N). The found set is shared, so every drone
+terminates (or is truncated) in the same step and all are removed from ``agents`` together.
+Dict-per-agent data exists only here, at the PettingZoo edge.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from pettingzoo import ParallelEnv
+
+from plumetrace.envs import render as draw
+from plumetrace.envs.build import EnvSettings, build_core
+from plumetrace.envs.core import N_ACTIONS
+from plumetrace.envs.gym_env import RENDER_MODES, global_state, observation_space, state_space
+from plumetrace.errors import check
+
+
+class PlumeTraceParallelEnv(ParallelEnv):
+    """Plume tracing for PettingZoo; takes the same keyword arguments as PlumeTraceEnv."""
+
+    metadata = {"name": "plumetrace_v0", "render_modes": list(RENDER_MODES), "render_fps": 4,
+                "is_parallelizable": True}
+
+    def __init__(self, n_agents: int = 2, dataset=None, split: str | None = None, map_ids=None,
+                 sensor="paper", max_steps: int = 5000, reward_rule: str = "default",
+                 observe_found_count: bool = False, action_mask_in_info: bool = False,
+                 render_mode: str | None = None, scenario=None):
+        check(render_mode is None or render_mode in RENDER_MODES,
+              f"render_mode {render_mode!r} is not one of None, {', '.join(RENDER_MODES)}")
+        settings = EnvSettings(n_agents=n_agents, dataset=dataset, split=split, map_ids=map_ids,
+                               sensor=sensor, max_steps=max_steps, reward_rule=reward_rule,
+                               observe_found_count=observe_found_count, scenario=scenario)
+        self.core = build_core(settings)
+        self.action_mask_in_info = bool(action_mask_in_info)
+        self.render_mode = render_mode
+        self.possible_agents = [f"drone_{i}" for i in range(self.core.n_agents)]
+        self.agents: list[str] = []
+        self._observation_space = observation_space(self.core)
+        self._action_spaces = {a: spaces.Discrete(N_ACTIONS) for a in self.possible_agents}
+        self.state_space = state_space(self.core)
+        self.np_random, _ = seeding.np_random(None)
+        self.core_state = None
+        self._trail: list[np.ndarray] = []
+
+    def observation_space(self, agent: str) -> spaces.Box:
+        return self._observation_space
+
+    def action_space(self, agent: str) -> spaces.Discrete:
+        return self._action_spaces[agent]
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        """Start an episode; ``options`` as for PlumeTraceEnv.reset (map_index, starts, noise_k)."""
+        if seed is not None:
+            self.np_random, _ = seeding.np_random(seed)
+        options = options or {}
+        starts = options.get("starts")
+        self.core_state = self.core.reset(
+            1, self.np_random,
+            map_index=None if options.get("map_index") is None else [options["map_index"]],
+            starts=None if starts is None else np.asarray(starts)[None],
+            noise_k=None if options.get("noise_k") is None else [options["noise_k"]])
+        self.agents = list(self.possible_agents)
+        self._trail = [self.core_state.positions[0].copy()]
+        return self._observations(), self._infos()
+
+    def step(self, actions: dict):
+        check(self.agents, "the episode is over (or reset() was never called); call reset()")
+        missing = [a for a in self.agents if a not in actions]
+        check(not missing, f"no action given for {missing}")
+        joint = np.array([[int(actions[a]) for a in self.possible_agents]], dtype=np.int64)
+        reward, terminated, truncated = self.core.step(self.core_state, joint, self.np_random)
+        self._trail.append(self.core_state.positions[0].copy())
+        agents = self.agents
+        obs, infos = self._observations(), self._infos()
+        rewards = {a: float(reward[0]) for a in agents}
+        terminations = {a: bool(terminated[0]) for a in agents}
+        truncations = {a: bool(truncated[0]) for a in agents}
+        if terminated[0] or truncated[0]:
+            self.agents = []
+        return obs, rewards, terminations, truncations, infos
+
+    def state(self) -> np.ndarray:
+        """Global state: positions (N*3), found mask (M), readings (N), float64."""
+        check(self.core_state is not None, "call reset() before state()")
+        return global_state(self.core, self.core_state)
+
+    def _observations(self) -> dict:
+        joint = self.core.observation(self.core_state)[0]
+        return {a: joint.copy() for a in self.agents}
+
+    def _infos(self) -> dict:
+        info = {"found": int(self.core_state.found[0].sum()), "steps": int(self.core_state.steps[0]),
+                "map_id": int(self.core.map_ids[self.core_state.map_index[0]])}
+        mask = self.core.action_mask(self.core_state)[0] if self.action_mask_in_info else None
+        return {a: dict(info, action_mask=mask[i].copy()) if mask is not None else dict(info)
+                for i, a in enumerate(self.possible_agents) if a in self.agents}
+
+    def render(self):
+        if self.render_mode is None or self.core_state is None:
+            return None
+        s = self.core_state
+        field = self.core.fields[s.map_index[0]].reshape(tuple(self.core.grid_shape))
+        cells = self.core.source_cells[s.map_index[0]]
+        header = f"step {int(s.steps[0])}  found {int(s.found[0].sum())}/{len(s.found[0])}"
+        if self.render_mode == "ansi":
+            return draw.ansi_view(field, cells, s.found[0], s.positions[0], header)
+        return draw.scene_rgb(field, cells, s.found[0], np.stack(self._trail),
+                              self.core.dataset.grid.cell_size, header)
+
+    def close(self) -> None:
+        pass
+
+
+def parallel_env(**kwargs) -> PlumeTraceParallelEnv:
+    """PettingZoo-style constructor."""
+    return PlumeTraceParallelEnv(**kwargs)

@@ -1,0 +1,97 @@
+"""Gymnasium VectorEnv over the batched core: E episodes stepped by whole-array operations.
+
+Next-step autoreset (Gymnasium 1.x, ``AutoresetMode.NEXT_STEP``): when episode i ends in a
+step, the following ``step()`` ignores action i and starts a new episode in that row, returning
+its first observation with reward 0 and both flags False. Internally every row is stepped and
+the finished rows are then re-drawn by ``PlumeCore.reset_where``, so there is no Python loop
+over episodes.
+
+    envs = gymnasium.make_vec("plumetrace/PlumeTrace-v0", num_envs=1024,
+                              vectorization_mode="vector_entry_point")
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from plumetrace.envs.build import EnvSettings, build_core
+from plumetrace.envs.core import N_ACTIONS, found_count
+from plumetrace.envs.gym_env import observation_space
+from plumetrace.errors import check
+
+
+class PlumeTraceVectorEnv(VectorEnv):
+    """num_envs parallel plume-tracing episodes; the other keyword arguments are PlumeTraceEnv's.
+
+    Observations (num_envs, obs_size) float64; actions (num_envs, N) in 0..5; infos are dicts of
+    arrays with ``found``, ``steps``, ``map_id`` (and ``action_mask``), each with its ``_key``
+    mask, as Gymnasium's vector envs do.
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+
+    def __init__(self, num_envs: int = 1, n_agents: int = 2, dataset=None, split: str | None = None,
+                 map_ids=None, sensor="paper", max_steps: int = 5000, reward_rule: str = "default",
+                 observe_found_count: bool = False, action_mask_in_info: bool = False,
+                 render_mode: str | None = None, scenario=None, max_episode_steps: int | None = None):
+        check(isinstance(num_envs, (int, np.integer)) and num_envs >= 1, f"num_envs {num_envs!r} must be an integer >= 1")
+        check(render_mode is None, f"render_mode {render_mode!r}: the vector env does not render; "
+                                   "use PlumeTraceEnv for frames")
+        if max_episode_steps is not None:  # gymnasium.make_vec passes a spec's cap this way
+            max_steps = max_episode_steps
+        settings = EnvSettings(n_agents=n_agents, dataset=dataset, split=split, map_ids=map_ids,
+                               sensor=sensor, max_steps=max_steps, reward_rule=reward_rule,
+                               observe_found_count=observe_found_count, scenario=scenario)
+        self.core = build_core(settings)
+        self.num_envs = int(num_envs)
+        self.n_agents = self.core.n_agents
+        self.action_mask_in_info = bool(action_mask_in_info)
+        self.render_mode = None
+        self.single_observation_space = observation_space(self.core)
+        self.single_action_space = spaces.MultiDiscrete(np.full(self.n_agents, N_ACTIONS, dtype=np.int64))
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.state = None
+        self._autoreset = np.zeros(self.num_envs, dtype=bool)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Reset every row (or, with ``options={"reset_mask": mask}``, only the masked rows)."""
+        super().reset(seed=seed)
+        options = options or {}
+        mask = options.get("reset_mask")
+        if self.state is None or mask is None:
+            self.state = self.core.reset(self.num_envs, self.np_random)
+            self._autoreset[:] = False
+        else:
+            mask = np.asarray(mask, dtype=bool)
+            check(mask.shape == (self.num_envs,), f"reset_mask of shape {mask.shape} must be ({self.num_envs},)")
+            self.core.reset_where(self.state, mask, self.np_random)
+            self._autoreset[mask] = False
+        return self.core.observation(self.state), self._infos()
+
+    def step(self, actions):
+        check(self.state is not None, "call reset() before step()")
+        actions = np.asarray(actions)
+        check(actions.size == self.num_envs * self.n_agents,
+              f"actions of shape {actions.shape} must be ({self.num_envs}, {self.n_agents})")
+        actions = actions.astype(np.int64, copy=False).reshape(self.num_envs, self.n_agents)
+        reward, terminated, truncated = self.core.step(self.state, actions, self.np_random)
+        restart = self._autoreset
+        if restart.any():
+            self.core.reset_where(self.state, restart, self.np_random)
+            reward[restart] = 0.0
+            terminated[restart] = False
+            truncated[restart] = False
+        self._autoreset = terminated | truncated
+        return self.core.observation(self.state), reward, terminated, truncated, self._infos()
+
+    def _infos(self) -> dict:
+        s = self.state
+        info = {"found": found_count(s.found), "steps": s.steps.copy(), "map_id": self.core.map_ids[s.map_index]}
+        if self.action_mask_in_info:
+            info["action_mask"] = self.core.action_mask(s)
+        ones = np.ones(self.num_envs, dtype=bool)
+        return {**info, **{f"_{key}": ones for key in info}}
