@@ -1,0 +1,73 @@
+"""The KPIs of the evaluation protocol, under stable namespaced keys.
+
+    summarize(results) -> {"eval/success_rate": 0.93, "eval/success_ci_low": ..., ...}
+
+- success rate with its 95% Wilson score interval;
+- mean steps over all episodes (failures counted at the cap) and over successful ones only
+  (the paper's random-walk row fits the latter, see docs/evaluation.md);
+- mean reward (return), mean sources found, mean share of grid cells visited;
+- steps relative to the oracle lower bound: mean steps / mean oracle steps over all episodes,
+  and the same over successful episodes only;
+- episodes per second of wall time.
+Values with no episodes to average (e.g. steps over successes when none succeeded) are None.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+Z95 = 1.959963984540054  # two-sided 95% normal quantile
+
+KEYS = ("eval/episodes", "eval/success_rate", "eval/success_ci_low", "eval/success_ci_high",
+        "eval/steps_mean", "eval/steps_success_mean", "eval/reward_mean", "eval/found_mean",
+        "eval/visited_share", "eval/oracle_steps_mean", "eval/oracle_ratio", "eval/oracle_ratio_success",
+        "eval/episodes_per_s", "eval/wall_s")
+"""Every key summarize() returns, in display order."""
+
+
+def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
+    """Wilson score interval for a binomial proportion (n > 0)."""
+    if n == 0:
+        return (float("nan"), float("nan"))
+    p = successes / n
+    denom = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def summarize(results, oracle_steps: np.ndarray | None = None) -> dict:
+    """KPIs of an EpisodeResults; ``oracle_steps`` overrides the bound stored in the results."""
+    success = np.asarray(results.success, dtype=bool)
+    steps = np.asarray(results.steps, dtype=np.float64)
+    bound = np.asarray(results.oracle_steps if oracle_steps is None else oracle_steps, dtype=np.float64)
+    n = int(success.shape[0])
+    k = int(success.sum())
+    low, high = wilson_interval(k, n)
+    wall = float(results.wall_s)
+    return {
+        "eval/episodes": n,
+        "eval/success_rate": k / n if n else None,
+        "eval/success_ci_low": low if n else None,
+        "eval/success_ci_high": high if n else None,
+        "eval/steps_mean": _mean(steps),
+        "eval/steps_success_mean": _mean(steps[success]),
+        "eval/reward_mean": _mean(np.asarray(results.reward, dtype=np.float64)),
+        "eval/found_mean": _mean(np.asarray(results.found, dtype=np.float64)),
+        "eval/visited_share": _mean(np.asarray(results.visited_share, dtype=np.float64)),
+        "eval/oracle_steps_mean": _mean(bound),
+        "eval/oracle_ratio": _ratio(steps, bound),
+        "eval/oracle_ratio_success": _ratio(steps[success], bound[success]),
+        "eval/episodes_per_s": n / wall if wall > 0 else None,
+        "eval/wall_s": wall,
+    }
+
+
+def _mean(x: np.ndarray):
+    return float(x.mean()) if x.size else None
+
+
+def _ratio(steps: np.ndarray, bound: np.ndarray):
+    return float(steps.mean() / bound.mean()) if steps.size and bound.mean() > 0 else None

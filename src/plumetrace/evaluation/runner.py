@@ -1,0 +1,201 @@
+"""Run a policy over a suite, batched through PlumeCore, and collect per-episode results.
+
+    suite = load_suite("suite.json"); dataset = default_dataset()
+    policy = make_suite_policy("greedy", suite, dataset)
+    results = run_suite(policy, suite, dataset)          # EpisodeResults
+    summarize(results)                                    # evaluation.metrics
+
+Episodes are run in batches of ``batch_size`` through one core holding every map of the
+dataset (so the core's map index is the dataset map id). All episodes of a batch start
+together; the policy acts for every row each step and rows whose episode has ended are masked
+(their results are frozen at the step they ended; the batch stops when all have ended or at
+the suite's cap; a policy offering ``select_rows`` lets the runner drop ended rows). The runner
+replaces the core's readings with ``episode_readings``, whose noise is keyed by each episode's
+suite seed, so an episode's readings do not depend on the batch it ran in (see
+evaluation.noise); the core's own draws come from a throwaway Generator.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+
+from plumetrace.envs.core import CoreState, EnvConfig, PlumeCore
+from plumetrace.envs.sensors import SensorConfig
+from plumetrace.errors import check
+from plumetrace.evaluation.noise import EpisodeNoise, episode_readings, noise_levels
+from plumetrace.evaluation.suite import Suite
+from plumetrace.policies.base import Policy, TaskInfo
+from plumetrace.policies.oracle import oracle_steps
+from plumetrace.progress import progress_bar
+from plumetrace.scenarios.dataset import MapDataset
+from plumetrace.seeding import Streams
+
+DEFAULT_BATCH = 2000
+
+
+@dataclass
+class EpisodeResults:
+    """Per-episode outcome of one policy on one suite (arrays of length n_episodes)."""
+
+    policy: str
+    """Name the policy was evaluated under."""
+    suite: str
+    """Fingerprint of the suite (Suite.fingerprint())."""
+    n_agents: int
+    """Drones N."""
+    n_sources: int
+    """Sources M per map."""
+    n_cells: int
+    """Cells of the grid."""
+    max_steps: int
+    """The suite's step cap."""
+    map_ids: np.ndarray
+    """Dataset map id of each episode."""
+    success: np.ndarray
+    """Whether every source was found before the cap, bool."""
+    steps: np.ndarray
+    """Joint steps taken (the cap for failures), int64."""
+    reward: np.ndarray
+    """Return: sum of the global rewards, float64."""
+    found: np.ndarray
+    """Sources found, int64."""
+    visited_share: np.ndarray
+    """Share of the grid's cells visited by any agent (start cells included)."""
+    oracle_steps: np.ndarray
+    """The oracle's fewest joint steps for the same episode (the lower bound)."""
+    wall_s: float
+    """Wall-clock seconds the evaluation took."""
+    paths: list | None = field(default=None)
+    """When recorded: per episode an array (steps + 1, N, 3) of the agents' cells."""
+
+    @property
+    def n_episodes(self) -> int:
+        return int(self.success.shape[0])
+
+
+def suite_core(suite: Suite, dataset: MapDataset) -> PlumeCore:
+    """The core the suite runs on (every map of the dataset; map index = dataset map id)."""
+    suite.check_dataset(dataset)
+    config = EnvConfig(n_agents=suite.n_agents, max_steps=suite.max_steps, sensor=SensorConfig.named(suite.sensor))
+    return PlumeCore(dataset, config)
+
+
+def suite_task(suite: Suite, dataset: MapDataset) -> TaskInfo:
+    """What a searcher is told about the suite's task."""
+    return TaskInfo.from_core(suite_core(suite, dataset))
+
+
+def make_suite_policy(name: str, suite: Suite, dataset: MapDataset, seed: int = 0, **kwargs) -> Policy:
+    """A registered policy for this suite; privileged ones (the oracle) get the suite's core."""
+    from plumetrace.policies.registry import PRIVILEGED, make_policy
+
+    core = suite_core(suite, dataset)
+    if name in PRIVILEGED:
+        kwargs.setdefault("core", core)
+    return make_policy(name, TaskInfo.from_core(core), Streams(seed).generator("policy"), **kwargs)
+
+
+def run_suite(policy: Policy, suite: Suite, dataset: MapDataset, batch_size: int = DEFAULT_BATCH,
+              progress: bool = True, record_paths: bool = False, name: str = "policy") -> EpisodeResults:
+    """Evaluate ``policy`` on every episode of ``suite``; see the module docstring."""
+    check(isinstance(batch_size, (int, np.integer)) and batch_size >= 1,
+          f"batch_size {batch_size!r} must be an integer >= 1")
+    core = suite_core(suite, dataset)
+    check(tuple(core.grid_shape) == tuple(suite.grid_shape),
+          f"suite grid {suite.grid_shape} differs from the dataset grid {tuple(core.grid_shape)}")
+    n = suite.n_episodes
+    out = {k: np.zeros(n, dtype=d) for k, d in (("success", bool), ("steps", np.int64), ("reward", np.float64),
+                                                 ("found", np.int64), ("visited_share", np.float64))}
+    paths: list | None = [None] * n if record_paths else None
+    start = time.perf_counter()
+    with progress_bar(n, desc=f"evaluate {name}", unit="ep", enabled=progress) as bar:
+        for lo in range(0, n, batch_size):
+            rows = np.arange(lo, min(lo + batch_size, n))
+            batch = _run_batch(policy, core, suite, rows, record_paths)
+            for key in out:
+                out[key][rows] = batch[key]
+            if paths is not None:
+                paths[lo:lo + len(rows)] = batch["paths"]
+            bar.update(len(rows))
+    wall = time.perf_counter() - start
+    bound = oracle_steps(suite.starts, dataset.cells[suite.map_ids], dataset.grid.shape)
+    return EpisodeResults(policy=name, suite=suite.fingerprint(), n_agents=suite.n_agents,
+                          n_sources=dataset.n_sources, n_cells=dataset.grid.n_cells, max_steps=suite.max_steps,
+                          map_ids=suite.map_ids.copy(), oracle_steps=bound, wall_s=wall, paths=paths, **out)
+
+
+def _run_batch(policy: Policy, core: PlumeCore, suite: Suite, rows: np.ndarray, record_paths: bool) -> dict:
+    """Run the episodes ``rows`` of the suite together until all have ended.
+
+    Rows whose episode has ended are masked. When the policy offers ``select_rows(memory,
+    keep)`` (its memory for a subset of rows, in order), ended rows are dropped from the batch
+    once they are a quarter of it, so the work follows the episodes still running."""
+    E = len(rows)
+    sensor = core.config.sensor
+    seeds = suite.noise_seeds[rows]
+    noise = EpisodeNoise(seeds)
+    scratch = np.random.default_rng(0)  # the core's own noise draws, overwritten below
+    state = core.reset(E, scratch, map_index=suite.map_ids[rows], starts=suite.starts[rows],
+                       noise_k=noise_levels(seeds, sensor.noise_low, sensor.noise_high))
+    field_max = core.field_max[state.map_index]
+    state.readings = _readings(core, state, field_max, noise.at(0))
+    memory = policy.initial_state(E)
+    select = None if record_paths else getattr(policy, "select_rows", None)
+    live = np.arange(E)  # batch row of each row of the (possibly compacted) state
+    episode_start = np.ones(E, dtype=bool)
+    visited = np.zeros((E, core.n_cells), dtype=bool)
+    _mark(visited, live, core.flat(state.positions))
+    done = np.zeros(E, dtype=bool)  # per row of the state
+    res = {"success": np.zeros(E, dtype=bool), "steps": np.full(E, suite.max_steps, dtype=np.int64),
+           "reward": np.zeros(E), "found": np.zeros(E, dtype=np.int64)}
+    trail = [state.positions.copy()] if record_paths else None
+    for t in range(suite.max_steps):
+        actions, memory = policy.act(core.observation(state), memory, episode_start, state)
+        episode_start = np.zeros(len(live), dtype=bool)
+        reward, terminated, truncated = core.step(state, np.asarray(actions, dtype=np.int64), scratch)
+        state.readings = _readings(core, state, field_max, noise.at(t + 1))
+        active = np.flatnonzero(~done)
+        res["reward"][live[active]] += reward[active]
+        _mark(visited, live[active], core.flat(state.positions[active]))
+        if trail is not None:
+            trail.append(state.positions.copy())
+        ended = ~done & (terminated | truncated)
+        res["steps"][live[ended]] = t + 1
+        res["success"][live[ended]] = terminated[ended]
+        res["found"][live[ended]] = state.found[ended].sum(axis=1)
+        done |= ended
+        if done.all():
+            break
+        if select is not None and done.sum() * 4 >= len(done):
+            keep = np.flatnonzero(~done)
+            memory = select(memory, keep)
+            state = _select_state(state, keep)
+            noise = EpisodeNoise(seeds[live[keep]])
+            field_max, live, done, episode_start = field_max[keep], live[keep], done[keep], episode_start[keep]
+    res["visited_share"] = visited.sum(axis=1) / visited.shape[1]
+    if trail is not None:
+        stacked = np.stack(trail, axis=1)  # (E, T + 1, N, 3)
+        res["paths"] = [stacked[i, : res["steps"][i] + 1] for i in range(E)]
+    return res
+
+
+def _select_state(state: CoreState, keep: np.ndarray) -> CoreState:
+    """The core state of a subset of rows (every per-row array field is indexed)."""
+    n = state.n_envs
+    values = {}
+    for f in fields(state):
+        v = getattr(state, f.name)
+        values[f.name] = v[keep] if isinstance(v, np.ndarray) and v.ndim >= 1 and v.shape[0] == n else v
+    return type(state)(**values)
+
+
+def _readings(core: PlumeCore, state, field_max: np.ndarray, noise: EpisodeNoise) -> np.ndarray:
+    conc = core.fields[state.map_index[:, None], core.flat(state.positions)]
+    return episode_readings(core.config.sensor, conc, state.noise_k, field_max, noise)
+
+
+def _mark(visited: np.ndarray, rows: np.ndarray, flat: np.ndarray) -> None:
+    visited[np.repeat(rows, flat.shape[1]), flat.ravel()] = True

@@ -1,0 +1,158 @@
+"""Evaluation suites: a fixed list of episodes, stored as data and identical for every policy.
+
+An episode is a test-split map id (a dataset id, not a core-local index), the agents' start
+cells and a noise seed. The seed fixes the episode's sensor noise level k and every noise draw
+of the episode (see ``evaluation.noise``), so a policy sees the same episode however the runner
+batches it. The step cap, swarm size and sensor model are part of the suite.
+
+File format (version 1): one JSON document
+
+    {"format": "plumetrace-suite", "version": 1, "dataset": {"checksum", "label", "n_maps", ...},
+     "n_agents", "max_steps", "sensor", "split", "seed", "grid_shape",
+     "episodes": {"map_ids": [...], "starts": [[[x, y, z], ...], ...], "noise_seeds": [...]},
+     "checksum": sha256 of the rest}
+
+JSON keeps the file byte-identical for the same inputs (an .npz zip carries timestamps) and
+readable; 10,000 episodes take about 0.5 MB. A damaged or edited file fails its checksum.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from plumetrace.envs.sensors import SENSOR_MODELS
+from plumetrace.errors import PlumetraceError, check
+from plumetrace.scenarios.dataset import MapDataset, atomic_write
+from plumetrace.seeding import Streams
+
+FORMAT_NAME = "plumetrace-suite"
+FORMAT_VERSION = 1
+
+
+@dataclass(frozen=True)
+class Suite:
+    """A fixed list of evaluation episodes and the protocol they are run under."""
+
+    dataset_checksum: str
+    """Checksum of the map dataset the map ids refer to (MapDataset.checksum())."""
+    dataset_label: str
+    """Where the dataset came from: a file path, or "default" for the cached paper dataset."""
+    map_ids: np.ndarray
+    """Dataset map id of every episode, (n,) int64, all from ``split``."""
+    starts: np.ndarray
+    """Start cells, (n, N, 3) int64."""
+    noise_seeds: np.ndarray
+    """Per-episode noise seed, (n,) int64 in [0, 2**63)."""
+    max_steps: int
+    """Evaluation step cap; an episode not finished by then is a failure counted at the cap."""
+    n_agents: int
+    """Drones N."""
+    sensor: str
+    """Named sensor model (SensorConfig.named)."""
+    split: str
+    """Dataset split the maps were drawn from."""
+    seed: int
+    """Root seed the suite was made with."""
+    grid_shape: tuple[int, int, int]
+    """Grid of the dataset (checked on use)."""
+
+    @property
+    def n_episodes(self) -> int:
+        return int(self.map_ids.shape[0])
+
+    def fingerprint(self) -> str:
+        """Short content hash naming this suite in results: the episodes, the protocol and the
+        dataset's checksum (not where the dataset file lives)."""
+        body = self._body()
+        body["dataset"] = {"checksum": self.dataset_checksum}
+        return _checksum(body)[:12]
+
+    def _body(self) -> dict:
+        return {"format": FORMAT_NAME, "version": FORMAT_VERSION,
+                "dataset": {"checksum": self.dataset_checksum, "label": self.dataset_label},
+                "n_agents": int(self.n_agents), "max_steps": int(self.max_steps), "sensor": self.sensor,
+                "split": self.split, "seed": int(self.seed), "grid_shape": [int(n) for n in self.grid_shape],
+                "episodes": {"map_ids": self.map_ids.tolist(), "starts": self.starts.tolist(),
+                             "noise_seeds": self.noise_seeds.tolist()}}
+
+    def check_dataset(self, dataset: MapDataset) -> None:
+        """Refuse a dataset other than the one the suite was made from."""
+        check(dataset.checksum() == self.dataset_checksum,
+              f"suite was made for dataset {self.dataset_label!r} (checksum {self.dataset_checksum[:12]}), "
+              f"not for the given dataset (checksum {dataset.checksum()[:12]}); pass the suite's --dataset")
+
+
+def make_suite(dataset: MapDataset, n_episodes: int = 10000, n_agents: int = 2, max_steps: int = 1000,
+               seed: int = 0, split: str = "test", sensor: str = "paper",
+               dataset_label: str = "default") -> Suite:
+    """Draw a suite: maps of ``split`` in equal shares (shuffled), uniform start cells, noise seeds.
+
+    Everything comes from the "eval" stream of ``seed``: the same inputs give the same suite.
+    """
+    for name, value, low in (("episodes", n_episodes, 1), ("agents", n_agents, 1), ("max_steps", max_steps, 1)):
+        check(isinstance(value, (int, np.integer)) and value >= low, f"{name} {value!r} must be an integer >= {low}")
+    check(sensor in SENSOR_MODELS, f"sensor {sensor!r} is not one of {', '.join(SENSOR_MODELS)}")
+    ids = dataset.split_ids(split)
+    check(len(ids) > 0, f"split {split!r} of the dataset has no maps")
+    rng = Streams(seed).generator("eval")
+    map_ids = rng.permutation(np.resize(ids, n_episodes)).astype(np.int64)
+    flat = rng.integers(dataset.grid.n_cells, size=(n_episodes, n_agents))
+    starts = np.stack(np.unravel_index(flat, dataset.grid.shape), axis=-1).astype(np.int64)
+    noise_seeds = rng.integers(0, 2**63 - 1, size=n_episodes, dtype=np.int64)
+    return Suite(dataset_checksum=dataset.checksum(), dataset_label=str(dataset_label), map_ids=map_ids,
+                 starts=starts, noise_seeds=noise_seeds, max_steps=int(max_steps), n_agents=int(n_agents),
+                 sensor=sensor, split=split, seed=int(seed), grid_shape=tuple(int(n) for n in dataset.grid.shape))
+
+
+def save_suite(suite: Suite, path: str | Path) -> Path:
+    """Write the suite as JSON, atomically (same suite -> same bytes)."""
+    path = Path(path)
+    body = suite._body()
+    text = json.dumps({**body, "checksum": _checksum(body)}, separators=(",", ":"))
+
+    def write(tmp):
+        Path(tmp).write_text(text + "\n", encoding="utf-8")
+
+    atomic_write(path, write)
+    return path
+
+
+def load_suite(path: str | Path) -> Suite:
+    """Read a suite file, refusing other formats, other versions and damaged files."""
+    path = Path(path)
+    check(path.is_file(), f"suite file {str(path)!r} does not exist")
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise PlumetraceError(f"suite file {str(path)!r} is damaged or not a plumetrace suite "
+                              f"({type(exc).__name__})") from None
+    check(isinstance(data, dict) and data.get("format") == FORMAT_NAME,
+          f"file {str(path)!r} is not a plumetrace suite")
+    check(data.get("version") == FORMAT_VERSION,
+          f"suite file {str(path)!r} has format version {data.get('version')!r}; "
+          f"this plumetrace reads version {FORMAT_VERSION}")
+    stored = data.pop("checksum", None)
+    check(stored == _checksum(data), f"suite file {str(path)!r} is damaged (checksum mismatch)")
+    try:
+        episodes = data["episodes"]
+        suite = Suite(dataset_checksum=str(data["dataset"]["checksum"]), dataset_label=str(data["dataset"]["label"]),
+                      map_ids=np.asarray(episodes["map_ids"], dtype=np.int64),
+                      starts=np.asarray(episodes["starts"], dtype=np.int64).reshape(-1, int(data["n_agents"]), 3),
+                      noise_seeds=np.asarray(episodes["noise_seeds"], dtype=np.int64),
+                      max_steps=int(data["max_steps"]), n_agents=int(data["n_agents"]), sensor=str(data["sensor"]),
+                      split=str(data["split"]), seed=int(data["seed"]),
+                      grid_shape=tuple(int(n) for n in data["grid_shape"]))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise PlumetraceError(f"suite file {str(path)!r} is damaged ({type(exc).__name__}: {exc})") from None
+    check(suite.map_ids.shape[0] == suite.starts.shape[0] == suite.noise_seeds.shape[0],
+          f"suite file {str(path)!r} is damaged (episode arrays differ in length)")
+    return suite
+
+
+def _checksum(body: dict) -> str:
+    return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":")).encode()).hexdigest()

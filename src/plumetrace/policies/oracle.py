@@ -1,0 +1,230 @@
+"""The oracle: knows the source cells and takes the fewest joint steps that visit them all.
+
+Joint steps of a plan = the largest, over agents, of the moves an agent needs to visit its
+sources in its order (Manhattan moves on the grid). The oracle minimises that over every
+assignment of sources to agents and every visiting order, exactly:
+
+- per agent and per subset S of sources, the shortest path from its start through S
+  (Held-Karp over subsets, vectorised over episodes);
+- then the best split of the sources among the agents, minimising the largest path
+  (a min-max DP over subsets, O(N 3^M)).
+
+Rule detail from the core: a source counts when an agent stands on it *after a move*. An agent
+that starts on a source needs 1 step if a move off the grid is possible from there (it stays
+put and the move counts), otherwise 2 (step away and back). No trajectory of any policy can find
+all sources in fewer joint steps, so this is the lower bound every policy's steps are divided by.
+The policy reads the core's state (``env_state``), which fair searchers never do.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+from plumetrace.envs.core import MOVES, CoreState, PlumeCore
+from plumetrace.errors import check
+from plumetrace.policies.base import TaskInfo, split_observation
+
+MAX_EXACT_SOURCES = 10
+_INF = np.iinfo(np.int64).max // 4
+
+
+def start_costs(starts: np.ndarray, cells: np.ndarray, grid_shape) -> np.ndarray:
+    """(E, N, M) moves agent n needs from its start to stand on source m after a move."""
+    d = np.abs(starts[:, :, None, :] - cells[:, None, :, :]).sum(-1)
+    shape = np.asarray(grid_shape)
+    on_edge = ((starts == 0) | (starts == shape - 1)).any(-1)  # (E, N): a move off the grid exists
+    return np.where(d == 0, np.where(on_edge, 1, 2)[:, :, None], d)
+
+
+def _path_costs(d0: np.ndarray, dss: np.ndarray):
+    """Held-Karp: cost (E, N, 2^M) of the shortest path from each start through each subset,
+    and, for backtracking, best (E, N, 2^M, M) costs ending at each source."""
+    E, N, M = d0.shape
+    full = 1 << M
+    best = np.full((E, N, full, M), _INF, dtype=np.int64)
+    for m in range(M):
+        best[:, :, 1 << m, m] = d0[:, :, m]
+    for subset in range(1, full):
+        members = [m for m in range(M) if subset >> m & 1]
+        if len(members) < 2:
+            continue
+        for last in members:
+            prev = subset ^ (1 << last)
+            cand = best[:, :, prev, :] + dss[:, None, :, last]  # via each previous end p
+            mask = np.array([(prev >> p) & 1 == 1 for p in range(M)])
+            cand[:, :, ~mask] = _INF
+            best[:, :, subset, last] = cand.min(axis=-1)
+    cost = best.min(axis=-1)
+    cost[:, :, 0] = 0
+    return cost, best
+
+
+def _split(cost: np.ndarray):
+    """Min-max split of the sources among agents: value (E,) and, per agent, the chosen subsets."""
+    E, N, full = cost.shape
+    value = cost[:, 0, :].copy()  # agents 0..a cover subset S
+    choices = []
+    for a in range(1, N):
+        new = np.full((E, full), _INF, dtype=np.int64)
+        pick = np.zeros((E, full), dtype=np.int64)
+        for subset in range(full):
+            sub = subset
+            while True:  # every submask T of subset goes to agent a
+                cand = np.maximum(value[:, subset ^ sub], cost[:, a, sub])
+                better = cand < new[:, subset]
+                new[better, subset] = cand[better]
+                pick[better, subset] = sub
+                if sub == 0:
+                    break
+                sub = (sub - 1) & subset
+        choices.append(pick)
+        value = new
+    full_set = full - 1
+    subsets = np.zeros((E, N), dtype=np.int64)
+    remaining = np.full(E, full_set, dtype=np.int64)
+    for a in range(N - 1, 0, -1):
+        subsets[:, a] = choices[a - 1][np.arange(E), remaining]
+        remaining = remaining ^ subsets[:, a]
+    subsets[:, 0] = remaining
+    return value[:, full_set], subsets
+
+
+def plan(starts: np.ndarray, cells: np.ndarray, grid_shape) -> tuple[np.ndarray, np.ndarray]:
+    """Optimal joint steps (E,) and each agent's visiting order (E, N, M), padded with -1."""
+    starts = np.asarray(starts, dtype=np.int64)
+    cells = np.asarray(cells, dtype=np.int64)
+    E, N, _ = starts.shape
+    M = cells.shape[1]
+    check(M <= MAX_EXACT_SOURCES, f"the oracle plans exactly for at most {MAX_EXACT_SOURCES} sources, not {M}")
+    d0 = start_costs(starts, cells, grid_shape)
+    dss = np.abs(cells[:, :, None, :] - cells[:, None, :, :]).sum(-1)
+    cost, best = _path_costs(d0, dss)
+    value, subsets = _split(cost)
+    orders = np.full((E, N, M), -1, dtype=np.int64)
+    for e in range(E):
+        for a in range(N):
+            orders[e, a, : bin(int(subsets[e, a])).count("1")] = _backtrack(best[e, a], dss[e], int(subsets[e, a]))
+    return value, orders
+
+
+def _backtrack(best: np.ndarray, dss: np.ndarray, subset: int) -> list[int]:
+    """The visiting order of ``subset`` achieving Held-Karp's optimum (best: (2^M, M))."""
+    order: list[int] = []
+    if subset == 0:
+        return order
+    last = int(np.argmin(best[subset]))
+    while True:
+        order.append(last)
+        prev = subset ^ (1 << last)
+        if prev == 0:
+            break
+        members = [p for p in range(best.shape[1]) if prev >> p & 1]
+        target = best[subset, last]
+        last = next(p for p in members if best[prev, p] + dss[p, last] == target)
+        subset = prev
+    return order[::-1]
+
+
+def oracle_steps(starts: np.ndarray, cells: np.ndarray, grid_shape) -> np.ndarray:
+    """The lower bound alone: fewest joint steps to find every source, (E,)."""
+    starts = np.asarray(starts, dtype=np.int64)
+    cells = np.asarray(cells, dtype=np.int64)
+    d0 = start_costs(starts, cells, grid_shape)
+    dss = np.abs(cells[:, :, None, :] - cells[:, None, :, :]).sum(-1)
+    check(cells.shape[1] <= MAX_EXACT_SOURCES,
+          f"the oracle plans exactly for at most {MAX_EXACT_SOURCES} sources, not {cells.shape[1]}")
+    cost, _ = _path_costs(d0, dss)
+    return _split(cost)[0]
+
+
+def brute_force_steps(start: np.ndarray, cells: np.ndarray, grid_shape) -> int:
+    """Reference for tests: enumerate every assignment and order for one episode."""
+    N, M = len(start), len(cells)
+    d0 = start_costs(np.asarray(start)[None], np.asarray(cells)[None], grid_shape)[0]
+    best = _INF
+    for assign in itertools.product(range(N), repeat=M):
+        for perm in itertools.permutations(range(M)):
+            longest = 0
+            for a in range(N):
+                seq = [m for m in perm if assign[m] == a]
+                length, prev = 0, None
+                for m in seq:
+                    length += d0[a, m] if prev is None else int(np.abs(cells[prev] - cells[m]).sum())
+                    prev = m
+                longest = max(longest, length)
+            best = min(best, longest)
+    return int(best)
+
+
+class OraclePolicy:
+    """Moves every agent along the optimal plan (x first, then y, then z towards each target)."""
+
+    def __init__(self, task: TaskInfo, rng: np.random.Generator, core: PlumeCore | None = None,
+                 source_cells: np.ndarray | None = None):
+        check(core is not None or source_cells is not None,
+              "the oracle needs the env core (core=...) or the source cells of its maps (source_cells=...)")
+        self.task = task
+        self.cells = np.asarray(core.source_cells if source_cells is None else source_cells, dtype=np.int64)
+        self.grid = np.asarray(task.grid_shape, dtype=np.int64)
+
+    def select_rows(self, state: dict, rows: np.ndarray) -> dict:
+        """Memory of a subset of rows (lets the runner drop finished episodes)."""
+        return {k: v[rows] for k, v in state.items()}
+
+    def initial_state(self, n_envs: int) -> dict:
+        N, M = self.task.n_agents, self.task.n_sources
+        return {"targets": np.zeros((n_envs, N, M, 3), dtype=np.int64),
+                "length": np.zeros((n_envs, N), dtype=np.int64),
+                "pointer": np.zeros((n_envs, N), dtype=np.int64),
+                "moved": np.zeros((n_envs, N), dtype=bool)}
+
+    def act(self, observation, state, episode_start, env_state: CoreState | None = None):
+        check(env_state is not None, "the oracle needs env_state (the core's state) to act")
+        _, pos = split_observation(observation, self.task.n_agents)
+        rows = np.flatnonzero(episode_start)
+        if len(rows):
+            self._plan_rows(state, rows, pos[rows], env_state.map_index[rows])
+        E, N = pos.shape[:2]
+        targets, length, pointer, moved = state["targets"], state["length"], state["pointer"], state["moved"]
+        last = targets.shape[2] - 1
+        for _ in range(targets.shape[2]):  # advance past targets reached by the last move
+            current = np.take_along_axis(targets, np.minimum(pointer, last)[..., None, None], 2)[:, :, 0]
+            reached = moved & (pointer < length) & (current == pos).all(-1)
+            if not reached.any():
+                break
+            pointer += reached
+        current = np.take_along_axis(targets, np.minimum(pointer, last)[..., None, None], 2)[:, :, 0]
+        done = pointer >= length
+        diff = current - pos
+        actions = _toward(diff)
+        blocked = _blocked_move(pos, self.grid)  # -1 where every move stays on the grid
+        at_target = (diff == 0).all(-1)  # only before the first move: start on a source
+        stay = np.where(blocked >= 0, blocked, np.where(pos[..., 0] > 0, 1, 0))
+        actions = np.where(at_target | done, stay, actions)
+        state["moved"] = np.ones_like(moved)
+        return actions.astype(np.int64), state
+
+    def _plan_rows(self, state, rows, pos, map_index) -> None:
+        _, orders = plan(pos, self.cells[map_index], self.grid)
+        for key in ("targets", "length", "pointer", "moved"):
+            state[key][rows] = 0
+        valid = orders >= 0
+        cells = self.cells[map_index]  # (R, M, 3)
+        state["targets"][rows] = np.take_along_axis(cells[:, None, :, :], np.maximum(orders, 0)[..., None], 2)
+        state["length"][rows] = valid.sum(-1)
+
+
+def _toward(diff: np.ndarray) -> np.ndarray:
+    """Action that reduces the first nonzero axis of diff (E, N, 3): x, then y, then z."""
+    axis = np.argmax(diff != 0, axis=-1)
+    sign = np.take_along_axis(diff, axis[..., None], -1)[..., 0]
+    return 2 * axis + (sign < 0)
+
+
+def _blocked_move(pos: np.ndarray, grid: np.ndarray) -> np.ndarray:
+    """A move that would leave the grid (so the agent stays put), or -1 if none."""
+    new = pos[..., None, :] + MOVES  # (E, N, 6, 3)
+    off = ((new < 0) | (new >= grid)).any(-1)
+    return np.where(off.any(-1), np.argmax(off, -1), -1)

@@ -1,0 +1,154 @@
+"""Tables of evaluation results: on screen, and as JSON, CSV and Markdown files.
+
+A result file (``<policy>.json``) holds the KPIs of one policy on one suite plus what it ran on;
+``compare`` lays several of them side by side as the paper's Table 2 (metrics as rows, policies
+as columns). These functions read and write files only; they never run anything.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import platform
+from pathlib import Path
+
+from plumetrace.errors import PlumetraceError, check
+from plumetrace.scenarios.dataset import atomic_write
+
+RESULT_FORMAT = "plumetrace-result"
+RESULT_VERSION = 1
+
+ROWS = (  # (key, label, format) in the paper's Table 2 order, then ours
+    ("eval/success_rate", "Success Rate", "pct"),
+    ("eval/success_ci", "Success 95% CI (Wilson)", "ci"),
+    ("eval/steps_success_mean", "Avg Epochs (successful episodes)", "f2"),
+    ("eval/steps_mean", "Avg Epochs (all, failures at cap)", "f2"),
+    ("eval/reward_mean", "Avg Reward", "f2"),
+    ("eval/oracle_ratio", "Steps / oracle steps", "f2"),
+    ("eval/oracle_ratio_success", "Steps / oracle steps (successful)", "f2"),
+    ("eval/found_mean", "Sources found (mean)", "f2"),
+    ("eval/visited_share", "Cells visited", "pct"),
+    ("eval/episodes_per_s", "Episodes / s", "f0"),
+)
+
+
+def machine() -> str:
+    """A short description of the machine, for result files and benchmark notes."""
+    return f"{platform.machine()} {platform.system()}, {os.cpu_count()} CPU cores, Python {platform.python_version()}"
+
+
+def result_record(name: str, metrics: dict, meta: dict) -> dict:
+    """The JSON document of one evaluation."""
+    return {"format": RESULT_FORMAT, "version": RESULT_VERSION, "policy": name, **meta, "metrics": metrics}
+
+
+def write_result(out_dir: str | Path, record: dict, episodes=None) -> dict[str, Path]:
+    """Write ``<policy>.json``, ``.csv`` (one row), ``.md`` and, given results, ``_episodes.csv``."""
+    out = Path(out_dir)
+    name = _safe(record["policy"])
+    paths = {"json": out / f"{name}.json", "csv": out / f"{name}.csv", "md": out / f"{name}.md"}
+    _write_text(paths["json"], json.dumps(record, indent=2, sort_keys=False) + "\n")
+    _write_text(paths["csv"], summary_csv([record]))
+    _write_text(paths["md"], compare_markdown([record]))
+    if episodes is not None:
+        paths["episodes"] = out / f"{name}_episodes.csv"
+        _write_text(paths["episodes"], episodes_csv(episodes))
+    return paths
+
+
+def read_result(path: str | Path) -> dict:
+    """Read a result file, refusing anything else with a one-line message."""
+    path = Path(path)
+    check(path.is_file(), f"result file {str(path)!r} does not exist")
+    try:
+        record = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise PlumetraceError(f"result file {str(path)!r} is damaged or not JSON ({type(exc).__name__})") from None
+    check(isinstance(record, dict) and record.get("format") == RESULT_FORMAT and "metrics" in record,
+          f"file {str(path)!r} is not a plumetrace evaluation result")
+    check(record.get("version") == RESULT_VERSION,
+          f"result file {str(path)!r} has version {record.get('version')!r}; this plumetrace reads {RESULT_VERSION}")
+    return record
+
+
+def _cell(metrics: dict, key: str, fmt: str) -> str:
+    if fmt == "ci":
+        low, high = metrics.get("eval/success_ci_low"), metrics.get("eval/success_ci_high")
+        return "-" if low is None else f"[{100 * low:.2f}, {100 * high:.2f}]%"
+    value = metrics.get(key)
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "-"
+    return {"pct": f"{100 * value:.2f}%", "f2": f"{value:.2f}", "f0": f"{value:,.0f}"}[fmt]
+
+
+def _grid(records: list[dict]) -> tuple[list[str], list[list[str]]]:
+    header = ["Metric"] + [r["policy"] for r in records]
+    rows = [[label] + [_cell(r["metrics"], key, fmt) for r in records] for key, label, fmt in ROWS]
+    return header, rows
+
+
+def compare_markdown(records: list[dict]) -> str:
+    """Metrics as rows, policies as columns (the paper's Table 2 layout), plus the protocol line."""
+    header, rows = _grid(records)
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] + ["---:"] * len(records)) + "|"]
+    lines += ["| " + " | ".join(row) + " |" for row in rows]
+    return "\n".join(lines) + "\n\n" + _protocol(records) + "\n"
+
+
+def screen_table(records: list[dict]) -> str:
+    """A plain aligned table for the terminal."""
+    header, rows = _grid(records)
+    table = [header] + rows
+    widths = [max(len(r[i]) for r in table) for i in range(len(header))]
+
+    def fmt(row):
+        return "  ".join(c.ljust(widths[0]) if i == 0 else c.rjust(widths[i]) for i, c in enumerate(row))
+
+    lines = [fmt(header), "  ".join("-" * w for w in widths)] + [fmt(r) for r in rows]
+    return "\n".join(lines) + "\n" + _protocol(records)
+
+
+def _protocol(records: list[dict]) -> str:
+    suites = sorted({str(r.get("suite")) for r in records})
+    first = records[0] if records else {}
+    text = (f"Suite {', '.join(suites)}: {first.get('episodes', '?')} episodes, N={first.get('n_agents', '?')} agents, "
+            f"M={first.get('n_sources', '?')} sources, cap {first.get('max_steps', '?')} steps; "
+            f"machine: {first.get('machine', '?')}.")
+    if len(suites) > 1:
+        text += " WARNING: results come from different suites and are not comparable."
+    return text
+
+
+def summary_csv(records: list[dict]) -> str:
+    """One row per result: the policy, the suite and every metric."""
+    keys = list(dict.fromkeys(k for r in records for k in r["metrics"]))
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(["policy", "suite"] + keys)
+    for r in records:
+        writer.writerow([r["policy"], r.get("suite", "")] + ["" if r["metrics"].get(k) is None else r["metrics"][k]
+                                                               for k in keys])
+    return buf.getvalue()
+
+
+def episodes_csv(results) -> str:
+    """One row per episode of an EpisodeResults."""
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(["episode", "map_id", "success", "steps", "reward", "found", "visited_share", "oracle_steps"])
+    for i in range(results.n_episodes):
+        writer.writerow([i, int(results.map_ids[i]), int(results.success[i]), int(results.steps[i]),
+                         f"{results.reward[i]:g}", int(results.found[i]), f"{results.visited_share[i]:.6f}",
+                         int(results.oracle_steps[i])])
+    return buf.getvalue()
+
+
+def _write_text(path: Path, text: str) -> None:
+    atomic_write(path, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
+
+
+def _safe(name: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_." else "_" for c in str(name)) or "policy"

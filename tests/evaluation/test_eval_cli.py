@@ -1,0 +1,69 @@
+"""CLI: suite make -> evaluate -> compare, simulate, and one-line exit-2 errors."""
+
+import json
+
+import pytest
+
+from plumetrace.cli import main
+from plumetrace.scenarios import GeneratorConfig, GridConfig, generate, save
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    root = tmp_path_factory.mktemp("cli")
+    data = save(generate(GeneratorConfig(grid=GridConfig(8, 8, 8), n_maps=4, n_train=2)), root / "maps.npz")
+    suite = root / "suite.json"
+    assert main(["suite", "make", "--dataset", str(data), "--episodes", "20", "--max-steps", "200",
+                 "--out", str(suite)]) == 0
+    return root, data, suite
+
+
+def test_evaluate_and_compare(files, capsys):
+    root, data, suite = files
+    for name in ("random", "oracle"):
+        assert main(["evaluate", "--policy", name, "--suite", str(suite), "--out", str(root / "res"), "--quiet"]) == 0
+    record = json.loads((root / "res" / "oracle.json").read_text())
+    assert record["metrics"]["eval/success_rate"] == 1.0 and record["metrics"]["eval/oracle_ratio"] == 1.0
+    assert (root / "res" / "random_episodes.csv").read_text().count("\n") == 21
+    assert main(["compare", str(root / "res" / "random.json"), str(root / "res" / "oracle.json"),
+                 "--out", str(root / "table.md")]) == 0
+    table = (root / "table.md").read_text()
+    assert "| Metric | random | oracle |" in table and "Success Rate" in table
+    assert "Steps / oracle steps" in capsys.readouterr().out
+
+
+def test_simulate_writes_png_and_gif(files, tmp_path):
+    _, data, _ = files
+    assert main(["simulate", "--policy", "oracle", "--scenario", str(data), "--max-steps", "50",
+                 "--out", str(tmp_path)]) == 0
+    assert (tmp_path / "trajectory.png").stat().st_size > 0 and (tmp_path / "trajectory.gif").stat().st_size > 0
+    assert json.loads((tmp_path / "episode.json").read_text())["success"] is True
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["evaluate", "--policy", "nope", "--suite", "{suite}"], "is not one of"),
+    (["evaluate", "--policy", "random", "--suite", "{root}/missing.json"], "does not exist"),
+    (["evaluate", "--policy", "random", "--suite", "{root}/broken.json"], "damaged"),
+    (["evaluate", "--policy", "random", "--suite", "{suite}", "--dataset", "{root}/other.npz"], "suite was made for"),
+    (["compare", "{suite}"], "not a plumetrace evaluation result"),
+    (["suite", "make", "--dataset", "{data}", "--episodes", "0", "--out", "{root}/x.json"], "episodes 0"),
+])
+def test_bad_input_exits_2_with_one_line(files, capsys, argv, message):
+    root, data, suite = files
+    (root / "broken.json").write_text('{"format": "plumetrace-suite", "vers')
+    save(generate(GeneratorConfig(grid=GridConfig(8, 8, 8), n_maps=4, n_train=2, seed=9)), root / "other.npz")
+    argv = [a.format(root=root, data=data, suite=suite) for a in argv]
+    assert main(argv + (["--quiet"] if argv[0] == "evaluate" else [])) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1
+
+
+def test_compare_warns_when_suites_differ():
+    from plumetrace.reports.tables import compare_markdown, result_record
+
+    metrics = {"eval/success_rate": 0.5, "eval/success_ci_low": 0.4, "eval/success_ci_high": 0.6}
+    a = result_record("a", metrics, {"suite": "s1", "episodes": 10})
+    b = result_record("b", metrics, {"suite": "s2", "episodes": 10})
+    assert "not comparable" in compare_markdown([a, b])
+    assert "not comparable" not in compare_markdown([a, a])
+    assert "| Success Rate | 50.00% | 50.00% |" in compare_markdown([a, b])

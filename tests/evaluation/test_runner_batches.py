@@ -1,0 +1,92 @@
+"""The runner: results independent of batch size, identical episodes for every policy, masking."""
+
+import numpy as np
+import pytest
+
+from plumetrace.envs.sensors import SensorConfig
+from plumetrace.evaluation.noise import EpisodeNoise, episode_readings, noise_levels
+from plumetrace.evaluation.runner import make_suite_policy, run_suite
+from plumetrace.evaluation.suite import make_suite
+from plumetrace.scenarios import GeneratorConfig, GridConfig, generate
+
+
+@pytest.fixture(scope="module")
+def setup():
+    dataset = generate(GeneratorConfig(grid=GridConfig(8, 8, 8), n_maps=6, n_train=2))
+    return dataset, make_suite(dataset, n_episodes=30, max_steps=150, seed=2)
+
+
+@pytest.mark.parametrize("name", ["greedy", "cast_surge", "lawnmower", "oracle"])
+def test_results_do_not_depend_on_batch_size(setup, name):
+    dataset, suite = setup
+    runs = [run_suite(make_suite_policy(name, suite, dataset), suite, dataset, batch_size=b, progress=False)
+            for b in (30, 7, 1)]
+    for other in runs[1:]:
+        for key in ("success", "steps", "reward", "found", "visited_share", "oracle_steps"):
+            assert np.array_equal(getattr(runs[0], key), getattr(other, key)), key
+
+
+def test_every_policy_sees_the_same_episodes(setup):
+    dataset, suite = setup
+    for name in ("random", "greedy"):
+        res = run_suite(make_suite_policy(name, suite, dataset), suite, dataset, progress=False, record_paths=True)
+        assert np.array_equal(np.stack([p[0] for p in res.paths]), suite.starts)
+        assert all(len(p) == s + 1 for p, s in zip(res.paths, res.steps))
+        assert np.array_equal(res.map_ids, suite.map_ids)
+
+
+def test_finished_rows_are_masked(setup):
+    dataset, suite = setup
+    res = run_suite(make_suite_policy("oracle", suite, dataset), suite, dataset, progress=False)
+    assert res.success.all() and np.array_equal(res.steps, res.oracle_steps)
+    # return = +10 per source and -1 per step without a find; a finished row earns nothing more
+    n_find_steps = res.reward - (-(res.steps.astype(float)))
+    assert (res.reward <= 10 * dataset.n_sources).all() and (n_find_steps > 0).all()
+    assert (res.found == dataset.n_sources).all()
+
+
+def test_episode_noise_is_keyed_by_seed_and_step_not_by_batch():
+    seeds = np.array([11, 22, 33, 44], dtype=np.int64)
+    full = EpisodeNoise(seeds).at(5).standard_normal((4, 3))
+    part = EpisodeNoise(seeds[2:]).at(5).standard_normal((2, 3))
+    assert np.array_equal(full[2:], part)
+    assert not np.array_equal(EpisodeNoise(seeds).at(6).standard_normal((4, 3)), full)
+    z = EpisodeNoise(np.arange(20000)).at(1).standard_normal((20000, 2))
+    assert abs(z.mean()) < 0.03 and abs(z.std() - 1) < 0.03
+    k = noise_levels(np.arange(5000), 0.05, 0.10)
+    assert k.min() >= 0.05 and k.max() < 0.10 and abs(k.mean() - 0.075) < 0.002
+
+
+def test_episode_readings_follow_the_sensor_model():
+    conc = np.full((20000, 1), 2.0)
+    k = np.full(20000, 0.1)
+    r = episode_readings(SensorConfig(), conc, k, np.ones(20000), EpisodeNoise(np.arange(20000)).at(0))
+    assert abs(r.mean() - 2.0) < 0.01 and abs(r.std() - 0.2) < 0.01
+    ideal = episode_readings(SensorConfig.named("ideal"), conc, k, np.ones(20000), EpisodeNoise(np.arange(20000)))
+    assert np.array_equal(ideal, conc)
+    lossy = SensorConfig(miss_probability=0.25, detection_floor=1.0)
+    r = episode_readings(lossy, np.tile([[0.5, 2.0]], (20000, 1)), k, np.ones(20000), EpisodeNoise(np.arange(20000)))
+    assert (r[:, 0] == 0).all() and abs((r[:, 1] == 0).mean() - 0.25) < 0.02
+
+
+class _NoSelect:
+    """The same policy without select_rows: the runner keeps finished rows, masked."""
+
+    def __init__(self, policy):
+        self.policy = policy
+
+    def initial_state(self, n):
+        return self.policy.initial_state(n)
+
+    def act(self, *args):
+        return self.policy.act(*args)
+
+
+def test_dropping_finished_rows_changes_nothing(setup):
+    dataset, suite = setup
+    for name in ("greedy", "spiral_surge"):
+        policy = make_suite_policy(name, suite, dataset)
+        a = run_suite(policy, suite, dataset, progress=False)
+        b = run_suite(_NoSelect(policy), suite, dataset, progress=False)
+        for key in ("success", "steps", "reward", "found", "visited_share"):
+            assert np.array_equal(getattr(a, key), getattr(b, key)), (name, key)
