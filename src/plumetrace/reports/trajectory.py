@@ -14,8 +14,6 @@ as stars (green once found), paths coloured by agent (or by time, ``colour_by="t
 
 from __future__ import annotations
 
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -189,13 +187,5 @@ def trajectory_animation(dataset: MapDataset, map_id: int, paths, found_steps=No
 
     anim = FuncAnimation(fig, update, frames=frames, blit=False)
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".gif", dir=out.parent)
-    os.close(fd)
-    try:
-        anim.save(tmp, writer=PillowWriter(fps=fps))
-        os.replace(tmp, out)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
+    atomic_write(out, lambda tmp: anim.save(tmp, writer=PillowWriter(fps=fps)), suffix=".gif")
     return out

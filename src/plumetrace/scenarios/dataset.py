@@ -167,16 +167,24 @@ def from_sources(sources: list[Source], grid: GridConfig | None = None, scheme: 
                       np.array([[s.stability for s in sources]], dtype="<U1"))
 
 
-def atomic_write(path: Path, write) -> None:
-    """Call write(tmp_path) and rename the result to path; nothing half-written is left."""
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def atomic_write(path: Path, write, suffix: str = ".tmp") -> None:
+    """Call write(tmp_path) and rename the result to path; nothing half-written is left.
+    ``suffix`` ends the temporary name (for writers that pick a format by extension)."""
     path = Path(path)
     tmp = None
     try:
         check(not path.is_dir(), f"cannot write {str(path)!r}: it is a directory")
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
         os.close(fd)
         write(tmp)
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual permissions
         os.replace(tmp, path)
     except OSError as exc:
         raise PlumetraceError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from None
