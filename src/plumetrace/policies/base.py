@@ -12,12 +12,13 @@ only privileged policies (the oracle) may read it; a fair searcher must not.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
 from plumetrace.envs.core import OBS_PER_AGENT, CoreState, PlumeCore
+from plumetrace.envs.sensors import SensorConfig
 
 
 @dataclass(frozen=True)
@@ -40,6 +41,8 @@ class TaskInfo:
     """The episode step cap."""
     observe_found_count: bool
     """Whether the observation ends with the number of sources found."""
+    sensor: SensorConfig = field(default_factory=SensorConfig)
+    """The sensor model's form (noise range, floors, misses); a searcher may assume it."""
 
     @classmethod
     def from_core(cls, core: PlumeCore) -> "TaskInfo":
@@ -47,7 +50,7 @@ class TaskInfo:
         return cls(grid_shape=tuple(int(n) for n in core.grid_shape), cell_size=cfg.grid.cell_size,
                    n_agents=core.n_agents, n_sources=core.n_sources, wind_direction=cfg.wind_direction,
                    scheme=cfg.scheme, max_steps=core.config.max_steps,
-                   observe_found_count=core.config.observe_found_count)
+                   observe_found_count=core.config.observe_found_count, sensor=core.config.sensor)
 
 
 def split_observation(observation: np.ndarray, n_agents: int) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,119 @@
+"""Benchmark of the Bayesian planner (issue 6): success, steps (split by how visible each
+source's plume is), time per joint step and suite wall time.
+
+    nice -n 10 .venv/bin/python benchmarks/bayes_eval.py --agents 2 --episodes 10000
+    nice -n 10 .venv/bin/python benchmarks/bayes_eval.py --agents 2 --sensor realistic --episodes 1000
+
+Runs the default test suite (plumetrace.evaluation.suite.make_suite, seed 0, cap 1000) through
+the evaluation runner and prints one Markdown row per run, plus the split by visibility:
+a source's plume is "hidden" when it lies in the last downwind plane (its plume never enters
+the grid), "faint"/"visible" by how many cells it can be told apart at (see ``visibility``).
+An episode is classed by its least visible source.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+
+import numpy as np
+
+
+def visibility(dataset, map_ids: np.ndarray) -> np.ndarray:
+    """Class per episode by its least visible source: 0 visible, 1 faint, 2 hidden.
+
+    A source's plume is seen at the cells where it reads (C > 0) and makes up at least a third
+    of the total there (the other sources' plume does not drown it in the 10% noise). Hidden:
+    no such cell (e.g. a source in the last downwind plane); faint: 1-20 cells; else visible."""
+    from plumetrace.physics.plume import single_plume
+
+    grid = dataset.grid
+    x, y, z = grid.points()
+    classes = {}
+    for m in np.unique(map_ids):
+        fields = [single_plume(s, x, y, z, dataset.config.scheme, dataset.config.wind_direction)
+                  for s in dataset.sources(int(m))]
+        total = np.sum(fields, axis=0)
+        worst = 0
+        for c in fields:
+            seen = int(((c > 0) & (c >= total / 3)).sum())
+            worst = max(worst, 2 if seen == 0 else 1 if seen <= 20 else 0)
+        classes[int(m)] = worst
+    return np.array([classes[int(m)] for m in map_ids])
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--agents", type=int, default=2)
+    p.add_argument("--episodes", type=int, default=10000)
+    p.add_argument("--sensor", default="paper")
+    p.add_argument("--max-steps", type=int, default=1000)
+    p.add_argument("--batch-size", type=int, default=500)
+    p.add_argument("--json", help="also write the numbers to this file")
+    p.add_argument("--out", help="also write a result file (<name>.json) for `plumetrace compare` here")
+    p.add_argument("--name", default="bayes", help="policy name in the result file (default: bayes)")
+    args = p.parse_args()
+
+    from plumetrace.evaluation.runner import run_suite, suite_task
+    from plumetrace.evaluation.suite import make_suite
+    from plumetrace.policies.bayesian import BayesPolicy
+    from plumetrace.scenarios import default_dataset
+
+    dataset = default_dataset()
+    suite = make_suite(dataset, n_episodes=args.episodes, n_agents=args.agents, max_steps=args.max_steps,
+                       sensor=args.sensor)
+    policy = BayesPolicy(suite_task(suite, dataset), None, sensor=args.sensor)
+    counter = {"steps": 0, "rows": 0, "time": 0.0}
+    act = policy.act
+
+    def timed_act(obs, state, start, env_state=None):
+        t0 = time.perf_counter()
+        out = act(obs, state, start, env_state)
+        counter["time"] += time.perf_counter() - t0
+        counter["steps"] += 1
+        counter["rows"] += int((~state.ended).sum())
+        return out
+
+    policy.act = timed_act
+    t0 = time.perf_counter()
+    res = run_suite(policy, suite, dataset, batch_size=args.batch_size, progress=False, name="bayes")
+    wall = time.perf_counter() - t0
+    vis = visibility(dataset, res.map_ids)
+    ci = 1.96 * np.sqrt(res.success.mean() * (1 - res.success.mean()) / res.n_episodes)
+    out = {"agents": args.agents, "sensor": args.sensor, "episodes": res.n_episodes,
+           "success": float(res.success.mean()), "success_ci95": float(ci),
+           "mean_steps": float(res.steps.mean()), "oracle_steps": float(res.oracle_steps.mean()),
+           "steps_by_visibility": {name: (float(res.steps[vis == k].mean()) if (vis == k).any() else None,
+                                          int((vis == k).sum()))
+                                   for k, name in enumerate(("visible", "faint", "hidden"))},
+           "ms_per_episode_step": 1000 * counter["time"] / max(counter["rows"], 1),
+           "ms_per_joint_step_call": 1000 * counter["time"] / max(counter["steps"], 1),
+           "wall_s": wall, "per_episode": {"map_ids": res.map_ids.tolist(), "steps": res.steps.tolist(),
+                                         "success": res.success.tolist(), "visibility": vis.tolist()},
+           "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores"}
+    print(json.dumps({k: v for k, v in out.items() if k != "per_episode"}, indent=1))
+    sv = out["steps_by_visibility"]
+    print(f"| {args.agents} | {args.sensor} | {res.n_episodes} | {100 * out['success']:.1f} ± {100 * ci:.1f} | "
+          f"{out['mean_steps']:.1f} | {out['oracle_steps']:.1f} | "
+          + " | ".join(f"{v[0]:.1f} ({v[1]})" if v[0] is not None else "-" for v in sv.values())
+          + f" | {out['ms_per_episode_step']:.2f} | {wall:.0f} |")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(out, f, indent=1)
+    if args.out:
+        from plumetrace.evaluation.commands import evaluation_meta
+        from plumetrace.evaluation.metrics import summarize
+        from plumetrace.reports.tables import result_record, write_result
+
+        res.policy = args.name
+        meta = evaluation_meta(suite, dataset, "default", f"make_suite(seed=0, episodes={args.episodes}, "
+                                                          f"agents={args.agents}, sensor={args.sensor})")
+        paths = write_result(args.out, result_record(args.name, summarize(res), meta), episodes=res)
+        print(f"result -> {paths['json']}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,490 @@
+"""The Bayesian multi-source planner (``--policy bayes``): source-term estimation that steers the
+swarm. Batched over episodes; uses only the observation (every agent's reading and cell).
+
+Each joint step, per episode:
+
+1. Belief update (policies.belief): every new reading is first compared with the sources already
+   *confirmed*; a reading they explain becomes an upper bound for the others, a reading they
+   contradict (a zero where one predicts a clear concentration, a reading well below its
+   prediction) drops that confirmation. The rest update per-hypothesis statistics over all
+   (class, cell) hypotheses with q = Q/u profiled out.
+2. Confirmation (sequential conditioning): when the cell the belief ranks first (marginal over
+   classes, probability >= ``confirm_prob``) has been stood on after a move, that source counts
+   as found: its field is subtracted from the reading history and the belief is rebuilt for the
+   sources that remain. If every source is confirmed and the episode still runs, a
+   confirmation was wrong: all are dropped and the visited cells can no longer be confirmed.
+3. Planning: candidate targets are unvisited cells ranked by log P(source) - ``distance_weight``
+   * (moves from the nearest agent). Agents pursue different hypotheses: targets are picked
+   greedily, each candidate losing ``overlap_weight`` per reading already explained by a
+   picked target, and each target goes to the nearest free agent, which moves one cell
+   along its largest coordinate gap. While the belief is broad this sends agents to the cells
+   whose readings discriminate; once it is sharp the nearest agent goes straight there.
+
+Speed: ``env_state`` is read for one thing only, whether an episode has ended (the runner
+keeps stepping finished rows); those rows skip the belief update. Actions of running episodes
+never depend on it, and without env_state every row is updated (same actions).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from plumetrace.envs.core import CoreState
+from plumetrace.envs.sensors import SensorConfig
+from plumetrace.errors import check
+from plumetrace.policies import belief as B
+from plumetrace.policies.base import TaskInfo, split_observation
+
+
+@dataclass(frozen=True)
+class BayesConfig:
+    """Settings of the Bayesian planner."""
+
+    belief: B.BeliefConfig = field(default_factory=B.BeliefConfig)
+    """Likelihood constants."""
+    confirm_prob: float = 0.5
+    """Posterior probability at which a visited top cell counts as a found source."""
+    distance_weight: float = 0.3
+    """Nats of log-probability one move of distance is worth when ranking targets."""
+    overlap_weight: float = 6.0
+    """Nats a candidate loses per reading already explained by a chosen target."""
+    n_candidates: int = 12
+    """Candidate cells examined per step for target selection."""
+    explore_below: float = 0.05
+    """A target less probable than this sends its agent to probe instead (information moves)."""
+    probe_distances: tuple[int, ...] = (1, 3, 6)
+    """Probe cells: this many cells from an agent along each axis direction."""
+    probe_samples: int = 256
+    """Hypotheses drawn from the belief to value probe cells."""
+    probe_discount: float = 0.95
+    """Per-move discount of a probe's value."""
+    probe_hidden_only: bool = False
+    """While several sources remain, value probes only by hypotheses that explain no reading."""
+    chunk: int = 256
+    """Episodes scored together (bounds temporary memory)."""
+
+
+@dataclass
+class BayesState:
+    """Per-episode memory of the planner (rows = episodes)."""
+
+    stats: B.Stats
+    visited: np.ndarray  # (E, n_cells) bool: stood on after a move
+    banned: np.ndarray  # (E, n_cells) bool: may not be confirmed again
+    hist_y: np.ndarray  # (E, cap) float64 readings
+    hist_cell: np.ndarray  # (E, cap, 3) int16
+    hist_len: np.ndarray  # (E,)
+    pos_cell: np.ndarray  # (E, capP, 3) int16: current positive (residual) readings
+    pos_logy: np.ndarray  # (E, capP) float32
+    n_pos: np.ndarray  # (E,)
+    conf_hyp: np.ndarray  # (E, M) int64 confirmed hypotheses, -1 empty
+    conf_lq: np.ndarray  # (E, M) float64 their log q
+    floor_log: np.ndarray  # (E,) realistic sensor: log of the smallest positive reading
+    ended: np.ndarray  # (E,) bool
+    last_cell_logp: np.ndarray | None = None  # (E, n_cells) float32, for drawing
+
+
+def _grow(arr: np.ndarray, size: int, fill) -> np.ndarray:
+    if arr.shape[1] >= size:
+        return arr
+    new_cap = max(size, 2 * arr.shape[1])
+    out = np.full((arr.shape[0], new_cap) + arr.shape[2:], fill, dtype=arr.dtype)
+    out[:, : arr.shape[1]] = arr
+    return out
+
+
+class BayesPolicy:
+    """See the module docstring."""
+
+    def __init__(self, task: TaskInfo, rng: np.random.Generator | None = None,
+                 config: BayesConfig | None = None, sensor: str | SensorConfig | None = None):
+        self.task = task
+        self.config = config or BayesConfig()
+        if sensor is None:
+            sensor = getattr(task, "sensor", "paper")
+        self.sensor = SensorConfig.named(sensor) if isinstance(sensor, str) else sensor
+        check(isinstance(self.sensor, SensorConfig), f"sensor {sensor!r} must be a model name or a SensorConfig")
+        self.soft_zeros = (self.sensor.relative_floor > 0 or self.sensor.detection_floor > 0
+                           or self.sensor.miss_probability > 0)
+        self.log_violation = (float(np.log(max(self.sensor.miss_probability, 1e-3))) if self.soft_zeros
+                              else self.config.belief.log_violation)
+        self.lattice = B.PlumeLattice(task.grid_shape, task.cell_size, task.scheme, task.wind_direction)
+        self.n_src = task.n_sources
+        self.n_agents = task.n_agents
+        self.record_belief = False
+        """When True, episode row 0's belief (P(source at cell), (n_cells,)) is kept every step
+        in ``belief_history`` (for `plumetrace simulate`, which draws it)."""
+        self.belief_history: list[np.ndarray] = []
+
+    # ---- memory -----------------------------------------------------------------------------
+    def initial_state(self, n_envs: int) -> BayesState:
+        L, E = self.lattice, n_envs
+        return BayesState(
+            stats=B.Stats.empty(E, L.n_hyp), visited=np.zeros((E, L.n_cells), bool),
+            banned=np.zeros((E, L.n_cells), bool), hist_y=np.zeros((E, 64)),
+            hist_cell=np.zeros((E, 64, 3), np.int16), hist_len=np.zeros(E, np.int64),
+            pos_cell=np.zeros((E, 32, 3), np.int16), pos_logy=np.zeros((E, 32), np.float32),
+            n_pos=np.zeros(E, np.int64), conf_hyp=np.full((E, self.n_src), -1, np.int64),
+            conf_lq=np.zeros((E, self.n_src)), floor_log=np.full(E, np.inf), ended=np.zeros(E, bool))
+
+    def select_rows(self, state: BayesState, keep: np.ndarray) -> BayesState:
+        """The memory of a subset of rows, in order (the runner drops ended episodes)."""
+        keep = np.asarray(keep)
+        stats = B.Stats(*(getattr(state.stats, f)[keep] for f in state.stats.fields()))
+        rows = {f: getattr(state, f)[keep] for f in ("visited", "banned", "hist_y", "hist_cell", "hist_len",
+                                                      "pos_cell", "pos_logy", "n_pos", "conf_hyp", "conf_lq",
+                                                      "floor_log", "ended")}
+        last = None if state.last_cell_logp is None else state.last_cell_logp[keep]
+        return BayesState(stats=stats, last_cell_logp=last, **rows)
+
+    def _reset_rows(self, st: BayesState, rows: np.ndarray) -> None:
+        st.stats.reset_rows(rows)
+        st.visited[rows] = False
+        st.banned[rows] = False
+        st.hist_len[rows] = 0
+        st.n_pos[rows] = 0
+        st.conf_hyp[rows] = -1
+        st.floor_log[rows] = np.inf
+        st.ended[rows] = False
+
+    # ---- the protocol -----------------------------------------------------------------------
+    def act(self, observation: np.ndarray, state: BayesState, episode_start: np.ndarray,
+            env_state: CoreState | None = None):
+        readings, cells = split_observation(observation, self.n_agents)
+        E = observation.shape[0]
+        start = np.asarray(episode_start, dtype=bool)
+        if start.any():
+            self._reset_rows(state, np.flatnonzero(start))
+        moved = np.flatnonzero(~start)
+        if len(moved):
+            flat = self.lattice.flat(cells[moved])
+            state.visited[np.repeat(moved, self.n_agents), flat.ravel()] = True
+        if env_state is not None:
+            state.ended = env_state.found.all(axis=1) & ~start
+        rows = np.flatnonzero(~state.ended)
+        actions = np.zeros((E, self.n_agents), dtype=np.int64)
+        if len(rows) == 0:
+            return actions, state
+        self._observe(state, rows, readings[rows], cells[rows])
+        for lo in range(0, len(rows), self.config.chunk):
+            part = rows[lo:lo + self.config.chunk]
+            actions[part] = self._plan(state, part, cells[part])
+        return actions, state
+
+    # ---- belief update ----------------------------------------------------------------------
+    def _observe(self, st: BayesState, rows: np.ndarray, y: np.ndarray, cells: np.ndarray) -> None:
+        """Append the readings (R, N) at cells (R, N, 3) and update the rows' beliefs."""
+        N = self.n_agents
+        need = int(st.hist_len[rows].max()) + N
+        st.hist_y = _grow(st.hist_y, need, 0.0)
+        st.hist_cell = _grow(st.hist_cell, need, 0)
+        cols = st.hist_len[rows][:, None] + np.arange(N)
+        st.hist_y[rows[:, None], cols] = y
+        st.hist_cell[rows[:, None], cols] = cells
+        st.hist_len[rows] += N
+        rebuild = np.zeros(len(rows), bool)
+        if self.soft_zeros:
+            pos = np.where(y > 0, y, np.inf).min(axis=1)
+            new_floor = np.minimum(st.floor_log[rows], np.log(pos))
+            rebuild |= new_floor < st.floor_log[rows] - np.log(10.0)
+            st.floor_log[rows] = new_floor
+        kinds, values, bad = self._classify(st, rows, y, cells)
+        rebuild |= bad.any(axis=(1, 2))
+        if bad.any():
+            self._drop_contradicted(st, rows, y, cells, bad)
+        inc = np.flatnonzero(~rebuild)
+        for lo in range(0, len(inc), self.config.chunk):  # bounded temporary memory
+            part = inc[lo:lo + self.config.chunk]
+            for a in range(N):
+                self._fold(st, rows[part], kinds[part, a], values[part, a], cells[part, a])
+        for r in rows[rebuild]:
+            self._rebuild(st, int(r))
+
+    def _confirmed_log_c(self, st: BayesState, rows: np.ndarray, cells: np.ndarray) -> np.ndarray:
+        """(R, N, M) log C of each confirmed source at each agent's cell (-inf when empty)."""
+        hyp = st.conf_hyp[rows]  # (R, M)
+        have = hyp >= 0
+        g = self.lattice.log_g_at(cells[:, :, None, :], np.where(have, hyp, 0)[:, None, :])
+        return np.where(have[:, None, :], st.conf_lq[rows][:, None, :] + g, -np.inf)
+
+    def _classify(self, st, rows, y, cells):
+        """Per reading: kind 1 positive (value = log residual reading), 2 bound (value = log
+        bound), 0 unused; and which confirmed sources it contradicts (R, N, M)."""
+        logc = self._confirmed_log_c(st, rows, cells)  # (R, N, M)
+        with np.errstate(divide="ignore"):
+            logy = np.log(y)
+        tot = np.logaddexp.reduce(logc, axis=2) if logc.shape[2] > 1 else logc[:, :, 0]
+        kinds = np.zeros(y.shape, np.int8)
+        values = np.zeros(y.shape)
+        zero = y <= 0
+        if self.soft_zeros:
+            fl = st.floor_log[rows][:, None] + 0.3
+            zb = zero & np.isfinite(fl)
+            kinds[zb] = 2
+            values[zb] = np.broadcast_to(fl, y.shape)[zb]
+            bad_zero = np.zeros(logc.shape, bool)
+        else:
+            kinds[zero] = 2
+            values[zero] = B.ZERO_LOG
+            bad_zero = zero[:, :, None] & (logc > B.ZERO_LOG + 50)
+        pos = ~zero & (logy >= B.MIN_POS_LOG)
+        with np.errstate(invalid="ignore", over="ignore"):
+            rho = np.exp(np.minimum(tot - logy, 50.0))
+        bad_pos = pos[:, :, None] & (logc > logy[:, :, None] + 1.0)
+        explained = pos & (rho >= 0.5)
+        kinds[explained] = 2
+        values[explained] = (logy + np.log(np.maximum(1 - rho, 0) + 0.3))[explained]
+        free = pos & (rho < 0.5)
+        kinds[free] = 1
+        with np.errstate(invalid="ignore"):
+            values[free] = (logy + np.log1p(-np.minimum(rho, 0.5)))[free]
+        return kinds, values, bad_zero | bad_pos
+
+    def _drop_contradicted(self, st, rows, y, cells, bad):
+        drop = bad.any(axis=1)  # (R, M)
+        r_idx, m_idx = np.nonzero(drop)
+        st.conf_hyp[rows[r_idx], m_idx] = -1
+
+    def _fold(self, st: BayesState, rows, kind, value, cells) -> None:
+        """Fold one reading per row (kind, value, cell) into the stats and positive list."""
+        L = self.lattice
+        p = kind == 1
+        if p.any():
+            pr = rows[p]
+            G = L.log_g(cells[p])
+            B.add_positive(st.stats, pr, value[p, None].astype(np.float32) - G)
+            self._append_pos(st, pr, cells[p], value[p])
+        b = kind == 2
+        if b.any():
+            G = L.log_g(cells[b])
+            B.add_bound(st.stats, rows[b], G - value[b, None].astype(np.float32))
+
+    def _append_pos(self, st, rows, cells, logy) -> None:
+        need = int(st.n_pos[rows].max()) + 1
+        st.pos_cell = _grow(st.pos_cell, need, 0)
+        st.pos_logy = _grow(st.pos_logy, need, 0.0)
+        st.pos_cell[rows, st.n_pos[rows]] = cells
+        st.pos_logy[rows, st.n_pos[rows]] = logy
+        st.n_pos[rows] += 1
+
+    def _rebuild(self, st: BayesState, row: int) -> None:
+        """Recompute a row's belief from its whole reading history and its confirmations."""
+        rows = np.array([row])
+        n = int(st.hist_len[row])
+        y = st.hist_y[row, :n].reshape(1, n)
+        cells = st.hist_cell[row, :n].astype(np.int64).reshape(1, n, 3)
+        for _ in range(self.n_src + 1):
+            kinds, values, bad = self._classify(st, rows, y, cells)
+            if not bad.any():
+                break
+            self._drop_contradicted(st, rows, y, cells, bad)
+        kinds, values, cells = kinds[0], values[0], cells[0]
+        p, b = kinds == 1, kinds == 2
+        B.build_stats(self.lattice, st.stats, row, cells[p], values[p], cells[b], values[b])
+        st.n_pos[row] = 0
+        if p.any():
+            k = int(p.sum())
+            st.pos_cell = _grow(st.pos_cell, k, 0)
+            st.pos_logy = _grow(st.pos_logy, k, 0.0)
+            st.pos_cell[row, :k] = cells[p]
+            st.pos_logy[row, :k] = values[p]
+            st.n_pos[row] = k
+
+    def cell_posterior(self, state: BayesState, rows=None) -> np.ndarray:
+        """P(an unconfirmed source sits at cell) (len(rows), n_cells), from the current belief."""
+        rows = np.arange(state.visited.shape[0]) if rows is None else np.asarray(rows)
+        return np.exp(self._score(state, rows)[2].astype(np.float64))
+
+    # ---- scoring, confirmation, planning ------------------------------------------------------
+    def _remaining(self, st, rows) -> np.ndarray:
+        return self.n_src - (st.conf_hyp[rows] >= 0).sum(axis=1)
+
+    def _score(self, st, rows):
+        remaining = self._remaining(st, rows)
+        cfg = self.config.belief
+        log_else = np.where(remaining <= 1, cfg.log_else_one, cfg.log_else_many)
+        score, lq = B.scores(st.stats, rows, st.n_pos[rows], log_else, cfg, self.log_violation)
+        cell_logp, best = B.cell_log_marginal(score, self.lattice.n_classes)
+        return score, lq, cell_logp, best
+
+    def _confirm(self, st, rows):
+        """Confirm visited top cells (sequential conditioning); returns the final scores."""
+        nc = self.lattice.n_cells
+        score, lq, cell_logp, best = self._score(st, rows)
+        for _ in range(self.n_src + 1):
+            top = cell_logp.argmax(axis=1)
+            rr = np.arange(len(rows))
+            ok = ((cell_logp[rr, top] >= np.log(self.config.confirm_prob)) & st.visited[rows, top]
+                  & ~st.banned[rows, top])
+            exhausted = self._remaining(st, rows) <= 0
+            if not (ok.any() or exhausted.any()):
+                break
+            for i in np.flatnonzero(ok | exhausted):
+                r = rows[i]
+                if exhausted[i]:
+                    st.conf_hyp[r] = -1
+                    st.banned[r] |= st.visited[r]
+                else:
+                    h = best[i, top[i]] * nc + top[i]
+                    slot = int(np.flatnonzero(st.conf_hyp[r] < 0)[0])
+                    st.conf_hyp[r, slot] = h
+                    st.conf_lq[r, slot] = lq[i, h]
+                self._rebuild(st, int(r))
+            score, lq, cell_logp, best = self._score(st, rows)
+        return score, cell_logp, best
+
+    def _plan(self, st: BayesState, rows: np.ndarray, pos: np.ndarray) -> np.ndarray:
+        """Joint actions (R, N) for agents at pos (R, N, 3)."""
+        cfg = self.config
+        L = self.lattice
+        score, cell_logp, best = self._confirm(st, rows)
+        if st.last_cell_logp is not None and st.last_cell_logp.shape[0] == st.visited.shape[0]:
+            st.last_cell_logp[rows] = cell_logp
+        if self.record_belief and rows[0] == 0:
+            self.belief_history.append(np.exp(cell_logp[0].astype(np.float64)))
+        R, N = pos.shape[:2]
+        dist = np.abs(pos[:, :, None, :] - L.coords[None, None]).sum(-1)  # (R, N, cells)
+        key = cell_logp - cfg.distance_weight * dist.min(axis=1)
+        key = np.where(st.visited[rows], -np.inf, key)
+        K = min(max(cfg.n_candidates, N), L.n_cells)
+        cand = np.argpartition(-key, K - 1, axis=1)[:, :K]  # (R, K)
+        rr = np.arange(R)[:, None]
+        ckey = key[rr, cand]
+        order = np.argsort(-ckey, axis=1, kind="stable")
+        cand, ckey = cand[rr, order], ckey[rr, order]
+        hyp = best[rr, cand] * L.n_cells + cand  # (R, K)
+        explained = self._explained(st, rows, hyp)  # (R, K, P)
+        taken = np.zeros((R, K), bool)
+        union = np.zeros(explained.shape[::2], bool)
+        targets = np.zeros((R, N), np.int64)
+        sure = np.zeros((R, N), bool)
+        for j in range(N):
+            overlap = (explained & union[:, None, :]).sum(-1)
+            adj = np.where(taken, -np.inf, ckey - cfg.overlap_weight * overlap)
+            pick = adj.argmax(axis=1)
+            taken[np.arange(R), pick] = True
+            union |= explained[np.arange(R), pick]
+            targets[:, j] = cand[np.arange(R), pick]
+            sure[:, j] = (cell_logp[np.arange(R), targets[:, j]] >= np.log(cfg.explore_below)) & \
+                (overlap[np.arange(R), pick] == 0)
+        goal, free = self._assign(pos, L.coords[targets], sure)
+        if free.any():
+            rows_f = np.flatnonzero(free.any(axis=1))
+            goal[rows_f] = self._probe(st, rows[rows_f], pos[rows_f], free[rows_f], goal[rows_f],
+                                       score[rows_f], cand[rows_f], cell_logp[rows_f])
+        return move_towards(pos, goal, np.asarray(self.task.grid_shape))
+
+    def _probe(self, st, rows, pos, free, goal, score, cand, cell_logp) -> np.ndarray:
+        """Goals for the free agents: the cell (nearby probes along the axes, or the candidate
+        targets) that resolves the most belief mass per move: the probability that its reading
+        reveals a source the belief still hides (over hypotheses drawn from the belief) plus
+        the probability that a source sits on it."""
+        cfg, L = self.config, self.lattice
+        R, N = pos.shape[:2]
+        grid = np.asarray(self.task.grid_shape)
+        dirs = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]])
+        offs = np.concatenate([dirs * d for d in cfg.probe_distances])  # (D, 3)
+        probes = np.clip(pos[:, :, None, :] + offs[None, None], 0, grid - 1)  # (R, N, D0, 3)
+        targets = np.broadcast_to(L.coords[cand][:, None], (R, N) + L.coords[cand].shape[1:])
+        probes = np.concatenate([probes, targets], axis=2)  # (R, N, D, 3)
+        D = probes.shape[2]
+        # hypotheses drawn from the belief by systematic resampling (deterministic)
+        # while several sources remain, the probes look for the undiscovered ones: hypotheses
+        # that explain no reading yet (the explained groups have their own targets)
+        hidden = st.stats.n[rows] == 0
+        several = (self._remaining(st, rows) >= 2)[:, None] & hidden.any(axis=1, keepdims=True)
+        if self.config.probe_hidden_only:
+            score = np.where(several & ~hidden, -np.inf, score)
+        w = np.exp(score - score.max(axis=1, keepdims=True)).astype(np.float64)
+        cdf = np.cumsum(w, axis=1)
+        cdf /= cdf[:, -1:]
+        u = (np.arange(cfg.probe_samples) + 0.5) / cfg.probe_samples
+        hyp = np.minimum(np.array([np.searchsorted(c, u) for c in cdf]), L.n_hyp - 1)  # (R, S)
+        st_ = st.stats
+        q_lo, q_hi = cfg.belief.log_q_range
+        lo = st_.lo[rows[:, None], hyp]
+        n = st_.n[rows[:, None], hyp]
+        lq = np.where(n > 0, lo + st_.a1[rows[:, None], hyp] / np.maximum(n, 1), np.nan)
+        with np.errstate(invalid="ignore"):
+            upper = np.minimum(np.minimum(np.where(np.isfinite(lo), lo - B.DELTA, q_hi),
+                                          -st_.zb1[rows[:, None], hyp]), q_hi)
+        flat_probes = probes.reshape(R, N * D, 3)
+        g = L.log_g_at(flat_probes[:, :, None, :], hyp[:, None, :])  # (R, ND, S)
+        logc = self._confirmed_log_c(st, rows, flat_probes)  # (R, ND, M)
+        tot = np.logaddexp.reduce(logc, axis=2) if logc.shape[2] > 1 else logc[:, :, 0]
+        thr = np.maximum(tot + np.log(0.3), B.ZERO_LOG)
+        if self.soft_zeros:
+            thr = np.maximum(thr, np.where(np.isfinite(st.floor_log[rows]), st.floor_log[rows], -50.0)[:, None])
+        need = thr[:, :, None] - g  # log q needed to be seen
+        with np.errstate(invalid="ignore"):
+            frac = np.clip((upper[:, None, :] - need) / np.maximum(upper - q_lo, 1e-3)[:, None, :], 0, 1)
+        detect = np.where(np.isnan(lq)[:, None, :], frac, (lq[:, None, :] > need))
+        detect = np.nan_to_num(detect.astype(np.float64)).reshape(R, N, D, -1)
+        dist = np.abs(probes - pos[:, :, None, :]).sum(-1)  # (R, N, D)
+        seen = np.zeros((R, detect.shape[-1]))
+        out = goal.copy()
+        rr = np.arange(R)
+        on_cell = np.exp(cell_logp[rr[:, None, None], L.flat(probes)])  # (R, N, D)
+        taken = np.zeros((R, L.n_cells), bool)
+        for a in range(N):
+            flat_a = L.flat(probes[:, a])
+            mass = (detect[:, a] * (1 - seen[:, None, :])).mean(-1) + np.where(taken[rr[:, None], flat_a], 0.0,
+                                                                                 on_cell[:, a])
+            val = mass * cfg.probe_discount ** dist[:, a]
+            fresh = ~st.visited[rows[:, None], flat_a]
+            val = np.where((dist[:, a] > 0) & fresh, val, -1.0)
+            pick = val.argmax(axis=1)
+            use = free[:, a]
+            out[use, a] = probes[rr, a, pick][use]
+            seen = np.where(use[:, None], np.maximum(seen, detect[rr, a, pick]), seen)
+            taken[rr[use], flat_a[rr, pick][use]] = True
+        return out
+
+    def _explained(self, st, rows, hyp) -> np.ndarray:
+        """(R, K, P) whether each candidate hypothesis explains each current positive reading."""
+        P = max(int(st.n_pos[rows].max()), 1)
+        cells = st.pos_cell[rows, :P].astype(np.int64)  # (R, P, 3)
+        logy = st.pos_logy[rows, :P]
+        g = self.lattice.log_g_at(cells[:, None, :, :], hyp[:, :, None])  # (R, K, P)
+        lo = st.stats.lo[rows[:, None], hyp]  # (R, K)
+        valid = np.arange(P)[None, :] < st.n_pos[rows][:, None]
+        with np.errstate(invalid="ignore"):
+            return (logy[:, None, :] - g <= lo[:, :, None] + B.DELTA) & valid[:, None, :]
+
+    def _assign(self, pos: np.ndarray, targets: np.ndarray, sure: np.ndarray):
+        """Sure targets in priority order go to the nearest free agent; returns goals (R, N, 3)
+        and which agents are left free (they probe; their goal is their unsure target)."""
+        R, N = pos.shape[:2]
+        free = np.ones((R, N), bool)
+        goal = targets.copy()
+        rr = np.arange(R)
+        for j in range(N):
+            d = np.abs(pos - targets[:, j:j + 1, :]).sum(-1)
+            d = np.where(free, d, np.iinfo(np.int64).max)
+            agent = d.argmin(axis=1)
+            s = sure[:, j]
+            goal[rr[s], agent[s]] = targets[s, j]
+            free[rr[s], agent[s]] = False
+        # agents without a sure target keep the remaining targets in order (used if no probe)
+        return goal, free
+
+
+def move_towards(pos: np.ndarray, goal: np.ndarray, grid_shape: np.ndarray) -> np.ndarray:
+    """Action (...,) that shrinks the largest coordinate gap from pos to goal (..., 3). At the goal
+    itself (an unvisited start cell) the agent steps off the grid if it can (it stays put and
+    the move counts), else moves inward to come back next step."""
+    diff = goal - pos
+    axis = np.abs(diff).argmax(axis=-1)
+    step = np.take_along_axis(diff, axis[..., None], axis=-1)[..., 0]
+    action = 2 * axis + (step < 0)
+    at_goal = (diff == 0).all(axis=-1)
+    if at_goal.any():
+        low = pos == 0
+        high = pos == grid_shape - 1
+        edge_axis = np.where(low.any(-1), low.argmax(-1), high.argmax(-1))
+        on_edge = low.any(-1) | high.any(-1)
+        off = np.where(low.any(-1), 2 * edge_axis + 1, 2 * edge_axis)  # move off the grid
+        action = np.where(at_goal, np.where(on_edge, off, 0), action)
+    return action.astype(np.int64)

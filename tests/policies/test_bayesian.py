@@ -1,0 +1,167 @@
+"""The Bayesian planner: the belief concentrates on the truth, zeros remove upwind hypotheses,
+the planner finds the sources on fixed maps, and it is deterministic."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from plumetrace.envs.core import EnvConfig, PlumeCore
+from plumetrace.physics import Source, sigmas
+from plumetrace.policies import belief as B
+from plumetrace.policies.base import TaskInfo
+from plumetrace.policies.bayesian import BayesPolicy, move_towards
+from plumetrace.policies.registry import make_policy
+from plumetrace.scenarios import from_sources
+
+SHAPE = (16, 16, 16)
+
+
+def _flat(cell) -> int:
+    return int(np.ravel_multi_index(tuple(cell), SHAPE))
+
+
+def _core(sources, n_agents=1, max_steps=200):
+    dataset = from_sources(sources)
+    return dataset, PlumeCore(dataset, EnvConfig(n_agents=n_agents, max_steps=max_steps))
+
+
+def _feed(policy, cells, readings):
+    """Feed a sequence of single-agent (cell, reading) observations; returns the memory."""
+    state = policy.initial_state(1)
+    for t, (cell, y) in enumerate(zip(cells, readings)):
+        obs = np.array([[y, *cell]], dtype=np.float64)
+        _, state = policy.act(obs, state, np.array([t == 0]))
+    return state
+
+
+def test_unit_plume_table_matches_physics():
+    table = B.unit_plume_table(SHAPE, 1.0, "briggs_rural", 0.0)
+    # class D (index 3), offset (+4, -1) cells, receptor z=2, stack H=3
+    got = table[3, 4 + 15, -1 + 15, 2, 3]
+    sy, sz = sigmas(4.0, "D")
+    want = (np.log(1 / (2 * np.pi * sy * sz)) - 1 / (2 * sy**2)
+            + np.logaddexp(-(2 - 3) ** 2 / (2 * sz**2), -(2 + 3) ** 2 / (2 * sz**2)))
+    assert got == pytest.approx(want, rel=1e-5)
+    assert np.isneginf(table[3, 15, 15, 2, 3])  # the source's own plane: not downwind
+
+
+def test_posterior_concentrates_on_the_source_from_axis_readings():
+    src = Source(x=3, y=8, height=2, emission_rate=10, wind_speed=4, stability="D")
+    dataset, core = _core([src])
+    policy = BayesPolicy(TaskInfo.from_core(core))
+    cells = [(x, 8, 2) for x in (6, 7, 8, 9, 10, 11)] + [(11, 9, 2), (11, 8, 3)]
+    rng = np.random.default_rng(0)
+    field = dataset.fields[0]
+    readings = [field[c] * (1 + 0.07 * rng.standard_normal()) for c in cells]
+    state = _feed(policy, cells, readings)
+    post = policy.cell_posterior(state)[0]
+    assert int(post.argmax()) == _flat((3, 8, 2))
+    assert post[_flat((3, 8, 2))] > 0.9
+
+
+def test_zero_readings_remove_upwind_hypotheses():
+    dataset, core = _core([Source(x=0, y=0, height=0, emission_rate=1, wind_speed=5, stability="F")])
+    policy = BayesPolicy(TaskInfo.from_core(core))
+    state = _feed(policy, [(8, 8, 4)], [0.0])
+    post = policy.cell_posterior(state)[0]
+    upwind = post[_flat((5, 8, 4))]  # every class's plume reaches (8, 8, 4) from here
+    downwind = post[_flat((12, 8, 4))]  # cannot reach it: untouched
+    assert upwind < 1e-3 * downwind
+
+
+@pytest.mark.parametrize("sources,starts", [
+    ([(3, 4, 2, "C"), (5, 11, 6, "B")], [[12, 8, 8], [10, 2, 1]]),
+    ([(2, 8, 3, "D"), (8, 3, 1, "A")], [[13, 13, 5], [14, 2, 9]]),
+    ([(4, 12, 0, "B"), (9, 6, 4, "C")], [[15, 0, 0], [12, 14, 10]]),
+])
+def test_planner_finds_both_sources_on_fixed_maps(sources, starts):
+    srcs = [Source(x=x, y=y, height=z, emission_rate=10, wind_speed=4, stability=s) for x, y, z, s in sources]
+    _, core = _core(srcs, n_agents=2, max_steps=80)
+    policy = BayesPolicy(TaskInfo.from_core(core))
+    rng = np.random.default_rng(1)
+    state = core.reset(1, rng, starts=np.array([starts]))
+    memory = policy.initial_state(1)
+    start = np.ones(1, bool)
+    for t in range(80):
+        actions, memory = policy.act(core.observation(state), memory, start)
+        start[:] = False
+        _, terminated, _ = core.step(state, actions, rng)
+        if terminated[0]:
+            break
+    assert terminated[0], f"found {state.found[0].tolist()} after 80 steps"
+
+
+def _episode(policy, core, seed, use_env_state):
+    """Actions (T, E, N) of 25 steps and whether each row's episode was still running (T, E)."""
+    rng = np.random.default_rng(seed)
+    state = core.reset(3, rng)
+    memory = policy.initial_state(3)
+    start = np.ones(3, bool)
+    trail, running = [], []
+    done = np.zeros(3, bool)
+    for _ in range(25):
+        actions, memory = policy.act(core.observation(state), memory, start, state if use_env_state else None)
+        start[:] = False
+        trail.append(actions.copy())
+        running.append(~done)
+        _, terminated, _ = core.step(state, actions, rng)
+        done |= terminated
+    return np.stack(trail), np.stack(running)
+
+
+def test_deterministic_for_a_seed_and_env_state_only_skips_work():
+    srcs = [Source(x=3, y=5, height=2, emission_rate=10, wind_speed=4, stability="C"),
+            Source(x=6, y=11, height=5, emission_rate=5, wind_speed=2, stability="B")]
+    _, core = _core(srcs, n_agents=2)
+    task = TaskInfo.from_core(core)
+    a, run_a = _episode(make_policy("bayes", task, np.random.default_rng(0)), core, 7, True)
+    b, _ = _episode(make_policy("bayes", task, np.random.default_rng(0)), core, 7, True)
+    c, run_c = _episode(make_policy("bayes", task, np.random.default_rng(0)), core, 7, False)
+    np.testing.assert_array_equal(a, b)
+    # while an episode runs its actions do not depend on env_state (ended rows are skipped)
+    np.testing.assert_array_equal(run_a, run_c)
+    np.testing.assert_array_equal(a[run_a], c[run_a])
+
+
+def test_move_towards_shrinks_the_largest_gap_and_steps_off_the_edge_at_the_goal():
+    grid = np.array(SHAPE)
+    pos = np.array([[2, 2, 2], [5, 5, 5], [0, 4, 4], [4, 4, 4]])
+    goal = np.array([[2, 7, 3], [1, 5, 5], [0, 4, 4], [4, 4, 4]])
+    acts = move_towards(pos, goal, grid)
+    assert acts.tolist()[:3] == [2, 1, 1]  # +y; -x; at the goal on the x=0 edge: -x (stays put)
+    assert 0 <= acts[3] < 6
+
+
+def test_belief_figure_writes_a_png(tmp_path):
+    from plumetrace.reports.belief import belief_figure, moments
+
+    srcs = [Source(x=3, y=5, height=2, emission_rate=10, wind_speed=4, stability="C")]
+    dataset, core = _core(srcs)
+    path = np.zeros((6, 1, 3), dtype=np.int64)
+    history = [np.full(4096, 1 / 4096) for _ in range(6)]
+    out = belief_figure(dataset, 0, path, history, out=tmp_path / "b.png")
+    assert out.is_file() and out.stat().st_size > 1000
+    assert moments(6, 4) == [0, 2, 3, 5]
+
+
+def test_select_rows_keeps_the_chosen_episodes_memory():
+    srcs = [Source(x=3, y=5, height=2, emission_rate=10, wind_speed=4, stability="C"),
+            Source(x=6, y=11, height=5, emission_rate=5, wind_speed=2, stability="B")]
+    _, core = _core(srcs, n_agents=2)
+    policy = BayesPolicy(TaskInfo.from_core(core))
+    rng = np.random.default_rng(3)
+    state = core.reset(3, rng)
+    memory = policy.initial_state(3)
+    start = np.ones(3, bool)
+    for _ in range(4):
+        actions, memory = policy.act(core.observation(state), memory, start)
+        start[:] = False
+        core.step(state, actions, rng)
+    sub = policy.select_rows(memory, np.array([2, 0]))
+    np.testing.assert_array_equal(sub.stats.lo, memory.stats.lo[[2, 0]])
+    np.testing.assert_array_equal(sub.hist_y, memory.hist_y[[2, 0]])
+    obs = core.observation(state)
+    full, _ = policy.act(obs, memory, np.zeros(3, bool))
+    part, _ = policy.act(obs[[2, 0]], sub, np.zeros(2, bool))
+    np.testing.assert_array_equal(part, full[[2, 0]])
