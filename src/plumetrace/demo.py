@@ -4,18 +4,133 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from plumetrace.scenarios import GeneratorConfig, generate, save
+from plumetrace.scenarios import GeneratorConfig, MapDataset, generate, save
 
 
 def register(sub) -> None:
     p = sub.add_parser("demo", help="run the main job end to end into an output folder")
     p.add_argument("--out", default="out/demo", help="output folder (default: out/demo)")
+    p.add_argument("--pretrained", action="store_true",
+                   help="load the committed ADDRQN model (models/addrqn-fast-n2) instead of training one")
+    p.add_argument("--train-minutes", type=float, default=10.0,
+                   help="wall-time budget of the demo's fast ADDRQN training (default: 10)")
     p.set_defaults(run=run)
 
 
 def run(args) -> int:
     out = Path(args.out)
+    dataset = maps_step(out)
+    map_figures_step(out, dataset)
+    suite = suite_step(out, dataset)
+    records = evaluate_step(out, dataset, suite)
+    records.append(learner_step(out, dataset, suite, getattr(args, "pretrained", False),
+                                getattr(args, "train_minutes", 10.0)))
+    compare_step(out, records)
+    return 0
+
+
+# --- maps step (scenarios area) ---------------------------------------------------------------
+
+DEMO_FIGURE_MAPS = (0, 1)
+"""Maps whose Fig. 1 the demo renders (map 0 and one more)."""
+
+
+def maps_step(out: Path) -> MapDataset:
+    """The paper's 40-map dataset (seed 0, 20 train / 20 test) -> OUT/maps/paper.npz."""
     dataset = generate(GeneratorConfig())
     path = save(dataset, out / "maps" / "paper.npz")
     print(f"maps: {dataset.n_maps} maps -> {path}")
-    return 0
+    return dataset
+
+
+def map_figures_step(out: Path, dataset: MapDataset) -> list[Path]:
+    """The paper's Fig. 1 (3-D scatter + contour at the first source's height) for a few maps
+    -> OUT/figures/map<ID>.png."""
+    from plumetrace.reports.maps import save_fig1
+
+    paths = [save_fig1(dataset, m, out / "figures" / f"map{m}.png") for m in DEMO_FIGURE_MAPS]
+    print(f"figures: Fig. 1 of maps {', '.join(map(str, DEMO_FIGURE_MAPS))} -> {out / 'figures'}")
+    return paths
+
+
+# --- suite, evaluate and compare steps (evaluation area) --------------------------------------
+
+DEMO_SEARCHERS = ("random", "lawnmower", "greedy", "cast_surge", "spiral_surge", "oracle")
+"""Policies the demo evaluates on the default suite (all classical searchers and the bound)."""
+
+
+def suite_step(out: Path, dataset: MapDataset):
+    """The default evaluation suite (10,000 test-split episodes, N=2, cap 1000, seed 0)
+    -> OUT/eval/suite.json."""
+    from plumetrace.evaluation.suite import make_suite, save_suite
+
+    suite = make_suite(dataset, dataset_label=str(out / "maps" / "paper.npz"))
+    path = save_suite(suite, out / "eval" / "suite.json")
+    print(f"suite: {suite.n_episodes} episodes ({suite.fingerprint()}) -> {path}")
+    return suite
+
+
+def evaluate_step(out: Path, dataset: MapDataset, suite) -> list[dict]:
+    """Every classical searcher and the oracle on the suite -> OUT/eval/<policy>.json/.csv/.md."""
+    from plumetrace.evaluation.commands import evaluation_meta
+    from plumetrace.evaluation.metrics import summarize
+    from plumetrace.evaluation.runner import make_suite_policy, run_suite
+    from plumetrace.reports.tables import result_record, write_result
+
+    records = []
+    for name in DEMO_SEARCHERS:
+        results = run_suite(make_suite_policy(name, suite, dataset), suite, dataset, name=name)
+        record = result_record(name, summarize(results),
+                               evaluation_meta(suite, dataset, suite.dataset_label, out / "eval" / "suite.json"))
+        write_result(out / "eval", record, episodes=results)
+        records.append(record)
+    return records
+
+
+# --- train step (learning area) -----------------------------------------------------------------
+
+PRETRAINED = Path(__file__).resolve().parents[2] / "models" / "addrqn-fast-n2" / "model.pt"
+"""The committed fast-preset ADDRQN model for N = 2 (see models/addrqn-fast-n2/README.md)."""
+
+
+def learner_step(out: Path, dataset: MapDataset, suite, pretrained: bool, minutes: float) -> dict:
+    """Fast-preset ADDRQN (N=2): trained for ``minutes`` into OUT/train/addrqn (its best
+    validation model), or the committed model with ``pretrained``; evaluated on the suite
+    -> OUT/eval/addrqn.json/.csv/.md."""
+    from plumetrace.evaluation.commands import evaluation_meta
+    from plumetrace.evaluation.metrics import summarize
+    from plumetrace.evaluation.runner import run_suite, suite_task
+    from plumetrace.learning.config import run_config
+    from plumetrace.learning.policy import load_policy
+    from plumetrace.learning.trainer import train
+    from plumetrace.reports.tables import result_record, write_result
+    from plumetrace.seeding import Streams
+
+    if pretrained:
+        model = PRETRAINED
+        print(f"train: using the pretrained model {model}")
+    else:
+        config = run_config("addrqn", "fast", n_agents=suite.n_agents, seed=0,
+                            overrides=[f"train.time_limit_s={minutes * 60.0}"])
+        result = train(config, out / "train" / "addrqn")
+        model = result.out / "best.pt"
+        print(f"train: {result.episodes} episodes in {result.wall_s:.0f} s -> {model}")
+    policy = load_policy(model, suite_task(suite, dataset), Streams(0).generator("policy"))
+    results = run_suite(policy, suite, dataset, name="addrqn")
+    record = result_record("addrqn", summarize(results),
+                           evaluation_meta(suite, dataset, suite.dataset_label, out / "eval" / "suite.json"))
+    write_result(out / "eval", record, episodes=results)
+    return record
+
+
+def compare_step(out: Path, records: list[dict]) -> Path:
+    """The comparison table (the paper's Table 2 layout) on screen -> OUT/eval/compare.md."""
+    from plumetrace.reports.tables import compare_markdown, screen_table
+    from plumetrace.scenarios.dataset import atomic_write
+
+    print(screen_table(records))
+    path = out / "eval" / "compare.md"
+    text = compare_markdown(records)
+    atomic_write(path, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
+    print(f"compare: {len(records)} policies -> {path}")
+    return path

@@ -1,0 +1,67 @@
+"""Train every named learner the same way and evaluate each best model on the test suite.
+
+    .venv/bin/python benchmarks/train_all_presets.py [--algos dqn,drqn,ddrqn,adrqn,addrqn]
+        [--preset fast] [--budget-s 600] [--test-episodes 10000] [--set key=value ...] [--out runs/presets]
+
+Each algo trains with the same preset, seed and wall-time budget (one after another, so they do
+not share the CPU), keeps its best validation model (training maps only), and is evaluated on
+the test suite (seed 0, cap 1000 unless --eval-cap). Prints a table and writes presets.json. A benchmark, not a test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from plumetrace.evaluation.runner import run_suite, suite_task
+from plumetrace.evaluation.suite import make_suite
+from plumetrace.learning.config import run_config
+from plumetrace.learning.policy import load_policy
+from plumetrace.learning.trainer import train
+from plumetrace.scenarios import default_dataset, load
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--algos", default="dqn,drqn,ddrqn,adrqn,addrqn")
+    ap.add_argument("--preset", default="fast")
+    ap.add_argument("--agents", type=int, default=2)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--budget-s", type=float, default=600.0)
+    ap.add_argument("--test-episodes", type=int, default=10000)
+    ap.add_argument("--set", dest="overrides", action="append", default=[])
+    ap.add_argument("--dataset", default=None, help="map dataset file (default: the paper's 40 maps)")
+    ap.add_argument("--eval-cap", type=int, default=1000, help="test-suite step cap (default 1000)")
+    ap.add_argument("--out", default="runs/presets")
+    args = ap.parse_args()
+    dataset = load(args.dataset) if args.dataset else default_dataset()
+    suite = make_suite(dataset, n_episodes=args.test_episodes, n_agents=args.agents, max_steps=args.eval_cap,
+                       seed=0, dataset_label=args.dataset or "default")
+    if args.dataset:
+        args.overrides.insert(0, f'train.dataset="{args.dataset}"')
+    rows = []
+    for algo in args.algos.split(","):
+        config = run_config(algo, args.preset, n_agents=args.agents, seed=args.seed,
+                            overrides=[f"train.time_limit_s={args.budget_s}", *args.overrides])
+        result = train(config, Path(args.out) / algo, progress=True)
+        policy = load_policy(result.out / "best.pt", suite_task(suite, dataset), np.random.default_rng(0))
+        res = run_suite(policy, suite, dataset, progress=False, name=algo)
+        rows.append({"algo": algo, "train_wall_s": result.wall_s, "episodes": result.episodes,
+                     "updates": result.updates, "best_val": result.best,
+                     "test_success_rate": float(res.success.mean()), "test_steps_mean": float(res.steps.mean()),
+                     "test_reward_mean": float(res.reward.mean()), "test_found_mean": float(res.found.mean())})
+        print(json.dumps(rows[-1]))
+    Path(args.out).mkdir(parents=True, exist_ok=True)
+    (Path(args.out) / "presets.json").write_text(json.dumps({"suite": suite.fingerprint(), "rows": rows}, indent=2))
+    print(f"{'algo':8s} {'success':>8s} {'steps':>8s} {'found':>6s} {'train s':>8s}")
+    for r in rows:
+        print(f"{r['algo']:8s} {r['test_success_rate']:8.4f} {r['test_steps_mean']:8.1f} "
+              f"{r['test_found_mean']:6.2f} {r['train_wall_s']:8.0f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

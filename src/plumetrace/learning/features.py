@@ -1,0 +1,85 @@
+"""THE one place where env observations are scaled for the Q-networks.
+
+The env's joint observation is raw: per agent (reading g/m^3, x, y, z cell), optionally followed
+by the number of sources found. Readings span about 1e-300 .. 1e3 (the Gaussian plume's tails
+underflow to exact zeros upwind of every source, and an exact zero is informative: "no source is
+upwind of me in this row"). A network cannot use such raw numbers, so every agent's reading becomes
+
+- ``zero``   1.0 if the reading is exactly 0, else 0.0;
+- ``coarse`` log10(reading) / 300 + 1, i.e. 1e-300 -> 0, 1 -> 1 (0 for a zero reading): the
+  whole dynamic range, on which log C is close to quadratic in the cross-wind offset;
+- ``fine``   clip(log10(reading), -12, 4) / 8 + 0.5, i.e. 1e-12 -> -1, 1e4 -> 1 (-1 for zero):
+  resolution near the plume's core where the sources are;
+
+and every coordinate becomes cell / (cells - 1) in [0, 1] (0 on an axis of one cell). The found
+count, when the task has it, becomes found / n_sources. Order per agent: zero, coarse, fine, x, y, z.
+
+With ``previous`` (the delta_features option, beyond the paper) every agent also gets the change
+of its coarse and fine values since the previous step (x30 and x2, so one decade of concentration
+is about 0.1 and 0.25), 0 at an episode's first step: the along-track gradient, which an LSTM
+could compute itself but learns slowly.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from plumetrace.envs.core import MOVES, OBS_PER_AGENT
+
+FEATURES_PER_AGENT = 6
+FINE_LOW, FINE_HIGH = -12.0, 4.0
+
+
+DELTA_PER_AGENT = 2
+
+
+def feature_size(n_agents: int, found_count: bool, delta: bool = False) -> int:
+    """Length of the scaled joint observation."""
+    return n_agents * (FEATURES_PER_AGENT + DELTA_PER_AGENT * int(delta)) + int(found_count)
+
+
+def scale_observation(obs: np.ndarray, n_agents: int, grid_shape, n_sources: int,
+                      found: np.ndarray | None = None, previous: np.ndarray | None = None,
+                      first: np.ndarray | None = None) -> np.ndarray:
+    """Raw joint observations (E, obs_size) -> network features (E, feature_size) float32.
+
+    ``found`` (E,) is the number of sources found, appended when given (the observe_found_count
+    option). ``previous`` (E, obs_size) raw observations of the step before add the delta
+    features; rows where ``first`` (E,) is True get zero deltas.
+    """
+    out = _scale(obs, n_agents, grid_shape)
+    if previous is not None:
+        before = _scale(previous, n_agents, grid_shape)
+        E = obs.shape[0]
+        now3 = out.reshape(E, n_agents, FEATURES_PER_AGENT)
+        delta = (now3[:, :, 1:3] - before.reshape(E, n_agents, FEATURES_PER_AGENT)[:, :, 1:3]) * np.array([30.0, 2.0])
+        if first is not None:
+            delta[np.asarray(first, dtype=bool)] = 0.0
+        out = np.concatenate([out, delta.reshape(E, -1)], axis=1)
+    if found is not None:
+        out = np.concatenate([out, (np.asarray(found, dtype=np.float64) / n_sources)[:, None]], axis=1)
+    return out.astype(np.float32)
+
+
+def _scale(obs: np.ndarray, n_agents: int, grid_shape) -> np.ndarray:
+    E = obs.shape[0]
+    per = obs[:, : n_agents * OBS_PER_AGENT].reshape(E, n_agents, OBS_PER_AGENT)
+    reading = per[:, :, 0]
+    zero = reading <= 0.0
+    with np.errstate(divide="ignore"):
+        log = np.log10(np.where(zero, 1.0, reading))
+    coarse = np.where(zero, 0.0, np.clip(log / 300.0 + 1.0, 0.0, 2.0))
+    fine = np.where(zero, -1.0, np.clip(log, FINE_LOW, FINE_HIGH) / (FINE_HIGH - FINE_LOW) * 2.0
+                    - (FINE_HIGH + FINE_LOW) / (FINE_HIGH - FINE_LOW))
+    span = np.maximum(np.asarray(grid_shape, dtype=np.float64) - 1.0, 1.0)
+    pos = per[:, :, 1:] / span
+    out = np.concatenate([zero[:, :, None], coarse[:, :, None], fine[:, :, None], pos], axis=-1)
+    return out.reshape(E, n_agents * FEATURES_PER_AGENT)
+
+
+def action_masks(obs: np.ndarray, n_agents: int, grid_shape) -> np.ndarray:
+    """(E, N, 6) bool: each agent's moves that stay on the grid, from the cells in the observation."""
+    E = obs.shape[0]
+    cells = np.rint(obs[:, : n_agents * OBS_PER_AGENT].reshape(E, n_agents, OBS_PER_AGENT)[:, :, 1:])
+    new = cells[:, :, None, :] + MOVES[None, None]
+    return ((new >= 0) & (new < np.asarray(grid_shape)[None, None, None])).all(axis=-1)

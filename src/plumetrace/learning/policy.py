@@ -1,0 +1,167 @@
+"""A trained Q-network as a Policy (policies/base.py), and loading one from a model file.
+
+    policy = load_policy("models/addrqn-fast-n2/model.pt", task, rng)
+    state = policy.initial_state(n_envs)
+    actions, state = policy.act(observation, state, episode_start)
+
+Each agent acts greedily on its own Q-values (epsilon-greedy while training, ``epsilon`` > 0,
+with the policy's Generator); the joint action goes to the env. Memory per env row: every
+agent's LSTM state and previous action, reset where ``episode_start`` is True.
+
+observe_found_count: a model trained with the found count in its input needs it at test time
+too. If the observation does not carry it (evaluation suites use the paper's observation), the
+count is read from ``env_state.found`` -- the same number the env's observe_found_count option
+would append, i.e. the drones are told how many sources have been confirmed. Nothing else of the
+env state is ever read.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from plumetrace.envs.core import N_ACTIONS, OBS_PER_AGENT
+from plumetrace.errors import check
+from plumetrace.learning.features import action_masks, scale_observation
+from plumetrace.learning.networks import NO_ACTION, QNetwork
+from plumetrace.policies.base import TaskInfo
+
+NEG = -1e9
+
+
+@dataclass
+class QMemory:
+    """Per-row memory of a Q-policy."""
+
+    h: torch.Tensor
+    """(N, E, H) LSTM hidden state."""
+    c: torch.Tensor
+    """(N, E, H) LSTM cell state."""
+    prev_action: np.ndarray
+    """(E, N) each agent's previous action (NO_ACTION at an episode start)."""
+    hold: np.ndarray | None = None
+    """(E, N) steps an exploratory action is still to be repeated (explore_repeat > 1)."""
+    prev_obs: np.ndarray | None = None
+    """(E, obs_size) the previous raw observation (for delta features)."""
+
+
+class QPolicy:
+    """Epsilon-greedy joint action from N stacked per-agent Q-networks."""
+
+    def __init__(self, network: QNetwork, task: TaskInfo, found_count: bool, mask_invalid: bool,
+                 epsilon: float = 0.0, rng: np.random.Generator | None = None, explore_repeat: int = 1,
+                 delta: bool = False):
+        check(network.n_agents == task.n_agents,
+              f"the model has {network.n_agents} agents, the task {task.n_agents}")
+        self.network, self.task = network, task
+        self.found_count, self.mask_invalid = found_count, mask_invalid
+        self.epsilon = float(epsilon)
+        self.explore_repeat = int(explore_repeat)
+        self.delta = bool(delta)
+        self.rng = rng if rng is not None else np.random.default_rng(0)
+
+    def initial_state(self, n_envs: int) -> QMemory:
+        h, c = self.network.initial_state(n_envs)
+        n = self.task.n_agents
+        return QMemory(h, c, np.full((n_envs, n), NO_ACTION, dtype=np.int64), np.zeros((n_envs, n), dtype=np.int64))
+
+    def select_rows(self, state: QMemory, keep: np.ndarray) -> QMemory:
+        """The memory of the rows ``keep`` only, in order (the runner drops finished episodes)."""
+        idx = torch.from_numpy(np.asarray(keep, dtype=np.int64))
+        pick = (lambda a: None if a is None else a[keep])
+        return QMemory(state.h[:, idx], state.c[:, idx], state.prev_action[keep], pick(state.hold),
+                       pick(state.prev_obs))
+
+    def features(self, observation: np.ndarray, env_state=None, previous=None, first=None) -> np.ndarray:
+        """Scaled network input for raw joint observations (features.scale_observation);
+        ``previous`` raw observations and ``first`` flags feed the delta features."""
+        n, found = self.task.n_agents, None
+        if self.found_count:
+            if observation.shape[1] == n * OBS_PER_AGENT + 1:
+                found = observation[:, -1]
+            else:
+                check(env_state is not None, "this model needs the found count (env_state) to act")
+                found = env_state.found.sum(axis=1)
+        if not self.delta:
+            previous = None
+        elif previous is None:
+            previous, first = observation, np.ones(observation.shape[0], dtype=bool)
+        return scale_observation(observation, n, self.task.grid_shape, self.task.n_sources, found, previous, first)
+
+    def act(self, observation: np.ndarray, state: QMemory, episode_start: np.ndarray, env_state=None):
+        features = self.features(observation, env_state, state.prev_obs, episode_start)
+        masks = action_masks(observation, self.task.n_agents, self.task.grid_shape)
+        return self.act_features(features, masks, state, episode_start, observation)
+
+    @torch.no_grad()
+    def act_features(self, features: np.ndarray, masks: np.ndarray, state: QMemory, episode_start: np.ndarray,
+                     observation: np.ndarray | None = None):
+        """act() on already scaled features (E, F) and legal-move masks (E, N, 6); the raw
+        ``observation`` is kept as the next step's previous one (delta features)."""
+        start = np.asarray(episode_start, dtype=bool)
+        if start.any():
+            keep = torch.from_numpy(~start).float().view(1, -1, 1)
+            state.h, state.c = state.h * keep, state.c * keep
+            state.prev_action[start] = NO_ACTION
+        N = self.task.n_agents
+        x = torch.from_numpy(features).unsqueeze(0).expand(N, -1, -1)
+        prev = torch.from_numpy(state.prev_action.T.copy())
+        q, (h, c) = self.network.step(x, prev, (state.h, state.c))
+        q = q.numpy().transpose(1, 0, 2)  # (E, N, A)
+        if self.mask_invalid:
+            q = np.where(masks, q, NEG)
+        actions = q.argmax(axis=-1)
+        hold = np.zeros_like(actions) if state.hold is None else np.where(start[:, None], 0, state.hold)
+        if self.epsilon > 0:
+            actions, hold = self._explore(actions, masks, state.prev_action, hold)
+        actions = actions.astype(np.int64)
+        return actions, QMemory(h, c, actions.copy(), hold, observation)
+
+    def _explore(self, greedy, masks, prev, hold):
+        """Epsilon-greedy; with explore_repeat z > 1, epsilon-z-greedy (Dabney et al. 2020): a
+        random action, once drawn, is repeated for a uniform 1..z steps (redrawn if it would
+        leave the grid). A fixed number of draws per step keeps runs reproducible."""
+        rng = self.rng
+        start_new = (hold == 0) & (rng.random(greedy.shape) < self.epsilon)
+        duration = rng.integers(1, self.explore_repeat + 1, size=greedy.shape)
+        if self.mask_invalid:
+            random_actions = np.where(masks, rng.random(masks.shape), -1.0).argmax(axis=-1)
+        else:
+            random_actions = rng.integers(N_ACTIONS, size=greedy.shape)
+        holding = hold > 0
+        keep = holding & (prev < N_ACTIONS)
+        if self.mask_invalid:
+            legal = np.take_along_axis(masks, np.minimum(prev, N_ACTIONS - 1)[..., None], axis=-1)[..., 0]
+            keep &= legal
+        actions = np.where(start_new | (holding & ~keep), random_actions, greedy)
+        actions = np.where(keep, prev, actions)
+        hold = np.where(start_new, duration - 1, np.where(holding, hold - 1, 0))
+        return actions, hold
+
+
+def load_policy(path, task: TaskInfo, rng: np.random.Generator | None = None, epsilon: float = 0.0,
+                threads: int | None = 1) -> QPolicy:
+    """The greedy (or epsilon-greedy) Policy of a model file written by the trainer.
+
+    Sets torch's CPU threads to ``threads`` (None: leave them): acting is many tiny matmuls, and
+    one thread was 12x faster than two on this project's busy 2-core machine."""
+    from plumetrace.learning.checkpoint import load_model
+
+    if threads is not None:
+        torch.set_num_threads(int(threads))
+
+    model = load_model(path)
+    cfg = model["learner"]
+    check(int(model["n_agents"]) == task.n_agents,
+          f"model {str(path)!r} was trained for {model['n_agents']} agents; the task has {task.n_agents}")
+    check(tuple(model["grid_shape"]) == tuple(task.grid_shape),
+          f"model {str(path)!r} was trained on grid {tuple(model['grid_shape'])}; the task's is {task.grid_shape}")
+    network = QNetwork(task.n_agents, int(model["n_features"]), hidden=cfg["hidden"], embed=cfg["embed"],
+                       action_embed=cfg["action_embed"], recurrent=cfg["recurrent"],
+                       action_input=cfg["action_input"])
+    network.load_state_dict(model["state_dict"])
+    network.eval()
+    return QPolicy(network, task, found_count=bool(model["found_count"]), mask_invalid=bool(cfg["mask_invalid"]),
+                   epsilon=epsilon, rng=rng, delta=bool(cfg.get("delta_features", False)))

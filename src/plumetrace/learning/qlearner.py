@@ -1,0 +1,149 @@
+"""The one recurrent Q-learner behind DQN, DRQN, DDRQN, ADRQN and ADDRQN (three flags).
+
+    learner = QLearner(LearnerConfig(), n_agents=2, n_features=12, seed=0)
+    metrics = learner.update(batch)          # one gradient step for every agent + soft target update
+
+Each agent i has its own online network Q_i and target network Q_i^- (stacked, see networks.py)
+and its own mini-batch. The loss is the paper's mean squared TD error (Eq. loss-function) over
+the unmasked transitions of each agent's windows, summed over agents (their parameters are
+disjoint, so each agent's gradient is its own loss's); Adam; then the soft update
+theta^- <- tau theta + (1 - tau) theta^-. The learner returns metrics and never logs.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass
+
+import torch
+
+from plumetrace.errors import check
+from plumetrace.learning.networks import QNetwork
+from plumetrace.learning.replay import SequenceBatch
+from plumetrace.learning.targets import bootstrap_values, n_step_targets
+
+LOSSES = ("mse", "huber")
+
+
+@dataclass(frozen=True)
+class LearnerConfig:
+    """Network and update settings of the Q-learner (presets in presets/learners.toml)."""
+
+    recurrent: bool = True
+    """LSTM over the action-observation history (else a feed-forward layer on the current input)."""
+    double: bool = True
+    """Double-Q target (online argmax, target value; Eq. ddrqn-loss) instead of the target max."""
+    action_input: bool = True
+    """Feed the agent's previous action (embedded one-hot) to the network (paper Fig. 3)."""
+    hidden: int = 1024
+    """LSTM (or dense) hidden units per agent (paper: 1024)."""
+    embed: int = 64
+    """Observation embedding units per agent."""
+    action_embed: int = 16
+    """Previous-action embedding units per agent (with action_input)."""
+    lr: float = 0.001
+    """Adam learning rate (paper: 0.001)."""
+    gamma: float = 0.999
+    """Discount factor (paper: 0.999)."""
+    tau: float = 0.01
+    """Soft target update rate (paper: 0.01)."""
+    batch_size: int = 768
+    """Windows per agent per update (paper: 768)."""
+    seq_len: int = 75
+    """Trained transitions per window (paper: 75)."""
+    burn_in: int = 0
+    """Extra leading transitions per window that only warm up the LSTM state (0: zero state)."""
+    n_step: int = 1
+    """Return horizon of the targets (1 = the paper's one-step target)."""
+    loss: str = "mse"
+    """TD loss: "mse" (the paper's) or "huber"."""
+    grad_clip: float = 0.0
+    """Clip the global gradient norm to this value (0 = off, the paper)."""
+    delta_features: bool = False
+    """Add each agent's change of log reading since the previous step to the input (beyond the paper)."""
+    mask_invalid: bool = False
+    """Leave moves off the grid out of greedy choices, exploration and targets (beyond the paper)."""
+
+    def __post_init__(self) -> None:
+        for name in ("hidden", "embed", "action_embed", "batch_size", "seq_len", "n_step"):
+            value = getattr(self, name)
+            check(isinstance(value, int) and value >= 1, f"learner {name}={value!r} must be an integer >= 1")
+        check(isinstance(self.burn_in, int) and self.burn_in >= 0,
+              f"learner burn_in={self.burn_in!r} must be an integer >= 0")
+        check(math.isfinite(self.lr) and self.lr > 0, f"learner lr={self.lr!r} must be > 0")
+        check(0 <= self.gamma <= 1, f"learner gamma={self.gamma!r} must be in [0, 1]")
+        check(0 < self.tau <= 1, f"learner tau={self.tau!r} must be in (0, 1]")
+        check(self.loss in LOSSES, f"learner loss={self.loss!r} is not one of {', '.join(LOSSES)}")
+        check(self.grad_clip >= 0, f"learner grad_clip={self.grad_clip!r} must be >= 0")
+
+
+def epsilon_at(episode: float, explore_episodes: int, eps_max: float, eps_min: float, decay: float) -> float:
+    """Exploration rate after ``episode`` finished episodes: 1 during the T_init exploration
+    episodes, then Eq. (e-decay): eps_min + (eps_max - eps_min) exp(-(t - T_init) / lambda)."""
+    if episode < explore_episodes:
+        return 1.0
+    return eps_min + (eps_max - eps_min) * math.exp(-(episode - explore_episodes) / decay)
+
+
+class QLearner:
+    """Online and target networks of every agent, and their optimiser."""
+
+    def __init__(self, config: LearnerConfig, n_agents: int, n_features: int, seed: int = 0):
+        self.config = config
+        self.online = make_network(config, n_agents, n_features, seed)
+        self.target = copy.deepcopy(self.online)
+        for p in self.target.parameters():
+            p.requires_grad_(False)
+        self.optimizer = torch.optim.Adam(self.online.parameters(), lr=config.lr)
+        self.n_updates = 0
+
+    def update(self, batch: SequenceBatch) -> dict:
+        """One gradient step on ``batch`` and a soft target update; returns scalar metrics."""
+        cfg = self.config
+        q_all, _ = self.online(batch.obs, batch.prev_action)  # (N, B, L + 1, A)
+        q_sa = q_all[:, :, :-1].gather(-1, batch.action.unsqueeze(-1)).squeeze(-1)
+        with torch.no_grad():
+            q_tgt, _ = self.target(batch.obs, batch.prev_action)
+            mask = batch.next_mask if cfg.mask_invalid else None
+            values = bootstrap_values(q_all[:, :, 1:].detach(), q_tgt[:, :, 1:], cfg.double, mask)
+            y = n_step_targets(batch.reward, batch.terminated, batch.end, batch.valid, values, cfg.gamma,
+                               cfg.n_step)
+        m = batch.loss_mask.float()
+        err = q_sa - y
+        per = err.pow(2) if cfg.loss == "mse" else torch.nn.functional.huber_loss(
+            q_sa, y, reduction="none", delta=1.0)
+        per_agent = (per * m).sum(dim=(1, 2)) / m.sum(dim=(1, 2)).clamp(min=1.0)
+        loss = per_agent.sum()
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        if cfg.grad_clip > 0:
+            torch.nn.utils.clip_grad_norm_(self.online.parameters(), cfg.grad_clip)
+        self.optimizer.step()
+        self.soft_update()
+        self.n_updates += 1
+        count = m.sum().clamp(min=1.0)
+        return {"loss": float(per_agent.detach().mean()), "q_mean": float((q_sa.detach() * m).sum() / count),
+                "td_abs": float((err.detach().abs() * m).sum() / count)}
+
+    @torch.no_grad()
+    def soft_update(self) -> None:
+        """theta^- <- tau theta + (1 - tau) theta^-, for every agent's parameters."""
+        torch._foreach_lerp_(list(self.target.parameters()), list(self.online.parameters()), self.config.tau)
+
+    def state_dict(self) -> dict:
+        return {"online": self.online.state_dict(), "target": self.target.state_dict(),
+                "optimizer": self.optimizer.state_dict(), "n_updates": self.n_updates}
+
+    def load_state_dict(self, data: dict) -> None:
+        self.online.load_state_dict(data["online"])
+        self.target.load_state_dict(data["target"])
+        self.optimizer.load_state_dict(data["optimizer"])
+        self.n_updates = int(data["n_updates"])
+
+
+def make_network(config: LearnerConfig, n_agents: int, n_features: int, seed: int = 0) -> QNetwork:
+    """The stacked per-agent Q-network a LearnerConfig describes."""
+    return QNetwork(n_agents, n_features, hidden=config.hidden, embed=config.embed,
+                    action_embed=config.action_embed, recurrent=config.recurrent,
+                    action_input=config.action_input, seed=seed)

@@ -1,0 +1,492 @@
+"""The trainer: owns the loop, the random streams, logging and checkpoints (Algorithm 1, batched).
+
+    result = train(run_config("addrqn", "fast"), out="runs/addrqn-fast")
+
+Loop: the E parallel episodes act epsilon-greedily (each agent on its own Q-values), the joint
+action steps the batched PlumeCore, every env row's transition goes to the sequence replay,
+finished rows restart at once. Once T_init episodes have finished, ``updates_per_step`` gradient
+updates per joint step follow (each agent on its own windows), epsilon decays with Eq. (e-decay)
+in finished episodes, and every ``val_every`` updates the greedy policy plays a fixed validation
+suite from the training maps; the best model so far is kept as ``best.pt`` (model selection
+never sees the test split).
+
+Run folder: ``config.toml`` (resolved), ``metrics.csv`` (stable names, below), TensorBoard event
+files, ``checkpoint.pt`` (for ``--resume``), ``best.pt`` / ``final.pt`` (model files),
+``learning_curve.png`` and ``summary.json``. Stopping (Ctrl-C, time limit, early stop) writes a
+checkpoint at a loop boundary, so a resumed run continues exactly as an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import signal
+import time
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from plumetrace.config import dumps_toml, load_toml
+from plumetrace.envs.core import EnvConfig, PlumeCore
+from plumetrace.envs.sensors import SensorConfig
+from plumetrace.errors import check
+from plumetrace.learning.checkpoint import load_checkpoint, save_checkpoint, save_model
+from plumetrace.learning.config import RunConfig, from_file_dict
+from plumetrace.learning.features import action_masks, feature_size
+from plumetrace.learning.networks import NO_ACTION
+from plumetrace.learning.policy import QPolicy
+from plumetrace.learning.qlearner import QLearner, epsilon_at
+from plumetrace.learning.replay import SequenceReplay
+from plumetrace.policies.base import TaskInfo
+from plumetrace.progress import progress_bar
+from plumetrace.scenarios.dataset import MapDataset, atomic_write, default_dataset, load
+from plumetrace.seeding import Streams
+
+COLUMNS = ("episodes", "env_steps", "updates", "wall_s", "train/episode_return", "train/steps",
+           "train/success", "train/epsilon", "train/loss", "train/q_mean", "train/td_abs",
+           "train/env_steps_per_s", "train/updates_per_s", "val/success_rate", "val/steps_mean",
+           "val/reward_mean", "val/found_mean", "val/best_success_rate", "val/best_steps_mean")
+"""metrics.csv columns, in order; empty where a row has no value (e.g. no validation)."""
+PAUSES = ("interrupted", "stop_after_updates")
+"""Stops that a resume continues seamlessly (no metrics row is cut short at them)."""
+TIMING_COLUMNS = ("wall_s", "train/env_steps_per_s", "train/updates_per_s")
+"""Columns that depend on the machine's speed, not on the seed."""
+
+
+# ----------------------------------------------------------------------------- data
+
+def training_data(config: RunConfig) -> tuple[MapDataset, MapDataset, np.ndarray, np.ndarray]:
+    """(full dataset, training dataset, ids of the training maps used, ids of validation maps).
+
+    The training dataset holds the training maps (minus held-out validation maps), mirrored
+    copies when ``mirror_maps``; validation episodes use the full dataset's training maps."""
+    tc = config.train
+    dataset = default_dataset() if tc.dataset == "default" else load(tc.dataset)
+    train_ids = dataset.split_ids("train")
+    check(len(train_ids) > tc.val_holdout_maps,
+          f"train val_holdout_maps={tc.val_holdout_maps} leaves no training map of {len(train_ids)}")
+    val_ids = train_ids[len(train_ids) - tc.val_holdout_maps:] if tc.val_holdout_maps else train_ids
+    used = train_ids[: len(train_ids) - tc.val_holdout_maps]
+    sub = dataset.subset(used)
+    if tc.mirror_maps:
+        sub = _with_mirrors(sub)
+    return dataset, sub, used, val_ids
+
+
+def _with_mirrors(ds: MapDataset) -> MapDataset:
+    """The maps and their mirror images across the wind axis (y -> ny - 1 - y)."""
+    from plumetrace.scenarios.generate import GeneratorConfig
+
+    cells = ds.cells.copy()
+    cells[:, :, 1] = ds.grid.ny - 1 - cells[:, :, 1]
+    config = GeneratorConfig.from_dict({**ds.config.to_dict(), "n_maps": 2 * ds.n_maps, "n_train": 0})
+    cat = np.concatenate
+    return MapDataset(config, cat([ds.fields, ds.fields[:, :, ::-1, :]]), cat([ds.cells, cells]),
+                      cat([ds.emission_rates] * 2), cat([ds.wind_speeds] * 2), cat([ds.stabilities] * 2))
+
+
+def validation_suite(dataset: MapDataset, map_ids: np.ndarray, config: RunConfig):
+    """A fixed suite of episodes on training maps (its own seed; never the test split)."""
+    from plumetrace.evaluation.suite import Suite
+
+    tc = config.train
+    rng = Streams(config.seed).generator("eval")
+    n = tc.val_episodes
+    ids = rng.permutation(np.resize(map_ids, n)).astype(np.int64)
+    flat = rng.integers(dataset.grid.n_cells, size=(n, tc.n_agents))
+    starts = np.stack(np.unravel_index(flat, dataset.grid.shape), axis=-1).astype(np.int64)
+    seeds = rng.integers(0, 2**63 - 1, size=n, dtype=np.int64)
+    return Suite(dataset_checksum=dataset.checksum(), dataset_label=tc.dataset, map_ids=ids, starts=starts,
+                 noise_seeds=seeds, max_steps=tc.val_max_steps, n_agents=tc.n_agents, sensor=tc.sensor,
+                 split="train", seed=config.seed, grid_shape=tuple(int(g) for g in dataset.grid.shape))
+
+
+# ----------------------------------------------------------------------------- the trainer
+
+@dataclass
+class TrainResult:
+    """What a finished (or stopped) run reports."""
+
+    out: Path
+    episodes: int
+    env_steps: int
+    updates: int
+    wall_s: float
+    stopped: str
+    best: dict
+    rows: list
+
+
+class Trainer:
+    """One run: env batch, replay, learner, logging (see the module docstring)."""
+
+    def __init__(self, config: RunConfig, out: str | Path, progress: bool = True):
+        self.config, self.out, self.progress = config, Path(out), progress
+        tc, lc = config.train, config.learner
+        torch.set_num_threads(tc.threads)
+        self.dataset, self.train_ds, self.train_ids, self.val_ids = training_data(config)
+        env_cfg = EnvConfig(n_agents=tc.n_agents, max_steps=tc.max_steps, sensor=SensorConfig.named(tc.sensor),
+                            observe_found_count=tc.observe_found_count)
+        self.core = PlumeCore(self.train_ds, env_cfg)
+        self.task = TaskInfo.from_core(self.core)
+        self.n_features = feature_size(tc.n_agents, tc.observe_found_count, lc.delta_features)
+        streams = Streams(config.seed)
+        self.rng = {name: streams.generator(name) for name in ("starts", "noise", "exploration", "replay")}
+        self.learner = QLearner(lc, tc.n_agents, self.n_features, seed=config.seed)
+        self.actor = QPolicy(self.learner.online, self.task, tc.observe_found_count, lc.mask_invalid,
+                             epsilon=1.0, rng=self.rng["exploration"], explore_repeat=tc.explore_repeat,
+                             delta=lc.delta_features)
+        capacity = max(lc.burn_in + lc.seq_len + 1, tc.replay_size // tc.n_envs)
+        self.replay = SequenceReplay(tc.n_envs, capacity, tc.n_agents, self.n_features)
+        self.val_suite = validation_suite(self.dataset, self.val_ids, config) if tc.val_every else None
+        # loop state
+        self.env_state = self.core.reset(tc.n_envs, self.rng["starts"])
+        self.episodes = 0
+        self.reset_rows(np.ones(tc.n_envs, dtype=bool))
+        self.memory = self.actor.initial_state(tc.n_envs)
+        self.episode_start = np.ones(tc.n_envs, dtype=bool)
+        self.ep_return = np.zeros(tc.n_envs)
+        self.episodes = self.env_steps = self.iterations = 0
+        self.update_credit = 0.0
+        self.next_val = tc.val_every
+        self.best = {"score": None, "success_rate": None, "steps_mean": None, "updates": None}
+        self.bad_vals = 0
+        self.rows: list[dict] = []
+        self.recent = deque(maxlen=100)  # (return, steps, success) of recent episodes
+        self.window: list = []  # episodes finished since the last row
+        self.losses: list = []
+        self.wall_before = 0.0  # wall time of earlier sessions of this run
+
+    # ---------------------------------------------------------------- collection and updates
+
+    def epsilon(self) -> float:
+        tc = self.config.train
+        return epsilon_at(self.episodes, tc.explore_episodes, tc.eps_max, tc.eps_min, tc.eps_decay)
+
+    def collect(self) -> None:
+        """One joint step of every env row; transitions into the replay; autoreset."""
+        core, state = self.core, self.env_state
+        obs = core.observation(state)
+        feats = self.actor.features(obs, previous=self.memory.prev_obs, first=self.episode_start)
+        masks = action_masks(obs, core.n_agents, self.task.grid_shape)
+        prev = np.where(self.episode_start[:, None], NO_ACTION, self.memory.prev_action)
+        t_in = state.steps.copy()
+        self.actor.epsilon = self.epsilon()
+        actions, self.memory = self.actor.act_features(feats, masks, self.memory, self.episode_start, obs)
+        reward, terminated, truncated = core.step(state, actions, self.rng["noise"])
+        end = terminated | truncated
+        next_obs = core.observation(state)
+        next_feats = self.actor.features(next_obs, previous=obs, first=np.zeros(len(end), dtype=bool))
+        self.replay.add(feats, prev, actions, reward, terminated, end, next_feats,
+                        action_masks(next_obs, core.n_agents, self.task.grid_shape), t_in)
+        self.ep_return += reward
+        for i in np.flatnonzero(end):
+            record = (float(self.ep_return[i]), int(state.steps[i]), bool(terminated[i]))
+            self.recent.append(record)
+            self.window.append(record)
+        self.episodes += int(end.sum())
+        self.env_steps += len(end)
+        self.ep_return[end] = 0.0
+        self.reset_rows(end)
+        self.episode_start = end
+
+    def reset_rows(self, rows: np.ndarray) -> None:
+        """New episodes in ``rows``: uniform starts, or curriculum starts near a source."""
+        tc, core, rng = self.config.train, self.core, self.rng["starts"]
+        n = int(rows.sum())
+        if not tc.start_curriculum or n == 0:
+            core.reset_where(self.env_state, rows, rng)
+            return
+        grid = core.grid_shape
+        maps = rng.integers(len(core.map_ids), size=n)
+        flat = rng.integers(core.n_cells, size=(n, tc.n_agents))
+        starts = np.stack(np.unravel_index(flat, tuple(grid)), axis=-1)
+        radius = 1 + (grid.max() - 1) * min(1.0, self.episodes / tc.start_curriculum)
+        pick = rng.integers(core.n_sources, size=(n, tc.n_agents))
+        offset = np.rint(rng.uniform(-radius, radius, size=(n, tc.n_agents, 3))).astype(np.int64)
+        near = np.clip(core.source_cells[maps[:, None], pick] + offset, 0, grid - 1)
+        use = (rng.random(n) < tc.curriculum_share) & (self.episodes < tc.start_curriculum)
+        starts = np.where(use[:, None, None], near, starts)
+        core.reset_where(self.env_state, rows, rng, map_index=maps, starts=starts)
+
+    def learn(self) -> None:
+        """The updates due after this step (none during the T_init exploration episodes)."""
+        tc, lc = self.config.train, self.config.learner
+        if self.episodes < tc.explore_episodes or self.replay.filled < 2:
+            return
+        self.update_credit += tc.updates_per_step
+        while self.update_credit >= 1.0:
+            self.update_credit -= 1.0
+            batch = self.replay.sample(lc.batch_size, lc.seq_len, lc.burn_in, self.rng["replay"])
+            self.losses.append(self.learner.update(batch))
+
+    # ---------------------------------------------------------------- validation and logging
+
+    def validate(self) -> dict:
+        from plumetrace.evaluation.runner import run_suite
+
+        policy = QPolicy(self.learner.online, self.task, self.config.train.observe_found_count,
+                         self.config.learner.mask_invalid, delta=self.config.learner.delta_features)
+        res = run_suite(policy, self.val_suite, self.dataset, batch_size=self.val_suite.n_episodes,
+                        progress=False, name="val")
+        val = {"val/success_rate": float(res.success.mean()), "val/steps_mean": float(res.steps.mean()),
+               "val/reward_mean": float(res.reward.mean()), "val/found_mean": float(res.found.mean())}
+        score = (val["val/success_rate"], -val["val/steps_mean"])
+        if self.best["score"] is None or score > tuple(self.best["score"]):
+            self.best = {"score": list(score), "success_rate": val["val/success_rate"],
+                         "steps_mean": val["val/steps_mean"], "updates": self.learner.n_updates,
+                         "episodes": self.episodes}
+            self.save_model(self.out / "best.pt", val)
+            self.bad_vals = 0
+        else:
+            self.bad_vals += 1
+        val["val/best_success_rate"] = self.best["success_rate"]
+        val["val/best_steps_mean"] = self.best["steps_mean"]
+        return val
+
+    def row(self, wall: float, extra: dict | None = None) -> dict:
+        row = {"episodes": self.episodes, "env_steps": self.env_steps, "updates": self.learner.n_updates,
+               "wall_s": round(wall, 3), "train/epsilon": self.epsilon()}
+        if self.window:
+            arr = np.array(self.window, dtype=np.float64)
+            row.update({"train/episode_return": arr[:, 0].mean(), "train/steps": arr[:, 1].mean(),
+                        "train/success": arr[:, 2].mean()})
+        if self.losses:
+            for key in ("loss", "q_mean", "td_abs"):
+                row[f"train/{key}"] = float(np.mean([m[key] for m in self.losses]))
+        row.update(extra or {})
+        self.window, self.losses = [], []
+        return row
+
+    def save_model(self, path: Path, val: dict | None = None) -> None:
+        cfg = self.config
+        save_model(path, self.learner.online.state_dict(), cfg.learner.__dict__, cfg.train.n_agents,
+                   self.n_features, cfg.train.observe_found_count, self.task.grid_shape,
+                   extra={"config": json.dumps(cfg.to_dict()), "updates": self.learner.n_updates,
+                          "episodes": self.episodes, "val": json.dumps(val or {})})
+
+    # ---------------------------------------------------------------- checkpoints
+
+    def state_dict(self, wall: float) -> dict:
+        s = self.env_state
+        return {"config": self.config.to_dict(), "learner": self.learner.state_dict(),
+                "replay": self.replay.state_dict(),
+                "env": {k: getattr(s, k) for k in ("map_index", "positions", "found", "steps", "noise_k",
+                                                   "readings")},
+                "memory": {"h": self.memory.h, "c": self.memory.c, "prev_action": self.memory.prev_action,
+                           "hold": self.memory.hold, "prev_obs": self.memory.prev_obs},
+                "rng": {k: g.bit_generator.state for k, g in self.rng.items()},
+                "loop": {"episode_start": self.episode_start, "ep_return": self.ep_return,
+                         "episodes": self.episodes, "env_steps": self.env_steps, "iterations": self.iterations,
+                         "update_credit": self.update_credit, "next_val": self.next_val, "best": self.best,
+                         "bad_vals": self.bad_vals, "recent": list(self.recent), "window": self.window,
+                         "losses": self.losses, "wall": wall},
+                "rows": self.rows}
+
+    def load_state_dict(self, data: dict) -> None:
+        self.learner.load_state_dict(data["learner"])
+        self.replay.load_state_dict(data["replay"])
+        for k, v in data["env"].items():
+            setattr(self.env_state, k, np.array(v))
+        m = data["memory"]
+        self.memory.h, self.memory.c, self.memory.prev_action = m["h"], m["c"], np.array(m["prev_action"])
+        self.memory.hold = np.array(m["hold"])
+        self.memory.prev_obs = None if m["prev_obs"] is None else np.array(m["prev_obs"])
+        for k, st in data["rng"].items():
+            self.rng[k].bit_generator.state = st
+        loop = data["loop"]
+        self.episode_start, self.ep_return = np.array(loop["episode_start"]), np.array(loop["ep_return"])
+        for key in ("episodes", "env_steps", "iterations", "update_credit", "next_val", "best", "bad_vals",
+                    "window", "losses"):
+            setattr(self, key, loop[key])
+        self.recent = deque(loop["recent"], maxlen=100)
+        self.wall_before = float(loop["wall"])
+        self.rows = list(data["rows"])
+
+    # ---------------------------------------------------------------- the loop
+
+    def run(self, stop_after_updates: int | None = None) -> TrainResult:
+        """Train until the episode budget, a stop condition or ``stop_after_updates`` updates."""
+        tc = self.config.train
+        self.out.mkdir(parents=True, exist_ok=True)
+        atomic_write(self.out / "config.toml",
+                     lambda tmp: Path(tmp).write_text(dumps_toml(self.config.to_dict()), encoding="utf-8"))
+        writer = _tensorboard(self.out, purge_step=self.env_steps)
+        start, stopped = time.perf_counter(), ""
+        last = (start, self.env_steps, self.learner.n_updates)
+        interrupted = _InterruptFlag()
+        with interrupted, progress_bar(tc.episodes, desc=f"train {self.config.algo}", unit="ep",
+                                       enabled=self.progress, initial=min(self.episodes, tc.episodes)) as bar:
+            while True:
+                before = self.episodes
+                self.collect()
+                self.learn()
+                self.iterations += 1
+                bar.update(min(self.episodes, tc.episodes) - min(before, tc.episodes))
+                wall = self.wall_before + time.perf_counter() - start
+                extra = {}
+                if self.val_suite is not None and self.learner.n_updates >= self.next_val:
+                    self.next_val += tc.val_every
+                    extra = self.validate()
+                stopped = self._stop_reason(wall, extra, stop_after_updates, interrupted.hit)
+                final = stopped and stopped not in PAUSES
+                if self.iterations % tc.log_every == 0 or extra or final:
+                    now = time.perf_counter()
+                    dt = max(now - last[0], 1e-9)
+                    extra["train/env_steps_per_s"] = (self.env_steps - last[1]) * 1.0 / dt
+                    extra["train/updates_per_s"] = (self.learner.n_updates - last[2]) / dt
+                    last = (now, self.env_steps, self.learner.n_updates)
+                    self._write_row(self.row(wall, extra), writer)
+                    bar.set_postfix(eps=f"{self.epsilon():.3f}", succ=f"{self._recent_success():.2f}",
+                                    val=_fmt(self.best["success_rate"]),
+                                    sps=f"{extra['train/env_steps_per_s']:.0f}")
+                if stopped or self.iterations % tc.checkpoint_every == 0:
+                    save_checkpoint(self.out / "checkpoint.pt", self.state_dict(wall))
+                if stopped:
+                    break
+        writer.close()
+        self.finish(stopped, wall)
+        return TrainResult(self.out, self.episodes, self.env_steps, self.learner.n_updates, wall, stopped,
+                           self.best, self.rows)
+
+    def _stop_reason(self, wall, val, stop_after_updates, interrupted) -> str:
+        tc = self.config.train
+        if interrupted:
+            return "interrupted"
+        if stop_after_updates is not None and self.learner.n_updates >= stop_after_updates:
+            return "stop_after_updates"
+        if self.episodes >= tc.episodes:
+            return "episodes"
+        if tc.time_limit_s and wall >= tc.time_limit_s:
+            return "time_limit"
+        if val and tc.stop_at_target and val["val/success_rate"] >= tc.target_success \
+                and val["val/steps_mean"] <= tc.target_steps:
+            return "target"
+        if val and tc.patience and self.bad_vals >= tc.patience:
+            return "patience"
+        return ""
+
+    def _recent_success(self) -> float:
+        return float(np.mean([r[2] for r in self.recent])) if self.recent else 0.0
+
+    def _write_row(self, row: dict, writer) -> None:
+        self.rows.append(row)
+        path = self.out / "metrics.csv"
+        new = not path.exists() or len(self.rows) == 1
+        with open(path, "w" if new else "a", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore")
+            if new:
+                w.writeheader()
+            w.writerow({k: _csv(row.get(k)) for k in COLUMNS})
+        if writer is not None:
+            for k, v in row.items():
+                if "/" in k and v is not None and not (isinstance(v, float) and math.isnan(v)):
+                    writer.add_scalar(k, v, self.env_steps)
+
+    def rewrite_metrics(self) -> None:
+        """metrics.csv exactly as the rows held (used on resume, after a crash left extra rows)."""
+        def write(tmp):
+            with open(tmp, "w", newline="") as f:
+                w = csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore")
+                w.writeheader()
+                for row in self.rows:
+                    w.writerow({k: _csv(row.get(k)) for k in COLUMNS})
+        atomic_write(self.out / "metrics.csv", write)
+
+    def finish(self, stopped: str, wall: float) -> None:
+        """final.pt, the learning curve and summary.json."""
+        self.save_model(self.out / "final.pt")
+        if self.val_suite is None or self.best["updates"] is None:
+            self.save_model(self.out / "best.pt")
+        summary = {"algo": self.config.algo, "preset": self.config.preset, "seed": self.config.seed,
+                   "stopped": stopped, "episodes": self.episodes, "env_steps": self.env_steps,
+                   "updates": self.learner.n_updates, "wall_s": wall, "best": self.best,
+                   "threads": self.config.train.threads}
+        atomic_write(self.out / "summary.json",
+                     lambda tmp: Path(tmp).write_text(json.dumps(summary, indent=2), encoding="utf-8"))
+        try:
+            from plumetrace.learning.figures import learning_curve
+            learning_curve(self.rows, self.out / "learning_curve.png", title=f"{self.config.algo} ({self.config.preset})")
+        except Exception as exc:  # noqa: BLE001 - a figure must never lose a finished run
+            print(f"plumetrace: learning curve not written ({type(exc).__name__}: {exc})")
+
+
+def train(config: RunConfig, out, progress: bool = True, stop_after_updates: int | None = None) -> TrainResult:
+    """Start a fresh run in ``out`` (an existing run there is replaced)."""
+    out = Path(out)
+    for name in ("metrics.csv", "checkpoint.pt", "best.pt", "final.pt"):
+        (out / name).unlink(missing_ok=True)
+    for old in out.glob("events.out.tfevents.*"):
+        old.unlink()
+    return Trainer(config, out, progress).run(stop_after_updates)
+
+
+def resume(out, progress: bool = True, overrides=(), stop_after_updates: int | None = None) -> TrainResult:
+    """Continue the run in ``out`` from its checkpoint (``overrides`` change its config)."""
+    out = Path(out)
+    data = load_checkpoint(out / "checkpoint.pt")
+    config = from_file_dict(data["config"])
+    if overrides:
+        from plumetrace.learning.config import apply_override
+        tables = {"learner": config.learner.__dict__.copy(), "train": config.train.__dict__.copy()}
+        for item in overrides:
+            apply_override(tables, item)
+        config = from_file_dict({**config.to_dict(), **tables})
+    trainer = Trainer(config, out, progress)
+    trainer.load_state_dict(data)
+    trainer.rewrite_metrics()
+    return trainer.run(stop_after_updates)
+
+
+def load_run_config(out) -> RunConfig:
+    return from_file_dict(load_toml(Path(out) / "config.toml"))
+
+
+# ----------------------------------------------------------------------------- helpers
+
+class _InterruptFlag:
+    """Turn Ctrl-C into a flag the loop checks at its boundary (then it checkpoints and stops)."""
+
+    def __init__(self):
+        self.hit = False
+        self._old = None
+
+    def __enter__(self):
+        try:
+            self._old = signal.signal(signal.SIGINT, self._handle)
+        except ValueError:  # not the main thread
+            self._old = None
+        return self
+
+    def _handle(self, *_):
+        self.hit = True
+
+    def __exit__(self, *exc):
+        if self._old is not None:
+            signal.signal(signal.SIGINT, self._old)
+        return False
+
+
+def _tensorboard(out: Path, purge_step: int):
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:  # tensorboard is a dependency; a broken install must not stop training
+        return None
+    return SummaryWriter(log_dir=str(out), purge_step=purge_step if purge_step else None)
+
+
+def _csv(value):
+    if value is None:
+        return ""
+    if isinstance(value, float):
+        return "" if math.isnan(value) else f"{value:.6g}"
+    return value
+
+
+def _fmt(value) -> str:
+    return "-" if value is None else f"{value:.2f}"
+

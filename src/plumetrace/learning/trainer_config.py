@@ -1,0 +1,92 @@
+"""Settings of the trainer's loop (collection, budget, validation, logging)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from plumetrace.envs.sensors import SENSOR_MODELS
+from plumetrace.errors import check
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Collection, exploration, budget, validation and logging of one run (defaults: the paper)."""
+
+    n_agents: int = 2
+    """Drones N in the swarm."""
+    dataset: str = "default"
+    """Map dataset: "default" (the paper's 40 maps, cached) or a dataset file path."""
+    episodes: int = 23000
+    """Training episodes in total (paper: 23000)."""
+    max_steps: int = 5000
+    """Training step cap; a capped episode is truncated and bootstrapped (paper: 5000)."""
+    n_envs: int = 1
+    """Episodes collected side by side through the batched env (paper: 1)."""
+    explore_episodes: int = 22000
+    """T_init: episodes with epsilon = 1 before updates and the decay start (paper: 22000)."""
+    eps_max: float = 1.0
+    """epsilon at the decay's start (paper: 1.0)."""
+    eps_min: float = 0.05
+    """epsilon floor (paper: 0.05)."""
+    eps_decay: float = 100.0
+    """lambda of Eq. (e-decay), in episodes (paper: 100)."""
+    explore_repeat: int = 1
+    """epsilon-z-greedy: a random action is held for a uniform 1..z steps (1 = the paper's epsilon-greedy)."""
+    replay_size: int = 200000
+    """Transitions kept in the replay buffer (all parallel envs together)."""
+    updates_per_step: float = 1.0
+    """Gradient updates (every agent) per joint step of the whole env batch (paper: 1, one env)."""
+    sensor: str = "paper"
+    """Named sensor model of the training env."""
+    observe_found_count: bool = False
+    """Give the agents the number of sources found so far (beyond the paper)."""
+    mirror_maps: bool = False
+    """Also train on every training map mirrored across y (the wind axis is a symmetry; beyond the paper)."""
+    start_curriculum: int = 0
+    """Episodes over which curriculum starts widen from 1 cell around a source to the whole grid
+    (0 = off: uniform start cells, as in the paper; training only, evaluation never)."""
+    curriculum_share: float = 0.5
+    """Share of training episodes that use a curriculum start while the curriculum runs."""
+    val_every: int = 0
+    """Updates between validations on training-map episodes (0 = no validation)."""
+    val_episodes: int = 200
+    """Episodes of the validation suite (training maps, fixed starts and noise)."""
+    val_max_steps: int = 1000
+    """Step cap of the validation episodes."""
+    val_holdout_maps: int = 0
+    """Training maps kept out of training and used for validation only (0 = validate on all)."""
+    patience: int = 0
+    """Stop after this many validations without a better model (0 = never)."""
+    target_success: float = 0.9597
+    """Validation success rate the run aims at (the paper's ADDRQN row)."""
+    target_steps: float = 52.07
+    """Validation mean steps (failures at the cap) the run aims at."""
+    stop_at_target: bool = False
+    """Stop as soon as a validation meets both targets."""
+    time_limit_s: float = 0.0
+    """Stop after this many seconds of training (0 = no limit)."""
+    threads: int = 2
+    """Torch CPU threads (the cores to use)."""
+    log_every: int = 200
+    """Joint env-batch steps between metric rows."""
+    checkpoint_every: int = 5000
+    """Joint env-batch steps between run checkpoints."""
+
+    def __post_init__(self) -> None:
+        for name in ("n_agents", "episodes", "max_steps", "n_envs", "replay_size", "val_episodes",
+                     "val_max_steps", "threads", "log_every", "checkpoint_every", "explore_repeat"):
+            value = getattr(self, name)
+            check(isinstance(value, int) and value >= 1, f"train {name}={value!r} must be an integer >= 1")
+        check(0 <= self.curriculum_share <= 1, f"train curriculum_share={self.curriculum_share!r} must be in [0, 1]")
+        for name in ("explore_episodes", "start_curriculum", "val_every", "val_holdout_maps", "patience"):
+            value = getattr(self, name)
+            check(isinstance(value, int) and value >= 0, f"train {name}={value!r} must be an integer >= 0")
+        check(0 <= self.eps_min <= self.eps_max <= 1,
+              f"train eps_min={self.eps_min!r} and eps_max={self.eps_max!r} need 0 <= eps_min <= eps_max <= 1")
+        check(math.isfinite(self.eps_decay) and self.eps_decay > 0, f"train eps_decay={self.eps_decay!r} must be > 0")
+        check(math.isfinite(self.updates_per_step) and self.updates_per_step > 0,
+              f"train updates_per_step={self.updates_per_step!r} must be > 0")
+        check(self.sensor in SENSOR_MODELS, f"train sensor={self.sensor!r} is not one of {', '.join(SENSOR_MODELS)}")
+        check(self.time_limit_s >= 0, f"train time_limit_s={self.time_limit_s!r} must be >= 0")
+        check(self.replay_size >= self.n_envs, f"train replay_size={self.replay_size} must be >= n_envs={self.n_envs}")

@@ -1,0 +1,27 @@
+"""The committed pretrained model loads and plays the evaluation protocol (fresh-clone check)."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from plumetrace.evaluation.runner import run_suite, suite_task
+from plumetrace.evaluation.suite import make_suite
+from plumetrace.learning.checkpoint import load_model
+from plumetrace.learning.policy import load_policy
+from plumetrace.scenarios import default_dataset
+
+MODEL = Path(__file__).resolve().parents[2] / "models" / "addrqn-fast-n2" / "model.pt"
+
+
+@pytest.mark.skipif(not MODEL.is_file(), reason="no pretrained model in this checkout")
+def test_pretrained_addrqn_plays_a_suite():
+    assert MODEL.stat().st_size < 5 * 2**20
+    model = load_model(MODEL)
+    assert model["n_agents"] == 2 and model["learner"]["recurrent"] and model["learner"]["double"] \
+        and model["learner"]["action_input"]
+    dataset = default_dataset()
+    suite = make_suite(dataset, n_episodes=6, n_agents=2, max_steps=20, seed=1)
+    policy = load_policy(MODEL, suite_task(suite, dataset), np.random.default_rng(0))
+    res = run_suite(policy, suite, dataset, progress=False)
+    assert res.n_episodes == 6 and (res.steps <= 20).all()

@@ -1,0 +1,126 @@
+"""The trainer: determinism, resume, run folder, CLI smoke runs and config errors."""
+
+import csv
+
+import pytest
+
+from plumetrace.cli import main
+from plumetrace.errors import PlumetraceError
+from plumetrace.learning.config import run_config
+from plumetrace.learning.trainer import TIMING_COLUMNS, resume, train
+
+
+def _config(tiny_maps, algo="addrqn", **sets):
+    overrides = [f'train.dataset="{tiny_maps}"', "train.val_every=20", "train.val_episodes=8"]
+    overrides += [f"{k}={v}" for k, v in sets.items()]
+    return run_config(algo, "tiny", n_agents=2, seed=1, overrides=overrides)
+
+
+def _rows(out):
+    with open(out / "metrics.csv") as f:
+        return [{k: v for k, v in row.items() if k not in TIMING_COLUMNS} for row in csv.DictReader(f)]
+
+
+def test_same_seed_same_metrics(tmp_path, tiny_maps):
+    a = train(_config(tiny_maps), tmp_path / "a", progress=False)
+    b = train(_config(tiny_maps), tmp_path / "b", progress=False)
+    assert a.updates > 20
+    assert _rows(tmp_path / "a") == _rows(tmp_path / "b")
+    other = run_config("addrqn", "tiny", n_agents=2, seed=2, overrides=[
+        f'train.dataset="{tiny_maps}"', "train.val_every=20", "train.val_episodes=8"])
+    train(other, tmp_path / "c", progress=False)
+    assert _rows(tmp_path / "c") != _rows(tmp_path / "a")
+
+
+BEYOND_PAPER = {"learner.delta_features": "true", "train.observe_found_count": "true", "train.explore_repeat": 4,
+                "train.start_curriculum": 40, "learner.n_step": 3, "learner.burn_in": 2}
+
+
+@pytest.mark.parametrize("sets", [{}, BEYOND_PAPER], ids=["paper-options", "beyond-paper-options"])
+def test_resume_continues_as_uninterrupted(tmp_path, tiny_maps, sets):
+    full = train(_config(tiny_maps, **sets), tmp_path / "full", progress=False)
+    part = train(_config(tiny_maps, **sets), tmp_path / "part", progress=False, stop_after_updates=full.updates // 2)
+    assert part.stopped == "stop_after_updates"
+    resumed = resume(tmp_path / "part", progress=False)
+    assert resumed.updates == full.updates and resumed.episodes == full.episodes
+    assert _rows(tmp_path / "part") == _rows(tmp_path / "full")
+
+
+def test_run_folder_contents(tmp_path, tiny_maps):
+    out = tmp_path / "run"
+    train(_config(tiny_maps), out, progress=False)
+    for name in ("config.toml", "metrics.csv", "checkpoint.pt", "best.pt", "final.pt", "learning_curve.png",
+                 "summary.json"):
+        assert (out / name).is_file(), name
+    assert list(out.glob("events.out.tfevents.*"))
+    header = (out / "metrics.csv").read_text().splitlines()[0].split(",")
+    for key in ("train/episode_return", "train/steps", "train/success", "train/epsilon", "train/loss",
+                "train/env_steps_per_s", "val/success_rate"):
+        assert key in header
+
+
+@pytest.mark.parametrize("item,fragment", [("learner.nope=1", "unknown config key"),
+                                           ("lr=-1", "lr"), ("train.n_envs=abc", "integer"),
+                                           ("noequals", "key=value")])
+def test_bad_overrides_are_one_line_errors(item, fragment):
+    with pytest.raises(PlumetraceError, match=fragment):
+        run_config("addrqn", "tiny", overrides=[item])
+
+
+def test_unknown_algo_and_preset():
+    with pytest.raises(PlumetraceError, match="algo"):
+        run_config("ppo", "tiny")
+    with pytest.raises(PlumetraceError, match="preset"):
+        run_config("addrqn", "huge")
+
+
+def test_paper_preset_is_table_1():
+    c = run_config("addrqn", "paper")
+    lc, tc = c.learner, c.train
+    assert (lc.lr, lc.tau, lc.batch_size, lc.seq_len, lc.hidden, lc.gamma) == (0.001, 0.01, 768, 75, 1024, 0.999)
+    assert (tc.max_steps, tc.eps_max, tc.eps_min, tc.eps_decay, tc.explore_episodes, tc.episodes) == \
+        (5000, 1.0, 0.05, 100.0, 22000, 23000)
+    flags = {a: (run_config(a, "paper").learner.recurrent, run_config(a, "paper").learner.double,
+                 run_config(a, "paper").learner.action_input) for a in ("dqn", "drqn", "ddrqn", "adrqn", "addrqn")}
+    assert flags == {"dqn": (False, False, False), "drqn": (True, False, False), "ddrqn": (True, True, False),
+                     "adrqn": (True, False, True), "addrqn": (True, True, True)}
+
+
+def test_cli_train_resume_and_errors(tmp_path, tiny_maps, capsys):
+    out = tmp_path / "cli"
+    args = ["train", "--algo", "adrqn", "--preset", "tiny", "--agents", "1", "--quiet", "--out", str(out),
+            "--set", f'train.dataset="{tiny_maps}"', "--set", "train.episodes=20"]
+    assert main(args) == 0
+    assert "train: " in capsys.readouterr().out
+    assert main(["train", "--resume", "--quiet", "--out", str(out), "--set", "train.episodes=30"]) == 0
+    assert main(["train", "--preset", "tiny", "--quiet", "--out", str(tmp_path / "x"), "--set", "bogus=1"]) == 2
+    assert "unknown config key" in capsys.readouterr().err
+    assert main(["train", "--resume", "--quiet", "--out", str(tmp_path / "none")]) == 2
+
+
+def test_cli_evaluate_checkpoint(tmp_path, tiny_maps, capsys):
+    out = tmp_path / "run"
+    assert main(["train", "--preset", "tiny", "--agents", "1", "--quiet", "--out", str(out),
+                 "--set", f'train.dataset="{tiny_maps}"', "--set", "episodes=20"]) == 0
+    suite = tmp_path / "suite.json"
+    assert main(["suite", "make", "--dataset", tiny_maps, "--episodes", "8", "--agents", "1",
+                 "--max-steps", "30", "--out", str(suite)]) == 0
+    assert main(["evaluate", "--checkpoint", str(out / "best.pt"), "--suite", str(suite), "--dataset", tiny_maps,
+                 "--out", str(tmp_path / "eval"), "--quiet"]) == 0
+    assert "Success Rate" in capsys.readouterr().out
+    assert main(["evaluate", "--checkpoint", str(out / "checkpoint.pt"), "--suite", str(suite),
+                 "--dataset", tiny_maps, "--quiet"]) == 2
+    assert "not a plumetrace model file" in capsys.readouterr().err  # a run checkpoint is no model
+
+
+@pytest.mark.parametrize("n_agents,n_sources", [(1, 1), (5, 3)])
+def test_trains_for_any_swarm_and_source_count(tmp_path, n_agents, n_sources):
+    from plumetrace.scenarios import GeneratorConfig, GridConfig, generate, save
+
+    ds = generate(GeneratorConfig(grid=GridConfig(4, 4, 2), n_sources=n_sources, n_maps=2, n_train=1, seed=1))
+    path = save(ds, tmp_path / "maps.npz")
+    config = run_config("addrqn", "tiny", n_agents=n_agents, overrides=[
+        f'train.dataset="{path}"', "train.episodes=20", "train.val_every=10", "train.val_episodes=4",
+        "train.observe_found_count=true", "learner.delta_features=true"])
+    result = train(config, tmp_path / "run", progress=False)
+    assert result.episodes >= 20 and result.updates > 0 and result.best["success_rate"] is not None
