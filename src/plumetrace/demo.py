@@ -1,4 +1,5 @@
-"""``plumetrace demo``: the main job, end to end (maps -> figures; later train -> evaluate -> report)."""
+"""``plumetrace demo``: the main job, end to end: maps -> figures -> suite -> searchers ->
+ADDRQN (trained here, and the committed model) -> the comparison table."""
 
 from __future__ import annotations
 
@@ -11,7 +12,9 @@ def register(sub) -> None:
     p = sub.add_parser("demo", help="run the main job end to end into an output folder")
     p.add_argument("--out", default="out/demo", help="output folder (default: out/demo)")
     p.add_argument("--pretrained", action="store_true",
-                   help="load the committed ADDRQN model (models/addrqn-fast-n2) instead of training one")
+                   help="skip training; evaluate only the committed ADDRQN model (models/addrqn-fast-n2)")
+    p.add_argument("--with-bayes", action="store_true",
+                   help="also evaluate the Bayesian planner (about 20-40 min on 2 cores for 10,000 episodes)")
     p.add_argument("--train-minutes", type=float, default=10.0,
                    help="wall-time budget of the demo's fast ADDRQN training (default: 10)")
     p.set_defaults(run=run)
@@ -22,9 +25,9 @@ def run(args) -> int:
     dataset = maps_step(out)
     map_figures_step(out, dataset)
     suite = suite_step(out, dataset)
-    records = evaluate_step(out, dataset, suite)
-    records.append(learner_step(out, dataset, suite, getattr(args, "pretrained", False),
-                                getattr(args, "train_minutes", 10.0)))
+    searchers = DEMO_SEARCHERS + (("bayes",) if args.with_bayes else ())
+    records = evaluate_step(out, dataset, suite, searchers)
+    records.extend(learner_step(out, dataset, suite, args.pretrained, args.train_minutes))
     compare_step(out, records)
     return 0
 
@@ -70,15 +73,16 @@ def suite_step(out: Path, dataset: MapDataset):
     return suite
 
 
-def evaluate_step(out: Path, dataset: MapDataset, suite) -> list[dict]:
-    """Every classical searcher and the oracle on the suite -> OUT/eval/<policy>.json/.csv/.md."""
+def evaluate_step(out: Path, dataset: MapDataset, suite, searchers=DEMO_SEARCHERS) -> list[dict]:
+    """Each named searcher (default: every classical one and the oracle) on the suite
+    -> OUT/eval/<policy>.json/.csv/.md."""
     from plumetrace.evaluation.commands import evaluation_meta
     from plumetrace.evaluation.metrics import summarize
     from plumetrace.evaluation.runner import make_suite_policy, run_suite
     from plumetrace.reports.tables import result_record, write_result
 
     records = []
-    for name in DEMO_SEARCHERS:
+    for name in searchers:
         results = run_suite(make_suite_policy(name, suite, dataset), suite, dataset, name=name)
         record = result_record(name, summarize(results),
                                evaluation_meta(suite, dataset, suite.dataset_label, out / "eval" / "suite.json"))
@@ -93,31 +97,36 @@ PRETRAINED = Path(__file__).resolve().parents[2] / "models" / "addrqn-fast-n2" /
 """The committed fast-preset ADDRQN model for N = 2 (see models/addrqn-fast-n2/README.md)."""
 
 
-def learner_step(out: Path, dataset: MapDataset, suite, pretrained: bool, minutes: float) -> dict:
+def learner_step(out: Path, dataset: MapDataset, suite, pretrained: bool, minutes: float) -> list[dict]:
     """Fast-preset ADDRQN (N=2): trained for ``minutes`` into OUT/train/addrqn (its best
-    validation model), or the committed model with ``pretrained``; evaluated on the suite
-    -> OUT/eval/addrqn.json/.csv/.md."""
-    from plumetrace.evaluation.commands import evaluation_meta
-    from plumetrace.evaluation.metrics import summarize
-    from plumetrace.evaluation.runner import run_suite, suite_task
+    validation model) unless ``pretrained``, and the committed model; each evaluated on the
+    suite -> OUT/eval/<name>.json/.csv/.md."""
     from plumetrace.learning.config import run_config
-    from plumetrace.learning.policy import load_policy
     from plumetrace.learning.trainer import train
-    from plumetrace.reports.tables import result_record, write_result
-    from plumetrace.seeding import Streams
 
-    if pretrained:
-        model = PRETRAINED
-        print(f"train: using the pretrained model {model}")
-    else:
+    models = {}
+    if not pretrained:
         config = run_config("addrqn", "fast", n_agents=suite.n_agents, seed=0,
                             overrides=[f"train.time_limit_s={minutes * 60.0}"])
         result = train(config, out / "train" / "addrqn")
-        model = result.out / "best.pt"
-        print(f"train: {result.episodes} episodes in {result.wall_s:.0f} s -> {model}")
+        models[f"addrqn ({minutes:g} min here)"] = result.out / "best.pt"
+        print(f"train: {result.episodes} episodes in {result.wall_s:.0f} s -> {result.out / 'best.pt'}")
+    models["addrqn (pretrained)"] = PRETRAINED
+    return [evaluate_model(out, dataset, suite, name, path) for name, path in models.items()]
+
+
+def evaluate_model(out: Path, dataset: MapDataset, suite, name: str, model: Path) -> dict:
+    """One learned checkpoint on the suite -> OUT/eval/<name>.json/.csv/.md."""
+    from plumetrace.evaluation.commands import evaluation_meta
+    from plumetrace.evaluation.metrics import summarize
+    from plumetrace.evaluation.runner import run_suite, suite_task
+    from plumetrace.learning.policy import load_policy
+    from plumetrace.reports.tables import result_record, write_result
+    from plumetrace.seeding import Streams
+
     policy = load_policy(model, suite_task(suite, dataset), Streams(0).generator("policy"))
-    results = run_suite(policy, suite, dataset, name="addrqn")
-    record = result_record("addrqn", summarize(results),
+    results = run_suite(policy, suite, dataset, name=name)
+    record = result_record(name, summarize(results),
                            evaluation_meta(suite, dataset, suite.dataset_label, out / "eval" / "suite.json"))
     write_result(out / "eval", record, episodes=results)
     return record
