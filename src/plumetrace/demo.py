@@ -135,11 +135,11 @@ def evaluate_model(out: Path, dataset: MapDataset, suite, name: str, model: Path
 def compare_step(out: Path, records: list[dict]) -> Path:
     """The comparison table (the paper's Table 2 layout) on screen -> OUT/eval/compare.md."""
     from plumetrace.reports.tables import compare_markdown, screen_table
-    from plumetrace.scenarios.dataset import atomic_write
+    from plumetrace.files import write_text
 
     print(screen_table(records))
     path = out / "eval" / "compare.md"
     text = compare_markdown(records)
-    atomic_write(path, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
+    write_text(path, text)
     print(f"compare: {len(records)} policies -> {path}")
     return path

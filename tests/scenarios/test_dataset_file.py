@@ -10,7 +10,8 @@ import pytest
 from plumetrace.errors import PlumetraceError
 from plumetrace.scenarios import GeneratorConfig, GridConfig, default_dataset, generate, load, save
 from plumetrace.scenarios import dataset as dataset_module
-from plumetrace.scenarios.dataset import FORMAT_VERSION, atomic_write
+from plumetrace.files import atomic_write
+from plumetrace.scenarios.dataset import FORMAT_VERSION
 
 CONFIG = GeneratorConfig(grid=GridConfig(5, 4, 3, cell_size=1.5), n_maps=6, n_train=2, n_sources=2,
                          scheme="briggs_urban", wind_direction=20.0, seed=7)

@@ -123,13 +123,13 @@ def evaluation_meta(suite, dataset, label: str, suite_file) -> dict:
 
 def run_compare(args) -> int:
     from plumetrace.reports.tables import compare_markdown, read_result, screen_table
-    from plumetrace.scenarios.dataset import atomic_write
+    from plumetrace.files import write_text
 
     records = [read_result(p) for p in args.results]
     print(screen_table(records))
     if args.out:
         text = compare_markdown(records)
-        atomic_write(Path(args.out), lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
+        write_text(Path(args.out), text)
         print(f"table -> {args.out}")
     return 0
 

@@ -11,7 +11,8 @@ import numpy as np
 from plumetrace.errors import check
 from plumetrace.evaluation.runner import make_suite_policy, run_suite
 from plumetrace.evaluation.suite import Suite
-from plumetrace.scenarios.dataset import MapDataset, atomic_write
+from plumetrace.files import write_text
+from plumetrace.scenarios.dataset import MapDataset
 from plumetrace.seeding import Streams
 
 
@@ -75,5 +76,5 @@ def simulate(args) -> dict[str, Path]:
 
         paths["belief"] = belief_figure(dataset, map_id, path, policy.belief_history, out=out / "belief.png")
     paths["episode"] = out / "episode.json"
-    atomic_write(paths["episode"], lambda tmp: Path(tmp).write_text(json.dumps(record) + "\n", encoding="utf-8"))
+    write_text(paths["episode"], json.dumps(record) + "\n")
     return paths

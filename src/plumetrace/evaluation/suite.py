@@ -27,7 +27,8 @@ import numpy as np
 
 from plumetrace.envs.sensors import SENSOR_MODELS
 from plumetrace.errors import PlumetraceError, check
-from plumetrace.scenarios.dataset import MapDataset, atomic_write
+from plumetrace.files import read_json, write_text
+from plumetrace.scenarios.dataset import MapDataset
 from plumetrace.seeding import Streams
 
 FORMAT_NAME = "plumetrace-suite"
@@ -115,22 +116,14 @@ def save_suite(suite: Suite, path: str | Path) -> Path:
     body = suite._body()
     text = json.dumps({**body, "checksum": _checksum(body)}, separators=(",", ":"))
 
-    def write(tmp):
-        Path(tmp).write_text(text + "\n", encoding="utf-8")
-
-    atomic_write(path, write)
+    write_text(path, text + "\n")
     return path
 
 
 def load_suite(path: str | Path) -> Suite:
     """Read a suite file, refusing other formats, other versions and damaged files."""
     path = Path(path)
-    check(path.is_file(), f"suite file {str(path)!r} does not exist")
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise PlumetraceError(f"suite file {str(path)!r} is damaged or not a plumetrace suite "
-                              f"({type(exc).__name__})") from None
+    data = read_json(path, "suite file")
     check(isinstance(data, dict) and data.get("format") == FORMAT_NAME,
           f"file {str(path)!r} is not a plumetrace suite")
     check(data.get("version") == FORMAT_VERSION,

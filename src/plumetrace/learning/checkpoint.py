@@ -15,7 +15,7 @@ from pathlib import Path
 import torch
 
 from plumetrace.errors import PlumetraceError, check
-from plumetrace.scenarios.dataset import atomic_write
+from plumetrace.files import atomic_write
 
 MODEL_FORMAT = "plumetrace-qmodel"
 CHECKPOINT_FORMAT = "plumetrace-run-checkpoint"

@@ -15,7 +15,7 @@ def learning_curve(rows: list[dict], path: str | Path, title: str = "") -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from plumetrace.scenarios.dataset import atomic_write
+    from plumetrace.files import atomic_write
 
     ep = np.array([r["episodes"] for r in rows if r.get("train/episode_return") is not None], dtype=float)
     ret = np.array([r["train/episode_return"] for r in rows if r.get("train/episode_return") is not None])

@@ -43,7 +43,8 @@ from plumetrace.learning.qlearner import QLearner, epsilon_at
 from plumetrace.learning.replay import SequenceReplay
 from plumetrace.policies.base import TaskInfo
 from plumetrace.progress import progress_bar
-from plumetrace.scenarios.dataset import MapDataset, atomic_write, default_dataset, load
+from plumetrace.files import atomic_write, write_text
+from plumetrace.scenarios.dataset import MapDataset, default_dataset, load
 from plumetrace.seeding import Streams
 
 COLUMNS = ("episodes", "env_steps", "updates", "wall_s", "train/episode_return", "train/steps",
@@ -313,8 +314,8 @@ class Trainer:
         """Train until the episode budget, a stop condition or ``stop_after_updates`` updates."""
         tc = self.config.train
         self.out.mkdir(parents=True, exist_ok=True)
-        atomic_write(self.out / "config.toml",
-                     lambda tmp: Path(tmp).write_text(dumps_toml(self.config.to_dict()), encoding="utf-8"))
+        write_text(self.out / "config.toml",
+                     dumps_toml(self.config.to_dict()))
         writer = _tensorboard(self.out, purge_step=self.env_steps)
         start, stopped = time.perf_counter(), ""
         last = (start, self.env_steps, self.learner.n_updates)
@@ -406,8 +407,8 @@ class Trainer:
                    "stopped": stopped, "episodes": self.episodes, "env_steps": self.env_steps,
                    "updates": self.learner.n_updates, "wall_s": wall, "best": self.best,
                    "threads": self.config.train.threads}
-        atomic_write(self.out / "summary.json",
-                     lambda tmp: Path(tmp).write_text(json.dumps(summary, indent=2), encoding="utf-8"))
+        write_text(self.out / "summary.json",
+                     json.dumps(summary, indent=2))
         try:
             from plumetrace.learning.figures import learning_curve
             learning_curve(self.rows, self.out / "learning_curve.png", title=f"{self.config.algo} ({self.config.preset})")

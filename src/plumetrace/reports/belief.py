@@ -16,7 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from plumetrace.errors import check
-from plumetrace.scenarios.dataset import MapDataset, atomic_write
+from plumetrace.files import atomic_write
+from plumetrace.scenarios.dataset import MapDataset
 
 
 def moments(n_steps: int, n_panels: int = 4) -> list[int]:

@@ -20,7 +20,8 @@ from matplotlib.figure import Figure
 from mpl_toolkits.mplot3d import Axes3D  # noqa: F401  (registers the "3d" projection)
 
 from plumetrace.errors import check
-from plumetrace.scenarios.dataset import MapDataset, atomic_write
+from plumetrace.files import atomic_write
+from plumetrace.scenarios.dataset import MapDataset
 
 DEFAULT_DECADES = 8.0
 SOURCE_STYLE = dict(marker="*", s=220, c="red", edgecolors="black", linewidths=0.8, zorder=5)

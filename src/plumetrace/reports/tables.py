@@ -15,8 +15,8 @@ import os
 import platform
 from pathlib import Path
 
-from plumetrace.errors import PlumetraceError, check
-from plumetrace.scenarios.dataset import atomic_write
+from plumetrace.errors import check
+from plumetrace.files import read_json, write_text
 
 RESULT_FORMAT = "plumetrace-result"
 RESULT_VERSION = 1
@@ -50,23 +50,19 @@ def write_result(out_dir: str | Path, record: dict, episodes=None) -> dict[str, 
     out = Path(out_dir)
     name = _safe(record["policy"])
     paths = {"json": out / f"{name}.json", "csv": out / f"{name}.csv", "md": out / f"{name}.md"}
-    _write_text(paths["json"], json.dumps(record, indent=2, sort_keys=False) + "\n")
-    _write_text(paths["csv"], summary_csv([record]))
-    _write_text(paths["md"], compare_markdown([record]))
+    write_text(paths["json"], json.dumps(record, indent=2, sort_keys=False) + "\n")
+    write_text(paths["csv"], summary_csv([record]))
+    write_text(paths["md"], compare_markdown([record]))
     if episodes is not None:
         paths["episodes"] = out / f"{name}_episodes.csv"
-        _write_text(paths["episodes"], episodes_csv(episodes))
+        write_text(paths["episodes"], episodes_csv(episodes))
     return paths
 
 
 def read_result(path: str | Path) -> dict:
     """Read a result file, refusing anything else with a one-line message."""
     path = Path(path)
-    check(path.is_file(), f"result file {str(path)!r} does not exist")
-    try:
-        record = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise PlumetraceError(f"result file {str(path)!r} is damaged or not JSON ({type(exc).__name__})") from None
+    record = read_json(path, "result file")
     check(isinstance(record, dict) and record.get("format") == RESULT_FORMAT and "metrics" in record,
           f"file {str(path)!r} is not a plumetrace evaluation result")
     check(record.get("version") == RESULT_VERSION,
@@ -144,10 +140,6 @@ def episodes_csv(results) -> str:
                          f"{results.reward[i]:g}", int(results.found[i]), f"{results.visited_share[i]:.6f}",
                          int(results.oracle_steps[i])])
     return buf.getvalue()
-
-
-def _write_text(path: Path, text: str) -> None:
-    atomic_write(path, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
 
 
 def _safe(name: str) -> str:

@@ -22,7 +22,8 @@ import numpy as np
 
 from plumetrace.envs import render as draw
 from plumetrace.errors import check
-from plumetrace.scenarios.dataset import MapDataset, atomic_write
+from plumetrace.files import atomic_write
+from plumetrace.scenarios.dataset import MapDataset
 
 
 @dataclass(frozen=True)

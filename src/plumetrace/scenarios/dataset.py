@@ -17,14 +17,13 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tempfile
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from plumetrace.errors import PlumetraceError, check
+from plumetrace.files import atomic_write  # noqa: F401  (re-exported: older imports use it from here)
 from plumetrace.physics import Source
 from plumetrace.scenarios.generate import GeneratorConfig, GridConfig, draw_sources, field_of
 
@@ -165,32 +164,6 @@ def from_sources(sources: list[Source], grid: GridConfig | None = None, scheme: 
                       np.array([[s.emission_rate for s in sources]], dtype=np.float64),
                       np.array([[s.wind_speed for s in sources]], dtype=np.float64),
                       np.array([[s.stability for s in sources]], dtype="<U1"))
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def atomic_write(path: Path, write, suffix: str = ".tmp") -> None:
-    """Call write(tmp_path) and rename the result to path; nothing half-written is left.
-    ``suffix`` ends the temporary name (for writers that pick a format by extension)."""
-    path = Path(path)
-    tmp = None
-    try:
-        check(not path.is_dir(), f"cannot write {str(path)!r}: it is a directory")
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
-        os.close(fd)
-        write(tmp)
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual permissions
-        os.replace(tmp, path)
-    except OSError as exc:
-        raise PlumetraceError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from None
-    finally:
-        if tmp is not None and os.path.exists(tmp):
-            os.remove(tmp)
 
 
 def save(dataset: MapDataset, path: str | Path) -> Path:
