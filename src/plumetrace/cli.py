@@ -25,7 +25,10 @@ def build_parser() -> argparse.ArgumentParser:
     from plumetrace.learning import commands as learning_commands
     from plumetrace.scenarios import commands as scenario_commands
 
+    from plumetrace import __version__
+
     parser = _Parser(prog="plumetrace", description="Multi-source plume tracing with drone swarms.")
+    parser.add_argument("--version", action="version", version=f"plumetrace {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for module in (scenario_commands, evaluation_commands, learning_commands, demo):
         module.register(sub)
