@@ -14,7 +14,7 @@ def register(sub) -> None:
     p.add_argument("--pretrained", action="store_true",
                    help="skip training; evaluate only the committed ADDRQN model (models/addrqn-fast-n2)")
     p.add_argument("--with-bayes", action="store_true",
-                   help="also evaluate the Bayesian planner (about 20-40 min on 2 cores for 10,000 episodes)")
+                   help="also evaluate the Bayesian planner (about 1-1.5 h on 2 cores for 10,000 episodes)")
     p.add_argument("--train-minutes", type=float, default=10.0,
                    help="wall-time budget of the demo's fast ADDRQN training (default: 10)")
     p.set_defaults(run=run)

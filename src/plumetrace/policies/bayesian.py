@@ -56,8 +56,11 @@ class BayesConfig:
     """A target less probable than this sends its agent to probe instead (information moves)."""
     probe_distances: tuple[int, ...] = (1, 3, 6)
     """Probe cells: this many cells from an agent along each axis direction."""
-    probe_samples: int = 256
-    """Hypotheses drawn from the belief to value probe cells."""
+    probe_samples: int = 2048
+    """Hypotheses drawn from the belief to value probe cells. After the first source is found
+    the belief over the second is nearly flat (thousands of cells) and a probe reveals a few
+    tenths of a percent of it; 256 draws left most probes valued at 0 (a random walk), 2048 resolve
+    them (N = 2, first 2,000 suite episodes: 93.3 -> 84.7 mean steps)."""
     probe_discount: float = 0.95
     """Per-move discount of a probe's value."""
     probe_hidden_only: bool = False
