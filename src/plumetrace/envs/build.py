@@ -88,3 +88,10 @@ def build_core(settings: EnvSettings, track_visits: bool = False) -> PlumeCore:
     dataset = resolve_dataset(settings.dataset, settings.scenario)
     return PlumeCore(dataset, config, resolve_map_ids(dataset, settings.split, settings.map_ids),
                      track_visits=track_visits)
+
+
+def shell_core(render_mode, render_modes, **settings) -> PlumeCore:
+    """The core behind a shell: checks its render mode, then builds from EnvSettings(**settings)."""
+    check(render_mode is None or render_mode in render_modes,
+          f"render_mode {render_mode!r} is not one of None, {', '.join(render_modes)}")
+    return build_core(EnvSettings(**settings))

@@ -7,7 +7,7 @@ import numpy as np
 from gymnasium import spaces
 
 from plumetrace.envs import render as draw
-from plumetrace.envs.build import EnvSettings, build_core
+from plumetrace.envs.build import shell_core
 from plumetrace.envs.core import N_ACTIONS, OBS_PER_AGENT, PlumeCore
 from plumetrace.errors import check
 
@@ -98,12 +98,9 @@ class PlumeTraceEnv(gym.Env):
                  sensor="paper", max_steps: int = 5000, reward_rule: str = "default",
                  observe_found_count: bool = False, action_mask_in_info: bool = False,
                  render_mode: str | None = None, scenario=None):
-        check(render_mode is None or render_mode in RENDER_MODES,
-              f"render_mode {render_mode!r} is not one of None, {', '.join(RENDER_MODES)}")
-        settings = EnvSettings(n_agents=n_agents, dataset=dataset, split=split, map_ids=map_ids,
-                               sensor=sensor, max_steps=max_steps, reward_rule=reward_rule,
+        self.core = shell_core(render_mode, RENDER_MODES, n_agents=n_agents, dataset=dataset, split=split,
+                               map_ids=map_ids, sensor=sensor, max_steps=max_steps, reward_rule=reward_rule,
                                observe_found_count=observe_found_count, scenario=scenario)
-        self.core = build_core(settings)
         self.action_mask_in_info = bool(action_mask_in_info)
         self.render_mode = render_mode
         self.n_agents = self.core.n_agents
