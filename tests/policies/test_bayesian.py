@@ -92,36 +92,61 @@ def test_planner_finds_both_sources_on_fixed_maps(sources, starts):
     assert terminated[0], f"found {state.found[0].tolist()} after 80 steps"
 
 
-def _episode(policy, core, seed, use_env_state):
-    """Actions (T, E, N) of 25 steps and whether each row's episode was still running (T, E)."""
+def _episode(policy, core, seed, told):
+    """Actions (T, E, N) of 25 steps. told: "state" passes the core state as env_state, "found"
+    an object carrying only the found set, None nothing."""
+    from types import SimpleNamespace
+
     rng = np.random.default_rng(seed)
     state = core.reset(3, rng)
     memory = policy.initial_state(3)
     start = np.ones(3, bool)
-    trail, running = [], []
-    done = np.zeros(3, bool)
+    trail = []
     for _ in range(25):
-        actions, memory = policy.act(core.observation(state), memory, start, state if use_env_state else None)
+        env_state = {"state": state, "found": SimpleNamespace(found=state.found.copy()), None: None}[told]
+        actions, memory = policy.act(core.observation(state), memory, start, env_state)
         start[:] = False
         trail.append(actions.copy())
-        running.append(~done)
-        _, terminated, _ = core.step(state, actions, rng)
-        done |= terminated
-    return np.stack(trail), np.stack(running)
+        core.step(state, actions, rng)
+    return np.stack(trail)
 
 
-def test_deterministic_for_a_seed_and_env_state_only_skips_work():
+def test_deterministic_for_a_seed_and_reads_only_the_found_set():
     srcs = [Source(x=3, y=5, height=2, emission_rate=10, wind_speed=4, stability="C"),
             Source(x=6, y=11, height=5, emission_rate=5, wind_speed=2, stability="B")]
     _, core = _core(srcs, n_agents=2)
     task = TaskInfo.from_core(core)
-    a, run_a = _episode(make_policy("bayes", task, np.random.default_rng(0)), core, 7, True)
-    b, _ = _episode(make_policy("bayes", task, np.random.default_rng(0)), core, 7, True)
-    c, run_c = _episode(make_policy("bayes", task, np.random.default_rng(0)), core, 7, False)
+    a = _episode(make_policy("bayes", task, np.random.default_rng(0)), core, 7, "state")
+    b = _episode(make_policy("bayes", task, np.random.default_rng(0)), core, 7, "state")
+    c = _episode(make_policy("bayes", task, np.random.default_rng(0)), core, 7, "found")
+    d = _episode(make_policy("bayes", task, np.random.default_rng(0)), core, 7, None)
     np.testing.assert_array_equal(a, b)
-    # while an episode runs its actions do not depend on env_state (ended rows are skipped)
-    np.testing.assert_array_equal(run_a, run_c)
-    np.testing.assert_array_equal(a[run_a], c[run_a])
+    # of the env state it uses the found set alone (what the reward tells), nothing privileged
+    np.testing.assert_array_equal(a, c)
+    assert d.shape == a.shape  # and it also runs untold (it then confirms sources from its belief)
+
+
+def test_told_found_count_rules_out_visited_cells():
+    srcs = [Source(x=3, y=5, height=2, emission_rate=10, wind_speed=4, stability="C")]
+    _, core = _core(srcs)
+    task = TaskInfo.from_core(core)
+    policy = make_policy("bayes", task, np.random.default_rng(0))
+    rng = np.random.default_rng(3)
+    state = core.reset(1, rng)
+    memory = policy.initial_state(1)
+    start = np.ones(1, bool)
+    for _ in range(6):
+        actions, memory = policy.act(core.observation(state), memory, start, state)
+        start[:] = False
+        core.step(state, actions, rng)
+        if state.found.all():
+            break
+    policy.act(core.observation(state), memory, start, state)
+    post = policy.cell_posterior(memory)[0]
+    visited = memory.visited[0]
+    assert visited.any()
+    np.testing.assert_array_equal(post[visited], 0.0)
+    assert post.sum() == pytest.approx(1.0)
 
 
 def test_move_towards_shrinks_the_largest_gap_and_steps_off_the_edge_at_the_goal():

@@ -84,6 +84,9 @@ class BayesState:
     n_pos: np.ndarray  # (E,)
     conf_hyp: np.ndarray  # (E, M) int64 confirmed hypotheses, -1 empty
     conf_lq: np.ndarray  # (E, M) float64 their log q
+    src_cell: np.ndarray  # (E, M) int64 cells known to hold a found source (found-count feedback), -1 empty
+    n_found: np.ndarray  # (E,) sources found so far, as the reward tells (-1: not told)
+    pending: np.ndarray  # (E,) finds reported this step, not yet placed on a cell
     floor_log: np.ndarray  # (E,) realistic sensor: log of the smallest positive reading
     ended: np.ndarray  # (E,) bool
     last_cell_logp: np.ndarray | None = None  # (E, n_cells) float32, for drawing
@@ -130,7 +133,9 @@ class BayesPolicy:
             hist_cell=np.zeros((E, 64, 3), np.int16), hist_len=np.zeros(E, np.int64),
             pos_cell=np.zeros((E, 32, 3), np.int16), pos_logy=np.zeros((E, 32), np.float32),
             n_pos=np.zeros(E, np.int64), conf_hyp=np.full((E, self.n_src), -1, np.int64),
-            conf_lq=np.zeros((E, self.n_src)), floor_log=np.full(E, np.inf), ended=np.zeros(E, bool))
+            conf_lq=np.zeros((E, self.n_src)), src_cell=np.full((E, self.n_src), -1, np.int64),
+            n_found=np.full(E, -1, np.int64), pending=np.zeros(E, np.int64), floor_log=np.full(E, np.inf),
+            ended=np.zeros(E, bool))
 
     def select_rows(self, state: BayesState, keep: np.ndarray) -> BayesState:
         """The memory of a subset of rows, in order (the runner drops ended episodes)."""
@@ -138,7 +143,7 @@ class BayesPolicy:
         stats = B.Stats(*(getattr(state.stats, f)[keep] for f in state.stats.fields()))
         rows = {f: getattr(state, f)[keep] for f in ("visited", "banned", "hist_y", "hist_cell", "hist_len",
                                                       "pos_cell", "pos_logy", "n_pos", "conf_hyp", "conf_lq",
-                                                      "floor_log", "ended")}
+                                                      "src_cell", "n_found", "pending", "floor_log", "ended")}
         last = None if state.last_cell_logp is None else state.last_cell_logp[keep]
         return BayesState(stats=stats, last_cell_logp=last, **rows)
 
@@ -149,6 +154,9 @@ class BayesPolicy:
         st.hist_len[rows] = 0
         st.n_pos[rows] = 0
         st.conf_hyp[rows] = -1
+        st.src_cell[rows] = -1
+        st.n_found[rows] = -1
+        st.pending[rows] = 0
         st.floor_log[rows] = np.inf
         st.ended[rows] = False
 
@@ -165,7 +173,13 @@ class BayesPolicy:
             flat = self.lattice.flat(cells[moved])
             state.visited[np.repeat(moved, self.n_agents), flat.ravel()] = True
         if env_state is not None:
+            found = env_state.found.sum(axis=1)
             state.ended = env_state.found.all(axis=1) & ~start
+            told = ~start & (state.n_found >= 0)
+            state.pending[told] += np.maximum(found[told] - state.n_found[told], 0)
+            state.n_found = found.astype(np.int64)
+        else:
+            state.n_found[:] = -1
         rows = np.flatnonzero(~state.ended)
         actions = np.zeros((E, self.n_agents), dtype=np.int64)
         if len(rows) == 0:
@@ -304,16 +318,56 @@ class BayesPolicy:
     def _remaining(self, st, rows) -> np.ndarray:
         return self.n_src - (st.conf_hyp[rows] >= 0).sum(axis=1)
 
-    def _score(self, st, rows):
+    def _score(self, st, rows, mask_visited: bool = True):
+        """Scores of the next source's hypotheses. Where the found count is told, a visited cell
+        holds no unfound source, so its hypotheses are out (``mask_visited``)."""
         remaining = self._remaining(st, rows)
         cfg = self.config.belief
         log_else = np.where(remaining <= 1, cfg.log_else_one, cfg.log_else_many)
         score, lq = B.scores(st.stats, rows, st.n_pos[rows], log_else, cfg, self.log_violation)
+        if mask_visited:
+            out = st.visited[rows] & (st.n_found[rows] >= 0)[:, None]
+            if out.any():
+                s3 = score.reshape(len(rows), self.lattice.n_classes, -1)
+                np.copyto(s3, B.NEG, where=out[:, None, :])
         cell_logp, best = B.cell_log_marginal(score, self.lattice.n_classes)
         return score, lq, cell_logp, best
 
-    def _confirm(self, st, rows):
-        """Confirm visited top cells (sequential conditioning); returns the final scores."""
+    def _confirm(self, st, rows, pos):
+        """Sequential conditioning; returns the final scores. Where the found count is told
+        (env_state), a reported find is placed on the agent cell the belief ranks highest, and
+        a known source whose hypothesis was dropped gets the best one at its cell again. Where
+        it is not told, a visited top cell with P >= ``confirm_prob`` counts as found."""
+        told = st.n_found[rows] >= 0
+        redo = told & ((st.pending[rows] > 0) | ((st.src_cell[rows] >= 0) & (st.conf_hyp[rows] < 0)).any(axis=1))
+        if redo.any():
+            self._place_finds(st, rows[redo], pos[redo])
+        if told.all():
+            score, _, cell_logp, best = self._score(st, rows)
+            return score, cell_logp, best
+        return self._confirm_untold(st, rows)
+
+    def _place_finds(self, st, rows, pos):
+        nc = self.lattice.n_cells
+        score, lq, cell_logp, best = self._score(st, rows, mask_visited=False)
+        for i, r in enumerate(rows):
+            agent_cells = self.lattice.flat(pos[i])
+            for _ in range(int(st.pending[r])):
+                free = np.flatnonzero(st.src_cell[r] < 0)
+                fresh = ~np.isin(agent_cells, st.src_cell[r])
+                if len(free) == 0 or not fresh.any():
+                    break
+                c = agent_cells[fresh][cell_logp[i, agent_cells[fresh]].argmax()]
+                st.src_cell[r, free[0]] = c
+            st.pending[r] = 0
+            for slot in np.flatnonzero((st.src_cell[r] >= 0) & (st.conf_hyp[r] < 0)):
+                c = st.src_cell[r, slot]
+                h = best[i, c] * nc + c
+                st.conf_hyp[r, slot] = h
+                st.conf_lq[r, slot] = lq[i, h] if np.isfinite(lq[i, h]) else self.config.belief.log_q_range[0]
+            self._rebuild(st, int(r))
+
+    def _confirm_untold(self, st, rows):
         nc = self.lattice.n_cells
         score, lq, cell_logp, best = self._score(st, rows)
         for _ in range(self.n_src + 1):
@@ -342,7 +396,7 @@ class BayesPolicy:
         """Joint actions (R, N) for agents at pos (R, N, 3)."""
         cfg = self.config
         L = self.lattice
-        score, cell_logp, best = self._confirm(st, rows)
+        score, cell_logp, best = self._confirm(st, rows, pos)
         if st.last_cell_logp is not None and st.last_cell_logp.shape[0] == st.visited.shape[0]:
             st.last_cell_logp[rows] = cell_logp
         if self.record_belief and rows[0] == 0:

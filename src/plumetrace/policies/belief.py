@@ -48,8 +48,12 @@ class BeliefConfig:
 
     sigma: float = 0.1
     """Noise sd of a log-reading, nats (k's upper end)."""
-    log_q_range: tuple[float, float] = (float(np.log(1e-3)), float(np.log(1e3)))
-    """Log-uniform prior range of q = Q/u (g/m per m/s... the planner does not know the grid)."""
+    log_q_range: tuple[float, float] = (float(np.log(0.1)), float(np.log(100.0)))
+    """Log-uniform prior range of q = Q/u (g/s over m/s). The default spans an order of magnitude
+    beyond each end of the paper's parameter grid (Q 5-20 g/s, u 2-10 m/s: q 0.5-10); the planner
+    is not told a map's Q or u. The range matters: a reading bounds q only relative to the
+    prior's lower end, so a prior down to 1e-3 leaves every cell a weak source could hide in
+    (N = 2, first 100 suite episodes: 102.9 mean steps with 1e-3..1e3, 58.8 with 0.1..100)."""
     log_else_many: float = -5.0
     """Log-density of a reading explained by another unconfirmed source (several remain)."""
     log_else_one: float = -25.0
