@@ -26,6 +26,16 @@ def test_results_do_not_depend_on_batch_size(setup, name):
             assert np.array_equal(getattr(runs[0], key), getattr(other, key)), key
 
 
+@pytest.mark.parametrize("name", ["greedy", "bayes"])
+def test_workers_give_the_same_results(setup, name):
+    dataset, suite = setup
+    one = run_suite(make_suite_policy(name, suite, dataset), suite, dataset, batch_size=8, progress=False)
+    two = run_suite(make_suite_policy(name, suite, dataset), suite, dataset, batch_size=8, progress=False,
+                    workers=2)
+    for key in ("success", "steps", "reward", "found", "visited_share"):
+        assert np.array_equal(getattr(one, key), getattr(two, key)), key
+
+
 def test_every_policy_sees_the_same_episodes(setup):
     dataset, suite = setup
     for name in ("random", "greedy"):

@@ -30,6 +30,8 @@ def register(sub) -> None:
     ev.add_argument("--name", help="name of the result (default: the policy name)")
     ev.add_argument("--seed", type=int, default=0, help="seed of the policy's own random stream (default: 0)")
     ev.add_argument("--batch-size", type=int, default=None, help="episodes run together (default: 2000)")
+    ev.add_argument("--workers", type=int, default=1,
+                    help="processes that run batches in parallel (default 1; e.g. the number of cores)")
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
     ev.set_defaults(run=run_evaluate)
 
@@ -103,8 +105,10 @@ def run_evaluate(args) -> int:
     policy, default_name = _policy_from_args(args, suite, dataset)
     name = args.name or default_name
     batch = DEFAULT_BATCH if args.batch_size is None else args.batch_size
+    if args.workers > 1 and args.batch_size is None:
+        batch = max(1, -(-suite.n_episodes // (4 * args.workers)))  # enough batches to share out
     results = run_suite(policy, suite, dataset, batch_size=batch,
-                        progress=not args.quiet, name=name)
+                        progress=not args.quiet, name=name, workers=args.workers)
     record = result_record(name, summarize(results), evaluation_meta(suite, dataset, label, args.suite))
     paths = write_result(args.out, record, episodes=results)
     print(screen_table([record]))

@@ -99,10 +99,17 @@ def make_suite_policy(name: str, suite: Suite, dataset: MapDataset, seed: int = 
 
 
 def run_suite(policy: Policy, suite: Suite, dataset: MapDataset, batch_size: int = DEFAULT_BATCH,
-              progress: bool = True, record_paths: bool = False, name: str = "policy") -> EpisodeResults:
-    """Evaluate ``policy`` on every episode of ``suite``; see the module docstring."""
+              progress: bool = True, record_paths: bool = False, name: str = "policy",
+              workers: int = 1) -> EpisodeResults:
+    """Evaluate ``policy`` on every episode of ``suite``; see the module docstring.
+
+    ``workers`` > 1 runs the batches in that many forked processes (Linux/macOS), each with its
+    own copy of the policy. An episode's readings do not depend on the batch it runs in, so a
+    deterministic policy gives the same results with any number of workers (tested); a policy
+    that draws random numbers follows the batch layout, as it already does with batch_size."""
     check(isinstance(batch_size, (int, np.integer)) and batch_size >= 1,
           f"batch_size {batch_size!r} must be an integer >= 1")
+    check(isinstance(workers, (int, np.integer)) and workers >= 1, f"workers {workers!r} must be an integer >= 1")
     core = suite_core(suite, dataset)
     check(tuple(core.grid_shape) == tuple(suite.grid_shape),
           f"suite grid {suite.grid_shape} differs from the dataset grid {tuple(core.grid_shape)}")
@@ -111,20 +118,44 @@ def run_suite(policy: Policy, suite: Suite, dataset: MapDataset, batch_size: int
                                                  ("found", np.int64), ("visited_share", np.float64))}
     paths: list | None = [None] * n if record_paths else None
     start = time.perf_counter()
+    batches = [np.arange(lo, min(lo + batch_size, n)) for lo in range(0, n, batch_size)]
     with progress_bar(n, desc=f"evaluate {name}", unit="ep", enabled=progress) as bar:
-        for lo in range(0, n, batch_size):
-            rows = np.arange(lo, min(lo + batch_size, n))
-            batch = _run_batch(policy, core, suite, rows, record_paths)
+        for rows, batch in _batches(policy, core, suite, batches, record_paths, workers):
             for key in out:
                 out[key][rows] = batch[key]
             if paths is not None:
-                paths[lo:lo + len(rows)] = batch["paths"]
+                paths[rows[0]:rows[0] + len(rows)] = batch["paths"]
             bar.update(len(rows))
     wall = time.perf_counter() - start
     bound = oracle_steps(suite.starts, dataset.cells[suite.map_ids], dataset.grid.shape)
     return EpisodeResults(policy=name, suite=suite.fingerprint(), n_agents=suite.n_agents,
                           n_sources=dataset.n_sources, n_cells=dataset.grid.n_cells, max_steps=suite.max_steps,
                           map_ids=suite.map_ids.copy(), oracle_steps=bound, wall_s=wall, paths=paths, **out)
+
+
+_FORKED: tuple | None = None  # (policy, core, suite, record_paths), inherited by forked workers
+
+
+def _forked_batch(rows: np.ndarray):
+    policy, core, suite, record_paths = _FORKED
+    return rows, _run_batch(policy, core, suite, rows, record_paths)
+
+
+def _batches(policy, core, suite, batches, record_paths, workers):
+    """(rows, results) per batch, in this process or in forked workers as they finish."""
+    if workers <= 1 or len(batches) <= 1:
+        for rows in batches:
+            yield rows, _run_batch(policy, core, suite, rows, record_paths)
+        return
+    import multiprocessing
+
+    global _FORKED
+    _FORKED = (policy, core, suite, record_paths)
+    try:
+        with multiprocessing.get_context("fork").Pool(min(workers, len(batches))) as pool:
+            yield from pool.imap_unordered(_forked_batch, batches)
+    finally:
+        _FORKED = None
 
 
 def _run_batch(policy: Policy, core: PlumeCore, suite: Suite, rows: np.ndarray, record_paths: bool) -> dict:

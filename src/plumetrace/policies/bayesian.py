@@ -63,8 +63,9 @@ class BayesConfig:
     them (N = 2, first 2,000 suite episodes: 93.3 -> 84.7 mean steps)."""
     probe_discount: float = 0.95
     """Per-move discount of a probe's value."""
-    probe_hidden_only: bool = False
-    """While several sources remain, value probes only by hypotheses that explain no reading."""
+    probe_commitment: float = 1.25
+    """An agent's previous probe goal, while still unvisited, counts this much more (hysteresis:
+    without it two near-equal goals can make an agent step back and forth for ever)."""
     chunk: int = 256
     """Episodes scored together (bounds temporary memory)."""
 
@@ -87,6 +88,7 @@ class BayesState:
     src_cell: np.ndarray  # (E, M) int64 cells known to hold a found source (found-count feedback), -1 empty
     n_found: np.ndarray  # (E,) sources found so far, as the reward tells (-1: not told)
     pending: np.ndarray  # (E,) finds reported this step, not yet placed on a cell
+    probe_goal: np.ndarray  # (E, N, 3) int64 each agent's last probe goal, -1: none
     floor_log: np.ndarray  # (E,) realistic sensor: log of the smallest positive reading
     ended: np.ndarray  # (E,) bool
     last_cell_logp: np.ndarray | None = None  # (E, n_cells) float32, for drawing
@@ -134,7 +136,8 @@ class BayesPolicy:
             pos_cell=np.zeros((E, 32, 3), np.int16), pos_logy=np.zeros((E, 32), np.float32),
             n_pos=np.zeros(E, np.int64), conf_hyp=np.full((E, self.n_src), -1, np.int64),
             conf_lq=np.zeros((E, self.n_src)), src_cell=np.full((E, self.n_src), -1, np.int64),
-            n_found=np.full(E, -1, np.int64), pending=np.zeros(E, np.int64), floor_log=np.full(E, np.inf),
+            n_found=np.full(E, -1, np.int64), pending=np.zeros(E, np.int64),
+            probe_goal=np.full((E, self.n_agents, 3), -1, np.int64), floor_log=np.full(E, np.inf),
             ended=np.zeros(E, bool))
 
     def select_rows(self, state: BayesState, keep: np.ndarray) -> BayesState:
@@ -143,7 +146,7 @@ class BayesPolicy:
         stats = B.Stats(*(getattr(state.stats, f)[keep] for f in state.stats.fields()))
         rows = {f: getattr(state, f)[keep] for f in ("visited", "banned", "hist_y", "hist_cell", "hist_len",
                                                       "pos_cell", "pos_logy", "n_pos", "conf_hyp", "conf_lq",
-                                                      "src_cell", "n_found", "pending", "floor_log", "ended")}
+                                                      "src_cell", "n_found", "pending", "probe_goal", "floor_log", "ended")}
         last = None if state.last_cell_logp is None else state.last_cell_logp[keep]
         return BayesState(stats=stats, last_cell_logp=last, **rows)
 
@@ -157,6 +160,7 @@ class BayesPolicy:
         st.src_cell[rows] = -1
         st.n_found[rows] = -1
         st.pending[rows] = 0
+        st.probe_goal[rows] = -1
         st.floor_log[rows] = np.inf
         st.ended[rows] = False
 
@@ -431,6 +435,7 @@ class BayesPolicy:
             rows_f = np.flatnonzero(free.any(axis=1))
             goal[rows_f] = self._probe(st, rows[rows_f], pos[rows_f], free[rows_f], goal[rows_f],
                                        score[rows_f], cand[rows_f], cell_logp[rows_f])
+        st.probe_goal[rows] = np.where(free[:, :, None], goal, -1)
         return move_towards(pos, goal, np.asarray(self.task.grid_shape))
 
     def _probe(self, st, rows, pos, free, goal, score, cand, cell_logp) -> np.ndarray:
@@ -445,42 +450,14 @@ class BayesPolicy:
         offs = np.concatenate([dirs * d for d in cfg.probe_distances])  # (D, 3)
         probes = np.clip(pos[:, :, None, :] + offs[None, None], 0, grid - 1)  # (R, N, D0, 3)
         targets = np.broadcast_to(L.coords[cand][:, None], (R, N) + L.coords[cand].shape[1:])
-        probes = np.concatenate([probes, targets], axis=2)  # (R, N, D, 3)
+        prev = st.probe_goal[rows]  # (R, N, 3), -1: none
+        prev = np.where((prev < 0).any(-1, keepdims=True), pos, prev)[:, :, None, :]
+        probes = np.concatenate([probes, targets, prev], axis=2)  # (R, N, D, 3); last: the agent's last goal
         D = probes.shape[2]
-        # hypotheses drawn from the belief by systematic resampling (deterministic)
-        # while several sources remain, the probes look for the undiscovered ones: hypotheses
-        # that explain no reading yet (the explained groups have their own targets)
-        hidden = st.stats.n[rows] == 0
-        several = (self._remaining(st, rows) >= 2)[:, None] & hidden.any(axis=1, keepdims=True)
-        if self.config.probe_hidden_only:
-            score = np.where(several & ~hidden, -np.inf, score)
-        w = np.exp(score - score.max(axis=1, keepdims=True)).astype(np.float64)
-        cdf = np.cumsum(w, axis=1)
-        cdf /= cdf[:, -1:]
-        u = (np.arange(cfg.probe_samples) + 0.5) / cfg.probe_samples
-        hyp = np.minimum(np.array([np.searchsorted(c, u) for c in cdf]), L.n_hyp - 1)  # (R, S)
-        st_ = st.stats
-        q_lo, q_hi = cfg.belief.log_q_range
-        lo = st_.lo[rows[:, None], hyp]
-        n = st_.n[rows[:, None], hyp]
-        lq = np.where(n > 0, lo + st_.a1[rows[:, None], hyp] / np.maximum(n, 1), np.nan)
-        with np.errstate(invalid="ignore"):
-            upper = np.minimum(np.minimum(np.where(np.isfinite(lo), lo - B.DELTA, q_hi),
-                                          -st_.zb1[rows[:, None], hyp]), q_hi)
-        flat_probes = probes.reshape(R, N * D, 3)
-        g = L.log_g_at(flat_probes[:, :, None, :], hyp[:, None, :])  # (R, ND, S)
-        logc = self._confirmed_log_c(st, rows, flat_probes)  # (R, ND, M)
-        tot = np.logaddexp.reduce(logc, axis=2) if logc.shape[2] > 1 else logc[:, :, 0]
-        thr = np.maximum(tot + np.log(0.3), B.ZERO_LOG)
-        if self.soft_zeros:
-            thr = np.maximum(thr, np.where(np.isfinite(st.floor_log[rows]), st.floor_log[rows], -50.0)[:, None])
-        need = thr[:, :, None] - g  # log q needed to be seen
-        with np.errstate(invalid="ignore"):
-            frac = np.clip((upper[:, None, :] - need) / np.maximum(upper - q_lo, 1e-3)[:, None, :], 0, 1)
-        detect = np.where(np.isnan(lq)[:, None, :], frac, (lq[:, None, :] > need))
-        detect = np.nan_to_num(detect.astype(np.float64)).reshape(R, N, D, -1)
+        hyp = self._draw(score, cfg.probe_samples)  # (R, S)
+        detect = self._detect(st, rows, probes.reshape(R, N * D, 3), hyp).reshape(R, N, D, -1)
         dist = np.abs(probes - pos[:, :, None, :]).sum(-1)  # (R, N, D)
-        seen = np.zeros((R, detect.shape[-1]))
+        seen = np.zeros((R, detect.shape[-1]), np.float32)
         out = goal.copy()
         rr = np.arange(R)
         on_cell = np.exp(cell_logp[rr[:, None, None], L.flat(probes)])  # (R, N, D)
@@ -490,6 +467,7 @@ class BayesPolicy:
             mass = (detect[:, a] * (1 - seen[:, None, :])).mean(-1) + np.where(taken[rr[:, None], flat_a], 0.0,
                                                                                  on_cell[:, a])
             val = mass * cfg.probe_discount ** dist[:, a]
+            val[:, -1] *= cfg.probe_commitment  # hysteresis: no flip-flopping between near-equal goals
             fresh = ~st.visited[rows[:, None], flat_a]
             val = np.where((dist[:, a] > 0) & fresh, val, -1.0)
             pick = val.argmax(axis=1)
@@ -498,6 +476,46 @@ class BayesPolicy:
             seen = np.where(use[:, None], np.maximum(seen, detect[rr, a, pick]), seen)
             taken[rr[use], flat_a[rr, pick][use]] = True
         return out
+
+    def _draw(self, score, n_samples: int) -> np.ndarray:
+        """(R, S) hypotheses drawn from the belief by systematic resampling (deterministic)."""
+        w = np.exp(score - score.max(axis=1, keepdims=True)).astype(np.float64)
+        cdf = np.cumsum(w, axis=1)
+        cdf /= cdf[:, -1:]
+        u = (np.arange(n_samples) + 0.5) / n_samples
+        return np.minimum(np.array([np.searchsorted(c, u) for c in cdf]), self.lattice.n_hyp - 1)
+
+    def _detect(self, st, rows, cells, hyp) -> np.ndarray:
+        """(R, C, S) float32: whether a reading at each cell (R, C, 3) would reveal each drawn
+        hypothesis (R, S): its predicted concentration exceeds 0.3 of what the confirmed sources
+        predict there (and the floor). A hypothesis that explains no reading yet has q free
+        under its bounds: the share of that range that would be seen. (float32, in place: this
+        is the planner's hottest loop.)"""
+        cfg, L = self.config, self.lattice
+        f32 = np.float32
+        q_lo, q_hi = cfg.belief.log_q_range
+        st_ = st.stats
+        lo = st_.lo[rows[:, None], hyp]
+        n = st_.n[rows[:, None], hyp]
+        known = n > 0
+        lq = np.where(known, lo + st_.a1[rows[:, None], hyp] / np.maximum(n, 1), 0).astype(f32)
+        with np.errstate(invalid="ignore"):
+            upper = np.minimum(np.minimum(np.where(np.isfinite(lo), lo - B.DELTA, q_hi),
+                                          -st_.zb1[rows[:, None], hyp]), q_hi).astype(f32)
+        inv_width = (1.0 / np.maximum(upper - f32(q_lo), f32(1e-3))).astype(f32)
+        logc = self._confirmed_log_c(st, rows, cells)  # (R, C, M)
+        tot = np.logaddexp.reduce(logc, axis=2) if logc.shape[2] > 1 else logc[:, :, 0]
+        thr = np.maximum(tot + np.log(0.3), B.ZERO_LOG)
+        if self.soft_zeros:
+            thr = np.maximum(thr, np.where(np.isfinite(st.floor_log[rows]), st.floor_log[rows], -50.0)[:, None])
+        # margin = log g - thr: seen when log q > -margin; -inf where the cell is not downwind
+        margin = L.log_g_at(cells[:, :, None, :], hyp[:, None, :])  # (R, C, S) float32
+        margin -= thr.astype(f32)[:, :, None]
+        seen_known = margin > -lq[:, None, :]
+        margin += upper[:, None, :]
+        margin *= inv_width[:, None, :]
+        np.clip(margin, 0, 1, out=margin)  # -inf -> 0
+        return np.where(known[:, None, :], seen_known, margin).astype(f32, copy=False)
 
     def _explained(self, st, rows, hyp) -> np.ndarray:
         """(R, K, P) whether each candidate hypothesis explains each current positive reading."""
