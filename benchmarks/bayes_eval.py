@@ -1,7 +1,8 @@
 """Benchmark of the Bayesian planner (issue 6): success, steps (split by how visible each
 source's plume is), time per joint step and suite wall time.
 
-    nice -n 10 .venv/bin/python benchmarks/bayes_eval.py --agents 2 --episodes 10000
+    .venv/bin/python benchmarks/bayes_eval.py --agents 2 --episodes 10000 --workers 2
+    .venv/bin/python benchmarks/bayes_eval.py --agents 2 --episodes 500 --finds   # when each source is found
     nice -n 10 .venv/bin/python benchmarks/bayes_eval.py --agents 2 --sensor realistic --episodes 1000
 
 Runs the default test suite (plumetrace.evaluation.suite.make_suite, seed 0, cap 1000) through
@@ -52,6 +53,10 @@ def main() -> None:
     p.add_argument("--sensor", default="paper")
     p.add_argument("--max-steps", type=int, default=1000)
     p.add_argument("--batch-size", type=int, default=500)
+    p.add_argument("--workers", type=int, default=1, help="processes running batches in parallel (default 1)")
+    p.add_argument("--finds", action="store_true",
+                   help="also report the mean step of the first and the last find, per visibility and per map "
+                        "(records paths: slower)")
     p.add_argument("--json", help="also write the numbers to this file")
     p.add_argument("--out", help="also write a result file (<name>.json) for `plumetrace compare` here")
     p.add_argument("--name", default="bayes", help="policy name in the result file (default: bayes)")
@@ -66,7 +71,7 @@ def main() -> None:
     suite = make_suite(dataset, n_episodes=args.episodes, n_agents=args.agents, max_steps=args.max_steps,
                        sensor=args.sensor)
     policy = BayesPolicy(suite_task(suite, dataset), None, sensor=args.sensor)
-    counter = {"steps": 0, "rows": 0, "time": 0.0}
+    counter = {"steps": 0, "rows": 0, "time": 0.0}  # per process: exact with --workers 1
     act = policy.act
 
     def timed_act(obs, state, start, env_state=None):
@@ -79,7 +84,8 @@ def main() -> None:
 
     policy.act = timed_act
     t0 = time.perf_counter()
-    res = run_suite(policy, suite, dataset, batch_size=args.batch_size, progress=False, name="bayes")
+    res = run_suite(policy, suite, dataset, batch_size=args.batch_size, progress=False, name="bayes",
+                    record_paths=args.finds, workers=args.workers)
     wall = time.perf_counter() - t0
     vis = visibility(dataset, res.map_ids)
     ci = 1.96 * np.sqrt(res.success.mean() * (1 - res.success.mean()) / res.n_episodes)
@@ -89,11 +95,23 @@ def main() -> None:
            "steps_by_visibility": {name: (float(res.steps[vis == k].mean()) if (vis == k).any() else None,
                                           int((vis == k).sum()))
                                    for k, name in enumerate(("visible", "faint", "hidden"))},
-           "ms_per_episode_step": 1000 * counter["time"] / max(counter["rows"], 1),
-           "ms_per_joint_step_call": 1000 * counter["time"] / max(counter["steps"], 1),
+           "ms_per_episode_step": (1000 * counter["time"] / max(counter["rows"], 1) if args.workers == 1
+                                   else 1000 * wall * args.workers / max(float(res.steps.sum()), 1)),
+           "ms_per_joint_step_call": 1000 * counter["time"] / max(counter["steps"], 1) if args.workers == 1 else None,
+           "workers": args.workers,
            "wall_s": wall, "per_episode": {"map_ids": res.map_ids.tolist(), "steps": res.steps.tolist(),
                                          "success": res.success.tolist(), "visibility": vis.tolist()},
            "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores"}
+    if args.finds:
+        from plumetrace.evaluation.simulate import found_steps
+
+        at = np.array([np.sort(np.where(f < 0, args.max_steps, f)) for f in
+                       (found_steps(p, dataset.cells[m]) for p, m in zip(res.paths, res.map_ids))])
+        out["finds"] = {"first": float(at[:, 0].mean()), "last": float(at[:, -1].mean()),
+                        "by_visibility": {name: [float(at[vis == k, 0].mean()), float(at[vis == k, -1].mean())]
+                                          for k, name in enumerate(("visible", "faint", "hidden")) if (vis == k).any()},
+                        "by_map": {int(m): [float(at[res.map_ids == m, 0].mean()), float(at[res.map_ids == m, -1].mean())]
+                                   for m in np.unique(res.map_ids)}}
     print(json.dumps({k: v for k, v in out.items() if k != "per_episode"}, indent=1))
     sv = out["steps_by_visibility"]
     print(f"| {args.agents} | {args.sensor} | {res.n_episodes} | {100 * out['success']:.1f} ± {100 * ci:.1f} | "

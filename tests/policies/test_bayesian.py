@@ -84,7 +84,8 @@ def test_planner_finds_both_sources_on_fixed_maps(sources, starts):
     memory = policy.initial_state(1)
     start = np.ones(1, bool)
     for t in range(80):
-        actions, memory = policy.act(core.observation(state), memory, start)
+        # told the found set, as the evaluation runner tells it (what the reward says)
+        actions, memory = policy.act(core.observation(state), memory, start, state)
         start[:] = False
         _, terminated, _ = core.step(state, actions, rng)
         if terminated[0]:

@@ -56,11 +56,11 @@ class BayesConfig:
     """A target less probable than this sends its agent to probe instead (information moves)."""
     probe_distances: tuple[int, ...] = (1, 3, 6)
     """Probe cells: this many cells from an agent along each axis direction."""
-    probe_samples: int = 2048
-    """Hypotheses drawn from the belief to value probe cells. After the first source is found
-    the belief over the second is nearly flat (thousands of cells) and a probe reveals a few
-    tenths of a percent of it; 256 draws left most probes valued at 0 (a random walk), 2048 resolve
-    them (N = 2, first 2,000 suite episodes: 93.3 -> 84.7 mean steps)."""
+    probe_samples: int = 1024
+    """Hypotheses drawn from the belief to value probe cells. After the first source is found the
+    belief over the second is nearly flat over thousands of cells and one probe reveals a few
+    tenths of a percent of it: 256 draws left most probes valued at 0 (a random walk). First 500
+    suite episodes (N = 2): 1,024 draws 62.9 mean steps, 2,048 draws 61.5 at 1.3x the time."""
     probe_discount: float = 0.95
     """Per-move discount of a probe's value."""
     probe_commitment: float = 1.25
@@ -497,8 +497,10 @@ class BayesPolicy:
         st_ = st.stats
         lo = st_.lo[rows[:, None], hyp]
         n = st_.n[rows[:, None], hyp]
-        known = n > 0
-        lq = np.where(known, lo + st_.a1[rows[:, None], hyp] / np.maximum(n, 1), 0).astype(f32)
+        with np.errstate(invalid="ignore"):
+            lq = lo + st_.a1[rows[:, None], hyp] / np.maximum(n, 1)
+        known = B.explains(n, lq, cfg.belief)
+        lq = np.where(known, lq, 0).astype(f32)
         with np.errstate(invalid="ignore"):
             upper = np.minimum(np.minimum(np.where(np.isfinite(lo), lo - B.DELTA, q_hi),
                                           -st_.zb1[rows[:, None], hyp]), q_hi).astype(f32)

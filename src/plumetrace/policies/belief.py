@@ -38,6 +38,9 @@ to 0 in float64 near log C = -745; the margin covers the field's evaluation orde
 MIN_POS_LOG = -700.0
 """Positive readings below e^-700 (denormal range, few significant bits) are not used."""
 DELTA = 0.5
+Q_SLACK = 1.0
+"""Nats beyond the prior's upper end of log q at which a residual cluster is no longer one the
+hypothesis explains (see ``explains``)."""
 """Width (nats) of the residual cluster attributed to one source (noise sd <= ~0.11 nats)."""
 NEG = np.float32(-1e30)
 
@@ -215,6 +218,15 @@ def build_stats(lattice: PlumeLattice, st: Stats, row: int, pos_cells, pos_logy,
             add_bound(st, rows, V[:1])
 
 
+def explains(n: np.ndarray, lq: np.ndarray, cfg: BeliefConfig) -> np.ndarray:
+    """Whether a hypothesis explains its residual cluster: it has one, and the cluster's log q
+    is not beyond the prior's upper end. (A hypothesis that predicts next to nothing wherever
+    the swarm has been has its smallest residual at a reading some other source made, with an
+    absurd log q of hundreds: those readings are explained elsewhere, not by it.)"""
+    with np.errstate(invalid="ignore"):
+        return (n > 0) & (lq <= cfg.log_q_range[1] + Q_SLACK)
+
+
 def scores(st: Stats, rows: np.ndarray, n_pos: np.ndarray, log_else: np.ndarray, cfg: BeliefConfig,
            log_violation: float) -> tuple[np.ndarray, np.ndarray]:
     """Log posterior score (len(rows), n_hyp) float32 of each hypothesis being a (next) source,
@@ -228,13 +240,14 @@ def scores(st: Stats, rows: np.ndarray, n_pos: np.ndarray, log_else: np.ndarray,
     lo, n, a1, a2 = st.lo[rows], st.n[rows], st.a1[rows], st.a2[rows]
     zb1, zb2 = st.zb1[rows], st.zb2[rows]
     q_lo, q_hi = cfg.log_q_range
-    has = n > 0
     safe_n = np.maximum(n, f32(1.0))
     mean = a1 / safe_n
     sse = a2 - a1 * mean
     np.maximum(sse, 0.0, out=sse)
     with np.errstate(invalid="ignore"):
         lq = lo + mean  # inf where nothing is explained
+    has = explains(n, lq, cfg)
+    n = np.where(has, n, f32(0.0))
     log_norm = f32(np.log(cfg.sigma * np.sqrt(2 * np.pi)))
     fit = (f32(1.0) - safe_n) * log_norm
     fit -= sse * f32(1.0 / (2 * cfg.sigma**2))
@@ -244,7 +257,7 @@ def scores(st: Stats, rows: np.ndarray, n_pos: np.ndarray, log_else: np.ndarray,
     oor = np.where(has, oor, f32(0.0))
     fit -= f32(0.5 / cfg.sigma**2) * oor * oor
     # nothing explained: q free below every bound
-    upper = np.minimum(lo - f32(DELTA), -zb1)
+    upper = np.minimum(lo - f32(DELTA), -zb1)  # every positive reading bounds it too
     np.minimum(upper, f32(q_hi), out=upper)
     upper -= f32(q_lo)
     np.maximum(upper, f32(1e-3), out=upper)
