@@ -61,7 +61,7 @@ def test_run_folder_contents(tmp_path, tiny_maps):
 
 @pytest.mark.parametrize("item,fragment", [("learner.nope=1", "unknown config key"),
                                            ("lr=-1", "lr"), ("train.n_envs=abc", "integer"),
-                                           ("noequals", "key=value")])
+                                           ("noequals", "key=value"), ('train.device="tpu"', "device")])
 def test_bad_overrides_are_one_line_errors(item, fragment):
     with pytest.raises(PlumetraceError, match=fragment):
         run_config("addrqn", "tiny", overrides=[item])
@@ -124,3 +124,15 @@ def test_trains_for_any_swarm_and_source_count(tmp_path, n_agents, n_sources):
         "train.observe_found_count=true", "learner.delta_features=true"])
     result = train(config, tmp_path / "run", progress=False)
     assert result.episodes >= 20 and result.updates > 0 and result.best["success_rate"] is not None
+
+
+def test_device_cpu_trains_and_cuda_without_a_gpu_is_a_one_line_error(tmp_path, tiny_maps):
+    import torch
+
+    a = train(_config(tiny_maps), tmp_path / "a", progress=False)
+    b = train(_config(tiny_maps, **{"train.device": '"cpu"'}), tmp_path / "b", progress=False)
+    assert _rows(tmp_path / "a") == _rows(tmp_path / "b") and a.updates == b.updates
+    if not torch.cuda.is_available():
+        with pytest.raises(PlumetraceError, match="no CUDA GPU"):
+            train(_config(tiny_maps, **{"train.device": '"cuda"'}), tmp_path / "c", progress=False)
+        assert not (tmp_path / "c").exists()  # nothing half-written

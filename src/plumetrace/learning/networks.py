@@ -73,13 +73,13 @@ class QNetwork(nn.Module):
         """LSTM input (N, B, T, width): observation embedding [+ previous-action embedding]."""
         z = torch.relu(_dense(x, self.obs_w, self.obs_b))
         if self.action_input:
-            agent = torch.arange(self.n_agents).view(-1, *([1] * (prev_action.dim() - 1)))
+            agent = torch.arange(self.n_agents, device=prev_action.device).view(-1, *([1] * (prev_action.dim() - 1)))
             z = torch.cat([z, self.act_emb[agent, prev_action]], dim=-1)
         return z
 
     def initial_state(self, batch: int) -> tuple[torch.Tensor, torch.Tensor]:
         """Zero recurrent state for ``batch`` sequences: (h, c), each (N, B, H)."""
-        zeros = torch.zeros(self.n_agents, batch, self.hidden)
+        zeros = torch.zeros(self.n_agents, batch, self.hidden, device=self.head_w.device)
         return zeros, zeros.clone()
 
     def forward(self, x: torch.Tensor, prev_action: torch.Tensor, state=None):

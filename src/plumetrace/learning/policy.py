@@ -69,7 +69,7 @@ class QPolicy:
 
     def select_rows(self, state: QMemory, keep: np.ndarray) -> QMemory:
         """The memory of the rows ``keep`` only, in order (the runner drops finished episodes)."""
-        idx = torch.from_numpy(np.asarray(keep, dtype=np.int64))
+        idx = torch.from_numpy(np.asarray(keep, dtype=np.int64)).to(state.h.device)
         pick = (lambda a: None if a is None else a[keep])
         return QMemory(state.h[:, idx], state.c[:, idx], state.prev_action[keep], pick(state.hold),
                        pick(state.prev_obs))
@@ -102,14 +102,15 @@ class QPolicy:
         ``observation`` is kept as the next step's previous one (delta features)."""
         start = np.asarray(episode_start, dtype=bool)
         if start.any():
-            keep = torch.from_numpy(~start).float().view(1, -1, 1)
+            keep = torch.from_numpy(~start).float().view(1, -1, 1).to(state.h.device)
             state.h, state.c = state.h * keep, state.c * keep
             state.prev_action[start] = NO_ACTION
         N = self.task.n_agents
-        x = torch.from_numpy(features).unsqueeze(0).expand(N, -1, -1)
-        prev = torch.from_numpy(state.prev_action.T.copy())
+        device = state.h.device  # the network's (a trainer may keep it on a GPU)
+        x = torch.from_numpy(features).to(device).unsqueeze(0).expand(N, -1, -1)
+        prev = torch.from_numpy(state.prev_action.T.copy()).to(device)
         q, (h, c) = self.network.step(x, prev, (state.h, state.c))
-        q = q.numpy().transpose(1, 0, 2)  # (E, N, A)
+        q = q.cpu().numpy().transpose(1, 0, 2)  # (E, N, A)
         if self.mask_invalid:
             q = np.where(masks, q, NEG)
         actions = q.argmax(axis=-1)

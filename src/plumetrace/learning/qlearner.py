@@ -89,9 +89,11 @@ def epsilon_at(episode: float, explore_episodes: int, eps_max: float, eps_min: f
 class QLearner:
     """Online and target networks of every agent, and their optimiser."""
 
-    def __init__(self, config: LearnerConfig, n_agents: int, n_features: int, seed: int = 0):
+    def __init__(self, config: LearnerConfig, n_agents: int, n_features: int, seed: int = 0,
+                 device: str = "cpu"):
         self.config = config
-        self.online = make_network(config, n_agents, n_features, seed)
+        self.device = torch.device(device)
+        self.online = make_network(config, n_agents, n_features, seed).to(self.device)
         self.target = copy.deepcopy(self.online)
         for p in self.target.parameters():
             p.requires_grad_(False)
@@ -101,6 +103,8 @@ class QLearner:
     def update(self, batch: SequenceBatch) -> dict:
         """One gradient step on ``batch`` and a soft target update; returns scalar metrics."""
         cfg = self.config
+        if self.device.type != "cpu":
+            batch = batch.to(self.device)
         q_all, _ = self.online(batch.obs, batch.prev_action)  # (N, B, L + 1, A)
         q_sa = q_all[:, :, :-1].gather(-1, batch.action.unsqueeze(-1)).squeeze(-1)
         with torch.no_grad():

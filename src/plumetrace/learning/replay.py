@@ -26,7 +26,7 @@ zero state is exact and every transition is trained on.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 import torch
@@ -56,6 +56,10 @@ class SequenceBatch:
     """(N, B, L) bool: valid and not burn-in."""
     next_mask: torch.Tensor
     """(N, B, L, 6) bool: legal moves in the state after each transition."""
+
+    def to(self, device) -> "SequenceBatch":
+        """The same batch on ``device``."""
+        return SequenceBatch(**{f.name: getattr(self, f.name).to(device, non_blocking=True) for f in fields(self)})
 
 
 class SequenceReplay:

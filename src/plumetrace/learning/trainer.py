@@ -129,6 +129,8 @@ class Trainer:
         self.config, self.out, self.progress = config, Path(out), progress
         tc, lc = config.train, config.learner
         torch.set_num_threads(tc.threads)
+        check(not tc.device.startswith("cuda") or torch.cuda.is_available(),
+              f"train device={tc.device!r}: this torch build sees no CUDA GPU (use device=cpu)")
         self.dataset, self.train_ds, self.train_ids, self.val_ids = training_data(config)
         env_cfg = EnvConfig(n_agents=tc.n_agents, max_steps=tc.max_steps, sensor=SensorConfig.named(tc.sensor),
                             observe_found_count=tc.observe_found_count)
@@ -137,7 +139,7 @@ class Trainer:
         self.n_features = feature_size(tc.n_agents, tc.observe_found_count, lc.delta_features)
         streams = Streams(config.seed)
         self.rng = {name: streams.generator(name) for name in ("starts", "noise", "exploration", "replay")}
-        self.learner = QLearner(lc, tc.n_agents, self.n_features, seed=config.seed)
+        self.learner = QLearner(lc, tc.n_agents, self.n_features, seed=config.seed, device=tc.device)
         self.actor = QPolicy(self.learner.online, self.task, tc.observe_found_count, lc.mask_invalid,
                              epsilon=1.0, rng=self.rng["exploration"], explore_repeat=tc.explore_repeat,
                              delta=lc.delta_features)

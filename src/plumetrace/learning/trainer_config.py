@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 
 from plumetrace.envs.sensors import SENSOR_MODELS
@@ -68,6 +69,9 @@ class TrainConfig:
     """Stop after this many seconds of training (0 = no limit)."""
     threads: int = 2
     """Torch CPU threads (the cores to use)."""
+    device: str = "cpu"
+    """Torch device of the networks and their updates: "cpu", "cuda" or "cuda:N" (the paper
+    preset is sized for a GPU; collection and the env stay on the CPU)."""
     log_every: int = 200
     """Joint env-batch steps between metric rows."""
     checkpoint_every: int = 5000
@@ -89,4 +93,6 @@ class TrainConfig:
               f"train updates_per_step={self.updates_per_step!r} must be > 0")
         check(self.sensor in SENSOR_MODELS, f"train sensor={self.sensor!r} is not one of {', '.join(SENSOR_MODELS)}")
         check(self.time_limit_s >= 0, f"train time_limit_s={self.time_limit_s!r} must be >= 0")
+        check(isinstance(self.device, str) and re.fullmatch(r"cpu|cuda(:\d+)?", self.device) is not None,
+              f"train device={self.device!r} must be cpu, cuda or cuda:N")
         check(self.replay_size >= self.n_envs, f"train replay_size={self.replay_size} must be >= n_envs={self.n_envs}")

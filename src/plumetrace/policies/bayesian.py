@@ -1,5 +1,6 @@
 """The Bayesian multi-source planner (``--policy bayes``): source-term estimation that steers the
-swarm. Batched over episodes; uses only the observation (every agent's reading and cell).
+swarm. Batched over episodes; uses the observation (every agent's reading and cell) and the
+found count.
 
 Each joint step, per episode:
 
@@ -8,21 +9,25 @@ Each joint step, per episode:
    contradict (a zero where one predicts a clear concentration, a reading well below its
    prediction) drops that confirmation. The rest update per-hypothesis statistics over all
    (class, cell) hypotheses with q = Q/u profiled out.
-2. Confirmation (sequential conditioning): when the cell the belief ranks first (marginal over
-   classes, probability >= ``confirm_prob``) has been stood on after a move, that source counts
-   as found: its field is subtracted from the reading history and the belief is rebuilt for the
-   sources that remain. If every source is confirmed and the episode still runs, a
-   confirmation was wrong: all are dropped and the visited cells can no longer be confirmed.
+2. Confirmation (sequential conditioning): when the found count rises (env_state.found, what
+   the global reward tells every agent), the find is placed on the agent cell the belief ranks
+   highest; its best hypothesis there is confirmed, its field is subtracted from the reading
+   history and the belief is rebuilt for the sources that remain. Cells stood on without a find
+   hold no unfound source and leave the belief. Untold (env_state None), a visited top cell
+   with probability >= ``confirm_prob`` counts as found instead; if every source is confirmed
+   and the episode still runs, one was wrong: all are dropped and visited cells are banned.
 3. Planning: candidate targets are unvisited cells ranked by log P(source) - ``distance_weight``
    * (moves from the nearest agent). Agents pursue different hypotheses: targets are picked
    greedily, each candidate losing ``overlap_weight`` per reading already explained by a
    picked target, and each target goes to the nearest free agent, which moves one cell
    along its largest coordinate gap. While the belief is broad this sends agents to the cells
-   whose readings discriminate; once it is sharp the nearest agent goes straight there.
+   whose readings discriminate; once it is sharp the nearest agent goes straight there. An
+   agent without a sure target probes (``_probe``): the nearby cell or candidate whose reading
+   would reveal the most of the hidden belief mass per move, keeping its previous goal unless
+   another is clearly better (hysteresis).
 
-Speed: ``env_state`` is read for one thing only, whether an episode has ended (the runner
-keeps stepping finished rows); those rows skip the belief update. Actions of running episodes
-never depend on it, and without env_state every row is updated (same actions).
+Of ``env_state`` only the found set is read (a test checks it): its count, and whether an
+episode has ended (the runner keeps stepping finished rows; those rows skip the update).
 """
 
 from __future__ import annotations
