@@ -46,6 +46,21 @@ def visibility(dataset, map_ids: np.ndarray) -> np.ndarray:
     return np.array([classes[int(m)] for m in map_ids])
 
 
+def bayes_config(overrides):
+    """BayesConfig with ``key=value`` overrides (``belief.`` prefix for BeliefConfig fields)."""
+    import ast
+    import dataclasses
+
+    from plumetrace.policies.bayesian import BayesConfig
+
+    top, belief = {}, {}
+    for item in overrides:
+        key, _, value = item.partition("=")
+        (belief if key.startswith("belief.") else top)[key.removeprefix("belief.")] = ast.literal_eval(value)
+    config = BayesConfig(**top)
+    return dataclasses.replace(config, belief=dataclasses.replace(config.belief, **belief)) if belief else config
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--agents", type=int, default=2)
@@ -54,6 +69,9 @@ def main() -> None:
     p.add_argument("--max-steps", type=int, default=1000)
     p.add_argument("--batch-size", type=int, default=500)
     p.add_argument("--workers", type=int, default=1, help="processes running batches in parallel (default 1)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="a BayesConfig field (Python literal), e.g. probe_samples=2048 or "
+                        "belief.log_q_range='(-6.9, 6.9)' (repeatable)")
     p.add_argument("--finds", action="store_true",
                    help="also report the mean step of the first and the last find, per visibility and per map "
                         "(records paths: slower)")
@@ -70,7 +88,7 @@ def main() -> None:
     dataset = default_dataset()
     suite = make_suite(dataset, n_episodes=args.episodes, n_agents=args.agents, max_steps=args.max_steps,
                        sensor=args.sensor)
-    policy = BayesPolicy(suite_task(suite, dataset), None, sensor=args.sensor)
+    policy = BayesPolicy(suite_task(suite, dataset), None, config=bayes_config(args.overrides), sensor=args.sensor)
     counter = {"steps": 0, "rows": 0, "time": 0.0}  # per process: exact with --workers 1
     act = policy.act
 
