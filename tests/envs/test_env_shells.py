@@ -61,9 +61,9 @@ def test_info_and_reset_options(small_dataset):
     assert info["map_id"] == 4 and info["found"] == 0 and info["steps"] == 0
     np.testing.assert_array_equal(obs[[1, 2, 3, 5, 6, 7]], [0, 0, 0, 7, 6, 5])
     mask = info["action_mask"]
-    assert mask.shape == (2, 6)
-    assert mask[0].tolist() == [True, False, True, False, True, False]
-    assert mask[1].tolist() == [False, True, False, True, False, True]
+    assert mask.shape == (2, 6) and mask.dtype == np.int8  # Gymnasium's mask convention
+    assert mask[0].tolist() == [1, 0, 1, 0, 1, 0]
+    assert mask[1].tolist() == [0, 1, 0, 1, 0, 1]
 
 
 def test_make_registered_id_and_kwargs(small_dataset):

@@ -60,7 +60,8 @@ class PlumeTraceEnv(gym.Env):
     ``MultiDiscrete([6] * N)``: one move per drone, 0 Forward (+x), 1 Backward (-x), 2 Left (+y),
     3 Right (-y), 4 Up (+z), 5 Down (-z). A move that would leave the grid keeps the drone where
     it is. With ``action_mask_in_info=True`` the moves that stay on the grid are in
-    ``info["action_mask"]`` ((N, 6) bool).
+    ``info["action_mask"]`` ((N, 6) np.int8, 1 = legal: Gymnasium's mask convention, so a row
+    can go to ``Discrete(6).sample(mask=...)``).
 
     ## Observation Space
     ``Box`` float64 of length 4N (+1): per drone its sensor reading (g/m^3, >= 0) and its cell
@@ -147,7 +148,7 @@ class PlumeTraceEnv(gym.Env):
         info = {"found": int(self.state.found[0].sum()), "steps": int(self.state.steps[0]),
                 "map_id": self.map_id}
         if self.action_mask_in_info:
-            info["action_mask"] = self.core.action_mask(self.state)[0]
+            info["action_mask"] = self.core.action_mask(self.state)[0].astype(np.int8)
         return info
 
     def render(self):

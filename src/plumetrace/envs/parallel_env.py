@@ -94,7 +94,8 @@ class PlumeTraceParallelEnv(ParallelEnv):
     def _infos(self) -> dict:
         info = {"found": int(self.core_state.found[0].sum()), "steps": int(self.core_state.steps[0]),
                 "map_id": int(self.core.map_ids[self.core_state.map_index[0]])}
-        mask = self.core.action_mask(self.core_state)[0] if self.action_mask_in_info else None
+        # np.int8, 1 = legal: the mask convention of Gymnasium's Discrete.sample and PettingZoo's tests
+        mask = self.core.action_mask(self.core_state)[0].astype(np.int8) if self.action_mask_in_info else None
         return {a: dict(info, action_mask=mask[i].copy()) if mask is not None else dict(info)
                 for i, a in enumerate(self.possible_agents) if a in self.agents}
 

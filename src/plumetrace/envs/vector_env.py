@@ -92,6 +92,6 @@ class PlumeTraceVectorEnv(VectorEnv):
         s = self.state
         info = {"found": found_count(s.found), "steps": s.steps.copy(), "map_id": self.core.map_ids[s.map_index]}
         if self.action_mask_in_info:
-            info["action_mask"] = self.core.action_mask(s)
+            info["action_mask"] = self.core.action_mask(s).astype(np.int8)  # 1 = legal
         ones = np.ones(self.num_envs, dtype=bool)
         return {**info, **{f"_{key}": ones for key in info}}
