@@ -32,7 +32,7 @@ episode has ended (the runner keeps stepping finished rows; those rows skip the 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -149,9 +149,8 @@ class BayesPolicy:
         """The memory of a subset of rows, in order (the runner drops ended episodes)."""
         keep = np.asarray(keep)
         stats = B.Stats(*(getattr(state.stats, f)[keep] for f in state.stats.fields()))
-        rows = {f: getattr(state, f)[keep] for f in ("visited", "banned", "hist_y", "hist_cell", "hist_len",
-                                                      "pos_cell", "pos_logy", "n_pos", "conf_hyp", "conf_lq",
-                                                      "src_cell", "n_found", "pending", "probe_goal", "floor_log", "ended")}
+        rows = {f.name: getattr(state, f.name)[keep] for f in fields(state)
+                if f.name not in ("stats", "last_cell_logp")}
         last = None if state.last_cell_logp is None else state.last_cell_logp[keep]
         return BayesState(stats=stats, last_cell_logp=last, **rows)
 
@@ -373,7 +372,7 @@ class BayesPolicy:
                 c = st.src_cell[r, slot]
                 h = best[i, c] * nc + c
                 st.conf_hyp[r, slot] = h
-                st.conf_lq[r, slot] = lq[i, h] if np.isfinite(lq[i, h]) else self.config.belief.log_q_range[0]
+                st.conf_lq[r, slot] = lq[i, h]  # the prior's lower end where it explains nothing
             self._rebuild(st, int(r))
 
     def _confirm_untold(self, st, rows):
