@@ -38,10 +38,10 @@ to 0 in float64 near log C = -745; the margin covers the field's evaluation orde
 MIN_POS_LOG = -700.0
 """Positive readings below e^-700 (denormal range, few significant bits) are not used."""
 DELTA = 0.5
+"""Width (nats) of the residual cluster attributed to one source (noise sd <= ~0.11 nats)."""
 Q_SLACK = 1.0
 """Nats beyond the prior's upper end of log q at which a residual cluster is no longer one the
 hypothesis explains (see ``explains``)."""
-"""Width (nats) of the residual cluster attributed to one source (noise sd <= ~0.11 nats)."""
 NEG = np.float32(-1e30)
 
 
