@@ -22,7 +22,7 @@ SOURCE = {"x": 2.0, "y": 3.0, "height": 1.0, "emission_rate": 10.0, "wind_speed"
     ({"max_steps": 0}, "max_steps 0"), ({"max_steps": -3}, "max_steps -3"),
     ({"sensor": "perfect"}, "sensor 'perfect'"), ({"reward_rule": "sparse"}, "reward rule 'sparse'"),
     ({"split": "validation"}, "split 'validation'"), ({"map_ids": [0, 99]}, "map id 99"),
-    ({"render_mode": "human"}, "render_mode 'human'"), ({"dataset": "/no/such/file.npz"}, "/no/such/file.npz")])
+    ({"render_mode": "video"}, "render_mode 'video'"), ({"dataset": "/no/such/file.npz"}, "/no/such/file.npz")])
 def test_bad_shell_settings(shell, small_dataset, kwargs, pattern):
     kwargs = {"dataset": small_dataset, **kwargs}
     with pytest.raises(PlumetraceError, match=pattern):

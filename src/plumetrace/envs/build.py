@@ -3,6 +3,7 @@ vector shells, so all three accept exactly the same settings)."""
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -88,6 +89,27 @@ def build_core(settings: EnvSettings, track_visits: bool = False) -> PlumeCore:
     dataset = resolve_dataset(settings.dataset, settings.scenario)
     return PlumeCore(dataset, config, resolve_map_ids(dataset, settings.split, settings.map_ids),
                      track_visits=track_visits)
+
+
+RESET_OPTIONS = ("map_index", "starts", "noise_k")
+"""The reset options every shell takes; the core checks their values and shapes."""
+
+
+def episode_options(options, extra: tuple[str, ...] = ()) -> dict:
+    """map_index, starts and noise_k from a shell's reset ``options`` (None when not given).
+
+    The same in all three shells: options that are not a dict are refused, the known keys'
+    values are checked by the core, and unknown keys are ignored with a warning naming them.
+    (Unknown keys cannot be refused: PettingZoo's api_test resets with ``{"options": 1}``.)"""
+    if options is None:
+        return dict.fromkeys(RESET_OPTIONS)
+    check(isinstance(options, dict), f"reset options {options!r} must be a dict")
+    known = RESET_OPTIONS + tuple(extra)
+    unknown = sorted(str(k) for k in options if k not in known)
+    if unknown:
+        warnings.warn(f"reset options {unknown} are not known and are ignored (known: {', '.join(known)})",
+                      stacklevel=3)
+    return {key: options.get(key) for key in RESET_OPTIONS}
 
 
 def shell_core(render_mode, render_modes, **settings) -> PlumeCore:

@@ -170,18 +170,31 @@ class PlumeCore:
         if map_index is None:
             map_index = rng.integers(len(self.map_ids), size=n)
         else:
-            map_index = np.broadcast_to(np.asarray(map_index, dtype=np.int64), (n,))
+            raw = np.asarray(map_index)
+            check(raw.dtype.kind in "iu" and raw.shape in ((), (1,), (n,)),
+                  f"map_index {raw.tolist()!r} must be an integer or {n} integers")
+            map_index = np.broadcast_to(raw.astype(np.int64), (n,))
             check(bool(np.all((map_index >= 0) & (map_index < len(self.map_ids)))),
                   f"map_index {map_index.tolist()!r} must index the core's {len(self.map_ids)} maps")
         if starts is None:
             flat = rng.integers(self.n_cells, size=(n, n_agents))
             starts = np.stack(np.unravel_index(flat, tuple(self.grid_shape)), axis=-1)
         else:
-            starts = np.broadcast_to(np.asarray(starts, dtype=np.int64), (n, n_agents, 3))
+            raw = np.asarray(starts)
+            check(raw.shape in ((n_agents, 3), (n, n_agents, 3)),
+                  f"start cells of shape {raw.shape} must be ({n_agents}, 3) or ({n}, {n_agents}, 3)")
+            check(raw.dtype.kind in "iu", f"start cells {raw.tolist()!r} must be integers")
+            starts = np.broadcast_to(raw.astype(np.int64), (n, n_agents, 3))
             check(bool(np.all((starts >= 0) & (starts < self.grid_shape))),
                   f"start cells must lie on the grid {tuple(int(g) for g in self.grid_shape)}")
         if noise_k is None:
             noise_k = self.config.sensor.draw_noise_level(n, rng)
+        else:
+            raw = np.asarray(noise_k)
+            check(raw.dtype.kind in "iuf" and raw.shape in ((), (1,), (n,)),
+                  f"noise_k {raw.tolist()!r} must be a number or {n} numbers")
+            check(bool(np.all(np.isfinite(raw) & (raw >= 0))), f"noise_k {raw.tolist()!r} must be finite and >= 0")
+            noise_k = np.broadcast_to(raw.astype(np.float64), (n,))
         state.map_index[rows] = map_index
         state.positions[rows] = starts
         state.found[rows] = False

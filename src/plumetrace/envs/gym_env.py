@@ -7,11 +7,15 @@ import numpy as np
 from gymnasium import spaces
 
 from plumetrace.envs import render as draw
-from plumetrace.envs.build import shell_core
-from plumetrace.envs.core import N_ACTIONS, OBS_PER_AGENT, PlumeCore
+from plumetrace.envs.build import episode_options, shell_core
+from plumetrace.envs.core import FIND_REWARD, N_ACTIONS, OBS_PER_AGENT, STEP_PENALTY, PlumeCore
+from plumetrace.envs.sensors import SMALL_DRAW, Z_BOUND
 from plumetrace.errors import check
 
-RENDER_MODES = ("rgb_array", "ansi")
+RENDER_MODES = ("rgb_array", "ansi", "human")
+ACTION_MODES = ("multi", "joint")
+MAX_JOINT_ACTIONS = 6 ** 8
+Z_LIMIT = float(Z_BOUND)
 
 
 def reading_bound(core: PlumeCore) -> float:
@@ -59,9 +63,14 @@ class PlumeTraceEnv(gym.Env):
     ## Action Space
     ``MultiDiscrete([6] * N)``: one move per drone, 0 Forward (+x), 1 Backward (-x), 2 Left (+y),
     3 Right (-y), 4 Up (+z), 5 Down (-z). A move that would leave the grid keeps the drone where
-    it is. With ``action_mask_in_info=True`` the moves that stay on the grid are in
+    it is. With ``action_mode="joint"`` the space is ``Discrete(6**N)`` instead (for SB3 DQN,
+    CleanRL): joint action a holds drone i's move as digit i of a in base 6
+    (``a = sum(move_i * 6**i)``, see :func:`joint_to_moves`). ``action_masks()`` gives the
+    moves that stay on the grid as bool, (N, 6) or, joint, (6**N,) (sb3-contrib's MaskablePPO
+    calls it); with ``action_mask_in_info=True`` the same per-drone mask is in
     ``info["action_mask"]`` ((N, 6) np.int8, 1 = legal: Gymnasium's mask convention, so a row
-    can go to ``Discrete(6).sample(mask=...)``).
+    can go to ``Discrete(6).sample(mask=...)``). Actions must be integers (a float action is
+    refused, not truncated).
 
     ## Observation Space
     ``Box`` float64 of length 4N (+1): per drone its sensor reading (g/m^3, >= 0) and its cell
@@ -81,12 +90,21 @@ class PlumeTraceEnv(gym.Env):
 
     ## Episode End
     Terminated when every source has been found; truncated after ``max_steps`` joint steps.
+    Stepping an ended episode without ``reset()`` is refused.
 
     ## Arguments
     ``n_agents``, ``dataset`` (MapDataset or .npz path; default: the paper dataset),
     ``scenario`` (TOML/JSON file of your own sources), ``split``, ``map_ids``, ``sensor``
     ("paper", "ideal", "realistic" or a SensorConfig), ``max_steps``, ``reward_rule``,
-    ``observe_found_count``, ``action_mask_in_info``, ``render_mode`` ("rgb_array" or "ansi").
+    ``observe_found_count``, ``action_mask_in_info``, ``action_mode`` ("multi" or "joint"),
+    ``render_mode`` ("rgb_array": a top and a side view drawn with NumPy, about a millisecond;
+    "ansi": a text grid; "human": the text grid printed to stdout).
+
+    ## Speed
+    One env steps in plain Python over the core's lookup tables (the core's batched NumPy path
+    costs ~100 us at one episode); resets go through the core. ``env.state`` is the core's
+    CoreState of the episode, brought up to date when read; the parity tests check that both
+    paths agree exactly, readings included.
 
     ## Info
     ``found`` (sources found so far), ``steps`` (joint steps taken), ``map_id`` (dataset id),
@@ -98,67 +116,238 @@ class PlumeTraceEnv(gym.Env):
     def __init__(self, n_agents: int = 2, dataset=None, split: str | None = None, map_ids=None,
                  sensor="paper", max_steps: int = 5000, reward_rule: str = "default",
                  observe_found_count: bool = False, action_mask_in_info: bool = False,
-                 render_mode: str | None = None, scenario=None):
+                 render_mode: str | None = None, scenario=None, action_mode: str = "multi"):
+        check(action_mode in ACTION_MODES, f"action_mode {action_mode!r} is not one of {', '.join(ACTION_MODES)}")
         self.core = shell_core(render_mode, RENDER_MODES, n_agents=n_agents, dataset=dataset, split=split,
                                map_ids=map_ids, sensor=sensor, max_steps=max_steps, reward_rule=reward_rule,
                                observe_found_count=observe_found_count, scenario=scenario)
         self.action_mask_in_info = bool(action_mask_in_info)
         self.render_mode = render_mode
         self.n_agents = self.core.n_agents
-        self.action_space = spaces.MultiDiscrete(np.full(self.n_agents, N_ACTIONS, dtype=np.int64))
+        self.action_mode = action_mode
+        if action_mode == "joint":
+            check(N_ACTIONS ** self.n_agents <= MAX_JOINT_ACTIONS,
+                  f"action_mode 'joint' with n_agents {self.n_agents} has 6**{self.n_agents} actions; "
+                  f"at most {MAX_JOINT_ACTIONS} are allowed (n_agents <= 8)")
+            self.action_space = spaces.Discrete(N_ACTIONS ** self.n_agents)
+        else:
+            self.action_space = spaces.MultiDiscrete(np.full(self.n_agents, N_ACTIONS, dtype=np.int64))
         self.observation_space = observation_space(self.core)
-        self.state = None
-        self._trail: list[np.ndarray] = []
+        self._state = None
+        self._trail: list[list[int]] = []
+        self._setup_fast_path()
+
+    # ------------------------------------------------------------------ the one-episode fast path
+
+    def _setup_fast_path(self) -> None:
+        core = self.core
+        sensor = core.config.sensor
+        self._flat_step = core._flat_step.tolist() if core._flat_step.size <= 6_000_000 else core._flat_step
+        self._s0, self._s1 = int(core.strides[0]), int(core.strides[1])
+        self._literal = core.config.reward_rule == "paper_literal"
+        self._max_steps = core.config.max_steps
+        self._count_found = core.config.observe_found_count
+        self._n_sources = core.n_sources
+        # the paper and ideal sensors are read in Python; the others go through SensorConfig.read
+        self._plain_sensor = (sensor.background_std == 0 and sensor.detection_floor == 0
+                              and sensor.relative_floor == 0 and sensor.miss_probability == 0
+                              and self.n_agents < SMALL_DRAW)
+        self._noisy = sensor.noisy
+        self._ready = False
+        self._done = False
+        self._synced = True
+
+    def _load(self, state) -> None:
+        """Take the Python copy of a freshly reset one-episode CoreState."""
+        core = self.core
+        self._state = state
+        self._map = int(state.map_index[0])
+        self._field_row = core.fields[self._map]
+        self._sources = core.source_flat[self._map].tolist()
+        self._flat = core.flat(state.positions)[0].tolist()
+        self._found = [False] * self._n_sources
+        self._n_found = 0
+        self._steps = 0
+        self._k = float(state.noise_k[0])
+        self._readings = state.readings[0].tolist()
+        self._ready, self._done, self._synced = True, False, True
+
+    @property
+    def state(self):
+        """The episode's CoreState (E = 1), up to date with the fast path; None before reset()."""
+        if not self._synced:
+            s = self._state
+            s.positions[0] = [self._cell(f) for f in self._flat]
+            s.readings[0] = self._readings
+            s.found[0] = self._found
+            s.steps[0] = self._steps
+            self._synced = True
+        return self._state
+
+    def _cell(self, f: int) -> tuple[int, int, int]:
+        x, rest = divmod(f, self._s0)
+        y, z = divmod(rest, self._s1)
+        return x, y, z
+
+    def _moves(self, action) -> list[int]:
+        """Per-drone moves of an action of this env's action space; anything else is refused."""
+        n = self.n_agents
+        if self.action_mode == "joint":
+            a = action
+            if isinstance(a, np.ndarray) and a.size == 1 and a.dtype.kind in "iu":
+                a = a.reshape(-1)[0]
+            check(isinstance(a, (int, np.integer)) and not isinstance(a, (bool, np.bool_))
+                  and 0 <= a < N_ACTIONS ** n,
+                  f"action {action!r} must be an integer in 0..{N_ACTIONS ** n - 1} (joint mode, 6**{n})")
+            return joint_to_moves(int(a), n)
+        if isinstance(action, np.ndarray):
+            check(action.dtype.kind in "iu" and action.size == n,
+                  f"action {action.tolist()!r} ({action.dtype}) must hold one move per drone: {n} integers in "
+                  f"0..{N_ACTIONS - 1}")
+            moves = action.reshape(-1).tolist()
+        elif isinstance(action, (list, tuple)):
+            check(len(action) == n and all(isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
+                                           for v in action),
+                  f"action {list(action)!r} must hold one move per drone: {n} integers in 0..{N_ACTIONS - 1}")
+            moves = [int(v) for v in action]
+        else:
+            check(n == 1 and isinstance(action, (int, np.integer)) and not isinstance(action, (bool, np.bool_)),
+                  f"action {action!r} must hold one move per drone: {n} integers in 0..{N_ACTIONS - 1}")
+            moves = [int(action)]
+        for m in moves:
+            check(0 <= m < N_ACTIONS, f"action {moves!r} must hold moves in 0..{N_ACTIONS - 1}")
+        return moves
+
+    # ------------------------------------------------------------------ Gymnasium API
 
     @property
     def map_id(self) -> int:
         """Dataset id of the current episode's map."""
-        return int(self.core.map_ids[self.state.map_index[0]])
+        return int(self.core.map_ids[self._map])
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Start an episode. ``options`` may fix ``map_index`` (into the env's maps), ``starts``
-        ((N, 3) cells) and ``noise_k``; the rest is drawn from ``self.np_random``."""
+        ((N, 3) integer cells) and ``noise_k`` (finite, >= 0); the rest is drawn from
+        ``self.np_random``. Unknown keys and bad values are refused."""
         super().reset(seed=seed)
-        options = options or {}
-        unknown = set(options) - {"map_index", "starts", "noise_k"}
-        check(not unknown, f"reset options {sorted(unknown)} are not known (map_index, starts, noise_k)")
-        starts = options.get("starts")
-        self.state = self.core.reset(
-            1, self.np_random,
-            map_index=None if options.get("map_index") is None else [options["map_index"]],
-            starts=None if starts is None else np.asarray(starts)[None],
-            noise_k=None if options.get("noise_k") is None else [options["noise_k"]])
-        self._trail = [self.state.positions[0].copy()]
+        opts = episode_options(options)
+        self._load(self.core.reset(1, self.np_random, **opts))
+        self._trail = [list(self._flat)] if self.render_mode is not None else []
         return self._observation(), self._info()
 
     def step(self, action):
-        check(self.state is not None, "call reset() before step()")
-        action = np.asarray(action)
-        check(action.size == self.n_agents, f"action {action.tolist()!r} must hold one move per drone ({self.n_agents})")
-        actions = action.astype(np.int64).reshape(1, self.n_agents)
-        reward, terminated, truncated = self.core.step(self.state, actions, self.np_random)
-        self._trail.append(self.state.positions[0].copy())
-        return (self._observation(), float(reward[0]), bool(terminated[0]), bool(truncated[0]),
-                self._info())
+        check(self._ready, "call reset() before step()")
+        check(not self._done, "the episode has ended (terminated or truncated); call reset() before step()")
+        moves = self._moves(action)
+        flat, fs, sources, found = self._flat, self._flat_step, self._sources, self._found
+        n_new = 0
+        on_source = False
+        for i, a in enumerate(moves):
+            f = flat[i]
+            f += fs[f * N_ACTIONS + a]
+            flat[i] = f
+            if f in sources:
+                on_source = True
+                for m, cell in enumerate(sources):
+                    if cell == f and not found[m]:
+                        found[m] = True
+                        n_new += 1
+        if n_new:
+            reward = FIND_REWARD * n_new
+            self._n_found += n_new
+        else:
+            reward = 0.0 if (on_source and self._literal) else STEP_PENALTY
+        self._steps += 1
+        terminated = self._n_found == self._n_sources
+        truncated = not terminated and self._steps >= self._max_steps
+        self._read()
+        self._synced = False
+        self._done = terminated or truncated
+        if self.render_mode is not None:
+            self._trail.append(list(flat))
+        return self._observation(), float(reward), terminated, truncated, self._info()
+
+    def _read(self) -> None:
+        """The drones' readings at their cells: the same arithmetic and draws as SensorConfig.read
+        (for the plain sensors: float32 normals from the env's Generator, clipped as
+        sensors.standard_normal clips small draws; reading = max((z * k + 1) * C, 0))."""
+        row = self._field_row
+        conc = [row.item(f) for f in self._flat]
+        if not self._plain_sensor:
+            readings = self.core._sense(np.array([conc]), np.array([self._map]), np.array([self._k]), self.np_random)
+            self._readings = readings[0].tolist()
+            return
+        if not self._noisy:
+            self._readings = [c if c > 0.0 else 0.0 for c in conc]
+            return
+        k = self._k
+        z = self.np_random.standard_normal(self.n_agents, dtype=np.float32).tolist()
+        out = []
+        for zi, c in zip(z, conc):
+            zi = Z_LIMIT if zi > Z_LIMIT else (-Z_LIMIT if zi < -Z_LIMIT else zi)
+            r = (zi * k + 1.0) * c
+            out.append(r if r > 0.0 else 0.0)
+        self._readings = out
 
     def _observation(self) -> np.ndarray:
-        return self.core.observation(self.state)[0]
+        values = []
+        for f, r in zip(self._flat, self._readings):
+            x, rest = divmod(f, self._s0)
+            y, z = divmod(rest, self._s1)
+            values += (r, x, y, z)
+        if self._count_found:
+            values.append(self._n_found)
+        return np.array(values, dtype=np.float64)
 
     def _info(self) -> dict:
-        info = {"found": int(self.state.found[0].sum()), "steps": int(self.state.steps[0]),
-                "map_id": self.map_id}
+        info = {"found": self._n_found, "steps": self._steps, "map_id": self.map_id}
         if self.action_mask_in_info:
-            info["action_mask"] = self.core.action_mask(self.state)[0].astype(np.int8)
+            info["action_mask"] = self.core._inside[self._flat].astype(np.int8)
         return info
 
+    def action_masks(self) -> np.ndarray:
+        """The moves that stay on the grid, bool: (N, 6) per drone and move or, with
+        ``action_mode="joint"``, (6**N,) per joint action (legal when every drone's move is).
+        sb3-contrib's MaskablePPO calls this."""
+        check(self._ready, "call reset() before action_masks()")
+        per_drone = self.core._inside[self._flat]
+        return joint_mask(per_drone) if self.action_mode == "joint" else per_drone
+
     def render(self):
-        if self.render_mode is None or self.state is None:
+        if self.render_mode is None or self._state is None:
             return None
-        field = self.core.fields[self.state.map_index[0]].reshape(tuple(self.core.grid_shape))
-        cells = self.core.source_cells[self.state.map_index[0]]
-        found = self.state.found[0]
-        header = f"map {self.map_id}  step {int(self.state.steps[0])}  found {int(found.sum())}/{len(found)}"
-        if self.render_mode == "ansi":
-            return draw.ansi_view(field, cells, found, self.state.positions[0], header)
-        return draw.scene_rgb(field, cells, found, np.stack(self._trail),
-                              self.core.dataset.grid.cell_size, header)
+        state = self.state
+        field = self.core.fields[self._map].reshape(tuple(self.core.grid_shape))
+        cells = self.core.source_cells[self._map]
+        found = state.found[0]
+        header = f"map {self.map_id}  step {self._steps}  found {self._n_found}/{len(found)}"
+        if self.render_mode in ("ansi", "human"):
+            text = draw.ansi_view(field, cells, found, state.positions[0], header)
+            if self.render_mode == "ansi":
+                return text
+            print(text, end="")
+            return None
+        trail = np.array([[self._cell(f) for f in row] for row in self._trail], dtype=np.int64)
+        return draw.frame_rgb(field, cells, found, trail)
+
+
+def joint_to_moves(action: int, n_agents: int) -> list[int]:
+    """Per-drone moves of a joint action: drone i's move is digit i of ``action`` in base 6."""
+    moves = []
+    for _ in range(n_agents):
+        action, move = divmod(action, N_ACTIONS)
+        moves.append(move)
+    return moves
+
+
+def moves_to_joint(moves) -> int:
+    """The joint action of per-drone moves (the inverse of joint_to_moves)."""
+    return int(sum(int(m) * N_ACTIONS ** i for i, m in enumerate(moves)))
+
+
+def joint_mask(per_drone: np.ndarray) -> np.ndarray:
+    """(N, 6) per-drone masks -> (6**N,) joint mask in the order of joint_to_moves."""
+    mask = per_drone[-1]
+    for i in range(per_drone.shape[0] - 2, -1, -1):
+        mask = (mask[:, None] & per_drone[i][None, :]).reshape(-1)
+    return mask

@@ -5,6 +5,11 @@ observation (the paper's mesh radio) and the shared global reward. ``state()`` i
 state: positions (N*3), found mask (M), readings (N). The found set is shared, so every drone
 terminates (or is truncated) in the same step and all are removed from ``agents`` together.
 Dict-per-agent data exists only here, at the PettingZoo edge.
+
+``max_cycles`` is PettingZoo's name for the step cap and an alias of ``max_steps``. Render modes
+as PlumeTraceEnv: "rgb_array", "ansi" and "human" (the text grid printed to stdout). The
+PettingZoo-style module with ``env()``, ``raw_env()`` and ``parallel_env()`` is
+``plumetrace.envs.plumetrace_v0``.
 """
 
 from __future__ import annotations
@@ -15,7 +20,7 @@ from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
 from plumetrace.envs import render as draw
-from plumetrace.envs.build import shell_core
+from plumetrace.envs.build import episode_options, shell_core
 from plumetrace.envs.core import N_ACTIONS
 from plumetrace.envs.gym_env import RENDER_MODES, global_state, observation_space, state_space
 from plumetrace.errors import check
@@ -28,9 +33,12 @@ class PlumeTraceParallelEnv(ParallelEnv):
                 "is_parallelizable": True}
 
     def __init__(self, n_agents: int = 2, dataset=None, split: str | None = None, map_ids=None,
-                 sensor="paper", max_steps: int = 5000, reward_rule: str = "default",
+                 sensor="paper", max_steps: int | None = None, reward_rule: str = "default",
                  observe_found_count: bool = False, action_mask_in_info: bool = False,
-                 render_mode: str | None = None, scenario=None):
+                 render_mode: str | None = None, scenario=None, max_cycles: int | None = None):
+        check(max_steps is None or max_cycles is None or max_steps == max_cycles,
+              f"max_steps {max_steps!r} and max_cycles {max_cycles!r} name the same cap; give one")
+        max_steps = max_cycles if max_cycles is not None else (5000 if max_steps is None else max_steps)
         self.core = shell_core(render_mode, RENDER_MODES, n_agents=n_agents, dataset=dataset, split=split,
                                map_ids=map_ids, sensor=sensor, max_steps=max_steps, reward_rule=reward_rule,
                                observe_found_count=observe_found_count, scenario=scenario)
@@ -55,22 +63,23 @@ class PlumeTraceParallelEnv(ParallelEnv):
         """Start an episode; ``options`` as for PlumeTraceEnv.reset (map_index, starts, noise_k)."""
         if seed is not None:
             self.np_random, _ = seeding.np_random(seed)
-        options = options or {}
-        starts = options.get("starts")
-        self.core_state = self.core.reset(
-            1, self.np_random,
-            map_index=None if options.get("map_index") is None else [options["map_index"]],
-            starts=None if starts is None else np.asarray(starts)[None],
-            noise_k=None if options.get("noise_k") is None else [options["noise_k"]])
+        self.core_state = self.core.reset(1, self.np_random, **episode_options(options))
         self.agents = list(self.possible_agents)
         self._trail = [self.core_state.positions[0].copy()]
         return self._observations(), self._infos()
 
     def step(self, actions: dict):
         check(self.agents, "the episode is over (or reset() was never called); call reset()")
+        check(isinstance(actions, dict), f"actions {actions!r} must be a dict of agent -> move")
         missing = [a for a in self.agents if a not in actions]
         check(not missing, f"no action given for {missing}")
-        joint = np.array([[int(actions[a]) for a in self.possible_agents]], dtype=np.int64)
+        unknown = sorted(str(a) for a in actions if a not in self.agents)
+        check(not unknown, f"actions for {unknown} name no live agent (agents: {', '.join(self.agents)})")
+        for agent, move in actions.items():
+            move = move.reshape(-1)[0] if isinstance(move, np.ndarray) and move.size == 1 else move
+            check(isinstance(move, (int, np.integer)) and not isinstance(move, (bool, np.bool_))
+                  and 0 <= move < N_ACTIONS, f"action {move!r} of {agent} must be an integer in 0..{N_ACTIONS - 1}")
+        joint = np.array([[int(np.asarray(actions[a]).reshape(-1)[0]) for a in self.possible_agents]], dtype=np.int64)
         reward, terminated, truncated = self.core.step(self.core_state, joint, self.np_random)
         self._trail.append(self.core_state.positions[0].copy())
         agents = self.agents
@@ -106,10 +115,13 @@ class PlumeTraceParallelEnv(ParallelEnv):
         field = self.core.fields[s.map_index[0]].reshape(tuple(self.core.grid_shape))
         cells = self.core.source_cells[s.map_index[0]]
         header = f"step {int(s.steps[0])}  found {int(s.found[0].sum())}/{len(s.found[0])}"
-        if self.render_mode == "ansi":
-            return draw.ansi_view(field, cells, s.found[0], s.positions[0], header)
-        return draw.scene_rgb(field, cells, s.found[0], np.stack(self._trail),
-                              self.core.dataset.grid.cell_size, header)
+        if self.render_mode in ("ansi", "human"):
+            text = draw.ansi_view(field, cells, s.found[0], s.positions[0], header)
+            if self.render_mode == "ansi":
+                return text
+            print(text, end="")
+            return None
+        return draw.frame_rgb(field, cells, s.found[0], np.stack(self._trail))
 
     def close(self) -> None:
         pass

@@ -1,7 +1,10 @@
-"""Drawing the task: a text grid ("ansi") and a 3-D matplotlib view ("rgb_array").
+"""Drawing the task: a text grid ("ansi", "human"), a fast NumPy frame ("rgb_array") and a 3-D
+matplotlib view (``scene_rgb``, for figures).
 
-Used by the shells' ``render()`` and by ``plumetrace.reports.trajectory``. Matplotlib is used
-through its object API with the Agg canvas only (no pyplot, no global state, no display).
+The shells' ``render()`` use ``ansi_view`` and ``frame_rgb`` (a top and a side view drawn with
+NumPy alone, about a millisecond a frame, so RecordVideo keeps up with long episodes);
+``plumetrace.reports.trajectory`` uses the matplotlib helpers. Matplotlib is used through its
+object API with the Agg canvas only (no pyplot, no global state, no display).
 """
 
 from __future__ import annotations
@@ -37,6 +40,69 @@ def ansi_view(field: np.ndarray, source_cells: np.ndarray, found: np.ndarray, po
     body = [border] + ["|" + line + "|" for line in lines] + [border]
     agents = "  ".join(f"{a}:({i},{j},{k})" for a, (i, j, k) in enumerate(positions))
     return "\n".join(([header] if header else []) + body + [agents]) + "\n"
+
+
+AGENT_RGB = np.array([(31, 119, 180), (255, 127, 14), (44, 160, 44), (148, 103, 189), (140, 86, 75),
+                      (227, 119, 194), (188, 189, 34), (23, 190, 207), (127, 127, 127), (214, 39, 40)],
+                     dtype=np.uint8)
+_RAMP = np.array([(18, 18, 36), (33, 102, 140), (94, 201, 98), (253, 231, 37)], dtype=np.float64)
+
+
+def _shade(view: np.ndarray) -> np.ndarray:
+    """(a, b) concentrations -> (a, b, 3) uint8 on a log scale over six decades below the peak."""
+    peak = view.max()
+    level = np.zeros(view.shape)
+    if peak > 0:
+        with np.errstate(divide="ignore"):
+            level = np.clip((np.log10(np.where(view > 0, view / peak, 1e-300)) + 6.0) / 6.0, 0.0, 1.0)
+    pos = level * (len(_RAMP) - 1)
+    lo = np.minimum(pos.astype(np.int64), len(_RAMP) - 2)
+    t = (pos - lo)[..., None]
+    return (_RAMP[lo] * (1 - t) + _RAMP[lo + 1] * t).astype(np.uint8)
+
+
+def frame_rgb(field: np.ndarray, source_cells: np.ndarray, found, trail: np.ndarray,
+              cell_px: int | None = None) -> np.ndarray:
+    """One frame (H, W, 3) uint8 drawn with NumPy: left the top view (x right, y up; the plume
+    as each column's largest concentration), right the side view (x right, z up; each row's
+    largest across y). Drones' trails (T, N, 3) as small dots in their colours, drones as
+    squares with a white rim, sources as crosses (red until found, then green)."""
+    nx, ny, nz = field.shape
+    px = cell_px or int(max(4, min(24, 384 // max(nx, ny, nz))))
+    panels = []
+    for axis, (a, b) in ((2, (nx, ny)), (1, (nx, nz))):
+        view = _shade(field.max(axis=axis))  # (nx, ny|nz, 3)
+        img = np.repeat(np.repeat(view.transpose(1, 0, 2)[::-1], px, axis=0), px, axis=1).copy()
+        cols = (0, 1) if axis == 2 else (0, 2)
+
+        def box(i, j, size, colour, img=img, b=b):
+            r0 = (b - 1 - j) * px + (px - size) // 2
+            c0 = i * px + (px - size) // 2
+            img[r0:r0 + size, c0:c0 + size] = colour
+
+        trail = np.asarray(trail).reshape(-1, np.asarray(trail).shape[-2], 3) if len(trail) else np.zeros((0, 0, 3))
+        dot = max(1, px // 4)
+        for agent in range(trail.shape[1]):
+            colour = AGENT_RGB[agent % len(AGENT_RGB)]
+            for cell in np.unique(trail[:, agent][:, list(cols)], axis=0):
+                box(int(cell[0]), int(cell[1]), dot, colour)
+        for (i, j, k), f in zip(np.asarray(source_cells), np.asarray(found, dtype=bool)):
+            cell = (i, j) if axis == 2 else (i, k)
+            r0, c0 = (b - 1 - cell[1]) * px, cell[0] * px
+            colour = (40, 200, 60) if f else (230, 30, 30)
+            idx = np.arange(px)
+            img[r0 + idx, c0 + idx] = colour
+            img[r0 + idx, c0 + px - 1 - idx] = colour
+        if trail.shape[0]:
+            for agent, cell in enumerate(trail[-1]):
+                i, j = int(cell[cols[0]]), int(cell[cols[1]])
+                box(i, j, max(2, px - 2), (255, 255, 255))
+                box(i, j, max(1, px - 4), AGENT_RGB[agent % len(AGENT_RGB)])
+        panels.append(img)
+    height = max(p.shape[0] for p in panels)
+    gap = np.full((height, max(2, px // 2), 3), 255, dtype=np.uint8)
+    padded = [np.vstack([p, np.full((height - p.shape[0], p.shape[1], 3), 255, dtype=np.uint8)]) for p in panels]
+    return np.ascontiguousarray(np.hstack([padded[0], gap, padded[1]]))
 
 
 def new_axes(figsize=(6.4, 4.8), dpi=100):

@@ -10,10 +10,11 @@ negative. Beyond the paper, for realistic studies (all off by default):
 - ``miss_probability``: chance that a reading is lost and reports 0.
 
 Order of operations per reading: multiplicative noise, additive background, clip at 0, floor,
-miss. The standard normals come from :func:`standard_normal`, a float32 Box-Muller transform of
-the Generator's uniforms (three times faster than NumPy's float64 ziggurat on this workload;
-exact in law up to float32 resolution, so |z| is capped near 5.8, i.e. 0.58 C at k = 0.10).
-Readings themselves are float64.
+miss. The standard normals come from :func:`standard_normal`: NumPy's float32 ziggurat for small
+draws (one episode's readings: 1 us against 17 us for the transform below at 2 elements), a
+float32 Box-Muller transform of the Generator's uniforms for large batches (twice as fast as the
+float32 ziggurat at 32,768 elements; exact in law up to float32 resolution, so |z| is capped near
+5.8, i.e. 0.58 C at k = 0.10). Readings themselves are float64.
 """
 
 from __future__ import annotations
@@ -29,10 +30,19 @@ SENSOR_MODELS = ("paper", "ideal", "realistic")
 _TWO_PI = np.float32(2 * np.pi)
 
 
+Z_BOUND = np.float32(6.0)
+"""No draw exceeds this in magnitude (the Box-Muller draws stay below 5.8)."""
+SMALL_DRAW = 256
+"""Draws of fewer elements use NumPy's ziggurat, larger ones the Box-Muller transform."""
+
+
 def standard_normal(rng: np.random.Generator, shape) -> np.ndarray:
-    """Standard normal float32 draws of the given shape (Box-Muller over rng's uniforms)."""
+    """Standard normal float32 draws of the given shape: ``rng.standard_normal`` (float32) below
+    SMALL_DRAW elements, Box-Muller over rng's uniforms from there on."""
     shape = (shape,) if isinstance(shape, (int, np.integer)) else tuple(shape)
     n = int(np.prod(shape, dtype=np.int64))
+    if n < SMALL_DRAW:  # clipped to the bound the observation space relies on (|z| > 6: p = 2e-9)
+        return np.clip(rng.standard_normal(shape, dtype=np.float32), -Z_BOUND, Z_BOUND)
     half = (n + 1) // 2
     u = rng.random((2, half), dtype=np.float32)
     radius = np.log1p(-u[0])  # 1 - u lies in (0, 1], so the log is finite

@@ -17,7 +17,7 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from plumetrace.envs.build import EnvSettings, build_core
+from plumetrace.envs.build import EnvSettings, build_core, episode_options
 from plumetrace.envs.core import N_ACTIONS, found_count
 from plumetrace.envs.gym_env import observation_space
 from plumetrace.errors import check
@@ -57,18 +57,34 @@ class PlumeTraceVectorEnv(VectorEnv):
         self.state = None
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
 
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
-        """Reset every row (or, with ``options={"reset_mask": mask}``, only the masked rows)."""
-        super().reset(seed=seed)
-        options = options or {}
-        mask = options.get("reset_mask")
+    def reset(self, *, seed=None, options: dict | None = None):
+        """Reset every row (or, with ``options={"reset_mask": mask}``, only the masked rows).
+
+        ``seed`` is an int or, as ``SyncVectorEnv`` takes it, a list of ``num_envs`` ints, which
+        seeds the one Generator of the batch with ``SeedSequence(list)`` (the same list gives the
+        same episodes; a row's episode is not the one a single env gets from that row's seed).
+        ``options`` also take ``map_index``, ``starts`` and ``noise_k`` as the other shells do:
+        one value for every reset row, or one per reset row."""
+        if isinstance(seed, (list, tuple)):
+            check(len(seed) == self.num_envs and all(isinstance(v, (int, np.integer)) and not isinstance(v, bool)
+                                                     and v >= 0 for v in seed),
+                  f"seed list {list(seed)!r} must hold {self.num_envs} integers >= 0 (one per env)")
+            self._np_random = np.random.Generator(np.random.PCG64(np.random.SeedSequence([int(v) for v in seed])))
+            self._np_random_seed = int(seed[0])
+        else:
+            check(seed is None or (isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and seed >= 0),
+                  f"seed {seed!r} must be an integer >= 0, a list of {self.num_envs} of them, or None")
+            super().reset(seed=seed)
+        opts = episode_options(options, extra=("reset_mask",))
+        mask = (options or {}).get("reset_mask")
         if self.state is None or mask is None:
-            self.state = self.core.reset(self.num_envs, self.np_random)
+            self.state = self.core.reset(self.num_envs, self.np_random, **opts)
             self._autoreset[:] = False
         else:
-            mask = np.asarray(mask, dtype=bool)
-            check(mask.shape == (self.num_envs,), f"reset_mask of shape {mask.shape} must be ({self.num_envs},)")
-            self.core.reset_where(self.state, mask, self.np_random)
+            mask = np.asarray(mask)
+            check(mask.dtype == bool and mask.shape == (self.num_envs,),
+                  f"reset_mask of shape {mask.shape} ({mask.dtype}) must be ({self.num_envs},) bool")
+            self.core.reset_where(self.state, mask, self.np_random, **opts)
             self._autoreset[mask] = False
         return self.core.observation(self.state), self._infos()
 
@@ -77,6 +93,7 @@ class PlumeTraceVectorEnv(VectorEnv):
         actions = np.asarray(actions)
         check(actions.size == self.num_envs * self.n_agents,
               f"actions of shape {actions.shape} must be ({self.num_envs}, {self.n_agents})")
+        check(actions.dtype.kind in "iu", f"actions ({actions.dtype}) must be integers in 0..{N_ACTIONS - 1}")
         actions = actions.astype(np.int64, copy=False).reshape(self.num_envs, self.n_agents)
         reward, terminated, truncated = self.core.step(self.state, actions, self.np_random)
         restart = self._autoreset
@@ -87,6 +104,11 @@ class PlumeTraceVectorEnv(VectorEnv):
             truncated[restart] = False
         self._autoreset = terminated | truncated
         return self.core.observation(self.state), reward, terminated, truncated, self._infos()
+
+    def action_masks(self) -> np.ndarray:
+        """(num_envs, N, 6) bool: the moves that stay on the grid (as PlumeTraceEnv.action_masks)."""
+        check(self.state is not None, "call reset() before action_masks()")
+        return self.core.action_mask(self.state)
 
     def _infos(self) -> dict:
         s = self.state
