@@ -13,10 +13,10 @@ from plumetrace.scenarios import load
 from plumetrace.envs.core import EnvConfig, PlumeCore
 
 
-def _solve(tmp_path, tiny_maps, algo, episodes):
+def _solve(tmp_path, tiny_maps, algo, episodes, extra=()):
     config = run_config(algo, "tiny", n_agents=1, seed=0, overrides=[
         f'train.dataset="{tiny_maps}"', f"train.episodes={episodes}", "train.val_every=50",
-        "train.val_episodes=32", "train.eps_decay=40.0", "train.n_envs=16"])
+        "train.val_episodes=32", "train.eps_decay=40.0", "train.n_envs=16", *extra])
     result = train(config, tmp_path / algo, progress=False)
     ds = load(tiny_maps)
     suite = make_suite(ds, n_episodes=64, n_agents=1, max_steps=30, split="train", seed=5,

@@ -69,12 +69,23 @@ def _scale(obs: np.ndarray, n_agents: int, grid_shape) -> np.ndarray:
     with np.errstate(divide="ignore"):
         log = np.log10(np.where(zero, 1.0, reading))
     coarse = np.where(zero, 0.0, np.clip(log / 300.0 + 1.0, 0.0, 2.0))
-    fine = np.where(zero, -1.0, np.clip(log, FINE_LOW, FINE_HIGH) / (FINE_HIGH - FINE_LOW) * 2.0
-                    - (FINE_HIGH + FINE_LOW) / (FINE_HIGH - FINE_LOW))
+    fine = _fine(log, zero)
     span = np.maximum(np.asarray(grid_shape, dtype=np.float64) - 1.0, 1.0)
     pos = per[:, :, 1:] / span
     out = np.concatenate([zero[:, :, None], coarse[:, :, None], fine[:, :, None], pos], axis=-1)
     return out.reshape(E, n_agents * FEATURES_PER_AGENT)
+
+
+def fine_readings(readings: np.ndarray) -> np.ndarray:
+    """Raw readings (any shape) on the ``fine`` scale: 1e-12 -> -1 .. 1e4 -> 1, -1 for zero."""
+    zero = readings <= 0.0
+    with np.errstate(divide="ignore"):
+        return _fine(np.log10(np.where(zero, 1.0, readings)), zero)
+
+
+def _fine(log: np.ndarray, zero: np.ndarray) -> np.ndarray:
+    return np.where(zero, -1.0, np.clip(log, FINE_LOW, FINE_HIGH) / (FINE_HIGH - FINE_LOW) * 2.0
+                    - (FINE_HIGH + FINE_LOW) / (FINE_HIGH - FINE_LOW))
 
 
 def action_masks(obs: np.ndarray, n_agents: int, grid_shape) -> np.ndarray:

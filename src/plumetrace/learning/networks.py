@@ -14,6 +14,15 @@ stacked LSTM (benchmarks/README.md, "Learners"), and N is small. Acting step by 
 same weights through ``torch.lstm_cell`` (what ``nn.LSTMCell`` calls), no copy; from BIG_BATCH rows
 on (evaluation) through nn.LSTM on a length-1 sequence, which is faster there.
 
+Two options beyond the paper (the ``fast`` preset uses both):
+
+- ``shared=True``: one set of weights for every agent (each layer's agent axis has size 1 and is
+  broadcast), plus a learned per-agent vector added to the observation embedding, which is the
+  same as feeding a one-hot agent index to the first layer. One network learns from N agents'
+  data, and its LSTM runs all agents' rows in one call.
+- ``layer_norm=True``: LayerNorm (per agent affine) on the embedding and the LSTM output, as in
+  PQN (Gallici et al. 2025), which keeps Q-learning without a target network stable.
+
 Shapes: agents N first, then batch B, then time T: x (N, B, T, F), prev_action (N, B, T) int64
 with N_ACTIONS meaning "none"; Q (N, B, T, 6). Recurrent state: (h, c), each (N, B, H).
 """
@@ -48,34 +57,70 @@ def _dense(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return y.reshape(*shape[:-1], w.shape[-1])
 
 
+def _layer_norm(x: torch.Tensor, gain: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
+    """LayerNorm over the last axis with per-agent affine gain/bias (n, 1, F) on x (n, ..., F)."""
+    y = torch.nn.functional.layer_norm(x, x.shape[-1:])
+    shape = (gain.shape[0],) + (1,) * (x.dim() - 2) + (gain.shape[-1],)
+    return y * gain.view(shape) + bias.view(shape)
+
+
 class QNetwork(nn.Module):
-    """N stacked per-agent Q-networks over the joint observation (see the module docstring)."""
+    """N stacked (or shared) per-agent Q-networks over the joint observation (module docstring)."""
 
     def __init__(self, n_agents: int, n_features: int, hidden: int, embed: int, action_embed: int,
-                 recurrent: bool, action_input: bool, seed: int = 0):
+                 recurrent: bool, action_input: bool, seed: int = 0, shared: bool = False,
+                 layer_norm: bool = False):
         super().__init__()
         self.n_agents, self.hidden = n_agents, hidden
         self.recurrent, self.action_input = recurrent, action_input
+        self.shared, self.layer_norm = shared, layer_norm
+        k = 1 if shared else n_agents  # the weights' agent axis
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(int(seed))  # weights depend on the seed only, never on global state
-            self.obs_w, self.obs_b = _stacked(n_agents, n_features, embed)
+            self.obs_w, self.obs_b = _stacked(k, n_features, embed)
+            if shared:
+                self.agent_emb = nn.Parameter(torch.zeros(n_agents, 1, embed))
             width = embed
             if action_input:
-                self.act_emb = nn.Parameter(torch.randn(n_agents, N_ACTIONS + 1, action_embed) * 0.5)
+                self.act_emb = nn.Parameter(torch.randn(k, N_ACTIONS + 1, action_embed) * 0.5)
                 width += action_embed
+            if layer_norm:
+                self.ln_in = nn.ParameterList([nn.Parameter(torch.ones(k, 1, embed)),
+                                               nn.Parameter(torch.zeros(k, 1, embed))])
+                self.ln_out = nn.ParameterList([nn.Parameter(torch.ones(k, 1, hidden)),
+                                                nn.Parameter(torch.zeros(k, 1, hidden))])
             if recurrent:
-                self.lstms = nn.ModuleList(nn.LSTM(width, hidden, batch_first=True) for _ in range(n_agents))
+                self.lstms = nn.ModuleList(nn.LSTM(width, hidden, batch_first=True) for _ in range(k))
             else:
-                self.mid_w, self.mid_b = _stacked(n_agents, width, hidden)
-            self.head_w, self.head_b = _stacked(n_agents, hidden, N_ACTIONS)
+                self.mid_w, self.mid_b = _stacked(k, width, hidden)
+            self.head_w, self.head_b = _stacked(k, hidden, N_ACTIONS)
+
+    def _w(self, w: torch.Tensor) -> torch.Tensor:
+        """A stacked weight with its agent axis broadcast to N (a view when shared)."""
+        return w.expand(self.n_agents, *w.shape[1:]) if self.shared else w
 
     def embed(self, x: torch.Tensor, prev_action: torch.Tensor) -> torch.Tensor:
         """LSTM input (N, B, T, width): observation embedding [+ previous-action embedding]."""
-        z = torch.relu(_dense(x, self.obs_w, self.obs_b))
+        z = _dense(x, self._w(self.obs_w), self._w(self.obs_b))
+        if self.shared:
+            z = z + self.agent_emb.view(self.n_agents, *([1] * (z.dim() - 2)), -1)
+        if self.layer_norm:
+            z = _layer_norm(z, self._w(self.ln_in[0]), self._w(self.ln_in[1]))
+        z = torch.relu(z)
         if self.action_input:
             agent = torch.arange(self.n_agents, device=prev_action.device).view(-1, *([1] * (prev_action.dim() - 1)))
-            z = torch.cat([z, self.act_emb[agent, prev_action]], dim=-1)
+            table = self.act_emb.expand(self.n_agents, -1, -1) if self.shared else self.act_emb
+            z = torch.cat([z, table[agent, prev_action]], dim=-1)
         return z
+
+    def head(self, y: torch.Tensor) -> torch.Tensor:
+        """Q-values (N, ..., 6) from the LSTM (or middle layer) output."""
+        if self.layer_norm:
+            y = _layer_norm(y, self._w(self.ln_out[0]), self._w(self.ln_out[1]))
+        return _dense(y, self._w(self.head_w), self._w(self.head_b))
+
+    def _feed_forward(self, z: torch.Tensor) -> torch.Tensor:
+        return self.head(torch.relu(_dense(z, self._w(self.mid_w), self._w(self.mid_b))))
 
     def initial_state(self, batch: int) -> tuple[torch.Tensor, torch.Tensor]:
         """Zero recurrent state for ``batch`` sequences: (h, c), each (N, B, H)."""
@@ -86,17 +131,36 @@ class QNetwork(nn.Module):
         """Q (N, B, T, 6) over sequences x (N, B, T, F) from ``state`` (zero if None); new state."""
         z = self.embed(x, prev_action)
         if not self.recurrent:
-            return _dense(torch.relu(_dense(z, self.mid_w, self.mid_b)), self.head_w, self.head_b), state
+            return self._feed_forward(z), state
         if state is None:
             state = self.initial_state(x.shape[1])
+        if self.shared:  # every agent's rows through the one LSTM in one call
+            N, B, T, W = z.shape
+            y, (h, c) = self.lstms[0](z.reshape(N * B, T, W), (state[0].reshape(1, N * B, -1),
+                                                                 state[1].reshape(1, N * B, -1)))
+            return self.head(y.reshape(N, B, T, -1)), (h.reshape(N, B, -1), c.reshape(N, B, -1))
         outs, hs, cs = [], [], []
         for i, lstm in enumerate(self.lstms):
             y, (h, c) = lstm(z[i], (state[0][i: i + 1], state[1][i: i + 1]))
             outs.append(y)
             hs.append(h)
             cs.append(c)
-        y = torch.stack(outs)
-        return _dense(y, self.head_w, self.head_b), (torch.cat(hs), torch.cat(cs))
+        return self.head(torch.stack(outs)), (torch.cat(hs), torch.cat(cs))
+
+    def unroll(self, x: torch.Tensor, prev_action: torch.Tensor, start: torch.Tensor, state):
+        """Q (N, B, T, 6) over rollouts that may hold episode starts: x (N, B, T, F), start (B, T)
+        bool zeroes the recurrent state before that step (the rollout path's sequences cross
+        episode boundaries). Step by step, with the same weights as ``step``."""
+        if not self.recurrent:
+            return self._feed_forward(self.embed(x, prev_action)), state
+        keep = (~start).to(x.dtype)  # (B, T)
+        h, c = state
+        qs = []
+        for t in range(x.shape[2]):
+            k = keep[:, t].view(1, -1, 1)
+            q, (h, c) = self.step(x[:, :, t], prev_action[:, :, t], (h * k, c * k))
+            qs.append(q)
+        return torch.stack(qs, dim=2), (h, c)
 
     def step(self, x: torch.Tensor, prev_action: torch.Tensor, state):
         """One step for acting: x (N, B, F), prev_action (N, B) -> Q (N, B, 6), new state.
@@ -104,16 +168,20 @@ class QNetwork(nn.Module):
         The LSTM cell call shares the nn.LSTM's weights (the nn.LSTMCell code path)."""
         z = self.embed(x, prev_action)
         if not self.recurrent:
-            return _dense(torch.relu(_dense(z, self.mid_w, self.mid_b)), self.head_w, self.head_b), state
-        hs, cs = [], []
-        for i, lstm in enumerate(self.lstms):
-            if z.shape[1] >= BIG_BATCH:  # nn.LSTM's fused kernel wins for large batches
-                _, (h, c) = lstm(z[i].unsqueeze(1), (state[0][i: i + 1], state[1][i: i + 1]))
-                h, c = h[0], c[0]
-            else:
-                h, c = torch.lstm_cell(z[i], (state[0][i], state[1][i]), lstm.weight_ih_l0, lstm.weight_hh_l0,
-                                       lstm.bias_ih_l0, lstm.bias_hh_l0)
-            hs.append(h)
-            cs.append(c)
-        h, c = torch.stack(hs), torch.stack(cs)
-        return _dense(h, self.head_w, self.head_b), (h, c)
+            return self._feed_forward(z), state
+        if self.shared:
+            N, B, W = z.shape
+            h, c = self._cell(self.lstms[0], z.reshape(N * B, W), state[0].reshape(N * B, -1),
+                              state[1].reshape(N * B, -1))
+            h, c = h.reshape(N, B, -1), c.reshape(N, B, -1)
+        else:
+            hs, cs = zip(*(self._cell(lstm, z[i], state[0][i], state[1][i]) for i, lstm in enumerate(self.lstms)))
+            h, c = torch.stack(hs), torch.stack(cs)
+        return self.head(h), (h, c)
+
+    @staticmethod
+    def _cell(lstm: nn.LSTM, z: torch.Tensor, h: torch.Tensor, c: torch.Tensor):
+        if z.shape[0] >= BIG_BATCH:  # nn.LSTM's fused kernel wins for large batches
+            _, (h, c) = lstm(z.unsqueeze(1), (h.unsqueeze(0), c.unsqueeze(0)))
+            return h[0], c[0]
+        return torch.lstm_cell(z, (h, c), lstm.weight_ih_l0, lstm.weight_hh_l0, lstm.bias_ih_l0, lstm.bias_hh_l0)

@@ -13,6 +13,10 @@ too. If the observation does not carry it (evaluation suites use the paper's obs
 count is read from ``env_state.found`` -- the same number the env's observe_found_count option
 would append, i.e. the drones are told how many sources have been confirmed. Nothing else of the
 env state is ever read.
+
+wind_frame: a model trained in the wind's frame (learning/frame.py) sees cells turned so that
+the wind blows along +x, and its moves are turned back before they reach the env; the heading
+comes from the task (TaskInfo.wind_direction, the swarm's anemometer).
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ import torch
 from plumetrace.envs.core import N_ACTIONS, OBS_PER_AGENT
 from plumetrace.errors import check
 from plumetrace.learning.features import action_masks, scale_observation
+from plumetrace.learning.frame import WindFrame
 from plumetrace.learning.networks import NO_ACTION, QNetwork
 from plumetrace.policies.base import TaskInfo
 
@@ -52,7 +57,7 @@ class QPolicy:
 
     def __init__(self, network: QNetwork, task: TaskInfo, found_count: bool, mask_invalid: bool,
                  epsilon: float = 0.0, rng: np.random.Generator | None = None, explore_repeat: int = 1,
-                 delta: bool = False):
+                 delta: bool = False, wind_frame: bool = False):
         check(network.n_agents == task.n_agents,
               f"the model has {network.n_agents} agents, the task {task.n_agents}")
         self.network, self.task = network, task
@@ -61,6 +66,7 @@ class QPolicy:
         self.explore_repeat = int(explore_repeat)
         self.delta = bool(delta)
         self.rng = rng if rng is not None else np.random.default_rng(0)
+        self.frame = WindFrame(task.wind_direction, task.grid_shape, enabled=wind_frame)
 
     def initial_state(self, n_envs: int) -> QMemory:
         h, c = self.network.initial_state(n_envs)
@@ -74,9 +80,10 @@ class QPolicy:
         return QMemory(state.h[:, idx], state.c[:, idx], state.prev_action[keep], pick(state.hold),
                        pick(state.prev_obs))
 
-    def features(self, observation: np.ndarray, env_state=None, previous=None, first=None) -> np.ndarray:
-        """Scaled network input for raw joint observations (features.scale_observation);
-        ``previous`` raw observations and ``first`` flags feed the delta features."""
+    def inputs(self, observation: np.ndarray, env_state=None, previous=None, first=None):
+        """Network input and legal-move masks, both in the learner's frame: features (E, F)
+        (features.scale_observation of the observation turned into the wind frame) and masks
+        (E, N, 6). ``previous`` raw observations and ``first`` flags feed the delta features."""
         n, found = self.task.n_agents, None
         if self.found_count:
             if observation.shape[1] == n * OBS_PER_AGENT + 1:
@@ -88,23 +95,44 @@ class QPolicy:
             previous = None
         elif previous is None:
             previous, first = observation, np.ones(observation.shape[0], dtype=bool)
-        return scale_observation(observation, n, self.task.grid_shape, self.task.n_sources, found, previous, first)
+        framed = self.frame.observation(observation, n)
+        features = scale_observation(framed, n, self.frame.grid_shape, self.task.n_sources, found, previous, first)
+        return features, action_masks(framed, n, self.frame.grid_shape)
 
     def act(self, observation: np.ndarray, state: QMemory, episode_start: np.ndarray, env_state=None):
-        features = self.features(observation, env_state, state.prev_obs, episode_start)
-        masks = action_masks(observation, self.task.n_agents, self.task.grid_shape)
-        return self.act_features(features, masks, state, episode_start, observation)
+        features, masks = self.inputs(observation, env_state, state.prev_obs, episode_start)
+        actions, state = self.act_features(features, masks, state, episode_start, observation)
+        return self.frame.to_world(actions), state
 
     @torch.no_grad()
     def act_features(self, features: np.ndarray, masks: np.ndarray, state: QMemory, episode_start: np.ndarray,
-                     observation: np.ndarray | None = None):
-        """act() on already scaled features (E, F) and legal-move masks (E, N, 6); the raw
-        ``observation`` is kept as the next step's previous one (delta features)."""
+                     observation: np.ndarray | None = None, with_q: bool = False):
+        """Frame actions (E, N) for already prepared ``inputs`` and the new memory; the raw
+        ``observation`` is kept as the next step's previous one (delta features). With
+        ``with_q`` also the greedy Q-values (E, N, 6) float32, illegal moves at NEG when masked."""
         start = np.asarray(episode_start, dtype=bool)
-        if start.any():
-            keep = torch.from_numpy(~start).float().view(1, -1, 1).to(state.h.device)
-            state.h, state.c = state.h * keep, state.c * keep
-            state.prev_action[start] = NO_ACTION
+        state = _restarted(state, start)
+        q, (h, c) = self._q(features, masks, state)
+        actions = q.argmax(axis=-1)
+        hold = np.zeros_like(actions) if state.hold is None else np.where(start[:, None], 0, state.hold)
+        if self.epsilon > 0:
+            actions, hold = self._explore(actions, masks, state.prev_action, hold)
+        actions = actions.astype(np.int64)
+        memory = QMemory(h, c, actions.copy(), hold, observation)
+        return (actions, q, memory) if with_q else (actions, memory)
+
+    @torch.no_grad()
+    def q_values(self, features: np.ndarray, masks: np.ndarray, state: QMemory,
+                 episode_start: np.ndarray | None = None) -> np.ndarray:
+        """Greedy Q-values (E, N, 6) of prepared inputs, the memory left as it was: the bootstrap
+        values of a state no action is taken in yet (a truncated episode's last state, the state
+        a rollout stops in)."""
+        if episode_start is not None:
+            state = _restarted(state, np.asarray(episode_start, dtype=bool))
+        return self._q(features, masks, state)[0]
+
+    def _q(self, features: np.ndarray, masks: np.ndarray, state: QMemory):
+        """Q-values (E, N, 6) as NumPy (illegal moves at NEG when masked) and the new (h, c)."""
         N = self.task.n_agents
         device = state.h.device  # the network's (a trainer may keep it on a GPU)
         x = torch.from_numpy(features).to(device).unsqueeze(0).expand(N, -1, -1)
@@ -113,12 +141,7 @@ class QPolicy:
         q = q.cpu().numpy().transpose(1, 0, 2)  # (E, N, A)
         if self.mask_invalid:
             q = np.where(masks, q, NEG)
-        actions = q.argmax(axis=-1)
-        hold = np.zeros_like(actions) if state.hold is None else np.where(start[:, None], 0, state.hold)
-        if self.epsilon > 0:
-            actions, hold = self._explore(actions, masks, state.prev_action, hold)
-        actions = actions.astype(np.int64)
-        return actions, QMemory(h, c, actions.copy(), hold, observation)
+        return q, (h, c)
 
     def _explore(self, greedy, masks, prev, hold):
         """Epsilon-greedy; with explore_repeat z > 1, epsilon-z-greedy (Dabney et al. 2020): a
@@ -142,6 +165,15 @@ class QPolicy:
         return actions, hold
 
 
+def _restarted(state: QMemory, start: np.ndarray) -> QMemory:
+    """The memory with the rows where an episode starts set back to their initial values."""
+    if not start.any():
+        return state
+    keep = torch.from_numpy(~start).float().view(1, -1, 1).to(state.h.device)
+    return QMemory(state.h * keep, state.c * keep, np.where(start[:, None], NO_ACTION, state.prev_action),
+                   state.hold, state.prev_obs)
+
+
 def load_policy(path, task: TaskInfo, rng: np.random.Generator | None = None, epsilon: float = 0.0,
                 threads: int | None = 1) -> QPolicy:
     """The greedy (or epsilon-greedy) Policy of a model file written by the trainer.
@@ -161,8 +193,10 @@ def load_policy(path, task: TaskInfo, rng: np.random.Generator | None = None, ep
           f"model {str(path)!r} was trained on grid {tuple(model['grid_shape'])}; the task's is {task.grid_shape}")
     network = QNetwork(task.n_agents, int(model["n_features"]), hidden=cfg["hidden"], embed=cfg["embed"],
                        action_embed=cfg["action_embed"], recurrent=cfg["recurrent"],
-                       action_input=cfg["action_input"])
+                       action_input=cfg["action_input"], shared=bool(cfg.get("shared", False)),
+                       layer_norm=bool(cfg.get("layer_norm", False)))
     network.load_state_dict(model["state_dict"])
     network.eval()
     return QPolicy(network, task, found_count=bool(model["found_count"]), mask_invalid=bool(cfg["mask_invalid"]),
-                   epsilon=epsilon, rng=rng, delta=bool(cfg.get("delta_features", False)))
+                   epsilon=epsilon, rng=rng, delta=bool(cfg.get("delta_features", False)),
+                   wind_frame=bool(cfg.get("wind_frame", False)))

@@ -2,12 +2,16 @@
 
     learner = QLearner(LearnerConfig(), n_agents=2, n_features=12, seed=0)
     metrics = learner.update(batch)          # one gradient step for every agent + soft target update
+    metrics = learner.update_rollout(batch)  # the rollout path: Q(lambda) on a fresh rollout
 
 Each agent i has its own online network Q_i and target network Q_i^- (stacked, see networks.py)
 and its own mini-batch. The loss is the paper's mean squared TD error (Eq. loss-function) over
 the unmasked transitions of each agent's windows, summed over agents (their parameters are
 disjoint, so each agent's gradient is its own loss's); Adam; then the soft update
 theta^- <- tau theta + (1 - tau) theta^-. The learner returns metrics and never logs.
+
+The rollout path (learning/rollout.py) needs no target network: its bootstrap values are the
+Q-values the acting network gave while it collected the rollout.
 """
 
 from __future__ import annotations
@@ -21,7 +25,8 @@ import torch
 from plumetrace.errors import check
 from plumetrace.learning.networks import QNetwork
 from plumetrace.learning.replay import SequenceBatch
-from plumetrace.learning.targets import bootstrap_values, n_step_targets
+from plumetrace.learning.rollout import RolloutBatch
+from plumetrace.learning.targets import NEG, bootstrap_values, lambda_returns, n_step_targets
 
 LOSSES = ("mse", "huber")
 
@@ -64,6 +69,16 @@ class LearnerConfig:
     """Add each agent's change of log reading since the previous step to the input (beyond the paper)."""
     mask_invalid: bool = False
     """Leave moves off the grid out of greedy choices, exploration and targets (beyond the paper)."""
+    shared: bool = False
+    """One network for every agent, with a learned agent-index embedding (beyond the paper)."""
+    layer_norm: bool = False
+    """LayerNorm on the embedding and the LSTM output, as in PQN (beyond the paper)."""
+    wind_frame: bool = False
+    """Observe and act in the wind's frame, turned by the anemometer's heading (learning/frame.py)."""
+    lam: float = 0.65
+    """lambda of the Q(lambda) targets of the rollout path (the replay path uses n_step)."""
+    reward_scale: float = 1.0
+    """Rewards are multiplied by this in the targets (the task's reward is reported unscaled)."""
 
     def __post_init__(self) -> None:
         for name in ("hidden", "embed", "action_embed", "batch_size", "seq_len", "n_step"):
@@ -76,6 +91,9 @@ class LearnerConfig:
         check(0 < self.tau <= 1, f"learner tau={self.tau!r} must be in (0, 1]")
         check(self.loss in LOSSES, f"learner loss={self.loss!r} is not one of {', '.join(LOSSES)}")
         check(self.grad_clip >= 0, f"learner grad_clip={self.grad_clip!r} must be >= 0")
+        check(0 <= self.lam <= 1, f"learner lam={self.lam!r} must be in [0, 1]")
+        check(math.isfinite(self.reward_scale) and self.reward_scale > 0,
+              f"learner reward_scale={self.reward_scale!r} must be > 0")
 
 
 def epsilon_at(episode: float, explore_episodes: int, eps_max: float, eps_min: float, decay: float) -> float:
@@ -111,7 +129,7 @@ class QLearner:
             q_tgt, _ = self.target(batch.obs, batch.prev_action)
             mask = batch.next_mask if cfg.mask_invalid else None
             values = bootstrap_values(q_all[:, :, 1:].detach(), q_tgt[:, :, 1:], cfg.double, mask)
-            y = n_step_targets(batch.reward, batch.terminated, batch.end, batch.valid, values, cfg.gamma,
+            y = n_step_targets(batch.reward * cfg.reward_scale, batch.terminated, batch.end, batch.valid, values, cfg.gamma,
                                cfg.n_step)
         m = batch.loss_mask.float()
         err = q_sa - y
@@ -129,6 +147,44 @@ class QLearner:
         count = m.sum().clamp(min=1.0)
         return {"loss": float(per_agent.detach().mean()), "q_mean": float((q_sa.detach() * m).sum() / count),
                 "td_abs": float((err.detach().abs() * m).sum() / count)}
+
+    def update_rollout(self, batch: RolloutBatch) -> dict:
+        """One gradient step on (a minibatch of) a rollout with Q(lambda) targets (rollout.py)."""
+        cfg = self.config
+        if self.device.type != "cpu":
+            batch = batch.to(self.device)
+        N = self.online.n_agents
+        x = batch.obs.unsqueeze(0).expand(N, -1, -1, -1)  # (N, B, T + 1, F)
+        prev = batch.prev_action.permute(2, 0, 1)  # (N, B, T + 1)
+        q_all, _ = self.online.unroll(x, prev, batch.start, (batch.h0, batch.c0))
+        action = batch.action.permute(2, 0, 1)  # (N, B, T)
+        q_sa = q_all[:, :, :-1].gather(-1, action.unsqueeze(-1)).squeeze(-1)
+        with torch.no_grad():
+            next_q = batch.next_q.permute(2, 0, 1, 3)  # acting network's, (N, B, T, A)
+            if cfg.double:
+                online = q_all[:, :, 1:].detach()
+                if cfg.mask_invalid:
+                    online = online.masked_fill(~batch.next_mask.permute(2, 0, 1, 3), NEG)
+                values = next_q.gather(-1, online.argmax(dim=-1, keepdim=True)).squeeze(-1)
+            else:
+                values = next_q.max(dim=-1).values
+            cut = batch.end & ~batch.terminated  # truncated: the real last state's value
+            values = torch.where(cut.unsqueeze(0), batch.end_q.permute(2, 0, 1, 3).max(dim=-1).values, values)
+            per_agent = (lambda a: a.unsqueeze(0).expand(N, *a.shape))  # the global reward is every agent's
+            y = lambda_returns(per_agent(batch.reward * cfg.reward_scale), per_agent(batch.terminated),
+                               per_agent(batch.end), values, cfg.gamma, cfg.lam)  # (N, B, T)
+        err = q_sa - y
+        per = err.pow(2) if cfg.loss == "mse" else torch.nn.functional.huber_loss(
+            q_sa, y, reduction="none", delta=1.0)
+        loss = per.mean(dim=(1, 2)).sum()  # per agent, summed (shared weights get every agent's gradient)
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        if cfg.grad_clip > 0:
+            torch.nn.utils.clip_grad_norm_(self.online.parameters(), cfg.grad_clip)
+        self.optimizer.step()
+        self.n_updates += 1
+        return {"loss": float(loss.detach()) / N, "q_mean": float(q_sa.detach().mean()),
+                "td_abs": float(err.detach().abs().mean())}
 
     @torch.no_grad()
     def soft_update(self) -> None:
@@ -150,4 +206,5 @@ def make_network(config: LearnerConfig, n_agents: int, n_features: int, seed: in
     """The stacked per-agent Q-network a LearnerConfig describes."""
     return QNetwork(n_agents, n_features, hidden=config.hidden, embed=config.embed,
                     action_embed=config.action_embed, recurrent=config.recurrent,
-                    action_input=config.action_input, seed=seed)
+                    action_input=config.action_input, seed=seed, shared=config.shared,
+                    layer_norm=config.layer_norm)

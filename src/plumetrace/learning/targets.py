@@ -61,3 +61,31 @@ def n_step_targets(reward: torch.Tensor, terminated: torch.Tensor, end: torch.Te
         discount = discount * gamma
         alive = take & ~stop
     return y
+
+
+
+def lambda_returns(reward: torch.Tensor, terminated: torch.Tensor, end: torch.Tensor, values: torch.Tensor,
+                   gamma: float, lam: float) -> torch.Tensor:
+    """Peng's Q(lambda) targets over a rollout (the rollout path, in the manner of PQN), time last.
+
+    reward, terminated, end (..., T) as above; ``values`` (..., T) V_k of the state after step k
+    in the same episode: the next step's state, a truncated episode's real last state, or, at
+    k = T - 1, the state the rollout stops in. Backwards, with G_T = V_{T-1}:
+
+        G_k = r_k + gamma (lam G_{k+1} + (1 - lam) V_k)     the episode goes on after k
+        G_k = r_k + gamma V_k                               truncated at k (or the rollout's end)
+        G_k = r_k                                           terminated at k
+
+    lam = 0 is the one-step target; lam = 1 the return bootstrapped at the episode's or rollout's end.
+    """
+    reward, values = reward.float(), values.float()
+    terminated, end = terminated.bool(), end.bool()
+    out = torch.empty_like(reward)
+    g_next = values[..., -1]
+    for k in range(reward.shape[-1] - 1, -1, -1):
+        v = values[..., k]
+        ahead = torch.where(end[..., k], v, lam * g_next + (1.0 - lam) * v)
+        g = reward[..., k] + gamma * torch.where(terminated[..., k], 0.0, ahead)
+        out[..., k] = g
+        g_next = g
+    return out

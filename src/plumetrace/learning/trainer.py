@@ -3,12 +3,21 @@
     result = train(run_config("addrqn", "fast"), out="runs/addrqn-fast")
 
 Loop: the E parallel episodes act epsilon-greedily (each agent on its own Q-values), the joint
-action steps the batched PlumeCore, every env row's transition goes to the sequence replay,
-finished rows restart at once. Once T_init episodes have finished, ``updates_per_step`` gradient
-updates per joint step follow (each agent on its own windows), epsilon decays with Eq. (e-decay)
-in finished episodes, and every ``val_every`` updates the greedy policy plays a fixed validation
-suite from the training maps; the best model so far is kept as ``best.pt`` (model selection
-never sees the test split).
+action steps the batched PlumeCore, finished rows restart at once. How the experience reaches
+the update is ``train.experience``:
+
+- "replay" (Algorithm 1): every transition goes to the sequence replay; once T_init episodes have
+  finished, ``updates_per_step`` gradient updates per joint step follow (each agent on its own
+  windows). One loop iteration is one joint step.
+- "rollout" (in the manner of PQN; learning/rollout.py): ``rollout_len`` joint steps of all rows,
+  then ``epochs`` x ``minibatches`` updates on that rollout, which is then dropped. One loop
+  iteration is one rollout.
+
+Epsilon decays with Eq. (e-decay) in finished episodes, and every ``val_every`` updates the greedy
+policy plays a fixed validation suite from the dataset's training maps; the best model so far is
+kept as ``best.pt`` (model selection never sees the test split). With ``fresh_maps`` the episodes
+run on pools of maps drawn fresh from the dataset's generator (never a test-split map), renewed
+every ``fresh_every`` iterations.
 
 Run folder: ``config.toml`` (resolved), ``metrics.csv`` (stable names, below), TensorBoard event
 files, ``checkpoint.pt`` (for ``--resume``), ``best.pt`` / ``final.pt`` (model files),
@@ -36,15 +45,17 @@ from plumetrace.envs.sensors import SensorConfig
 from plumetrace.errors import check
 from plumetrace.learning.checkpoint import load_checkpoint, save_checkpoint, save_model
 from plumetrace.learning.config import RunConfig, from_file_dict
-from plumetrace.learning.features import action_masks, feature_size
+from plumetrace.envs.core import OBS_PER_AGENT
+from plumetrace.learning.features import feature_size, fine_readings
 from plumetrace.learning.networks import NO_ACTION
 from plumetrace.learning.policy import QPolicy
 from plumetrace.learning.qlearner import QLearner, epsilon_at
 from plumetrace.learning.replay import SequenceReplay
+from plumetrace.learning.rollout import RolloutBuffer
 from plumetrace.policies.base import TaskInfo
 from plumetrace.progress import progress_bar
 from plumetrace.files import atomic_write, write_text
-from plumetrace.scenarios.dataset import MapDataset, default_dataset, load
+from plumetrace.scenarios.dataset import MapDataset, default_dataset, generate, load
 from plumetrace.seeding import Streams
 
 COLUMNS = ("episodes", "env_steps", "updates", "wall_s", "train/episode_return", "train/steps",
@@ -88,6 +99,23 @@ def _with_mirrors(ds: MapDataset) -> MapDataset:
     cat = np.concatenate
     return MapDataset(config, cat([ds.fields, ds.fields[:, :, ::-1, :]]), cat([ds.cells, cells]),
                       cat([ds.emission_rates] * 2), cat([ds.wind_speeds] * 2), cat([ds.stabilities] * 2))
+
+
+def fresh_maps(dataset: MapDataset, n_maps: int, seed: int) -> MapDataset:
+    """``n_maps`` maps drawn from ``dataset``'s generator (grid, parameter grid, heading) with
+    another seed, without any map equal to one of its test-split maps (cells and parameters)."""
+    from plumetrace.scenarios.generate import GeneratorConfig
+
+    config = GeneratorConfig.from_dict({**dataset.config.to_dict(), "n_maps": n_maps, "n_train": n_maps,
+                                        "seed": int(seed)})
+    pool = generate(config)
+    test = dataset.split_ids("test")
+    keep = np.ones(pool.n_maps, dtype=bool)
+    for m in test:  # a clash is astronomically rare, but the test split is never trained on
+        same = (pool.cells == dataset.cells[m]).all(axis=(1, 2)) & (pool.emission_rates == dataset.emission_rates[m]).all(1) \
+            & (pool.wind_speeds == dataset.wind_speeds[m]).all(1) & (pool.stabilities == dataset.stabilities[m]).all(1)
+        keep &= ~same
+    return pool if keep.all() else pool.subset(np.flatnonzero(keep))
 
 
 def validation_suite(dataset: MapDataset, map_ids: np.ndarray, config: RunConfig):
@@ -134,17 +162,22 @@ class Trainer:
         self.dataset, self.train_ds, self.train_ids, self.val_ids = training_data(config)
         env_cfg = EnvConfig(n_agents=tc.n_agents, max_steps=tc.max_steps, sensor=SensorConfig.named(tc.sensor),
                             observe_found_count=tc.observe_found_count)
-        self.core = PlumeCore(self.train_ds, env_cfg)
+        self.env_cfg = env_cfg
+        streams = Streams(config.seed)
+        self.rng = {name: streams.generator(name) for name in ("starts", "noise", "exploration", "replay", "maps")}
+        self.map_seed = int(self.rng["maps"].integers(2**31)) if tc.fresh_maps else None
+        self.core = self.new_core()
         self.task = TaskInfo.from_core(self.core)
         self.n_features = feature_size(tc.n_agents, tc.observe_found_count, lc.delta_features)
-        streams = Streams(config.seed)
-        self.rng = {name: streams.generator(name) for name in ("starts", "noise", "exploration", "replay")}
         self.learner = QLearner(lc, tc.n_agents, self.n_features, seed=config.seed, device=tc.device)
         self.actor = QPolicy(self.learner.online, self.task, tc.observe_found_count, lc.mask_invalid,
                              epsilon=1.0, rng=self.rng["exploration"], explore_repeat=tc.explore_repeat,
-                             delta=lc.delta_features)
-        capacity = max(lc.burn_in + lc.seq_len + 1, tc.replay_size // tc.n_envs)
-        self.replay = SequenceReplay(tc.n_envs, capacity, tc.n_agents, self.n_features)
+                             delta=lc.delta_features, wind_frame=lc.wind_frame)
+        self.rollout = RolloutBuffer() if tc.experience == "rollout" else None
+        self.replay = None
+        if tc.experience == "replay":
+            capacity = max(lc.burn_in + lc.seq_len + 1, tc.replay_size // tc.n_envs)
+            self.replay = SequenceReplay(tc.n_envs, capacity, tc.n_agents, self.n_features)
         self.val_suite = validation_suite(self.dataset, self.val_ids, config) if tc.val_every else None
         # loop state
         self.env_state = self.core.reset(tc.n_envs, self.rng["starts"])
@@ -170,22 +203,52 @@ class Trainer:
         tc = self.config.train
         return epsilon_at(self.episodes, tc.explore_episodes, tc.eps_max, tc.eps_min, tc.eps_decay)
 
+    def new_core(self) -> PlumeCore:
+        """The env core: on the training maps, or on the fresh pool of ``map_seed`` (fresh_maps)."""
+        tc = self.config.train
+        if not tc.fresh_maps:
+            return PlumeCore(self.train_ds, self.env_cfg)
+        return PlumeCore(fresh_maps(self.dataset, tc.fresh_maps, self.map_seed), self.env_cfg)
+
+    def iterate(self) -> None:
+        """One loop iteration: a joint step and its updates (replay), or a rollout and its updates."""
+        tc = self.config.train
+        if self.replay is not None:
+            self.collect()
+            self.learn()
+        else:
+            self.rollout.begin(self.memory.h, self.memory.c)
+            for _ in range(tc.rollout_len):
+                self.collect()
+            self.learn_rollout()
+        if tc.fresh_maps and (self.iterations + 1) % tc.fresh_every == 0:
+            self.new_map_pool()
+
     def collect(self) -> None:
-        """One joint step of every env row; transitions into the replay; autoreset."""
-        core, state = self.core, self.env_state
+        """One joint step of every env row into the replay or the rollout; autoreset."""
+        core, state, actor = self.core, self.env_state, self.actor
         obs = core.observation(state)
-        feats = self.actor.features(obs, previous=self.memory.prev_obs, first=self.episode_start)
-        masks = action_masks(obs, core.n_agents, self.task.grid_shape)
+        feats, masks = actor.inputs(obs, state, previous=self.memory.prev_obs, first=self.episode_start)
         prev = np.where(self.episode_start[:, None], NO_ACTION, self.memory.prev_action)
         t_in = state.steps.copy()
-        self.actor.epsilon = self.epsilon()
-        actions, self.memory = self.actor.act_features(feats, masks, self.memory, self.episode_start, obs)
-        reward, terminated, truncated = core.step(state, actions, self.rng["noise"])
+        actor.epsilon = self.epsilon()
+        actions, q, self.memory = actor.act_features(feats, masks, self.memory, self.episode_start, obs, with_q=True)
+        reward, terminated, truncated = core.step(state, actor.frame.to_world(actions), self.rng["noise"])
         end = terminated | truncated
         next_obs = core.observation(state)
-        next_feats = self.actor.features(next_obs, previous=obs, first=np.zeros(len(end), dtype=bool))
-        self.replay.add(feats, prev, actions, reward, terminated, end, next_feats,
-                        action_masks(next_obs, core.n_agents, self.task.grid_shape), t_in)
+        train_reward = reward + self.shaping(obs, next_obs, terminated) if self.config.train.shaping else reward
+        if self.replay is not None:
+            next_feats, next_masks = actor.inputs(next_obs, state, previous=obs, first=np.zeros(len(end), dtype=bool))
+            self.replay.add(feats, prev, actions, train_reward, terminated, end, next_feats, next_masks, t_in)
+        else:
+            end_q = np.zeros_like(q)
+            if truncated.any():  # bootstrap from the real last state, which the autoreset replaces
+                rows = np.flatnonzero(truncated)
+                last_feats, last_masks = actor.inputs(next_obs[rows], _rows_of(state, rows), previous=obs[rows],
+                                                      first=np.zeros(len(rows), dtype=bool))
+                end_q[rows] = actor.q_values(last_feats, last_masks, actor.select_rows(self.memory, rows))
+            self.rollout.add(feats, prev, self.episode_start, actions, train_reward, terminated, end, q, masks,
+                             end_q)
         self.ep_return += reward
         for i in np.flatnonzero(end):
             record = (float(self.ep_return[i]), int(state.steps[i]), bool(terminated[i]))
@@ -196,6 +259,14 @@ class Trainer:
         self.ep_return[end] = 0.0
         self.reset_rows(end)
         self.episode_start = end
+
+    def shaping(self, obs: np.ndarray, next_obs: np.ndarray, terminated: np.ndarray) -> np.ndarray:
+        """gamma Phi(o') - Phi(o), Phi = shaping x the swarm's best fine log reading (features.py,
+        -1 .. 1), Phi = 0 after the last source (Ng et al. 1999: the optimal policy is unchanged)."""
+        tc, lc = self.config.train, self.config.learner
+        def phi(o):
+            return tc.shaping * best_fine_reading(o, tc.n_agents)
+        return lc.gamma * np.where(terminated, 0.0, phi(next_obs)) - phi(obs)
 
     def reset_rows(self, rows: np.ndarray) -> None:
         """New episodes in ``rows``: uniform starts, or curriculum starts near a source."""
@@ -227,13 +298,39 @@ class Trainer:
             batch = self.replay.sample(lc.batch_size, lc.seq_len, lc.burn_in, self.rng["replay"])
             self.losses.append(self.learner.update(batch))
 
+    def learn_rollout(self) -> None:
+        """``epochs`` passes of ``minibatches`` updates on the rollout just collected."""
+        tc, actor = self.config.train, self.actor
+        state = self.env_state
+        obs = self.core.observation(state)
+        feats, masks = actor.inputs(obs, state, previous=self.memory.prev_obs, first=self.episode_start)
+        last_q = actor.q_values(feats, masks, self.memory, self.episode_start)
+        prev = np.where(self.episode_start[:, None], NO_ACTION, self.memory.prev_action)
+        batch = self.rollout.batch(feats, prev, self.episode_start, last_q, masks)
+        rows = self.rng["replay"]
+        for _ in range(tc.epochs):
+            order = torch.from_numpy(rows.permutation(tc.n_envs))
+            for idx in torch.tensor_split(order, tc.minibatches):
+                self.losses.append(self.learner.update_rollout(batch.rows(idx)))
+
+    def new_map_pool(self) -> None:
+        """Renew the fresh map pool; the episodes in flight are cut (their last rollout step was
+        bootstrapped) and every row starts anew on the new maps."""
+        self.map_seed = int(self.rng["maps"].integers(2**31))
+        self.core = self.new_core()
+        everything = np.ones(self.config.train.n_envs, dtype=bool)
+        self.ep_return[:] = 0.0
+        self.reset_rows(everything)
+        self.episode_start = everything
+
     # ---------------------------------------------------------------- validation and logging
 
     def validate(self) -> dict:
         from plumetrace.evaluation.runner import run_suite
 
+        lc = self.config.learner
         policy = QPolicy(self.learner.online, self.task, self.config.train.observe_found_count,
-                         self.config.learner.mask_invalid, delta=self.config.learner.delta_features)
+                         lc.mask_invalid, delta=lc.delta_features, wind_frame=lc.wind_frame)
         res = run_suite(policy, self.val_suite, self.dataset, batch_size=self.val_suite.n_episodes,
                         progress=False, name="val")
         val = {"val/success_rate": float(res.success.mean()), "val/steps_mean": float(res.steps.mean()),
@@ -277,7 +374,7 @@ class Trainer:
     def state_dict(self, wall: float) -> dict:
         s = self.env_state
         return {"config": self.config.to_dict(), "learner": self.learner.state_dict(),
-                "replay": self.replay.state_dict(),
+                "replay": None if self.replay is None else self.replay.state_dict(),
                 "env": {k: getattr(s, k) for k in ("map_index", "positions", "found", "steps", "noise_k",
                                                    "readings")},
                 "memory": {"h": self.memory.h, "c": self.memory.c, "prev_action": self.memory.prev_action,
@@ -286,13 +383,18 @@ class Trainer:
                 "loop": {"episode_start": self.episode_start, "ep_return": self.ep_return,
                          "episodes": self.episodes, "env_steps": self.env_steps, "iterations": self.iterations,
                          "update_credit": self.update_credit, "next_val": self.next_val, "best": self.best,
+                         "map_seed": self.map_seed,
                          "bad_vals": self.bad_vals, "recent": list(self.recent), "window": self.window,
                          "losses": self.losses, "wall": wall},
                 "rows": self.rows}
 
     def load_state_dict(self, data: dict) -> None:
         self.learner.load_state_dict(data["learner"])
-        self.replay.load_state_dict(data["replay"])
+        if self.replay is not None:
+            self.replay.load_state_dict(data["replay"])
+        self.map_seed = data["loop"].get("map_seed")
+        if self.map_seed is not None:
+            self.core = self.new_core()
         for k, v in data["env"].items():
             setattr(self.env_state, k, np.array(v))
         m = data["memory"]
@@ -326,8 +428,7 @@ class Trainer:
                                        enabled=self.progress, initial=min(self.episodes, tc.episodes)) as bar:
             while True:
                 before = self.episodes
-                self.collect()
-                self.learn()
+                self.iterate()
                 self.iterations += 1
                 bar.update(min(self.episodes, tc.episodes) - min(before, tc.episodes))
                 wall = self.wall_before + time.perf_counter() - start
@@ -450,6 +551,18 @@ def load_run_config(out) -> RunConfig:
 
 
 # ----------------------------------------------------------------------------- helpers
+
+def best_fine_reading(obs: np.ndarray, n_agents: int) -> np.ndarray:
+    """(E,) the swarm's highest reading on the features' fine scale (-1 for zero .. 1)."""
+    return fine_readings(obs[:, : n_agents * OBS_PER_AGENT:OBS_PER_AGENT]).max(axis=1)
+
+
+def _rows_of(state, rows: np.ndarray):
+    """A view of the env state's found sets for ``rows`` (what QPolicy.inputs reads)."""
+    from types import SimpleNamespace
+
+    return SimpleNamespace(found=state.found[rows])
+
 
 class _InterruptFlag:
     """Turn Ctrl-C into a flag the loop checks at its boundary (then it checkpoints and stops)."""

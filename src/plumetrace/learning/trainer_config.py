@@ -10,6 +10,10 @@ from plumetrace.envs.sensors import SENSOR_MODELS
 from plumetrace.errors import check
 
 
+EXPERIENCE = ("replay", "rollout")
+"""How experience reaches the update (TrainConfig.experience)."""
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """Collection, exploration, budget, validation and logging of one run (defaults: the paper)."""
@@ -34,6 +38,24 @@ class TrainConfig:
     """lambda of Eq. (e-decay), in episodes (paper: 100)."""
     explore_repeat: int = 1
     """epsilon-z-greedy: a random action is held for a uniform 1..z steps (1 = the paper's epsilon-greedy)."""
+    experience: str = "replay"
+    """How experience reaches the update: "replay" (sequence replay, Algorithm 1) or "rollout"
+    (short rollouts of all n_envs episodes, Q(lambda) targets, no replay; in the manner of PQN)."""
+    rollout_len: int = 16
+    """Joint steps per rollout (rollout path)."""
+    minibatches: int = 4
+    """Gradient updates per rollout pass, each on a share of the env rows (rollout path)."""
+    epochs: int = 1
+    """Passes over each rollout (rollout path)."""
+    fresh_maps: int = 0
+    """Train on this many maps drawn fresh from the dataset's generator, never the test split
+    (0 = the dataset's training maps, as in the paper)."""
+    fresh_every: int = 64
+    """Rollouts (or joint steps on the replay path) between fresh map pools; episodes in flight
+    are cut there and bootstrapped (with fresh_maps)."""
+    shaping: float = 0.0
+    """Weight of a potential-based shaping term on the swarm's best log reading (Ng et al. 1999;
+    0 = off, the paper). Training targets only: reported returns are the task's reward."""
     replay_size: int = 200000
     """Transitions kept in the replay buffer (all parallel envs together)."""
     updates_per_step: float = 1.0
@@ -95,4 +117,14 @@ class TrainConfig:
         check(self.time_limit_s >= 0, f"train time_limit_s={self.time_limit_s!r} must be >= 0")
         check(isinstance(self.device, str) and re.fullmatch(r"cpu|cuda(:\d+)?", self.device) is not None,
               f"train device={self.device!r} must be cpu, cuda or cuda:N")
+        check(self.experience in EXPERIENCE, f"train experience={self.experience!r} is not one of "
+                                              f"{', '.join(EXPERIENCE)}")
+        for name in ("rollout_len", "minibatches", "epochs", "fresh_every"):
+            value = getattr(self, name)
+            check(isinstance(value, int) and value >= 1, f"train {name}={value!r} must be an integer >= 1")
+        check(isinstance(self.fresh_maps, int) and self.fresh_maps >= 0,
+              f"train fresh_maps={self.fresh_maps!r} must be an integer >= 0")
+        check(self.experience != "rollout" or self.minibatches <= self.n_envs,
+              f"train minibatches={self.minibatches} must be <= n_envs={self.n_envs}")
+        check(math.isfinite(self.shaping) and self.shaping >= 0, f"train shaping={self.shaping!r} must be >= 0")
         check(self.replay_size >= self.n_envs, f"train replay_size={self.replay_size} must be >= n_envs={self.n_envs}")

@@ -1,0 +1,201 @@
+"""The rollout path: Q(lambda) arithmetic, shared networks, the wind frame, fresh maps, and
+determinism / resume / a small learning test through the trainer."""
+
+import numpy as np
+import pytest
+import torch
+
+from plumetrace.envs.core import EnvConfig, PlumeCore
+from plumetrace.learning.config import run_config
+from plumetrace.learning.frame import WindFrame
+from plumetrace.learning.networks import QNetwork
+from plumetrace.learning.policy import QPolicy
+from plumetrace.learning.targets import lambda_returns
+from plumetrace.learning.trainer import Trainer, fresh_maps, resume, train
+from plumetrace.physics import Source
+from plumetrace.policies.base import TaskInfo
+from plumetrace.scenarios import GeneratorConfig, GridConfig, generate, load
+from plumetrace.scenarios.dataset import from_sources
+
+from tests.learning.test_learning_trainer import _config, _rows
+
+R = torch.tensor([1.0, 2.0, 3.0, 4.0])
+V = torch.tensor([10.0, 20.0, 30.0, 40.0])
+NO = torch.zeros(4, dtype=torch.bool)
+
+
+def _flags(*at):
+    out = NO.clone()
+    out[list(at)] = True
+    return out
+
+
+def test_lambda_returns_by_hand():
+    # gamma 0.5, lambda 0.5, no episode end: G3 = 4 + .5 * 40; G2 = 3 + .5 (.5 G3 + .5 * 30) ...
+    g = lambda_returns(R, NO, NO, V, gamma=0.5, lam=0.5)
+    assert torch.allclose(g, torch.tensor([6.28125, 11.125, 16.5, 24.0]))
+    # lambda 0: one-step targets; lambda 1: discounted return bootstrapped at the rollout's end
+    assert torch.allclose(lambda_returns(R, NO, NO, V, 0.5, 0.0), R + 0.5 * V)
+    assert torch.allclose(lambda_returns(R, NO, NO, V, 0.5, 1.0)[0], torch.tensor(1 + 1 + 0.75 + 0.5 + 2.5))
+
+
+def test_lambda_returns_terminal_and_truncated_inside_a_rollout():
+    term = lambda_returns(R, _flags(1), _flags(1), V, 0.5, 0.5)  # terminated at step 1: G1 = r1
+    assert torch.allclose(term, torch.tensor([1 + 0.5 * (0.5 * 2 + 0.5 * 10), 2.0, 16.5, 24.0]))
+    cut = lambda_returns(R, NO, _flags(1), V, 0.5, 0.5)  # truncated at 1: G1 = r1 + gamma V1
+    assert torch.allclose(cut, torch.tensor([1 + 0.5 * (0.5 * 12 + 0.5 * 10), 12.0, 16.5, 24.0]))
+    # batch axes broadcast: two rows at once give each row's own returns
+    both = lambda_returns(torch.stack([R, R]), torch.stack([_flags(1), NO]), torch.stack([_flags(1), _flags(1)]),
+                          torch.stack([V, V]), 0.5, 0.5)
+    assert torch.allclose(both, torch.stack([term, cut]))
+
+
+def test_shared_and_per_agent_networks_agree_when_weights_are_tied():
+    for recurrent in (True, False):
+        shared = QNetwork(3, 7, hidden=8, embed=6, action_embed=4, recurrent=recurrent, action_input=True, seed=1,
+                          shared=True, layer_norm=True)
+        with torch.no_grad():
+            shared.agent_emb.normal_()
+        per = QNetwork(3, 7, hidden=8, embed=6, action_embed=4, recurrent=recurrent, action_input=True, seed=2,
+                       layer_norm=True)
+        with torch.no_grad():  # tie: every agent gets the shared weights; the agent index lives in the bias
+            for name, p in per.named_parameters():
+                if name == "obs_b":
+                    p.copy_(shared.obs_b + shared.agent_emb)
+                elif name.startswith("lstms."):
+                    p.copy_(dict(shared.named_parameters())["lstms.0." + name.split(".", 2)[2]])
+                else:
+                    p.copy_(dict(shared.named_parameters())[name].expand_as(p))
+        x = torch.randn(3, 5, 4, 7)
+        a = torch.randint(0, 7, (3, 5, 4))
+        q_shared, _ = shared(x, a)
+        q_per, _ = per(x, a)
+        assert torch.allclose(q_shared, q_per, atol=1e-5)
+        assert not torch.allclose(q_shared[0], q_shared[1])  # the agent index tells agents apart
+        start = torch.zeros(5, 4, dtype=torch.bool)
+        q_unroll, _ = shared.unroll(x, a, start, shared.initial_state(5))
+        assert torch.allclose(q_unroll, q_shared, atol=1e-5)
+
+
+def test_unroll_resets_the_state_at_episode_starts():
+    net = QNetwork(2, 5, hidden=8, embed=6, action_embed=4, recurrent=True, action_input=True, seed=0, shared=True)
+    x, a = torch.randn(2, 3, 6, 5), torch.randint(0, 7, (2, 3, 6))
+    start = torch.zeros(3, 6, dtype=torch.bool)
+    start[:, 3] = True
+    q, _ = net.unroll(x, a, start, net.initial_state(3))
+    q_tail, _ = net(x[:, :, 3:], a[:, :, 3:])  # a fresh sequence from step 3
+    assert torch.allclose(q[:, :, 3:], q_tail, atol=1e-5)
+
+
+def _scene(turns: int, n: int = 8):
+    """Two sources, and starts, on an n^3 grid; everything turned by ``turns`` quarter turns."""
+    cells = np.array([[1, 2, 1], [5, 6, 0]])
+    starts = np.array([[[0, 7, 2], [6, 1, 3]]])
+    def turn(c):
+        c = c.copy()
+        for _ in range(turns):
+            c[..., 0], c[..., 1] = (n - 1) - c[..., 1], c[..., 0].copy()
+        return c
+    cells, starts = turn(cells), turn(starts)
+    sources = [Source(x=float(c[0]), y=float(c[1]), height=float(c[2]), emission_rate=10.0, wind_speed=4.0,
+                      stability=s) for c, s in zip(cells, "BD")]
+    return from_sources(sources, GridConfig(n, n, n), wind_direction=90.0 * turns), starts
+
+
+def test_wind_frame_makes_a_turned_map_look_the_same():
+    runs = []
+    for turns in range(4):
+        ds, starts = _scene(turns)
+        core = PlumeCore(ds, EnvConfig(n_agents=2, max_steps=50))
+        task = TaskInfo.from_core(core)
+        net = QNetwork(2, 12, hidden=8, embed=6, action_embed=4, recurrent=True, action_input=True, seed=0,
+                       shared=True)
+        policy = QPolicy(net, task, found_count=False, mask_invalid=True, epsilon=0.3,
+                         rng=np.random.default_rng(1), wind_frame=True)
+        rng = np.random.default_rng(0)
+        state = core.reset(1, rng, starts=starts)
+        memory, start, feats, world = policy.initial_state(1), np.ones(1, dtype=bool), [], []
+        for _ in range(12):
+            obs = core.observation(state)
+            f, _ = policy.inputs(obs, state, memory.prev_obs, start)
+            actions, memory = policy.act(obs, memory, start)
+            feats.append(f)
+            world.append(actions)
+            core.step(state, actions, rng)
+            start = np.zeros(1, dtype=bool)
+        runs.append((np.concatenate(feats), np.concatenate(world)))
+    for turns in range(1, 4):
+        assert np.array_equal(runs[turns][0], runs[0][0])  # every learner input, step by step
+        frame = WindFrame(90.0 * turns, (8, 8, 8))
+        assert np.array_equal(runs[turns][1], frame.world_action[runs[0][1]])  # its moves, turned
+    assert not np.array_equal(runs[1][1], runs[0][1])
+
+
+def test_wind_frame_turns_cells_and_moves_consistently():
+    for heading in (0, 90, 180, 270, 100):
+        frame = WindFrame(heading, (6, 4, 3))
+        cells = np.stack(np.meshgrid(range(6), range(4), range(3), indexing="ij"), -1).reshape(-1, 3)
+        turned = frame.cells(cells)
+        assert (turned >= 0).all() and (turned < np.array(frame.grid_shape)).all()
+        assert len(np.unique(turned, axis=0)) == len(cells)  # a bijection onto the frame's grid
+        from plumetrace.envs.core import MOVES
+        for a in range(6):  # a world move seen in the frame is the frame move it came from
+            start, end = np.array([[2, 1, 1]]), np.array([[2, 1, 1]]) + MOVES[frame.world_action[a]]
+            assert np.array_equal(frame.cells(end) - frame.cells(start), MOVES[a][None])
+
+
+def test_fresh_maps_never_hold_a_test_split_map():
+    ds = generate(GeneratorConfig(grid=GridConfig(4, 4, 1), n_sources=1, n_maps=2, n_train=1, seed=3))
+    same_seed = fresh_maps(ds, 2, seed=3)  # the same generator and seed would redraw the test map
+    assert same_seed.n_maps == 1 and np.array_equal(same_seed.cells[0], ds.cells[0])
+    test = ds.split_ids("test")[0]
+    for seed in range(20):
+        pool = fresh_maps(ds, 50, seed)
+        clash = (pool.cells == ds.cells[test]).all(axis=(1, 2)) & (pool.stabilities == ds.stabilities[test]).all(1) \
+            & (pool.emission_rates == ds.emission_rates[test]).all(1) & (pool.wind_speeds == ds.wind_speeds[test]).all(1)
+        assert not clash.any()
+
+
+ROLLOUT = {"train.experience": '"rollout"', "train.rollout_len": 4, "train.minibatches": 2, "learner.shared": "true",
+           "learner.layer_norm": "true", "learner.wind_frame": "true", "learner.reward_scale": 0.1,
+           "train.fresh_maps": 30, "train.fresh_every": 5, "train.shaping": 0.5}
+
+
+def test_rollout_path_is_deterministic_and_resumes_exactly(tmp_path, tiny_maps):
+    full = train(_config(tiny_maps, **ROLLOUT), tmp_path / "full", progress=False)
+    again = train(_config(tiny_maps, **ROLLOUT), tmp_path / "again", progress=False)
+    assert full.updates > 20 and _rows(tmp_path / "full") == _rows(tmp_path / "again")
+    part = train(_config(tiny_maps, **ROLLOUT), tmp_path / "part", progress=False, stop_after_updates=full.updates // 2)
+    assert part.stopped == "stop_after_updates"
+    resumed = resume(tmp_path / "part", progress=False)
+    assert resumed.updates == full.updates and resumed.episodes == full.episodes
+    assert _rows(tmp_path / "part") == _rows(tmp_path / "full")
+
+
+def test_fresh_map_training_never_plays_a_test_map(tmp_path, tiny_maps):
+    ds = load(tiny_maps)
+    test = ds.split_ids("test")[0]
+    trainer = Trainer(_config(tiny_maps, **ROLLOUT), tmp_path / "run", progress=False)
+    for _ in range(12):  # through several pool renewals
+        trainer.iterate()
+        trainer.iterations += 1
+        pool = trainer.core.dataset
+        played = pool.cells[trainer.core.map_ids[trainer.env_state.map_index]]  # (E, M, 3)
+        assert not ((played == ds.cells[test]).all(axis=(1, 2))
+                    & (pool.stabilities[trainer.env_state.map_index] == ds.stabilities[test]).all(1)
+                    & (pool.emission_rates[trainer.env_state.map_index] == ds.emission_rates[test]).all(1)).any()
+    assert trainer.map_seed is not None
+
+
+@pytest.mark.parametrize("algo", ["addrqn", pytest.param("dqn", marks=pytest.mark.slow),
+                                  pytest.param("drqn", marks=pytest.mark.slow),
+                                  pytest.param("ddrqn", marks=pytest.mark.slow),
+                                  pytest.param("adrqn", marks=pytest.mark.slow)])
+def test_rollout_path_solves_the_tiny_grid(tmp_path, tiny_maps, algo):
+    from tests.learning.test_learning_solves import _solve
+
+    sets = ["train.experience=\"rollout\"", "train.rollout_len=8", "train.minibatches=2", "learner.shared=true",
+            "learner.layer_norm=true", "learner.reward_scale=0.1", "train.n_envs=64", "train.episodes=3000",
+            "train.eps_decay=200.0"]
+    _, success, steps = _solve(tmp_path, tiny_maps, algo, 3000, extra=sets)
+    assert success >= 0.95 and steps <= 6.0
