@@ -10,13 +10,13 @@ is the generic part:
 ``build_dataclass`` refuses unknown keys (naming the key and the allowed ones) and values of the
 wrong type (by the type of the field's default), then lets the dataclass check the values. Lists
 become tuples and nested tables become nested dataclasses. ``dumps_toml`` writes a resolved
-config back (plain tables, scalars and lists), so a run folder can hold the exact settings.
+config back (plain tables, scalars and lists; tomli-w does the writing), so a run folder can hold the
+exact settings.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 import tomllib
 from pathlib import Path
 from typing import Any, Mapping
@@ -146,43 +146,28 @@ def to_plain(obj: Any) -> Any:
 
 # ----------------------------------------------------------------------------- writing TOML
 
-def _toml_value(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        if math.isnan(value):
-            return "nan"
-        if math.isinf(value):
-            return "inf" if value > 0 else "-inf"
-        return repr(value)
-    if isinstance(value, str):
-        return '"' + value.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
-    if isinstance(value, (list, tuple)):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    raise PlumetraceError(f"cannot write {value!r} ({type(value).__name__}) to TOML")
+def _drop_none(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _drop_none(v) for k, v in value.items() if v is not None}
+    if isinstance(value, list):
+        return [_drop_none(v) for v in value]
+    return value
 
 
 def dumps_toml(data: Mapping, _table: str = "") -> str:
-    """TOML text of nested dicts of scalars and lists (dataclasses allowed); None values dropped."""
-    data = to_plain(data)
-    lines, tables = [], []
-    for key, value in data.items():
-        if value is None:
-            continue
-        if isinstance(value, Mapping):
-            tables.append((key, value))
-        else:
-            lines.append(f"{key} = {_toml_value(value)}")
-    out = ""
-    if _table and (lines or not tables):
-        out += f"[{_table}]\n"
-    out += "".join(line + "\n" for line in lines)
-    for key, value in tables:
-        name = f"{_table}.{key}" if _table else key
-        out += ("\n" if out else "") + dumps_toml(value, name)
-    return out
+    """TOML text of nested dicts of scalars and lists (dataclasses allowed); None values dropped.
+    Written by tomli-w, so any key (spaces, dots, quotes) comes out quoted as TOML needs.
+    ``_table`` nests the whole document under that dotted table name."""
+    import tomli_w
+
+    plain = _drop_none(to_plain(data))
+    check(isinstance(plain, dict), f"cannot write {data!r} ({type(data).__name__}) to TOML: not a table")
+    for part in reversed([p for p in _table.split(".") if p]):
+        plain = {part: plain}
+    try:
+        return tomli_w.dumps(plain)
+    except TypeError as exc:
+        raise PlumetraceError(f"cannot write to TOML: {exc}") from None
 
 
 # ----------------------------------------------------------------------------- the maps generator

@@ -10,17 +10,25 @@ from plumetrace.scenarios import GeneratorConfig, MapDataset, generate, save
 
 def register(sub) -> None:
     p = sub.add_parser("demo", help="run the main job end to end into an output folder")
-    p.add_argument("--out", default="out/demo", help="output folder (default: out/demo)")
+    p.add_argument("--out", default="out/demo", metavar="FOLDER", help="output FOLDER (default: out/demo)")
     p.add_argument("--pretrained", action="store_true",
                    help="skip training; evaluate only the committed ADDRQN model (models/addrqn-fast-n2)")
     p.add_argument("--with-bayes", action="store_true",
                    help="also evaluate the Bayesian planner (about 1-1.5 h on 2 cores for 10,000 episodes)")
     p.add_argument("--train-minutes", type=float, default=10.0,
-                   help="wall-time budget of the demo's fast ADDRQN training (default: 10)")
+                   help="wall-time budget in minutes of the demo's fast ADDRQN training, > 0 (default: 10)")
     p.set_defaults(run=run)
 
 
 def run(args) -> int:
+    import math
+
+    from plumetrace.errors import check
+
+    minutes = args.train_minutes
+    check(isinstance(minutes, (int, float)) and math.isfinite(minutes) and minutes > 0,
+          f"--train-minutes {minutes!r} must be a number of minutes > 0")
+    check(not Path(args.out).is_file(), f"--out {args.out!r} is a file; the demo writes into a folder")
     out = Path(args.out)
     dataset = maps_step(out)
     map_figures_step(out, dataset)

@@ -41,7 +41,7 @@ def test_simulate_writes_png_and_gif(files, tmp_path):
 
 
 @pytest.mark.parametrize("argv,message", [
-    (["evaluate", "--policy", "nope", "--suite", "{suite}"], "is not one of"),
+    (["evaluate", "--policy", "nope", "--suite", "{suite}"], "invalid choice: 'nope'"),
     (["evaluate", "--policy", "random", "--suite", "{root}/missing.json"], "does not exist"),
     (["evaluate", "--policy", "random", "--suite", "{root}/broken.json"], "damaged"),
     (["evaluate", "--policy", "random", "--suite", "{suite}", "--dataset", "{root}/other.npz"], "suite was made for"),
@@ -53,7 +53,11 @@ def test_bad_input_exits_2_with_one_line(files, capsys, argv, message):
     (root / "broken.json").write_text('{"format": "plumetrace-suite", "vers')
     save(generate(GeneratorConfig(grid=GridConfig(8, 8, 8), n_maps=4, n_train=2, seed=9)), root / "other.npz")
     argv = [a.format(root=root, data=data, suite=suite) for a in argv]
-    assert main(argv + (["--quiet"] if argv[0] == "evaluate" else [])) == 2
+    try:
+        code = main(argv + (["--quiet"] if argv[0] == "evaluate" else []))
+    except SystemExit as exc:  # argparse's own errors (choices)
+        code = exc.code
+    assert code == 2
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from plumetrace.errors import check
-from plumetrace.evaluation.runner import make_suite_policy, run_suite
+from plumetrace.evaluation.runner import run_suite
 from plumetrace.evaluation.suite import Suite
 from plumetrace.files import write_text
 from plumetrace.scenarios.dataset import MapDataset
@@ -57,18 +57,20 @@ def simulate(args) -> dict[str, Path]:
 
     dataset, map_id, label = _scenario(args)
     suite = one_episode_suite(dataset, map_id, args.agents, args.max_steps, args.seed, args.sensor, label)
-    policy = make_suite_policy(args.policy, suite, dataset, seed=args.seed)
+    from plumetrace.evaluation.commands import _policy_from_args
+
+    policy, name = _policy_from_args(args, suite, dataset)
     if hasattr(policy, "record_belief"):  # the Bayesian planner: also draw its belief
         policy.record_belief = True
-    results = run_suite(policy, suite, dataset, progress=False, record_paths=True, name=args.policy)
+    results = run_suite(policy, suite, dataset, progress=False, record_paths=True, name=name)
     path = results.paths[0]
     found = found_steps(path, dataset.cells[map_id])
     out = Path(args.out)
-    title = (f"{args.policy} on map {map_id}: {'all found' if results.success[0] else 'not all found'} "
+    title = (f"{name} on map {map_id}: {'all found' if results.success[0] else 'not all found'} "
              f"in {int(results.steps[0])} steps (oracle {int(results.oracle_steps[0])})")
     paths = {"figure": trajectory_figure(dataset, map_id, path, found, out=out / "trajectory.png", title=title),
              "animation": trajectory_animation(dataset, map_id, path, found, out=out / "trajectory.gif")}
-    record = {"policy": args.policy, "map_id": map_id, "dataset": label, "success": bool(results.success[0]),
+    record = {"policy": name, "map_id": map_id, "dataset": label, "success": bool(results.success[0]),
               "steps": int(results.steps[0]), "oracle_steps": int(results.oracle_steps[0]),
               "reward": float(results.reward[0]), "found_steps": found.tolist(), "path": path.tolist()}
     if getattr(policy, "belief_history", None):

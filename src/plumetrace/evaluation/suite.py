@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from plumetrace.envs.sensors import SENSOR_MODELS
-from plumetrace.errors import PlumetraceError, check
+from plumetrace.errors import PlumetraceError, check, check_memory
 from plumetrace.files import read_json, write_text
 from plumetrace.scenarios.dataset import MapDataset
 from plumetrace.seeding import Streams
@@ -86,6 +86,14 @@ class Suite:
         check(dataset.checksum() == self.dataset_checksum,
               f"suite was made for dataset {self.dataset_label!r} (checksum {self.dataset_checksum[:12]}), "
               f"not for the given dataset (checksum {dataset.checksum()[:12]}); pass the suite's --dataset")
+        allowed = set(dataset.split_ids(self.split).tolist()) if self.split in ("train", "test", "all") else set()
+        stray = sorted(set(self.map_ids.tolist()) - allowed)
+        check(not stray, f"suite says its maps are from the {self.split!r} split, but map ids {stray[:5]} are not "
+                         f"in that split of the dataset")
+        check(tuple(self.grid_shape) == tuple(dataset.grid.shape),
+              f"suite grid {tuple(self.grid_shape)} differs from the dataset grid {tuple(dataset.grid.shape)}")
+        check(bool(np.all((self.starts >= 0) & (self.starts < np.asarray(dataset.grid.shape)))),
+              "suite start cells lie off the dataset's grid")
 
 
 def make_suite(dataset: MapDataset, n_episodes: int = 10000, n_agents: int = 2, max_steps: int = 1000,
@@ -98,6 +106,11 @@ def make_suite(dataset: MapDataset, n_episodes: int = 10000, n_agents: int = 2, 
     for name, value, low in (("episodes", n_episodes, 1), ("agents", n_agents, 1), ("max_steps", max_steps, 1)):
         check(isinstance(value, (int, np.integer)) and value >= low, f"{name} {value!r} must be an integer >= {low}")
     check(sensor in SENSOR_MODELS, f"sensor {sensor!r} is not one of {', '.join(SENSOR_MODELS)}")
+    check(n_agents <= dataset.grid.n_cells, f"agents {n_agents} exceed the grid's {dataset.grid.n_cells} cells")
+    # starts (int64) and the JSON text of the file: about 48 bytes per coordinate while writing
+    check_memory(float(n_episodes) * (n_agents * 3 * 48 + 64), f"a suite of {n_episodes} episodes x {n_agents} agents")
+    check_memory(float(min(n_episodes, 2000)) * (n_agents * 3 * 8 * 24 + dataset.grid.n_cells),
+                 f"evaluating {n_agents} agents (a batch of {min(n_episodes, 2000)} episodes)")
     ids = dataset.split_ids(split)
     check(len(ids) > 0, f"split {split!r} of the dataset has no maps")
     rng = Streams(seed).generator("eval")
@@ -144,6 +157,12 @@ def load_suite(path: str | Path) -> Suite:
         raise PlumetraceError(f"suite file {str(path)!r} is damaged ({type(exc).__name__}: {exc})") from None
     check(suite.map_ids.shape[0] == suite.starts.shape[0] == suite.noise_seeds.shape[0],
           f"suite file {str(path)!r} is damaged (episode arrays differ in length)")
+    check(suite.n_episodes >= 1, f"suite file {str(path)!r} holds no episodes")
+    check(suite.n_agents >= 1 and suite.max_steps >= 1,
+          f"suite file {str(path)!r} has n_agents {suite.n_agents} and max_steps {suite.max_steps}; both must be >= 1")
+    check(suite.sensor in SENSOR_MODELS, f"suite file {str(path)!r} names sensor {suite.sensor!r}, "
+                                         f"not one of {', '.join(SENSOR_MODELS)}")
+    check(bool(np.all(suite.noise_seeds >= 0)), f"suite file {str(path)!r} has negative noise seeds")
     return suite
 
 

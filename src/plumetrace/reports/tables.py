@@ -67,6 +67,13 @@ def read_result(path: str | Path) -> dict:
           f"file {str(path)!r} is not a plumetrace evaluation result")
     check(record.get("version") == RESULT_VERSION,
           f"result file {str(path)!r} has version {record.get('version')!r}; this plumetrace reads {RESULT_VERSION}")
+    metrics = record["metrics"]
+    check(isinstance(metrics, dict), f"result file {str(path)!r} is damaged: its metrics are {type(metrics).__name__}, "
+                                     "not a table")
+    check(isinstance(record.get("policy"), str), f"result file {str(path)!r} is damaged: no policy name")
+    for key, value in metrics.items():
+        check(value is None or (isinstance(value, (int, float)) and not isinstance(value, bool)),
+              f"result file {str(path)!r} is damaged: metric {key!r} = {value!r} is not a number or null")
     return record
 
 

@@ -28,7 +28,10 @@ def register(sub) -> None:
     g = maps_sub.add_parser("generate", help="generate a seeded map dataset (default: the paper's 40 maps)",
                             description="Generate a map dataset. Defaults reproduce the paper's 40 maps "
                                         "(20 train / 20 test) on a 16x16x16 grid with 2 sources each.")
-    g.add_argument("--out", default=DEFAULT_OUT, help=f"dataset file to write (default: {DEFAULT_OUT})")
+    g.add_argument("--out", metavar="FILE",
+                   help=f"dataset FILE to write (default: {DEFAULT_OUT} for the paper's settings, "
+                        "maps/<config name>.npz with --config, else maps/custom.npz: other settings never "
+                        f"overwrite {DEFAULT_OUT})")
     g.add_argument("--config", help="TOML file or preset name whose [maps] table sets the defaults "
                                     "(e.g. maps_paper, maps_small)")
     g.add_argument("--seed", type=int, help="root seed (default 0): the same seed gives the same maps")
@@ -37,7 +40,8 @@ def register(sub) -> None:
     g.add_argument("--sources", type=int, help="sources M per map (default 2)")
     g.add_argument("--grid", type=int, nargs=3, metavar=("NX", "NY", "NZ"), help="cells per axis (default 16 16 16)")
     g.add_argument("--cell-size", type=float, help="cell edge in metres (default 1)")
-    g.add_argument("--scheme", help="sigma scheme: briggs_rural (default), briggs_urban, pasquill_gifford")
+    g.add_argument("--scheme", choices=("briggs_rural", "briggs_urban", "pasquill_gifford"),
+                   help="sigma scheme (default briggs_rural)")
     g.add_argument("--wind-direction", type=float, help="heading the wind blows towards, degrees from +x (default 0)")
     g.add_argument("--quiet", action="store_true", help="no progress bar")
     g.set_defaults(run=run_generate)
@@ -45,18 +49,18 @@ def register(sub) -> None:
     s = maps_sub.add_parser("show", help="render the paper's Fig. 1 for one map to PNG",
                             description="Render Fig. 1 of the paper for one map: (a) a 3-D scatter of the "
                                         "plume coloured by log10 concentration, (b) a contour plot at a height.")
-    s.add_argument("--dataset", required=True, help="dataset file (.npz)")
+    s.add_argument("--dataset", required=True, metavar="FILE", help="dataset file (.npz)")
     s.add_argument("--map", type=int, required=True, dest="map_id", help="map id (0..n_maps-1)")
     s.add_argument("--height", type=float, help="height of the contour plot in metres "
                                                 "(nearest grid layer; default: the first source's height)")
     s.add_argument("--decades", type=float, default=8.0,
                    help="decades of concentration below the peak to show (default 8)")
-    s.add_argument("--out", help="PNG to write (default: map<ID>.png)")
+    s.add_argument("--out", metavar="FILE", help="PNG FILE to write (default: map<ID>.png)")
     s.set_defaults(run=run_show)
 
     i = maps_sub.add_parser("info", help="print a table of a dataset's maps and their sources",
                             description="Print the generator settings and a table of every map's sources.")
-    i.add_argument("--dataset", required=True, help="dataset file (.npz)")
+    i.add_argument("--dataset", required=True, metavar="FILE", help="dataset file (.npz)")
     i.set_defaults(run=run_info)
 
 
@@ -80,6 +84,17 @@ def config_from_args(args: argparse.Namespace):
     return generator_config_from_dict(data)
 
 
+def default_out(args: argparse.Namespace, config) -> str:
+    """Where generate writes without --out: maps/paper.npz only for the paper's settings."""
+    from plumetrace.scenarios.generate import GeneratorConfig
+
+    if config == GeneratorConfig():
+        return DEFAULT_OUT
+    if args.config:
+        return f"maps/{Path(args.config).stem}.npz"
+    return "maps/custom.npz"
+
+
 def run_generate(args: argparse.Namespace) -> int:
     from plumetrace.scenarios.dataset import generate, save
 
@@ -87,7 +102,7 @@ def run_generate(args: argparse.Namespace) -> int:
     config.check_drawable()
     with progress_bar(config.n_maps, desc="maps", unit="map", enabled=not args.quiet) as bar:
         dataset = generate(config, progress=bar.update)
-    path = save(dataset, args.out)
+    path = save(dataset, args.out or default_out(args, config))
     print(f"wrote {dataset.n_maps} maps ({len(dataset.split_ids('train'))} train / "
           f"{len(dataset.split_ids('test'))} test, {config.grid.nx}x{config.grid.ny}x{config.grid.nz} grid, "
           f"{config.n_sources} sources each, seed {config.seed}) -> {path}")

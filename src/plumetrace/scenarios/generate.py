@@ -118,6 +118,11 @@ class GeneratorConfig:
         check(self.n_sources <= self.n_combinations,
               f"n_sources {self.n_sources} exceeds the {self.n_combinations} parameter combinations "
               f"(wind speeds x emission rates x stabilities) it draws from without replacement")
+        from plumetrace.errors import check_memory
+
+        g = self.grid
+        check_memory(float(self.n_maps) * g.nx * g.ny * g.nz * 8 * 3,  # fields (float64) + one map's temporaries
+                     f"{self.n_maps} maps of {g.nx}x{g.ny}x{g.nz} cells")
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -1,0 +1,121 @@
+"""Gymnasium wrappers for users of off-the-shelf learners (SB3, CleanRL, RLlib).
+
+Raw readings run from about 1e-300 to 1e3 g/m^3, which an ``MlpPolicy`` cannot use.
+``FeatureObservation`` hands the policy the learner's own features instead, computed by
+``plumetrace.learning.features.scale_observation`` (the one place where they are defined):
+per drone ``zero``, ``coarse``, ``fine`` (the reading on three scales) and its cell scaled to
+[0, 1], and the found count / M when the env observes it; float32.
+
+    env = FeatureObservation(gym.make("plumetrace/PlumeTrace-v0", action_mode="joint"))
+    envs = FeatureObservationVector(gym.make_vec("plumetrace/PlumeTrace-v0", num_envs=64,
+                                                 vectorization_mode="vector_entry_point"))
+
+``delta=True`` adds the learner's delta features (the change of coarse and fine since the last
+step, 0 at an episode's first step). Joint-Discrete actions are the env's own option
+(``gym.make(..., action_mode="joint")``), and ``action_masks()`` is a method of the env.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import VectorWrapper
+
+from plumetrace.envs.core import OBS_PER_AGENT
+from plumetrace.errors import check
+from plumetrace.learning.features import FEATURES_PER_AGENT, feature_size, scale_observation
+
+__all__ = ["FeatureObservation", "FeatureObservationVector", "feature_space", "features"]
+
+
+def _task(env):
+    core = getattr(env.unwrapped, "core", None)
+    check(core is not None, f"{type(env.unwrapped).__name__} is not a plumetrace env (it has no core)")
+    return core
+
+
+def feature_space(core, delta: bool = False) -> spaces.Box:
+    """The Box of the features of a core's observations."""
+    n = core.n_agents
+    low = np.zeros((n, FEATURES_PER_AGENT))
+    high = np.ones((n, FEATURES_PER_AGENT))
+    high[:, 1] = 2.0  # coarse: log10(reading) / 300 + 1, clipped to [0, 2]
+    low[:, 2] = -1.0  # fine: [-1, 1]
+    low, high = low.reshape(-1), high.reshape(-1)
+    if delta:  # after every drone's features: each drone's change of coarse (x30) and fine (x2)
+        low = np.concatenate([low, np.tile([-60.0, -4.0], n)])
+        high = np.concatenate([high, np.tile([60.0, 4.0], n)])
+    if core.config.observe_found_count:
+        low, high = np.append(low, 0.0), np.append(high, 1.0)
+    size = feature_size(n, core.config.observe_found_count, delta)
+    assert low.shape == (size,)
+    return spaces.Box(low=low.astype(np.float32), high=high.astype(np.float32), dtype=np.float32)
+
+
+def features(core, obs: np.ndarray, previous: np.ndarray | None = None, first=None) -> np.ndarray:
+    """Raw joint observations (E, obs_size) of ``core`` -> features (E, feature_size) float32,
+    through scale_observation (the found count, when observed, is the raw observation's last
+    entry)."""
+    obs = np.asarray(obs, dtype=np.float64)
+    found = obs[:, core.n_agents * OBS_PER_AGENT] if core.config.observe_found_count else None
+    return scale_observation(obs, core.n_agents, tuple(core.grid_shape), core.n_sources, found=found,
+                             previous=previous, first=first)
+
+
+class FeatureObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
+    """A plumetrace Gymnasium env whose observations are the learner's features (see module)."""
+
+    def __init__(self, env: gym.Env, delta: bool = False):
+        gym.utils.RecordConstructorArgs.__init__(self, delta=delta)
+        gym.ObservationWrapper.__init__(self, env)
+        self.core = _task(env)
+        self.delta = bool(delta)
+        self.observation_space = feature_space(self.core, self.delta)
+        self._previous = None
+
+    def reset(self, *, seed=None, options=None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._previous = None
+        return self.observation(obs), info
+
+    def observation(self, observation):
+        raw = np.asarray(observation, dtype=np.float64)[None]
+        if not self.delta:
+            return features(self.core, raw)[0]
+        first = self._previous is None
+        out = features(self.core, raw, previous=raw if first else self._previous, first=np.array([first]))[0]
+        self._previous = raw
+        return out
+
+
+class FeatureObservationVector(VectorWrapper):
+    """The vector version: (num_envs, feature_size) float32 features of a plumetrace vector env.
+    With ``delta``, a row's first step (info ``steps`` == 0, after a reset or an autoreset) has
+    zero deltas."""
+
+    def __init__(self, env, delta: bool = False):
+        super().__init__(env)
+        self.core = _task(env)
+        self.delta = bool(delta)
+        self.single_observation_space = feature_space(self.core, self.delta)
+        self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, env.num_envs)
+        self._previous = None
+
+    def reset(self, *, seed=None, options=None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        return self._features(obs, info), info
+
+    def step(self, actions):
+        obs, reward, terminated, truncated, info = self.env.step(actions)
+        return self._features(obs, info), reward, terminated, truncated, info
+
+    def _features(self, obs, info):
+        raw = np.asarray(obs, dtype=np.float64)
+        if not self.delta:
+            return features(self.core, raw)
+        first = np.asarray(info["steps"]) == 0
+        previous = raw if self._previous is None else self._previous
+        out = features(self.core, raw, previous=previous, first=first)
+        self._previous = raw
+        return out
