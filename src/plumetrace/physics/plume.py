@@ -12,7 +12,7 @@ from typing import Iterable
 
 import numpy as np
 
-from plumetrace.errors import check
+from plumetrace.errors import PlumetraceError, check
 from plumetrace.physics.dispersion import check_scheme, check_stability, sigmas
 
 
@@ -113,7 +113,18 @@ def concentration(sources: Source | Iterable[Source], x, y, z, scheme: str = "br
     sources = list(sources)
     for source in sources:
         check(isinstance(source, Source), f"source {source!r} is not a plumetrace.physics.Source")
-    shape = np.broadcast_shapes(np.shape(x), np.shape(y), np.shape(z))
+    for name, value in (("x", x), ("y", y), ("z", z)):
+        arr = np.asarray(value)
+        check(arr.dtype.kind in "iuf", f"concentration {name}={value!r} must be numbers")
+        bad = ~np.isfinite(arr)
+        if bad.any():
+            raise PlumetraceError(f"concentration {name}={float(arr[bad].reshape(-1)[0])!r} must be finite "
+                                  f"({int(bad.sum())} of {arr.size} points are not)")
+    try:
+        shape = np.broadcast_shapes(np.shape(x), np.shape(y), np.shape(z))
+    except ValueError:
+        raise PlumetraceError(f"concentration points of shapes {np.shape(x)}, {np.shape(y)}, {np.shape(z)} "
+                              "do not broadcast together") from None
     total = np.zeros(shape, dtype=np.float64)
     for source in sources:
         total = total + single_plume(source, x, y, z, scheme, wind_direction)

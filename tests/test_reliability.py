@@ -1,0 +1,116 @@
+"""Reliability defects of issue 14 outside the trainer: each reproduced input now gets a one-line
+error (exit 2) before anything is allocated or written."""
+
+import json
+
+import numpy as np
+import pytest
+
+from plumetrace.cli import main
+from plumetrace.errors import PlumetraceError, check_memory
+from plumetrace.evaluation.suite import _checksum, load_suite, make_suite, save_suite
+from plumetrace.physics.plume import Source, concentration
+from plumetrace.scenarios import GeneratorConfig, GridConfig, generate, save
+
+
+def run(argv):
+    try:
+        return main(argv)
+    except SystemExit as exc:  # argparse's own errors
+        return exc.code
+
+
+def one_line(capsys, *words):
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
+    for word in words:
+        assert word in err, err
+    return err
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    root = tmp_path_factory.mktemp("rel")
+    return root, save(generate(GeneratorConfig(grid=GridConfig(8, 8, 8), n_maps=4, n_train=2)), root / "maps.npz")
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["maps", "generate", "--grid", "100000", "100000", "100000", "--quiet"], ["100000x100000x100000", "memory"]),
+    (["suite", "make", "--episodes", "1000000000000"], ["1000000000000 episodes", "memory"]),
+    (["suite", "make", "--agents", "100000"], ["agents 100000", "cells"]),
+    (["demo", "--train-minutes", "-1"], ["--train-minutes -1.0"]),
+    (["demo", "--train-minutes", "0"], ["--train-minutes 0.0"]),
+])
+def test_sizes_and_arguments_are_checked_first(tmp_path, monkeypatch, capsys, argv, words):
+    monkeypatch.chdir(tmp_path)
+    if argv[0] == "suite":
+        argv = argv + ["--out", "s.json"]
+    if argv[0] == "demo":
+        argv = argv + ["--out", "demo"]
+    assert run(argv) == 2
+    one_line(capsys, *words)
+    assert list(tmp_path.iterdir()) == [], "nothing written"
+
+
+def test_check_memory_names_the_input():
+    check_memory(1e6, "a small thing")
+    with pytest.raises(PlumetraceError, match="a huge thing would need about 1e\\+03 PB"):
+        check_memory(1e18, "a huge thing")
+
+
+def test_maps_generate_with_a_config_does_not_overwrite_the_paper_maps(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert run(["maps", "generate", "--config", "maps_small", "--quiet"]) == 0
+    assert sorted(p.name for p in (tmp_path / "maps").iterdir()) == ["maps_small.npz"]
+    assert run(["maps", "generate", "--n-maps", "2", "--grid", "4", "4", "4", "--quiet"]) == 0
+    assert sorted(p.name for p in (tmp_path / "maps").iterdir()) == ["custom.npz", "maps_small.npz"]
+
+
+def forge(path, edit):
+    body = json.loads(path.read_text())
+    body.pop("checksum")
+    edit(body)
+    path.write_text(json.dumps({**body, "checksum": _checksum(body)}))
+
+
+def test_forged_suites_are_refused(data, tmp_path, capsys):
+    root, maps = data
+    from plumetrace.scenarios import load
+
+    dataset = load(maps)
+    suite = tmp_path / "suite.json"
+    save_suite(make_suite(dataset, n_episodes=6, max_steps=20, dataset_label=str(maps)), suite)
+    train_map = int(dataset.split_ids("train")[0])
+    forge(suite, lambda b: b["episodes"]["map_ids"].__setitem__(0, train_map))
+    assert run(["evaluate", "--policy", "random", "--suite", str(suite), "--quiet"]) == 2
+    one_line(capsys, "'test' split", f"[{train_map}]")
+    save_suite(make_suite(dataset, n_episodes=6, max_steps=20, dataset_label=str(maps)), suite)
+    forge(suite, lambda b: b["episodes"].update(map_ids=[], starts=[], noise_seeds=[]))
+    with pytest.raises(PlumetraceError, match="holds no episodes"):
+        load_suite(suite)
+
+
+def test_compare_refuses_malformed_metrics(data, tmp_path, capsys):
+    root, maps = data
+    suite = tmp_path / "suite.json"
+    assert run(["suite", "make", "--dataset", str(maps), "--episodes", "4", "--max-steps", "10",
+                "--out", str(suite)]) == 0
+    assert run(["evaluate", "--policy", "oracle", "--suite", str(suite), "--out", str(tmp_path), "--quiet"]) == 0
+    result = tmp_path / "oracle.json"
+    record = json.loads(result.read_text())
+    for metrics, word in (({"eval/success_rate": "high"}, "'eval/success_rate' = 'high'"), ([1, 2], "list")):
+        result.write_text(json.dumps({**record, "metrics": metrics}))
+        capsys.readouterr()
+        assert run(["compare", str(result)]) == 2
+        one_line(capsys, "damaged", word)
+
+
+def test_concentration_refuses_non_finite_points():
+    source = Source(x=0.0, y=0.0, height=1.0, emission_rate=1.0, wind_speed=3.0, stability="C")
+    assert concentration(source, 5.0, 0.0, 1.0) > 0
+    for bad in ({"x": float("nan")}, {"y": np.array([0.0, np.inf])}, {"z": "1"}):
+        point = {"x": 5.0, "y": 0.0, "z": 1.0, **bad}
+        with pytest.raises(PlumetraceError, match=f"concentration {next(iter(bad))}="):
+            concentration(source, **point)
+    with pytest.raises(PlumetraceError, match="broadcast"):
+        concentration(source, np.zeros(3), np.zeros(2), 0.0)
