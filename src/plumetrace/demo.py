@@ -93,7 +93,7 @@ def evaluate_step(out: Path, dataset: MapDataset, suite, searchers=DEMO_SEARCHER
     for name in searchers:
         results = run_suite(make_suite_policy(name, suite, dataset), suite, dataset, name=name)
         record = result_record(name, summarize(results),
-                               evaluation_meta(suite, dataset, suite.dataset_label, out / "eval" / "suite.json"))
+                               evaluation_meta(suite, dataset, suite.dataset_label, out / "eval" / "suite.json", results))
         write_result(out / "eval", record, episodes=results)
         records.append(record)
     return records
@@ -135,7 +135,7 @@ def evaluate_model(out: Path, dataset: MapDataset, suite, name: str, model: Path
     policy = load_policy(model, suite_task(suite, dataset), Streams(0).generator("policy"))
     results = run_suite(policy, suite, dataset, name=name)
     record = result_record(name, summarize(results),
-                           evaluation_meta(suite, dataset, suite.dataset_label, out / "eval" / "suite.json"))
+                           evaluation_meta(suite, dataset, suite.dataset_label, out / "eval" / "suite.json", results))
     write_result(out / "eval", record, episodes=results)
     return record
 

@@ -124,6 +124,7 @@ def test_evaluate_callable_cli(files, capsys):
     assert main(["evaluate", "--callable", "mypolicies:act", "--suite", str(suite), "--out", "res", "--quiet"]) == 0
     record = json.loads((root / "res" / "act.json").read_text())
     assert record["policy"] == "act" and record["metrics"]["eval/episodes"] == 20
+    assert record["layout"] == {"batch_size": 2000, "workers": 1, "keyed_policy_draws": False}
     for argv, pattern in ((["--callable", "mypolicies:nothing"], "no attribute 'nothing'"),
                           (["--callable", "nomodule:act"], "cannot import module 'nomodule'"),
                           (["--callable", "mypolicies"], "MODULE:NAME"),

@@ -100,3 +100,33 @@ def test_dropping_finished_rows_changes_nothing(setup):
         b = run_suite(_NoSelect(policy), suite, dataset, progress=False)
         for key in ("success", "steps", "reward", "found", "visited_share"):
             assert np.array_equal(getattr(a, key), getattr(b, key)), (name, key)
+
+
+@pytest.mark.parametrize("kwargs", [{}, {"valid_only": True}])
+def test_random_walk_does_not_depend_on_the_batch_layout(setup, kwargs):
+    """Issue 14 defect 7: the random policy gave 5.60 % with one layout and 6.50 % with another."""
+    dataset, suite = setup
+    runs = [run_suite(make_suite_policy("random", suite, dataset, seed=3, **kwargs), suite, dataset,
+                      batch_size=b, progress=False, workers=w) for b, w in ((30, 1), (7, 1), (1, 1), (8, 2))]
+    assert runs[0].layout == {"batch_size": 30, "workers": 1, "keyed_policy_draws": True}
+    for other in runs[1:]:
+        for key in ("success", "steps", "reward", "found", "visited_share"):
+            assert np.array_equal(getattr(runs[0], key), getattr(other, key)), key
+    other_seed = run_suite(make_suite_policy("random", suite, dataset, seed=4, **kwargs), suite, dataset,
+                           progress=False)
+    assert not np.array_equal(other_seed.visited_share, runs[0].visited_share), "the policy seed still matters"
+
+
+def test_episode_random_rows_are_independent():
+    from plumetrace.evaluation.noise import EpisodeRandom
+
+    seeds = np.array([5, 6, 7, 8], dtype=np.int64)
+    full = EpisodeRandom(seeds, salt=9).at(3)
+    a, b = full.integers(6, size=(4, 2)), full.random((4, 2, 6))
+    part = EpisodeRandom(seeds, salt=9).at(3).select(np.array([1, 3]))
+    np.testing.assert_array_equal(part.integers(6, size=(2, 2)), a[[1, 3]])
+    np.testing.assert_array_equal(part.random((2, 2, 6)), b[[1, 3]])
+    many = EpisodeRandom(np.arange(20000), salt=1).at(0).integers(6, size=(20000, 2))
+    assert many.min() == 0 and many.max() == 5 and abs(np.bincount(many.ravel()) / 40000 - 1 / 6).max() < 0.01
+    assert not np.array_equal(EpisodeRandom(seeds, salt=10).at(3).random((4, 2)),
+                              EpisodeRandom(seeds, salt=9).at(3).random((4, 2)))

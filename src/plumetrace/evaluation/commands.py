@@ -177,25 +177,28 @@ def run_evaluate(args) -> int:
     suite.check_dataset(dataset)
     policy, default_name = _policy_from_args(args, suite, dataset)
     name = args.name or default_name
+    # the batch size does not follow --workers: the layout stays the same for any number of workers
     batch = DEFAULT_BATCH if args.batch_size is None else args.batch_size
-    if args.workers > 1 and args.batch_size is None:
-        batch = max(1, -(-suite.n_episodes // (4 * args.workers)))  # enough batches to share out
     results = run_suite(policy, suite, dataset, batch_size=batch,
                         progress=not args.quiet, name=name, workers=args.workers)
-    record = result_record(name, summarize(results), evaluation_meta(suite, dataset, label, args.suite))
+    record = result_record(name, summarize(results), evaluation_meta(suite, dataset, label, args.suite, results))
     paths = write_result(args.out, record, episodes=results)
     print(screen_table([record]))
     print(f"results -> {paths['json']} (+ .csv, .md, _episodes.csv)")
     return 0
 
 
-def evaluation_meta(suite, dataset, label: str, suite_file) -> dict:
-    """What a result file records about the run besides its metrics."""
+def evaluation_meta(suite, dataset, label: str, suite_file, results=None) -> dict:
+    """What a result file records about the run besides its metrics (with ``results``, also the
+    batch layout it ran in: see evaluation.runner)."""
     from plumetrace.reports.tables import machine
 
-    return {"suite": suite.fingerprint(), "suite_file": str(suite_file), "dataset": label,
+    meta = {"suite": suite.fingerprint(), "suite_file": str(suite_file), "dataset": label,
             "episodes": suite.n_episodes, "n_agents": suite.n_agents, "n_sources": dataset.n_sources,
             "max_steps": suite.max_steps, "sensor": suite.sensor, "machine": machine()}
+    if results is not None and getattr(results, "layout", None):
+        meta["layout"] = dict(results.layout)
+    return meta
 
 
 def run_compare(args) -> int:

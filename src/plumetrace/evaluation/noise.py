@@ -95,3 +95,50 @@ def episode_readings(sensor, concentration: np.ndarray, noise_k: np.ndarray, fie
     if sensor.miss_probability > 0:
         reading[noise.random(shape, draw=2) < sensor.miss_probability] = 0.0
     return reading
+
+
+_POLICY_DRAW = 1 << 20  # draw numbers of a policy's own draws start here (the sensor's are 0..2)
+
+
+class EpisodeRandom:
+    """Generator-like draws for a policy, keyed like EpisodeNoise: row i's draws depend on its
+    episode's noise seed, a salt (the policy's own seed), the step and the draw's number within
+    the step, never on the other rows of the batch. It offers the Generator methods a policy uses
+    with the episode rows first: ``random(size)`` and ``integers(low, high, size)``.
+
+    The runner lends one to a policy that declares ``rows_first_rng = True`` (all its draws
+    from ``self.rng`` have the episode rows first), for the length of a batch."""
+
+    def __init__(self, seeds: np.ndarray, salt: int):
+        self.seeds = np.asarray(seeds).astype(np.uint64) ^ np.uint64(salt)
+        self._noise = EpisodeNoise(self.seeds)
+        self.step = 0
+        self._calls = 0
+
+    def at(self, step: int) -> "EpisodeRandom":
+        """Key the following draws to ``step``."""
+        self.step, self._calls = int(step), 0
+        self._noise.at(step)
+        return self
+
+    def select(self, rows: np.ndarray) -> "EpisodeRandom":
+        """The same stream for a subset of the rows, in order."""
+        out = EpisodeRandom.__new__(EpisodeRandom)
+        out.seeds = self.seeds[rows]
+        out._noise = EpisodeNoise.__new__(EpisodeNoise)
+        out._noise.seeds, out._noise.step = self._noise.seeds[rows], self._noise.step
+        out.step, out._calls = self.step, self._calls
+        return out
+
+    def random(self, size=None, dtype=np.float64) -> np.ndarray:
+        size = (len(self.seeds),) if size is None else ((size,) if np.isscalar(size) else tuple(size))
+        assert size[0] == len(self.seeds), "EpisodeRandom draws must have the episode rows first"
+        draw = _POLICY_DRAW + self._calls
+        self._calls += 1
+        return self._noise.random(size, draw=draw).astype(dtype, copy=False)
+
+    def integers(self, low, high=None, size=None, dtype=np.int64) -> np.ndarray:
+        if high is None:
+            low, high = 0, low
+        u = self.random(size)
+        return np.minimum(low + np.floor(u * (high - low)), high - 1).astype(dtype)

@@ -13,6 +13,15 @@ the suite's cap; a policy offering ``select_rows`` lets the runner drop ended ro
 replaces the core's readings with ``episode_readings``, whose noise is keyed by each episode's
 suite seed, so an episode's readings do not depend on the batch it ran in (see
 evaluation.noise); the core's own draws come from a throwaway Generator.
+
+Batch layout (batch_size, workers): a deterministic policy gives the same results for any layout
+(tested). A policy that declares ``rows_first_rng = True`` (the random walk) has its ``rng`` replaced,
+for each batch, by per-episode keyed draws (``EpisodeRandom``, salted once per run from its own
+generator), so it too gives the same results for any layout (tested). Other policies that draw
+random numbers, and learned policies whose network arithmetic can differ in the last bits between
+batch sizes (which can flip a near-tie of Q-values), may still depend on the layout; every result
+therefore records it (``EpisodeResults.layout``, and the result file's ``layout``), and
+``plumetrace evaluate --workers`` no longer changes the batch size.
 """
 
 from __future__ import annotations
@@ -25,7 +34,7 @@ import numpy as np
 from plumetrace.envs.core import CoreState, EnvConfig, PlumeCore
 from plumetrace.envs.sensors import SensorConfig
 from plumetrace.errors import check
-from plumetrace.evaluation.noise import EpisodeNoise, episode_readings, noise_levels
+from plumetrace.evaluation.noise import EpisodeNoise, EpisodeRandom, episode_readings, noise_levels
 from plumetrace.evaluation.suite import Suite
 from plumetrace.policies.base import Policy, TaskInfo
 from plumetrace.policies.oracle import oracle_steps
@@ -70,6 +79,9 @@ class EpisodeResults:
     """Wall-clock seconds the evaluation took."""
     paths: list | None = field(default=None)
     """When recorded: per episode an array (steps + 1, N, 3) of the agents' cells."""
+    layout: dict = field(default_factory=dict)
+    """How the episodes were batched: batch_size, workers, and keyed_policy_draws (whether the
+    policy's own draws were keyed per episode, see the module docstring)."""
 
     @property
     def n_episodes(self) -> int:
@@ -118,9 +130,10 @@ def run_suite(policy: Policy, suite: Suite, dataset: MapDataset, batch_size: int
                                                  ("found", np.int64), ("visited_share", np.float64))}
     paths: list | None = [None] * n if record_paths else None
     start = time.perf_counter()
+    salt = keyed_salt(policy)
     batches = [np.arange(lo, min(lo + batch_size, n)) for lo in range(0, n, batch_size)]
     with progress_bar(n, desc=f"evaluate {name}", unit="ep", enabled=progress) as bar:
-        for rows, batch in _batches(policy, core, suite, batches, record_paths, workers):
+        for rows, batch in _batches(policy, core, suite, batches, record_paths, workers, salt):
             for key in out:
                 out[key][rows] = batch[key]
             if paths is not None:
@@ -128,29 +141,40 @@ def run_suite(policy: Policy, suite: Suite, dataset: MapDataset, batch_size: int
             bar.update(len(rows))
     wall = time.perf_counter() - start
     bound = oracle_steps(suite.starts, dataset.cells[suite.map_ids], dataset.grid.shape)
+    layout = {"batch_size": int(batch_size), "workers": int(workers), "keyed_policy_draws": salt is not None}
     return EpisodeResults(policy=name, suite=suite.fingerprint(), n_agents=suite.n_agents,
                           n_sources=dataset.n_sources, n_cells=dataset.grid.n_cells, max_steps=suite.max_steps,
-                          map_ids=suite.map_ids.copy(), oracle_steps=bound, wall_s=wall, paths=paths, **out)
+                          map_ids=suite.map_ids.copy(), oracle_steps=bound, wall_s=wall, paths=paths,
+                          layout=layout, **out)
 
 
-_FORKED: tuple | None = None  # (policy, core, suite, record_paths), inherited by forked workers
+def keyed_salt(policy) -> int | None:
+    """The salt of a policy's per-episode keyed draws (drawn once from its own generator), or
+    None when the policy does not declare ``rows_first_rng``."""
+    rng = getattr(policy, "rng", None)
+    if not (getattr(policy, "rows_first_rng", False) and isinstance(rng, np.random.Generator)):
+        return None
+    return int(rng.integers(0, 2**63 - 1))
+
+
+_FORKED: tuple | None = None  # (policy, core, suite, record_paths, salt), inherited by forked workers
 
 
 def _forked_batch(rows: np.ndarray):
-    policy, core, suite, record_paths = _FORKED
-    return rows, _run_batch(policy, core, suite, rows, record_paths)
+    policy, core, suite, record_paths, salt = _FORKED
+    return rows, _run_batch(policy, core, suite, rows, record_paths, salt)
 
 
-def _batches(policy, core, suite, batches, record_paths, workers):
+def _batches(policy, core, suite, batches, record_paths, workers, salt=None):
     """(rows, results) per batch, in this process or in forked workers as they finish."""
     if workers <= 1 or len(batches) <= 1:
         for rows in batches:
-            yield rows, _run_batch(policy, core, suite, rows, record_paths)
+            yield rows, _run_batch(policy, core, suite, rows, record_paths, salt)
         return
     import multiprocessing
 
     global _FORKED
-    _FORKED = (policy, core, suite, record_paths)
+    _FORKED = (policy, core, suite, record_paths, salt)
     try:
         with multiprocessing.get_context("fork").Pool(min(workers, len(batches))) as pool:
             yield from pool.imap_unordered(_forked_batch, batches)
@@ -158,12 +182,24 @@ def _batches(policy, core, suite, batches, record_paths, workers):
         _FORKED = None
 
 
-def _run_batch(policy: Policy, core: PlumeCore, suite: Suite, rows: np.ndarray, record_paths: bool) -> dict:
+def _run_batch(policy: Policy, core: PlumeCore, suite: Suite, rows: np.ndarray, record_paths: bool,
+               salt: int | None = None) -> dict:
     """Run the episodes ``rows`` of the suite together until all have ended.
 
     Rows whose episode has ended are masked. When the policy offers ``select_rows(memory,
     keep)`` (its memory for a subset of rows, in order), ended rows are dropped from the batch
-    once they are a quarter of it, so the work follows the episodes still running."""
+    once they are a quarter of it, so the work follows the episodes still running. With a
+    ``salt``, the policy's ``rng`` is per-episode keyed draws for the batch (see the module)."""
+    if salt is None:
+        return _play(policy, core, suite, rows, record_paths, None)
+    own = policy.rng
+    try:
+        return _play(policy, core, suite, rows, record_paths, EpisodeRandom(suite.noise_seeds[rows], salt))
+    finally:
+        policy.rng = own
+
+
+def _play(policy, core, suite, rows, record_paths, keyed) -> dict:
     E = len(rows)
     sensor = core.config.sensor
     seeds = suite.noise_seeds[rows]
@@ -184,6 +220,8 @@ def _run_batch(policy: Policy, core: PlumeCore, suite: Suite, rows: np.ndarray, 
            "reward": np.zeros(E), "found": np.zeros(E, dtype=np.int64)}
     trail = [state.positions.copy()] if record_paths else None
     for t in range(suite.max_steps):
+        if keyed is not None:
+            policy.rng = keyed.at(t)
         actions, memory = policy.act(core.observation(state), memory, episode_start, state)
         episode_start = np.zeros(len(live), dtype=bool)
         reward, terminated, truncated = core.step(state, np.asarray(actions, dtype=np.int64), scratch)
@@ -204,6 +242,8 @@ def _run_batch(policy: Policy, core: PlumeCore, suite: Suite, rows: np.ndarray, 
             keep = np.flatnonzero(~done)
             memory = select(memory, keep)
             state = _select_state(state, keep)
+            if keyed is not None:
+                keyed = keyed.select(keep)
             noise = EpisodeNoise(seeds[live[keep]])
             field_max, live, done, episode_start = field_max[keep], live[keep], done[keep], episode_start[keep]
     res["visited_share"] = visited.sum(axis=1) / visited.shape[1]

@@ -40,6 +40,10 @@ class RandomWalk(_Selectable):
     the grid leaves it in place, as the env rules say). ``valid_only`` draws among the moves
     that stay on the grid instead."""
 
+    rows_first_rng = True
+    """Every draw from self.rng has the episode rows first, so the evaluation runner may key them
+    per episode (evaluation.noise.EpisodeRandom): results then do not depend on the batch layout."""
+
     def __init__(self, task: TaskInfo, rng: np.random.Generator, valid_only: bool = False):
         self.task = task
         self.rng = rng
