@@ -114,3 +114,52 @@ def test_concentration_refuses_non_finite_points():
             concentration(source, **point)
     with pytest.raises(PlumetraceError, match="broadcast"):
         concentration(source, np.zeros(3), np.zeros(2), 0.0)
+
+
+def test_killed_writes_leave_no_orphans_for_long(tmp_path):
+    import os
+    import subprocess
+    import time
+
+    from plumetrace.files import remove_orphans, write_text
+
+    target = tmp_path / "model.pt"
+    dead = subprocess.Popen(["true"])
+    dead.wait()
+    orphan = tmp_path / f".model.pt.{dead.pid}.abc123.tmp"  # a write killed in a process that is gone
+    orphan.write_bytes(b"x" * 100)
+    live = tmp_path / f".model.pt.{os.getpid()}.def456.tmp"  # a write under way in a live process
+    live.write_bytes(b"y")
+    old = tmp_path / ".model.pt.zz9k_q1x.tmp"  # the older naming, two hours old
+    old.write_bytes(b"z")
+    os.utime(old, (time.time() - 7200, time.time() - 7200))
+    write_text(target, "new")
+    assert target.read_text() == "new"
+    assert not orphan.exists() and not old.exists() and live.exists()
+    assert remove_orphans(target) == []
+
+
+def test_a_result_set_is_written_as_a_whole(tmp_path, monkeypatch):
+    from plumetrace import files
+    from plumetrace.reports.tables import result_record, write_result
+
+    old = result_record("p", {"eval/success_rate": 0.5}, {"suite": "old"})
+    write_result(tmp_path, old)
+    (tmp_path / "p_episodes.csv").write_text("episodes of the old suite\n")
+    before = {p.name: p.read_text() for p in tmp_path.iterdir()}
+    real = files.Path.write_text
+
+    def failing(self, text, *a, **k):  # the third file of the new set cannot be written
+        if self.name.startswith(".p.md"):
+            raise OSError(28, "No space left on device")
+        return real(self, text, *a, **k)
+
+    monkeypatch.setattr(files.Path, "write_text", failing)
+    new = result_record("p", {"eval/success_rate": 0.7}, {"suite": "new"})
+    with pytest.raises(PlumetraceError, match="No space left"):
+        write_result(tmp_path, new)
+    assert {p.name: p.read_text() for p in tmp_path.iterdir()} == before, "the old set is untouched"
+    monkeypatch.setattr(files.Path, "write_text", real)
+    write_result(tmp_path, new)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["p.csv", "p.json", "p.md"], "no stale episodes file"
+    assert json.loads((tmp_path / "p.json").read_text())["suite"] == "new"

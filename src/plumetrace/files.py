@@ -17,16 +17,62 @@ def _umask() -> int:
     return mask
 
 
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OSError):
+        return True
+    return True
+
+
+ORPHAN_AGE_S = 3600.0
+"""Temporary files of the old naming (no process id) older than this are removed as orphans."""
+
+
+def remove_orphans(path: str | Path, suffix: str = ".tmp") -> list[Path]:
+    """Remove the temporary files that killed writes of ``path`` left beside it: those named for
+    a process that no longer runs (and, of the older naming without a process id, those older
+    than ORPHAN_AGE_S). Returns what was removed."""
+    import glob
+    import time
+
+    path = Path(path)
+    removed = []
+    if not path.parent.is_dir():
+        return removed
+    for tmp in path.parent.glob(f".{glob.escape(path.name)}.*{glob.escape(suffix)}"):
+        token = tmp.name[len(path.name) + 2:].split(".", 1)[0]
+        try:
+            stale = (not _alive(int(token))) if token.isdigit() and "." in tmp.name[len(path.name) + 2:] \
+                else time.time() - tmp.stat().st_mtime > ORPHAN_AGE_S
+            if stale:
+                tmp.unlink()
+                removed.append(tmp)
+        except OSError:
+            pass
+    return removed
+
+
+def _temporary(path: Path, suffix: str) -> str:
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}.", suffix=suffix, dir=path.parent)
+    os.close(fd)
+    return tmp
+
+
 def atomic_write(path: str | Path, write, suffix: str = ".tmp") -> None:
     """Call write(tmp_path) and rename the result to path; nothing half-written is left.
-    ``suffix`` ends the temporary name (for writers that pick a format by extension)."""
+    ``suffix`` ends the temporary name (for writers that pick a format by extension). The
+    temporary name holds the process id, so orphans of killed writes are recognised and removed
+    by the next write of the same path (``remove_orphans``)."""
     path = Path(path)
     tmp = None
     try:
         check(not path.is_dir(), f"cannot write {str(path)!r}: it is a directory")
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
-        os.close(fd)
+        remove_orphans(path, suffix)
+        tmp = _temporary(path, suffix)
         write(tmp)
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual permissions
         os.replace(tmp, path)
@@ -35,6 +81,35 @@ def atomic_write(path: str | Path, write, suffix: str = ".tmp") -> None:
     finally:
         if tmp is not None and os.path.exists(tmp):
             os.remove(tmp)
+
+
+def write_text_set(files: dict, remove=()) -> None:
+    """Write several text files as one set: every file goes to a temporary name first (a failure
+    there leaves the old set untouched), then all are renamed, the first key of ``files`` last, and
+    the paths in ``remove`` (files of an older set that this one lacks) are deleted before that
+    last rename. So the first file (a result's JSON) is new only once all the others are."""
+    items = [(Path(p), text) for p, text in files.items()]
+    temps: list[tuple[str, Path]] = []
+    try:
+        for path, text in items:
+            check(not path.is_dir(), f"cannot write {str(path)!r}: it is a directory")
+            path.parent.mkdir(parents=True, exist_ok=True)
+            remove_orphans(path)
+            tmp = _temporary(path, ".tmp")
+            temps.append((tmp, path))
+            Path(tmp).write_text(text, encoding="utf-8")
+            os.chmod(tmp, 0o666 & ~_umask())
+        for tmp, path in temps[1:]:
+            os.replace(tmp, path)
+        for stale in remove:
+            Path(stale).unlink(missing_ok=True)
+        os.replace(*temps[0])
+    except OSError as exc:
+        raise PlumetraceError(f"cannot write {str(exc.filename or items[0][0])!r}: {exc.strerror or exc}") from None
+    finally:
+        for tmp, _ in temps:
+            if os.path.exists(tmp):
+                os.remove(tmp)
 
 
 def write_text(path: str | Path, text: str) -> Path:

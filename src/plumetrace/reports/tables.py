@@ -46,16 +46,23 @@ def result_record(name: str, metrics: dict, meta: dict) -> dict:
 
 
 def write_result(out_dir: str | Path, record: dict, episodes=None) -> dict[str, Path]:
-    """Write ``<policy>.json``, ``.csv`` (one row), ``.md`` and, given results, ``_episodes.csv``."""
+    """Write ``<policy>.json``, ``.csv`` (one row), ``.md`` and, given results, ``_episodes.csv``,
+    as one set (files.write_text_set: the JSON is renamed last, and an older set's
+    ``_episodes.csv`` is removed when this one has none)."""
+    from plumetrace.files import write_text_set
+
     out = Path(out_dir)
     name = _safe(record["policy"])
     paths = {"json": out / f"{name}.json", "csv": out / f"{name}.csv", "md": out / f"{name}.md"}
-    write_text(paths["json"], json.dumps(record, indent=2, sort_keys=False) + "\n")
-    write_text(paths["csv"], summary_csv([record]))
-    write_text(paths["md"], compare_markdown([record]))
+    texts = {paths["json"]: json.dumps(record, indent=2, sort_keys=False) + "\n",
+             paths["csv"]: summary_csv([record]), paths["md"]: compare_markdown([record])}
+    stale = []
     if episodes is not None:
         paths["episodes"] = out / f"{name}_episodes.csv"
-        write_text(paths["episodes"], episodes_csv(episodes))
+        texts[paths["episodes"]] = episodes_csv(episodes)
+    else:
+        stale.append(out / f"{name}_episodes.csv")
+    write_text_set(texts, remove=stale)
     return paths
 
 
