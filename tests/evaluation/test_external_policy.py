@@ -15,6 +15,7 @@ from plumetrace.evaluation.external import ExternalPolicy
 from plumetrace.errors import PlumetraceError
 from plumetrace.learning.features import scale_observation
 from plumetrace.scenarios import GeneratorConfig, GridConfig, generate, save
+from plumetrace.wrappers import FeatureObservation
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
 ROOT = Path(__file__).resolve().parents[2]
@@ -171,3 +172,25 @@ def test_sb3_ppo_example_trains_and_scores():
     metrics = sb3_ppo.main(["--timesteps", "256", "--n-steps", "128", "--episodes", "30", "--max-steps", "40"])
     assert metrics["eval/episodes"] == 30
     assert 0 <= metrics["eval/success_rate"] <= 1 and 1 <= metrics["eval/steps_mean"] <= 40
+
+
+@pytest.mark.parametrize("algo, mode", [("MaskablePPO", "joint"), ("MaskablePPO", "multi"), ("RecurrentPPO", "joint"),
+                                        ("DQN", "joint")])
+def test_sb3_and_contrib_models_train_on_the_env_and_score(setup, algo, mode):
+    pytest.importorskip("stable_baselines3")
+    contrib = pytest.importorskip("sb3_contrib")
+    import stable_baselines3
+    import torch
+
+    torch.set_num_threads(1)
+    dataset, suite = setup
+    env = FeatureObservation(gym.make("plumetrace/PlumeTrace-v0", dataset=dataset, action_mode=mode, max_steps=30))
+    cls = getattr(contrib, algo, None) or getattr(stable_baselines3, algo)
+    kwargs = {"learning_starts": 10} if algo == "DQN" else {"n_steps": 32, "batch_size": 32, "n_epochs": 1}
+    policy = "MlpLstmPolicy" if algo == "RecurrentPPO" else "MlpPolicy"
+    model = cls(policy, env, device="cpu", seed=0, **kwargs)
+    model.learn(64)
+    first = evaluate_policy(model, suite, dataset, return_results=True)[1]
+    again = evaluate_policy(model, suite, dataset, return_results=True)[1]
+    same_results(first, again)  # deterministic: the same model scores the same
+    assert first.n_episodes == 40

@@ -18,7 +18,9 @@ shape. Floats and values out of range are refused.
 
 A callable is called once per observation (one episode's row), unless ``batched=True``: then it
 gets the whole (E, obs_size) batch and returns (E, N) or (E,). An SB3 model always gets the batch,
-with its recurrent state and ``episode_start`` (so RecurrentPPO works), ``deterministic`` as given.
+with its recurrent state and ``episode_start`` (so RecurrentPPO works), ``deterministic`` as given,
+and, when its ``predict`` takes ``action_masks`` (sb3-contrib's MaskablePPO), the moves that stay
+on the grid.
 """
 
 from __future__ import annotations
@@ -52,6 +54,26 @@ class ExternalPolicy:
         if observation == "auto":
             observation = self._detect() if self.model else "raw"
         self.observation = observation
+        self._takes_masks = False
+        if self.model:
+            import inspect
+
+            try:
+                self._takes_masks = "action_masks" in inspect.signature(policy.predict).parameters
+            except (TypeError, ValueError):
+                pass
+        space = getattr(policy, "action_space", None)
+        self._joint = getattr(space, "n", None) == N_ACTIONS ** self.n_agents and self.n_agents > 1
+
+    def _masks(self, observation) -> np.ndarray:
+        """Per row the legal actions of the model's action space, flattened: (E, 6N) or (E, 6**N)."""
+        from plumetrace.envs.gym_env import joint_mask
+        from plumetrace.learning.features import action_masks
+
+        per_drone = action_masks(np.asarray(observation), self.n_agents, self.task.grid_shape)  # (E, N, 6)
+        if self._joint:
+            return np.stack([joint_mask(m) for m in per_drone])
+        return per_drone.reshape(len(per_drone), -1)
 
     def _detect(self) -> str:
         from plumetrace.learning.features import feature_size
@@ -84,8 +106,11 @@ class ExternalPolicy:
     def act(self, observation, memory, episode_start, env_state=None):
         obs = self._observe(observation, memory, episode_start)
         if self.model:
+            extra = {}
+            if self._takes_masks:  # sb3-contrib's MaskablePPO: the moves that stay on the grid
+                extra["action_masks"] = self._masks(observation)
             actions, state = self.policy.predict(obs, state=memory["state"], episode_start=np.asarray(episode_start),
-                                                 deterministic=self.deterministic)
+                                                 deterministic=self.deterministic, **extra)
             memory = {**memory, "state": state}
         elif self.batched:
             actions = self.policy(obs)
