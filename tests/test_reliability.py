@@ -163,3 +163,23 @@ def test_a_result_set_is_written_as_a_whole(tmp_path, monkeypatch):
     write_result(tmp_path, new)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["p.csv", "p.json", "p.md"], "no stale episodes file"
     assert json.loads((tmp_path / "p.json").read_text())["suite"] == "new"
+
+
+def test_train_arguments_are_checked_before_any_work(tmp_path, monkeypatch, capsys):
+    import os
+
+    import plumetrace.learning.commands as learning_commands
+
+    monkeypatch.setattr(learning_commands, "run", lambda args: pytest.fail("the trainer must not start"))
+    (tmp_path / "afile").write_text("x")
+    monkeypatch.chdir(tmp_path)
+    assert run(["train", "--out", "afile"]) == 2
+    one_line(capsys, "'afile' is a file")
+    assert run(["train", "--resume", "--out", "runs/x", "--agents", "3", "--algo", "dqn", "--seed=5"]) == 2
+    one_line(capsys, "--algo, --agents, --seed cannot change it")
+    (tmp_path / "ro").mkdir()
+    real = os.access
+    monkeypatch.setattr(os, "access", lambda p, mode: False if str(p).endswith("ro") else real(p, mode))
+    assert run(["train", "--out", "ro/run"]) == 2
+    one_line(capsys, "'ro' is not writable")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile", "ro"]

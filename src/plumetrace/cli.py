@@ -35,10 +35,38 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+RESUME_FIXED = ("--algo", "--preset", "--agents", "--seed")
+"""train flags that a resumed run takes from its folder and that --resume therefore refuses."""
+
+
+def check_train_args(args, argv: list[str]) -> None:
+    """Argument checks of ``train`` made before any work: --resume refuses the flags it would
+    ignore, and --out must be a folder this process can write (or a path it can create)."""
+    import os
+    from pathlib import Path
+
+    from plumetrace.errors import check
+
+    if getattr(args, "resume", False):
+        given = [flag for flag in RESUME_FIXED if any(a == flag or a.startswith(flag + "=") for a in argv)]
+        check(not given, f"train --resume continues the run as it was set up; {', '.join(given)} cannot change "
+                         "it (drop them, or start a new run in another --out)")
+    out = getattr(args, "out", None)
+    if out:
+        path = Path(out)
+        check(not path.is_file(), f"train --out {out!r} is a file; it must be a run folder")
+        existing = next((p for p in (path, *path.parents) if p.exists()), None)
+        check(existing is None or os.access(existing, os.W_OK | os.X_OK),
+              f"train --out {out!r}: {str(existing)!r} is not writable")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = parser.parse_args(argv)
     try:
+        if args.command == "train":
+            check_train_args(args, argv)
         return int(args.run(args) or 0)
     except PlumetraceError as exc:
         print(f"plumetrace: error: {exc}", file=sys.stderr)
