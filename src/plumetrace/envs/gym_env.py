@@ -134,7 +134,7 @@ class PlumeTraceEnv(gym.Env):
             self.action_space = spaces.MultiDiscrete(np.full(self.n_agents, N_ACTIONS, dtype=np.int64))
         self.observation_space = observation_space(self.core)
         self._state = None
-        self._trail: list[list[int]] = []
+        self._seen = None
         self._setup_fast_path()
 
     # ------------------------------------------------------------------ the one-episode fast path
@@ -232,7 +232,9 @@ class PlumeTraceEnv(gym.Env):
         super().reset(seed=seed)
         opts = episode_options(options)
         self._load(self.core.reset(1, self.np_random, **opts))
-        self._trail = [list(self._flat)] if self.render_mode is not None else []
+        if self.render_mode == "rgb_array":  # the cells each drone has been on, for the frame
+            self._seen = np.zeros((self.n_agents, self.core.n_cells), dtype=bool)
+            self._seen[np.arange(self.n_agents), self._flat] = True
         return self._observation(), self._info()
 
     def step(self, action):
@@ -263,8 +265,10 @@ class PlumeTraceEnv(gym.Env):
         self._read()
         self._synced = False
         self._done = terminated or truncated
-        if self.render_mode is not None:
-            self._trail.append(list(flat))
+        if self.render_mode == "rgb_array":
+            seen = self._seen
+            for i, f in enumerate(flat):
+                seen[i, f] = True
         return self._observation(), float(reward), terminated, truncated, self._info()
 
     def _read(self) -> None:
@@ -327,8 +331,7 @@ class PlumeTraceEnv(gym.Env):
                 return text
             print(text, end="")
             return None
-        trail = np.array([[self._cell(f) for f in row] for row in self._trail], dtype=np.int64)
-        return draw.frame_rgb(field, cells, found, trail)
+        return draw.frame_rgb(field, cells, found, state.positions[0], self._seen)
 
 
 def joint_to_moves(action: int, n_agents: int) -> list[int]:

@@ -51,7 +51,7 @@ class PlumeTraceParallelEnv(ParallelEnv):
         self.state_space = state_space(self.core)
         self.np_random, _ = seeding.np_random(None)
         self.core_state = None
-        self._trail: list[np.ndarray] = []
+        self._seen = None
 
     def observation_space(self, agent: str) -> spaces.Box:
         return self._observation_space
@@ -65,7 +65,9 @@ class PlumeTraceParallelEnv(ParallelEnv):
             self.np_random, _ = seeding.np_random(seed)
         self.core_state = self.core.reset(1, self.np_random, **episode_options(options))
         self.agents = list(self.possible_agents)
-        self._trail = [self.core_state.positions[0].copy()]
+        if self.render_mode == "rgb_array":  # the cells each drone has been on, for the frame
+            self._seen = np.zeros((self.core.n_agents, self.core.n_cells), dtype=bool)
+            self._seen[np.arange(self.core.n_agents), self.core.flat(self.core_state.positions[0])] = True
         return self._observations(), self._infos()
 
     def step(self, actions: dict):
@@ -81,7 +83,8 @@ class PlumeTraceParallelEnv(ParallelEnv):
                   and 0 <= move < N_ACTIONS, f"action {move!r} of {agent} must be an integer in 0..{N_ACTIONS - 1}")
         joint = np.array([[int(np.asarray(actions[a]).reshape(-1)[0]) for a in self.possible_agents]], dtype=np.int64)
         reward, terminated, truncated = self.core.step(self.core_state, joint, self.np_random)
-        self._trail.append(self.core_state.positions[0].copy())
+        if self._seen is not None:
+            self._seen[np.arange(self.core.n_agents), self.core.flat(self.core_state.positions[0])] = True
         agents = self.agents
         obs, infos = self._observations(), self._infos()
         rewards = {a: float(reward[0]) for a in agents}
@@ -121,7 +124,7 @@ class PlumeTraceParallelEnv(ParallelEnv):
                 return text
             print(text, end="")
             return None
-        return draw.frame_rgb(field, cells, s.found[0], np.stack(self._trail))
+        return draw.frame_rgb(field, cells, s.found[0], s.positions[0], self._seen)
 
     def close(self) -> None:
         pass

@@ -61,16 +61,20 @@ def _shade(view: np.ndarray) -> np.ndarray:
     return (_RAMP[lo] * (1 - t) + _RAMP[lo + 1] * t).astype(np.uint8)
 
 
-def frame_rgb(field: np.ndarray, source_cells: np.ndarray, found, trail: np.ndarray,
-              cell_px: int | None = None) -> np.ndarray:
+def frame_rgb(field: np.ndarray, source_cells: np.ndarray, found, positions: np.ndarray,
+              visited: np.ndarray | None = None, cell_px: int | None = None) -> np.ndarray:
     """One frame (H, W, 3) uint8 drawn with NumPy: left the top view (x right, y up; the plume
     as each column's largest concentration), right the side view (x right, z up; each row's
-    largest across y). Drones' trails (T, N, 3) as small dots in their colours, drones as
-    squares with a white rim, sources as crosses (red until found, then green)."""
+    largest across y). ``visited`` (N, nx * ny * nz) bool, the cells each drone has been on, as
+    small dots in its colour; drones (``positions``, (N, 3)) as squares with a white rim; sources
+    as crosses (red until found, then green). The cost does not grow with the episode's length."""
     nx, ny, nz = field.shape
+    positions = np.asarray(positions).reshape(-1, 3)
     px = cell_px or int(max(4, min(24, 384 // max(nx, ny, nz))))
+    dot = max(1, px // 4)
+    seen = None if visited is None else np.asarray(visited, dtype=bool).reshape(-1, nx, ny, nz)
     panels = []
-    for axis, (a, b) in ((2, (nx, ny)), (1, (nx, nz))):
+    for axis, b in ((2, ny), (1, nz)):
         view = _shade(field.max(axis=axis))  # (nx, ny|nz, 3)
         img = np.repeat(np.repeat(view.transpose(1, 0, 2)[::-1], px, axis=0), px, axis=1).copy()
         cols = (0, 1) if axis == 2 else (0, 2)
@@ -80,12 +84,17 @@ def frame_rgb(field: np.ndarray, source_cells: np.ndarray, found, trail: np.ndar
             c0 = i * px + (px - size) // 2
             img[r0:r0 + size, c0:c0 + size] = colour
 
-        trail = np.asarray(trail).reshape(-1, np.asarray(trail).shape[-2], 3) if len(trail) else np.zeros((0, 0, 3))
-        dot = max(1, px // 4)
-        for agent in range(trail.shape[1]):
-            colour = AGENT_RGB[agent % len(AGENT_RGB)]
-            for cell in np.unique(trail[:, agent][:, list(cols)], axis=0):
-                box(int(cell[0]), int(cell[1]), dot, colour)
+        if seen is not None:
+            lo = (px - dot) // 2
+            for agent in range(seen.shape[0]):
+                mask = seen[agent].any(axis=axis).T[::-1]  # (b, nx), rows top-down
+                grid = np.zeros((b * px, nx * px), dtype=bool)
+                grid[lo::px, lo::px] = mask  # the dot's top-left pixel per seen cell
+                for dr in range(dot):
+                    for dc in range(dot):
+                        if dr or dc:
+                            grid[lo + dr::px, lo + dc::px] |= mask
+                img[grid] = AGENT_RGB[agent % len(AGENT_RGB)]
         for (i, j, k), f in zip(np.asarray(source_cells), np.asarray(found, dtype=bool)):
             cell = (i, j) if axis == 2 else (i, k)
             r0, c0 = (b - 1 - cell[1]) * px, cell[0] * px
@@ -93,11 +102,10 @@ def frame_rgb(field: np.ndarray, source_cells: np.ndarray, found, trail: np.ndar
             idx = np.arange(px)
             img[r0 + idx, c0 + idx] = colour
             img[r0 + idx, c0 + px - 1 - idx] = colour
-        if trail.shape[0]:
-            for agent, cell in enumerate(trail[-1]):
-                i, j = int(cell[cols[0]]), int(cell[cols[1]])
-                box(i, j, max(2, px - 2), (255, 255, 255))
-                box(i, j, max(1, px - 4), AGENT_RGB[agent % len(AGENT_RGB)])
+        for agent, cell in enumerate(positions):
+            i, j = int(cell[cols[0]]), int(cell[cols[1]])
+            box(i, j, max(2, px - 2), (255, 255, 255))
+            box(i, j, max(1, px - 4), AGENT_RGB[agent % len(AGENT_RGB)])
         panels.append(img)
     height = max(p.shape[0] for p in panels)
     gap = np.full((height, max(2, px // 2), 3), 255, dtype=np.uint8)
