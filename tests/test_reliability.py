@@ -183,3 +183,27 @@ def test_train_arguments_are_checked_before_any_work(tmp_path, monkeypatch, caps
     assert run(["train", "--out", "ro/run"]) == 2
     one_line(capsys, "'ro' is not writable")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["afile", "ro"]
+
+
+def test_sigterm_is_handled_as_sigint(monkeypatch, capsys):
+    import os
+    import signal
+    import time
+
+    import threading
+
+    from plumetrace.evaluation import commands
+
+    if threading.current_thread() is not threading.main_thread():
+        pytest.skip("signals are handled in the main thread only")
+
+    def stopped_by_a_scheduler(args):
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(5)
+        pytest.fail("SIGTERM did not stop the command")
+
+    monkeypatch.setattr(commands, "run_compare", stopped_by_a_scheduler)
+    before = signal.getsignal(signal.SIGTERM)
+    assert run(["compare", "x.json"]) == 130
+    assert "interrupted" in capsys.readouterr().err
+    assert signal.getsignal(signal.SIGTERM) == before, "the handler is restored"

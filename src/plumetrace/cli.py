@@ -64,6 +64,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     argv = sys.argv[1:] if argv is None else list(argv)
     args = parser.parse_args(argv)
+    previous = _sigterm_as_sigint()
     try:
         if args.command == "train":
             check_train_args(args, argv)
@@ -74,6 +75,25 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("plumetrace: interrupted", file=sys.stderr)
         return 130
+    finally:
+        if previous is not None:
+            import signal
+
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _sigterm_as_sigint():
+    """SIGTERM (a job scheduler's stop, `kill`) is handled as SIGINT (Ctrl-C) is: the signal is
+    passed on as SIGINT, so whatever handles Ctrl-C at that moment (a trainer's checkpoint on
+    interrupt, or Python's KeyboardInterrupt) handles it. Returns the previous handler (None when
+    signals cannot be handled here, e.g. off the main thread)."""
+    import os
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.signal(signal.SIGTERM, lambda signum, frame: os.kill(os.getpid(), signal.SIGINT))
 
 
 if __name__ == "__main__":
