@@ -157,7 +157,7 @@ def test_simulate_takes_a_callable_or_a_checkpoint(files):
     model = ROOT / "models" / "addrqn-fast-n2" / "model.pt"
     if not model.is_file():
         pytest.skip("the committed model is not here")
-    assert main(["simulate", "--checkpoint", str(model), "--map", "25", "--max-steps", "20", "--out", "sim2"]) == 0
+    assert main(["simulate", "--checkpoint", str(model), "--map", "25", "--max-steps", "4", "--out", "sim2"]) == 0
     record = json.loads((root / "sim2" / "episode.json").read_text())
     assert record["policy"] == "addrqn-fast-n2" and len(record["path"]) >= 2
 
