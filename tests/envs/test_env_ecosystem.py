@@ -214,3 +214,24 @@ def test_small_normal_draws_are_standard_and_bounded():
     assert abs(z.mean()) < 0.03 and abs(z.std() - 1) < 0.03
     assert np.abs(z).max() <= 6
     assert standard_normal(rng, (1, 2)).dtype == np.float32
+
+
+def test_vector_joint_mode_matches_per_drone_actions(small_dataset):
+    joint = gym.make_vec(ENV_ID, num_envs=4, vectorization_mode="vector_entry_point", dataset=small_dataset,
+                         action_mode="joint", max_steps=20)
+    multi = PlumeTraceVectorEnv(num_envs=4, dataset=small_dataset, max_steps=20)
+    assert joint.single_action_space == gym.spaces.Discrete(36)
+    a, _ = joint.reset(seed=1)
+    b, _ = multi.reset(seed=1)
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        moves = rng.integers(6, size=(4, 2))
+        ra = joint.step(moves[:, 0] + 6 * moves[:, 1])
+        rb = multi.step(moves)
+        for x, y in zip(ra[:4], rb[:4]):
+            np.testing.assert_array_equal(x, y)
+    masks = joint.unwrapped.action_masks()
+    assert masks.shape == (4, 36)
+    np.testing.assert_array_equal(masks[2], joint_mask(multi.action_masks()[2]))
+    with pytest.raises(PlumetraceError, match="0..35"):
+        joint.step(np.full(4, 36))

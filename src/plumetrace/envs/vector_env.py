@@ -19,14 +19,15 @@ from gymnasium.vector.utils import batch_space
 
 from plumetrace.envs.build import EnvSettings, build_core, episode_options
 from plumetrace.envs.core import N_ACTIONS, found_count
-from plumetrace.envs.gym_env import observation_space
+from plumetrace.envs.gym_env import ACTION_MODES, MAX_JOINT_ACTIONS, joint_mask, observation_space
 from plumetrace.errors import check
 
 
 class PlumeTraceVectorEnv(VectorEnv):
     """num_envs parallel plume-tracing episodes; the other keyword arguments are PlumeTraceEnv's.
 
-    Observations (num_envs, obs_size) float64; actions (num_envs, N) in 0..5; infos are dicts of
+    Observations (num_envs, obs_size) float64; actions (num_envs, N) in 0..5 (with
+    ``action_mode="joint"``: (num_envs,) in 0..6**N-1, as PlumeTraceEnv's); infos are dicts of
     arrays with ``found``, ``steps``, ``map_id`` (and ``action_mask``), each with its ``_key``
     mask, as Gymnasium's vector envs do.
     """
@@ -36,8 +37,10 @@ class PlumeTraceVectorEnv(VectorEnv):
     def __init__(self, num_envs: int = 1, n_agents: int = 2, dataset=None, split: str | None = None,
                  map_ids=None, sensor="paper", max_steps: int = 5000, reward_rule: str = "default",
                  observe_found_count: bool = False, action_mask_in_info: bool = False,
-                 render_mode: str | None = None, scenario=None, max_episode_steps: int | None = None):
+                 render_mode: str | None = None, scenario=None, max_episode_steps: int | None = None,
+                 action_mode: str = "multi"):
         check(isinstance(num_envs, (int, np.integer)) and num_envs >= 1, f"num_envs {num_envs!r} must be an integer >= 1")
+        check(action_mode in ACTION_MODES, f"action_mode {action_mode!r} is not one of {', '.join(ACTION_MODES)}")
         check(render_mode is None, f"render_mode {render_mode!r}: the vector env does not render; "
                                    "use PlumeTraceEnv for frames")
         if max_episode_steps is not None:  # gymnasium.make_vec passes a spec's cap this way
@@ -51,7 +54,15 @@ class PlumeTraceVectorEnv(VectorEnv):
         self.action_mask_in_info = bool(action_mask_in_info)
         self.render_mode = None
         self.single_observation_space = observation_space(self.core)
-        self.single_action_space = spaces.MultiDiscrete(np.full(self.n_agents, N_ACTIONS, dtype=np.int64))
+        self.action_mode = action_mode
+        if action_mode == "joint":
+            check(N_ACTIONS ** self.n_agents <= MAX_JOINT_ACTIONS,
+                  f"action_mode 'joint' with n_agents {self.n_agents} has 6**{self.n_agents} actions; "
+                  f"at most {MAX_JOINT_ACTIONS} are allowed (n_agents <= 8)")
+            self.single_action_space = spaces.Discrete(N_ACTIONS ** self.n_agents)
+        else:
+            self.single_action_space = spaces.MultiDiscrete(np.full(self.n_agents, N_ACTIONS, dtype=np.int64))
+        self._digits = N_ACTIONS ** np.arange(self.n_agents, dtype=np.int64)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.state = None
@@ -91,6 +102,13 @@ class PlumeTraceVectorEnv(VectorEnv):
     def step(self, actions):
         check(self.state is not None, "call reset() before step()")
         actions = np.asarray(actions)
+        if self.action_mode == "joint":
+            check(actions.size == self.num_envs and actions.dtype.kind in "iu",
+                  f"actions of shape {actions.shape} ({actions.dtype}) must be {self.num_envs} integer joint actions")
+            joint = actions.astype(np.int64, copy=False).reshape(self.num_envs)
+            check(bool(np.all((joint >= 0) & (joint < N_ACTIONS ** self.n_agents))),
+                  f"joint actions must be in 0..{N_ACTIONS ** self.n_agents - 1}")
+            actions = (joint[:, None] // self._digits[None, :]) % N_ACTIONS
         check(actions.size == self.num_envs * self.n_agents,
               f"actions of shape {actions.shape} must be ({self.num_envs}, {self.n_agents})")
         check(actions.dtype.kind in "iu", f"actions ({actions.dtype}) must be integers in 0..{N_ACTIONS - 1}")
@@ -106,9 +124,11 @@ class PlumeTraceVectorEnv(VectorEnv):
         return self.core.observation(self.state), reward, terminated, truncated, self._infos()
 
     def action_masks(self) -> np.ndarray:
-        """(num_envs, N, 6) bool: the moves that stay on the grid (as PlumeTraceEnv.action_masks)."""
+        """Bool masks of the moves that stay on the grid, as PlumeTraceEnv.action_masks:
+        (num_envs, N, 6), or (num_envs, 6**N) with ``action_mode="joint"``."""
         check(self.state is not None, "call reset() before action_masks()")
-        return self.core.action_mask(self.state)
+        masks = self.core.action_mask(self.state)
+        return np.stack([joint_mask(m) for m in masks]) if self.action_mode == "joint" else masks
 
     def _infos(self) -> dict:
         s = self.state
