@@ -108,16 +108,16 @@ def test_wind_frame_makes_a_turned_map_look_the_same():
         ds, starts = _scene(turns)
         core = PlumeCore(ds, EnvConfig(n_agents=2, max_steps=50))
         task = TaskInfo.from_core(core)
-        net = QNetwork(2, 12, hidden=8, embed=6, action_embed=4, recurrent=True, action_input=True, seed=0,
+        net = QNetwork(2, 28, hidden=8, embed=6, action_embed=4, recurrent=True, action_input=True, seed=0,
                        shared=True)
         policy = QPolicy(net, task, found_count=False, mask_invalid=True, epsilon=0.3,
-                         rng=np.random.default_rng(1), wind_frame=True)
+                         rng=np.random.default_rng(1), wind_frame=True, delta=True, visits=True)
         rng = np.random.default_rng(0)
         state = core.reset(1, rng, starts=starts)
         memory, start, feats, world = policy.initial_state(1), np.ones(1, dtype=bool), [], []
         for _ in range(12):
             obs = core.observation(state)
-            f, _ = policy.inputs(obs, state, memory.prev_obs, start)
+            f, _ = policy.inputs(obs, memory, start, state)
             actions, memory = policy.act(obs, memory, start)
             feats.append(f)
             world.append(actions)
@@ -158,7 +158,8 @@ def test_fresh_maps_never_hold_a_test_split_map():
 
 ROLLOUT = {"train.experience": '"rollout"', "train.rollout_len": 4, "train.minibatches": 2, "learner.shared": "true",
            "learner.layer_norm": "true", "learner.wind_frame": "true", "learner.reward_scale": 0.1,
-           "train.fresh_maps": 30, "train.fresh_every": 5, "train.shaping": 0.5}
+           "train.fresh_maps": 30, "train.fresh_every": 5, "train.shaping": 0.5,
+           "learner.visit_features": "true", "learner.delta_features": "true"}
 
 
 def test_rollout_path_is_deterministic_and_resumes_exactly(tmp_path, tiny_maps):
@@ -199,3 +200,14 @@ def test_rollout_path_solves_the_tiny_grid(tmp_path, tiny_maps, algo):
             "train.eps_decay=200.0"]
     _, success, steps = _solve(tmp_path, tiny_maps, algo, 3000, extra=sets)
     assert success >= 0.95 and steps <= 6.0
+
+
+def test_visit_features_mark_moves_into_visited_or_off_grid_cells():
+    from plumetrace.learning.features import mark_visited, neighbour_visits
+
+    visited = mark_visited(np.zeros((1, 27), dtype=bool), np.array([[[1, 1, 1], [2, 1, 1]]]), (3, 3, 3))
+    v = neighbour_visits(visited, np.array([[[1, 1, 1], [0, 0, 0]]]), (3, 3, 3)).reshape(2, 6)
+    assert v[0].tolist() == [1, 0, 0, 0, 0, 0]  # agent 0: only +x leads to a visited cell (agent 1's)
+    assert v[1].tolist() == [0, 1, 0, 1, 0, 1]  # agent 1 in a corner: -x, -y, -z leave the grid
+    turned = neighbour_visits(visited, np.array([[[1, 1, 1], [0, 0, 0]]]), (3, 3, 3), move_order=[2, 3, 1, 0, 4, 5])
+    assert turned.reshape(2, 6)[0].tolist() == [0, 0, 0, 1, 0, 0]  # in a frame where move 3 is world +x

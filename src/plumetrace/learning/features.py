@@ -18,6 +18,11 @@ With ``previous`` (the delta_features option, beyond the paper) every agent also
 of its coarse and fine values since the previous step (x30 and x2, so one decade of concentration
 is about 0.1 and 0.25), 0 at an episode's first step: the along-track gradient, which an LSTM
 could compute itself but learns slowly.
+
+With ``visits`` (the visit_features option, beyond the paper) every agent also gets, for each of
+its 6 moves, 1.0 if that move leads to a cell the swarm has already stood on in this episode (or
+off the grid), else 0.0: where the swarm has searched, which a drone's own log knows and an LSTM
+is slow to learn to remember. The visited cells are kept by the policy (QMemory.visited).
 """
 
 from __future__ import annotations
@@ -33,14 +38,35 @@ FINE_LOW, FINE_HIGH = -12.0, 4.0
 DELTA_PER_AGENT = 2
 
 
-def feature_size(n_agents: int, found_count: bool, delta: bool = False) -> int:
+def feature_size(n_agents: int, found_count: bool, delta: bool = False, visits: bool = False) -> int:
     """Length of the scaled joint observation."""
-    return n_agents * (FEATURES_PER_AGENT + DELTA_PER_AGENT * int(delta)) + int(found_count)
+    per_agent = FEATURES_PER_AGENT + DELTA_PER_AGENT * int(delta) + len(MOVES) * int(visits)
+    return n_agents * per_agent + int(found_count)
+
+
+def mark_visited(visited: np.ndarray, cells: np.ndarray, grid_shape) -> np.ndarray:
+    """``visited`` (E, n_cells) bool with every agent's cell of ``cells`` (E, N, 3) set, a copy."""
+    out = visited.copy()
+    flat = np.ravel_multi_index(tuple(np.moveaxis(cells, -1, 0)), tuple(grid_shape))  # (E, N)
+    out[np.arange(len(out))[:, None], flat] = True
+    return out
+
+
+def neighbour_visits(visited: np.ndarray, cells: np.ndarray, grid_shape, move_order=None) -> np.ndarray:
+    """(E, N * 6) float32: 1 where an agent's move (in ``move_order``, world action indices; default
+    0..5) leads to a visited cell or off the grid, else 0 (see the module docstring)."""
+    order = np.arange(len(MOVES)) if move_order is None else np.asarray(move_order)
+    grid = np.asarray(grid_shape)
+    new = cells[:, :, None, :] + MOVES[order][None, None]  # (E, N, 6, 3)
+    inside = ((new >= 0) & (new < grid)).all(axis=-1)
+    flat = np.ravel_multi_index(tuple(np.moveaxis(np.clip(new, 0, grid - 1), -1, 0)), tuple(grid))
+    seen = np.take_along_axis(visited, flat.reshape(len(visited), -1), axis=1).reshape(inside.shape)
+    return (seen | ~inside).astype(np.float32).reshape(len(visited), -1)
 
 
 def scale_observation(obs: np.ndarray, n_agents: int, grid_shape, n_sources: int,
                       found: np.ndarray | None = None, previous: np.ndarray | None = None,
-                      first: np.ndarray | None = None) -> np.ndarray:
+                      first: np.ndarray | None = None, visits: np.ndarray | None = None) -> np.ndarray:
     """Raw joint observations (E, obs_size) -> network features (E, feature_size) float32.
 
     ``found`` (E,) is the number of sources found, appended when given (the observe_found_count
@@ -56,6 +82,8 @@ def scale_observation(obs: np.ndarray, n_agents: int, grid_shape, n_sources: int
         if first is not None:
             delta[np.asarray(first, dtype=bool)] = 0.0
         out = np.concatenate([out, delta.reshape(E, -1)], axis=1)
+    if visits is not None:
+        out = np.concatenate([out, visits], axis=1)
     if found is not None:
         out = np.concatenate([out, (np.asarray(found, dtype=np.float64) / n_sources)[:, None]], axis=1)
     return out.astype(np.float32)

@@ -151,16 +151,20 @@ class QNetwork(nn.Module):
         """Q (N, B, T, 6) over rollouts that may hold episode starts: x (N, B, T, F), start (B, T)
         bool zeroes the recurrent state before that step (the rollout path's sequences cross
         episode boundaries). Step by step, with the same weights as ``step``."""
+        z = self.embed(x, prev_action)  # every step at once; only the recurrence loops
         if not self.recurrent:
-            return self._feed_forward(self.embed(x, prev_action)), state
-        keep = (~start).to(x.dtype)  # (B, T)
+            return self._feed_forward(z), state
+        keep = (~start).to(x.dtype).view(1, start.shape[0], start.shape[1], 1)  # (1, B, T, 1)
         h, c = state
-        qs = []
-        for t in range(x.shape[2]):
-            k = keep[:, t].view(1, -1, 1)
-            q, (h, c) = self.step(x[:, :, t], prev_action[:, :, t], (h * k, c * k))
-            qs.append(q)
-        return torch.stack(qs, dim=2), (h, c)
+        hs = []
+        for t in range(z.shape[2]):
+            h, c = self._recur(z[:, :, t], (h * keep[:, :, t], c * keep[:, :, t]))
+            hs.append(h)
+        return self.head(torch.stack(hs, dim=2)), (h, c)
+
+    @staticmethod
+    def _weights(lstm: nn.LSTM):
+        return lstm.weight_ih_l0, lstm.weight_hh_l0, lstm.bias_ih_l0, lstm.bias_hh_l0
 
     def step(self, x: torch.Tensor, prev_action: torch.Tensor, state):
         """One step for acting: x (N, B, F), prev_action (N, B) -> Q (N, B, 6), new state.
@@ -169,19 +173,22 @@ class QNetwork(nn.Module):
         z = self.embed(x, prev_action)
         if not self.recurrent:
             return self._feed_forward(z), state
+        h, c = self._recur(z, state)
+        return self.head(h), (h, c)
+
+    def _recur(self, z: torch.Tensor, state):
+        """One LSTM step of every agent: z (N, B, W) -> (h, c), each (N, B, H)."""
         if self.shared:
             N, B, W = z.shape
             h, c = self._cell(self.lstms[0], z.reshape(N * B, W), state[0].reshape(N * B, -1),
                               state[1].reshape(N * B, -1))
-            h, c = h.reshape(N, B, -1), c.reshape(N, B, -1)
-        else:
-            hs, cs = zip(*(self._cell(lstm, z[i], state[0][i], state[1][i]) for i, lstm in enumerate(self.lstms)))
-            h, c = torch.stack(hs), torch.stack(cs)
-        return self.head(h), (h, c)
+            return h.reshape(N, B, -1), c.reshape(N, B, -1)
+        hs, cs = zip(*(self._cell(lstm, z[i], state[0][i], state[1][i]) for i, lstm in enumerate(self.lstms)))
+        return torch.stack(hs), torch.stack(cs)
 
     @staticmethod
     def _cell(lstm: nn.LSTM, z: torch.Tensor, h: torch.Tensor, c: torch.Tensor):
         if z.shape[0] >= BIG_BATCH:  # nn.LSTM's fused kernel wins for large batches
             _, (h, c) = lstm(z.unsqueeze(1), (h.unsqueeze(0), c.unsqueeze(0)))
             return h[0], c[0]
-        return torch.lstm_cell(z, (h, c), lstm.weight_ih_l0, lstm.weight_hh_l0, lstm.bias_ih_l0, lstm.bias_hh_l0)
+        return torch.lstm_cell(z, (h, c), *QNetwork._weights(lstm))

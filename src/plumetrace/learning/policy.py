@@ -28,10 +28,10 @@ import torch
 
 from plumetrace.envs.core import N_ACTIONS, OBS_PER_AGENT
 from plumetrace.errors import check
-from plumetrace.learning.features import action_masks, scale_observation
+from plumetrace.learning.features import action_masks, mark_visited, neighbour_visits, scale_observation
 from plumetrace.learning.frame import WindFrame
 from plumetrace.learning.networks import NO_ACTION, QNetwork
-from plumetrace.policies.base import TaskInfo
+from plumetrace.policies.base import TaskInfo, split_observation
 
 NEG = -1e9
 
@@ -50,6 +50,9 @@ class QMemory:
     """(E, N) steps an exploratory action is still to be repeated (explore_repeat > 1)."""
     prev_obs: np.ndarray | None = None
     """(E, obs_size) the previous raw observation (for delta features)."""
+    visited: np.ndarray | None = None
+    """(E, n_cells) bool cells the swarm has stood on this episode, up to the previous observation
+    (for visit features)."""
 
 
 class QPolicy:
@@ -57,14 +60,14 @@ class QPolicy:
 
     def __init__(self, network: QNetwork, task: TaskInfo, found_count: bool, mask_invalid: bool,
                  epsilon: float = 0.0, rng: np.random.Generator | None = None, explore_repeat: int = 1,
-                 delta: bool = False, wind_frame: bool = False):
+                 delta: bool = False, wind_frame: bool = False, visits: bool = False):
         check(network.n_agents == task.n_agents,
               f"the model has {network.n_agents} agents, the task {task.n_agents}")
         self.network, self.task = network, task
         self.found_count, self.mask_invalid = found_count, mask_invalid
         self.epsilon = float(epsilon)
         self.explore_repeat = int(explore_repeat)
-        self.delta = bool(delta)
+        self.delta, self.visits = bool(delta), bool(visits)
         self.rng = rng if rng is not None else np.random.default_rng(0)
         self.frame = WindFrame(task.wind_direction, task.grid_shape, enabled=wind_frame)
 
@@ -78,29 +81,53 @@ class QPolicy:
         idx = torch.from_numpy(np.asarray(keep, dtype=np.int64)).to(state.h.device)
         pick = (lambda a: None if a is None else a[keep])
         return QMemory(state.h[:, idx], state.c[:, idx], state.prev_action[keep], pick(state.hold),
-                       pick(state.prev_obs))
+                       pick(state.prev_obs), pick(state.visited))
 
-    def inputs(self, observation: np.ndarray, env_state=None, previous=None, first=None):
+    def inputs(self, observation: np.ndarray, memory: QMemory, episode_start: np.ndarray, env_state=None):
         """Network input and legal-move masks, both in the learner's frame: features (E, F)
         (features.scale_observation of the observation turned into the wind frame) and masks
-        (E, N, 6). ``previous`` raw observations and ``first`` flags feed the delta features."""
+        (E, N, 6). The memory's previous observation and visited cells feed the delta and visit
+        features; rows where ``episode_start`` is True start afresh."""
         n, found = self.task.n_agents, None
+        first = np.asarray(episode_start, dtype=bool)
         if self.found_count:
             if observation.shape[1] == n * OBS_PER_AGENT + 1:
                 found = observation[:, -1]
             else:
                 check(env_state is not None, "this model needs the found count (env_state) to act")
                 found = env_state.found.sum(axis=1)
-        if not self.delta:
-            previous = None
-        elif previous is None:
-            previous, first = observation, np.ones(observation.shape[0], dtype=bool)
+        previous = None
+        if self.delta:
+            previous = observation if memory.prev_obs is None else memory.prev_obs
+            first = first | (memory.prev_obs is None)
+        visits = None
+        if self.visits:
+            _, cells = split_observation(observation, n)
+            visits = neighbour_visits(self._visited(memory, first, cells), cells, self.task.grid_shape,
+                                      self.frame.world_action)
         framed = self.frame.observation(observation, n)
-        features = scale_observation(framed, n, self.frame.grid_shape, self.task.n_sources, found, previous, first)
+        features = scale_observation(framed, n, self.frame.grid_shape, self.task.n_sources, found, previous, first,
+                                     visits)
         return features, action_masks(framed, n, self.frame.grid_shape)
 
+    def _visited(self, memory: QMemory, first: np.ndarray, cells: np.ndarray) -> np.ndarray:
+        """The swarm's visited cells including ``cells`` (E, N, 3), afresh where ``first``."""
+        if memory.visited is None:
+            visited = np.zeros((len(cells), int(np.prod(self.task.grid_shape))), dtype=bool)
+        else:
+            visited = np.where(first[:, None], False, memory.visited)
+        return mark_visited(visited, cells, self.task.grid_shape)
+
+    def advance(self, memory: QMemory, observation: np.ndarray, episode_start: np.ndarray) -> QMemory:
+        """The memory's observation history moved on past ``observation`` (no network call)."""
+        visited = None
+        if self.visits:
+            visited = self._visited(memory, np.asarray(episode_start, dtype=bool),
+                                    split_observation(observation, self.task.n_agents)[1])
+        return QMemory(memory.h, memory.c, memory.prev_action, memory.hold, observation, visited)
+
     def act(self, observation: np.ndarray, state: QMemory, episode_start: np.ndarray, env_state=None):
-        features, masks = self.inputs(observation, env_state, state.prev_obs, episode_start)
+        features, masks = self.inputs(observation, state, episode_start, env_state)
         actions, state = self.act_features(features, masks, state, episode_start, observation)
         return self.frame.to_world(actions), state
 
@@ -118,7 +145,8 @@ class QPolicy:
         if self.epsilon > 0:
             actions, hold = self._explore(actions, masks, state.prev_action, hold)
         actions = actions.astype(np.int64)
-        memory = QMemory(h, c, actions.copy(), hold, observation)
+        memory = self.advance(QMemory(h, c, actions.copy(), hold, state.prev_obs, state.visited), observation, start) \
+            if observation is not None else QMemory(h, c, actions.copy(), hold)
         return (actions, q, memory) if with_q else (actions, memory)
 
     @torch.no_grad()
@@ -171,7 +199,7 @@ def _restarted(state: QMemory, start: np.ndarray) -> QMemory:
         return state
     keep = torch.from_numpy(~start).float().view(1, -1, 1).to(state.h.device)
     return QMemory(state.h * keep, state.c * keep, np.where(start[:, None], NO_ACTION, state.prev_action),
-                   state.hold, state.prev_obs)
+                   state.hold, state.prev_obs, state.visited)
 
 
 def load_policy(path, task: TaskInfo, rng: np.random.Generator | None = None, epsilon: float = 0.0,
@@ -199,4 +227,4 @@ def load_policy(path, task: TaskInfo, rng: np.random.Generator | None = None, ep
     network.eval()
     return QPolicy(network, task, found_count=bool(model["found_count"]), mask_invalid=bool(cfg["mask_invalid"]),
                    epsilon=epsilon, rng=rng, delta=bool(cfg.get("delta_features", False)),
-                   wind_frame=bool(cfg.get("wind_frame", False)))
+                   wind_frame=bool(cfg.get("wind_frame", False)), visits=bool(cfg.get("visit_features", False)))

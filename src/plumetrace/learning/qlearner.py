@@ -24,6 +24,7 @@ import torch
 
 from plumetrace.errors import check
 from plumetrace.learning.networks import QNetwork
+from plumetrace.learning.demos import DemoBatch
 from plumetrace.learning.replay import SequenceBatch
 from plumetrace.learning.rollout import RolloutBatch
 from plumetrace.learning.targets import NEG, bootstrap_values, lambda_returns, n_step_targets
@@ -69,6 +70,8 @@ class LearnerConfig:
     """Add each agent's change of log reading since the previous step to the input (beyond the paper)."""
     mask_invalid: bool = False
     """Leave moves off the grid out of greedy choices, exploration and targets (beyond the paper)."""
+    visit_features: bool = False
+    """Tell each agent which of its moves lead to cells the swarm has visited (features.py; beyond the paper)."""
     shared: bool = False
     """One network for every agent, with a learned agent-index embedding (beyond the paper)."""
     layer_norm: bool = False
@@ -79,6 +82,10 @@ class LearnerConfig:
     """lambda of the Q(lambda) targets of the rollout path (the replay path uses n_step)."""
     reward_scale: float = 1.0
     """Rewards are multiplied by this in the targets (the task's reward is reported unscaled)."""
+    demo_weight: float = 1.0
+    """Weight of the large-margin demonstration loss (DQfD) beside the TD loss (with demonstrations)."""
+    demo_margin: float = 0.1
+    """Margin by which a demonstrated move must beat every other move's Q-value."""
 
     def __post_init__(self) -> None:
         for name in ("hidden", "embed", "action_embed", "batch_size", "seq_len", "n_step"):
@@ -92,6 +99,9 @@ class LearnerConfig:
         check(self.loss in LOSSES, f"learner loss={self.loss!r} is not one of {', '.join(LOSSES)}")
         check(self.grad_clip >= 0, f"learner grad_clip={self.grad_clip!r} must be >= 0")
         check(0 <= self.lam <= 1, f"learner lam={self.lam!r} must be in [0, 1]")
+        for name in ("demo_weight", "demo_margin"):
+            value = getattr(self, name)
+            check(math.isfinite(value) and value >= 0, f"learner {name}={value!r} must be >= 0")
         check(math.isfinite(self.reward_scale) and self.reward_scale > 0,
               f"learner reward_scale={self.reward_scale!r} must be > 0")
 
@@ -148,8 +158,9 @@ class QLearner:
         return {"loss": float(per_agent.detach().mean()), "q_mean": float((q_sa.detach() * m).sum() / count),
                 "td_abs": float((err.detach().abs() * m).sum() / count)}
 
-    def update_rollout(self, batch: RolloutBatch) -> dict:
-        """One gradient step on (a minibatch of) a rollout with Q(lambda) targets (rollout.py)."""
+    def update_rollout(self, batch: RolloutBatch, demos: "DemoBatch | None" = None) -> dict:
+        """One gradient step on (a minibatch of) a rollout with Q(lambda) targets (rollout.py),
+        plus the large-margin loss on a batch of demonstrated episodes when given."""
         cfg = self.config
         if self.device.type != "cpu":
             batch = batch.to(self.device)
@@ -177,14 +188,39 @@ class QLearner:
         per = err.pow(2) if cfg.loss == "mse" else torch.nn.functional.huber_loss(
             q_sa, y, reduction="none", delta=1.0)
         loss = per.mean(dim=(1, 2)).sum()  # per agent, summed (shared weights get every agent's gradient)
+        metrics = {}
+        if demos is not None:
+            margin, agree = self.demo_loss(demos)
+            loss = loss + cfg.demo_weight * margin
+            metrics = {"demo_margin": float(margin.detach()) / N, "demo_agree": agree}
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         if cfg.grad_clip > 0:
             torch.nn.utils.clip_grad_norm_(self.online.parameters(), cfg.grad_clip)
         self.optimizer.step()
         self.n_updates += 1
-        return {"loss": float(loss.detach()) / N, "q_mean": float(q_sa.detach().mean()),
-                "td_abs": float(err.detach().abs().mean())}
+        return {"loss": float(per.detach().mean()), "q_mean": float(q_sa.detach().mean()),
+                "td_abs": float(err.detach().abs().mean()), **metrics}
+
+    def demo_loss(self, demos: "DemoBatch") -> tuple[torch.Tensor, float]:
+        """DQfD's large-margin loss, summed over agents: mean over demonstrated steps of
+        max_a [Q(s, a) + margin (a != a_E)] - Q(s, a_E); and the share of steps where the
+        greedy move is the teacher's."""
+        cfg = self.config
+        if self.device.type != "cpu":
+            demos = demos.to(self.device)
+        N = self.online.n_agents
+        x = demos.obs.unsqueeze(0).expand(N, -1, -1, -1)
+        q, _ = self.online(x, demos.prev_action.permute(2, 0, 1))  # (N, D, L, A)
+        expert = demos.action.permute(2, 0, 1).unsqueeze(-1)
+        if cfg.mask_invalid:
+            q = q.masked_fill(~demos.mask.permute(2, 0, 1, 3), NEG)
+        bonus = torch.full_like(q, cfg.demo_margin).scatter(-1, expert, 0.0)
+        gap = (q + bonus).max(dim=-1).values - q.gather(-1, expert).squeeze(-1)  # (N, D, L)
+        valid = demos.valid.unsqueeze(0).float()
+        per_agent = (gap * valid).sum(dim=(1, 2)) / valid.sum(dim=(1, 2)).clamp(min=1.0)
+        agree = float(((q.argmax(-1, keepdim=True) == expert).squeeze(-1).float() * valid).sum() / valid.sum().clamp(min=1.0) / N)
+        return per_agent.sum(), agree
 
     @torch.no_grad()
     def soft_update(self) -> None:

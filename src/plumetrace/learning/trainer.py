@@ -45,6 +45,7 @@ from plumetrace.envs.sensors import SensorConfig
 from plumetrace.errors import check
 from plumetrace.learning.checkpoint import load_checkpoint, save_checkpoint, save_model
 from plumetrace.learning.config import RunConfig, from_file_dict
+from plumetrace.learning.demos import DemoSet, Demonstrations, collect_demonstrations
 from plumetrace.envs.core import OBS_PER_AGENT
 from plumetrace.learning.features import feature_size, fine_readings
 from plumetrace.learning.networks import NO_ACTION
@@ -53,6 +54,7 @@ from plumetrace.learning.qlearner import QLearner, epsilon_at
 from plumetrace.learning.replay import SequenceReplay
 from plumetrace.learning.rollout import RolloutBuffer
 from plumetrace.policies.base import TaskInfo
+from plumetrace.policies.registry import make_policy
 from plumetrace.progress import progress_bar
 from plumetrace.files import atomic_write, write_text
 from plumetrace.scenarios.dataset import MapDataset, default_dataset, generate, load
@@ -61,7 +63,8 @@ from plumetrace.seeding import Streams
 COLUMNS = ("episodes", "env_steps", "updates", "wall_s", "train/episode_return", "train/steps",
            "train/success", "train/epsilon", "train/loss", "train/q_mean", "train/td_abs",
            "train/env_steps_per_s", "train/updates_per_s", "val/success_rate", "val/steps_mean",
-           "val/reward_mean", "val/found_mean", "val/best_success_rate", "val/best_steps_mean")
+           "val/reward_mean", "val/found_mean", "val/best_success_rate", "val/best_steps_mean",
+           "train/demo_margin", "train/demo_agree")
 """metrics.csv columns, in order; empty where a row has no value (e.g. no validation)."""
 PAUSES = ("interrupted", "stop_after_updates")
 """Stops that a resume continues seamlessly (no metrics row is cut short at them)."""
@@ -168,12 +171,13 @@ class Trainer:
         self.map_seed = int(self.rng["maps"].integers(2**31)) if tc.fresh_maps else None
         self.core = self.new_core()
         self.task = TaskInfo.from_core(self.core)
-        self.n_features = feature_size(tc.n_agents, tc.observe_found_count, lc.delta_features)
+        self.n_features = feature_size(tc.n_agents, tc.observe_found_count, lc.delta_features, lc.visit_features)
         self.learner = QLearner(lc, tc.n_agents, self.n_features, seed=config.seed, device=tc.device)
         self.actor = QPolicy(self.learner.online, self.task, tc.observe_found_count, lc.mask_invalid,
                              epsilon=1.0, rng=self.rng["exploration"], explore_repeat=tc.explore_repeat,
-                             delta=lc.delta_features, wind_frame=lc.wind_frame)
+                             delta=lc.delta_features, wind_frame=lc.wind_frame, visits=lc.visit_features)
         self.rollout = RolloutBuffer() if tc.experience == "rollout" else None
+        self.demo_set = None  # demonstrations, prepared when the run starts
         self.replay = None
         if tc.experience == "replay":
             capacity = max(lc.burn_in + lc.seq_len + 1, tc.replay_size // tc.n_envs)
@@ -228,7 +232,7 @@ class Trainer:
         """One joint step of every env row into the replay or the rollout; autoreset."""
         core, state, actor = self.core, self.env_state, self.actor
         obs = core.observation(state)
-        feats, masks = actor.inputs(obs, state, previous=self.memory.prev_obs, first=self.episode_start)
+        feats, masks = actor.inputs(obs, self.memory, self.episode_start, state)
         prev = np.where(self.episode_start[:, None], NO_ACTION, self.memory.prev_action)
         t_in = state.steps.copy()
         actor.epsilon = self.epsilon()
@@ -238,15 +242,16 @@ class Trainer:
         next_obs = core.observation(state)
         train_reward = reward + self.shaping(obs, next_obs, terminated) if self.config.train.shaping else reward
         if self.replay is not None:
-            next_feats, next_masks = actor.inputs(next_obs, state, previous=obs, first=np.zeros(len(end), dtype=bool))
+            next_feats, next_masks = actor.inputs(next_obs, self.memory, np.zeros(len(end), dtype=bool), state)
             self.replay.add(feats, prev, actions, train_reward, terminated, end, next_feats, next_masks, t_in)
         else:
             end_q = np.zeros_like(q)
             if truncated.any():  # bootstrap from the real last state, which the autoreset replaces
                 rows = np.flatnonzero(truncated)
-                last_feats, last_masks = actor.inputs(next_obs[rows], _rows_of(state, rows), previous=obs[rows],
-                                                      first=np.zeros(len(rows), dtype=bool))
-                end_q[rows] = actor.q_values(last_feats, last_masks, actor.select_rows(self.memory, rows))
+                memory = actor.select_rows(self.memory, rows)
+                last_feats, last_masks = actor.inputs(next_obs[rows], memory, np.zeros(len(rows), dtype=bool),
+                                                      _rows_of(state, rows))
+                end_q[rows] = actor.q_values(last_feats, last_masks, memory)
             self.rollout.add(feats, prev, self.episode_start, actions, train_reward, terminated, end, q, masks,
                              end_q)
         self.ep_return += reward
@@ -303,15 +308,39 @@ class Trainer:
         tc, actor = self.config.train, self.actor
         state = self.env_state
         obs = self.core.observation(state)
-        feats, masks = actor.inputs(obs, state, previous=self.memory.prev_obs, first=self.episode_start)
+        feats, masks = actor.inputs(obs, self.memory, self.episode_start, state)
         last_q = actor.q_values(feats, masks, self.memory, self.episode_start)
         prev = np.where(self.episode_start[:, None], NO_ACTION, self.memory.prev_action)
         batch = self.rollout.batch(feats, prev, self.episode_start, last_q, masks)
-        rows = self.rng["replay"]
+        rng = self.rng["replay"]
         for _ in range(tc.epochs):
-            order = torch.from_numpy(rows.permutation(tc.n_envs))
+            order = torch.from_numpy(rng.permutation(tc.n_envs))
             for idx in torch.tensor_split(order, tc.minibatches):
-                self.losses.append(self.learner.update_rollout(batch.rows(idx)))
+                demos = self.demo_set.sample(tc.demo_batch, rng) if self.demo_set is not None else None
+                self.losses.append(self.learner.update_rollout(batch.rows(idx), demos))
+
+    def prepare_demonstrations(self) -> float:
+        """The teacher's episodes (demos.npz in the run folder, collected on first use); returns the
+        seconds spent collecting, which count as training time."""
+        tc = self.config.train
+        if not tc.demo_episodes or self.demo_set is not None:
+            return 0.0
+        path = self.out / "demos.npz"
+        if path.exists():  # a resumed run: its collection time is in the run's earlier wall time
+            self.demo_set = DemoSet(Demonstrations.load(path), self.actor)
+            return 0.0
+        start = time.perf_counter()
+        rng = Streams(self.config.seed).generator("policy")
+        core = PlumeCore(fresh_maps(self.dataset, tc.fresh_maps, int(rng.integers(2**31))), self.env_cfg) \
+            if tc.fresh_maps else self.core
+        teacher = make_policy(tc.demo_teacher, TaskInfo.from_core(core), rng)
+        with progress_bar(tc.demo_episodes, desc=f"demonstrations ({tc.demo_teacher})", unit="ep",
+                          enabled=self.progress) as bar:
+            demos = collect_demonstrations(core, teacher, tc.demo_episodes, tc.demo_max_steps, rng,
+                                           progress=bar.update)
+        demos.save(path)
+        self.demo_set = DemoSet(demos, self.actor)
+        return time.perf_counter() - start
 
     def new_map_pool(self) -> None:
         """Renew the fresh map pool; the episodes in flight are cut (their last rollout step was
@@ -330,7 +359,8 @@ class Trainer:
 
         lc = self.config.learner
         policy = QPolicy(self.learner.online, self.task, self.config.train.observe_found_count,
-                         lc.mask_invalid, delta=lc.delta_features, wind_frame=lc.wind_frame)
+                         lc.mask_invalid, delta=lc.delta_features, wind_frame=lc.wind_frame,
+                         visits=lc.visit_features)
         res = run_suite(policy, self.val_suite, self.dataset, batch_size=self.val_suite.n_episodes,
                         progress=False, name="val")
         val = {"val/success_rate": float(res.success.mean()), "val/steps_mean": float(res.steps.mean()),
@@ -356,8 +386,9 @@ class Trainer:
             row.update({"train/episode_return": arr[:, 0].mean(), "train/steps": arr[:, 1].mean(),
                         "train/success": arr[:, 2].mean()})
         if self.losses:
-            for key in ("loss", "q_mean", "td_abs"):
-                row[f"train/{key}"] = float(np.mean([m[key] for m in self.losses]))
+            for key in ("loss", "q_mean", "td_abs", "demo_margin", "demo_agree"):
+                if key in self.losses[0]:
+                    row[f"train/{key}"] = float(np.mean([m[key] for m in self.losses]))
         row.update(extra or {})
         self.window, self.losses = [], []
         return row
@@ -378,7 +409,8 @@ class Trainer:
                 "env": {k: getattr(s, k) for k in ("map_index", "positions", "found", "steps", "noise_k",
                                                    "readings")},
                 "memory": {"h": self.memory.h, "c": self.memory.c, "prev_action": self.memory.prev_action,
-                           "hold": self.memory.hold, "prev_obs": self.memory.prev_obs},
+                           "hold": self.memory.hold, "prev_obs": self.memory.prev_obs,
+                           "visited": self.memory.visited},
                 "rng": {k: g.bit_generator.state for k, g in self.rng.items()},
                 "loop": {"episode_start": self.episode_start, "ep_return": self.ep_return,
                          "episodes": self.episodes, "env_steps": self.env_steps, "iterations": self.iterations,
@@ -401,6 +433,7 @@ class Trainer:
         self.memory.h, self.memory.c, self.memory.prev_action = m["h"], m["c"], np.array(m["prev_action"])
         self.memory.hold = np.array(m["hold"])
         self.memory.prev_obs = None if m["prev_obs"] is None else np.array(m["prev_obs"])
+        self.memory.visited = None if m.get("visited") is None else np.array(m["visited"])
         for k, st in data["rng"].items():
             self.rng[k].bit_generator.state = st
         loop = data["loop"]
@@ -420,6 +453,7 @@ class Trainer:
         self.out.mkdir(parents=True, exist_ok=True)
         write_text(self.out / "config.toml",
                      dumps_toml(self.config.to_dict()))
+        self.wall_before += self.prepare_demonstrations()
         writer = _tensorboard(self.out, purge_step=self.env_steps)
         start, stopped = time.perf_counter(), ""
         last = (start, self.env_steps, self.learner.n_updates)
@@ -522,7 +556,7 @@ class Trainer:
 def train(config: RunConfig, out, progress: bool = True, stop_after_updates: int | None = None) -> TrainResult:
     """Start a fresh run in ``out`` (an existing run there is replaced)."""
     out = Path(out)
-    for name in ("metrics.csv", "checkpoint.pt", "best.pt", "final.pt"):
+    for name in ("metrics.csv", "checkpoint.pt", "best.pt", "final.pt", "demos.npz"):
         (out / name).unlink(missing_ok=True)
     for old in out.glob("events.out.tfevents.*"):
         old.unlink()

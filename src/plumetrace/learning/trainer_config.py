@@ -56,6 +56,14 @@ class TrainConfig:
     shaping: float = 0.0
     """Weight of a potential-based shaping term on the swarm's best log reading (Ng et al. 1999;
     0 = off, the paper). Training targets only: reported returns are the task's reward."""
+    demo_episodes: int = 0
+    """Teacher episodes to imitate with the large-margin loss (rollout path; 0 = none, the paper)."""
+    demo_teacher: str = "bayes"
+    """The searcher that demonstrates (a policy name; it plays training or fresh maps only)."""
+    demo_batch: int = 16
+    """Demonstrated episodes in each update's demonstration batch."""
+    demo_max_steps: int = 300
+    """Step cap of a demonstrated episode (episodes that do not finish are not kept)."""
     replay_size: int = 200000
     """Transitions kept in the replay buffer (all parallel envs together)."""
     updates_per_step: float = 1.0
@@ -122,6 +130,17 @@ class TrainConfig:
         for name in ("rollout_len", "minibatches", "epochs", "fresh_every"):
             value = getattr(self, name)
             check(isinstance(value, int) and value >= 1, f"train {name}={value!r} must be an integer >= 1")
+        for name in ("demo_batch", "demo_max_steps"):
+            value = getattr(self, name)
+            check(isinstance(value, int) and value >= 1, f"train {name}={value!r} must be an integer >= 1")
+        check(isinstance(self.demo_episodes, int) and self.demo_episodes >= 0,
+              f"train demo_episodes={self.demo_episodes!r} must be an integer >= 0")
+        check(self.demo_episodes == 0 or self.experience == "rollout",
+              "train demo_episodes needs experience=\"rollout\" (the replay path learns without a teacher)")
+        from plumetrace.policies.registry import POLICIES, PRIVILEGED
+        teachers = sorted(set(POLICIES) - PRIVILEGED)
+        check(self.demo_teacher in teachers,
+              f"train demo_teacher={self.demo_teacher!r} is not one of {', '.join(teachers)}")
         check(isinstance(self.fresh_maps, int) and self.fresh_maps >= 0,
               f"train fresh_maps={self.fresh_maps!r} must be an integer >= 0")
         check(self.experience != "rollout" or self.minibatches <= self.n_envs,

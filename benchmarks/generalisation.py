@@ -1,0 +1,80 @@
+"""A learned model on the test suite and on maps it never saw: other seeds and other wind headings.
+
+    .venv/bin/python benchmarks/generalisation.py --checkpoint models/addrqn-fast-n2/model.pt \
+        [--episodes 2000] [--test-episodes 10000] [--out benchmarks/results/generalisation.json]
+
+Suites (cap 1000, N from the model):
+- ``test``: the default test suite (the paper's maps, test split, suite seed 0), --test-episodes;
+- ``test-seed1``: the same maps, starts and noise from suite seed 1;
+- ``maps-seed7``: a dataset generated with seed 7 (its test split), wind at 0 degrees;
+- ``wind-90`` / ``wind-180`` / ``wind-270``: datasets of seed 0 with the wind turned.
+A benchmark, not a test: it prints a table and writes a JSON record.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+from plumetrace.evaluation.metrics import summarize
+from plumetrace.evaluation.runner import run_suite, suite_task
+from plumetrace.evaluation.suite import make_suite
+from plumetrace.learning.checkpoint import load_model
+from plumetrace.learning.policy import load_policy
+from plumetrace.scenarios import GeneratorConfig, default_dataset, generate
+
+SUITES = ("test", "test-seed1", "maps-seed7", "wind-90", "wind-180", "wind-270")
+
+
+def dataset_of(name: str):
+    if name.startswith("wind-"):
+        return generate(GeneratorConfig(wind_direction=float(name.split("-")[1])))
+    if name == "maps-seed7":
+        return generate(GeneratorConfig(seed=7))
+    return default_dataset()
+
+
+def evaluate(checkpoint: Path, name: str, episodes: int, n_agents: int, workers: int) -> dict:
+    dataset = dataset_of(name)
+    suite = make_suite(dataset, n_episodes=episodes, n_agents=n_agents, max_steps=1000,
+                       seed=1 if name == "test-seed1" else 0)
+    policy = load_policy(checkpoint, suite_task(suite, dataset), np.random.default_rng(0))
+    res = run_suite(policy, suite, dataset, progress=False, name=name, workers=workers)
+    return {"suite": name, "fingerprint": suite.fingerprint(), **summarize(res)}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--checkpoint", required=True, help="model file")
+    ap.add_argument("--episodes", type=int, default=2000, help="episodes of each generalisation suite")
+    ap.add_argument("--test-episodes", type=int, default=10000, help="episodes of the test suite")
+    ap.add_argument("--suites", default=",".join(SUITES), help=f"comma-separated subset of {', '.join(SUITES)}")
+    ap.add_argument("--workers", type=int, default=1, help="processes per suite")
+    ap.add_argument("--out", default=None, help="JSON file to write (default: print only)")
+    args = ap.parse_args()
+    checkpoint = Path(args.checkpoint)
+    n_agents = int(load_model(checkpoint)["n_agents"])
+    rows = []
+    for name in args.suites.split(","):
+        start = time.perf_counter()
+        row = evaluate(checkpoint, name, args.test_episodes if name == "test" else args.episodes, n_agents,
+                       args.workers)
+        rows.append(row)
+        print(f"{name:11s} {row['eval/episodes']:6d} ep  success {100 * row['eval/success_rate']:6.2f} % "
+              f"[{100 * row['eval/success_ci_low']:.2f}, {100 * row['eval/success_ci_high']:.2f}]  "
+              f"steps {row['eval/steps_mean']:7.2f} (successes {row['eval/steps_success_mean'] or float('nan'):6.2f})"
+              f"  {time.perf_counter() - start:5.0f} s", flush=True)
+    if args.out:
+        record = {"checkpoint": str(checkpoint), "rows": rows,
+                  "machine": f"{platform.machine()} {platform.system()}, {platform.python_version()}"}
+        Path(args.out).write_text(json.dumps(record, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
