@@ -48,3 +48,15 @@ def test_toml_writer_quotes_any_key():
     back = tomllib.loads(dumps_toml(data))
     assert back == {"a key": 1, "dotted.key": {"x y": [1.5, 2.0], "s": 'say "hi"'}, "inf": float("inf")}
     assert tomllib.loads(dumps_toml({"k": 1}, "outer.inner")) == {"outer": {"inner": {"k": 1}}}
+
+
+def test_pretrained_model_is_package_data():
+    from plumetrace import demo
+
+    packaged = Path(plumetrace.__file__).parent / "models" / "addrqn-fast-n2" / "model.pt"
+    assert demo.pretrained_model() == packaged == demo.PRETRAINED
+    assert packaged.samefile(ROOT / "models" / "addrqn-fast-n2" / "model.pt")
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    assert "models/*/model.pt" in project["tool"]["setuptools"]["package-data"]["plumetrace"]
+    with pytest.raises(plumetrace.PlumetraceError, match="'nope' is not installed"):
+        demo.pretrained_model("nope")

@@ -3,6 +3,7 @@ ADDRQN (trained here, and the committed model) -> the comparison table."""
 
 from __future__ import annotations
 
+from importlib import resources
 from pathlib import Path
 
 from plumetrace.scenarios import GeneratorConfig, MapDataset, generate, save
@@ -101,8 +102,24 @@ def evaluate_step(out: Path, dataset: MapDataset, suite, searchers=DEMO_SEARCHER
 
 # --- train step (learning area) -----------------------------------------------------------------
 
-PRETRAINED = Path(__file__).resolve().parents[2] / "models" / "addrqn-fast-n2" / "model.pt"
-"""The committed fast-preset ADDRQN model for N = 2 (see models/addrqn-fast-n2/README.md)."""
+def _packaged(name: str) -> Path:
+    return Path(str(resources.files("plumetrace").joinpath("models", name, "model.pt")))
+
+
+def pretrained_model(name: str = "addrqn-fast-n2") -> Path:
+    """The committed model ``models/<name>/model.pt``, found as package data with
+    importlib.resources (a wheel ships it as ``plumetrace/models/<name>/``; in the source tree
+    ``src/plumetrace/models`` is a link to the repository's ``models/``)."""
+    from plumetrace.errors import check
+
+    path = _packaged(name)
+    check(path.is_file(), f"pretrained model {name!r} is not installed (looked for {str(path)!r})")
+    return path
+
+
+PRETRAINED = _packaged("addrqn-fast-n2")
+"""The committed fast-preset ADDRQN model for N = 2 (see models/addrqn-fast-n2/README.md), as
+package data."""
 
 
 def learner_step(out: Path, dataset: MapDataset, suite, pretrained: bool, minutes: float) -> list[dict]:
@@ -119,7 +136,7 @@ def learner_step(out: Path, dataset: MapDataset, suite, pretrained: bool, minute
         result = train(config, out / "train" / "addrqn")
         models[f"addrqn ({minutes:g} min here)"] = result.out / "best.pt"
         print(f"train: {result.episodes} episodes in {result.wall_s:.0f} s -> {result.out / 'best.pt'}")
-    models["addrqn (pretrained)"] = PRETRAINED
+    models["addrqn (pretrained)"] = pretrained_model()
     return [evaluate_model(out, dataset, suite, name, path) for name, path in models.items()]
 
 
