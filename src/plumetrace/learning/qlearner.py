@@ -82,6 +82,9 @@ class LearnerConfig:
     """lambda of the Q(lambda) targets of the rollout path (the replay path uses n_step)."""
     reward_scale: float = 1.0
     """Rewards are multiplied by this in the targets (the task's reward is reported unscaled)."""
+    average_policy: bool = False
+    """Validate and save the Polyak average of the online weights (the target network, rate tau)
+    instead of the latest weights: a steadier greedy policy (beyond the paper)."""
     demo_weight: float = 1.0
     """Weight of the large-margin demonstration loss (DQfD) beside the TD loss (with demonstrations)."""
     demo_margin: float = 0.1
@@ -198,6 +201,8 @@ class QLearner:
         if cfg.grad_clip > 0:
             torch.nn.utils.clip_grad_norm_(self.online.parameters(), cfg.grad_clip)
         self.optimizer.step()
+        if cfg.average_policy:
+            self.soft_update()
         self.n_updates += 1
         return {"loss": float(per.detach().mean()), "q_mean": float(q_sa.detach().mean()),
                 "td_abs": float(err.detach().abs().mean()), **metrics}
@@ -221,6 +226,11 @@ class QLearner:
         per_agent = (gap * valid).sum(dim=(1, 2)) / valid.sum(dim=(1, 2)).clamp(min=1.0)
         agree = float(((q.argmax(-1, keepdim=True) == expert).squeeze(-1).float() * valid).sum() / valid.sum().clamp(min=1.0) / N)
         return per_agent.sum(), agree
+
+    @property
+    def policy_network(self) -> QNetwork:
+        """The network that is validated and saved: the online one, or its average (average_policy)."""
+        return self.target if self.config.average_policy else self.online
 
     @torch.no_grad()
     def soft_update(self) -> None:

@@ -358,7 +358,7 @@ class Trainer:
         from plumetrace.evaluation.runner import run_suite
 
         lc = self.config.learner
-        policy = QPolicy(self.learner.online, self.task, self.config.train.observe_found_count,
+        policy = QPolicy(self.learner.policy_network, self.task, self.config.train.observe_found_count,
                          lc.mask_invalid, delta=lc.delta_features, wind_frame=lc.wind_frame,
                          visits=lc.visit_features)
         res = run_suite(policy, self.val_suite, self.dataset, batch_size=self.val_suite.n_episodes,
@@ -395,7 +395,7 @@ class Trainer:
 
     def save_model(self, path: Path, val: dict | None = None) -> None:
         cfg = self.config
-        save_model(path, self.learner.online.state_dict(), cfg.learner.__dict__, cfg.train.n_agents,
+        save_model(path, self.learner.policy_network.state_dict(), cfg.learner.__dict__, cfg.train.n_agents,
                    self.n_features, cfg.train.observe_found_count, self.task.grid_shape,
                    extra={"config": json.dumps(cfg.to_dict()), "updates": self.learner.n_updates,
                           "episodes": self.episodes, "val": json.dumps(val or {})})
