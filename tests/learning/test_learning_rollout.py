@@ -159,7 +159,7 @@ def test_fresh_maps_never_hold_a_test_split_map():
 ROLLOUT = {"train.experience": '"rollout"', "train.rollout_len": 4, "train.minibatches": 2, "learner.shared": "true",
            "learner.layer_norm": "true", "learner.wind_frame": "true", "learner.reward_scale": 0.1,
            "train.fresh_maps": 30, "train.fresh_every": 5, "train.shaping": 0.5,
-           "learner.visit_features": "true", "learner.delta_features": "true"}
+           "learner.visit_features": "true", "learner.delta_features": "true", "learner.visit_reach": 3}
 
 
 def test_rollout_path_is_deterministic_and_resumes_exactly(tmp_path, tiny_maps):
@@ -211,3 +211,14 @@ def test_visit_features_mark_moves_into_visited_or_off_grid_cells():
     assert v[1].tolist() == [0, 1, 0, 1, 0, 1]  # agent 1 in a corner: -x, -y, -z leave the grid
     turned = neighbour_visits(visited, np.array([[[1, 1, 1], [0, 0, 0]]]), (3, 3, 3), move_order=[2, 3, 1, 0, 4, 5])
     assert turned.reshape(2, 6)[0].tolist() == [0, 0, 0, 1, 0, 0]  # in a frame where move 3 is world +x
+
+
+def test_visit_reach_reports_the_searched_share_of_the_corridor_ahead():
+    from plumetrace.learning.features import feature_size, mark_visited, neighbour_visits
+
+    visited = mark_visited(np.zeros((1, 125), dtype=bool), np.array([[[2, 2, 2], [4, 2, 2]]]), (5, 5, 5))
+    v = neighbour_visits(visited, np.array([[[1, 2, 2]]]), (5, 5, 5), reach=3).reshape(12)
+    assert v[:6].tolist() == [1, 0, 0, 0, 0, 0]  # +x neighbour (2,2,2) visited
+    assert v[6] == 0.5  # +x at 2 and 3 cells: (3,2,2) no, (4,2,2) yes
+    assert v[7] == 1.0  # -x at 2 and 3 cells: both off the grid
+    assert feature_size(2, True, True, True, 3) == 2 * (6 + 2 + 12) + 1

@@ -38,9 +38,10 @@ FINE_LOW, FINE_HIGH = -12.0, 4.0
 DELTA_PER_AGENT = 2
 
 
-def feature_size(n_agents: int, found_count: bool, delta: bool = False, visits: bool = False) -> int:
+def feature_size(n_agents: int, found_count: bool, delta: bool = False, visits: bool = False,
+                 visit_reach: int = 1) -> int:
     """Length of the scaled joint observation."""
-    per_agent = FEATURES_PER_AGENT + DELTA_PER_AGENT * int(delta) + len(MOVES) * int(visits)
+    per_agent = FEATURES_PER_AGENT + DELTA_PER_AGENT * int(delta) + len(MOVES) * int(visits) * (1 + int(visit_reach > 1))
     return n_agents * per_agent + int(found_count)
 
 
@@ -52,16 +53,27 @@ def mark_visited(visited: np.ndarray, cells: np.ndarray, grid_shape) -> np.ndarr
     return out
 
 
-def neighbour_visits(visited: np.ndarray, cells: np.ndarray, grid_shape, move_order=None) -> np.ndarray:
+def neighbour_visits(visited: np.ndarray, cells: np.ndarray, grid_shape, move_order=None, reach: int = 1) -> np.ndarray:
     """(E, N * 6) float32: 1 where an agent's move (in ``move_order``, world action indices; default
-    0..5) leads to a visited cell or off the grid, else 0 (see the module docstring)."""
+    0..5) leads to a visited cell or off the grid, else 0 (see the module docstring). With
+    ``reach`` > 1, per agent 6 more values follow: the share of visited (or off-grid) cells 2..reach
+    cells away in each move's direction (how searched the corridor ahead is)."""
     order = np.arange(len(MOVES)) if move_order is None else np.asarray(move_order)
+    near = _seen_at(visited, cells, grid_shape, order, 1)
+    if reach <= 1:
+        return near.reshape(len(visited), -1)
+    far = np.mean([_seen_at(visited, cells, grid_shape, order, d) for d in range(2, reach + 1)], axis=0)
+    return np.concatenate([near, far.astype(np.float32)], axis=-1).reshape(len(visited), -1)
+
+
+def _seen_at(visited, cells, grid_shape, order, distance: int) -> np.ndarray:
+    """(E, N, 6) float32: the cell ``distance`` moves away in each direction is visited or off-grid."""
     grid = np.asarray(grid_shape)
-    new = cells[:, :, None, :] + MOVES[order][None, None]  # (E, N, 6, 3)
+    new = cells[:, :, None, :] + distance * MOVES[order][None, None]  # (E, N, 6, 3)
     inside = ((new >= 0) & (new < grid)).all(axis=-1)
     flat = np.ravel_multi_index(tuple(np.moveaxis(np.clip(new, 0, grid - 1), -1, 0)), tuple(grid))
     seen = np.take_along_axis(visited, flat.reshape(len(visited), -1), axis=1).reshape(inside.shape)
-    return (seen | ~inside).astype(np.float32).reshape(len(visited), -1)
+    return (seen | ~inside).astype(np.float32)
 
 
 def scale_observation(obs: np.ndarray, n_agents: int, grid_shape, n_sources: int,

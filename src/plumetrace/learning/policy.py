@@ -60,14 +60,14 @@ class QPolicy:
 
     def __init__(self, network: QNetwork, task: TaskInfo, found_count: bool, mask_invalid: bool,
                  epsilon: float = 0.0, rng: np.random.Generator | None = None, explore_repeat: int = 1,
-                 delta: bool = False, wind_frame: bool = False, visits: bool = False):
+                 delta: bool = False, wind_frame: bool = False, visits: bool = False, visit_reach: int = 1):
         check(network.n_agents == task.n_agents,
               f"the model has {network.n_agents} agents, the task {task.n_agents}")
         self.network, self.task = network, task
         self.found_count, self.mask_invalid = found_count, mask_invalid
         self.epsilon = float(epsilon)
         self.explore_repeat = int(explore_repeat)
-        self.delta, self.visits = bool(delta), bool(visits)
+        self.delta, self.visits, self.visit_reach = bool(delta), bool(visits), int(visit_reach)
         self.rng = rng if rng is not None else np.random.default_rng(0)
         self.frame = WindFrame(task.wind_direction, task.grid_shape, enabled=wind_frame)
 
@@ -104,7 +104,7 @@ class QPolicy:
         if self.visits:
             _, cells = split_observation(observation, n)
             visits = neighbour_visits(self._visited(memory, first, cells), cells, self.task.grid_shape,
-                                      self.frame.world_action)
+                                      self.frame.world_action, self.visit_reach)
         framed = self.frame.observation(observation, n)
         features = scale_observation(framed, n, self.frame.grid_shape, self.task.n_sources, found, previous, first,
                                      visits)
@@ -227,4 +227,5 @@ def load_policy(path, task: TaskInfo, rng: np.random.Generator | None = None, ep
     network.eval()
     return QPolicy(network, task, found_count=bool(model["found_count"]), mask_invalid=bool(cfg["mask_invalid"]),
                    epsilon=epsilon, rng=rng, delta=bool(cfg.get("delta_features", False)),
-                   wind_frame=bool(cfg.get("wind_frame", False)), visits=bool(cfg.get("visit_features", False)))
+                   wind_frame=bool(cfg.get("wind_frame", False)), visits=bool(cfg.get("visit_features", False)),
+                   visit_reach=int(cfg.get("visit_reach", 1)))

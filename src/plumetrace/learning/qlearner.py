@@ -72,6 +72,8 @@ class LearnerConfig:
     """Leave moves off the grid out of greedy choices, exploration and targets (beyond the paper)."""
     visit_features: bool = False
     """Tell each agent which of its moves lead to cells the swarm has visited (features.py; beyond the paper)."""
+    visit_reach: int = 1
+    """With visit_features: also the visited share of the cells 2..visit_reach moves away per direction."""
     shared: bool = False
     """One network for every agent, with a learned agent-index embedding (beyond the paper)."""
     layer_norm: bool = False
@@ -91,7 +93,7 @@ class LearnerConfig:
     """Margin by which a demonstrated move must beat every other move's Q-value."""
 
     def __post_init__(self) -> None:
-        for name in ("hidden", "embed", "action_embed", "batch_size", "seq_len", "n_step"):
+        for name in ("hidden", "embed", "action_embed", "batch_size", "seq_len", "n_step", "visit_reach"):
             value = getattr(self, name)
             check(isinstance(value, int) and value >= 1, f"learner {name}={value!r} must be an integer >= 1")
         check(isinstance(self.burn_in, int) and self.burn_in >= 0,

@@ -171,11 +171,13 @@ class Trainer:
         self.map_seed = int(self.rng["maps"].integers(2**31)) if tc.fresh_maps else None
         self.core = self.new_core()
         self.task = TaskInfo.from_core(self.core)
-        self.n_features = feature_size(tc.n_agents, tc.observe_found_count, lc.delta_features, lc.visit_features)
+        self.n_features = feature_size(tc.n_agents, tc.observe_found_count, lc.delta_features, lc.visit_features,
+                                       lc.visit_reach)
         self.learner = QLearner(lc, tc.n_agents, self.n_features, seed=config.seed, device=tc.device)
         self.actor = QPolicy(self.learner.online, self.task, tc.observe_found_count, lc.mask_invalid,
                              epsilon=1.0, rng=self.rng["exploration"], explore_repeat=tc.explore_repeat,
-                             delta=lc.delta_features, wind_frame=lc.wind_frame, visits=lc.visit_features)
+                             delta=lc.delta_features, wind_frame=lc.wind_frame, visits=lc.visit_features,
+                             visit_reach=lc.visit_reach)
         self.rollout = RolloutBuffer() if tc.experience == "rollout" else None
         self.demo_set = None  # demonstrations, prepared when the run starts
         self.replay = None
@@ -360,7 +362,7 @@ class Trainer:
         lc = self.config.learner
         policy = QPolicy(self.learner.policy_network, self.task, self.config.train.observe_found_count,
                          lc.mask_invalid, delta=lc.delta_features, wind_frame=lc.wind_frame,
-                         visits=lc.visit_features)
+                         visits=lc.visit_features, visit_reach=lc.visit_reach)
         res = run_suite(policy, self.val_suite, self.dataset, batch_size=self.val_suite.n_episodes,
                         progress=False, name="val")
         val = {"val/success_rate": float(res.success.mean()), "val/steps_mean": float(res.steps.mean()),

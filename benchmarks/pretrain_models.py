@@ -1,0 +1,80 @@
+"""Train the pretrained fast-preset ADDRQN models and package each as models/addrqn-fast-nN/.
+
+    .venv/bin/python benchmarks/pretrain_models.py --agents 2 [--budget-s 600] [--test-episodes 10000]
+        [--set key=value ...] [--runs runs/pretrain] [--resume] [--no-package]
+
+For each N: `plumetrace train --algo addrqn --preset fast --agents N` into RUNS/addrqn-fast-nN
+(``--resume`` continues a stopped run there with the new budget), then its best validation model
+(training-map validation only) is evaluated on the default test suite for N (seed 0, cap 1000,
+--test-episodes episodes), and model.pt, config.toml, metrics.csv, learning_curve.png,
+training_summary.json and evaluation.json/.md are copied to models/addrqn-fast-nN/ (README.md
+there is written by hand). A benchmark, not a test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from plumetrace.evaluation.commands import evaluation_meta
+from plumetrace.evaluation.metrics import summarize
+from plumetrace.evaluation.runner import run_suite, suite_task
+from plumetrace.evaluation.suite import make_suite
+from plumetrace.learning.config import run_config
+from plumetrace.learning.policy import load_policy
+from plumetrace.learning.trainer import resume, train
+from plumetrace.files import write_text
+from plumetrace.reports.tables import compare_markdown, result_record
+from plumetrace.scenarios import default_dataset
+
+MODELS = Path(__file__).resolve().parents[1] / "models"
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--agents", default="2", help="comma-separated swarm sizes (default 2)")
+    ap.add_argument("--budget-s", type=float, default=600.0, help="training wall time per model (default 600)")
+    ap.add_argument("--test-episodes", type=int, default=10000)
+    ap.add_argument("--set", dest="overrides", action="append", default=[])
+    ap.add_argument("--runs", default="runs/pretrain", help="folder of the run folders")
+    ap.add_argument("--resume", action="store_true", help="continue the stopped runs with the new budget")
+    ap.add_argument("--no-package", action="store_true", help="train and evaluate only")
+    args = ap.parse_args()
+    dataset = default_dataset()
+    for n in (int(a) for a in args.agents.split(",")):
+        name = f"addrqn-fast-n{n}"
+        run = Path(args.runs) / name
+        budget = [f"train.time_limit_s={args.budget_s}"]
+        if args.resume:
+            result = resume(run, overrides=budget + args.overrides)
+        else:
+            result = train(run_config("addrqn", "fast", n_agents=n, seed=0, overrides=budget + args.overrides), run)
+        suite = make_suite(dataset, n_episodes=args.test_episodes, n_agents=n, max_steps=1000, seed=0)
+        policy = load_policy(run / "best.pt", suite_task(suite, dataset), np.random.default_rng(0))
+        results = run_suite(policy, suite, dataset, name=name)
+        record = result_record(name, summarize(results), evaluation_meta(suite, dataset, "default", "(in memory)", results))
+        m = record["metrics"]
+        print(f"{name}: {result.updates} updates, {result.env_steps} env-steps in {result.wall_s:.0f} s; test "
+              f"{100 * m['eval/success_rate']:.2f} % [{100 * m['eval/success_ci_low']:.2f}, "
+              f"{100 * m['eval/success_ci_high']:.2f}], steps {m['eval/steps_mean']:.2f} "
+              f"(successes {m['eval/steps_success_mean']:.2f})", flush=True)
+        if args.no_package:
+            continue
+        folder = MODELS / name
+        folder.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(run / "best.pt", folder / "model.pt")
+        for file in ("config.toml", "metrics.csv", "learning_curve.png"):
+            shutil.copyfile(run / file, folder / file)
+        shutil.copyfile(run / "summary.json", folder / "training_summary.json")
+        write_text(folder / "evaluation.json", json.dumps(record, indent=2) + "\n")
+        write_text(folder / "evaluation.md", compare_markdown([record]))
+        print(f"  -> {folder}", json.dumps({k: m[k] for k in ("eval/success_rate", "eval/steps_mean")}))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
