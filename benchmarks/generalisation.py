@@ -7,7 +7,8 @@ Suites (cap 1000, N from the model):
 - ``test``: the default test suite (the paper's maps, test split, suite seed 0), --test-episodes;
 - ``test-seed1``: the same maps, starts and noise from suite seed 1;
 - ``maps-seed7``: a dataset generated with seed 7 (its test split), wind at 0 degrees;
-- ``wind-90`` / ``wind-180`` / ``wind-270``: datasets of seed 0 with the wind turned.
+- ``wind-90`` / ``wind-180`` / ``wind-270``: datasets of seed 0 with the wind turned;
+- ``maps-seed8-wind-180``: a dataset of seed 8 with the wind at 180 degrees.
 A benchmark, not a test: it prints a table and writes a JSON record.
 """
 
@@ -28,10 +29,12 @@ from plumetrace.learning.checkpoint import load_model
 from plumetrace.learning.policy import load_policy
 from plumetrace.scenarios import GeneratorConfig, default_dataset, generate
 
-SUITES = ("test", "test-seed1", "maps-seed7", "wind-90", "wind-180", "wind-270")
+SUITES = ("test", "test-seed1", "maps-seed7", "wind-90", "wind-180", "wind-270", "maps-seed8-wind-180")
 
 
 def dataset_of(name: str):
+    if name == "maps-seed8-wind-180":
+        return generate(GeneratorConfig(seed=8, wind_direction=180.0))
     if name.startswith("wind-"):
         return generate(GeneratorConfig(wind_direction=float(name.split("-")[1])))
     if name == "maps-seed7":

@@ -8,13 +8,17 @@ from pathlib import Path
 def register(sub) -> None:
     """Add this area's subcommands to the top-level parser."""
     p = sub.add_parser("train", help="train a Q-learner (dqn, drqn, ddrqn, adrqn, addrqn) into a run folder")
-    p.add_argument("--algo", default="addrqn", help="learner: dqn, drqn, ddrqn, adrqn or addrqn (default addrqn)")
-    p.add_argument("--preset", default="fast", help="hyper-parameters: fast (2 CPU cores), paper (Table 1), tiny")
+    from plumetrace.learning.config import ALGOS, preset_names
+
+    p.add_argument("--algo", default="addrqn", choices=ALGOS, help="learner (default addrqn)")
+    p.add_argument("--preset", default="fast", choices=preset_names(),
+                   help="hyper-parameters: fast (the best on 2 CPU cores), paper (Table 1), replay (the replay "
+                        "learner), tiny (seconds; default fast)")
     p.add_argument("--agents", type=int, default=None, help="drones N (default: the preset's, 2)")
     p.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a setting, e.g. learner.lr=3e-4 or train.episodes=500 (repeatable)")
-    p.add_argument("--out", default=None, help="run folder (default runs/ALGO-PRESET-nN-sSEED)")
+    p.add_argument("--out", default=None, metavar="FOLDER", help="run folder (default runs/ALGO-PRESET-nN-sSEED)")
     p.add_argument("--resume", action="store_true", help="continue the stopped run in --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(run=run)

@@ -28,6 +28,7 @@ checkpoint at a loop boundary, so a resumed run continues exactly as an uninterr
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 import signal
@@ -42,7 +43,7 @@ import torch
 from plumetrace.config import dumps_toml, load_toml
 from plumetrace.envs.core import EnvConfig, PlumeCore
 from plumetrace.envs.sensors import SensorConfig
-from plumetrace.errors import check
+from plumetrace.errors import PlumetraceError, check
 from plumetrace.learning.checkpoint import load_checkpoint, save_checkpoint, save_model
 from plumetrace.learning.config import RunConfig, from_file_dict
 from plumetrace.learning.demos import DemoSet, Demonstrations, collect_demonstrations
@@ -517,11 +518,14 @@ class Trainer:
         self.rows.append(row)
         path = self.out / "metrics.csv"
         new = not path.exists() or len(self.rows) == 1
+        buffer = io.StringIO()  # the row goes out in one write: a kill leaves a whole row or none
+        w = csv.DictWriter(buffer, fieldnames=COLUMNS, extrasaction="ignore")
+        if new:
+            w.writeheader()
+        w.writerow({k: _csv(row.get(k)) for k in COLUMNS})
         with open(path, "w" if new else "a", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore")
-            if new:
-                w.writeheader()
-            w.writerow({k: _csv(row.get(k)) for k in COLUMNS})
+            f.write(buffer.getvalue())
+            f.flush()
         if writer is not None:
             for k, v in row.items():
                 if "/" in k and v is not None and not (isinstance(v, float) and math.isnan(v)):
@@ -555,18 +559,25 @@ class Trainer:
             print(f"plumetrace: learning curve not written ({type(exc).__name__}: {exc})")
 
 
+RESUME_CHANGES = ("episodes", "time_limit_s", "patience", "stop_at_target", "target_success", "target_steps",
+                  "log_every", "checkpoint_every", "threads", "device", "val_every")
+"""Train settings a resumed run may change; everything else would not fit its checkpoint."""
+
+
 def train(config: RunConfig, out, progress: bool = True, stop_after_updates: int | None = None) -> TrainResult:
-    """Start a fresh run in ``out`` (an existing run there is replaced)."""
+    """Start a fresh run in ``out`` (an existing run there is replaced, once the new one is set up)."""
     out = Path(out)
-    for name in ("metrics.csv", "checkpoint.pt", "best.pt", "final.pt", "demos.npz"):
-        (out / name).unlink(missing_ok=True)
-    for old in out.glob("events.out.tfevents.*"):
-        old.unlink()
-    return Trainer(config, out, progress).run(stop_after_updates)
+    trainer = Trainer(config, out, progress)  # every setting and file checked before the disk is touched
+    with run_lock(out):
+        for name in ("metrics.csv", "checkpoint.pt", "best.pt", "final.pt", "demos.npz"):
+            (out / name).unlink(missing_ok=True)
+        for old in out.glob("events.out.tfevents.*"):
+            old.unlink()
+        return trainer.run(stop_after_updates)
 
 
 def resume(out, progress: bool = True, overrides=(), stop_after_updates: int | None = None) -> TrainResult:
-    """Continue the run in ``out`` from its checkpoint (``overrides`` change its config)."""
+    """Continue the run in ``out`` from its checkpoint (``overrides`` of RESUME_CHANGES change its config)."""
     out = Path(out)
     data = load_checkpoint(out / "checkpoint.pt")
     config = from_file_dict(data["config"])
@@ -575,11 +586,43 @@ def resume(out, progress: bool = True, overrides=(), stop_after_updates: int | N
         tables = {"learner": config.learner.__dict__.copy(), "train": config.train.__dict__.copy()}
         for item in overrides:
             apply_override(tables, item)
+        changed = [f"{t}.{k}" for t in tables for k, v in tables[t].items()
+                   if v != getattr(getattr(config, t), k) and not (t == "train" and k in RESUME_CHANGES)]
+        check(not changed, f"train --resume cannot change {', '.join(changed)} (the checkpoint was made with "
+                           f"other values); a resumed run may change train.{', train.'.join(RESUME_CHANGES)}")
         config = from_file_dict({**config.to_dict(), **tables})
     trainer = Trainer(config, out, progress)
-    trainer.load_state_dict(data)
-    trainer.rewrite_metrics()
-    return trainer.run(stop_after_updates)
+    with run_lock(out):
+        trainer.load_state_dict(data)
+        trainer.rewrite_metrics()
+        return trainer.run(stop_after_updates)
+
+
+class run_lock:
+    """An exclusive lock on a run folder (``.lock``, flock'ed): a second process that trains into
+    the same folder stops at once with a one-line error. The OS drops the lock when a process
+    dies, so a killed run leaves no stale lock."""
+
+    def __init__(self, out: Path):
+        self.out, self.handle = Path(out), None
+
+    def __enter__(self):
+        import fcntl
+
+        check(not self.out.exists() or self.out.is_dir(), f"run folder {str(self.out)!r} is a file")
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.handle = open(self.out / ".lock", "a+")
+        try:
+            fcntl.flock(self.handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            self.handle.close()
+            raise PlumetraceError(f"run folder {str(self.out)!r} is in use by another training process "
+                                  "(wait for it, or train into another --out)") from None
+        return self
+
+    def __exit__(self, *exc):
+        self.handle.close()  # closing releases the flock
+        return False
 
 
 def load_run_config(out) -> RunConfig:
