@@ -36,5 +36,6 @@ def test_addrqn_solves_tiny_grid(tmp_path, tiny_maps):
 @pytest.mark.slow
 @pytest.mark.parametrize("algo", ["dqn", "drqn", "ddrqn", "adrqn"])
 def test_every_preset_solves_tiny_grid(tmp_path, tiny_maps, algo):
-    _, success, steps = _solve(tmp_path, tiny_maps, algo, 400)
+    # DQN has no memory and needs more episodes (400 was enough only by luck of the noise draws)
+    _, success, steps = _solve(tmp_path, tiny_maps, algo, 600 if algo == "dqn" else 400)
     assert success >= 0.95 and steps <= 6.0
