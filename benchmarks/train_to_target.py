@@ -2,9 +2,9 @@
 
     .venv/bin/python benchmarks/train_to_target.py [--budget-s 600] [--set key=value ...] [--out DIR]
 
-Training validates every ``val_every`` updates on a fixed suite from the TRAINING maps; when a
-validation meets the target (success >= 95.97 %, mean steps over all episodes <= 52.07, cap
-1000) the run pauses and its best model is confirmed on the 10,000-episode test suite (seed 0,
+Training validates every ``val_every`` updates on a fixed suite from the TRAINING maps (cap
+``val_max_steps``, 400 in the fast preset); when a validation meets the target (success >= 95.97 %,
+mean steps over all episodes <= 52.07) the run pauses and its best model is confirmed on the 10,000-episode test suite (seed 0,
 cap 1000; the same suite `plumetrace suite make` draws by default). Confirmed: done. Not
 confirmed: training resumes (the resumed run is the uninterrupted one). The budget bounds the
 training wall time. A benchmark, not a test: it prints and writes a JSON record.
