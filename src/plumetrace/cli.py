@@ -22,6 +22,7 @@ class _Parser(argparse.ArgumentParser):
 def build_parser() -> argparse.ArgumentParser:
     from plumetrace import demo
     from plumetrace.evaluation import commands as evaluation_commands
+    from plumetrace.experiments import commands as experiment_commands
     from plumetrace.learning import commands as learning_commands
     from plumetrace.scenarios import commands as scenario_commands
 
@@ -30,7 +31,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="plumetrace", description="Multi-source plume tracing with drone swarms.")
     parser.add_argument("--version", action="version", version=f"plumetrace {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    for module in (scenario_commands, evaluation_commands, learning_commands, demo):
+    for module in (scenario_commands, evaluation_commands, learning_commands, experiment_commands, demo):
         module.register(sub)
     return parser
 

@@ -1,0 +1,80 @@
+"""Subcommands of the experiments area: ``plumetrace reproduce table2|table3``."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+
+def register(sub) -> None:
+    """Add this area's subcommands to the top-level parser."""
+    from plumetrace.learning.config import preset_names
+
+    p = sub.add_parser("reproduce", help="reproduce the paper's Table 2 (learners) or Table 3 (swarm sizes) with "
+                                         "seeds and 95% intervals, as Ray Tune trials")
+    p.add_argument("table", choices=("table2", "table3"),
+                   help="table2: dqn, drqn, ddrqn, adrqn, addrqn at N agents; table3: addrqn at N = 1..5")
+    p.add_argument("--preset", default="fast", choices=preset_names(), help="learner preset (default fast)")
+    p.add_argument("--seeds", type=int, default=5, help="seeds per cell, 0..K-1 (default 5, as the paper)")
+    p.add_argument("--agents", default=None, metavar="N[,N...]",
+                   help="table2: the swarm size (default 2); table3: the sizes (default 1,2,3,4,5)")
+    p.add_argument("--budget-s", type=float, default=None, metavar="S",
+                   help="training wall time per trial in seconds (default: the preset's, 600 for fast)")
+    p.add_argument("--test-episodes", type=int, default=10000, metavar="E",
+                   help="episodes of the test suite per trial (default 10000, as the paper)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="a setting for every trial, as train --set (e.g. train.dataset=maps.npz; repeatable)")
+    p.add_argument("--address", default=None, metavar="RAY_ADDRESS",
+                   help="join this Ray cluster (e.g. auto or HOST:6379) instead of starting a local Ray on "
+                        "this machine's cores")
+    p.add_argument("--resume", action="store_true",
+                   help="keep the finished trials in --out and run only the others")
+    p.add_argument("--searchers", default="benchmarks/results/*.json", metavar="GLOB",
+                   help="stored searcher results to add as columns when they ran on the same suite "
+                        "(default benchmarks/results/*.json; '' for none)")
+    p.add_argument("--out", required=True, metavar="FOLDER", help="sweep folder: trials/, results.json, table.md")
+    p.set_defaults(run=run)
+
+
+def parse_agents(table: str, text: str | None) -> tuple[int, ...]:
+    from plumetrace.errors import check
+    from plumetrace.experiments.reproduce import TABLE3_AGENTS
+
+    if text is None:
+        return (2,) if table == "table2" else TABLE3_AGENTS
+    parts = [p.strip() for p in text.split(",")]
+    check(all(p.isdigit() for p in parts), f"--agents {text!r} must be swarm sizes 1..5, e.g. 2 or 1,2,3")
+    return tuple(int(p) for p in parts)
+
+
+def run(args) -> int:
+    from plumetrace.errors import check
+    from plumetrace.experiments.reproduce import Settings, reproduce, results_document
+    from plumetrace.experiments.tables import learning_curves, stored_searchers, table_markdown
+    from plumetrace.files import write_text
+
+    out = Path(args.out)
+    check(not out.is_file(), f"reproduce --out {args.out!r} is a file; it must be a folder")
+    existing = next((p for p in (out, *out.parents) if p.exists()), None)
+    check(existing is None or os.access(existing, os.W_OK | os.X_OK),
+          f"reproduce --out {args.out!r}: {str(existing)!r} is not writable")
+    settings = Settings(table=args.table, preset=args.preset, seeds=args.seeds,
+                        agents=parse_agents(args.table, args.agents), budget_s=args.budget_s,
+                        test_episodes=args.test_episodes, overrides=tuple(args.overrides))
+    records, failures = reproduce(settings, out, address=args.address, resume=args.resume)
+    write_text(out / "results.json", json.dumps(results_document(settings, records), indent=2) + "\n")
+    if records:
+        suites = sorted({r["suite"] for r in records})
+        searchers = stored_searchers(args.searchers, suites[0]) if args.table == "table2" and len(suites) == 1 else []
+        write_text(out / "table.md", table_markdown(settings.to_dict(), records, searchers))
+        figure = learning_curves(args.table, records, out / "trials", out / "learning_curves.png")
+        print(f"reproduce: {len(records)} trials -> {out / 'results.json'}, {out / 'table.md'}"
+              + (f", {figure}" if figure else ""))
+    for line in failures:
+        print(f"plumetrace: {line}")
+    if failures:
+        print(f"plumetrace: {len(failures)} trials failed; fix the cause and rerun with --resume "
+              "(the finished trials are kept)")
+        return 1
+    return 0

@@ -1,0 +1,301 @@
+"""Tables 2 and 3 of the paper as Ray Tune sweeps: plan, trial, sweep, results.
+
+    settings = Settings(table="table2", preset="fast", seeds=5, agents=(2,), budget_s=600.0,
+                        test_episodes=10000)
+    records, failures = reproduce(settings, "out/table2")
+
+- Table 2: the five learners (dqn, drqn, ddrqn, adrqn, addrqn) x K seeds at one swarm size N.
+- Table 3: ADDRQN at N = 1..5 (or the sizes given) x K seeds.
+
+A trial is an ordinary run folder, ``DIR/trials/NAME`` (``NAME`` = ``ALGO-nN-sSEED``), trained by
+``learning.trainer.train`` exactly as ``plumetrace train`` does, then its ``best.pt`` is played on
+the default test suite for N (seed 0, cap 1000, ``test_episodes`` episodes; the run's own dataset).
+The trial writes its record to ``DIR/trials/NAME/trial.json`` last: a trial with that file is
+finished, whatever Ray's own experiment state says, so ``--resume`` keeps it and reruns none of
+them. A trial killed while training continues from its checkpoint (``trainer.resume``), one
+killed while evaluating is only evaluated again.
+
+Trials run as Ray Tune trials of one CPU each: by default on a local Ray started for the sweep with
+``os.cpu_count()`` CPUs (one trial per core), or on the cluster at ``address``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import tempfile
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from plumetrace.errors import PlumetraceError, check
+
+TABLES = ("table2", "table3")
+TABLE2_ALGOS = ("dqn", "drqn", "ddrqn", "adrqn", "addrqn")
+TABLE3_AGENTS = (1, 2, 3, 4, 5)
+TRIAL_FILE = "trial.json"
+RESULTS_FORMAT = "plumetrace-reproduce"
+RESULTS_VERSION = 1
+EVAL_MAX_STEPS = 1000
+EVAL_SEED = 0
+
+
+@dataclass(frozen=True)
+class Settings:
+    """What a sweep is: the table, the learner settings and the evaluation protocol."""
+
+    table: str = "table2"
+    """"table2" (five learners at one N) or "table3" (ADDRQN at several N)."""
+    preset: str = "fast"
+    """Learner preset (presets/learners.toml)."""
+    seeds: int = 5
+    """Seeds 0..K-1 per cell."""
+    agents: tuple[int, ...] = (2,)
+    """Swarm sizes: one for table2, the columns of table3."""
+    budget_s: float | None = None
+    """Training wall time per trial (train.time_limit_s); None keeps the preset's."""
+    test_episodes: int = 10000
+    """Episodes of the test suite each trial's best model plays."""
+    overrides: tuple[str, ...] = ()
+    """Extra ``key=value`` settings for every trial (as ``plumetrace train --set``)."""
+
+    def algos(self) -> tuple[str, ...]:
+        return TABLE2_ALGOS if self.table == "table2" else ("addrqn",)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["agents"], d["overrides"] = list(self.agents), list(self.overrides)
+        return d
+
+
+@dataclass(frozen=True)
+class Trial:
+    """One cell's seed: a run folder name and what it trains."""
+
+    name: str
+    algo: str
+    seed: int
+    agents: int
+    settings: dict = field(default_factory=dict, compare=False)
+    """The trial's part of the sweep settings (what a finished trial.json must match)."""
+
+    def run_overrides(self) -> list[str]:
+        """The ``--set`` overrides of its run: the sweep's, then the budget."""
+        st = self.settings
+        budget = [] if st["budget_s"] is None else [f"train.time_limit_s={float(st['budget_s'])}"]
+        return [*st["overrides"], *budget]
+
+
+def check_settings(s: Settings) -> None:
+    """One-line errors for settings no sweep can run."""
+    from plumetrace.learning.config import preset_names
+
+    check(s.table in TABLES, f"table {s.table!r} is not one of {', '.join(TABLES)}")
+    check(s.preset in preset_names(), f"--preset {s.preset!r} is not one of {', '.join(preset_names())}")
+    check(isinstance(s.seeds, int) and 1 <= s.seeds <= 100, f"--seeds {s.seeds!r} must be an integer 1..100")
+    check(len(s.agents) >= 1 and all(isinstance(n, int) and 1 <= n <= 5 for n in s.agents),
+          f"--agents {','.join(map(str, s.agents))!r} must be swarm sizes 1..5")
+    check(len(set(s.agents)) == len(s.agents), f"--agents {','.join(map(str, s.agents))!r} repeats a size")
+    check(s.table == "table3" or len(s.agents) == 1, "table2 takes one swarm size: --agents N (table3 takes a list)")
+    check(s.budget_s is None or s.budget_s > 0, f"--budget-s {s.budget_s!r} must be > 0 seconds")
+    check(isinstance(s.test_episodes, int) and s.test_episodes >= 1,
+          f"--test-episodes {s.test_episodes!r} must be an integer >= 1")
+
+
+def plan(s: Settings) -> list[Trial]:
+    """Every trial of the sweep, in table order (column, then seed)."""
+    common = {"preset": s.preset, "budget_s": s.budget_s, "test_episodes": s.test_episodes,
+              "overrides": list(s.overrides)}
+    return [Trial(f"{algo}-n{n}-s{seed}", algo, seed, n, {"algo": algo, "seed": seed, "agents": n, **common})
+            for algo in s.algos() for n in s.agents for seed in range(s.seeds)]
+
+
+def run_config_of(trial: Trial):
+    """The RunConfig of a trial (as ``plumetrace train --algo A --preset P --agents N --seed S``)."""
+    from plumetrace.learning.config import run_config
+
+    return run_config(trial.algo, trial.settings["preset"], n_agents=trial.agents, seed=trial.seed,
+                      overrides=trial.run_overrides())
+
+
+def eval_dataset(config):
+    """The dataset a run trained on (its test split is the evaluation's)."""
+    from plumetrace.scenarios.dataset import default_dataset, load
+
+    return default_dataset() if config.train.dataset == "default" else load(config.train.dataset)
+
+
+def test_suite(dataset, n_agents: int, n_episodes: int, label: str = "default"):
+    """The default test suite for N agents (``plumetrace suite make`` with these sizes)."""
+    from plumetrace.evaluation.suite import make_suite
+
+    return make_suite(dataset, n_episodes=n_episodes, n_agents=n_agents, max_steps=EVAL_MAX_STEPS,
+                      seed=EVAL_SEED, dataset_label=label)
+
+
+# ----------------------------------------------------------------------------- one trial
+
+def run_trial(spec: dict) -> dict:
+    """Train (or continue) one run folder, evaluate its best.pt, write trial.json; returns the
+    record. ``spec``: {"trial": Trial fields, "folder": absolute path}. Runs in a Ray worker."""
+    import numpy as np
+
+    from plumetrace.evaluation.metrics import summarize
+    from plumetrace.evaluation.runner import run_suite, suite_task
+    from plumetrace.files import write_text
+    from plumetrace.learning.policy import load_policy
+    from plumetrace.learning.trainer import PAUSES, load_run_config, resume, train
+    from plumetrace.reports.tables import machine
+
+    trial = Trial(**spec["trial"])
+    folder = Path(spec["folder"])
+    config = run_config_of(trial)
+    summary_path = folder / "summary.json"
+    summary = _read(summary_path)
+    same = _same_config(folder, config, load_run_config)
+    start = time.perf_counter()
+    if same and summary is not None and summary.get("stopped") not in PAUSES:
+        how = "evaluated only (training had finished)"
+    elif same and (folder / "checkpoint.pt").is_file():
+        how = "continued from its checkpoint"
+        result = resume(folder, progress=False, overrides=trial.run_overrides())
+    else:
+        how = "trained"
+        result = train(config, folder, progress=False)
+    if how != "evaluated only (training had finished)" and result.stopped == "interrupted":
+        raise KeyboardInterrupt(f"trial {trial.name} interrupted")
+    summary = _read(summary_path) or {}
+    dataset = eval_dataset(config)
+    suite = test_suite(dataset, trial.agents, trial.settings["test_episodes"], config.train.dataset)
+    policy = load_policy(folder / "best.pt", suite_task(suite, dataset), np.random.default_rng(0))
+    results = run_suite(policy, suite, dataset, progress=False, name=trial.name)
+    record = {"name": trial.name, "algo": trial.algo, "seed": trial.seed, "agents": trial.agents,
+              "preset": trial.settings["preset"], "updates": summary.get("updates"),
+              "env_steps": summary.get("env_steps"), "episodes": summary.get("episodes"),
+              "wall_s": summary.get("wall_s"), "stopped": summary.get("stopped"),
+              "val/best_success_rate": (summary.get("best") or {}).get("success_rate"),
+              "val/best_steps_mean": (summary.get("best") or {}).get("steps_mean"),
+              "suite": suite.fingerprint(), "dataset": config.train.dataset,
+              "demo_episodes": config.train.demo_episodes, "machine": machine(), "how": how,
+              "trial_wall_s": time.perf_counter() - start, "settings": trial.settings, **summarize(results)}
+    write_text(folder / TRIAL_FILE, json.dumps(record, indent=2) + "\n")
+    return record
+
+
+def _same_config(folder: Path, config, load_run_config) -> bool:
+    """Whether the run folder was set up with exactly this config (then it may be continued)."""
+    if not (folder / "config.toml").is_file():
+        return False
+    try:
+        return load_run_config(folder).to_dict() == config.to_dict()
+    except PlumetraceError:
+        return False
+
+
+def _read(path: Path):
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+
+
+# ----------------------------------------------------------------------------- the sweep
+
+def finished(trial: Trial, folder: Path) -> dict | None:
+    """The trial's record when its folder holds a finished trial made with its settings; a
+    finished trial made with other settings is a one-line error (never silently mixed)."""
+    record = _read(folder / TRIAL_FILE)
+    if record is None:
+        return None
+    check(record.get("settings") == trial.settings,
+          f"trial {trial.name} in {str(folder)!r} was made with other settings ({_diff(record.get('settings'), trial.settings)}); "
+          "use the same settings to resume, or another --out")
+    return record
+
+
+def _diff(old, new) -> str:
+    if not isinstance(old, dict):
+        return "unreadable settings"
+    return ", ".join(f"{k} {old.get(k)!r} -> {new.get(k)!r}" for k in new if old.get(k) != new.get(k)) or "?"
+
+
+def reproduce(s: Settings, out: str | Path, address: str | None = None, resume: bool = False,
+              log=print) -> tuple[list[dict], list[str]]:
+    """Run the sweep into ``out`` (see the module docstring); returns (records in table order,
+    one line per failed trial). Nothing runs for trials that are already finished."""
+    check_settings(s)
+    out = Path(out).resolve()
+    trials = plan(s)
+    for trial in trials:  # every config is checked (one-line errors) before Ray starts
+        config = run_config_of(trial)
+    eval_dataset(config)
+    folders = {t.name: out / "trials" / t.name for t in trials}
+    done = {t.name: r for t in trials if (r := finished(t, folders[t.name])) is not None}
+    if not resume:
+        check(not done and not any(f.exists() for f in folders.values()),
+              f"{str(out)!r} already holds trials of a sweep; --resume keeps the finished ones, or use another --out")
+    todo = [t for t in trials if t.name not in done]
+    log(f"reproduce {s.table}: {len(trials)} trials, {len(done)} finished, {len(todo)} to run")
+    failures: list[str] = []
+    if todo:
+        failures = _run_on_ray(todo, folders, out, address, log)
+    records = [r for t in trials if (r := _read(folders[t.name] / TRIAL_FILE)) is not None]
+    return records, failures
+
+
+def _run_on_ray(todo: list[Trial], folders: dict, out: Path, address: str | None, log) -> list[str]:
+    os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")
+    import ray
+    from ray import tune
+
+    started = False
+    t0 = time.perf_counter()
+    if not ray.is_initialized():
+        try:
+            if address:
+                ray.init(address=address, log_to_driver=False, logging_level=logging.WARNING)
+            else:
+                ray.init(num_cpus=os.cpu_count() or 1, include_dashboard=False, log_to_driver=False,
+                         logging_level=logging.WARNING, _temp_dir=tempfile.mkdtemp(prefix="plumetrace-ray-"))
+        except (ConnectionError, RuntimeError, ValueError) as exc:
+            where = f"the Ray cluster at {address!r}" if address else "a local Ray"
+            raise PlumetraceError(f"could not start or join {where}: {str(exc).splitlines()[0]}") from None
+        started = True
+    log(f"ray: {ray.cluster_resources().get('CPU', 0):.0f} CPUs ({'cluster ' + address if address else 'local'}), "
+        f"ready in {time.perf_counter() - t0:.1f} s")
+    specs = {t.name: {"trial": {"name": t.name, "algo": t.algo, "seed": t.seed, "agents": t.agents,
+                                "settings": t.settings}, "folder": str(folders[t.name])} for t in todo}
+    try:
+        tuner = tune.Tuner(
+            tune.with_resources(tune.with_parameters(_trainable, specs=specs), {"cpu": 1}),
+            param_space={"trial": tune.grid_search(list(specs))},
+            tune_config=tune.TuneConfig(num_samples=1, reuse_actors=True),
+            run_config=tune.RunConfig(name=f"sweep-{int(time.time())}", storage_path=str(out / "ray"), verbose=0,
+                                      failure_config=tune.FailureConfig(max_failures=0)))
+        grid = tuner.fit()
+    finally:
+        if started:
+            ray.shutdown()
+    failures = []
+    for result in grid:
+        if result.error is not None:
+            name = (result.config or {}).get("trial", "?")
+            failures.append(f"trial {name} failed: {_last_line(result.error)}")
+    log(f"ray: {len(todo)} trials ran in {time.perf_counter() - t0:.1f} s, {len(failures)} failed")
+    return failures
+
+
+def _trainable(config: dict, specs: dict) -> dict:
+    record = run_trial(specs[config["trial"]])
+    return {k: v for k, v in record.items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
+
+
+def _last_line(error) -> str:
+    lines = [ln.strip() for ln in str(error).splitlines() if ln.strip()]
+    return lines[-1] if lines else type(error).__name__
+
+
+def results_document(s: Settings, records: list[dict]) -> dict:
+    """DIR/results.json: the settings and one record per finished trial."""
+    return {"format": RESULTS_FORMAT, "version": RESULTS_VERSION, "settings": s.to_dict(), "trials": records}
