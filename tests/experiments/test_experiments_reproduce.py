@@ -1,0 +1,154 @@
+"""plumetrace reproduce: a tiny Table 2 through Ray Tune, resume, Table 3's plan and layout, and
+one-line CLI errors."""
+
+import json
+import shutil
+
+import pytest
+
+from plumetrace.cli import main
+from plumetrace.experiments.reproduce import TABLE2_ALGOS, TRIAL_FILE, Settings, plan
+from plumetrace.experiments.tables import ROWS, table_markdown
+
+SEEDS = 2
+
+
+def _args(out, maps, *extra):
+    return ["reproduce", "table2", "--preset", "tiny", "--seeds", str(SEEDS), "--test-episodes", "50",
+            "--set", f"train.dataset={maps}", "--searchers", "", "--out", str(out), *extra]
+
+
+@pytest.fixture(scope="module")
+def tiny_table2(tmp_path_factory, tiny_maps):
+    """One tiny Table 2 (tiny preset, 2 seeds, 50 test episodes) through a local Ray."""
+    out = tmp_path_factory.mktemp("reproduce") / "table2"
+    assert main(_args(out, tiny_maps)) == 0
+    return out
+
+
+def test_a_tiny_table2_runs_through_ray_and_has_the_papers_shape(tiny_table2):
+    doc = json.loads((tiny_table2 / "results.json").read_text())
+    assert doc["format"] == "plumetrace-reproduce" and doc["settings"]["table"] == "table2"
+    trials = doc["trials"]
+    assert sorted((r["algo"], r["seed"]) for r in trials) == sorted((a, s) for a in TABLE2_ALGOS for s in range(SEEDS))
+    for r in trials:
+        assert r["agents"] == 2 and r["preset"] == "tiny" and r["how"] == "trained"
+        assert r["updates"] > 0 and r["env_steps"] > 0 and r["wall_s"] > 0
+        assert r["eval/episodes"] == 50 and 0.0 <= r["eval/success_rate"] <= 1.0
+        assert {"eval/steps_mean", "eval/reward_mean", "eval/success_ci_low", "eval/oracle_ratio"} <= set(r)
+        folder = tiny_table2 / "trials" / r["name"]  # an ordinary run folder, as plumetrace train writes
+        assert {"config.toml", "metrics.csv", "best.pt", "summary.json", TRIAL_FILE} <= {p.name for p in folder.iterdir()}
+    assert len({r["suite"] for r in trials}) == 1  # every trial played the same suite
+    lines = (tiny_table2 / "table.md").read_text().splitlines()
+    rows = [ln for ln in lines if ln.startswith("| ")]
+    assert rows[0] == "| Metric | ADDRQN | ADRQN | DDRQN | DRQN | DQN |"
+    assert len(rows) == 1 + len(ROWS) + 1  # header, the metrics, seeds (best)
+    assert all(row.count(" | ") == 5 for row in rows)
+    success = next(r for r in rows if r.startswith("| Success Rate"))
+    assert "· best " in success and "· paper 95.97%" in success and "· paper 98.66%" in success
+    assert "95 % Student t interval" in lines[-1] and "Teacher: none" in lines[-1]
+    assert (tiny_table2 / "learning_curves.png").stat().st_size > 1000
+
+
+def test_resume_keeps_the_finished_trials_and_reruns_none(tiny_table2, tiny_maps, tmp_path):
+    out = tmp_path / "table2"
+    shutil.copytree(tiny_table2, out)
+    shutil.rmtree(out / "ray")
+    gone = "ddrqn-n2-s1"
+    (out / "trials" / gone / TRIAL_FILE).unlink()  # as if killed after training, while evaluating
+    files = [p for p in (out / "trials").rglob("*") if p.is_file()]
+    before = {p: p.stat().st_mtime_ns for p in files}
+    assert main(_args(out, tiny_maps, "--resume")) == 0
+    changed = {p.relative_to(out / "trials").parts[0] for p in files if p.stat().st_mtime_ns != before[p]}
+    assert changed == set()  # nothing of the finished trials (nor the trained run) was touched
+    redone = json.loads((out / "trials" / gone / TRIAL_FILE).read_text())
+    assert redone["how"].startswith("evaluated only")
+    assert len(json.loads((out / "results.json").read_text())["trials"]) == len(TABLE2_ALGOS) * SEEDS
+    # everything finished: a second resume runs nothing at all (no Ray either)
+    mtimes = {p: p.stat().st_mtime_ns for p in (out / "trials").rglob("*") if p.is_file()}
+    assert main(_args(out, tiny_maps, "--resume")) == 0
+    assert {p: p.stat().st_mtime_ns for p in mtimes} == mtimes
+
+
+def test_a_sweep_folder_is_not_overwritten_without_resume(tiny_table2, tiny_maps, capsys):
+    assert main(_args(tiny_table2, tiny_maps)) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "--resume" in err
+
+
+def test_resume_refuses_a_finished_trial_made_with_other_settings(tiny_table2, tiny_maps, tmp_path, capsys):
+    out = tmp_path / "table2"
+    shutil.copytree(tiny_table2 / "trials", out / "trials")
+    args = _args(out, tiny_maps, "--resume")
+    args[args.index("--test-episodes") + 1] = "60"
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "test_episodes 50 -> 60" in err
+
+
+def test_table3_plans_addrqn_at_each_swarm_size_and_lays_them_out():
+    s = Settings(table="table3", preset="tiny", seeds=2, agents=(1, 2, 3, 4, 5), test_episodes=50)
+    trials = plan(s)
+    assert [(t.algo, t.agents, t.seed) for t in trials] == [("addrqn", n, k) for n in range(1, 6) for k in range(2)]
+    records = [{"name": t.name, "algo": t.algo, "seed": t.seed, "agents": t.agents, "suite": f"s{t.agents}",
+                "eval/success_rate": 0.5 + 0.1 * t.seed, "eval/steps_mean": 10.0, "wall_s": 1.0,
+                "demo_episodes": 0} for t in trials]
+    text = table_markdown(s.to_dict(), records)
+    header = next(ln for ln in text.splitlines() if ln.startswith("| Metric"))
+    assert header == "| Metric | N = 1 | N = 2 | N = 3 | N = 4 | N = 5 |"
+    success = next(ln for ln in text.splitlines() if ln.startswith("| Success Rate"))
+    for paper in ("90.08%", "95.97%", "99.34%", "97.44%", "98.66%"):
+        assert f"· paper {paper}" in success
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--seeds", "0"], "--seeds 0"),
+    (["--agents", "1,2"], "table2 takes one swarm size"),
+    (["--agents", "7"], "--agents '7'"),
+    (["--agents", "two"], "--agents 'two'"),
+    (["--budget-s", "-5"], "--budget-s -5.0"),
+    (["--test-episodes", "0"], "--test-episodes 0"),
+    (["--set", "learner.nope=1"], "learner.nope"),
+    (["--preset", "huge"], "invalid choice: 'huge'"),
+])
+def test_cli_errors_are_one_line_with_exit_2(tmp_path, tiny_maps, capsys, extra, message):
+    with pytest.raises(SystemExit) if extra[0] == "--preset" else _no_raise() as caught:
+        code = main(_args(tmp_path / "out", tiny_maps, *extra))
+    code = caught.value.code if extra[0] == "--preset" else code
+    assert code == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and message in err, err
+    assert not (tmp_path / "out").exists()
+
+
+def test_cli_errors_for_a_missing_dataset_and_an_out_that_is_a_file(tmp_path, capsys):
+    assert main(_args(tmp_path / "out", tmp_path / "missing.npz")) == 2
+    assert "missing.npz" in capsys.readouterr().err
+    (tmp_path / "file").write_text("x")
+    assert main(_args(tmp_path / "file", tmp_path / "missing.npz")) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "is a file" in err
+
+
+class _no_raise:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+
+def test_a_trial_killed_while_training_continues_from_its_checkpoint(tmp_path, tiny_maps):
+    from plumetrace.experiments.reproduce import run_config_of, run_trial
+    from plumetrace.learning.trainer import train
+
+    s = Settings(table="table2", preset="tiny", seeds=1, test_episodes=20, overrides=(f"train.dataset={tiny_maps}",))
+    trial = next(t for t in plan(s) if t.algo == "addrqn")
+    folder = tmp_path / "trials" / trial.name
+    train(run_config_of(trial), folder, progress=False, stop_after_updates=5)  # a run stopped part-way
+    spec = {"trial": {"name": trial.name, "algo": trial.algo, "seed": trial.seed, "agents": trial.agents,
+                      "settings": trial.settings}, "folder": str(folder)}
+    record = run_trial(spec)  # the Ray trial's body, without Ray
+    assert record["how"] == "continued from its checkpoint" and record["updates"] > 5
+    assert record["stopped"] == "episodes" and record["eval/episodes"] == 20
+    assert json.loads((folder / TRIAL_FILE).read_text())["name"] == trial.name
