@@ -461,13 +461,17 @@ class Trainer:
         start, stopped = time.perf_counter(), ""
         last = (start, self.env_steps, self.learner.n_updates)
         interrupted = _InterruptFlag()
-        with interrupted, progress_bar(tc.episodes, desc=f"train {self.config.algo}", unit="ep",
-                                       enabled=self.progress, initial=min(self.episodes, tc.episodes)) as bar:
+        timed = bool(tc.time_limit_s)  # the bar follows the budget that will stop the run
+        total, done = (int(tc.time_limit_s), lambda: int(min(self.wall_before + time.perf_counter() - start,
+                                                                 tc.time_limit_s))) if timed else \
+            (tc.episodes, lambda: min(self.episodes, tc.episodes))
+        with interrupted, progress_bar(total, desc=f"train {self.config.algo}", unit="s" if timed else "ep",
+                                       enabled=self.progress, initial=done()) as bar:
             while True:
-                before = self.episodes
+                before = done()
                 self.iterate()
                 self.iterations += 1
-                bar.update(min(self.episodes, tc.episodes) - min(before, tc.episodes))
+                bar.update(done() - before)
                 wall = self.wall_before + time.perf_counter() - start
                 extra = {}
                 if self.val_suite is not None and self.learner.n_updates >= self.next_val:
@@ -482,7 +486,7 @@ class Trainer:
                     extra["train/updates_per_s"] = (self.learner.n_updates - last[2]) / dt
                     last = (now, self.env_steps, self.learner.n_updates)
                     self._write_row(self.row(wall, extra), writer)
-                    bar.set_postfix(eps=f"{self.epsilon():.3f}", succ=f"{self._recent_success():.2f}",
+                    bar.set_postfix(ep=self.episodes, eps=f"{self.epsilon():.3f}", succ=f"{self._recent_success():.2f}",
                                     val=_fmt(self.best["success_rate"]),
                                     sps=f"{extra['train/env_steps_per_s']:.0f}")
                 if stopped or self.iterations % tc.checkpoint_every == 0:
