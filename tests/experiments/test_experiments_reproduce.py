@@ -110,6 +110,7 @@ def test_table3_plans_addrqn_at_each_swarm_size_and_lays_them_out():
     (["--test-episodes", "0"], "--test-episodes 0"),
     (["--set", "learner.nope=1"], "learner.nope"),
     (["--preset", "huge"], "invalid choice: 'huge'"),
+    (["--address", "127.0.0.1:1"], "no Ray cluster answers"),
 ])
 def test_cli_errors_are_one_line_with_exit_2(tmp_path, tiny_maps, capsys, extra, message):
     with pytest.raises(SystemExit) if extra[0] == "--preset" else _no_raise() as caught:

@@ -50,7 +50,7 @@ def parse_agents(table: str, text: str | None) -> tuple[int, ...]:
 
 def run(args) -> int:
     from plumetrace.errors import check
-    from plumetrace.experiments.reproduce import Settings, reproduce, results_document
+    from plumetrace.experiments.reproduce import Settings, plan, reproduce, results_document
     from plumetrace.experiments.tables import learning_curves, stored_searchers, table_markdown
     from plumetrace.files import write_text
 
@@ -77,4 +77,9 @@ def run(args) -> int:
         print(f"plumetrace: {len(failures)} trials failed; fix the cause and rerun with --resume "
               "(the finished trials are kept)")
         return 1
+    planned = len(plan(settings))
+    if len(records) < planned:  # stopped (Ctrl-C, SIGTERM) before every trial finished
+        print(f"plumetrace: interrupted: {len(records)} of {planned} trials finished; continue with the same "
+              "command and --resume")
+        return 130
     return 0

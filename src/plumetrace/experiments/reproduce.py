@@ -252,6 +252,9 @@ def _run_on_ray(todo: list[Trial], folders: dict, out: Path, address: str | None
     started = False
     t0 = time.perf_counter()
     if not ray.is_initialized():
+        if address:
+            _check_reachable(address)
+        handler = _sigterm_handler()
         try:
             if address:
                 ray.init(address=address, log_to_driver=False, logging_level=logging.WARNING)
@@ -261,6 +264,8 @@ def _run_on_ray(todo: list[Trial], folders: dict, out: Path, address: str | None
         except (ConnectionError, RuntimeError, ValueError) as exc:
             where = f"the Ray cluster at {address!r}" if address else "a local Ray"
             raise PlumetraceError(f"could not start or join {where}: {str(exc).splitlines()[0]}") from None
+        finally:
+            _restore_sigterm(handler)
         started = True
     log(f"ray: {ray.cluster_resources().get('CPU', 0):.0f} CPUs ({'cluster ' + address if address else 'local'}), "
         f"ready in {time.perf_counter() - t0:.1f} s")
@@ -282,8 +287,42 @@ def _run_on_ray(todo: list[Trial], folders: dict, out: Path, address: str | None
         if result.error is not None:
             name = (result.config or {}).get("trial", "?")
             failures.append(f"trial {name} failed: {_last_line(result.error)}")
-    log(f"ray: {len(todo)} trials ran in {time.perf_counter() - t0:.1f} s, {len(failures)} failed")
+    now = sum((folders[t.name] / TRIAL_FILE).is_file() for t in todo)
+    log(f"ray: sweep ended after {time.perf_counter() - t0:.1f} s: {now} of {len(todo)} trials finished, "
+        f"{len(failures)} failed")
     return failures
+
+
+def _sigterm_handler():
+    import signal
+    import threading
+
+    return signal.getsignal(signal.SIGTERM) if threading.current_thread() is threading.main_thread() else None
+
+
+def _restore_sigterm(handler) -> None:
+    """ray.init replaces the SIGTERM handler with one that exits at once; the CLI's (SIGTERM handled as
+    Ctrl-C, so Tune stops the trials and the finished ones are written) is put back."""
+    import signal
+
+    if handler is not None:
+        signal.signal(signal.SIGTERM, handler)
+
+
+def _check_reachable(address: str) -> None:
+    """A HOST:PORT (or ray://HOST:PORT) address that nothing answers on is a one-line error at once
+    (Ray itself waits minutes for it); "auto" and other forms are left to Ray."""
+    import re
+    import socket
+
+    m = re.fullmatch(r"(?:ray://)?\[?([\w.\-:]+?)\]?:(\d+)", address)
+    if m is None:
+        return
+    try:
+        socket.create_connection((m.group(1), int(m.group(2))), timeout=5).close()
+    except OSError as exc:
+        raise PlumetraceError(f"--address {address!r}: no Ray cluster answers there ({exc.strerror or exc}); "
+                              "start one with `ray start --head`, or leave --address out for a local Ray") from None
 
 
 def _trainable(config: dict, specs: dict) -> dict:
