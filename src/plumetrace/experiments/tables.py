@@ -141,7 +141,8 @@ def stored_searchers(pattern: str | None, suite: str) -> list[dict]:
             continue
         if record.get("suite") == suite and record["policy"] in POLICIES:
             found.append(record)
-    return found
+    order = list(POLICIES)
+    return sorted(found, key=lambda r: order.index(r["policy"]))
 
 
 def table_markdown(settings: dict, records: list[dict], searchers: list[dict] = ()) -> str:
