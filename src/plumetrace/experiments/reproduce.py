@@ -24,6 +24,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import shutil
 import tempfile
 import time
 from dataclasses import asdict, dataclass, field
@@ -249,7 +250,7 @@ def _run_on_ray(todo: list[Trial], folders: dict, out: Path, address: str | None
     import ray
     from ray import tune
 
-    started = False
+    started, temp = False, None
     t0 = time.perf_counter()
     if not ray.is_initialized():
         if address:
@@ -259,8 +260,9 @@ def _run_on_ray(todo: list[Trial], folders: dict, out: Path, address: str | None
             if address:
                 ray.init(address=address, log_to_driver=False, logging_level=logging.WARNING)
             else:
+                temp = tempfile.mkdtemp(prefix="plumetrace-ray-")
                 ray.init(num_cpus=os.cpu_count() or 1, include_dashboard=False, log_to_driver=False,
-                         logging_level=logging.WARNING, _temp_dir=tempfile.mkdtemp(prefix="plumetrace-ray-"))
+                         logging_level=logging.WARNING, _temp_dir=temp)
         except (ConnectionError, RuntimeError, ValueError) as exc:
             where = f"the Ray cluster at {address!r}" if address else "a local Ray"
             raise PlumetraceError(f"could not start or join {where}: {str(exc).splitlines()[0]}") from None
@@ -282,6 +284,8 @@ def _run_on_ray(todo: list[Trial], folders: dict, out: Path, address: str | None
     finally:
         if started:
             ray.shutdown()
+        if temp is not None:  # the local Ray's sockets and session logs
+            shutil.rmtree(temp, ignore_errors=True)
     failures = []
     for result in grid:
         if result.error is not None:
