@@ -21,8 +21,13 @@ def _args(out, maps, *extra):
 @pytest.fixture(scope="module")
 def tiny_table2(tmp_path_factory, tiny_maps):
     """One tiny Table 2 (tiny preset, 2 seeds, 50 test episodes) through a local Ray."""
+    import signal
+
     out = tmp_path_factory.mktemp("reproduce") / "table2"
+    handlers = [signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1)]
     assert main(_args(out, tiny_maps)) == 0
+    # Ray and Tune install signal handlers of their own; the process gets its own back
+    assert [signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1)] == handlers
     return out
 
 

@@ -251,11 +251,11 @@ def _run_on_ray(todo: list[Trial], folders: dict, out: Path, address: str | None
     from ray import tune
 
     started, temp = False, None
+    saved = _signal_handlers()  # ray.init and Tune install their own and leave them behind
     t0 = time.perf_counter()
     if not ray.is_initialized():
         if address:
             _check_reachable(address)
-        handler = _sigterm_handler()
         try:
             if address:
                 ray.init(address=address, log_to_driver=False, logging_level=logging.WARNING)
@@ -267,7 +267,7 @@ def _run_on_ray(todo: list[Trial], folders: dict, out: Path, address: str | None
             where = f"the Ray cluster at {address!r}" if address else "a local Ray"
             raise PlumetraceError(f"could not start or join {where}: {str(exc).splitlines()[0]}") from None
         finally:
-            _restore_sigterm(handler)
+            _restore_signals(saved, only=("SIGTERM",))
         started = True
     log(f"ray: {ray.cluster_resources().get('CPU', 0):.0f} CPUs ({'cluster ' + address if address else 'local'}), "
         f"ready in {time.perf_counter() - t0:.1f} s")
@@ -286,6 +286,7 @@ def _run_on_ray(todo: list[Trial], folders: dict, out: Path, address: str | None
             ray.shutdown()
         if temp is not None:  # the local Ray's sockets and session logs
             shutil.rmtree(temp, ignore_errors=True)
+        _restore_signals(saved)
     failures = []
     for result in grid:
         if result.error is not None:
@@ -297,20 +298,27 @@ def _run_on_ray(todo: list[Trial], folders: dict, out: Path, address: str | None
     return failures
 
 
-def _sigterm_handler():
+SIGNALS = ("SIGINT", "SIGTERM", "SIGUSR1")
+
+
+def _signal_handlers() -> dict:
     import signal
     import threading
 
-    return signal.getsignal(signal.SIGTERM) if threading.current_thread() is threading.main_thread() else None
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    return {name: signal.getsignal(getattr(signal, name)) for name in SIGNALS}
 
 
-def _restore_sigterm(handler) -> None:
-    """ray.init replaces the SIGTERM handler with one that exits at once; the CLI's (SIGTERM handled as
-    Ctrl-C, so Tune stops the trials and the finished ones are written) is put back."""
+def _restore_signals(saved: dict, only=SIGNALS) -> None:
+    """Put back the handlers from before Ray: ray.init's SIGTERM handler exits at once (the CLI's
+    handles SIGTERM as Ctrl-C, so Tune stops the trials and the finished ones are written), and
+    Tune leaves its SIGINT/SIGUSR1 handlers installed after fit."""
     import signal
 
-    if handler is not None:
-        signal.signal(signal.SIGTERM, handler)
+    for name in only:
+        if saved.get(name) is not None:
+            signal.signal(getattr(signal, name), saved[name])
 
 
 def _check_reachable(address: str) -> None:

@@ -1,9 +1,9 @@
-"""Mean over seeds with a two-sided Student t interval, without scipy.
+"""Mean over seeds with a two-sided Student t interval, in plain Python (no runtime dependency).
 
     t_interval([0.61, 0.58, 0.64]) -> (0.61, 0.5355..., 0.6845...)
 
 The t quantile comes from the regularized incomplete beta function (Lentz's continued fraction)
-inverted by bisection; the tests compare it with scipy.stats.t.
+inverted by bisection; tests/experiments checks it against a reference implementation.
 """
 
 from __future__ import annotations
