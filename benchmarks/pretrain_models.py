@@ -7,8 +7,9 @@ For each N: `plumetrace train --algo addrqn --preset fast --agents N` into RUNS/
 (``--resume`` continues a stopped run there with the new budget), then its best validation model
 (training-map validation only) is evaluated on the default test suite for N (seed 0, cap 1000,
 --test-episodes episodes), and model.pt, config.toml, metrics.csv, learning_curve.png,
-training_summary.json and evaluation.json/.md are copied to models/addrqn-fast-nN/ (README.md
-there is written by hand). A benchmark, not a test.
+training_summary.json and evaluation.json/.md are copied to models/addrqn-fast-nN/ with a
+README.md written from those files (``--readme-only`` rewrites just the READMEs). A benchmark,
+not a test.
 """
 
 from __future__ import annotations
@@ -43,7 +44,13 @@ def main() -> int:
     ap.add_argument("--runs", default="runs/pretrain", help="folder of the run folders")
     ap.add_argument("--resume", action="store_true", help="continue the stopped runs with the new budget")
     ap.add_argument("--no-package", action="store_true", help="train and evaluate only")
+    ap.add_argument("--readme-only", action="store_true", help="rewrite the model folders' README.md only")
+    ap.add_argument("--note", default="", help="a sentence on the machine's load, for the README")
     args = ap.parse_args()
+    if args.readme_only:
+        for n in (int(a) for a in args.agents.split(",")):
+            write_readme(MODELS / f"addrqn-fast-n{n}", args.note)
+        return 0
     dataset = default_dataset()
     for n in (int(a) for a in args.agents.split(",")):
         name = f"addrqn-fast-n{n}"
@@ -72,8 +79,54 @@ def main() -> int:
         shutil.copyfile(run / "summary.json", folder / "training_summary.json")
         write_text(folder / "evaluation.json", json.dumps(record, indent=2) + "\n")
         write_text(folder / "evaluation.md", compare_markdown([record]))
+        write_readme(folder, args.note)
         print(f"  -> {folder}", json.dumps({k: m[k] for k in ("eval/success_rate", "eval/steps_mean")}))
     return 0
+
+
+def write_readme(folder: Path, note: str = "") -> None:
+    """README.md of a model folder, from its training summary and evaluation."""
+    summary = json.loads((folder / "training_summary.json").read_text())
+    record = json.loads((folder / "evaluation.json").read_text())
+    m, n = record["metrics"], record["n_agents"]
+    best = summary["best"]
+    val = "" if best.get("success_rate") is None else (
+        f" Best validation (200 episodes on the dataset's 20 training maps, cap 400): "
+        f"{100 * best['success_rate']:.1f} % at update {best['updates']:,}.")
+    text = f"""# ADDRQN, fast preset, N = {n} (pretrained)
+
+The paper's learner (LSTM + previous-action input + double-Q target) trained with the `fast`
+preset of `src/plumetrace/presets/learners.toml` (the rollout path: docs/learning.md), {n}
+drone(s), seed {summary['seed']}, on fresh maps from the paper's generator (never a test-split
+map), on the 2-core CPU of the project sandbox (one torch thread). {note}
+
+    .venv/bin/python benchmarks/pretrain_models.py --agents {n} --budget-s {summary['wall_s']:.0f}
+    plumetrace suite make --agents {n} --out suite.json     # {record['episodes']:,} test episodes, cap 1000, seed 0
+    plumetrace evaluate --checkpoint models/{folder.name}/model.pt --suite suite.json
+
+Training: {summary['episodes']:,} episodes, {summary['env_steps']:,} env-steps, {summary['updates']:,}
+updates, {summary['wall_s']:.0f} s wall time (stopped: {summary['stopped']}).{val}
+
+Test suite ({record['episodes']:,} episodes on the 20 test maps, cap 1000, seed 0, suite
+{record['suite']}): **{100 * m['eval/success_rate']:.2f} % success** (95 % CI
+{100 * m['eval/success_ci_low']:.2f}-{100 * m['eval/success_ci_high']:.2f} %), mean steps
+{m['eval/steps_mean']:.2f} over all episodes (failures at the cap), {m['eval/steps_success_mean']:.2f}
+over successful ones, {m['eval/found_mean']:.2f} sources found on average.
+
+| file | what |
+|---|---|
+| `model.pt` | the model file (the run's best validation model; `torch.load(weights_only=True)`-safe) |
+| `config.toml` | the run's resolved config |
+| `evaluation.json`, `evaluation.md` | KPIs on the test suite |
+| `metrics.csv`, `learning_curve.png` | the run's training metrics and learning curve |
+| `training_summary.json` | episodes, updates, wall time, best validation |
+
+Inputs beyond the paper (all documented in docs/learning.md): the number of sources found so far
+(from the env state during evaluation), each drone's change of log reading since its previous
+step, which moves lead to cells the swarm has visited (and the visited share of the cells up to 4
+moves ahead), all in the wind's frame.
+"""
+    write_text(folder / "README.md", text)
 
 
 if __name__ == "__main__":
