@@ -11,13 +11,13 @@ from plumetrace.learning.frame import WindFrame
 from plumetrace.learning.networks import QNetwork
 from plumetrace.learning.policy import QPolicy
 from plumetrace.learning.targets import lambda_returns
-from plumetrace.learning.trainer import Trainer, fresh_maps, resume, train
+from plumetrace.learning.trainer import Trainer, fresh_maps, train
 from plumetrace.physics import Source
 from plumetrace.policies.base import TaskInfo
 from plumetrace.scenarios import GeneratorConfig, GridConfig, generate, load
 from plumetrace.scenarios.dataset import from_sources
 
-from tests.learning.test_learning_trainer import _config, _rows
+from tests.learning.test_learning_trainer import ROLLOUT, _config, _rows
 
 R = torch.tensor([1.0, 2.0, 3.0, 4.0])
 V = torch.tensor([10.0, 20.0, 30.0, 40.0])
@@ -156,21 +156,11 @@ def test_fresh_maps_never_hold_a_test_split_map():
         assert not clash.any()
 
 
-ROLLOUT = {"train.experience": '"rollout"', "train.rollout_len": 4, "train.minibatches": 2, "learner.shared": "true",
-           "learner.layer_norm": "true", "learner.wind_frame": "true", "learner.reward_scale": 0.1,
-           "train.fresh_maps": 30, "train.fresh_every": 5, "train.shaping": 0.5,
-           "learner.visit_features": "true", "learner.delta_features": "true", "learner.visit_reach": 3}
-
-
-def test_rollout_path_is_deterministic_and_resumes_exactly(tmp_path, tiny_maps):
+def test_rollout_path_is_deterministic(tmp_path, tiny_maps):
+    # resume on the rollout path: test_learning_trainer.test_resume_continues_as_uninterrupted[rollout]
     full = train(_config(tiny_maps, **ROLLOUT), tmp_path / "full", progress=False)
     again = train(_config(tiny_maps, **ROLLOUT), tmp_path / "again", progress=False)
     assert full.updates > 20 and _rows(tmp_path / "full") == _rows(tmp_path / "again")
-    part = train(_config(tiny_maps, **ROLLOUT), tmp_path / "part", progress=False, stop_after_updates=full.updates // 2)
-    assert part.stopped == "stop_after_updates"
-    resumed = resume(tmp_path / "part", progress=False)
-    assert resumed.updates == full.updates and resumed.episodes == full.episodes
-    assert _rows(tmp_path / "part") == _rows(tmp_path / "full")
 
 
 def test_fresh_map_training_never_plays_a_test_map(tmp_path, tiny_maps):

@@ -36,7 +36,15 @@ BEYOND_PAPER = {"learner.delta_features": "true", "train.observe_found_count": "
                 "train.start_curriculum": 40, "learner.n_step": 3, "learner.burn_in": 2}
 
 
-@pytest.mark.parametrize("sets", [{}, BEYOND_PAPER], ids=["paper-options", "beyond-paper-options"])
+ROLLOUT = {"train.experience": '"rollout"', "train.rollout_len": 4, "train.minibatches": 2, "learner.shared": "true",
+           "learner.layer_norm": "true", "learner.wind_frame": "true", "learner.reward_scale": 0.1,
+           "train.fresh_maps": 30, "train.fresh_every": 5, "train.shaping": 0.5,
+           "learner.visit_features": "true", "learner.delta_features": "true", "learner.visit_reach": 3,
+           "learner.average_policy": "true"}
+"""The rollout path with every one of its options (tests/learning/test_learning_rollout.py too)."""
+
+
+@pytest.mark.parametrize("sets", [{}, BEYOND_PAPER, ROLLOUT], ids=["paper-options", "beyond-paper-options", "rollout"])
 def test_resume_continues_as_uninterrupted(tmp_path, tiny_maps, sets):
     full = train(_config(tiny_maps, **sets), tmp_path / "full", progress=False)
     part = train(_config(tiny_maps, **sets), tmp_path / "part", progress=False, stop_after_updates=full.updates // 2)

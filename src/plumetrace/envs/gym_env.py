@@ -25,6 +25,16 @@ def reading_bound(core: PlumeCore) -> float:
     return float(core.field_max.max() * (1 + 6 * sensor.noise_high) + 6 * sensor.background_std)
 
 
+def action_space(n_agents: int, action_mode: str) -> spaces.Space:
+    """One env's action space: MultiDiscrete([6] * N) ("per_agent") or Discrete(6**N) ("joint")."""
+    if action_mode == "joint":
+        check(N_ACTIONS ** n_agents <= MAX_JOINT_ACTIONS,
+              f"action_mode 'joint' with n_agents {n_agents} has 6**{n_agents} actions; "
+              f"at most {MAX_JOINT_ACTIONS} are allowed (n_agents <= 8)")
+        return spaces.Discrete(N_ACTIONS ** n_agents)
+    return spaces.MultiDiscrete(np.full(n_agents, N_ACTIONS, dtype=np.int64))
+
+
 def observation_space(core: PlumeCore) -> spaces.Box:
     """Joint observation Box: per agent (reading in 0..reading_bound, x, y, z in grid bounds),
     then optionally the number of sources found (0..M)."""
@@ -125,13 +135,7 @@ class PlumeTraceEnv(gym.Env):
         self.render_mode = render_mode
         self.n_agents = self.core.n_agents
         self.action_mode = action_mode
-        if action_mode == "joint":
-            check(N_ACTIONS ** self.n_agents <= MAX_JOINT_ACTIONS,
-                  f"action_mode 'joint' with n_agents {self.n_agents} has 6**{self.n_agents} actions; "
-                  f"at most {MAX_JOINT_ACTIONS} are allowed (n_agents <= 8)")
-            self.action_space = spaces.Discrete(N_ACTIONS ** self.n_agents)
-        else:
-            self.action_space = spaces.MultiDiscrete(np.full(self.n_agents, N_ACTIONS, dtype=np.int64))
+        self.action_space = action_space(self.n_agents, action_mode)
         self.observation_space = observation_space(self.core)
         self._state = None
         self._seen = None

@@ -19,7 +19,7 @@ from gymnasium.vector.utils import batch_space
 
 from plumetrace.envs.build import EnvSettings, build_core, episode_options
 from plumetrace.envs.core import N_ACTIONS, found_count
-from plumetrace.envs.gym_env import ACTION_MODES, MAX_JOINT_ACTIONS, joint_mask, observation_space
+from plumetrace.envs.gym_env import ACTION_MODES, action_space, joint_mask, observation_space
 from plumetrace.errors import check
 
 
@@ -55,13 +55,7 @@ class PlumeTraceVectorEnv(VectorEnv):
         self.render_mode = None
         self.single_observation_space = observation_space(self.core)
         self.action_mode = action_mode
-        if action_mode == "joint":
-            check(N_ACTIONS ** self.n_agents <= MAX_JOINT_ACTIONS,
-                  f"action_mode 'joint' with n_agents {self.n_agents} has 6**{self.n_agents} actions; "
-                  f"at most {MAX_JOINT_ACTIONS} are allowed (n_agents <= 8)")
-            self.single_action_space = spaces.Discrete(N_ACTIONS ** self.n_agents)
-        else:
-            self.single_action_space = spaces.MultiDiscrete(np.full(self.n_agents, N_ACTIONS, dtype=np.int64))
+        self.single_action_space = action_space(self.n_agents, action_mode)
         self._digits = N_ACTIONS ** np.arange(self.n_agents, dtype=np.int64)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)

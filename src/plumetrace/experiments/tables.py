@@ -63,11 +63,9 @@ def best_trial(trials: list[dict]) -> dict:
                                       r["seed"]))
 
 
-def _fmt(value, fmt: str) -> str:
-    if value is None or (isinstance(value, float) and math.isnan(value)):
-        return "-"
+def _number(value, fmt: str) -> str:
     if fmt == "pct":
-        return f"{100 * value:.2f}%"
+        return f"{100 * value:.2f}"
     if fmt == "sec":
         return f"{value:,.1f}"
     if fmt == "int":
@@ -75,16 +73,16 @@ def _fmt(value, fmt: str) -> str:
     return f"{value:.2f}"
 
 
+def _fmt(value, fmt: str) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "-"
+    return _number(value, fmt) + ("%" if fmt == "pct" else "")
+
+
 def _interval(low, high, fmt: str) -> str:
     if low is None:
         return ""
-    if fmt == "pct":
-        return f" [{100 * low:.2f}, {100 * high:.2f}]"
-    if fmt == "sec":
-        return f" [{low:,.1f}, {high:,.1f}]"
-    if fmt == "int":
-        return f" [{low:,.0f}, {high:,.0f}]"
-    return f" [{low:.2f}, {high:.2f}]"
+    return f" [{_number(low, fmt)}, {_number(high, fmt)}]"
 
 
 def _paper(value, fmt: str) -> str:
