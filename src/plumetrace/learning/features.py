@@ -45,9 +45,10 @@ def feature_size(n_agents: int, found_count: bool, delta: bool = False, visits: 
     return n_agents * per_agent + int(found_count)
 
 
-def mark_visited(visited: np.ndarray, cells: np.ndarray, grid_shape) -> np.ndarray:
-    """``visited`` (E, n_cells) bool with every agent's cell of ``cells`` (E, N, 3) set, a copy."""
-    out = visited.copy()
+def mark_visited(visited: np.ndarray, cells: np.ndarray, grid_shape, copy: bool = True) -> np.ndarray:
+    """``visited`` (E, n_cells) bool with every agent's cell of ``cells`` (E, N, 3) set (a copy,
+    or ``visited`` itself with ``copy=False``)."""
+    out = visited.copy() if copy else visited
     flat = np.ravel_multi_index(tuple(np.moveaxis(cells, -1, 0)), tuple(grid_shape))  # (E, N)
     out[np.arange(len(out))[:, None], flat] = True
     return out

@@ -114,9 +114,10 @@ class QPolicy:
         """The swarm's visited cells including ``cells`` (E, N, 3), afresh where ``first``."""
         if memory.visited is None:
             visited = np.zeros((len(cells), int(np.prod(self.task.grid_shape))), dtype=bool)
-        else:
-            visited = np.where(first[:, None], False, memory.visited)
-        return mark_visited(visited, cells, self.task.grid_shape)
+        else:  # one copy per step (the map is E x n_cells: this is on the acting hot path)
+            visited = memory.visited.copy()
+            visited[first] = False
+        return mark_visited(visited, cells, self.task.grid_shape, copy=False)
 
     def advance(self, memory: QMemory, observation: np.ndarray, episode_start: np.ndarray) -> QMemory:
         """The memory's observation history moved on past ``observation`` (no network call)."""
