@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from plumetrace.envs.core import EnvConfig, PlumeCore
+from plumetrace.envs.faults import FaultConfig, resolve_profile
 from plumetrace.envs.sensors import SENSOR_MODELS, SensorConfig
 from plumetrace.errors import check
 from plumetrace.scenarios.dataset import SPLITS, MapDataset, default_dataset, load
@@ -37,6 +38,9 @@ class EnvSettings:
     """Append the number of sources found so far to the observation."""
     scenario: str | Path | None = None
     """A TOML/JSON scenario file with the user's own sources (instead of dataset)."""
+    faults: str | Path | FaultConfig | None = None
+    """UAV faults: a FaultConfig, a profile name ("none", "failures", "blackouts", "battery",
+    "harsh") or a TOML file of FaultConfig fields; None = no faults (docs/faults.md)."""
 
 
 def resolve_sensor(sensor) -> SensorConfig:
@@ -85,18 +89,20 @@ def build_core(settings: EnvSettings, track_visits: bool = False) -> PlumeCore:
           and settings.n_agents >= 1, f"n_agents {settings.n_agents!r} must be an integer >= 1")
     config = EnvConfig(n_agents=int(settings.n_agents), max_steps=settings.max_steps,
                        reward_rule=settings.reward_rule, sensor=resolve_sensor(settings.sensor),
-                       observe_found_count=bool(settings.observe_found_count))
+                       observe_found_count=bool(settings.observe_found_count),
+                       faults=FaultConfig() if settings.faults is None else resolve_profile(settings.faults)[1])
     dataset = resolve_dataset(settings.dataset, settings.scenario)
     return PlumeCore(dataset, config, resolve_map_ids(dataset, settings.split, settings.map_ids),
                      track_visits=track_visits)
 
 
-RESET_OPTIONS = ("map_index", "starts", "noise_k")
-"""The reset options every shell takes; the core checks their values and shapes."""
+RESET_OPTIONS = ("map_index", "starts", "noise_k", "fail_steps")
+"""The reset options every shell takes; the core checks their values and shapes (fail_steps:
+each drone's failure step, 0 = never; only used with faults on)."""
 
 
 def episode_options(options, extra: tuple[str, ...] = ()) -> dict:
-    """map_index, starts and noise_k from a shell's reset ``options`` (None when not given).
+    """map_index, starts, noise_k and fail_steps from a shell's reset ``options`` (None when not given).
 
     The same in all three shells: options that are not a dict are refused, the known keys'
     values are checked by the core, and unknown keys are ignored with a warning naming them.

@@ -14,6 +14,10 @@ found for the first time in that step, otherwise -1 ("default"). "paper_literal"
 while an agent stands on an already-found source; as a global reward that makes parking on a
 found source better than searching, and learners find that out. An episode terminates when all
 sources are found and is truncated at ``max_steps``.
+
+Faults (``EnvConfig.faults``, envs/faults.py, docs/faults.md) and no-fly cells (the maps'
+``blocked`` cells) are off by default; the core branches once per step on ``self.faulty``, so the
+fault-free path is the one above, unchanged.
 """
 
 from __future__ import annotations
@@ -22,6 +26,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from plumetrace.envs.faults import FAILED_READING, FaultConfig, collision_pairs, draw_failure_steps, \
+    undo_shared_moves
 from plumetrace.envs.sensors import SensorConfig
 from plumetrace.errors import check
 from plumetrace.scenarios.dataset import MapDataset
@@ -49,6 +55,8 @@ class EnvConfig:
     """The sensor model."""
     observe_found_count: bool = False
     """Append the number of sources found so far to the observation (beyond the paper)."""
+    faults: FaultConfig = field(default_factory=FaultConfig)
+    """UAV faults (drone failure, dropouts, battery, collisions); all off by default."""
 
     def __post_init__(self) -> None:
         check(isinstance(self.n_agents, (int, np.integer)) and self.n_agents >= 1,
@@ -58,11 +66,14 @@ class EnvConfig:
         check(self.reward_rule in REWARD_RULES,
               f"reward rule {self.reward_rule!r} is not one of {', '.join(REWARD_RULES)}")
         check(isinstance(self.sensor, SensorConfig), f"sensor {self.sensor!r} must be a SensorConfig")
+        check(isinstance(self.faults, FaultConfig), f"faults {self.faults!r} must be a FaultConfig")
 
     @property
     def obs_size(self) -> int:
-        """Length of the joint observation vector."""
-        return self.n_agents * OBS_PER_AGENT + int(self.observe_found_count)
+        """Length of the joint observation vector (with faults on: N alive flags and N message
+        ages after the per-agent entries, before the found count)."""
+        extra = 2 * self.n_agents if self.faults.enabled else 0
+        return self.n_agents * OBS_PER_AGENT + extra + int(self.observe_found_count)
 
 
 @dataclass
@@ -76,6 +87,13 @@ class CoreState:
     noise_k: np.ndarray  # (E,) per-episode relative noise level
     readings: np.ndarray  # (E, N) float64 latest sensor readings
     visited: np.ndarray | None = None  # (E, n_cells) bool, when tracked
+    # with faults on (PlumeCore.faulty), else None:
+    alive: np.ndarray | None = None  # (E, N) bool
+    fail_steps: np.ndarray | None = None  # (E, N) int64 failure step, NEVER (0) = no failure
+    moves: np.ndarray | None = None  # (E, N) int64 moves made (cell changes: the battery's use)
+    collisions: np.ndarray | None = None  # (E,) int64 colliding pairs summed over steps
+    heard: np.ndarray | None = None  # (E, N, 4) last (reading, x, y, z) of each drone that arrived
+    age: np.ndarray | None = None  # (E, N) int64 steps since that message
 
     @property
     def n_envs(self) -> int:
@@ -111,6 +129,14 @@ class PlumeCore:
         self.n_sources = dataset.n_sources
         self.track_visits = track_visits
         self.n_cells = int(self.fields.shape[1])
+        blocked = getattr(dataset, "blocked", None)
+        self.blocked = None if blocked is None else np.ascontiguousarray(
+            blocked[self.map_ids].reshape(len(self.map_ids), -1))  # (n_maps, cells) no-fly cells
+        self.faults = self.config.faults
+        self.faulty = self.faults.enabled or self.blocked is not None
+        """Whether steps take the fault path (faults on, or no-fly cells in the maps)."""
+        check(self.faults.failures <= self.config.n_agents,
+              f"faults failures={self.faults.failures} exceed the swarm's {self.config.n_agents} drones")
         self._build_tables()
 
     def _build_tables(self) -> None:
@@ -126,6 +152,16 @@ class PlumeCore:
         self._on_source = on_source.reshape(-1)
         self._inside = inside  # (cells, 6), for action masks
         self._offsets: dict[tuple[int, int], np.ndarray] = {}
+        self._coords = coords
+        if self.blocked is not None:
+            targets = np.arange(self.n_cells)[:, None] + self._flat_step.reshape(self.n_cells, N_ACTIONS)
+            allowed = inside[None] & ~self.blocked[:, targets]  # (maps, cells, 6)
+            self._allowed = allowed
+            self._map_flat_step = np.where(allowed, self._flat_step.reshape(self.n_cells, N_ACTIONS), 0).reshape(-1)
+            free = ~self.blocked
+            self._n_free = free.sum(axis=1)
+            check(bool(np.all(self._n_free >= 1)), "every map needs at least one cell that is not blocked")
+            self._free_cells = np.argsort(~free, axis=1, kind="stable")  # free cells first, in order
 
     @property
     def n_agents(self) -> int:
@@ -140,8 +176,10 @@ class PlumeCore:
         return out
 
     def reset(self, n_envs: int, rng: np.random.Generator, map_index=None, starts=None,
-              noise_k=None) -> CoreState:
-        """A fresh batch; map_index, starts (E, N, 3) and noise_k (E,) are drawn when not given."""
+              noise_k=None, fail_steps=None, sense=None) -> CoreState:
+        """A fresh batch; map_index, starts (E, N, 3), noise_k (E,) and, with faults, fail_steps
+        (E, N) are drawn when not given. ``sense(state)`` -> (E, N) readings replaces the core's
+        sensor draws (the evaluation runner keys its noise per episode)."""
         check(isinstance(n_envs, (int, np.integer)) and n_envs >= 1, f"n_envs {n_envs!r} must be an integer >= 1")
         n_agents = self.config.n_agents
         state = CoreState(
@@ -153,15 +191,22 @@ class PlumeCore:
             readings=np.zeros((n_envs, n_agents)),
             visited=np.zeros((n_envs, self.n_cells), dtype=bool) if self.track_visits else None,
         )
-        self.reset_where(state, np.ones(n_envs, dtype=bool), rng, map_index, starts, noise_k)
+        if self.faulty:
+            state.alive = np.ones((n_envs, n_agents), dtype=bool)
+            state.fail_steps = np.zeros((n_envs, n_agents), dtype=np.int64)
+            state.moves = np.zeros((n_envs, n_agents), dtype=np.int64)
+            state.collisions = np.zeros(n_envs, dtype=np.int64)
+            state.heard = np.zeros((n_envs, n_agents, OBS_PER_AGENT))
+            state.age = np.zeros((n_envs, n_agents), dtype=np.int64)
+        self.reset_where(state, np.ones(n_envs, dtype=bool), rng, map_index, starts, noise_k, fail_steps, sense)
         return state
 
     def reset_where(self, state: CoreState, mask: np.ndarray, rng: np.random.Generator,
-                    map_index=None, starts=None, noise_k=None) -> None:
+                    map_index=None, starts=None, noise_k=None, fail_steps=None, sense=None) -> None:
         """Start new episodes in the rows where mask is True (for autoreset).
 
-        Draw order (for reproducibility): map indices, start cells, noise levels, then the first
-        readings; only the ones not given are drawn."""
+        Draw order (for reproducibility): map indices, start cells, noise levels, the first
+        readings, then (with faults) the failure steps; only the ones not given are drawn."""
         rows = np.flatnonzero(mask)
         n = len(rows)
         if n == 0:
@@ -176,7 +221,10 @@ class PlumeCore:
             map_index = np.broadcast_to(raw.astype(np.int64), (n,))
             check(bool(np.all((map_index >= 0) & (map_index < len(self.map_ids)))),
                   f"map_index {map_index.tolist()!r} must index the core's {len(self.map_ids)} maps")
-        if starts is None:
+        if starts is None and self.blocked is not None:  # uniform over each map's free cells
+            pick = rng.integers(self._n_free[map_index][:, None], size=(n, n_agents))
+            starts = self._coords[self._free_cells[map_index[:, None], pick]]
+        elif starts is None:
             flat = rng.integers(self.n_cells, size=(n, n_agents))
             starts = np.stack(np.unravel_index(flat, tuple(self.grid_shape)), axis=-1)
         else:
@@ -187,6 +235,9 @@ class PlumeCore:
             starts = np.broadcast_to(raw.astype(np.int64), (n, n_agents, 3))
             check(bool(np.all((starts >= 0) & (starts < self.grid_shape))),
                   f"start cells must lie on the grid {tuple(int(g) for g in self.grid_shape)}")
+            if self.blocked is not None:
+                check(not bool(self.blocked[map_index[:, None], self.flat(starts)].any()),
+                      "start cells must not be blocked (no-fly) cells")
         if noise_k is None:
             noise_k = self.config.sensor.draw_noise_level(n, rng)
         else:
@@ -204,7 +255,30 @@ class PlumeCore:
         if state.visited is not None:
             state.visited[rows] = False
             state.visited[rows[:, None], flat] = True
-        state.readings[rows] = self._read(state.map_index[rows], flat, state.noise_k[rows], rng)
+        if sense is None:
+            state.readings[rows] = self._read(state.map_index[rows], flat, state.noise_k[rows], rng)
+        else:
+            state.readings = sense(state)
+        if self.faulty:
+            self._reset_faults(state, rows, rng, fail_steps)
+
+    def _reset_faults(self, state: CoreState, rows: np.ndarray, rng, fail_steps) -> None:
+        n, n_agents = len(rows), self.config.n_agents
+        if fail_steps is None:
+            fail_steps = draw_failure_steps(self.faults, n, n_agents, rng)
+        else:
+            raw = np.asarray(fail_steps)
+            check(raw.dtype.kind in "iu" and raw.shape in ((n_agents,), (n, n_agents)) and bool(np.all(raw >= 0)),
+                  f"fail_steps of shape {raw.shape} must be ({n_agents},) or ({n}, {n_agents}) integers >= 0 "
+                  f"(0 = never)")
+            fail_steps = np.broadcast_to(raw.astype(np.int64), (n, n_agents))
+        state.fail_steps[rows] = fail_steps
+        state.alive[rows] = True
+        state.moves[rows] = 0
+        state.collisions[rows] = 0
+        state.heard[rows, :, 0] = state.readings[rows]
+        state.heard[rows, :, 1:] = state.positions[rows]
+        state.age[rows] = 0
 
     def _read(self, map_index, flat, noise_k, rng) -> np.ndarray:
         cells = flat + (map_index * self.n_cells)[:, None]
@@ -225,8 +299,11 @@ class PlumeCore:
             self._offsets[key] = np.arange(n_envs * n_agents, dtype=np.int64).reshape(n_envs, n_agents) * 3
         return self._offsets[key]
 
-    def step(self, state: CoreState, actions: np.ndarray, rng: np.random.Generator):
-        """Apply joint actions (E, N); returns reward (E,), terminated (E,), truncated (E,)."""
+    def step(self, state: CoreState, actions: np.ndarray, rng: np.random.Generator, dropped=None, sense=None):
+        """Apply joint actions (E, N); returns reward (E,), terminated (E,), truncated (E,).
+
+        ``sense(state)`` -> (E, N) readings replaces the core's sensor draws; with faults,
+        ``dropped`` (E, N) bool gives the lost messages instead of drawing them."""
         actions = np.asarray(actions)
         if not (state.positions.flags.c_contiguous and state.positions.dtype == np.int64):
             state.positions = np.ascontiguousarray(state.positions, dtype=np.int64)
@@ -236,6 +313,8 @@ class PlumeCore:
         check(actions.dtype.kind in "iu" and (actions.size == 0 or (actions.min() >= 0 and actions.max() < N_ACTIONS)),
               f"actions must be integers in 0..{N_ACTIONS - 1}")
         actions = actions.astype(np.int64, copy=False)
+        if self.faulty:
+            return self._step_faults(state, actions, rng, dropped, sense)
         flat = self.flat(positions)  # (E, N)
         table = flat * N_ACTIONS
         table += actions
@@ -257,8 +336,65 @@ class PlumeCore:
         truncated &= ~terminated
         if state.visited is not None:
             state.visited.reshape(-1)[flat + (np.arange(n_envs) * self.n_cells)[:, None]] = True
-        state.readings = self._sense(self._fields_flat.take(cells), state.map_index, state.noise_k, rng)
+        if sense is None:
+            state.readings = self._sense(self._fields_flat.take(cells), state.map_index, state.noise_k, rng)
+        else:
+            state.readings = sense(state)
         return reward, terminated, truncated
+
+    def _step_faults(self, state: CoreState, actions, rng, dropped, sense):
+        """The step with faults or no-fly cells (see envs/faults.py for the rules)."""
+        n_envs = state.positions.shape[0]
+        flat = self.flat(state.positions)
+        base = (state.map_index * self.n_cells)[:, None]
+        acting = state.alive & (state.fail_steps != state.steps[:, None] + 1)  # a failing drone does not move
+        if self.blocked is not None:
+            delta = self._map_flat_step.take((flat + base) * N_ACTIONS + actions)
+        else:
+            delta = self._flat_step.take(flat * N_ACTIONS + actions)
+        new = flat + np.where(acting, delta, 0)
+        if self.faults.collision_rule == "forbid":
+            new = undo_shared_moves(flat, new)
+        moved = new != flat
+        state.positions[...] = self._coords[new]
+        state.moves += moved
+        pairs = collision_pairs(new, state.alive)
+        state.collisions += pairs
+        cells = new + base
+        reward = np.full(n_envs, STEP_PENALTY)
+        on_source = self._on_source.take(cells) & acting  # only a drone that flew this step finds
+        if on_source.any():
+            self._update_found(state, np.where(acting, new, -1), on_source, reward)
+        if self.faults.collision_rule == "penalise":
+            reward -= self.faults.collision_penalty * pairs
+        state.steps += 1
+        terminated = state.found.all(axis=1)
+        truncated = (state.steps >= self.config.max_steps) & ~terminated
+        if state.visited is not None:
+            state.visited.reshape(-1)[new + (np.arange(n_envs) * self.n_cells)[:, None]] = True
+        if sense is None:
+            state.readings = self._sense(self._fields_flat.take(cells), state.map_index, state.noise_k, rng)
+        else:
+            state.readings = sense(state)
+        state.alive = acting
+        if self.faults.battery_moves > 0:
+            state.alive &= state.moves < self.faults.battery_moves  # empty right after the last move
+        if dropped is None and self.faults.dropout_probability > 0:
+            dropped = rng.random(state.alive.shape) < self.faults.dropout_probability
+        self._deliver(state, dropped)
+        return reward, terminated, truncated
+
+    def _deliver(self, state: CoreState, dropped) -> None:
+        """The swarm's picture after a step: live drones' messages arrive unless dropped; a dead
+        drone shows FAILED_READING at the cell it stopped in."""
+        arrived = state.alive if dropped is None else state.alive & ~np.asarray(dropped, dtype=bool)
+        state.age += 1
+        state.age[arrived] = 0
+        state.heard[arrived, 0] = state.readings[arrived]
+        state.heard[arrived, 1:] = state.positions[arrived]
+        dead = ~state.alive
+        state.heard[dead, 0] = FAILED_READING
+        state.heard[dead, 1:] = state.positions[dead]
 
     def _update_found(self, state: CoreState, flat, on_source, reward) -> None:
         """The found-set update and reward, on the rows where an agent stands on a source cell."""
@@ -275,18 +411,45 @@ class PlumeCore:
 
     def observation(self, state: CoreState) -> np.ndarray:
         """Joint observation (E, obs_size): per agent (reading, x, y, z), then optionally the
-        number of sources found. Raw values; scaling belongs to wrappers or networks."""
+        number of sources found. Raw values; scaling belongs to wrappers or networks.
+
+        With faults on, the per-agent entries are the swarm's picture (the last message of each
+        drone that arrived; FAILED_READING for a failed drone, at its cell), followed by N alive
+        flags (1/0) and N message ages (steps since that message), then the found count."""
         n_envs, n_agents = state.positions.shape[:2]
         obs = np.empty((n_envs, self.config.obs_size))
         per_agent = obs[:, : n_agents * OBS_PER_AGENT].reshape(n_envs, n_agents, OBS_PER_AGENT)
-        per_agent[:, :, 0] = state.readings
-        per_agent[:, :, 1:] = state.positions
+        if self.config.faults.enabled:
+            per_agent[...] = state.heard
+            fault = obs[:, n_agents * OBS_PER_AGENT: n_agents * (OBS_PER_AGENT + 2)]
+            fault[:, :n_agents] = state.alive
+            fault[:, n_agents:] = state.age
+        else:
+            per_agent[:, :, 0] = state.readings
+            per_agent[:, :, 1:] = state.positions
         if self.config.observe_found_count:
             obs[:, -1] = found_count(state.found)
         return obs
 
+    def own_view(self, state: CoreState, observation: np.ndarray, agent: int) -> np.ndarray:
+        """The joint observation (E, obs_size) as drone ``agent`` sees it: its own entry is
+        always current (a drone knows its cell and reading; only teammates' messages drop)."""
+        if not self.config.faults.enabled:
+            return observation.copy()
+        n_agents = self.config.n_agents
+        view = observation.copy()
+        alive = state.alive[:, agent]
+        start = agent * OBS_PER_AGENT
+        view[:, start] = np.where(alive, state.readings[:, agent], FAILED_READING)
+        view[:, start + 1: start + OBS_PER_AGENT] = state.positions[:, agent]
+        view[:, n_agents * (OBS_PER_AGENT + 1) + agent] = np.where(alive, 0, state.age[:, agent])
+        return view
+
     def action_mask(self, state: CoreState) -> np.ndarray:
-        """(E, N, 6) bool: the moves that stay on the grid."""
+        """(E, N, 6) bool: the moves that stay on the grid (and, with no-fly cells, out of them).
+        A failed drone's row is unchanged: its actions are ignored, whatever they are."""
+        if self.blocked is not None:
+            return self._allowed[state.map_index[:, None], self.flat(state.positions)]
         return self._inside[self.flat(state.positions)]
 
 

@@ -9,6 +9,7 @@ from gymnasium import spaces
 from plumetrace.envs import render as draw
 from plumetrace.envs.build import episode_options, shell_core
 from plumetrace.envs.core import FIND_REWARD, N_ACTIONS, OBS_PER_AGENT, STEP_PENALTY, PlumeCore
+from plumetrace.envs.faults import FAILED_READING
 from plumetrace.envs.sensors import SMALL_DRAW, Z_BOUND
 from plumetrace.errors import check
 
@@ -37,29 +38,37 @@ def action_space(n_agents: int, action_mode: str) -> spaces.Space:
 
 def observation_space(core: PlumeCore) -> spaces.Box:
     """Joint observation Box: per agent (reading in 0..reading_bound, x, y, z in grid bounds),
-    then optionally the number of sources found (0..M)."""
+    with faults on N alive flags (0/1) and N message ages (0..max_steps), then optionally the
+    number of sources found (0..M). With faults on a reading may be FAILED_READING (-1)."""
     n = core.n_agents
     low = np.zeros(core.config.obs_size)
     high = np.full(core.config.obs_size, reading_bound(core))
     per_agent = high[: n * OBS_PER_AGENT].reshape(n, OBS_PER_AGENT)
     per_agent[:, 1:] = core.grid_shape - 1
+    if core.config.faults.enabled:
+        low[: n * OBS_PER_AGENT: OBS_PER_AGENT] = FAILED_READING
+        high[n * OBS_PER_AGENT: n * (OBS_PER_AGENT + 1)] = 1
+        high[n * (OBS_PER_AGENT + 1): n * (OBS_PER_AGENT + 2)] = core.config.max_steps
     if core.config.observe_found_count:
         high[-1] = core.n_sources
     return spaces.Box(low=low, high=high, dtype=np.float64)
 
 
 def state_space(core: PlumeCore) -> spaces.Box:
-    """Global state Box: positions (N*3), found mask (M), readings (N)."""
+    """Global state Box: positions (N*3), found mask (M), readings (N), and with faults on the
+    alive flags (N)."""
     n, m = core.n_agents, core.n_sources
+    alive = [np.ones(n)] if core.config.faults.enabled else []
     high = np.concatenate([np.tile(core.grid_shape - 1, n), np.ones(m),
-                           np.full(n, reading_bound(core))]).astype(np.float64)
+                           np.full(n, reading_bound(core)), *alive]).astype(np.float64)
     return spaces.Box(low=np.zeros_like(high), high=high, dtype=np.float64)
 
 
 def global_state(core: PlumeCore, state, row: int = 0) -> np.ndarray:
     """The global state vector of one episode row (see state_space)."""
+    alive = [state.alive[row].astype(np.float64)] if core.config.faults.enabled else []
     return np.concatenate([state.positions[row].reshape(-1).astype(np.float64),
-                           state.found[row].astype(np.float64), state.readings[row]])
+                           state.found[row].astype(np.float64), state.readings[row], *alive])
 
 
 class PlumeTraceEnv(gym.Env):
@@ -88,6 +97,12 @@ class PlumeTraceEnv(gym.Env):
     ``observe_found_count=True`` the number of sources found so far is appended. Raw values;
     scale them in a wrapper or network layer.
 
+    With ``faults`` on (docs/faults.md) the length is 6N (+1): the per-drone entries are the
+    last message of each drone that arrived (a failed drone: reading -1, ``FAILED_READING``, at
+    the cell it stopped in), then N alive flags (1/0) and N message ages (steps since the
+    message; 0 = current), then the found count. This shell is the swarm's ground station: it
+    sees what the radio delivered.
+
     ## Rewards
     One global reward per joint step: +10 for each source found for the first time in that step,
     otherwise -1 ("default"). "paper_literal" also pays 0 while a drone stands on an already
@@ -100,13 +115,16 @@ class PlumeTraceEnv(gym.Env):
 
     ## Episode End
     Terminated when every source has been found; truncated after ``max_steps`` joint steps.
-    Stepping an ended episode without ``reset()`` is refused.
+    Stepping an ended episode without ``reset()`` is refused. A failed drone (faults) does not
+    end the episode: its actions are ignored from then on and ``info["alive"]`` says so; an
+    episode whose drones have all failed runs on to the cap.
 
     ## Arguments
     ``n_agents``, ``dataset`` (MapDataset or .npz path; default: the paper dataset),
     ``scenario`` (TOML/JSON file of your own sources), ``split``, ``map_ids``, ``sensor``
     ("paper", "ideal", "realistic" or a SensorConfig), ``max_steps``, ``reward_rule``,
     ``observe_found_count``, ``action_mask_in_info``, ``action_mode`` ("multi" or "joint"),
+    ``faults`` (a FaultConfig, a profile name or a TOML file: docs/faults.md),
     ``render_mode`` ("rgb_array": a top and a side view drawn with NumPy, about a millisecond;
     "ansi": a text grid; "human": the text grid printed to stdout).
 
@@ -118,7 +136,8 @@ class PlumeTraceEnv(gym.Env):
 
     ## Info
     ``found`` (sources found so far), ``steps`` (joint steps taken), ``map_id`` (dataset id),
-    and ``action_mask`` when asked for.
+    ``action_mask`` when asked for, and with faults ``alive`` ((N,) bool), ``moves`` ((N,)
+    moves made) and ``collisions`` (colliding pairs so far).
     """
 
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": 4}
@@ -126,11 +145,11 @@ class PlumeTraceEnv(gym.Env):
     def __init__(self, n_agents: int = 2, dataset=None, split: str | None = None, map_ids=None,
                  sensor="paper", max_steps: int = 5000, reward_rule: str = "default",
                  observe_found_count: bool = False, action_mask_in_info: bool = False,
-                 render_mode: str | None = None, scenario=None, action_mode: str = "multi"):
+                 render_mode: str | None = None, scenario=None, action_mode: str = "multi", faults=None):
         check(action_mode in ACTION_MODES, f"action_mode {action_mode!r} is not one of {', '.join(ACTION_MODES)}")
         self.core = shell_core(render_mode, RENDER_MODES, n_agents=n_agents, dataset=dataset, split=split,
                                map_ids=map_ids, sensor=sensor, max_steps=max_steps, reward_rule=reward_rule,
-                               observe_found_count=observe_found_count, scenario=scenario)
+                               observe_found_count=observe_found_count, scenario=scenario, faults=faults)
         self.action_mask_in_info = bool(action_mask_in_info)
         self.render_mode = render_mode
         self.n_agents = self.core.n_agents
@@ -157,6 +176,7 @@ class PlumeTraceEnv(gym.Env):
                               and sensor.relative_floor == 0 and sensor.miss_probability == 0
                               and self.n_agents < SMALL_DRAW)
         self._noisy = sensor.noisy
+        self._faulty = core.faulty  # faults and no-fly cells step through the core itself
         self._ready = False
         self._done = False
         self._synced = True
@@ -245,6 +265,8 @@ class PlumeTraceEnv(gym.Env):
         check(self._ready, "call reset() before step()")
         check(not self._done, "the episode has ended (terminated or truncated); call reset() before step()")
         moves = self._moves(action)
+        if self._faulty:
+            return self._step_core(moves)
         flat, fs, sources, found = self._flat, self._flat_step, self._sources, self._found
         n_new = 0
         on_source = False
@@ -275,6 +297,20 @@ class PlumeTraceEnv(gym.Env):
                 seen[i, f] = True
         return self._observation(), float(reward), terminated, truncated, self._info()
 
+    def _step_core(self, moves: list[int]):
+        """The step with faults: the core's own step at one episode, then the Python copies."""
+        state = self._state
+        reward, terminated, truncated = self.core.step(state, np.array([moves], dtype=np.int64), self.np_random)
+        self._flat = self.core.flat(state.positions)[0].tolist()
+        self._found = state.found[0].tolist()
+        self._n_found = int(state.found[0].sum())
+        self._steps = int(state.steps[0])
+        self._readings = state.readings[0].tolist()
+        self._done = bool(terminated[0] or truncated[0])
+        if self.render_mode == "rgb_array":
+            self._seen[np.arange(self.n_agents), self._flat] = True
+        return self._observation(), float(reward[0]), bool(terminated[0]), bool(truncated[0]), self._info()
+
     def _read(self) -> None:
         """The drones' readings at their cells: the same arithmetic and draws as SensorConfig.read
         (for the plain sensors: float32 normals from the env's Generator, clipped as
@@ -298,6 +334,8 @@ class PlumeTraceEnv(gym.Env):
         self._readings = out
 
     def _observation(self) -> np.ndarray:
+        if self._faulty:
+            return self.core.observation(self._state)[0]
         values = []
         for f, r in zip(self._flat, self._readings):
             x, rest = divmod(f, self._s0)
@@ -310,15 +348,22 @@ class PlumeTraceEnv(gym.Env):
     def _info(self) -> dict:
         info = {"found": self._n_found, "steps": self._steps, "map_id": self.map_id}
         if self.action_mask_in_info:
-            info["action_mask"] = self.core._inside[self._flat].astype(np.int8)
+            info["action_mask"] = self._drone_masks().astype(np.int8)
+        if self._faulty:
+            state = self._state
+            info.update(alive=state.alive[0].copy(), moves=state.moves[0].copy(), collisions=int(state.collisions[0]))
         return info
 
+    def _drone_masks(self) -> np.ndarray:
+        """(N, 6) bool: the moves that stay on the grid and out of no-fly cells."""
+        return self.core.action_mask(self._state)[0] if self._faulty else self.core._inside[self._flat]
+
     def action_masks(self) -> np.ndarray:
-        """The moves that stay on the grid, bool: (N, 6) per drone and move or, with
+        """The moves that stay on the grid (and out of no-fly cells), bool: (N, 6) per drone and move or, with
         ``action_mode="joint"``, (6**N,) per joint action (legal when every drone's move is).
         sb3-contrib's MaskablePPO calls this."""
         check(self._ready, "call reset() before action_masks()")
-        per_drone = self.core._inside[self._flat]
+        per_drone = self._drone_masks()
         return joint_mask(per_drone) if self.action_mode == "joint" else per_drone
 
     def render(self):

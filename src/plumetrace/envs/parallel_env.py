@@ -2,9 +2,14 @@
 
 Agents are "drone_0".."drone_{N-1}"; each takes a Discrete(6) move and receives the joint
 observation (the paper's mesh radio) and the shared global reward. ``state()`` is the global
-state: positions (N*3), found mask (M), readings (N). The found set is shared, so every drone
-terminates (or is truncated) in the same step and all are removed from ``agents`` together.
-Dict-per-agent data exists only here, at the PettingZoo edge.
+state: positions (N*3), found mask (M), readings (N) (with faults also the alive flags, N). The
+found set is shared, so every drone terminates (or is truncated) in the same step and all are
+removed from ``agents`` together. Dict-per-agent data exists only here, at the PettingZoo edge.
+
+With ``faults`` (docs/faults.md): a drone that fails (or whose battery is empty) is terminated
+in that step and leaves ``agents``; the others go on (all failed: the episode is over). Each
+drone's observation is the swarm's joint picture with its own entry current (a drone knows its
+own cell and reading; only teammates' messages drop out).
 
 ``max_cycles`` is PettingZoo's name for the step cap and an alias of ``max_steps``. Render modes
 as PlumeTraceEnv: "rgb_array", "ansi" and "human" (the text grid printed to stdout). The
@@ -35,13 +40,13 @@ class PlumeTraceParallelEnv(ParallelEnv):
     def __init__(self, n_agents: int = 2, dataset=None, split: str | None = None, map_ids=None,
                  sensor="paper", max_steps: int | None = None, reward_rule: str = "default",
                  observe_found_count: bool = False, action_mask_in_info: bool = False,
-                 render_mode: str | None = None, scenario=None, max_cycles: int | None = None):
+                 render_mode: str | None = None, scenario=None, max_cycles: int | None = None, faults=None):
         check(max_steps is None or max_cycles is None or max_steps == max_cycles,
               f"max_steps {max_steps!r} and max_cycles {max_cycles!r} name the same cap; give one")
         max_steps = max_cycles if max_cycles is not None else (5000 if max_steps is None else max_steps)
         self.core = shell_core(render_mode, RENDER_MODES, n_agents=n_agents, dataset=dataset, split=split,
                                map_ids=map_ids, sensor=sensor, max_steps=max_steps, reward_rule=reward_rule,
-                               observe_found_count=observe_found_count, scenario=scenario)
+                               observe_found_count=observe_found_count, scenario=scenario, faults=faults)
         self.action_mask_in_info = bool(action_mask_in_info)
         self.render_mode = render_mode
         self.possible_agents = [f"drone_{i}" for i in range(self.core.n_agents)]
@@ -81,18 +86,30 @@ class PlumeTraceParallelEnv(ParallelEnv):
             move = move.reshape(-1)[0] if isinstance(move, np.ndarray) and move.size == 1 else move
             check(isinstance(move, (int, np.integer)) and not isinstance(move, (bool, np.bool_))
                   and 0 <= move < N_ACTIONS, f"action {move!r} of {agent} must be an integer in 0..{N_ACTIONS - 1}")
-        joint = np.array([[int(np.asarray(actions[a]).reshape(-1)[0]) for a in self.possible_agents]], dtype=np.int64)
+        # a failed drone's action is ignored by the core; 0 stands in for it
+        joint = np.array([[int(np.asarray(actions[a]).reshape(-1)[0]) if a in actions else 0
+                           for a in self.possible_agents]], dtype=np.int64)
         reward, terminated, truncated = self.core.step(self.core_state, joint, self.np_random)
         if self._seen is not None:
             self._seen[np.arange(self.core.n_agents), self.core.flat(self.core_state.positions[0])] = True
         agents = self.agents
         obs, infos = self._observations(), self._infos()
         rewards = {a: float(reward[0]) for a in agents}
-        terminations = {a: bool(terminated[0]) for a in agents}
-        truncations = {a: bool(truncated[0]) for a in agents}
+        failed = self._failed()
+        terminations = {a: bool(terminated[0]) or a in failed for a in agents}
+        truncations = {a: bool(truncated[0]) and a not in failed for a in agents}
         if terminated[0] or truncated[0]:
             self.agents = []
+        else:
+            self.agents = [a for a in agents if a not in failed]
         return obs, rewards, terminations, truncations, infos
+
+    def _failed(self) -> set[str]:
+        """Agents whose drone has failed (faults only)."""
+        alive = self.core_state.alive
+        if alive is None:
+            return set()
+        return {a for a, up in zip(self.possible_agents, alive[0]) if not up}
 
     def state(self) -> np.ndarray:
         """Global state: positions (N*3), found mask (M), readings (N), float64."""
@@ -100,16 +117,28 @@ class PlumeTraceParallelEnv(ParallelEnv):
         return global_state(self.core, self.core_state)
 
     def _observations(self) -> dict:
-        joint = self.core.observation(self.core_state)[0]
-        return {a: joint.copy() for a in self.agents}
+        joint = self.core.observation(self.core_state)
+        if not self.core.config.faults.enabled:
+            return {a: joint[0].copy() for a in self.agents}
+        return {a: self.core.own_view(self.core_state, joint, i)[0]
+                for i, a in enumerate(self.possible_agents) if a in self.agents}
 
     def _infos(self) -> dict:
-        info = {"found": int(self.core_state.found[0].sum()), "steps": int(self.core_state.steps[0]),
-                "map_id": int(self.core.map_ids[self.core_state.map_index[0]])}
+        s = self.core_state
+        info = {"found": int(s.found[0].sum()), "steps": int(s.steps[0]),
+                "map_id": int(self.core.map_ids[s.map_index[0]])}
+        if self.core.faulty:
+            info["collisions"] = int(s.collisions[0])
         # np.int8, 1 = legal: the mask convention of Gymnasium's Discrete.sample and PettingZoo's tests
         mask = self.core.action_mask(self.core_state)[0].astype(np.int8) if self.action_mask_in_info else None
-        return {a: dict(info, action_mask=mask[i].copy()) if mask is not None else dict(info)
-                for i, a in enumerate(self.possible_agents) if a in self.agents}
+        per_agent = {}
+        for i, a in enumerate(self.possible_agents):
+            if a in self.agents:
+                extra = {"action_mask": mask[i].copy()} if mask is not None else {}
+                if self.core.faulty:
+                    extra.update(alive=bool(s.alive[0, i]), moves=int(s.moves[0, i]))
+                per_agent[a] = dict(info, **extra)
+        return per_agent
 
     def render(self):
         if self.render_mode is None or self.core_state is None:

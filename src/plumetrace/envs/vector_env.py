@@ -28,8 +28,8 @@ class PlumeTraceVectorEnv(VectorEnv):
 
     Observations (num_envs, obs_size) float64; actions (num_envs, N) in 0..5 (with
     ``action_mode="joint"``: (num_envs,) in 0..6**N-1, as PlumeTraceEnv's); infos are dicts of
-    arrays with ``found``, ``steps``, ``map_id`` (and ``action_mask``), each with its ``_key``
-    mask, as Gymnasium's vector envs do.
+    arrays with ``found``, ``steps``, ``map_id`` (and ``action_mask``; with faults ``alive``,
+    ``moves`` and ``collisions``), each with its ``_key`` mask, as Gymnasium's vector envs do.
     """
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
@@ -38,7 +38,7 @@ class PlumeTraceVectorEnv(VectorEnv):
                  map_ids=None, sensor="paper", max_steps: int = 5000, reward_rule: str = "default",
                  observe_found_count: bool = False, action_mask_in_info: bool = False,
                  render_mode: str | None = None, scenario=None, max_episode_steps: int | None = None,
-                 action_mode: str = "multi"):
+                 action_mode: str = "multi", faults=None):
         check(isinstance(num_envs, (int, np.integer)) and num_envs >= 1, f"num_envs {num_envs!r} must be an integer >= 1")
         check(action_mode in ACTION_MODES, f"action_mode {action_mode!r} is not one of {', '.join(ACTION_MODES)}")
         check(render_mode is None, f"render_mode {render_mode!r}: the vector env does not render; "
@@ -47,7 +47,7 @@ class PlumeTraceVectorEnv(VectorEnv):
             max_steps = max_episode_steps
         settings = EnvSettings(n_agents=n_agents, dataset=dataset, split=split, map_ids=map_ids,
                                sensor=sensor, max_steps=max_steps, reward_rule=reward_rule,
-                               observe_found_count=observe_found_count, scenario=scenario)
+                               observe_found_count=observe_found_count, scenario=scenario, faults=faults)
         self.core = build_core(settings)
         self.num_envs = int(num_envs)
         self.n_agents = self.core.n_agents
@@ -129,5 +129,7 @@ class PlumeTraceVectorEnv(VectorEnv):
         info = {"found": found_count(s.found), "steps": s.steps.copy(), "map_id": self.core.map_ids[s.map_index]}
         if self.action_mask_in_info:
             info["action_mask"] = self.core.action_mask(s).astype(np.int8)  # 1 = legal
+        if self.core.faulty:
+            info.update(alive=s.alive.copy(), moves=s.moves.copy(), collisions=s.collisions.copy())
         ones = np.ones(self.num_envs, dtype=bool)
         return {**info, **{f"_{key}": ones for key in info}}

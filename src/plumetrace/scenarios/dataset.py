@@ -6,7 +6,9 @@ File format (version 1): one ``.npz`` holding
 - ``fields``      float64 (n_maps, nx, ny, nz): the concentration on every cell, g/m^3;
 - ``cells``       int64 (n_maps, M, 3): each source's cell (i, j, k);
 - ``emission_rates``, ``wind_speeds`` float64 (n_maps, M); ``stabilities`` <U1 (n_maps, M);
-- ``metadata``    a JSON string: format name and version, generator settings, split, checksum.
+- ``metadata``    a JSON string: format name and version, generator settings, split, checksum;
+- ``blocked``     optional bool (n_maps, nx, ny, nz): no-fly cells (obstacles) a drone cannot
+  enter (docs/faults.md); absent in files without obstacles, and then not in the checksum.
 
 The checksum (SHA-256 over the arrays) is verified on load, so a damaged file is refused rather
 than silently read. Writes go to a temporary file that is renamed into place.
@@ -49,6 +51,8 @@ class MapDataset:
     """u of each source, (n_maps, M) m/s."""
     stabilities: np.ndarray
     """Stability class of each source, (n_maps, M) str."""
+    blocked: np.ndarray | None = None
+    """No-fly cells (obstacles), (n_maps, nx, ny, nz) bool, or None when a map has none."""
 
     @property
     def grid(self) -> GridConfig:
@@ -93,11 +97,12 @@ class MapDataset:
             self.check_map_id(int(m))
         config = GeneratorConfig.from_dict({**self.config.to_dict(), "n_maps": len(ids), "n_train": 0})
         return MapDataset(config, self.fields[ids], self.cells[ids], self.emission_rates[ids],
-                          self.wind_speeds[ids], self.stabilities[ids])
+                          self.wind_speeds[ids], self.stabilities[ids],
+                          None if self.blocked is None else self.blocked[ids])
 
     def checksum(self) -> str:
         h = hashlib.sha256()
-        for name in _ARRAYS:
+        for name in _ARRAYS + (("blocked",) if self.blocked is not None else ()):
             arr = np.ascontiguousarray(getattr(self, name))
             h.update(name.encode())
             h.update(str(arr.shape).encode())
@@ -127,12 +132,13 @@ def generate(config: GeneratorConfig | None = None, progress=None) -> MapDataset
 
 
 def from_sources(sources: list[Source], grid: GridConfig | None = None, scheme: str = "briggs_rural",
-                 wind_direction: float = 0.0) -> MapDataset:
+                 wind_direction: float = 0.0, blocked: np.ndarray | None = None) -> MapDataset:
     """A one-map dataset from a user's own sources (your own scenario).
 
     Each source is moved to its nearest grid cell (x, y, height rounded to multiples of
     cell_size; the stored cells and the field use the moved positions); two sources may not
-    share a cell, and every source must lie inside the grid.
+    share a cell, and every source must lie inside the grid. ``blocked`` (nx, ny, nz) bool marks
+    no-fly cells; a source may not lie in one.
     """
     grid = grid or GridConfig()
     sources = [sources] if isinstance(sources, Source) else list(sources)
@@ -159,11 +165,18 @@ def from_sources(sources: list[Source], grid: GridConfig | None = None, scheme: 
                              stabilities=tuple(sorted({s.stability for s in sources})),
                              wind_speeds=tuple(sorted({float(s.wind_speed) for s in sources})),
                              emission_rates=tuple(sorted({float(s.emission_rate) for s in sources})))
+    if blocked is not None:
+        blocked = np.asarray(blocked, dtype=bool)
+        check(blocked.shape == tuple(grid.shape), f"blocked cells of shape {blocked.shape} must be {tuple(grid.shape)}")
+        for cell in cells:
+            check(not blocked[tuple(cell)], f"the source at cell {tuple(int(c) for c in cell)} lies in a blocked cell")
+        check(not blocked.all(), "every cell is blocked; drones need somewhere to fly")
     field = field_of(snapped, grid, scheme, wind_direction)
     return MapDataset(config, field[None], np.asarray(cells, dtype=np.int64)[None],
                       np.array([[s.emission_rate for s in sources]], dtype=np.float64),
                       np.array([[s.wind_speed for s in sources]], dtype=np.float64),
-                      np.array([[s.stability for s in sources]], dtype="<U1"))
+                      np.array([[s.stability for s in sources]], dtype="<U1"),
+                      None if blocked is None or not blocked.any() else blocked[None])
 
 
 def save(dataset: MapDataset, path: str | Path) -> Path:
@@ -174,8 +187,9 @@ def save(dataset: MapDataset, path: str | Path) -> Path:
 
     def write(tmp):
         with open(tmp, "wb") as f:
+            extra = {} if dataset.blocked is None else {"blocked": dataset.blocked}
             np.savez_compressed(f, metadata=np.array(json.dumps(metadata)),
-                                **{name: getattr(dataset, name) for name in _ARRAYS})
+                                **{name: getattr(dataset, name) for name in _ARRAYS}, **extra)
 
     atomic_write(path, write)
     return path
@@ -189,6 +203,8 @@ def load(path: str | Path) -> MapDataset:
         with np.load(path, allow_pickle=False) as data:
             metadata = json.loads(str(data["metadata"]))
             arrays = {name: data[name] for name in _ARRAYS}
+            if "blocked" in data.files:
+                arrays["blocked"] = data["blocked"]
     except PermissionError as exc:
         raise PlumetraceError(f"dataset file {str(path)!r} cannot be read: {exc.strerror}") from None
     except Exception as exc:  # any failure to parse the bytes means: not a readable dataset
@@ -225,6 +241,13 @@ def shape_problem(dataset: MapDataset) -> str | None:
             return f"{name} has shape {arr.shape} dtype {arr.dtype}, expected {shape} of kind {kind!r}"
     if dataset.cells.size and ((dataset.cells < 0).any() or (dataset.cells >= np.array(grid.shape)).any()):
         return "a source cell lies outside the grid"
+    if dataset.blocked is not None:
+        if dataset.blocked.shape != (c.n_maps, *grid.shape) or dataset.blocked.dtype != bool:
+            return f"blocked has shape {dataset.blocked.shape} dtype {dataset.blocked.dtype}, expected bool {(c.n_maps, *grid.shape)}"
+        flat = dataset.blocked.reshape(c.n_maps, -1)
+        index = dataset.cells @ np.array([grid.shape[1] * grid.shape[2], grid.shape[2], 1])
+        if np.take_along_axis(flat, index, axis=1).any():
+            return "a source cell is blocked"
     return None
 
 

@@ -14,6 +14,10 @@
     wind_speed = 4.0             # m/s
     stability = "C"              # Pasquill-Gifford class A-F
 
+    [[obstacles]]                # optional: no-fly cells a drone cannot enter (docs/faults.md)
+    min = [6, 0, 0]              # first cell (i, j, k) of a box, inclusive
+    max = [6, 12, 4]             # last cell of the box, inclusive
+
 The JSON form has the same keys (``{"grid": [20, 20, 10], "sources": [{...}, ...]}``). A bad
 file raises PlumetraceError naming the file, the key and the value.
 """
@@ -25,12 +29,15 @@ import tomllib
 from numbers import Real
 from pathlib import Path
 
+import numpy as np
+
 from plumetrace.errors import PlumetraceError, check
 from plumetrace.physics import Source
 from plumetrace.scenarios.dataset import MapDataset, from_sources
 from plumetrace.scenarios.generate import GridConfig
 
-TOP_KEYS = ("grid", "cell_size", "scheme", "wind_direction", "sources")
+TOP_KEYS = ("grid", "cell_size", "scheme", "wind_direction", "sources", "obstacles")
+OBSTACLE_KEYS = ("min", "max")
 SOURCE_KEYS = ("x", "y", "height", "emission_rate", "wind_speed", "stability")
 GRID_KEYS = ("nx", "ny", "nz")
 
@@ -67,7 +74,34 @@ def scenario_from_dict(data) -> MapDataset:
     raw = data["sources"]
     check(isinstance(raw, list) and len(raw) >= 1, f"sources={raw!r} must be a non-empty list of tables")
     sources = [_source(entry, i) for i, entry in enumerate(raw)]
-    return from_sources(sources, grid, scheme=scheme, wind_direction=wind)
+    blocked = _obstacles(data.get("obstacles", []), grid)
+    return from_sources(sources, grid, scheme=scheme, wind_direction=wind, blocked=blocked)
+
+
+def _obstacles(raw, grid: GridConfig):
+    """The no-fly cells of a list of {min, max} boxes (cell indices, inclusive), or None."""
+    check(isinstance(raw, list), f"obstacles={raw!r} must be a list of [[obstacles]] tables")
+    if not raw:
+        return None
+    blocked = np.zeros(grid.shape, dtype=bool)
+    for i, box in enumerate(raw):
+        where = f"obstacles[{i}]"
+        check(isinstance(box, dict), f"{where}={box!r} must be a table with min and max")
+        unknown = sorted(set(box) - set(OBSTACLE_KEYS))
+        if unknown:
+            raise PlumetraceError(f"unknown key {where}.{unknown[0]} (allowed: {', '.join(OBSTACLE_KEYS)})")
+        corners = []
+        for key in OBSTACLE_KEYS:
+            value = box.get(key)
+            check(isinstance(value, list) and len(value) == 3
+                  and all(isinstance(v, int) and not isinstance(v, bool) and 0 <= v < n
+                          for v, n in zip(value, grid.shape)),
+                  f"{where}.{key}={value!r} must be three cell indices (i, j, k) inside the grid {list(grid.shape)}")
+            corners.append(value)
+        low, high = corners
+        check(all(a <= b for a, b in zip(low, high)), f"{where}: min {low} must not exceed max {high}")
+        blocked[low[0]:high[0] + 1, low[1]:high[1] + 1, low[2]:high[2] + 1] = True
+    return blocked
 
 
 def _number(value, key: str) -> float:
