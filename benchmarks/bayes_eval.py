@@ -66,6 +66,9 @@ def main() -> None:
     p.add_argument("--agents", type=int, default=2)
     p.add_argument("--episodes", type=int, default=10000)
     p.add_argument("--sensor", default="paper")
+    p.add_argument("--suite", help="a suite file (`plumetrace suite make`) instead of the default suite "
+                                   "(--episodes then takes its first episodes; --agents and --sensor come from it)")
+    p.add_argument("--dataset", help="the suite's map dataset file (default: the one the suite names)")
     p.add_argument("--max-steps", type=int, default=1000)
     p.add_argument("--batch-size", type=int, default=500)
     p.add_argument("--workers", type=int, default=1, help="processes running batches in parallel (default 1)")
@@ -85,9 +88,24 @@ def main() -> None:
     from plumetrace.policies.bayesian import BayesPolicy
     from plumetrace.scenarios import default_dataset
 
-    dataset = default_dataset()
-    suite = make_suite(dataset, n_episodes=args.episodes, n_agents=args.agents, max_steps=args.max_steps,
-                       sensor=args.sensor)
+    if args.suite:
+        from plumetrace.evaluation.suite import load_suite
+        from plumetrace.scenarios import load
+
+        suite = load_suite(args.suite)
+        label = args.dataset or (None if suite.dataset_label == "default" else suite.dataset_label)
+        dataset = load(label) if label else default_dataset()
+        if args.episodes < suite.n_episodes:
+            import dataclasses
+
+            head = slice(0, args.episodes)
+            suite = dataclasses.replace(suite, map_ids=suite.map_ids[head], starts=suite.starts[head],
+                                        noise_seeds=suite.noise_seeds[head])
+        args.agents, args.sensor, args.max_steps = suite.n_agents, suite.sensor, suite.max_steps
+    else:
+        dataset = default_dataset()
+        suite = make_suite(dataset, n_episodes=args.episodes, n_agents=args.agents, max_steps=args.max_steps,
+                           sensor=args.sensor)
     policy = BayesPolicy(suite_task(suite, dataset), None, config=bayes_config(args.overrides), sensor=args.sensor)
     counter = {"steps": 0, "rows": 0, "time": 0.0}  # per process: exact with --workers 1
     act = policy.act
@@ -145,8 +163,8 @@ def main() -> None:
         from plumetrace.reports.tables import result_record, write_result
 
         res.policy = args.name
-        meta = evaluation_meta(suite, dataset, "default", f"make_suite(seed=0, episodes={args.episodes}, "
-                                                          f"agents={args.agents}, sensor={args.sensor})")
+        source = args.suite or f"make_suite(seed=0, episodes={args.episodes}, agents={args.agents}, sensor={args.sensor})"
+        meta = evaluation_meta(suite, dataset, args.dataset or suite.dataset_label, source)
         paths = write_result(args.out, result_record(args.name, summarize(res), meta), episodes=res)
         print(f"result -> {paths['json']}")
 

@@ -10,7 +10,7 @@ from plumetrace.envs.core import EnvConfig, PlumeCore
 from plumetrace.physics import Source, sigmas
 from plumetrace.policies import belief as B
 from plumetrace.policies.base import TaskInfo
-from plumetrace.policies.bayesian import BayesPolicy, move_towards
+from plumetrace.policies.bayesian import BayesPolicy, finds_in_reward, move_towards
 from plumetrace.policies.registry import make_policy
 from plumetrace.scenarios import from_sources
 
@@ -93,22 +93,25 @@ def test_planner_finds_both_sources_on_fixed_maps(sources, starts):
     assert terminated[0], f"found {state.found[0].tolist()} after 80 steps"
 
 
-def _episode(policy, core, seed, told):
-    """Actions (T, E, N) of 25 steps. told: "state" passes the core state as env_state, "found"
-    an object carrying only the found set, None nothing."""
+def _episode(policy, core, seed, told, steps=25):
+    """Actions (T, E, N) of ``steps`` steps. told: "state" passes the core state as env_state,
+    "found" an object carrying only the found set, "reward" only the global reward of the last
+    step (a plain Gymnasium loop), None nothing."""
     from types import SimpleNamespace
 
     rng = np.random.default_rng(seed)
     state = core.reset(3, rng)
     memory = policy.initial_state(3)
     start = np.ones(3, bool)
+    reward = np.zeros(3)
     trail = []
-    for _ in range(25):
-        env_state = {"state": state, "found": SimpleNamespace(found=state.found.copy()), None: None}[told]
-        actions, memory = policy.act(core.observation(state), memory, start, env_state)
+    for _ in range(steps):
+        env_state = {"state": state, "found": SimpleNamespace(found=state.found.copy())}.get(told)
+        actions, memory = policy.act(core.observation(state), memory, start, env_state,
+                                     reward=reward if told == "reward" else None)
         start[:] = False
         trail.append(actions.copy())
-        core.step(state, actions, rng)
+        reward, _, _ = core.step(state, actions, rng)
     return np.stack(trail)
 
 
@@ -125,6 +128,29 @@ def test_deterministic_for_a_seed_and_reads_only_the_found_set():
     # of the env state it uses the found set alone (what the reward tells), nothing privileged
     np.testing.assert_array_equal(a, c)
     assert d.shape == a.shape  # and it also runs untold (it then confirms sources from its belief)
+
+
+def test_the_reward_alone_gives_the_decisions_of_env_state():
+    """A plain loop's global reward says how many sources each step found: the same decisions
+    as with env_state, through both finds (the episodes run past them: steps 60)."""
+    srcs = [Source(x=3, y=5, height=2, emission_rate=10, wind_speed=4, stability="C"),
+            Source(x=6, y=11, height=5, emission_rate=5, wind_speed=2, stability="B")]
+    _, core = _core(srcs, n_agents=2)
+    task = TaskInfo.from_core(core)
+    with_state = _episode(BayesPolicy(task), core, 7, "state", steps=60)
+    with_reward = _episode(BayesPolicy(task), core, 7, "reward", steps=60)
+    rng = np.random.default_rng(7)  # every episode found both sources (else the test proves little)
+    state = core.reset(3, rng)
+    found = []
+    for actions in with_state:
+        core.step(state, actions, rng)
+        found.append(state.found.sum(axis=1))
+    assert (np.max(found, axis=0) == 2).all()
+    np.testing.assert_array_equal(with_state, with_reward)
+
+
+def test_finds_in_reward():
+    np.testing.assert_array_equal(finds_in_reward(np.array([-1.0, 10.0, 20.0, 0.0])), [0, 1, 2, 0])
 
 
 def test_told_found_count_rules_out_visited_cells():

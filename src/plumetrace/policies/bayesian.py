@@ -36,7 +36,7 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-from plumetrace.envs.core import CoreState
+from plumetrace.envs.core import FIND_REWARD, CoreState
 from plumetrace.envs.sensors import SensorConfig
 from plumetrace.errors import check
 from plumetrace.policies import belief as B
@@ -71,6 +71,15 @@ class BayesConfig:
     probe_commitment: float = 1.25
     """An agent's previous probe goal, while still unvisited, counts this much more (hysteresis:
     without it two near-equal goals can make an agent step back and forth for ever)."""
+    lattice_spacing: int = 0
+    """Global exploration lattice: every this many cells along each axis a cell whose value as a
+    probe goal is counted too (0: none). It lets an agent head for a distant cell where the
+    unexplained source's plume would show, not only for cells near it."""
+    lattice_samples: int = 256
+    """Hypotheses drawn from the belief to value the lattice cells."""
+    value_per_move: bool = False
+    """Value probe goals by revealed mass per move (mass / moves) instead of mass x
+    ``probe_discount`` ** moves."""
     chunk: int = 256
     """Episodes scored together (bounds temporary memory)."""
 
@@ -130,6 +139,9 @@ class BayesPolicy:
         """When True, episode row 0's belief (P(source at cell), (n_cells,)) is kept every step
         in ``belief_history`` (for `plumetrace simulate`, which draws it)."""
         self.belief_history: list[np.ndarray] = []
+        spacing = self.config.lattice_spacing
+        self.lattice_cells = (self.lattice.coords[(self.lattice.coords % spacing == spacing // 2).all(axis=1)]
+                              if spacing > 0 else np.zeros((0, 3), np.int64))
 
     # ---- memory -----------------------------------------------------------------------------
     def initial_state(self, n_envs: int) -> BayesState:
@@ -170,7 +182,13 @@ class BayesPolicy:
 
     # ---- the protocol -----------------------------------------------------------------------
     def act(self, observation: np.ndarray, state: BayesState, episode_start: np.ndarray,
-            env_state: CoreState | None = None):
+            env_state: CoreState | None = None, reward: np.ndarray | None = None):
+        """Joint actions (E, N) and the new memory. The planner is told how many sources each
+        step found either by ``env_state`` (of which it reads the found set only: the evaluation
+        runner passes it) or, in a plain Gymnasium / PettingZoo loop, by ``reward``: the global
+        reward (E,) of the step that led to ``observation`` (ignored where ``episode_start``).
+        Both carry the same information and give the same decisions (tested); with neither it
+        guesses finds from its belief (weaker)."""
         readings, cells = split_observation(observation, self.n_agents)
         E = observation.shape[0]
         start = np.asarray(episode_start, dtype=bool)
@@ -182,10 +200,15 @@ class BayesPolicy:
             state.visited[np.repeat(moved, self.n_agents), flat.ravel()] = True
         if env_state is not None:
             found = env_state.found.sum(axis=1)
-            state.ended = env_state.found.all(axis=1) & ~start
+        elif reward is not None:
+            found = np.where(start, 0, np.maximum(state.n_found, 0) + finds_in_reward(reward))
+        else:
+            found = None
+        if found is not None:
+            state.ended = (found >= self.n_src) & ~start
             told = ~start & (state.n_found >= 0)
             state.pending[told] += np.maximum(found[told] - state.n_found[told], 0)
-            state.n_found = found.astype(np.int64)
+            state.n_found = np.asarray(found, dtype=np.int64)
         else:
             state.n_found[:] = -1
         rows = np.flatnonzero(~state.ended)
@@ -443,10 +466,10 @@ class BayesPolicy:
         return move_towards(pos, goal, np.asarray(self.task.grid_shape))
 
     def _probe(self, st, rows, pos, free, goal, score, cand, cell_logp) -> np.ndarray:
-        """Goals for the free agents: the cell (nearby probes along the axes, or the candidate
-        targets) that resolves the most belief mass per move: the probability that its reading
-        reveals a source the belief still hides (over hypotheses drawn from the belief) plus
-        the probability that a source sits on it."""
+        """Goals for the free agents: the cell (nearby probes along the axes, the candidate
+        targets, the global lattice) that resolves the most belief mass per move: the
+        probability that its reading reveals a source the belief still hides (over hypotheses
+        drawn from the belief) plus the probability that a source sits on it."""
         cfg, L = self.config, self.lattice
         R, N = pos.shape[:2]
         grid = np.asarray(self.task.grid_shape)
@@ -461,6 +484,14 @@ class BayesPolicy:
         hyp = self._draw(score, cfg.probe_samples)  # (R, S)
         detect = self._detect(st, rows, probes.reshape(R, N * D, 3), hyp).reshape(R, N, D, -1)
         dist = np.abs(probes - pos[:, :, None, :]).sum(-1)  # (R, N, D)
+        Lc = len(self.lattice_cells)
+        if Lc:
+            lat = np.broadcast_to(self.lattice_cells, (R, Lc, 3))
+            lat_hyp = self._draw(score, cfg.lattice_samples)
+            lat_detect = self._detect(st, rows, lat, lat_hyp)  # (R, Lc, S_l)
+            lat_flat = L.flat(self.lattice_cells)
+            lat_dist = np.abs(self.lattice_cells[None, None] - pos[:, :, None, :]).sum(-1)  # (R, N, Lc)
+            lat_seen = np.zeros((R, lat_detect.shape[-1]), np.float32)
         seen = np.zeros((R, detect.shape[-1]), np.float32)
         out = goal.copy()
         rr = np.arange(R)
@@ -470,16 +501,40 @@ class BayesPolicy:
             flat_a = L.flat(probes[:, a])
             mass = (detect[:, a] * (1 - seen[:, None, :])).mean(-1) + np.where(taken[rr[:, None], flat_a], 0.0,
                                                                                  on_cell[:, a])
-            val = mass * cfg.probe_discount ** dist[:, a]
+            val = self._goal_value(mass, dist[:, a])
             val[:, -1] *= cfg.probe_commitment  # hysteresis: no flip-flopping between near-equal goals
             fresh = ~st.visited[rows[:, None], flat_a]
             val = np.where((dist[:, a] > 0) & fresh, val, -1.0)
             pick = val.argmax(axis=1)
+            best_val = val[rr, pick]
+            goal_a = probes[rr, a, pick]
+            goal_flat = flat_a[rr, pick]
+            if Lc:
+                lat_mass = np.einsum("rcs,rs->rc", lat_detect, 1 - lat_seen) / lat_detect.shape[-1]
+                lat_mass += np.where(taken[:, lat_flat], 0.0, np.exp(cell_logp[:, lat_flat]))
+                lat_val = self._goal_value(lat_mass, lat_dist[:, a])
+                lat_val = np.where((lat_dist[:, a] > 0) & ~st.visited[rows][:, lat_flat], lat_val, -1.0)
+                lat_pick = lat_val.argmax(axis=1)
+                better = lat_val[rr, lat_pick] > best_val
+                goal_a = np.where(better[:, None], self.lattice_cells[lat_pick], goal_a)
+                goal_flat = np.where(better, lat_flat[lat_pick], goal_flat)
             use = free[:, a]
-            out[use, a] = probes[rr, a, pick][use]
-            seen = np.where(use[:, None], np.maximum(seen, detect[rr, a, pick]), seen)
-            taken[rr[use], flat_a[rr, pick][use]] = True
+            out[use, a] = goal_a[use]
+            if Lc:  # both sample sets learn what this agent's goal will reveal
+                lat_seen = np.where(use[:, None], np.maximum(lat_seen, self._detect(
+                    st, rows, goal_a[:, None, :], lat_hyp)[:, 0]), lat_seen)
+                seen = np.where(use[:, None], np.maximum(seen, self._detect(st, rows, goal_a[:, None, :], hyp)[:, 0]),
+                                seen)
+            else:
+                seen = np.where(use[:, None], np.maximum(seen, detect[rr, a, pick]), seen)
+            taken[rr[use], goal_flat[use]] = True
         return out
+
+    def _goal_value(self, mass: np.ndarray, moves: np.ndarray) -> np.ndarray:
+        """A probe goal's value from the belief mass its reading resolves and its distance."""
+        if self.config.value_per_move:
+            return mass / np.maximum(moves, 1)
+        return mass * self.config.probe_discount ** moves
 
     def _draw(self, score, n_samples: int) -> np.ndarray:
         """(R, S) hypotheses drawn from the belief by systematic resampling (deterministic)."""
@@ -550,6 +605,12 @@ class BayesPolicy:
             free[rr[s], agent[s]] = False
         # agents without a sure target keep the remaining targets in order (used if no probe)
         return goal, free
+
+
+def finds_in_reward(reward: np.ndarray) -> np.ndarray:
+    """Sources found in a step, from its global reward (``FIND_REWARD`` per new find, otherwise
+    ``STEP_PENALTY``, or 0 under the paper-literal rule)."""
+    return np.maximum(np.rint(np.asarray(reward, dtype=np.float64) / FIND_REWARD), 0).astype(np.int64)
 
 
 def move_towards(pos: np.ndarray, goal: np.ndarray, grid_shape: np.ndarray) -> np.ndarray:
