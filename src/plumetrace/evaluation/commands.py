@@ -33,6 +33,9 @@ def register(sub) -> None:
     make.add_argument("--seed", type=int, default=0, help="root seed (default: 0)")
     make.add_argument("--split", default="test", choices=SPLITS, help="dataset split to draw maps from (default: test)")
     make.add_argument("--sensor", default="paper", choices=SENSORS, help="sensor model (default: paper)")
+    make.add_argument("--faults", default="none", metavar="PROFILE",
+                      help="UAV faults every episode runs under: none (default), failures, blackouts, battery, "
+                           "harsh, or a TOML file of fault options (docs/faults.md)")
     make.add_argument("--out", required=True, metavar="FILE", help="suite FILE to write (.json)")
     make.set_defaults(run=run_suite_make)
 
@@ -95,10 +98,10 @@ def run_suite_make(args) -> int:
 
     dataset, label = _dataset(args.dataset)
     suite = make_suite(dataset, n_episodes=args.episodes, n_agents=args.agents, max_steps=args.max_steps,
-                       seed=args.seed, split=args.split, sensor=args.sensor, dataset_label=label)
+                       seed=args.seed, split=args.split, sensor=args.sensor, dataset_label=label, faults=args.faults)
     path = save_suite(suite, args.out)
     print(f"suite {suite.fingerprint()}: {suite.n_episodes} episodes on {len(set(suite.map_ids.tolist()))} "
-          f"{args.split} maps, N={suite.n_agents}, cap {suite.max_steps} -> {path}")
+          f"{args.split} maps, N={suite.n_agents}, cap {suite.max_steps}, faults {suite.fault_profile} -> {path}")
     return 0
 
 
@@ -196,6 +199,8 @@ def evaluation_meta(suite, dataset, label: str, suite_file, results=None) -> dic
     meta = {"suite": suite.fingerprint(), "suite_file": str(suite_file), "dataset": label,
             "episodes": suite.n_episodes, "n_agents": suite.n_agents, "n_sources": dataset.n_sources,
             "max_steps": suite.max_steps, "sensor": suite.sensor, "machine": machine()}
+    if suite.faults.enabled:  # absent for profile "none", so those result files are as before
+        meta["faults"] = suite.fault_profile
     if results is not None and getattr(results, "layout", None):
         meta["layout"] = dict(results.layout)
     return meta

@@ -8,7 +8,9 @@
 - mean reward (return), mean sources found, mean share of grid cells visited;
 - steps relative to the oracle lower bound: mean steps / mean oracle steps over all episodes,
   and the same over successful episodes only;
-- episodes per second of wall time.
+- episodes per second of wall time;
+- fault KPIs (docs/faults.md): colliding drone pairs per episode (summed over steps), moves per
+  episode of all drones together (the energy spent) and drones alive at the end.
 Values with no episodes to average (e.g. steps over successes when none succeeded) are None.
 """
 
@@ -23,7 +25,7 @@ Z95 = 1.959963984540054  # two-sided 95% normal quantile
 KEYS = ("eval/episodes", "eval/success_rate", "eval/success_ci_low", "eval/success_ci_high",
         "eval/steps_mean", "eval/steps_success_mean", "eval/reward_mean", "eval/found_mean",
         "eval/visited_share", "eval/oracle_steps_mean", "eval/oracle_ratio", "eval/oracle_ratio_success",
-        "eval/episodes_per_s", "eval/wall_s")
+        "eval/episodes_per_s", "eval/wall_s", "eval/collisions_mean", "eval/moves_mean", "eval/alive_mean")
 """Every key summarize() returns, in display order."""
 
 
@@ -62,7 +64,16 @@ def summarize(results, oracle_steps: np.ndarray | None = None) -> dict:
         "eval/oracle_ratio_success": _ratio(steps[success], bound[success]),
         "eval/episodes_per_s": n / wall if wall > 0 else None,
         "eval/wall_s": wall,
+        "eval/collisions_mean": _optional_mean(results, "collisions"),
+        "eval/moves_mean": _optional_mean(results, "moves"),
+        "eval/alive_mean": _optional_mean(results, "alive"),
     }
+
+
+def _optional_mean(results, name: str):
+    """Mean of a per-episode array the results may lack (older results have no fault KPIs)."""
+    values = getattr(results, name, None)
+    return None if values is None else _mean(np.asarray(values, dtype=np.float64))
 
 
 def _mean(x: np.ndarray):

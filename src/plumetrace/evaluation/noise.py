@@ -97,7 +97,15 @@ def episode_readings(sensor, concentration: np.ndarray, noise_k: np.ndarray, fie
     return reading
 
 
-_POLICY_DRAW = 1 << 20  # draw numbers of a policy's own draws start here (the sensor's are 0..2)
+DROPOUT_DRAW = 3  # draw number of the radio dropouts (the sensor's are 0..2)
+
+
+def episode_dropouts(noise: EpisodeNoise, shape, probability: float) -> np.ndarray:
+    """(E, N) bool: which drones' messages are lost at the step ``noise`` is keyed to."""
+    return noise.random(shape, draw=DROPOUT_DRAW) < probability
+
+
+_POLICY_DRAW = 1 << 20  # draw numbers of a policy's own draws start here (the sensor's and dropouts' are 0..3)
 
 
 class EpisodeRandom:

@@ -12,7 +12,9 @@ together; the policy acts for every row each step and rows whose episode has end
 the suite's cap; a policy offering ``select_rows`` lets the runner drop ended rows). The runner
 replaces the core's readings with ``episode_readings``, whose noise is keyed by each episode's
 suite seed, so an episode's readings do not depend on the batch it ran in (see
-evaluation.noise); the core's own draws come from a throwaway Generator.
+evaluation.noise); the core's own draws come from a throwaway Generator. With faults, the suite's
+failure steps are given to the core and the radio dropouts are keyed draws too
+(``episode_dropouts``), so every policy meets the same faults.
 
 Batch layout (batch_size, workers): a deterministic policy gives the same results for any layout
 (tested). A policy that declares ``rows_first_rng = True`` (the random walk) has its ``rng`` replaced,
@@ -32,9 +34,10 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 
 from plumetrace.envs.core import CoreState, EnvConfig, PlumeCore
+from plumetrace.envs.faults import collision_pairs
 from plumetrace.envs.sensors import SensorConfig
 from plumetrace.errors import check
-from plumetrace.evaluation.noise import EpisodeNoise, EpisodeRandom, episode_readings, noise_levels
+from plumetrace.evaluation.noise import EpisodeNoise, EpisodeRandom, episode_dropouts, episode_readings, noise_levels
 from plumetrace.evaluation.suite import Suite
 from plumetrace.policies.base import Policy, TaskInfo
 from plumetrace.policies.oracle import oracle_steps
@@ -82,6 +85,12 @@ class EpisodeResults:
     layout: dict = field(default_factory=dict)
     """How the episodes were batched: batch_size, workers, and keyed_policy_draws (whether the
     policy's own draws were keyed per episode, see the module docstring)."""
+    collisions: np.ndarray | None = None
+    """Colliding drone pairs summed over the episode's steps (envs.faults.collision_pairs), int64."""
+    moves: np.ndarray | None = None
+    """Moves (cell changes) of all drones together: the energy spent, int64."""
+    alive: np.ndarray | None = None
+    """Drones still flying when the episode ended, int64 (N without faults)."""
 
     @property
     def n_episodes(self) -> int:
@@ -91,7 +100,8 @@ class EpisodeResults:
 def suite_core(suite: Suite, dataset: MapDataset) -> PlumeCore:
     """The core the suite runs on (every map of the dataset; map index = dataset map id)."""
     suite.check_dataset(dataset)
-    config = EnvConfig(n_agents=suite.n_agents, max_steps=suite.max_steps, sensor=SensorConfig.named(suite.sensor))
+    config = EnvConfig(n_agents=suite.n_agents, max_steps=suite.max_steps, sensor=SensorConfig.named(suite.sensor),
+                       faults=suite.faults)
     return PlumeCore(dataset, config)
 
 
@@ -127,7 +137,8 @@ def run_suite(policy: Policy, suite: Suite, dataset: MapDataset, batch_size: int
           f"suite grid {suite.grid_shape} differs from the dataset grid {tuple(core.grid_shape)}")
     n = suite.n_episodes
     out = {k: np.zeros(n, dtype=d) for k, d in (("success", bool), ("steps", np.int64), ("reward", np.float64),
-                                                 ("found", np.int64), ("visited_share", np.float64))}
+                                                 ("found", np.int64), ("visited_share", np.float64),
+                                                 ("collisions", np.int64), ("moves", np.int64), ("alive", np.int64))}
     paths: list | None = [None] * n if record_paths else None
     start = time.perf_counter()
     salt = keyed_salt(policy)
@@ -204,11 +215,13 @@ def _play(policy, core, suite, rows, record_paths, keyed) -> dict:
     sensor = core.config.sensor
     seeds = suite.noise_seeds[rows]
     noise = EpisodeNoise(seeds)
-    scratch = np.random.default_rng(0)  # the core's own noise draws, overwritten below
+    scratch = np.random.default_rng(0)  # the core draws nothing from it: readings and dropouts are keyed
+    field_max = core.field_max[suite.map_ids[rows]]
     state = core.reset(E, scratch, map_index=suite.map_ids[rows], starts=suite.starts[rows],
-                       noise_k=noise_levels(seeds, sensor.noise_low, sensor.noise_high))
-    field_max = core.field_max[state.map_index]
-    state.readings = _readings(core, state, field_max, noise.at(0))
+                       noise_k=noise_levels(seeds, sensor.noise_low, sensor.noise_high),
+                       fail_steps=None if suite.fail_steps is None else suite.fail_steps[rows],
+                       sense=lambda s: _readings(core, s, field_max, noise.at(0)))
+    dropout = suite.faults.dropout_probability
     memory = policy.initial_state(E)
     select = None if record_paths else getattr(policy, "select_rows", None)
     live = np.arange(E)  # batch row of each row of the (possibly compacted) state
@@ -217,24 +230,34 @@ def _play(policy, core, suite, rows, record_paths, keyed) -> dict:
     _mark(visited, live, core.flat(state.positions))
     done = np.zeros(E, dtype=bool)  # per row of the state
     res = {"success": np.zeros(E, dtype=bool), "steps": np.full(E, suite.max_steps, dtype=np.int64),
-           "reward": np.zeros(E), "found": np.zeros(E, dtype=np.int64)}
+           "reward": np.zeros(E), "found": np.zeros(E, dtype=np.int64), "collisions": np.zeros(E, dtype=np.int64),
+           "moves": np.zeros(E, dtype=np.int64), "alive": np.full(E, suite.n_agents, dtype=np.int64)}
     trail = [state.positions.copy()] if record_paths else None
+    flat = core.flat(state.positions)
     for t in range(suite.max_steps):
         if keyed is not None:
             policy.rng = keyed.at(t)
         actions, memory = policy.act(core.observation(state), memory, episode_start, state)
         episode_start = np.zeros(len(live), dtype=bool)
-        reward, terminated, truncated = core.step(state, np.asarray(actions, dtype=np.int64), scratch)
-        state.readings = _readings(core, state, field_max, noise.at(t + 1))
+        flying = state.alive  # before the step: a pair with a drone flying collides, two wrecks do not
+        noise.at(t + 1)
+        dropped = episode_dropouts(noise, flat.shape, dropout) if dropout > 0 else None
+        reward, terminated, truncated = core.step(state, np.asarray(actions, dtype=np.int64), scratch, dropped=dropped,
+                                                  sense=lambda s: _readings(core, s, field_max, noise))
+        previous, flat = flat, core.flat(state.positions)
         active = np.flatnonzero(~done)
         res["reward"][live[active]] += reward[active]
-        _mark(visited, live[active], core.flat(state.positions[active]))
+        res["moves"][live[active]] += (flat[active] != previous[active]).sum(axis=1)
+        res["collisions"][live[active]] += collision_pairs(flat[active], None if flying is None else flying[active])
+        _mark(visited, live[active], flat[active])
         if trail is not None:
             trail.append(state.positions.copy())
         ended = ~done & (terminated | truncated)
         res["steps"][live[ended]] = t + 1
         res["success"][live[ended]] = terminated[ended]
         res["found"][live[ended]] = state.found[ended].sum(axis=1)
+        if state.alive is not None:
+            res["alive"][live[ended]] = state.alive[ended].sum(axis=1)
         done |= ended
         if done.all():
             break
@@ -246,6 +269,7 @@ def _play(policy, core, suite, rows, record_paths, keyed) -> dict:
                 keyed = keyed.select(keep)
             noise = EpisodeNoise(seeds[live[keep]])
             field_max, live, done, episode_start = field_max[keep], live[keep], done[keep], episode_start[keep]
+            flat = flat[keep]
     res["visited_share"] = visited.sum(axis=1) / visited.shape[1]
     if trail is not None:
         stacked = np.stack(trail, axis=1)  # (E, T + 1, N, 3)

@@ -3,14 +3,20 @@
 An episode is a test-split map id (a dataset id, not a core-local index), the agents' start
 cells and a noise seed. The seed fixes the episode's sensor noise level k and every noise draw
 of the episode (see ``evaluation.noise``), so a policy sees the same episode however the runner
-batches it. The step cap, swarm size and sensor model are part of the suite.
+batches it. The step cap, swarm size and sensor model are part of the suite, and so are its
+fault draws (docs/faults.md): every policy then meets the same failures at the same steps; the
+radio dropouts are keyed by the episode's noise seed, as its readings are.
 
 File format (version 1): one JSON document
 
     {"format": "plumetrace-suite", "version": 1, "dataset": {"checksum", "label", "n_maps", ...},
      "n_agents", "max_steps", "sensor", "split", "seed", "grid_shape",
      "episodes": {"map_ids": [...], "starts": [[[x, y, z], ...], ...], "noise_seeds": [...]},
+     "faults": {"profile", "config": {FaultConfig fields}, "fail_steps": [[...], ...]},
      "checksum": sha256 of the rest}
+
+``faults`` is present only when some fault is on, so a suite of profile "none" is the same file
+(and fingerprint) as before faults existed, and older files load as profile "none".
 
 JSON keeps the file byte-identical for the same inputs (an .npz zip carries timestamps) and
 readable; 10,000 episodes take about 0.5 MB. A damaged or edited file fails its checksum.
@@ -25,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from plumetrace.envs.faults import FaultConfig, draw_failure_steps, resolve_profile
 from plumetrace.envs.sensors import SENSOR_MODELS
 from plumetrace.errors import PlumetraceError, check, check_memory
 from plumetrace.files import read_json, write_text
@@ -61,6 +68,12 @@ class Suite:
     """Root seed the suite was made with."""
     grid_shape: tuple[int, int, int]
     """Grid of the dataset (checked on use)."""
+    faults: FaultConfig = FaultConfig()
+    """The fault options every episode runs under (all off by default)."""
+    fault_profile: str = "none"
+    """Name of the profile the faults came from (a named profile or a TOML file's stem)."""
+    fail_steps: np.ndarray | None = None
+    """Failure step of every drone, (n, N) int64, 0 = never; None when faults are off."""
 
     @property
     def n_episodes(self) -> int:
@@ -74,12 +87,16 @@ class Suite:
         return _checksum(body)[:12]
 
     def _body(self) -> dict:
-        return {"format": FORMAT_NAME, "version": FORMAT_VERSION,
+        body = {"format": FORMAT_NAME, "version": FORMAT_VERSION,
                 "dataset": {"checksum": self.dataset_checksum, "label": self.dataset_label},
                 "n_agents": int(self.n_agents), "max_steps": int(self.max_steps), "sensor": self.sensor,
                 "split": self.split, "seed": int(self.seed), "grid_shape": [int(n) for n in self.grid_shape],
                 "episodes": {"map_ids": self.map_ids.tolist(), "starts": self.starts.tolist(),
                              "noise_seeds": self.noise_seeds.tolist()}}
+        if self.faults.enabled:
+            body["faults"] = {"profile": self.fault_profile, "config": self.faults.to_dict(),
+                              "fail_steps": self.fail_steps.tolist()}
+        return body
 
     def check_dataset(self, dataset: MapDataset) -> None:
         """Refuse a dataset other than the one the suite was made from."""
@@ -94,19 +111,29 @@ class Suite:
               f"suite grid {tuple(self.grid_shape)} differs from the dataset grid {tuple(dataset.grid.shape)}")
         check(bool(np.all((self.starts >= 0) & (self.starts < np.asarray(dataset.grid.shape)))),
               "suite start cells lie off the dataset's grid")
+        if dataset.blocked is not None:
+            flat = self.starts @ np.array([dataset.grid.shape[1] * dataset.grid.shape[2], dataset.grid.shape[2], 1])
+            check(not bool(dataset.blocked.reshape(dataset.n_maps, -1)[self.map_ids[:, None], flat].any()),
+                  "suite start cells lie in the dataset's blocked (no-fly) cells")
 
 
 def make_suite(dataset: MapDataset, n_episodes: int = 10000, n_agents: int = 2, max_steps: int = 1000,
                seed: int = 0, split: str = "test", sensor: str = "paper",
-               dataset_label: str = "default") -> Suite:
-    """Draw a suite: maps of ``split`` in equal shares (shuffled), uniform start cells, noise seeds.
+               dataset_label: str = "default", faults="none") -> Suite:
+    """Draw a suite: maps of ``split`` in equal shares (shuffled), uniform start cells (off the
+    no-fly cells), noise seeds, then the failure steps of ``faults`` (a profile name, a TOML
+    file or a FaultConfig).
 
-    Everything comes from the "eval" stream of ``seed``: the same inputs give the same suite.
+    Everything comes from the "eval" stream of ``seed``: the same inputs give the same suite, and
+    the episodes (maps, starts, noise seeds) do not depend on the faults.
     """
+    profile, fault_config = resolve_profile(faults)
     for name, value, low in (("episodes", n_episodes, 1), ("agents", n_agents, 1), ("max_steps", max_steps, 1)):
         check(isinstance(value, (int, np.integer)) and value >= low, f"{name} {value!r} must be an integer >= {low}")
     check(sensor in SENSOR_MODELS, f"sensor {sensor!r} is not one of {', '.join(SENSOR_MODELS)}")
     check(n_agents <= dataset.grid.n_cells, f"agents {n_agents} exceed the grid's {dataset.grid.n_cells} cells")
+    check(fault_config.failures <= n_agents,
+          f"fault profile {profile!r} fails {fault_config.failures} drones; the suite has only {n_agents}")
     # starts (int64) and the JSON text of the file: about 48 bytes per coordinate while writing
     check_memory(float(n_episodes) * (n_agents * 3 * 48 + 64), f"a suite of {n_episodes} episodes x {n_agents} agents")
     check_memory(float(min(n_episodes, 2000)) * (n_agents * 3 * 8 * 24 + dataset.grid.n_cells),
@@ -115,12 +142,21 @@ def make_suite(dataset: MapDataset, n_episodes: int = 10000, n_agents: int = 2, 
     check(len(ids) > 0, f"split {split!r} of the dataset has no maps")
     rng = Streams(seed).generator("eval")
     map_ids = rng.permutation(np.resize(ids, n_episodes)).astype(np.int64)
-    flat = rng.integers(dataset.grid.n_cells, size=(n_episodes, n_agents))
+    if dataset.blocked is None:
+        flat = rng.integers(dataset.grid.n_cells, size=(n_episodes, n_agents))
+    else:  # uniform over each map's free cells
+        free = ~dataset.blocked.reshape(dataset.n_maps, -1)
+        order = np.argsort(~free, axis=1, kind="stable")
+        pick = rng.integers(free.sum(axis=1)[map_ids][:, None], size=(n_episodes, n_agents))
+        flat = order[map_ids[:, None], pick]
     starts = np.stack(np.unravel_index(flat, dataset.grid.shape), axis=-1).astype(np.int64)
     noise_seeds = rng.integers(0, 2**63 - 1, size=n_episodes, dtype=np.int64)
+    fail_steps = draw_failure_steps(fault_config, n_episodes, n_agents, rng) if fault_config.enabled else None
     return Suite(dataset_checksum=dataset.checksum(), dataset_label=str(dataset_label), map_ids=map_ids,
                  starts=starts, noise_seeds=noise_seeds, max_steps=int(max_steps), n_agents=int(n_agents),
-                 sensor=sensor, split=split, seed=int(seed), grid_shape=tuple(int(n) for n in dataset.grid.shape))
+                 sensor=sensor, split=split, seed=int(seed), grid_shape=tuple(int(n) for n in dataset.grid.shape),
+                 faults=fault_config, fault_profile=profile if fault_config.enabled else "none",
+                 fail_steps=fail_steps)
 
 
 def save_suite(suite: Suite, path: str | Path) -> Path:
@@ -152,7 +188,9 @@ def load_suite(path: str | Path) -> Suite:
                       noise_seeds=np.asarray(episodes["noise_seeds"], dtype=np.int64),
                       max_steps=int(data["max_steps"]), n_agents=int(data["n_agents"]), sensor=str(data["sensor"]),
                       split=str(data["split"]), seed=int(data["seed"]),
-                      grid_shape=tuple(int(n) for n in data["grid_shape"]))
+                      grid_shape=tuple(int(n) for n in data["grid_shape"]), **_faults(data, path))
+    except PlumetraceError:
+        raise
     except (KeyError, TypeError, ValueError) as exc:
         raise PlumetraceError(f"suite file {str(path)!r} is damaged ({type(exc).__name__}: {exc})") from None
     check(suite.map_ids.shape[0] == suite.starts.shape[0] == suite.noise_seeds.shape[0],
@@ -163,7 +201,22 @@ def load_suite(path: str | Path) -> Suite:
     check(suite.sensor in SENSOR_MODELS, f"suite file {str(path)!r} names sensor {suite.sensor!r}, "
                                          f"not one of {', '.join(SENSOR_MODELS)}")
     check(bool(np.all(suite.noise_seeds >= 0)), f"suite file {str(path)!r} has negative noise seeds")
+    if suite.fail_steps is not None:
+        check(suite.fail_steps.shape == (suite.n_episodes, suite.n_agents) and bool(np.all(suite.fail_steps >= 0)),
+              f"suite file {str(path)!r} is damaged (fail_steps of shape {suite.fail_steps.shape}, "
+              f"expected ({suite.n_episodes}, {suite.n_agents}) integers >= 0)")
     return suite
+
+
+def _faults(data: dict, path: Path) -> dict:
+    """The Suite fields of a file's "faults" entry (none in files made without faults)."""
+    raw = data.get("faults")
+    if raw is None:
+        return {}
+    config = FaultConfig.from_dict(raw["config"], where=f"suite file {str(path)!r} faults")
+    check(config.enabled, f"suite file {str(path)!r} has a faults entry with every fault off")
+    return {"faults": config, "fault_profile": str(raw["profile"]),
+            "fail_steps": np.asarray(raw["fail_steps"], dtype=np.int64).reshape(-1, int(data["n_agents"]))}
 
 
 def _checksum(body: dict) -> str:

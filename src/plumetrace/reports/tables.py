@@ -31,6 +31,9 @@ ROWS = (  # (key, label, format) in the paper's Table 2 order, then ours
     ("eval/oracle_ratio_success", "Steps / oracle steps (successful)", "f2"),
     ("eval/found_mean", "Sources found (mean)", "f2"),
     ("eval/visited_share", "Cells visited", "pct"),
+    ("eval/collisions_mean", "Collisions (pairs, mean)", "f2"),
+    ("eval/moves_mean", "Moves (energy, mean)", "f2"),
+    ("eval/alive_mean", "Drones alive at end (mean)", "f2"),
     ("eval/episodes_per_s", "Episodes / s", "f0"),
 )
 
@@ -124,9 +127,10 @@ def screen_table(records: list[dict]) -> str:
 def _protocol(records: list[dict]) -> str:
     suites = sorted({str(r.get("suite")) for r in records})
     first = records[0] if records else {}
+    faults = sorted({str(r.get("faults", "none")) for r in records})
     text = (f"Suite {', '.join(suites)}: {first.get('episodes', '?')} episodes, N={first.get('n_agents', '?')} agents, "
-            f"M={first.get('n_sources', '?')} sources, cap {first.get('max_steps', '?')} steps; "
-            f"machine: {first.get('machine', '?')}.")
+            f"M={first.get('n_sources', '?')} sources, cap {first.get('max_steps', '?')} steps, "
+            f"faults {', '.join(faults)}; machine: {first.get('machine', '?')}.")
     if len(suites) > 1:
         text += " WARNING: results come from different suites and are not comparable."
     return text
@@ -148,11 +152,13 @@ def episodes_csv(results) -> str:
     """One row per episode of an EpisodeResults."""
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(["episode", "map_id", "success", "steps", "reward", "found", "visited_share", "oracle_steps"])
+    faults = [k for k in ("collisions", "moves", "alive") if getattr(results, k, None) is not None]
+    writer.writerow(["episode", "map_id", "success", "steps", "reward", "found", "visited_share", "oracle_steps",
+                     *faults])
     for i in range(results.n_episodes):
         writer.writerow([i, int(results.map_ids[i]), int(results.success[i]), int(results.steps[i]),
                          f"{results.reward[i]:g}", int(results.found[i]), f"{results.visited_share[i]:.6f}",
-                         int(results.oracle_steps[i])])
+                         int(results.oracle_steps[i]), *(int(getattr(results, k)[i]) for k in faults)])
     return buf.getvalue()
 
 
