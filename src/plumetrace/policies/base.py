@@ -43,6 +43,9 @@ class TaskInfo:
     """Whether the observation ends with the number of sources found."""
     sensor: SensorConfig = field(default_factory=SensorConfig)
     """The sensor model's form (noise range, floors, misses); a searcher may assume it."""
+    faults: bool = False
+    """Whether faults are on: the observation then carries alive flags and message ages
+    (docs/faults.md; read them with ``fault_view``)."""
 
     @classmethod
     def from_core(cls, core: PlumeCore) -> "TaskInfo":
@@ -50,13 +53,23 @@ class TaskInfo:
         return cls(grid_shape=tuple(int(n) for n in core.grid_shape), cell_size=cfg.grid.cell_size,
                    n_agents=core.n_agents, n_sources=core.n_sources, wind_direction=cfg.wind_direction,
                    scheme=cfg.scheme, max_steps=core.config.max_steps,
-                   observe_found_count=core.config.observe_found_count, sensor=core.config.sensor)
+                   observe_found_count=core.config.observe_found_count, sensor=core.config.sensor,
+                   faults=core.config.faults.enabled)
 
 
 def split_observation(observation: np.ndarray, n_agents: int) -> tuple[np.ndarray, np.ndarray]:
     """Joint observation (E, obs_size) -> readings (E, N) and integer cells (E, N, 3)."""
     per_agent = observation[:, : n_agents * OBS_PER_AGENT].reshape(observation.shape[0], n_agents, OBS_PER_AGENT)
     return per_agent[:, :, 0], np.rint(per_agent[:, :, 1:]).astype(np.int64)
+
+
+def fault_view(observation: np.ndarray, n_agents: int) -> tuple[np.ndarray, np.ndarray]:
+    """With faults on: which drones are alive (E, N) bool, and whose entry is current (alive
+    and its message of this step arrived), from the entries after the per-agent ones."""
+    start = n_agents * OBS_PER_AGENT
+    alive = observation[:, start: start + n_agents] > 0.5
+    current = alive & (observation[:, start + n_agents: start + 2 * n_agents] == 0)
+    return alive, current
 
 
 @runtime_checkable

@@ -3,7 +3,10 @@ cast-and-surge and spiral-surge.
 
 Each works for any number of agents and sources and any wind heading it is told of (TaskInfo),
 and uses only what the observation shows: every agent's reading and cell (shared over the mesh
-radio). None reads the core's state. Readings are Gaussian-plume concentrations with relative
+radio). None reads the core's state. Under faults (docs/faults.md) they record only the entries
+that are current (a failed drone's or a dropped message's entry is not a reading), hand no probe
+to a failed drone, and the lawnmower splits its sweep again among the survivors; the other
+searchers' exploration paths each cover the whole grid, so survivors reach a failed drone's share. Readings are Gaussian-plume concentrations with relative
 noise: zero upwind of every source (the source cell itself reads 0) and positive, often tiny,
 downwind of it, so the log-reading carries the gradient far into the plume's tails.
 """
@@ -13,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from plumetrace.envs.core import MOVES, N_ACTIONS
-from plumetrace.policies.base import TaskInfo, split_observation
+from plumetrace.policies.base import TaskInfo, fault_view, split_observation
 
 
 def select_rows(memory, rows: np.ndarray):
@@ -160,11 +163,20 @@ class Lawnmower(_Selectable):
         order = self.frame.sweep_order()
         n = task.n_agents
         self.path = np.stack([np.roll(order, -((a * len(order)) // n)) for a in range(n)])  # (N, C)
+        if task.faults:  # team_paths[k, r]: survivor r's stretch of a sweep split among k drones
+            self.team_paths = np.zeros((n + 1, n, len(order)), dtype=np.int64)
+            for k in range(1, n + 1):
+                self.team_paths[k, :k] = [np.roll(order, -((r * len(order)) // k)) for r in range(k)]
 
-    def initial_state(self, n_envs: int) -> np.ndarray:
+    def initial_state(self, n_envs: int):
+        if self.task.faults:
+            return {"pointer": np.zeros((n_envs, self.task.n_agents), dtype=np.int64),
+                    "team": np.full(n_envs, self.task.n_agents, dtype=np.int64)}
         return np.zeros((n_envs, self.task.n_agents), dtype=np.int64)
 
     def act(self, observation, state, episode_start, env_state=None):
+        if self.task.faults:
+            return self._act_with_faults(observation, state, episode_start), state
         _, pos = split_observation(observation, self.task.n_agents)
         state[episode_start] = 0
         flat = self.frame.flat(pos)
@@ -173,6 +185,25 @@ class Lawnmower(_Selectable):
         state += flat == target  # reached: next cell of the stretch
         target = self.path[agents, state % self.path.shape[1]]
         return toward(self.frame.coords[target] - pos), state
+
+    def _act_with_faults(self, observation, state: dict, episode_start) -> np.ndarray:
+        """The sweep split among the live drones; when one fails, the survivors start over on
+        their new, longer stretches. A drone whose message is stale does not advance."""
+        _, pos = split_observation(observation, self.task.n_agents)
+        alive, current = fault_view(observation, self.task.n_agents)
+        pointer = state["pointer"]
+        pointer[episode_start] = 0
+        team = alive.sum(axis=1)
+        pointer[team != state["team"]] = 0
+        state["team"] = team
+        rank = np.maximum(np.cumsum(alive, axis=1) - 1, 0)
+        k = np.maximum(team, 1)[:, None]
+        length = self.team_paths.shape[2]
+        flat = self.frame.flat(pos)
+        target = self.team_paths[k, rank, pointer % length]
+        pointer += (flat == target) & current
+        target = self.team_paths[k, rank, pointer % length]
+        return toward(self.frame.coords[target] - pos)
 
 
 # --- shared memory of what the swarm has seen ------------------------------------------------
@@ -215,25 +246,31 @@ class _SwarmMemory:
                           (self.peak, -np.inf), (self.floor, -np.inf), (self.level, -np.inf)):
             arr[rows] = fill
 
-    def observe(self, flat: np.ndarray, readings: np.ndarray) -> np.ndarray:
-        """Record the agents' cells and readings; returns which were first visits (E, N)."""
+    def observe(self, flat: np.ndarray, readings: np.ndarray, current: np.ndarray | None = None) -> None:
+        """Record the agents' cells and readings (with ``current`` (E, N), only those entries:
+        under faults a failed drone's or a stale message's entry is no new reading)."""
         E, N = flat.shape
         rows = np.repeat(np.arange(E), N)
         cells = flat.ravel()
+        r = readings.ravel()
+        if current is not None:
+            keep = current.ravel()
+            rows, cells, r = rows[keep], cells[keep], r[keep]
         fresh = ~self.visited[rows, cells]
         self.visited[rows, cells] = True
-        r = readings.ravel()
         new_zero = fresh & (r <= 0)
         self.zero[rows[new_zero], cells[new_zero]] = True
         logs = np.log(np.where(r > 0, r, 1.0)).astype(np.float32)
         positive = fresh & (r > 0)
         if positive.any():
-            np.maximum(self.peak, np.where(positive, logs, -np.inf).reshape(E, N).max(axis=1), out=self.peak)
+            if current is None:
+                np.maximum(self.peak, np.where(positive, logs, -np.inf).reshape(E, N).max(axis=1), out=self.peak)
+            else:
+                np.maximum.at(self.peak, rows[positive], logs[positive])
             self.level[rows[positive], cells[positive]] = logs[positive]
         opened = positive & ~self.suppressed[rows, cells] & (logs >= self.floor[rows])
         if opened.any():
             self.set_value(rows[opened], cells[opened], logs[opened])
-        return fresh.reshape(E, N)
 
     def set_value(self, rows: np.ndarray, cells: np.ndarray, values: np.ndarray) -> None:
         self.value[rows, cells] = values
@@ -347,11 +384,12 @@ class GreedyClimber(_Selectable):
 
     def act(self, observation, memory: _SwarmMemory, episode_start, env_state=None):
         readings, pos = split_observation(observation, self.task.n_agents)
+        alive, current = fault_view(observation, self.task.n_agents) if self.task.faults else (None, None)
         memory.reset(np.flatnonzero(episode_start))
-        memory.observe(self.frame.flat(pos), readings)
+        memory.observe(self.frame.flat(pos), readings, current)
         probes = self._probes(memory)  # (E, K) cells to probe, -1 padded
         targets = memory.explore_targets(self.paths)
-        targets = _assign(pos, probes, targets, self.frame)
+        targets = _assign(pos, probes, targets, self.frame, alive)
         return toward(self.frame.coords[targets] - pos), memory
 
     def _probes(self, memory: _SwarmMemory, rounds: int = 4) -> np.ndarray:
@@ -397,11 +435,12 @@ class GreedyClimber(_Selectable):
                 memory.forget(rows[ok], self.drop)
 
 
-def _assign(pos: np.ndarray, probes: np.ndarray, explore: np.ndarray, frame: _Frame) -> np.ndarray:
-    """Targets (E, N): probe k goes to the nearest agent still free; the rest explore."""
+def _assign(pos: np.ndarray, probes: np.ndarray, explore: np.ndarray, frame: _Frame,
+            alive: np.ndarray | None = None) -> np.ndarray:
+    """Targets (E, N): probe k goes to the nearest agent still free (and alive); the rest explore."""
     E, N = explore.shape
     targets = explore.copy()
-    free = np.ones((E, N), dtype=bool)
+    free = np.ones((E, N), dtype=bool) if alive is None else alive.copy()
     rows = np.arange(E)
     for k in range(min(N, probes.shape[1])):
         cell = probes[:, k]
@@ -411,6 +450,7 @@ def _assign(pos: np.ndarray, probes: np.ndarray, explore: np.ndarray, frame: _Fr
         dist = np.abs(pos - frame.coords[np.maximum(cell, 0)][:, None, :]).sum(-1)
         dist = np.where(free, dist, np.iinfo(np.int64).max)
         agent = np.argmin(dist, axis=1)
+        has &= free[rows, agent]  # every drone of the row busy or failed
         targets[rows[has], agent[has]] = cell[has]
         free[rows[has], agent[has]] = False
     return targets
@@ -472,14 +512,19 @@ class _SurgeSearcher(_Selectable):
             self._on_reset(state, rows, pos[rows])
         memory = state["memory"]
         flat = self.frame.flat(pos)
-        memory.observe(flat, readings)
-        self._update_modes(state, memory, pos, flat, readings)
+        alive, current = fault_view(observation, self.task.n_agents) if self.task.faults else (None, None)
+        memory.observe(flat, readings, current)
+        self._update_modes(state, memory, pos, flat, readings, current)
+        if alive is not None:
+            state["mode"][~alive] = EXPLORE  # a failed drone tracks nothing (and writes no source off)
         return self._moves(state, memory, pos), state
 
     def _on_reset(self, state, rows, pos) -> None:
         pass
 
-    def _update_modes(self, state, memory, pos, flat, r) -> None:
+    def _update_modes(self, state, memory, pos, flat, r, current=None) -> None:
+        """Mode changes; with ``current`` (faults) only drones whose entry is current change."""
+        heard = True if current is None else current
         mode, ref, index = state["mode"], state["ref"], state["index"]
         E = len(mode)
         suppressed = memory.suppressed[np.arange(E)[:, None], flat]
@@ -488,19 +533,19 @@ class _SurgeSearcher(_Selectable):
         # explore -> surge on contact (above the floor set once a source is written off)
         level = np.log(np.where(r > 0, r, 1.0))
         strong = level >= memory.floor[:, None]
-        start = (mode == EXPLORE) & contact & strong
+        start = (mode == EXPLORE) & contact & strong & heard
         # surge: holds, or lost (-> re-acquire around the last good cell), or blocked upwind
         surging = mode == SURGE
-        holds = surging & contact & (r >= self.lost_ratio * ref)
-        lost = surging & ~holds
+        holds = surging & contact & (r >= self.lost_ratio * ref) & heard
+        lost = surging & ~holds & heard
         blocked = surging & holds & (pos == state["prev"]).all(-1)  # the upwind move left the grid
-        state["prev"] = pos.copy()
+        state["prev"] = pos.copy() if current is None else np.where(current[..., None], pos, state["prev"])
         # re-acquire: a better reading resumes the surge; the pattern's end writes a source off
         reacq = mode == REACQUIRE
-        better = reacq & contact & (r > ref)
+        better = reacq & contact & (r > ref) & heard
         anchor = state["anchor"]
         target = np.clip(anchor + self.pattern[np.minimum(index, len(self.pattern) - 1)], 0, self.frame.shape - 1)
-        reached = reacq & ~better & (target == pos).all(-1)
+        reached = reacq & ~better & (target == pos).all(-1) & heard
         index += reached
         failed = reacq & ~better & (index >= len(self.pattern))
         tired = (mode != EXPLORE) & (state["busy"] > self.patience)

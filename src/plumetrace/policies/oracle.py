@@ -13,7 +13,10 @@ Rule detail from the core: a source counts when an agent stands on it *after a m
 that starts on a source needs 1 step if a move off the grid is possible from there (it stays
 put and the move counts), otherwise 2 (step away and back). No trajectory of any policy can find
 all sources in fewer joint steps, so this is the lower bound every policy's steps are divided by.
-The policy reads the core's state (``env_state``), which fair searchers never do.
+The policy reads the core's state (``env_state``), which fair searchers never do. Under faults it
+takes the drones' true cells from there, and when a drone fails the survivors re-plan over the
+sources not yet found (the same exact plan, from where they stand). It plans Manhattan paths, so
+it does not route around no-fly cells.
 """
 
 from __future__ import annotations
@@ -178,14 +181,23 @@ class OraclePolicy:
         return {"targets": np.zeros((n_envs, N, M, 3), dtype=np.int64),
                 "length": np.zeros((n_envs, N), dtype=np.int64),
                 "pointer": np.zeros((n_envs, N), dtype=np.int64),
-                "moved": np.zeros((n_envs, N), dtype=bool)}
+                "moved": np.zeros((n_envs, N), dtype=bool), "team": np.full(n_envs, N, dtype=np.int64)}
 
     def act(self, observation, state, episode_start, env_state: CoreState | None = None):
         check(env_state is not None, "the oracle needs env_state (the core's state) to act")
-        _, pos = split_observation(observation, self.task.n_agents)
+        if env_state.alive is None:
+            _, pos = split_observation(observation, self.task.n_agents)
+        else:  # the true cells: the observation may hold stale messages
+            pos = env_state.positions
         rows = np.flatnonzero(episode_start)
         if len(rows):
             self._plan_rows(state, rows, pos[rows], env_state.map_index[rows])
+            state["team"][rows] = self.task.n_agents
+        if env_state.alive is not None:
+            team = env_state.alive.sum(axis=1)
+            for row in np.flatnonzero(team < state["team"]):
+                self._replan_survivors(state, int(row), pos[row], env_state)
+            state["team"] = team
         E, N = pos.shape[:2]
         targets, length, pointer, moved = state["targets"], state["length"], state["pointer"], state["moved"]
         last = targets.shape[2] - 1
@@ -205,6 +217,21 @@ class OraclePolicy:
         actions = np.where(at_target | done, stay, actions)
         state["moved"] = np.ones_like(moved)
         return actions.astype(np.int64), state
+
+    def _replan_survivors(self, state, row: int, pos: np.ndarray, env_state: CoreState) -> None:
+        """After a failure: the live drones' optimal plan over the sources not yet found."""
+        alive = np.flatnonzero(env_state.alive[row])
+        cells = self.cells[env_state.map_index[row]][~env_state.found[row]]
+        for key in ("length", "pointer"):
+            state[key][row] = 0
+        state["moved"][row] = False
+        if len(alive) == 0 or len(cells) == 0:
+            return
+        _, orders = plan(pos[alive][None], cells[None], self.grid)
+        for i, agent in enumerate(alive):
+            order = orders[0, i][orders[0, i] >= 0]
+            state["targets"][row, agent, : len(order)] = cells[order]
+            state["length"][row, agent] = len(order)
 
     def _plan_rows(self, state, rows, pos, map_index) -> None:
         _, orders = plan(pos, self.cells[map_index], self.grid)
