@@ -78,6 +78,9 @@ def main() -> None:
     p.add_argument("--finds", action="store_true",
                    help="also report the mean step of the first and the last find, per visibility and per map "
                         "(records paths: slower)")
+    p.add_argument("--told", choices=("env_state", "reward"), default="env_state",
+                   help="how the planner learns of finds: the runner's env_state (default), or only the "
+                        "global reward of each step, as in a plain Gymnasium/PettingZoo loop")
     p.add_argument("--json", help="also write the numbers to this file")
     p.add_argument("--out", help="also write a result file (<name>.json) for `plumetrace compare` here")
     p.add_argument("--name", default="bayes", help="policy name in the result file (default: bayes)")
@@ -112,11 +115,23 @@ def main() -> None:
 
     def timed_act(obs, state, start, env_state=None):
         t0 = time.perf_counter()
-        out = act(obs, state, start, env_state)
+        if args.told == "reward":  # what a plain loop has: the global reward of the last step
+            out = act(obs, state, start, reward=step_reward(state, env_state))
+        else:
+            out = act(obs, state, start, env_state)
         counter["time"] += time.perf_counter() - t0
         counter["steps"] += 1
         counter["rows"] += int((~state.ended).sum())
         return out
+
+    def step_reward(state, env_state):
+        """The global reward the env paid for the step into ``obs``: FIND_REWARD per source
+        found in it, else STEP_PENALTY (the harness reads it off the found count, as the env
+        computes it; the planner sees only this number)."""
+        from plumetrace.envs.core import FIND_REWARD, STEP_PENALTY
+
+        new = env_state.found.sum(axis=1) - np.maximum(state.n_found, 0)
+        return np.where(new > 0, FIND_REWARD * new, STEP_PENALTY)
 
     policy.act = timed_act
     t0 = time.perf_counter()
@@ -125,7 +140,7 @@ def main() -> None:
     wall = time.perf_counter() - t0
     vis = visibility(dataset, res.map_ids)
     ci = 1.96 * np.sqrt(res.success.mean() * (1 - res.success.mean()) / res.n_episodes)
-    out = {"agents": args.agents, "sensor": args.sensor, "episodes": res.n_episodes,
+    out = {"agents": args.agents, "sensor": args.sensor, "episodes": res.n_episodes, "told": args.told,
            "success": float(res.success.mean()), "success_ci95": float(ci),
            "mean_steps": float(res.steps.mean()), "oracle_steps": float(res.oracle_steps.mean()),
            "steps_by_visibility": {name: (float(res.steps[vis == k].mean()) if (vis == k).any() else None,

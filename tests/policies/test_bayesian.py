@@ -217,3 +217,24 @@ def test_select_rows_keeps_the_chosen_episodes_memory():
     full, _ = policy.act(obs, memory, np.zeros(3, bool))
     part, _ = policy.act(obs[[2, 0]], sub, np.zeros(2, bool))
     np.testing.assert_array_equal(part, full[[2, 0]])
+
+
+def test_plain_gymnasium_loop_with_the_reward_finds_both_sources():
+    """The docs' plain-loop example (docs/bayesian.md): observations and the reward only."""
+    import gymnasium as gym
+
+    import plumetrace  # noqa: F401  (registers the env)
+
+    env = gym.make("plumetrace/PlumeTrace-v0", n_agents=2, split="test", max_steps=300)
+    policy = BayesPolicy(TaskInfo.from_core(env.unwrapped.core))
+    for seed in (0, 1):
+        obs, _ = env.reset(seed=seed)
+        memory = policy.initial_state(1)
+        start, reward = np.ones(1, bool), 0.0
+        for _ in range(300):
+            actions, memory = policy.act(obs[None], memory, start, reward=np.array([reward]))
+            obs, reward, terminated, truncated, _ = env.step(actions[0])
+            start[:] = False
+            if terminated or truncated:
+                break
+        assert terminated, f"seed {seed}: not both sources within 300 steps"

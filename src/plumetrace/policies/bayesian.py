@@ -80,6 +80,16 @@ class BayesConfig:
     value_per_move: bool = False
     """Value probe goals by revealed mass per move (mass / moves) instead of mass x
     ``probe_discount`` ** moves."""
+    explained_share: float = 0.5
+    """A reading of which the confirmed sources predict at least this share is an upper bound
+    for the others; below it, its residual is a positive reading for them."""
+    reveal_share: float = 0.3
+    """A probe reveals a hypothesis where it predicts at least this share of what the
+    confirmed sources predict there."""
+    condition_prob: float = 2.0
+    """When the belief's best cell is this likely and another source remains, the agents not
+    heading there plan on the belief over the next source given that cell's best hypothesis
+    (> 1: never)."""
     chunk: int = 256
     """Episodes scored together (bounds temporary memory)."""
 
@@ -106,6 +116,11 @@ class BayesState:
     floor_log: np.ndarray  # (E,) realistic sensor: log of the smallest positive reading
     ended: np.ndarray  # (E,) bool
     last_cell_logp: np.ndarray | None = None  # (E, n_cells) float32, for drawing
+    shadow: "BayesState | None" = None  # the belief given the best cell's hypothesis (``condition_prob``)
+
+
+STALE = -2
+"""A shadow belief's confirmation slot that never equals a wanted one: rebuild before use."""
 
 
 def _grow(arr: np.ndarray, size: int, fill) -> np.ndarray:
@@ -144,9 +159,11 @@ class BayesPolicy:
                               if spacing > 0 else np.zeros((0, 3), np.int64))
 
     # ---- memory -----------------------------------------------------------------------------
-    def initial_state(self, n_envs: int) -> BayesState:
+    def initial_state(self, n_envs: int, shadow: bool = True) -> BayesState:
         L, E = self.lattice, n_envs
+        shadow = shadow and self.config.condition_prob <= 1 and self.n_src >= 2 and self.n_agents >= 2
         return BayesState(
+            shadow=self.initial_state(n_envs, shadow=False) if shadow else None,
             stats=B.Stats.empty(E, L.n_hyp), visited=np.zeros((E, L.n_cells), bool),
             banned=np.zeros((E, L.n_cells), bool), hist_y=np.zeros((E, 64)),
             hist_cell=np.zeros((E, 64, 3), np.int16), hist_len=np.zeros(E, np.int64),
@@ -162,9 +179,10 @@ class BayesPolicy:
         keep = np.asarray(keep)
         stats = B.Stats(*(getattr(state.stats, f)[keep] for f in state.stats.fields()))
         rows = {f.name: getattr(state, f.name)[keep] for f in fields(state)
-                if f.name not in ("stats", "last_cell_logp")}
+                if f.name not in ("stats", "last_cell_logp", "shadow")}
         last = None if state.last_cell_logp is None else state.last_cell_logp[keep]
-        return BayesState(stats=stats, last_cell_logp=last, **rows)
+        shadow = None if state.shadow is None else self.select_rows(state.shadow, keep)
+        return BayesState(stats=stats, last_cell_logp=last, shadow=shadow, **rows)
 
     def _reset_rows(self, st: BayesState, rows: np.ndarray) -> None:
         st.stats.reset_rows(rows)
@@ -179,6 +197,8 @@ class BayesPolicy:
         st.probe_goal[rows] = -1
         st.floor_log[rows] = np.inf
         st.ended[rows] = False
+        if st.shadow is not None:
+            self._reset_rows(st.shadow, rows)
 
     # ---- the protocol -----------------------------------------------------------------------
     def act(self, observation: np.ndarray, state: BayesState, episode_start: np.ndarray,
@@ -216,22 +236,38 @@ class BayesPolicy:
         if len(rows) == 0:
             return actions, state
         self._observe(state, rows, readings[rows], cells[rows])
+        if state.shadow is not None:
+            self._observe_shadow(state, rows, readings[rows], cells[rows])
         for lo in range(0, len(rows), self.config.chunk):
             part = rows[lo:lo + self.config.chunk]
             actions[part] = self._plan(state, part, cells[part])
         return actions, state
 
     # ---- belief update ----------------------------------------------------------------------
-    def _observe(self, st: BayesState, rows: np.ndarray, y: np.ndarray, cells: np.ndarray) -> None:
-        """Append the readings (R, N) at cells (R, N, 3) and update the rows' beliefs."""
+    def _observe_shadow(self, st: BayesState, rows, y, cells) -> None:
+        """Fold the readings into the shadow belief where another source remains; it reads the
+        main history (rows it skips are rebuilt from it when next used)."""
+        sh = st.shadow
+        sh.hist_y, sh.hist_cell, sh.hist_len = st.hist_y, st.hist_cell, st.hist_len
+        # only rows whose shadow the last plan used; the others are rebuilt when next used
+        keep = (self._remaining(st, rows) >= 2) & (sh.conf_hyp[rows] != STALE).all(axis=1)
+        sh.conf_hyp[rows[~keep]] = STALE
+        if keep.any():
+            self._observe(sh, rows[keep], y[keep], cells[keep], record=False)
+
+    def _observe(self, st: BayesState, rows: np.ndarray, y: np.ndarray, cells: np.ndarray,
+                 record: bool = True) -> None:
+        """Append the readings (R, N) at cells (R, N, 3) (if ``record``) and update the rows'
+        beliefs."""
         N = self.n_agents
-        need = int(st.hist_len[rows].max()) + N
-        st.hist_y = _grow(st.hist_y, need, 0.0)
-        st.hist_cell = _grow(st.hist_cell, need, 0)
-        cols = st.hist_len[rows][:, None] + np.arange(N)
-        st.hist_y[rows[:, None], cols] = y
-        st.hist_cell[rows[:, None], cols] = cells
-        st.hist_len[rows] += N
+        if record:
+            need = int(st.hist_len[rows].max()) + N
+            st.hist_y = _grow(st.hist_y, need, 0.0)
+            st.hist_cell = _grow(st.hist_cell, need, 0)
+            cols = st.hist_len[rows][:, None] + np.arange(N)
+            st.hist_y[rows[:, None], cols] = y
+            st.hist_cell[rows[:, None], cols] = cells
+            st.hist_len[rows] += N
         rebuild = np.zeros(len(rows), bool)
         if self.soft_zeros:
             pos = np.where(y > 0, y, np.inf).min(axis=1)
@@ -281,13 +317,14 @@ class BayesPolicy:
         with np.errstate(invalid="ignore", over="ignore"):
             rho = np.exp(np.minimum(tot - logy, 50.0))
         bad_pos = pos[:, :, None] & (logc > logy[:, :, None] + 1.0)
-        explained = pos & (rho >= 0.5)
+        share = self.config.explained_share
+        explained = pos & (rho >= share)
         kinds[explained] = 2
         values[explained] = (logy + np.log(np.maximum(1 - rho, 0) + 0.3))[explained]
-        free = pos & (rho < 0.5)
+        free = pos & (rho < share)
         kinds[free] = 1
         with np.errstate(invalid="ignore"):
-            values[free] = (logy + np.log1p(-np.minimum(rho, 0.5)))[free]
+            values[free] = (logy + np.log1p(-np.minimum(rho, share)))[free]
         return kinds, values, bad_zero | bad_pos
 
     def _drop_contradicted(self, st, rows, y, cells, bad):
@@ -349,13 +386,15 @@ class BayesPolicy:
     def _remaining(self, st, rows) -> np.ndarray:
         return self.n_src - (st.conf_hyp[rows] >= 0).sum(axis=1)
 
+    def _log_else(self, st, rows) -> np.ndarray:
+        cfg = self.config.belief
+        return np.where(self._remaining(st, rows) <= 1, cfg.log_else_one, cfg.log_else_many)
+
     def _score(self, st, rows, mask_visited: bool = True):
         """Scores of the next source's hypotheses. Where the found count is told, a visited cell
         holds no unfound source, so its hypotheses are out (``mask_visited``)."""
-        remaining = self._remaining(st, rows)
         cfg = self.config.belief
-        log_else = np.where(remaining <= 1, cfg.log_else_one, cfg.log_else_many)
-        score, lq = B.scores(st.stats, rows, st.n_pos[rows], log_else, cfg, self.log_violation)
+        score, lq = B.scores(st.stats, rows, st.n_pos[rows], self._log_else(st, rows), cfg, self.log_violation)
         if mask_visited:
             out = st.visited[rows] & (st.n_found[rows] >= 0)[:, None]
             if out.any():
@@ -425,15 +464,68 @@ class BayesPolicy:
 
     def _plan(self, st: BayesState, rows: np.ndarray, pos: np.ndarray) -> np.ndarray:
         """Joint actions (R, N) for agents at pos (R, N, 3)."""
-        cfg = self.config
-        L = self.lattice
         score, cell_logp, best = self._confirm(st, rows, pos)
         if st.last_cell_logp is not None and st.last_cell_logp.shape[0] == st.visited.shape[0]:
             st.last_cell_logp[rows] = cell_logp
         if self.record_belief and rows[0] == 0:
             self.belief_history.append(np.exp(cell_logp[0].astype(np.float64)))
+        avail = np.ones(pos.shape[:2], bool)
+        goal, free = self._goals(st, rows, pos, score, cell_logp, best, avail)
+        st.probe_goal[rows] = np.where(free[:, :, None], goal, -1)
+        if st.shadow is not None:
+            self._plan_next_source(st, rows, pos, cell_logp, best, goal, free)
+        return move_towards(pos, goal, np.asarray(self.task.grid_shape))
+
+    def _plan_next_source(self, st, rows, pos, cell_logp, best, goal, free) -> None:
+        """Where the belief's best cell is likely (P >= ``condition_prob``) and another source
+        remains, the agent heading there keeps its goal and the others plan on the belief
+        over the next source given that cell's best hypothesis (``st.shadow``: the readings it
+        explains become bounds), so the search for the second source starts before the first
+        is found. Updates goal (R, N, 3) in place."""
+        cfg, L = self.config, self.lattice
+        sh = st.shadow
+        sh.visited, sh.n_found = st.visited, st.n_found  # the same facts
+        rr = np.arange(len(rows))
+        top = cell_logp.argmax(axis=1)
+        chaser = (~free) & (L.flat(goal) == top[:, None])  # (R, N): the agents sent to the best cell
+        use = ((self._remaining(st, rows) >= 2) & (cell_logp[rr, top] >= np.log(cfg.condition_prob))
+               & chaser.any(axis=1) & (~chaser).any(axis=1))
+        sh.conf_hyp[rows[~use]] = STALE
+        if not use.any():
+            return
+        i_use = np.flatnonzero(use)
+        r_use = rows[i_use]
+        want = st.conf_hyp[r_use].copy()
+        want_lq = st.conf_lq[r_use].copy()
+        _, lq = B.scores(st.stats, r_use, st.n_pos[r_use], self._log_else(st, r_use), cfg.belief,
+                         self.log_violation)
+        tentative = best[i_use, top[i_use]] * L.n_cells + top[i_use]
+        slot = (want >= 0).sum(axis=1)
+        want[np.arange(len(r_use)), slot] = tentative
+        want_lq[np.arange(len(r_use)), slot] = lq[np.arange(len(r_use)), tentative]
+        stale = (sh.conf_hyp[r_use] != want).any(axis=1)
+        for k in np.flatnonzero(stale):
+            r = int(r_use[k])
+            sh.conf_hyp[r], sh.conf_lq[r] = want[k], want_lq[k]
+            self._rebuild(sh, r)
+        score_s, _, cell_logp_s, best_s = self._score(sh, r_use)
+        # the tentative source's own cell is the chaser's, not a next source's
+        s3 = score_s.reshape(len(r_use), L.n_classes, -1)
+        s3[np.arange(len(r_use)), :, top[i_use]] = B.NEG
+        cell_logp_s[np.arange(len(r_use)), top[i_use]] = -np.inf
+        sh.probe_goal[r_use] = st.probe_goal[r_use]
+        avail = ~chaser[i_use]
+        goal_s, free_s = self._goals(sh, r_use, pos[i_use], score_s, cell_logp_s, best_s, avail)
+        goal[i_use] = np.where(avail[:, :, None], goal_s, goal[i_use])
+        st.probe_goal[r_use] = np.where((avail & free_s)[:, :, None], goal_s, st.probe_goal[r_use])
+
+    def _goals(self, st, rows, pos, score, cell_logp, best, avail):
+        """Goals (R, N, 3) of the agents ``avail`` (R, N) and which of them probe (R, N)."""
+        cfg = self.config
+        L = self.lattice
         R, N = pos.shape[:2]
-        dist = np.abs(pos[:, :, None, :] - L.coords[None, None]).sum(-1)  # (R, N, cells)
+        dist = np.abs(pos[:, :, None, :] - L.coords[None, None])  .sum(-1)  # (R, N, cells)
+        dist = np.where(avail[:, :, None], dist, np.iinfo(np.int64).max // 4)
         key = cell_logp - cfg.distance_weight * dist.min(axis=1)
         key = np.where(st.visited[rows], -np.inf, key)
         K = min(max(cfg.n_candidates, N), L.n_cells)
@@ -457,13 +549,12 @@ class BayesPolicy:
             targets[:, j] = cand[np.arange(R), pick]
             sure[:, j] = (cell_logp[np.arange(R), targets[:, j]] >= np.log(cfg.explore_below)) & \
                 (overlap[np.arange(R), pick] == 0)
-        goal, free = self._assign(pos, L.coords[targets], sure)
+        goal, free = self._assign(pos, L.coords[targets], sure, avail)
         if free.any():
             rows_f = np.flatnonzero(free.any(axis=1))
             goal[rows_f] = self._probe(st, rows[rows_f], pos[rows_f], free[rows_f], goal[rows_f],
                                        score[rows_f], cand[rows_f], cell_logp[rows_f])
-        st.probe_goal[rows] = np.where(free[:, :, None], goal, -1)
-        return move_towards(pos, goal, np.asarray(self.task.grid_shape))
+        return goal, free
 
     def _probe(self, st, rows, pos, free, goal, score, cand, cell_logp) -> np.ndarray:
         """Goals for the free agents: the cell (nearby probes along the axes, the candidate
@@ -541,8 +632,11 @@ class BayesPolicy:
         w = np.exp(score - score.max(axis=1, keepdims=True)).astype(np.float64)
         cdf = np.cumsum(w, axis=1)
         cdf /= cdf[:, -1:]
+        R, H = cdf.shape
+        shift = 2.0 * np.arange(R)[:, None]  # one sorted search for all rows: row r lives in [2r, 2r + 1]
         u = (np.arange(n_samples) + 0.5) / n_samples
-        return np.minimum(np.array([np.searchsorted(c, u) for c in cdf]), self.lattice.n_hyp - 1)
+        flat = np.searchsorted((cdf + shift).ravel(), (u[None, :] + shift).ravel()).reshape(R, n_samples)
+        return np.minimum(flat - H * np.arange(R)[:, None], H - 1)
 
     def _detect(self, st, rows, cells, hyp) -> np.ndarray:
         """(R, C, S) float32: whether a reading at each cell (R, C, 3) would reveal each drawn
@@ -566,7 +660,7 @@ class BayesPolicy:
         inv_width = (1.0 / np.maximum(upper - f32(q_lo), f32(1e-3))).astype(f32)
         logc = self._confirmed_log_c(st, rows, cells)  # (R, C, M)
         tot = np.logaddexp.reduce(logc, axis=2) if logc.shape[2] > 1 else logc[:, :, 0]
-        thr = np.maximum(tot + np.log(0.3), B.ZERO_LOG)
+        thr = np.maximum(tot + np.log(cfg.reveal_share), B.ZERO_LOG)
         if self.soft_zeros:
             thr = np.maximum(thr, np.where(np.isfinite(st.floor_log[rows]), st.floor_log[rows], -50.0)[:, None])
         # margin = log g - thr: seen when log q > -margin; -inf where the cell is not downwind
@@ -589,18 +683,19 @@ class BayesPolicy:
         with np.errstate(invalid="ignore"):
             return (logy[:, None, :] - g <= lo[:, :, None] + B.DELTA) & valid[:, None, :]
 
-    def _assign(self, pos: np.ndarray, targets: np.ndarray, sure: np.ndarray):
-        """Sure targets in priority order go to the nearest free agent; returns goals (R, N, 3)
-        and which agents are left free (they probe; their goal is their unsure target)."""
+    def _assign(self, pos: np.ndarray, targets: np.ndarray, sure: np.ndarray, avail: np.ndarray):
+        """Sure targets in priority order go to the nearest free agent of ``avail`` (R, N);
+        returns goals (R, N, 3) and which of them are left free (they probe; their goal is
+        their unsure target)."""
         R, N = pos.shape[:2]
-        free = np.ones((R, N), bool)
+        free = avail.copy()
         goal = targets.copy()
         rr = np.arange(R)
         for j in range(N):
             d = np.abs(pos - targets[:, j:j + 1, :]).sum(-1)
             d = np.where(free, d, np.iinfo(np.int64).max)
             agent = d.argmin(axis=1)
-            s = sure[:, j]
+            s = sure[:, j] & free.any(axis=1)
             goal[rr[s], agent[s]] = targets[s, j]
             free[rr[s], agent[s]] = False
         # agents without a sure target keep the remaining targets in order (used if no probe)

@@ -102,15 +102,16 @@ class PlumeLattice:
         A, B, Z = 2 * nx - 1, 2 * ny - 1, nz
         s, ci, cj, ck = np.meshgrid(np.arange(self.n_classes), np.arange(nx), np.arange(ny), np.arange(nz),
                                     indexing="ij")
-        self.offsets = (s * A * B * Z * Z - ci * B * Z * Z - cj * Z * Z + ck).reshape(-1).astype(np.int64)
+        # int32 indices: the table has 1.5M entries, and take() runs about 2x faster than with int64
+        self.offsets = (s * A * B * Z * Z - ci * B * Z * Z - cj * Z * Z + ck).reshape(-1).astype(np.int32)
         self._b = np.array([B * Z * Z, Z * Z, Z], dtype=np.int64)
         self._b0 = (nx - 1) * B * Z * Z + (ny - 1) * Z * Z
         self.strides = np.array([ny * nz, nz, 1], dtype=np.int64)
         self.coords = np.stack(np.unravel_index(np.arange(self.n_cells), self.grid_shape), axis=-1)
 
     def base(self, cells: np.ndarray) -> np.ndarray:
-        """Table offset of receptor cells (..., 3) -> (...,)."""
-        return cells @ self._b + self._b0
+        """Table offset of receptor cells (..., 3) -> (...,) int32."""
+        return (cells @ self._b + self._b0).astype(np.int32)
 
     def log_g(self, cells: np.ndarray) -> np.ndarray:
         """(R, n_hyp) float32 log unit plume of every hypothesis at receptor cells (R, 3)."""
