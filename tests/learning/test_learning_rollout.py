@@ -17,7 +17,7 @@ from plumetrace.policies.base import TaskInfo
 from plumetrace.scenarios import GeneratorConfig, GridConfig, generate, load
 from plumetrace.scenarios.dataset import from_sources
 
-from tests.learning.test_learning_trainer import ROLLOUT, _config, _rows
+from tests.learning.test_learning_trainer import OVERLAP, ROLLOUT, _config, _rows
 
 R = torch.tensor([1.0, 2.0, 3.0, 4.0])
 V = torch.tensor([10.0, 20.0, 30.0, 40.0])
@@ -142,6 +142,8 @@ def test_wind_frame_turns_cells_and_moves_consistently():
         for a in range(6):  # a world move seen in the frame is the frame move it came from
             start, end = np.array([[2, 1, 1]]), np.array([[2, 1, 1]]) + MOVES[frame.world_action[a]]
             assert np.array_equal(frame.cells(end) - frame.cells(start), MOVES[a][None])
+        moves = np.arange(6)
+        assert np.array_equal(frame.to_frame(frame.to_world(moves)), moves)  # a teacher's moves map back
 
 
 def test_fresh_maps_never_hold_a_test_split_map():
@@ -156,11 +158,35 @@ def test_fresh_maps_never_hold_a_test_split_map():
         assert not clash.any()
 
 
-def test_rollout_path_is_deterministic(tmp_path, tiny_maps):
-    # resume on the rollout path: test_learning_trainer.test_resume_continues_as_uninterrupted[rollout]
-    full = train(_config(tiny_maps, **ROLLOUT), tmp_path / "full", progress=False)
-    again = train(_config(tiny_maps, **ROLLOUT), tmp_path / "again", progress=False)
+@pytest.mark.parametrize("sets", [ROLLOUT, OVERLAP], ids=["rollout", "rollout-overlap"])
+def test_rollout_path_is_deterministic(tmp_path, tiny_maps, sets):
+    # resume on the rollout path: test_learning_trainer.test_resume_continues_as_uninterrupted[rollout*]
+    full = train(_config(tiny_maps, **sets), tmp_path / "full", progress=False)
+    again = train(_config(tiny_maps, **sets), tmp_path / "again", progress=False)
     assert full.updates > 20 and _rows(tmp_path / "full") == _rows(tmp_path / "again")
+
+
+def test_overlap_acts_one_update_round_behind(tmp_path, tiny_maps):
+    """The rollout learned in iteration k was collected with the parameters before iteration
+    k - 1's updates; without overlap, with those before iteration k's (the same rollout)."""
+    ahead = Trainer(_config(tiny_maps, **OVERLAP), tmp_path / "a", progress=False)
+    plain = Trainer(_config(tiny_maps, **ROLLOUT), tmp_path / "b", progress=False)
+    for trainer in (ahead, plain):
+        trainer.iterate()
+    # both learned the first rollout with the initial parameters: same updates so far
+    for a, b in zip(ahead.learner.online.parameters(), plain.learner.online.parameters()):
+        assert torch.equal(a, b)
+    # the overlapped run's next rollout was acted with the initial parameters, the plain one's
+    # next rollout will use the updated ones
+    assert all(torch.equal(a, b) for a, b in zip(ahead.acting_net.parameters(),
+                                                  Trainer(_config(tiny_maps, **OVERLAP), tmp_path / "c",
+                                                          progress=False).learner.online.parameters()))
+    assert not all(torch.equal(a, b) for a, b in zip(ahead.acting_net.parameters(),
+                                                      ahead.learner.online.parameters()))
+    ahead.iterate()
+    plain.iterate()
+    assert not all(torch.equal(a, b) for a, b in zip(ahead.learner.online.parameters(),
+                                                      plain.learner.online.parameters()))
 
 
 def test_fresh_map_training_never_plays_a_test_map(tmp_path, tiny_maps):
@@ -212,3 +238,48 @@ def test_visit_reach_reports_the_searched_share_of_the_corridor_ahead():
     assert v[6] == 0.5  # +x at 2 and 3 cells: (3,2,2) no, (4,2,2) yes
     assert v[7] == 1.0  # -x at 2 and 3 cells: both off the grid
     assert feature_size(2, True, True, True, 3) == 2 * (6 + 2 + 12) + 1
+
+
+def test_large_margin_loss_by_hand():
+    from plumetrace.learning.qlearner import large_margin
+
+    q = torch.tensor([[[[1.0, 0.5, 0.0], [0.0, 2.0, 1.95]]]])  # (N=1, B=1, T=2, A=3)
+    expert = torch.tensor([[[1, 2]]])
+    loss, agree = large_margin(q, expert, torch.tensor([[[True, True]]]), margin=0.1)
+    # step 0: max(1.1, 0.5, 0.1) - 0.5 = 0.6; step 1: max(0.1, 2.1, 1.95) - 1.95 = 0.15; mean 0.375
+    assert loss.item() == pytest.approx(0.375) and agree == 0.0
+    loss, agree = large_margin(q, expert, torch.tensor([[[False, True]]]), margin=0.1)
+    assert loss.item() == pytest.approx(0.15) and agree == 0.0
+    legal = torch.tensor([[[[False, True, True], [True, True, True]]]])  # move 0 illegal at step 0
+    loss, agree = large_margin(q, expert, torch.tensor([[[True, False]]]), margin=0.1, mask=legal)
+    assert loss.item() == pytest.approx(0.0) and agree == 1.0
+
+
+def test_dagger_teacher_labels_its_rows_in_the_learners_frame(tmp_path):
+    from plumetrace.policies.registry import make_policy
+    from plumetrace.scenarios import save
+    from plumetrace.seeding import Streams
+
+    ds = generate(GeneratorConfig(grid=GridConfig(5, 4, 2), n_sources=1, n_maps=3, n_train=2, seed=5,
+                                  wind_direction=90.0))
+    path = save(ds, tmp_path / "turned.npz")
+    config = _config(str(path), **{**ROLLOUT, "train.fresh_maps": 0, "train.n_envs": 6, "train.dagger_rows": 4})
+    trainer = Trainer(config, tmp_path / "run", progress=False)
+    frame = trainer.actor.frame
+    assert not frame.identity
+    # the same planner, fed the same first observation, moves as the labels say once turned back
+    obs, state = trainer.core.observation(trainer.env_state), trainer.env_state
+    labels = trainer.teacher_labels(obs, state)
+    twin = make_policy("bayes", trainer.task, Streams(config.seed).generator("policy"))
+    moves, _ = twin.act(obs[:4], twin.initial_state(4), np.ones(4, dtype=bool), _found_rows(state, 4))
+    assert np.array_equal(frame.to_world(labels[:4]), moves) and (labels[4:] == -1).all()
+    batch = Trainer(config, tmp_path / "run2", progress=False).collect_rollout()
+    assert (batch.teacher[:4] >= 0).all() and (batch.teacher[4:] == -1).all()
+    trainer.learn_rollout(batch)
+    assert "demo_agree" in trainer.losses[-1]
+
+
+def _found_rows(state, k):
+    from types import SimpleNamespace
+
+    return SimpleNamespace(found=state.found[:k])

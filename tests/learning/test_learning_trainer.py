@@ -42,9 +42,12 @@ ROLLOUT = {"train.experience": '"rollout"', "train.rollout_len": 4, "train.minib
            "learner.visit_features": "true", "learner.delta_features": "true", "learner.visit_reach": 3,
            "learner.average_policy": "true"}
 """The rollout path with every one of its options (tests/learning/test_learning_rollout.py too)."""
+OVERLAP = {**ROLLOUT, "train.overlap": "true"}
+"""The same, collecting in the collector thread while the learner updates."""
 
 
-@pytest.mark.parametrize("sets", [{}, BEYOND_PAPER, ROLLOUT], ids=["paper-options", "beyond-paper-options", "rollout"])
+@pytest.mark.parametrize("sets", [{}, BEYOND_PAPER, ROLLOUT, OVERLAP],
+                         ids=["paper-options", "beyond-paper-options", "rollout", "rollout-overlap"])
 def test_resume_continues_as_uninterrupted(tmp_path, tiny_maps, sets):
     full = train(_config(tiny_maps, **sets), tmp_path / "full", progress=False)
     part = train(_config(tiny_maps, **sets), tmp_path / "part", progress=False, stop_after_updates=full.updates // 2)

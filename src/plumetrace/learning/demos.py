@@ -133,8 +133,7 @@ class DemoSet:
             feats.append(f)
             masks.append(m)
         feats, masks = np.stack(feats, axis=1), np.stack(masks, axis=1)
-        to_frame = np.argsort(policy.frame.world_action)  # world action -> frame action
-        action = to_frame[demos.actions]
+        action = policy.frame.to_frame(demos.actions)
         prev = np.concatenate([np.full((D, 1, N), NO_ACTION), action[:, :-1]], axis=1)
         self.obs = torch.from_numpy(feats.reshape(D, L, -1))
         self.mask = torch.from_numpy(masks.reshape(D, L, N, -1))

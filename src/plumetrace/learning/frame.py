@@ -64,6 +64,10 @@ class WindFrame:
         """Frame actions (any shape) -> the world actions the env takes."""
         return actions if self.identity else self.world_action[actions]
 
+    def to_frame(self, actions: np.ndarray) -> np.ndarray:
+        """World actions (any shape) -> the frame actions that take them (a teacher's moves)."""
+        return actions if self.identity else np.argsort(self.world_action)[actions]
+
 
 def _turn(xy: np.ndarray, turns: int) -> np.ndarray:
     """Integer (..., 2) vectors (or (..., 3), z kept) turned by ``turns`` quarter turns anticlockwise."""

@@ -198,6 +198,12 @@ class QLearner:
             margin, agree = self.demo_loss(demos)
             loss = loss + cfg.demo_weight * margin
             metrics = {"demo_margin": float(margin.detach()) / N, "demo_agree": agree}
+        if batch.teacher is not None:  # DAgger: the teacher's labels of the states visited
+            labels = batch.teacher.permute(2, 0, 1)  # (N, B, T)
+            mask = batch.mask[:, :-1].permute(2, 0, 1, 3) if cfg.mask_invalid else None
+            margin, agree = large_margin(q_all[:, :, :-1], labels.clamp(min=0), labels >= 0, cfg.demo_margin, mask)
+            loss = loss + cfg.demo_weight * margin
+            metrics = {"demo_margin": float(margin.detach()) / N, "demo_agree": agree}
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         if cfg.grad_clip > 0:
@@ -219,15 +225,9 @@ class QLearner:
         N = self.online.n_agents
         x = demos.obs.unsqueeze(0).expand(N, -1, -1, -1)
         q, _ = self.online(x, demos.prev_action.permute(2, 0, 1))  # (N, D, L, A)
-        expert = demos.action.permute(2, 0, 1).unsqueeze(-1)
-        if cfg.mask_invalid:
-            q = q.masked_fill(~demos.mask.permute(2, 0, 1, 3), NEG)
-        bonus = torch.full_like(q, cfg.demo_margin).scatter(-1, expert, 0.0)
-        gap = (q + bonus).max(dim=-1).values - q.gather(-1, expert).squeeze(-1)  # (N, D, L)
-        valid = demos.valid.unsqueeze(0).float()
-        per_agent = (gap * valid).sum(dim=(1, 2)) / valid.sum(dim=(1, 2)).clamp(min=1.0)
-        agree = float(((q.argmax(-1, keepdim=True) == expert).squeeze(-1).float() * valid).sum() / valid.sum().clamp(min=1.0) / N)
-        return per_agent.sum(), agree
+        valid = demos.valid.unsqueeze(0).expand(N, -1, -1)
+        mask = demos.mask.permute(2, 0, 1, 3) if cfg.mask_invalid else None
+        return large_margin(q, demos.action.permute(2, 0, 1), valid, cfg.demo_margin, mask)
 
     @property
     def policy_network(self) -> QNetwork:
@@ -248,6 +248,23 @@ class QLearner:
         self.target.load_state_dict(data["target"])
         self.optimizer.load_state_dict(data["optimizer"])
         self.n_updates = int(data["n_updates"])
+
+
+def large_margin(q: torch.Tensor, expert: torch.Tensor, valid: torch.Tensor, margin: float,
+                 mask: torch.Tensor | None = None) -> tuple[torch.Tensor, float]:
+    """DQfD's large-margin loss of Q-values (N, B, T, A) against the teacher's moves (N, B, T)
+    where ``valid``: per agent the mean over valid steps of max_a [Q(s, a) + margin (a != a_E)]
+    - Q(s, a_E), summed over agents; and the share of valid steps whose greedy move is the
+    teacher's. Illegal moves (``mask`` False) take no part."""
+    if mask is not None:
+        q = q.masked_fill(~mask, NEG)
+    expert = expert.unsqueeze(-1)
+    bonus = torch.full_like(q, margin).scatter(-1, expert, 0.0)
+    gap = (q + bonus).max(dim=-1).values - q.gather(-1, expert).squeeze(-1)  # (N, B, T)
+    weight = valid.float()
+    per_agent = (gap * weight).sum(dim=(1, 2)) / weight.sum(dim=(1, 2)).clamp(min=1.0)
+    agree = (q.argmax(-1, keepdim=True) == expert).squeeze(-1).float()
+    return per_agent.sum(), float((agree * weight).sum() / weight.sum().clamp(min=1.0))
 
 
 def make_network(config: LearnerConfig, n_agents: int, n_features: int, seed: int = 0) -> QNetwork:

@@ -44,22 +44,31 @@ class RolloutBatch:
     """(E, T) bool: the episode ended at this step (terminated or truncated)."""
     next_q: torch.Tensor
     """(E, T, N, 6) the acting network's Q-values of the input after each step (illegal at NEG)."""
-    next_mask: torch.Tensor
-    """(E, T, N, 6) bool: legal moves at the input after each step."""
+    mask: torch.Tensor
+    """(E, T + 1, N, 6) bool: legal moves at every input."""
     end_q: torch.Tensor
     """(E, T, N, 6) Q-values of a truncated episode's real last state (where end and not terminated)."""
     h0: torch.Tensor
     """(N, E, H) recurrent state the rollout started from."""
     c0: torch.Tensor
     """(N, E, H) cell state the rollout started from."""
+    teacher: torch.Tensor | None = None
+    """(E, T, N) the teacher's move at each input in the learner's frame, -1 where the teacher
+    does not label (DAgger, train.dagger_rows); None without a teacher."""
+
+    @property
+    def next_mask(self) -> torch.Tensor:
+        """(E, T, N, 6) legal moves at the input after each step."""
+        return self.mask[:, 1:]
 
     def rows(self, idx: torch.Tensor) -> "RolloutBatch":
         """The env rows ``idx`` (a minibatch)."""
-        return RolloutBatch(**{name: (value[:, idx] if name in ("h0", "c0") else value[idx])
-                               for name, value in self.__dict__.items()})
+        return RolloutBatch(**{name: (None if value is None else value[:, idx] if name in ("h0", "c0")
+                                      else value[idx]) for name, value in self.__dict__.items()})
 
     def to(self, device) -> "RolloutBatch":
-        return RolloutBatch(**{name: value.to(device) for name, value in self.__dict__.items()})
+        return RolloutBatch(**{name: None if value is None else value.to(device)
+                               for name, value in self.__dict__.items()})
 
 
 class RolloutBuffer:
@@ -76,12 +85,13 @@ class RolloutBuffer:
         """Start a rollout from the acting memory's recurrent state (before its first step)."""
         self.steps, self.h0, self.c0 = [], h0, c0
 
-    def add(self, obs, prev_action, start, action, reward, terminated, end, q, mask, end_q) -> None:
+    def add(self, obs, prev_action, start, action, reward, terminated, end, q, mask, end_q, teacher=None) -> None:
         """One joint step of every row: input, previous actions (E, N), starts (E,), actions
         (E, N), reward/terminated/end (E,), the acting Q-values (E, N, 6) and legal masks of the
-        input, and the Q-values of truncated rows' last states (E, N, 6; anything elsewhere)."""
+        input, the Q-values of truncated rows' last states (E, N, 6; anything elsewhere), and
+        the teacher's labels (E, N; -1 where none) when a teacher labels."""
         self.steps.append(dict(obs=obs, prev_action=prev_action, start=start, action=action, reward=reward,
-                               terminated=terminated, end=end, q=q, mask=mask, end_q=end_q))
+                               terminated=terminated, end=end, q=q, mask=mask, end_q=end_q, teacher=teacher))
 
     def batch(self, last_obs, last_prev_action, last_start, last_q, last_mask) -> RolloutBatch:
         """The finished rollout, given the input of the state it stopped in and its Q-values."""
@@ -90,9 +100,9 @@ class RolloutBuffer:
             return torch.from_numpy(np.ascontiguousarray(np.stack(items, axis=1)))
 
         q = stack("q", last_q)
-        mask = stack("mask", last_mask)
+        teacher = None if self.steps[0]["teacher"] is None else stack("teacher")
         return RolloutBatch(obs=stack("obs", last_obs), prev_action=stack("prev_action", last_prev_action),
                             start=stack("start", last_start), action=stack("action"),
                             reward=stack("reward").float(), terminated=stack("terminated"), end=stack("end"),
-                            next_q=q[:, 1:], next_mask=mask[:, 1:], end_q=stack("end_q"),
-                            h0=self.h0, c0=self.c0)
+                            next_q=q[:, 1:], mask=stack("mask", last_mask), end_q=stack("end_q"),
+                            h0=self.h0, c0=self.c0, teacher=teacher)

@@ -11,7 +11,9 @@ the update is ``train.experience``:
   windows). One loop iteration is one joint step.
 - "rollout" (in the manner of PQN; learning/rollout.py): ``rollout_len`` joint steps of all rows,
   then ``epochs`` x ``minibatches`` updates on that rollout, which is then dropped. One loop
-  iteration is one rollout.
+  iteration is one rollout. With ``overlap`` the next rollout is collected in a second thread
+  while the learner updates (the actor one update round behind); with ``dagger_rows`` a teacher
+  labels the states of some rows for the large-margin loss (DAgger).
 
 Epsilon decays with Eq. (e-decay) in finished episodes, and every ``val_every`` updates the greedy
 policy plays a fixed validation suite from the dataset's training maps; the best model so far is
@@ -27,6 +29,7 @@ checkpoint at a loop boundary, so a resumed run continues exactly as an uninterr
 
 from __future__ import annotations
 
+import copy
 import csv
 import io
 import json
@@ -34,6 +37,7 @@ import math
 import signal
 import time
 from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -53,7 +57,7 @@ from plumetrace.learning.networks import NO_ACTION
 from plumetrace.learning.policy import QPolicy
 from plumetrace.learning.qlearner import QLearner, epsilon_at
 from plumetrace.learning.replay import SequenceReplay
-from plumetrace.learning.rollout import RolloutBuffer
+from plumetrace.learning.rollout import RolloutBatch, RolloutBuffer
 from plumetrace.policies.base import TaskInfo
 from plumetrace.policies.registry import make_policy
 from plumetrace.progress import progress_bar
@@ -175,11 +179,20 @@ class Trainer:
         self.n_features = feature_size(tc.n_agents, tc.observe_found_count, lc.delta_features, lc.visit_features,
                                        lc.visit_reach)
         self.learner = QLearner(lc, tc.n_agents, self.n_features, seed=config.seed, device=tc.device)
-        self.actor = QPolicy(self.learner.online, self.task, tc.observe_found_count, lc.mask_invalid,
+        # with overlap the actor acts with its own copy while the learner updates the online network
+        self.acting_net = copy.deepcopy(self.learner.online) if tc.overlap else self.learner.online
+        self.collector = ThreadPoolExecutor(1, thread_name_prefix="collector") if tc.overlap else None
+        self.pending: RolloutBatch | None = None  # overlap: the rollout collected, not yet learned
+        self.actor = QPolicy(self.acting_net, self.task, tc.observe_found_count, lc.mask_invalid,
                              epsilon=1.0, rng=self.rng["exploration"], explore_repeat=tc.explore_repeat,
                              delta=lc.delta_features, wind_frame=lc.wind_frame, visits=lc.visit_features,
                              visit_reach=lc.visit_reach)
         self.rollout = RolloutBuffer() if tc.experience == "rollout" else None
+        self.teacher = self.teacher_memory = None  # DAgger: labels the first dagger_rows rows
+        if tc.dagger_rows:
+            self.teacher = make_policy(tc.demo_teacher, self.task, Streams(config.seed).generator("policy"))
+            self.teacher_memory = self.teacher.initial_state(tc.dagger_rows)
+        self.teacher_restart = False
         self.demo_set = None  # demonstrations, prepared when the run starts
         self.replay = None
         if tc.experience == "replay":
@@ -193,7 +206,7 @@ class Trainer:
         self.memory = self.actor.initial_state(tc.n_envs)
         self.episode_start = np.ones(tc.n_envs, dtype=bool)
         self.ep_return = np.zeros(tc.n_envs)
-        self.episodes = self.env_steps = self.iterations = 0
+        self.episodes = self.env_steps = self.iterations = self.rollouts = 0
         self.update_credit = 0.0
         self.next_val = tc.val_every
         self.best = {"score": None, "success_rate": None, "steps_mean": None, "updates": None}
@@ -218,18 +231,43 @@ class Trainer:
         return PlumeCore(fresh_maps(self.dataset, tc.fresh_maps, self.map_seed), self.env_cfg)
 
     def iterate(self) -> None:
-        """One loop iteration: a joint step and its updates (replay), or a rollout and its updates."""
+        """One loop iteration: a joint step and its updates (replay), or a rollout's updates.
+        With ``overlap`` the next rollout is collected in the collector thread meanwhile, by the
+        acting copy of the network, which is synced to the online one before it starts."""
         tc = self.config.train
         if self.replay is not None:
             self.collect()
             self.learn()
+            if tc.fresh_maps and (self.iterations + 1) % tc.fresh_every == 0:
+                self.new_map_pool()
+        elif not tc.overlap:
+            self.learn_rollout(self.collect_rollout())
         else:
-            self.rollout.begin(self.memory.h, self.memory.c)
-            for _ in range(tc.rollout_len):
-                self.collect()
-            self.learn_rollout()
-        if tc.fresh_maps and (self.iterations + 1) % tc.fresh_every == 0:
+            if self.pending is None:  # the run's first rollout
+                self.pending = self.collect_rollout()
+            self.acting_net.load_state_dict(self.learner.online.state_dict())
+            ahead = self.collector.submit(self.collect_rollout)
+            try:
+                self.learn_rollout(self.pending)
+            finally:  # the collector finishes before anything else reads the loop state
+                self.pending = ahead.result()
+
+    def collect_rollout(self) -> RolloutBatch:
+        """``rollout_len`` joint steps of every row, as one batch with the bootstrap inputs of
+        the state it stopped in; the fresh map pool is renewed every ``fresh_every`` rollouts."""
+        tc, actor = self.config.train, self.actor
+        self.rollout.begin(self.memory.h, self.memory.c)
+        for _ in range(tc.rollout_len):
+            self.collect()
+        state = self.env_state
+        feats, masks = actor.inputs(self.core.observation(state), self.memory, self.episode_start, state)
+        last_q = actor.q_values(feats, masks, self.memory, self.episode_start)
+        prev = np.where(self.episode_start[:, None], NO_ACTION, self.memory.prev_action)
+        batch = self.rollout.batch(feats, prev, self.episode_start, last_q, masks)
+        self.rollouts += 1
+        if tc.fresh_maps and self.rollouts % tc.fresh_every == 0:
             self.new_map_pool()
+        return batch
 
     def collect(self) -> None:
         """One joint step of every env row into the replay or the rollout; autoreset."""
@@ -239,6 +277,7 @@ class Trainer:
         prev = np.where(self.episode_start[:, None], NO_ACTION, self.memory.prev_action)
         t_in = state.steps.copy()
         actor.epsilon = self.epsilon()
+        labels = self.teacher_labels(obs, state) if self.teacher is not None else None
         actions, q, self.memory = actor.act_features(feats, masks, self.memory, self.episode_start, obs, with_q=True)
         reward, terminated, truncated = core.step(state, actor.frame.to_world(actions), self.rng["noise"])
         end = terminated | truncated
@@ -256,7 +295,7 @@ class Trainer:
                                                       _rows_of(state, rows))
                 end_q[rows] = actor.q_values(last_feats, last_masks, memory)
             self.rollout.add(feats, prev, self.episode_start, actions, train_reward, terminated, end, q, masks,
-                             end_q)
+                             end_q, labels)
         self.ep_return += reward
         for i in np.flatnonzero(end):
             record = (float(self.ep_return[i]), int(state.steps[i]), bool(terminated[i]))
@@ -267,6 +306,18 @@ class Trainer:
         self.ep_return[end] = 0.0
         self.reset_rows(end)
         self.episode_start = end
+
+    def teacher_labels(self, obs: np.ndarray, state) -> np.ndarray:
+        """(E, N) the teacher's moves in the learner's frame for the first dagger_rows rows, fed
+        the observations of the episodes the learner plays; -1 in every other row."""
+        k = self.config.train.dagger_rows
+        rows = np.arange(k)
+        start = self.episode_start[:k] | self.teacher_restart  # a resumed run's teacher starts afresh
+        moves, self.teacher_memory = self.teacher.act(obs[:k], self.teacher_memory, start, _rows_of(state, rows))
+        self.teacher_restart = False
+        labels = np.full((len(obs), self.config.train.n_agents), -1, dtype=np.int64)
+        labels[:k] = self.actor.frame.to_frame(np.asarray(moves, dtype=np.int64))
+        return labels
 
     def shaping(self, obs: np.ndarray, next_obs: np.ndarray, terminated: np.ndarray) -> np.ndarray:
         """gamma Phi(o') - Phi(o), Phi = shaping x the swarm's best fine log reading (features.py,
@@ -306,15 +357,9 @@ class Trainer:
             batch = self.replay.sample(lc.batch_size, lc.seq_len, lc.burn_in, self.rng["replay"])
             self.losses.append(self.learner.update(batch))
 
-    def learn_rollout(self) -> None:
-        """``epochs`` passes of ``minibatches`` updates on the rollout just collected."""
-        tc, actor = self.config.train, self.actor
-        state = self.env_state
-        obs = self.core.observation(state)
-        feats, masks = actor.inputs(obs, self.memory, self.episode_start, state)
-        last_q = actor.q_values(feats, masks, self.memory, self.episode_start)
-        prev = np.where(self.episode_start[:, None], NO_ACTION, self.memory.prev_action)
-        batch = self.rollout.batch(feats, prev, self.episode_start, last_q, masks)
+    def learn_rollout(self, batch: RolloutBatch) -> None:
+        """``epochs`` passes of ``minibatches`` updates on a collected rollout."""
+        tc = self.config.train
         rng = self.rng["replay"]
         for _ in range(tc.epochs):
             order = torch.from_numpy(rng.permutation(tc.n_envs))
@@ -420,7 +465,8 @@ class Trainer:
                          "update_credit": self.update_credit, "next_val": self.next_val, "best": self.best,
                          "map_seed": self.map_seed,
                          "bad_vals": self.bad_vals, "recent": list(self.recent), "window": self.window,
-                         "losses": self.losses, "wall": wall},
+                         "losses": self.losses, "wall": wall, "rollouts": self.rollouts},
+                "pending": None if self.pending is None else self.pending.__dict__,
                 "rows": self.rows}
 
     def load_state_dict(self, data: dict) -> None:
@@ -444,6 +490,9 @@ class Trainer:
         for key in ("episodes", "env_steps", "iterations", "update_credit", "next_val", "best", "bad_vals",
                     "window", "losses"):
             setattr(self, key, loop[key])
+        self.rollouts = int(loop.get("rollouts", loop["iterations"]))  # older checkpoints: one rollout an iteration
+        self.pending = None if data.get("pending") is None else RolloutBatch(**data["pending"])
+        self.teacher_restart = True  # the teacher's beliefs are not in the checkpoint
         self.recent = deque(loop["recent"], maxlen=100)
         self.wall_before = float(loop["wall"])
         self.rows = list(data["rows"])
@@ -494,6 +543,8 @@ class Trainer:
                 if stopped:
                     break
         writer.close()
+        if self.collector is not None:
+            self.collector.shutdown()
         self.finish(stopped, wall)
         return TrainResult(self.out, self.episodes, self.env_steps, self.learner.n_updates, wall, stopped,
                            self.best, self.rows)

@@ -47,6 +47,10 @@ class TrainConfig:
     """Gradient updates per rollout pass, each on a share of the env rows (rollout path)."""
     epochs: int = 1
     """Passes over each rollout (rollout path)."""
+    overlap: bool = False
+    """Collect the next rollout in a second thread while the learner updates on the last one
+    (rollout path): the actor then acts with the parameters of one update round earlier, as in
+    asynchronous actor-learner setups, and collection and updates share two cores."""
     fresh_maps: int = 0
     """Train on this many maps drawn fresh from the dataset's generator, never the test split
     (0 = the dataset's training maps, as in the paper)."""
@@ -60,6 +64,11 @@ class TrainConfig:
     """Teacher episodes to imitate with the large-margin loss (rollout path; 0 = none, the paper)."""
     demo_teacher: str = "bayes"
     """The searcher that demonstrates (a policy name; it plays training or fresh maps only)."""
+    dagger_rows: int = 0
+    """Env rows whose states the teacher (demo_teacher) labels with its own moves while the
+    learner acts (DAgger, Ross et al. 2011; rollout path; 0 = none, the paper): the large-margin
+    loss on the labelled steps pulls the learner's greedy move towards the teacher's. A resumed
+    run restarts the teacher's beliefs of the episodes in flight."""
     demo_batch: int = 16
     """Demonstrated episodes in each update's demonstration batch."""
     demo_max_steps: int = 300
@@ -133,6 +142,10 @@ class TrainConfig:
         for name in ("demo_batch", "demo_max_steps"):
             value = getattr(self, name)
             check(isinstance(value, int) and value >= 1, f"train {name}={value!r} must be an integer >= 1")
+        check(isinstance(self.dagger_rows, int) and 0 <= self.dagger_rows <= self.n_envs,
+              f"train dagger_rows={self.dagger_rows!r} must be an integer in 0..n_envs={self.n_envs}")
+        check(self.dagger_rows == 0 or self.experience == "rollout",
+              "train dagger_rows needs experience=\"rollout\" (the labels train with the rollout)")
         check(isinstance(self.demo_episodes, int) and self.demo_episodes >= 0,
               f"train demo_episodes={self.demo_episodes!r} must be an integer >= 0")
         check(self.demo_episodes == 0 or self.experience == "rollout",
@@ -141,6 +154,9 @@ class TrainConfig:
         teachers = sorted(set(POLICIES) - PRIVILEGED)
         check(self.demo_teacher in teachers,
               f"train demo_teacher={self.demo_teacher!r} is not one of {', '.join(teachers)}")
+        check(isinstance(self.overlap, bool), f"train overlap={self.overlap!r} must be true or false")
+        check(not self.overlap or self.experience == "rollout",
+              "train overlap needs experience=\"rollout\" (the replay path updates after every joint step)")
         check(isinstance(self.fresh_maps, int) and self.fresh_maps >= 0,
               f"train fresh_maps={self.fresh_maps!r} must be an integer >= 0")
         check(self.experience != "rollout" or self.minibatches <= self.n_envs,
