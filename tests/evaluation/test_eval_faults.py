@@ -1,0 +1,140 @@
+"""Faults in evaluation (issue 13): suites carry their fault draws, every searcher runs under every
+profile, the fault KPIs, and profile "none" leaves every result as it was."""
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from plumetrace.cli import main
+from plumetrace.envs.faults import PROFILES, FaultConfig, collision_pairs
+from plumetrace.errors import PlumetraceError
+from plumetrace.evaluation.metrics import summarize
+from plumetrace.evaluation.runner import make_suite_policy, run_suite
+from plumetrace.evaluation.suite import load_suite, make_suite, save_suite
+from plumetrace.scenarios import GeneratorConfig, GridConfig, generate, save
+
+SEARCHERS = ("random", "lawnmower", "greedy", "cast_surge", "spiral_surge", "oracle")
+RESULT_KEYS = ("success", "steps", "reward", "found", "visited_share", "collisions", "moves", "alive")
+
+
+@pytest.fixture(scope="module")
+def dataset():
+    return generate(GeneratorConfig(grid=GridConfig(8, 8, 8), n_maps=6, n_train=2))
+
+
+def test_suite_file_round_trips_its_faults(dataset, tmp_path):
+    suite = make_suite(dataset, n_episodes=40, n_agents=3, seed=1, faults="harsh")
+    assert suite.fault_profile == "harsh" and suite.faults == PROFILES["harsh"]
+    assert suite.fail_steps.shape == (40, 3) and ((suite.fail_steps > 0).sum(axis=1) == 1).all()
+    assert 1 <= suite.fail_steps[suite.fail_steps > 0].min() and suite.fail_steps.max() <= 50
+    back = load_suite(save_suite(suite, tmp_path / "s.json"))
+    assert back.faults == suite.faults and back.fault_profile == "harsh"
+    assert np.array_equal(back.fail_steps, suite.fail_steps) and back.fingerprint() == suite.fingerprint()
+    plain = make_suite(dataset, n_episodes=40, n_agents=3, seed=1)
+    for name in ("map_ids", "starts", "noise_seeds"):
+        assert np.array_equal(getattr(plain, name), getattr(suite, name)), "faults do not change the episodes"
+    assert plain.fingerprint() != suite.fingerprint()
+
+
+def test_profile_none_writes_the_file_it_wrote_before_faults(dataset, tmp_path):
+    path = save_suite(make_suite(dataset, n_episodes=50, seed=3, faults="none"), tmp_path / "none.json")
+    assert "faults" not in json.loads(path.read_text())
+    assert path.read_bytes() == save_suite(make_suite(dataset, n_episodes=50, seed=3), tmp_path / "x.json").read_bytes()
+    # the fingerprint this suite had before faults existed (commit cdb5af3); a suite file without
+    # a faults entry is such an older file, and loads as profile none
+    assert load_suite(path).fingerprint() == "8d3ed7ab3490"
+    assert load_suite(path).fault_profile == "none" and load_suite(path).fail_steps is None
+
+
+def test_a_toml_profile_and_bad_profiles(dataset, tmp_path):
+    profile = tmp_path / "windy_radio.toml"
+    profile.write_text("dropout_probability = 0.5\nfailures = 1\nfailure_step_low = 5\nfailure_step_high = 5\n")
+    suite = make_suite(dataset, n_episodes=10, faults=str(profile))
+    assert suite.fault_profile == "windy_radio" and suite.faults.dropout_probability == 0.5
+    assert set(suite.fail_steps.ravel().tolist()) == {0, 5}
+    profile.write_text("dropouts = 0.5\n")
+    with pytest.raises(PlumetraceError, match="unknown key 'dropouts'"):
+        make_suite(dataset, n_episodes=10, faults=str(profile))
+    with pytest.raises(PlumetraceError, match="'stormy' is not one of none, failures, blackouts, battery, harsh"):
+        make_suite(dataset, n_episodes=10, faults="stormy")
+    with pytest.raises(PlumetraceError, match="fails 2 drones; the suite has only 1"):
+        make_suite(dataset, n_episodes=10, n_agents=1, faults=FaultConfig(failures=2))
+    with pytest.raises(PlumetraceError, match="dropout_probability=1.5"):
+        FaultConfig(dropout_probability=1.5)
+
+
+def test_cli_suite_make_faults_and_its_errors(dataset, tmp_path, capsys):
+    data = save(dataset, tmp_path / "maps.npz")
+    out = tmp_path / "suite.json"
+    assert main(["suite", "make", "--dataset", str(data), "--episodes", "12", "--max-steps", "120",
+                 "--faults", "failures", "--out", str(out)]) == 0
+    assert "faults failures" in capsys.readouterr().out
+    assert main(["evaluate", "--policy", "greedy", "--suite", str(out), "--out", str(tmp_path / "res"),
+                 "--quiet"]) == 0
+    record = json.loads((tmp_path / "res" / "greedy.json").read_text())
+    assert record["faults"] == "failures" and record["metrics"]["eval/alive_mean"] <= 1.0
+    assert main(["compare", str(tmp_path / "res" / "greedy.json")]) == 0
+    shown = capsys.readouterr().out
+    assert "Collisions (pairs, mean)" in shown and "Moves (energy, mean)" in shown and "faults failures" in shown
+    assert main(["suite", "make", "--dataset", str(data), "--faults", "stormy", "--out", str(tmp_path / "b.json")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "'stormy'" in err and "harsh" in err
+    assert not (tmp_path / "b.json").exists()
+
+
+@pytest.mark.parametrize("name", ["greedy", "cast_surge", "lawnmower", "oracle"])
+def test_inert_faults_give_the_fault_free_results(dataset, name):
+    """The fault path with faults that never trigger (a battery nobody empties) plays exactly the
+    episodes of the fault-free path: the two paths share every rule."""
+    suite = make_suite(dataset, n_episodes=30, max_steps=150, seed=2)
+    inert = dataclasses.replace(suite, faults=FaultConfig(battery_moves=10**6), fault_profile="inert",
+                                fail_steps=np.zeros((30, 2), dtype=np.int64))
+    plain = run_suite(make_suite_policy(name, suite, dataset), suite, dataset, progress=False)
+    faulty = run_suite(make_suite_policy(name, inert, dataset), inert, dataset, progress=False)
+    for key in RESULT_KEYS:
+        assert np.array_equal(getattr(plain, key), getattr(faulty, key)), key
+
+
+@pytest.mark.parametrize("profile", [p for p in PROFILES if p != "none"])
+@pytest.mark.parametrize("name", SEARCHERS)
+def test_every_searcher_runs_under_every_profile(dataset, name, profile):
+    suite = make_suite(dataset, n_episodes=16, max_steps=300, seed=4, faults=profile)
+    results = run_suite(make_suite_policy(name, suite, dataset), suite, dataset, progress=False, record_paths=True)
+    metrics = summarize(results)
+    assert metrics["eval/alive_mean"] <= 2 and metrics["eval/moves_mean"] > 0
+    for i, path in enumerate(results.paths):
+        failing = suite.fail_steps[i]
+        for agent in np.flatnonzero(failing):
+            s = failing[agent]
+            if s <= results.steps[i]:  # a failed drone stays in the cell it was in before step s
+                assert (path[s - 1:, agent] == path[s - 1, agent]).all(), (i, agent)
+        moves = (np.diff(path, axis=0) != 0).any(axis=-1).sum(axis=0)  # per drone
+        assert results.moves[i] == moves.sum()
+        if suite.faults.battery_moves:
+            assert moves.max() <= suite.faults.battery_moves
+    flat = [p @ np.array([64, 8, 1]) for p in results.paths]
+    if suite.faults.failures == 0 and suite.faults.battery_moves == 0:  # every drone flies: all pairs count
+        assert results.collisions.tolist() == [int(collision_pairs(f[1:]).sum()) for f in flat]
+
+
+def test_survivors_replan_and_finish(dataset):
+    """One drone of two fails early: the oracle's survivor re-plans over the unfound sources and
+    finds them all; the lawnmower's survivor sweeps the whole grid and finds them too."""
+    early_failure = FaultConfig(failures=1, failure_step_low=1, failure_step_high=6)
+    suite = make_suite(dataset, n_episodes=24, max_steps=2000, seed=5, faults=early_failure)
+    for name in ("oracle", "lawnmower"):
+        results = run_suite(make_suite_policy(name, suite, dataset), suite, dataset, progress=False)
+        assert results.success.all(), name
+    oracle = run_suite(make_suite_policy("oracle", suite, dataset), suite, dataset, progress=False)
+    early = suite.fail_steps.max(axis=1) < oracle.steps
+    assert early.sum() >= 12 and (oracle.alive[early] == 1).all(), "the failure happened before the end"
+
+
+def test_fault_results_do_not_depend_on_batch_size(dataset):
+    suite = make_suite(dataset, n_episodes=20, max_steps=200, seed=6, faults="harsh")
+    runs = [run_suite(make_suite_policy("greedy", suite, dataset), suite, dataset, batch_size=b, progress=False)
+            for b in (20, 3)]
+    for key in RESULT_KEYS:
+        assert np.array_equal(getattr(runs[0], key), getattr(runs[1], key)), key
