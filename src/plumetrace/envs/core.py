@@ -328,6 +328,11 @@ class PlumeCore:
         on_source = self._on_source.take(cells)
         if on_source.any():
             self._update_found(state, flat, on_source, reward)
+        terminated, truncated = self._end_step(state, flat, cells, rng, sense)
+        return reward, terminated, truncated
+
+    def _end_step(self, state: CoreState, flat, cells, rng, sense):
+        """Count the step, the episode flags, visits and the new readings (both step paths)."""
         state.steps += 1
         terminated = state.found[:, 0].copy()
         for m in range(1, self.n_sources):
@@ -335,12 +340,12 @@ class PlumeCore:
         truncated = state.steps >= self.config.max_steps
         truncated &= ~terminated
         if state.visited is not None:
-            state.visited.reshape(-1)[flat + (np.arange(n_envs) * self.n_cells)[:, None]] = True
+            state.visited.reshape(-1)[flat + (np.arange(len(flat)) * self.n_cells)[:, None]] = True
         if sense is None:
             state.readings = self._sense(self._fields_flat.take(cells), state.map_index, state.noise_k, rng)
         else:
             state.readings = sense(state)
-        return reward, terminated, truncated
+        return terminated, truncated
 
     def _step_faults(self, state: CoreState, actions, rng, dropped, sense):
         """The step with faults or no-fly cells (see envs/faults.py for the rules)."""
@@ -367,15 +372,7 @@ class PlumeCore:
             self._update_found(state, np.where(acting, new, -1), on_source, reward)
         if self.faults.collision_rule == "penalise":
             reward -= self.faults.collision_penalty * pairs
-        state.steps += 1
-        terminated = state.found.all(axis=1)
-        truncated = (state.steps >= self.config.max_steps) & ~terminated
-        if state.visited is not None:
-            state.visited.reshape(-1)[new + (np.arange(n_envs) * self.n_cells)[:, None]] = True
-        if sense is None:
-            state.readings = self._sense(self._fields_flat.take(cells), state.map_index, state.noise_k, rng)
-        else:
-            state.readings = sense(state)
+        terminated, truncated = self._end_step(state, new, cells, rng, sense)
         state.alive = acting
         if self.faults.battery_moves > 0:
             state.alive &= state.moves < self.faults.battery_moves  # empty right after the last move
