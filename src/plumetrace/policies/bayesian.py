@@ -413,8 +413,7 @@ class BayesPolicy:
         if redo.any():
             self._place_finds(st, rows[redo], pos[redo])
         if told.all():
-            score, _, cell_logp, best = self._score(st, rows)
-            return score, cell_logp, best
+            return self._score(st, rows)
         return self._confirm_untold(st, rows)
 
     def _place_finds(self, st, rows, pos):
@@ -460,28 +459,33 @@ class BayesPolicy:
                     st.conf_lq[r, slot] = lq[i, h]
                 self._rebuild(st, int(r))
             score, lq, cell_logp, best = self._score(st, rows)
-        return score, cell_logp, best
+        return score, lq, cell_logp, best
 
     def _plan(self, st: BayesState, rows: np.ndarray, pos: np.ndarray) -> np.ndarray:
         """Joint actions (R, N) for agents at pos (R, N, 3)."""
-        score, cell_logp, best = self._confirm(st, rows, pos)
+        score, lq, cell_logp, best = self._confirm(st, rows, pos)
         if st.last_cell_logp is not None and st.last_cell_logp.shape[0] == st.visited.shape[0]:
             st.last_cell_logp[rows] = cell_logp
         if self.record_belief and rows[0] == 0:
             self.belief_history.append(np.exp(cell_logp[0].astype(np.float64)))
         avail = np.ones(pos.shape[:2], bool)
-        goal, free = self._goals(st, rows, pos, score, cell_logp, best, avail)
-        st.probe_goal[rows] = np.where(free[:, :, None], goal, -1)
+        goal, free, cand = self._goals(st, rows, pos, score, cell_logp, best, avail, probe=False)
+        planned = np.zeros(len(rows), bool)
         if st.shadow is not None:
-            self._plan_next_source(st, rows, pos, cell_logp, best, goal, free)
+            planned = self._plan_next_source(st, rows, pos, lq, cell_logp, best, goal, free)
+        rest = np.flatnonzero(~planned & free.any(axis=1))  # the other rows' free agents probe here
+        if len(rest):
+            goal[rest] = self._probe(st, rows[rest], pos[rest], free[rest], goal[rest], score[rest], cand[rest],
+                                     cell_logp[rest])
+        st.probe_goal[rows[~planned]] = np.where(free[:, :, None], goal, -1)[~planned]
         return move_towards(pos, goal, np.asarray(self.task.grid_shape))
 
-    def _plan_next_source(self, st, rows, pos, cell_logp, best, goal, free) -> None:
+    def _plan_next_source(self, st, rows, pos, lq, cell_logp, best, goal, free) -> np.ndarray:
         """Where the belief's best cell is likely (P >= ``condition_prob``) and another source
         remains, the agent heading there keeps its goal and the others plan on the belief
         over the next source given that cell's best hypothesis (``st.shadow``: the readings it
         explains become bounds), so the search for the second source starts before the first
-        is found. Updates goal (R, N, 3) in place."""
+        is found. Updates goal (R, N, 3) in place; returns the rows (R,) it planned."""
         cfg, L = self.config, self.lattice
         sh = st.shadow
         sh.visited, sh.n_found = st.visited, st.n_found  # the same facts
@@ -492,17 +496,15 @@ class BayesPolicy:
                & chaser.any(axis=1) & (~chaser).any(axis=1))
         sh.conf_hyp[rows[~use]] = STALE
         if not use.any():
-            return
+            return use
         i_use = np.flatnonzero(use)
         r_use = rows[i_use]
         want = st.conf_hyp[r_use].copy()
         want_lq = st.conf_lq[r_use].copy()
-        _, lq = B.scores(st.stats, r_use, st.n_pos[r_use], self._log_else(st, r_use), cfg.belief,
-                         self.log_violation)
         tentative = best[i_use, top[i_use]] * L.n_cells + top[i_use]
         slot = (want >= 0).sum(axis=1)
         want[np.arange(len(r_use)), slot] = tentative
-        want_lq[np.arange(len(r_use)), slot] = lq[np.arange(len(r_use)), tentative]
+        want_lq[np.arange(len(r_use)), slot] = lq[i_use, tentative]
         stale = (sh.conf_hyp[r_use] != want).any(axis=1)
         for k in np.flatnonzero(stale):
             r = int(r_use[k])
@@ -515,16 +517,18 @@ class BayesPolicy:
         cell_logp_s[np.arange(len(r_use)), top[i_use]] = -np.inf
         sh.probe_goal[r_use] = st.probe_goal[r_use]
         avail = ~chaser[i_use]
-        goal_s, free_s = self._goals(sh, r_use, pos[i_use], score_s, cell_logp_s, best_s, avail)
+        goal_s, free_s, _ = self._goals(sh, r_use, pos[i_use], score_s, cell_logp_s, best_s, avail)
         goal[i_use] = np.where(avail[:, :, None], goal_s, goal[i_use])
-        st.probe_goal[r_use] = np.where((avail & free_s)[:, :, None], goal_s, st.probe_goal[r_use])
+        st.probe_goal[r_use] = np.where((avail & free_s)[:, :, None], goal_s, -1)
+        return use
 
-    def _goals(self, st, rows, pos, score, cell_logp, best, avail):
-        """Goals (R, N, 3) of the agents ``avail`` (R, N) and which of them probe (R, N)."""
+    def _goals(self, st, rows, pos, score, cell_logp, best, avail, probe: bool = True):
+        """Goals (R, N, 3) of the agents ``avail`` (R, N), which of them probe (R, N) (their
+        goals are set by ``_probe`` only if ``probe``) and the candidate targets (R, K)."""
         cfg = self.config
         L = self.lattice
         R, N = pos.shape[:2]
-        dist = np.abs(pos[:, :, None, :] - L.coords[None, None])  .sum(-1)  # (R, N, cells)
+        dist = np.abs(pos[:, :, None, :] - L.coords[None, None]).sum(-1)  # (R, N, cells)
         dist = np.where(avail[:, :, None], dist, np.iinfo(np.int64).max // 4)
         key = cell_logp - cfg.distance_weight * dist.min(axis=1)
         key = np.where(st.visited[rows], -np.inf, key)
@@ -550,11 +554,11 @@ class BayesPolicy:
             sure[:, j] = (cell_logp[np.arange(R), targets[:, j]] >= np.log(cfg.explore_below)) & \
                 (overlap[np.arange(R), pick] == 0)
         goal, free = self._assign(pos, L.coords[targets], sure, avail)
-        if free.any():
+        if probe and free.any():
             rows_f = np.flatnonzero(free.any(axis=1))
             goal[rows_f] = self._probe(st, rows[rows_f], pos[rows_f], free[rows_f], goal[rows_f],
                                        score[rows_f], cand[rows_f], cell_logp[rows_f])
-        return goal, free
+        return goal, free, cand
 
     def _probe(self, st, rows, pos, free, goal, score, cand, cell_logp) -> np.ndarray:
         """Goals for the free agents: the cell (nearby probes along the axes, the candidate

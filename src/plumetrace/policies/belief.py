@@ -161,15 +161,16 @@ def add_positive(st: Stats, rows: np.ndarray, d: np.ndarray) -> None:
     new_lo = np.minimum(lo, d)
     with np.errstate(invalid="ignore"):
         shift = lo - new_lo  # >= 0; inf when lo was inf; nan when both inf
-    keep = shift <= DELTA  # nan/inf -> False: start a fresh cluster
-    shift = np.where(keep, shift, 0.0).astype(np.float32)
-    n = np.where(keep, n, 0.0)
-    a2 = np.where(keep, a2 + 2 * shift * a1 + n * shift * shift, 0.0)
-    a1 = np.where(keep, a1 + n * shift, 0.0)
+    keep = (shift <= DELTA).astype(np.float32)  # nan/inf -> 0: start a fresh cluster
+    # masks as multiplies of finite values (exact; np.where on a random mask is much slower)
+    shift = np.fmin(shift, np.float32(DELTA)) * keep
+    n = n * keep
+    a2 = (a2 + 2 * shift * a1 + n * shift * shift) * keep
+    a1 = (a1 + n * shift) * keep
     with np.errstate(invalid="ignore"):
         off = d - new_lo
     inside = off <= DELTA  # inf/nan -> False
-    off = np.where(inside, off, 0.0).astype(np.float32)
+    off = np.fmin(off, np.float32(DELTA)) * inside
     st.lo[rows] = new_lo
     st.n[rows] = n + inside
     st.a1[rows] = a1 + off
@@ -248,14 +249,19 @@ def scores(st: Stats, rows: np.ndarray, n_pos: np.ndarray, log_else: np.ndarray,
     with np.errstate(invalid="ignore"):
         lq = lo + mean  # inf where nothing is explained
     has = explains(n, lq, cfg)
-    n = np.where(has, n, f32(0.0))
+    # selections as arithmetic on finite values (x * 1 + y * 0 is exact): np.where on a
+    # random mask is ~5x slower than a multiply
+    hasf = has.astype(f32)
+    nothing = f32(1.0) - hasf
+    n = n * hasf
     log_norm = f32(np.log(cfg.sigma * np.sqrt(2 * np.pi)))
     fit = (f32(1.0) - safe_n) * log_norm
     fit -= sse * f32(1.0 / (2 * cfg.sigma**2))
     fit -= f32(0.5) * np.log(safe_n)
     oor = np.maximum(lq - f32(q_hi), f32(q_lo) - lq)
     np.maximum(oor, 0.0, out=oor)
-    oor = np.where(has, oor, f32(0.0))
+    np.fmin(oor, f32(1e4), out=oor)  # finite (inf where nothing is explained)
+    oor *= hasf
     fit -= f32(0.5 / cfg.sigma**2) * oor * oor
     # nothing explained: q free below every bound
     upper = np.minimum(lo - f32(DELTA), -zb1)  # every positive reading bounds it too
@@ -263,15 +269,18 @@ def scores(st: Stats, rows: np.ndarray, n_pos: np.ndarray, log_else: np.ndarray,
     upper -= f32(q_lo)
     np.maximum(upper, f32(1e-3), out=upper)
     free = np.log(upper)  # the common -log(width) is added to both branches below
-    ll = np.where(has, fit, free)
+    ll = fit * hasf
+    ll += free * nothing
     with np.errstate(invalid="ignore"):
         viol = (lq + zb1 > 0).astype(np.float32)
         viol += lq + zb2 > 0
-    viol *= has
+    viol *= hasf
     ll += viol * f32(log_violation)
     n_else = n_pos[:, None].astype(np.float32) - n
     ll += n_else * log_else[:, None].astype(np.float32)
-    lq = np.where(has, lq, f32(q_lo))
+    np.fmin(lq, f32(1e4), out=lq)
+    lq *= hasf
+    lq += f32(q_lo) * nothing
     return ll, lq
 
 
