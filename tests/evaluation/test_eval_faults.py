@@ -138,3 +138,11 @@ def test_fault_results_do_not_depend_on_batch_size(dataset):
             for b in (20, 3)]
     for key in RESULT_KEYS:
         assert np.array_equal(getattr(runs[0], key), getattr(runs[1], key)), key
+
+
+def test_dead_reckoning_keeps_the_sweep_going_under_dropouts(dataset):
+    """Half the messages lost: the lawnmower steers a drone out of contact by the move it gave it,
+    so the sweep keeps its pace (planning from the stale cells instead found 4 of 24 here)."""
+    suite = make_suite(dataset, n_episodes=24, max_steps=400, seed=7, faults=FaultConfig(dropout_probability=0.5))
+    results = run_suite(make_suite_policy("lawnmower", suite, dataset), suite, dataset, progress=False)
+    assert results.success.all()

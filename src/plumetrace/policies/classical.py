@@ -4,9 +4,11 @@ cast-and-surge and spiral-surge.
 Each works for any number of agents and sources and any wind heading it is told of (TaskInfo),
 and uses only what the observation shows: every agent's reading and cell (shared over the mesh
 radio). None reads the core's state. Under faults (docs/faults.md) they record only the entries
-that are current (a failed drone's or a dropped message's entry is not a reading), hand no probe
-to a failed drone, and the lawnmower splits its sweep again among the survivors; the other
-searchers' exploration paths each cover the whole grid, so survivors reach a failed drone's share. Readings are Gaussian-plume concentrations with relative
+that are current (a failed drone's or a dropped message's entry is not a reading), steer a drone
+out of contact by dead reckoning (``reckon``: it is taken to have flown the move it was given),
+hand no probe to a failed drone, and the lawnmower splits its sweep again among the survivors; the
+other searchers' exploration paths each cover the whole grid, so survivors reach a failed drone's
+share. Readings are Gaussian-plume concentrations with relative
 noise: zero upwind of every source (the source cell itself reads 0) and positive, often tiny,
 downwind of it, so the log-reading carries the gradient far into the plume's tails.
 """
@@ -145,6 +147,15 @@ class _Frame:
         return self.flat(np.array(cells, dtype=np.int64))
 
 
+def reckon(pos: np.ndarray, reported: np.ndarray, guess: np.ndarray, last: np.ndarray,
+           shape: np.ndarray) -> np.ndarray:
+    """Cells (E, N, 3) to plan from under dropouts: the reported cell where ``reported`` (a current
+    message, a failed drone, a new episode), else the last planned cell moved by the last command
+    (``guess``, ``last``), kept on the grid. The caller stores both after acting."""
+    ahead = np.clip(guess + MOVES[last], 0, shape - 1)
+    return np.where(reported[..., None], pos, ahead)
+
+
 def toward(diff: np.ndarray) -> np.ndarray:
     """Action reducing the first nonzero axis of diff (..., 3), x first; Forward when zero."""
     axis = np.argmax(diff != 0, axis=-1)
@@ -170,8 +181,9 @@ class Lawnmower(_Selectable):
 
     def initial_state(self, n_envs: int):
         if self.task.faults:
-            return {"pointer": np.zeros((n_envs, self.task.n_agents), dtype=np.int64),
-                    "team": np.full(n_envs, self.task.n_agents, dtype=np.int64)}
+            n = self.task.n_agents
+            return {"pointer": np.zeros((n_envs, n), dtype=np.int64), "team": np.full(n_envs, n, dtype=np.int64),
+                    "guess": np.zeros((n_envs, n, 3), dtype=np.int64), "last": np.zeros((n_envs, n), dtype=np.int64)}
         return np.zeros((n_envs, self.task.n_agents), dtype=np.int64)
 
     def act(self, observation, state, episode_start, env_state=None):
@@ -188,9 +200,10 @@ class Lawnmower(_Selectable):
 
     def _act_with_faults(self, observation, state: dict, episode_start) -> np.ndarray:
         """The sweep split among the live drones; when one fails, the survivors start over on
-        their new, longer stretches. A drone whose message is stale does not advance."""
+        their new, longer stretches. A drone out of contact is steered by dead reckoning."""
         _, pos = split_observation(observation, self.task.n_agents)
         alive, current = fault_view(observation, self.task.n_agents)
+        pos = reckon(pos, current | ~alive | episode_start[:, None], state["guess"], state["last"], self.frame.shape)
         pointer = state["pointer"]
         pointer[episode_start] = 0
         team = alive.sum(axis=1)
@@ -201,9 +214,11 @@ class Lawnmower(_Selectable):
         length = self.team_paths.shape[2]
         flat = self.frame.flat(pos)
         target = self.team_paths[k, rank, pointer % length]
-        pointer += (flat == target) & current
+        pointer += flat == target
         target = self.team_paths[k, rank, pointer % length]
-        return toward(self.frame.coords[target] - pos)
+        actions = toward(self.frame.coords[target] - pos)
+        state["guess"], state["last"] = pos, actions
+        return actions
 
 
 # --- shared memory of what the swarm has seen ------------------------------------------------
@@ -227,11 +242,14 @@ class _SwarmMemory:
         self.value = np.full((n_envs, self.blocks * _W), -np.inf, dtype=np.float32)  # log reading of open cells
         self.block_max = np.full((n_envs, self.blocks), -np.inf, dtype=np.float32)
         self.explore_ptr = np.zeros((n_envs, n_agents), dtype=np.int64)
+        self.guess = np.zeros((n_envs, n_agents, 3), dtype=np.int64)  # dead reckoning under dropouts
+        self.last = np.zeros((n_envs, n_agents), dtype=np.int64)
         self.level = np.full((n_envs, C), -np.inf, dtype=np.float32)  # first log reading of every cell
         self.peak = np.full(n_envs, -np.inf, dtype=np.float32)  # highest log reading seen
         self.floor = np.full(n_envs, -np.inf, dtype=np.float32)  # log readings below it stay closed
 
-    _ARRAYS = ("visited", "zero", "suppressed", "value", "block_max", "explore_ptr", "peak", "floor", "level")
+    _ARRAYS = ("visited", "zero", "suppressed", "value", "block_max", "explore_ptr", "peak", "floor", "level",
+               "guess", "last")
 
     def subset(self, rows: np.ndarray) -> "_SwarmMemory":
         new = object.__new__(_SwarmMemory)
@@ -384,13 +402,19 @@ class GreedyClimber(_Selectable):
 
     def act(self, observation, memory: _SwarmMemory, episode_start, env_state=None):
         readings, pos = split_observation(observation, self.task.n_agents)
-        alive, current = fault_view(observation, self.task.n_agents) if self.task.faults else (None, None)
+        alive = current = None
+        if self.task.faults:
+            alive, current = fault_view(observation, self.task.n_agents)
+            pos = reckon(pos, current | ~alive | episode_start[:, None], memory.guess, memory.last, self.frame.shape)
         memory.reset(np.flatnonzero(episode_start))
         memory.observe(self.frame.flat(pos), readings, current)
         probes = self._probes(memory)  # (E, K) cells to probe, -1 padded
         targets = memory.explore_targets(self.paths)
         targets = _assign(pos, probes, targets, self.frame, alive)
-        return toward(self.frame.coords[targets] - pos), memory
+        actions = toward(self.frame.coords[targets] - pos)
+        if self.task.faults:
+            memory.guess, memory.last = pos, actions
+        return actions, memory
 
     def _probes(self, memory: _SwarmMemory, rounds: int = 4) -> np.ndarray:
         """Unprobed neighbours of the best open cell (closing exhausted cells on the way)."""
@@ -499,7 +523,8 @@ class _SurgeSearcher(_Selectable):
                 "mode": np.zeros((n_envs, N), dtype=np.int64), "ref": np.zeros((n_envs, N)),
                 "anchor": np.zeros((n_envs, N, 3), dtype=np.int64), "index": np.zeros((n_envs, N), dtype=np.int64),
                 "acc": np.zeros((n_envs, N, 2)), "busy": np.zeros((n_envs, N), dtype=np.int64),
-                "last": np.zeros((n_envs, N, 3), dtype=np.int64), "prev": np.full((n_envs, N, 3), -1, dtype=np.int64)}
+                "last": np.zeros((n_envs, N, 3), dtype=np.int64), "prev": np.full((n_envs, N, 3), -1, dtype=np.int64),
+                "guess": np.zeros((n_envs, N, 3), dtype=np.int64), "command": np.zeros((n_envs, N), dtype=np.int64)}
 
     def act(self, observation, state: dict, episode_start, env_state=None):
         readings, pos = split_observation(observation, self.task.n_agents)
@@ -511,13 +536,20 @@ class _SurgeSearcher(_Selectable):
             state["prev"][rows] = -1
             self._on_reset(state, rows, pos[rows])
         memory = state["memory"]
+        alive = current = None
+        if self.task.faults:
+            alive, current = fault_view(observation, self.task.n_agents)
+            pos = reckon(pos, current | ~alive | episode_start[:, None], state["guess"], state["command"],
+                         self.frame.shape)
         flat = self.frame.flat(pos)
-        alive, current = fault_view(observation, self.task.n_agents) if self.task.faults else (None, None)
         memory.observe(flat, readings, current)
         self._update_modes(state, memory, pos, flat, readings, current)
         if alive is not None:
             state["mode"][~alive] = EXPLORE  # a failed drone tracks nothing (and writes no source off)
-        return self._moves(state, memory, pos), state
+        actions = self._moves(state, memory, pos)
+        if self.task.faults:
+            state["guess"], state["command"] = pos, actions
+        return actions, state
 
     def _on_reset(self, state, rows, pos) -> None:
         pass
