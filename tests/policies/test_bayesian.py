@@ -238,3 +238,55 @@ def test_plain_gymnasium_loop_with_the_reward_finds_both_sources():
             if terminated or truncated:
                 break
         assert terminated, f"seed {seed}: not both sources within 300 steps"
+
+
+def test_batch_layout_and_workers_leave_the_results_unchanged():
+    """select_rows (the runner drops ended rows) carries the next-source belief too."""
+    from plumetrace.evaluation.runner import make_suite_policy, run_suite
+    from plumetrace.evaluation.suite import make_suite
+    from plumetrace.scenarios import GeneratorConfig, GridConfig, generate
+
+    dataset = generate(GeneratorConfig(grid=GridConfig(8, 8, 8), n_maps=6, n_train=2))
+    suite = make_suite(dataset, n_episodes=12, max_steps=120, seed=5)
+    runs = [run_suite(make_suite_policy("bayes", suite, dataset), suite, dataset, batch_size=b, workers=w,
+                      progress=False) for b, w in ((12, 1), (5, 1), (5, 2))]
+    assert runs[0].success.mean() > 0.5  # the episodes get somewhere (else equal by emptiness)
+    for other in runs[1:]:
+        for key in ("success", "steps", "reward", "found", "visited_share"):
+            assert np.array_equal(getattr(runs[0], key), getattr(other, key)), key
+
+
+def test_zero_readings_never_rule_out_the_true_sources_on_the_test_maps():
+    """Paper sensor, one episode per test map, 40 steps: no bound (zero readings; readings the
+    confirmed source explains) puts the true q of an unfound source's true (class, cell)
+    hypothesis out of reach, and the belief keeps it in the prior's range."""
+    from plumetrace.evaluation.runner import suite_core
+    from plumetrace.evaluation.suite import make_suite
+    from plumetrace.physics import STABILITY_CLASSES
+    from plumetrace.scenarios import default_dataset
+
+    dataset = default_dataset()
+    test_maps = dataset.split_ids("test")
+    suite = make_suite(dataset, n_episodes=len(test_maps), seed=3)
+    core = suite_core(suite, dataset)
+    policy = BayesPolicy(TaskInfo.from_core(core))
+    E, nc = suite.n_episodes, policy.lattice.n_cells
+    true_hyp = np.array([[STABILITY_CLASSES.index(s.stability) * nc + _flat((int(s.x), int(s.y), int(s.height)))
+                          for s in dataset.sources(int(m))] for m in suite.map_ids])
+    true_lq = np.array([[np.log(s.emission_rate / s.wind_speed) for s in dataset.sources(int(m))]
+                        for m in suite.map_ids])
+    rng = np.random.default_rng(0)
+    state = core.reset(E, rng, map_index=suite.map_ids, starts=suite.starts)
+    memory, start = policy.initial_state(E), np.ones(E, bool)
+    rows = np.arange(E)[:, None]
+    checked = 0
+    for _ in range(40):
+        actions, memory = policy.act(core.observation(state), memory, start, state)
+        start[:] = False
+        bound = memory.stats.zb1[rows, true_hyp]  # (E, M): log g - log bound, largest
+        unfound = ~state.found & ~memory.ended[:, None]
+        assert (bound + true_lq <= 0)[unfound].all(), "a bound excludes a true source's q"
+        checked += int(unfound.sum())
+        core.step(state, actions, rng)
+    assert checked > E  # unfound sources were checked over many steps
+    assert state.found.any(axis=1).mean() > 0.5

@@ -61,6 +61,10 @@ class BeliefConfig:
     """Log-density of a reading explained by another unconfirmed source (several remain)."""
     log_else_one: float = -25.0
     """The same when only one source remains (a single source must explain every reading)."""
+    free_violations: bool = False
+    """A hypothesis that explains no reading, and whose bounds (zeros; readings other sources
+    explain) lie below the prior's lower end of q, pays ``log_violation`` per broken bound (two
+    tracked), as one that explains readings does; otherwise it keeps log(1e-3) of the q range."""
     log_violation: float = -30.0
     """Log-probability of a zero/bounded reading where the hypothesis predicts more (paper: a
     noise draw below -1/k; the realistic sensor's miss probability replaces it)."""
@@ -269,6 +273,8 @@ def scores(st: Stats, rows: np.ndarray, n_pos: np.ndarray, log_else: np.ndarray,
     upper -= f32(q_lo)
     np.maximum(upper, f32(1e-3), out=upper)
     free = np.log(upper)  # the common -log(width) is added to both branches below
+    if cfg.free_violations:  # bounds below the prior: even the weakest q breaks them
+        free += ((zb1 + f32(q_lo) > 0).astype(f32) + (zb2 + f32(q_lo) > 0)) * f32(log_violation)
     ll = fit * hasf
     ll += free * nothing
     with np.errstate(invalid="ignore"):
