@@ -112,6 +112,7 @@ def test_table3_plans_addrqn_at_each_swarm_size_and_lays_them_out():
     (["--agents", "7"], "--agents '7'"),
     (["--agents", "two"], "--agents 'two'"),
     (["--budget-s", "-5"], "--budget-s -5.0"),
+    (["--budget-updates", "0"], "--budget-updates 0"),
     (["--test-episodes", "0"], "--test-episodes 0"),
     (["--set", "learner.nope=1"], "learner.nope"),
     (["--preset", "huge"], "invalid choice: 'huge'"),
@@ -158,3 +159,16 @@ def test_a_trial_killed_while_training_continues_from_its_checkpoint(tmp_path, t
     assert record["how"] == "continued from its checkpoint" and record["updates"] > 5
     assert record["stopped"] == "episodes" and record["eval/episodes"] == 20
     assert json.loads((folder / TRIAL_FILE).read_text())["name"] == trial.name
+
+
+def test_an_update_budget_becomes_the_trials_max_updates_and_lifts_the_wall_limit():
+    from plumetrace.experiments.reproduce import run_config_of
+
+    trial = plan(Settings(table="table2", preset="fast", seeds=1, budget_updates=2000))[0]
+    config = run_config_of(trial)
+    assert config.train.max_updates == 2000 and config.train.time_limit_s == 0.0
+    both = run_config_of(plan(Settings(table="table2", preset="fast", seeds=1, budget_s=60.0,
+                                       budget_updates=2000))[0])
+    assert both.train.max_updates == 2000 and both.train.time_limit_s == 60.0
+    text = table_markdown(Settings(seeds=1, budget_updates=2000).to_dict(), [])
+    assert "2,000 updates per trial" in text

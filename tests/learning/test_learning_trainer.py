@@ -147,3 +147,10 @@ def test_device_cpu_trains_and_cuda_without_a_gpu_is_a_one_line_error(tmp_path, 
         with pytest.raises(PlumetraceError, match="no CUDA GPU"):
             train(_config(tiny_maps, **{"train.device": '"cuda"'}), tmp_path / "c", progress=False)
         assert not (tmp_path / "c").exists()  # nothing half-written
+
+
+def test_max_updates_stops_at_the_budget_and_a_resume_may_raise_it(tmp_path, tiny_maps):
+    result = train(_config(tiny_maps, **{"train.max_updates": 12}), tmp_path / "run", progress=False)
+    assert result.stopped == "max_updates" and result.updates == 12
+    more = resume(tmp_path / "run", progress=False, overrides=["train.max_updates=20"])
+    assert more.stopped == "max_updates" and more.updates == 20

@@ -21,6 +21,9 @@ def register(sub) -> None:
                    help="table2: the swarm size (default 2); table3: the sizes (default 1,2,3,4,5)")
     p.add_argument("--budget-s", type=float, default=None, metavar="S",
                    help="training wall time per trial in seconds (default: the preset's, 600 for fast)")
+    p.add_argument("--budget-updates", type=int, default=None, metavar="U",
+                   help="gradient updates per trial (train.max_updates): the same experience on any "
+                        "machine or load; without --budget-s it lifts the preset's wall-time limit")
     p.add_argument("--test-episodes", type=int, default=10000, metavar="E",
                    help="episodes of the test suite per trial (default 10000, as the paper)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
@@ -61,6 +64,7 @@ def run(args) -> int:
           f"reproduce --out {args.out!r}: {str(existing)!r} is not writable")
     settings = Settings(table=args.table, preset=args.preset, seeds=args.seeds,
                         agents=parse_agents(args.table, args.agents), budget_s=args.budget_s,
+                        budget_updates=args.budget_updates,
                         test_episodes=args.test_episodes, overrides=tuple(args.overrides))
     records, failures = reproduce(settings, out, address=args.address, resume=args.resume)
     write_text(out / "results.json", json.dumps(results_document(settings, records), indent=2) + "\n")

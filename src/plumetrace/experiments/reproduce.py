@@ -56,6 +56,9 @@ class Settings:
     """Swarm sizes: one for table2, the columns of table3."""
     budget_s: float | None = None
     """Training wall time per trial (train.time_limit_s); None keeps the preset's."""
+    budget_updates: int | None = None
+    """Gradient updates per trial (train.max_updates), a budget independent of the machine's load;
+    without budget_s the preset's wall-time limit is then lifted."""
     test_episodes: int = 10000
     """Episodes of the test suite each trial's best model plays."""
     overrides: tuple[str, ...] = ()
@@ -85,6 +88,10 @@ class Trial:
         """The ``--set`` overrides of its run: the sweep's, then the budget."""
         st = self.settings
         budget = [] if st["budget_s"] is None else [f"train.time_limit_s={float(st['budget_s'])}"]
+        if st.get("budget_updates") is not None:
+            budget.append(f"train.max_updates={int(st['budget_updates'])}")
+            if st["budget_s"] is None:
+                budget.append("train.time_limit_s=0.0")
         return [*st["overrides"], *budget]
 
 
@@ -100,13 +107,16 @@ def check_settings(s: Settings) -> None:
     check(len(set(s.agents)) == len(s.agents), f"--agents {','.join(map(str, s.agents))!r} repeats a size")
     check(s.table == "table3" or len(s.agents) == 1, "table2 takes one swarm size: --agents N (table3 takes a list)")
     check(s.budget_s is None or s.budget_s > 0, f"--budget-s {s.budget_s!r} must be > 0 seconds")
+    check(s.budget_updates is None or (isinstance(s.budget_updates, int) and s.budget_updates >= 1),
+          f"--budget-updates {s.budget_updates!r} must be an integer >= 1")
     check(isinstance(s.test_episodes, int) and s.test_episodes >= 1,
           f"--test-episodes {s.test_episodes!r} must be an integer >= 1")
 
 
 def plan(s: Settings) -> list[Trial]:
     """Every trial of the sweep, in table order (column, then seed)."""
-    common = {"preset": s.preset, "budget_s": s.budget_s, "test_episodes": s.test_episodes,
+    common = {"preset": s.preset, "budget_s": s.budget_s, "budget_updates": s.budget_updates,
+              "test_episodes": s.test_episodes,
               "overrides": list(s.overrides)}
     return [Trial(f"{algo}-n{n}-s{seed}", algo, seed, n, {"algo": algo, "seed": seed, "agents": n, **common})
             for algo in s.algos() for n in s.agents for seed in range(s.seeds)]

@@ -167,6 +167,10 @@ def note(settings: dict, records: list[dict], searchers) -> str:
     suites = sorted({r["suite"] for r in records})
     first = records[0] if records else {}
     budget = settings.get("budget_s")
+    updates = settings.get("budget_updates")
+    budgets = ([] if budget is None and updates is not None else
+               ["the preset's wall-time budget" if budget is None else f"{budget:g} s"])
+    budgets += [] if updates is None else [f"{updates:,} updates"]
     demos = sorted({r.get("demo_episodes", 0) for r in records})
     text = (f"Each learner cell: the mean over seeds with its 95 % Student t interval over seeds "
             f"(mean ± t(0.975, n-1) · s/√n, clipped to the metric's possible range, e.g. 0-100 % for success; none with one seed) · best = the value of the best seed (highest test "
@@ -176,7 +180,7 @@ def note(settings: dict, records: list[dict], searchers) -> str:
             f"days). Test suite{'s' if len(suites) > 1 else ''} {', '.join(suites)}: "
             f"{settings['test_episodes']} episodes from the test split, seed {0}, cap 1000 steps; dataset "
             f"{first.get('dataset', '?')}. Training: preset {settings['preset']}, "
-            f"{'the preset budget' if budget is None else f'{budget:g} s'} per trial"
+            f"{' or '.join(budgets)} per trial"
             f"{', settings ' + ' '.join(settings['overrides']) if settings.get('overrides') else ''}; "
             f"machine {first.get('machine', '?')}.")
     if demos == [0]:

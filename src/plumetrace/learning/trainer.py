@@ -559,6 +559,8 @@ class Trainer:
             return "episodes"
         if tc.time_limit_s and wall >= tc.time_limit_s:
             return "time_limit"
+        if tc.max_updates and self.learner.n_updates >= tc.max_updates:
+            return "max_updates"
         if val and tc.stop_at_target and val["val/success_rate"] >= tc.target_success \
                 and val["val/steps_mean"] <= tc.target_steps:
             return "target"
@@ -614,7 +616,7 @@ class Trainer:
             print(f"plumetrace: learning curve not written ({type(exc).__name__}: {exc})")
 
 
-RESUME_CHANGES = ("episodes", "time_limit_s", "patience", "stop_at_target", "target_success", "target_steps",
+RESUME_CHANGES = ("episodes", "time_limit_s", "max_updates", "patience", "stop_at_target", "target_success", "target_steps",
                   "log_every", "checkpoint_every", "threads", "device", "val_every")
 """Train settings a resumed run may change; everything else would not fit its checkpoint."""
 

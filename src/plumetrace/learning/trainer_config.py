@@ -106,6 +106,9 @@ class TrainConfig:
     """Stop as soon as a validation meets both targets."""
     time_limit_s: float = 0.0
     """Stop after this many seconds of training (0 = no limit)."""
+    max_updates: int = 0
+    """Stop after this many gradient updates (0 = no limit): a budget of experience that, unlike
+    time_limit_s, does not depend on the machine's speed or load."""
     threads: int = 2
     """Torch CPU threads (the cores to use)."""
     device: str = "cpu"
@@ -122,7 +125,8 @@ class TrainConfig:
             value = getattr(self, name)
             check(isinstance(value, int) and value >= 1, f"train {name}={value!r} must be an integer >= 1")
         check(0 <= self.curriculum_share <= 1, f"train curriculum_share={self.curriculum_share!r} must be in [0, 1]")
-        for name in ("explore_episodes", "start_curriculum", "val_every", "val_holdout_maps", "patience"):
+        for name in ("explore_episodes", "start_curriculum", "val_every", "val_holdout_maps", "patience",
+                     "max_updates"):
             value = getattr(self, name)
             check(isinstance(value, int) and value >= 0, f"train {name}={value!r} must be an integer >= 0")
         check(0 <= self.eps_min <= self.eps_max <= 1,
