@@ -1,6 +1,6 @@
 """Environment throughput: env-steps/s of the batched core and of the shells, in one run.
 
-    nice -n 10 .venv/bin/python benchmarks/env_throughput.py [--seconds 2] [--json out.json]
+    nice -n 10 .venv/bin/python benchmarks/env_throughput.py [--seconds 2] [--json out.json] [--faults harsh]
 
 Task: the paper's default dataset, 2 agents, 2 sources, paper sensor, step cap 5000. Each
 configuration is timed for about --seconds of wall time after a short warm-up; random joint
@@ -15,6 +15,9 @@ Rows:
 - vector n_envs=E: ``PlumeTraceVectorEnv.step`` (observation, infos, next-step autoreset);
 - gymnasium loop: ``PlumeTraceEnv`` stepped in a Python loop (reset on episode end), raw and
   through ``gymnasium.make`` (with its checker/order wrappers).
+
+``--faults PROFILE`` times the fault path (docs/faults.md) instead; without it no fault argument
+is passed, so the script also runs on code from before faults existed (for A/B timings).
 """
 
 from __future__ import annotations
@@ -58,10 +61,10 @@ def bench_core(core, n_envs: int, seconds: float, with_obs: bool) -> float:
     return n * n_envs / elapsed, n * n_envs / cpu
 
 
-def bench_vector(dataset, n_envs: int, seconds: float) -> float:
+def bench_vector(dataset, n_envs: int, seconds: float, **faults) -> float:
     from plumetrace.envs.vector_env import PlumeTraceVectorEnv
 
-    envs = PlumeTraceVectorEnv(num_envs=n_envs, dataset=dataset, split="all")
+    envs = PlumeTraceVectorEnv(num_envs=n_envs, dataset=dataset, split="all", **faults)
     envs.reset(seed=0)
     pool = np.random.default_rng(0).integers(6, size=(16, n_envs, 2))
     i = [0]
@@ -94,6 +97,7 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=2.0, help="wall time per configuration")
     parser.add_argument("--sizes", type=int, nargs="+", default=[1, 1024, 16384])
     parser.add_argument("--json", help="also write the results to this JSON file")
+    parser.add_argument("--faults", default="none", help="fault profile to time (default: none, the paper's task)")
     args = parser.parse_args()
 
     import gymnasium as gym
@@ -104,18 +108,25 @@ def main() -> None:
     from plumetrace.scenarios import default_dataset
 
     dataset = default_dataset()
-    core = PlumeCore(dataset, EnvConfig(n_agents=2))
+    faults = {} if args.faults == "none" else {"faults": args.faults}
+    if faults:
+        from plumetrace.envs.faults import resolve_profile
+
+        core = PlumeCore(dataset, EnvConfig(n_agents=2, faults=resolve_profile(args.faults)[1]))
+    else:
+        core = PlumeCore(dataset, EnvConfig(n_agents=2))
     rows = []
     for n_envs in args.sizes:
         rows.append((f"core n_envs={n_envs}", bench_core(core, n_envs, args.seconds, with_obs=False)))
     for n_envs in args.sizes:
         rows.append((f"core+obs n_envs={n_envs}", bench_core(core, n_envs, args.seconds, with_obs=True)))
-    rows.append((f"vector n_envs={max(args.sizes)}", bench_vector(dataset, max(args.sizes), args.seconds)))
-    rows.append(("gymnasium loop (PlumeTraceEnv)", bench_gym(PlumeTraceEnv(dataset=dataset, split="all"), args.seconds)))
-    rows.append(("gymnasium loop (gym.make)", bench_gym(gym.make("plumetrace/PlumeTrace-v0", dataset=dataset, split="all"),
-                                                        args.seconds)))
+    rows.append((f"vector n_envs={max(args.sizes)}", bench_vector(dataset, max(args.sizes), args.seconds, **faults)))
+    rows.append(("gymnasium loop (PlumeTraceEnv)", bench_gym(PlumeTraceEnv(dataset=dataset, split="all", **faults),
+                                                             args.seconds)))
+    rows.append(("gymnasium loop (gym.make)", bench_gym(gym.make("plumetrace/PlumeTrace-v0", dataset=dataset, split="all",
+                                                                 **faults), args.seconds)))
     machine = f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, numpy {np.__version__}"
-    print(f"# env throughput ({machine}; 2 agents, 2 sources, paper sensor)")
+    print(f"# env throughput ({machine}; 2 agents, 2 sources, paper sensor, faults {args.faults})")
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"# load average at the end: {load:.2f}")
     print(f"{'configuration':<34} {'env-steps/s':>14} {'per CPU-second':>15}")
