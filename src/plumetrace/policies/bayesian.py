@@ -338,13 +338,11 @@ class BayesPolicy:
         p = kind == 1
         if p.any():
             pr = rows[p]
-            G = L.log_g(cells[p])
-            B.add_positive(st.stats, pr, value[p, None].astype(np.float32) - G)
+            B.fold_positive(L, st.stats, pr, cells[p], value[p])
             self._append_pos(st, pr, cells[p], value[p])
         b = kind == 2
         if b.any():
-            G = L.log_g(cells[b])
-            B.add_bound(st.stats, rows[b], G - value[b, None].astype(np.float32))
+            B.fold_bound(L, st.stats, rows[b], cells[b], value[b])
 
     def _append_pos(self, st, rows, cells, logy) -> None:
         need = int(st.n_pos[rows].max()) + 1

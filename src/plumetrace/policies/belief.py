@@ -27,6 +27,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from plumetrace.physics import STABILITY_CLASSES, sigmas
@@ -159,69 +160,65 @@ class Stats:
         self.zb2[rows] = NEG
 
 
-def add_positive(st: Stats, rows: np.ndarray, d: np.ndarray) -> None:
-    """Fold residuals d (len(rows), n_hyp) of one positive reading per row into the stats."""
-    lo, n, a1, a2 = st.lo[rows], st.n[rows], st.a1[rows], st.a2[rows]
-    new_lo = np.minimum(lo, d)
-    with np.errstate(invalid="ignore"):
-        shift = lo - new_lo  # >= 0; inf when lo was inf; nan when both inf
-    keep = (shift <= DELTA).astype(np.float32)  # nan/inf -> 0: start a fresh cluster
-    # masks as multiplies of finite values (exact; np.where on a random mask is much slower)
-    shift = np.fmin(shift, np.float32(DELTA)) * keep
-    n = n * keep
-    a2 = (a2 + 2 * shift * a1 + n * shift * shift) * keep
-    a1 = (a1 + n * shift) * keep
-    with np.errstate(invalid="ignore"):
-        off = d - new_lo
-    inside = off <= DELTA  # inf/nan -> False
-    off = np.fmin(off, np.float32(DELTA)) * inside
-    st.lo[rows] = new_lo
-    st.n[rows] = n + inside
-    st.a1[rows] = a1 + off
-    st.a2[rows] = a2 + off * off
+# The per-hypothesis loops below are compiled (numba): each runs over all 24,576 hypotheses of
+# every episode every step, and as NumPy passes over float32 arrays they were ~45 % of the
+# planner's time (benchmarks/README.md, "issue 11"). Arithmetic inside is float64.
+
+@numba.njit(cache=True, nogil=True)
+def _fold_positive(lo, n, a1, a2, rows, base, logy, table, offsets):
+    for i in range(rows.shape[0]):  # in order: several readings of one row fold one after another
+        r, b, y = rows[i], base[i], np.float64(logy[i])
+        for h in range(offsets.shape[0]):
+            d = y - table[b + offsets[h]]  # +inf where the hypothesis does not reach the cell
+            old = np.float64(lo[r, h])
+            new_lo = min(old, d)
+            shift = old - new_lo  # nan when both are inf: a fresh cluster
+            if shift <= DELTA:
+                cnt = np.float64(n[r, h])
+                s1 = np.float64(a1[r, h])
+                s2 = a2[r, h] + 2.0 * shift * s1 + cnt * shift * shift
+                s1 += cnt * shift
+            else:
+                cnt, s1, s2 = 0.0, 0.0, 0.0
+            off = d - new_lo
+            if off <= DELTA:
+                cnt += 1.0
+                s1 += off
+                s2 += off * off
+            lo[r, h], n[r, h], a1[r, h], a2[r, h] = new_lo, cnt, s1, s2
 
 
-def add_bound(st: Stats, rows: np.ndarray, v: np.ndarray) -> None:
-    """Fold v = log g - log bound (len(rows), n_hyp) of one bounded reading per row."""
-    zb1, zb2 = st.zb1[rows], st.zb2[rows]
-    st.zb2[rows] = np.maximum(zb2, np.minimum(zb1, v))
-    st.zb1[rows] = np.maximum(zb1, v)
+@numba.njit(cache=True, nogil=True)
+def _fold_bound(zb1, zb2, rows, base, logb, table, offsets):
+    for i in range(rows.shape[0]):
+        r, b, v0 = rows[i], base[i], np.float64(logb[i])
+        for h in range(offsets.shape[0]):
+            v = table[b + offsets[h]] - v0
+            top = zb1[r, h]
+            zb2[r, h] = max(zb2[r, h], min(top, v))
+            zb1[r, h] = max(top, v)
 
 
-def build_stats(lattice: PlumeLattice, st: Stats, row: int, pos_cells, pos_logy, bnd_cells, bnd_logb,
-                chunk: int = 64) -> None:
-    """Recompute one row's stats from scratch (after the confirmed sources changed)."""
-    rows = np.array([row])
-    st.reset_rows(rows)
-    for lo in range(0, len(pos_logy), chunk):
-        G = lattice.log_g(pos_cells[lo:lo + chunk])
-        D = pos_logy[lo:lo + chunk, None].astype(np.float32) - G
-        m = D.min(axis=0)
-        new_lo = np.minimum(st.lo[row], m)
-        # merge the old cluster (approximately, as add_positive does) with this chunk's
-        with np.errstate(invalid="ignore"):
-            old_shift = st.lo[row] - new_lo  # nan where both are inf
-            keep = old_shift <= DELTA
-        old_shift = np.where(keep, old_shift, 0.0).astype(np.float32)
-        n0 = np.where(keep, st.n[row], 0.0)
-        a2 = np.where(keep, st.a2[row] + 2 * old_shift * st.a1[row] + n0 * old_shift**2, 0.0)
-        a1 = np.where(keep, st.a1[row] + n0 * old_shift, 0.0)
-        with np.errstate(invalid="ignore"):
-            off = D - new_lo
-        inside = off <= DELTA
-        off = np.where(inside, off, 0.0).astype(np.float32)
-        st.lo[row] = new_lo
-        st.n[row] = n0 + inside.sum(axis=0)
-        st.a1[row] = a1 + off.sum(axis=0)
-        st.a2[row] = a2 + (off * off).sum(axis=0)
-    for lo in range(0, len(bnd_logb), chunk):
-        V = lattice.log_g(bnd_cells[lo:lo + chunk]) - bnd_logb[lo:lo + chunk, None].astype(np.float32)
-        if V.shape[0] >= 2:
-            top = -np.partition(-V, 1, axis=0)[:2]
-            add_bound(st, rows, top[0][None])
-            add_bound(st, rows, top[1][None])
-        else:
-            add_bound(st, rows, V[:1])
+def fold_positive(lattice: "PlumeLattice", st: Stats, rows: np.ndarray, cells: np.ndarray, logy: np.ndarray) -> None:
+    """Fold one positive reading per entry (log reading logy at cell cells[i], episode rows[i];
+    repeated rows fold in order) into the residual clusters of every hypothesis."""
+    _fold_positive(st.lo, st.n, st.a1, st.a2, np.asarray(rows, np.int64), lattice.base(cells),
+                   np.asarray(logy, np.float32), lattice.table, lattice.offsets)
+
+
+def fold_bound(lattice: "PlumeLattice", st: Stats, rows: np.ndarray, cells: np.ndarray, logb: np.ndarray) -> None:
+    """Fold one upper bound per entry (log bound logb at cell cells[i], episode rows[i]): the
+    two tightest bounds on log q per hypothesis."""
+    _fold_bound(st.zb1, st.zb2, np.asarray(rows, np.int64), lattice.base(cells), np.asarray(logb, np.float32),
+                lattice.table, lattice.offsets)
+
+
+def build_stats(lattice: PlumeLattice, st: Stats, row: int, pos_cells, pos_logy, bnd_cells, bnd_logb) -> None:
+    """Recompute one row's stats from scratch (after the confirmed sources changed): the same
+    folds, in the history's order."""
+    st.reset_rows(np.array([row]))
+    fold_positive(lattice, st, np.full(len(pos_logy), row), pos_cells, pos_logy)
+    fold_bound(lattice, st, np.full(len(bnd_logb), row), bnd_cells, bnd_logb)
 
 
 def explains(n: np.ndarray, lq: np.ndarray, cfg: BeliefConfig) -> np.ndarray:
@@ -238,56 +235,46 @@ def scores(st: Stats, rows: np.ndarray, n_pos: np.ndarray, log_else: np.ndarray,
     """Log posterior score (len(rows), n_hyp) float32 of each hypothesis being a (next) source,
     and its profiled log q. n_pos (len(rows),) counts the positive readings, log_else per row.
 
-    Explained readings (n >= 1): Gaussian marginal likelihood of the cluster with log q
+    Explained readings (``explains``): Gaussian marginal likelihood of the cluster with log q
     integrated over its log-uniform prior; no explained reading: the share of the prior range
     of q that stays below every bound. Then a penalty per violated bound (two tracked) and per
-    reading left to other sources. (Written with in-place float32 passes: it runs every step.)"""
-    f32 = np.float32
-    lo, n, a1, a2 = st.lo[rows], st.n[rows], st.a1[rows], st.a2[rows]
-    zb1, zb2 = st.zb1[rows], st.zb2[rows]
+    reading left to other sources."""
+    rows = np.asarray(rows, np.int64)
+    ll = np.empty((len(rows), st.lo.shape[1]), np.float32)
+    lq = np.empty_like(ll)
     q_lo, q_hi = cfg.log_q_range
-    safe_n = np.maximum(n, f32(1.0))
-    mean = a1 / safe_n
-    sse = a2 - a1 * mean
-    np.maximum(sse, 0.0, out=sse)
-    with np.errstate(invalid="ignore"):
-        lq = lo + mean  # inf where nothing is explained
-    has = explains(n, lq, cfg)
-    # selections as arithmetic on finite values (x * 1 + y * 0 is exact): np.where on a
-    # random mask is ~5x slower than a multiply
-    hasf = has.astype(f32)
-    nothing = f32(1.0) - hasf
-    n = n * hasf
-    log_norm = f32(np.log(cfg.sigma * np.sqrt(2 * np.pi)))
-    fit = (f32(1.0) - safe_n) * log_norm
-    fit -= sse * f32(1.0 / (2 * cfg.sigma**2))
-    fit -= f32(0.5) * np.log(safe_n)
-    oor = np.maximum(lq - f32(q_hi), f32(q_lo) - lq)
-    np.maximum(oor, 0.0, out=oor)
-    np.fmin(oor, f32(1e4), out=oor)  # finite (inf where nothing is explained)
-    oor *= hasf
-    fit -= f32(0.5 / cfg.sigma**2) * oor * oor
-    # nothing explained: q free below every bound
-    upper = np.minimum(lo - f32(DELTA), -zb1)  # every positive reading bounds it too
-    np.minimum(upper, f32(q_hi), out=upper)
-    upper -= f32(q_lo)
-    np.maximum(upper, f32(1e-3), out=upper)
-    free = np.log(upper)  # the common -log(width) is added to both branches below
-    if cfg.free_violations:  # bounds below the prior: even the weakest q breaks them
-        free += ((zb1 + f32(q_lo) > 0).astype(f32) + (zb2 + f32(q_lo) > 0)) * f32(log_violation)
-    ll = fit * hasf
-    ll += free * nothing
-    with np.errstate(invalid="ignore"):
-        viol = (lq + zb1 > 0).astype(np.float32)
-        viol += lq + zb2 > 0
-    viol *= hasf
-    ll += viol * f32(log_violation)
-    n_else = n_pos[:, None].astype(np.float32) - n
-    ll += n_else * log_else[:, None].astype(np.float32)
-    np.fmin(lq, f32(1e4), out=lq)
-    lq *= hasf
-    lq += f32(q_lo) * nothing
+    _scores(st.lo, st.n, st.a1, st.a2, st.zb1, st.zb2, rows, np.asarray(n_pos, np.float64),
+            np.asarray(log_else, np.float64), q_lo, q_hi, q_hi + Q_SLACK, cfg.sigma, log_violation,
+            cfg.free_violations, ll, lq)
     return ll, lq
+
+
+@numba.njit(cache=True, nogil=True)
+def _scores(lo, n, a1, a2, zb1, zb2, rows, n_pos, log_else, q_lo, q_hi, q_max, sigma, log_violation,
+            free_violations, ll, lq_out):
+    log_norm = np.log(sigma * np.sqrt(2 * np.pi))
+    inv_2s2 = 1.0 / (2 * sigma * sigma)
+    for i in range(rows.shape[0]):
+        r, npos, le = rows[i], n_pos[i], log_else[i]
+        for h in range(lo.shape[1]):
+            cnt, low = np.float64(n[r, h]), np.float64(lo[r, h])
+            safe = max(cnt, 1.0)
+            mean = a1[r, h] / safe
+            q = low + mean  # inf where nothing is explained
+            if cnt > 0 and q <= q_max:  # explains its cluster (``explains``)
+                sse = max(a2[r, h] - a1[r, h] * mean, 0.0)
+                out = max(q - q_hi, q_lo - q, 0.0)
+                fit = (1.0 - safe) * log_norm - sse * inv_2s2 - 0.5 * np.log(safe) - inv_2s2 * out * out
+                broken = (q + zb1[r, h] > 0) + (q + zb2[r, h] > 0)
+                ll[i, h] = fit + broken * log_violation + (npos - cnt) * le
+                lq_out[i, h] = q
+            else:  # q free below every bound (every positive reading bounds it too)
+                upper = max(min(low - DELTA, -zb1[r, h], q_hi) - q_lo, 1e-3)
+                free = np.log(upper)  # the common -log(width) is left out of both branches
+                if free_violations:  # bounds below the prior: even the weakest q breaks them
+                    free += ((zb1[r, h] + q_lo > 0) + (zb2[r, h] + q_lo > 0)) * log_violation
+                ll[i, h] = free + npos * le
+                lq_out[i, h] = q_lo
 
 
 def cell_log_marginal(score: np.ndarray, n_classes: int) -> tuple[np.ndarray, np.ndarray]:
