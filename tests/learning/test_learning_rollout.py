@@ -283,3 +283,33 @@ def _found_rows(state, k):
     from types import SimpleNamespace
 
     return SimpleNamespace(found=state.found[:k])
+
+
+def test_fault_features_read_alive_flags_and_ages_and_default_to_all_well():
+    from plumetrace.learning.features import AGE_HORIZON, fault_features, feature_size
+
+    n = 2
+    plain = np.zeros((1, 4 * n + 1))
+    assert np.array_equal(fault_features(plain, n), [[1, 1, 0, 0]])
+    faulty = np.zeros((1, 6 * n + 1))
+    faulty[0, 8:12] = [1, 0, 3, 40]  # drone 1 failed; drone 0's message is 3 steps old, drone 1's 40
+    assert np.allclose(fault_features(faulty, n), [[1, 0, 3 / AGE_HORIZON, 1.0]])
+    assert feature_size(n, True, faults=True) == feature_size(n, True) + 4
+
+
+def test_training_under_failures_with_fault_features(tmp_path, tiny_maps):
+    from plumetrace.learning.policy import load_policy
+
+    sets = {**ROLLOUT, "train.faults": '"failures"', "learner.fault_features": "true"}
+    trainer = Trainer(_config(tiny_maps, **sets), tmp_path / "run", progress=False)
+    assert trainer.val_suite.fail_steps is not None and (trainer.val_suite.fail_steps > 0).sum(axis=1).max() == 1
+    for _ in range(3):
+        trainer.iterate()
+    state = trainer.env_state
+    feats, _ = trainer.actor.inputs(trainer.core.observation(state), trainer.memory, trainer.episode_start, state)
+    n_feats = feats.shape[1]
+    alive = feats[:, n_feats - 1 - 4: n_feats - 1 - 2]  # the alive flags sit before the ages and the found count
+    assert np.array_equal(alive, state.alive.astype(np.float32))
+    result = train(_config(tiny_maps, **sets), tmp_path / "full", progress=False)
+    policy = load_policy(result.out / "best.pt", trainer.task)
+    assert policy.faults and result.updates > 0

@@ -154,3 +154,21 @@ def test_max_updates_stops_at_the_budget_and_a_resume_may_raise_it(tmp_path, tin
     assert result.stopped == "max_updates" and result.updates == 12
     more = resume(tmp_path / "run", progress=False, overrides=["train.max_updates=20"])
     assert more.stopped == "max_updates" and more.updates == 20
+
+
+def test_init_from_starts_from_a_models_weights_and_refuses_another_shape(tmp_path, tiny_maps):
+    import torch
+
+    from plumetrace.errors import PlumetraceError
+    from plumetrace.learning.checkpoint import load_model
+    from plumetrace.learning.trainer import Trainer
+
+    first = train(_config(tiny_maps), tmp_path / "first", progress=False)
+    model = first.out / "best.pt"
+    tuned = Trainer(_config(tiny_maps, **{"train.init_from": f'"{model}"'}), tmp_path / "tuned", progress=False)
+    weights = load_model(model)["state_dict"]
+    assert all(torch.equal(tuned.learner.online.state_dict()[k], v) for k, v in weights.items())
+    with pytest.raises(PlumetraceError, match="init_from=.*does not fit") as caught:
+        Trainer(_config(tiny_maps, **{"train.init_from": f'"{model}"', "learner.hidden": 8}), tmp_path / "x",
+                progress=False)
+    assert "\n" not in str(caught.value)

@@ -19,6 +19,10 @@ of its coarse and fine values since the previous step (x30 and x2, so one decade
 is about 0.1 and 0.25), 0 at an episode's first step: the along-track gradient, which an LSTM
 could compute itself but learns slowly.
 
+With ``faults`` (the fault_features option) every drone's alive flag and message age follow
+(docs/faults.md): a failed drone's reading is the sentinel -1, which the scaling above reads as
+"no reading" (zero flag set), and the alive flag says why.
+
 With ``visits`` (the visit_features option, beyond the paper) every agent also gets, for each of
 its 6 moves, 1.0 if that move leads to a cell the swarm has already stood on in this episode (or
 off the grid), else 0.0: where the swarm has searched, which a drone's own log knows and an LSTM
@@ -38,11 +42,29 @@ FINE_LOW, FINE_HIGH = -12.0, 4.0
 DELTA_PER_AGENT = 2
 
 
+FAULT_PER_AGENT = 2
+AGE_HORIZON = 16.0
+"""Message ages are scaled by this many steps (and capped at 1): older news is simply old."""
+
+
 def feature_size(n_agents: int, found_count: bool, delta: bool = False, visits: bool = False,
-                 visit_reach: int = 1) -> int:
+                 visit_reach: int = 1, faults: bool = False) -> int:
     """Length of the scaled joint observation."""
-    per_agent = FEATURES_PER_AGENT + DELTA_PER_AGENT * int(delta) + len(MOVES) * int(visits) * (1 + int(visit_reach > 1))
+    per_agent = FEATURES_PER_AGENT + DELTA_PER_AGENT * int(delta) + len(MOVES) * int(visits) * (1 + int(visit_reach > 1)) \
+        + FAULT_PER_AGENT * int(faults)
     return n_agents * per_agent + int(found_count)
+
+
+def fault_features(observation: np.ndarray, n_agents: int) -> np.ndarray:
+    """(E, 2N) float32: every drone's alive flag, then its message age / AGE_HORIZON (capped at
+    1), read after the per-agent entries of a faulty task's observation (docs/faults.md); a
+    fault-free observation (4N or 4N + 1 entries) means every drone alive and current."""
+    E, start = observation.shape[0], n_agents * OBS_PER_AGENT
+    if observation.shape[1] < start + 2 * n_agents:
+        return np.concatenate([np.ones((E, n_agents)), np.zeros((E, n_agents))], axis=1).astype(np.float32)
+    alive = observation[:, start: start + n_agents] > 0.5
+    age = np.minimum(observation[:, start + n_agents: start + 2 * n_agents] / AGE_HORIZON, 1.0)
+    return np.concatenate([alive, age], axis=1).astype(np.float32)
 
 
 def mark_visited(visited: np.ndarray, cells: np.ndarray, grid_shape, copy: bool = True) -> np.ndarray:
@@ -79,7 +101,8 @@ def _seen_at(visited, cells, grid_shape, order, distance: int) -> np.ndarray:
 
 def scale_observation(obs: np.ndarray, n_agents: int, grid_shape, n_sources: int,
                       found: np.ndarray | None = None, previous: np.ndarray | None = None,
-                      first: np.ndarray | None = None, visits: np.ndarray | None = None) -> np.ndarray:
+                      first: np.ndarray | None = None, visits: np.ndarray | None = None,
+                      faults: bool = False) -> np.ndarray:
     """Raw joint observations (E, obs_size) -> network features (E, feature_size) float32.
 
     ``found`` (E,) is the number of sources found, appended when given (the observe_found_count
@@ -97,6 +120,8 @@ def scale_observation(obs: np.ndarray, n_agents: int, grid_shape, n_sources: int
         out = np.concatenate([out, delta.reshape(E, -1)], axis=1)
     if visits is not None:
         out = np.concatenate([out, visits], axis=1)
+    if faults:
+        out = np.concatenate([out, fault_features(obs, n_agents)], axis=1)
     if found is not None:
         out = np.concatenate([out, (np.asarray(found, dtype=np.float64) / n_sources)[:, None]], axis=1)
     return out.astype(np.float32)

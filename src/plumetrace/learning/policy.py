@@ -60,7 +60,8 @@ class QPolicy:
 
     def __init__(self, network: QNetwork, task: TaskInfo, found_count: bool, mask_invalid: bool,
                  epsilon: float = 0.0, rng: np.random.Generator | None = None, explore_repeat: int = 1,
-                 delta: bool = False, wind_frame: bool = False, visits: bool = False, visit_reach: int = 1):
+                 delta: bool = False, wind_frame: bool = False, visits: bool = False, visit_reach: int = 1,
+                 faults: bool = False):
         check(network.n_agents == task.n_agents,
               f"the model has {network.n_agents} agents, the task {task.n_agents}")
         self.network, self.task = network, task
@@ -68,8 +69,18 @@ class QPolicy:
         self.epsilon = float(epsilon)
         self.explore_repeat = int(explore_repeat)
         self.delta, self.visits, self.visit_reach = bool(delta), bool(visits), int(visit_reach)
+        self.faults = bool(faults)
         self.rng = rng if rng is not None else np.random.default_rng(0)
         self.frame = WindFrame(task.wind_direction, task.grid_shape, enabled=wind_frame)
+
+    @classmethod
+    def of(cls, network: QNetwork, task: TaskInfo, learner: dict, found_count: bool, **kwargs) -> "QPolicy":
+        """The policy of a network trained with the learner settings ``learner`` (a LearnerConfig's
+        fields, as a model file stores them; options it lacks are off)."""
+        return cls(network, task, found_count=found_count, mask_invalid=bool(learner["mask_invalid"]),
+                   delta=bool(learner.get("delta_features", False)), wind_frame=bool(learner.get("wind_frame", False)),
+                   visits=bool(learner.get("visit_features", False)), visit_reach=int(learner.get("visit_reach", 1)),
+                   faults=bool(learner.get("fault_features", False)), **kwargs)
 
     def initial_state(self, n_envs: int) -> QMemory:
         h, c = self.network.initial_state(n_envs)
@@ -91,7 +102,7 @@ class QPolicy:
         n, found = self.task.n_agents, None
         first = np.asarray(episode_start, dtype=bool)
         if self.found_count:
-            if observation.shape[1] == n * OBS_PER_AGENT + 1:
+            if observation.shape[1] in (n * OBS_PER_AGENT + 1, n * (OBS_PER_AGENT + 2) + 1):  # with faults: +2N
                 found = observation[:, -1]
             else:
                 check(env_state is not None, "this model needs the found count (env_state) to act")
@@ -107,7 +118,7 @@ class QPolicy:
                                       self.frame.world_action, self.visit_reach)
         framed = self.frame.observation(observation, n)
         features = scale_observation(framed, n, self.frame.grid_shape, self.task.n_sources, found, previous, first,
-                                     visits)
+                                     visits, self.faults)
         return features, action_masks(framed, n, self.frame.grid_shape)
 
     def _visited(self, memory: QMemory, first: np.ndarray, cells: np.ndarray) -> np.ndarray:
@@ -226,7 +237,4 @@ def load_policy(path, task: TaskInfo, rng: np.random.Generator | None = None, ep
                        layer_norm=bool(cfg.get("layer_norm", False)))
     network.load_state_dict(model["state_dict"])
     network.eval()
-    return QPolicy(network, task, found_count=bool(model["found_count"]), mask_invalid=bool(cfg["mask_invalid"]),
-                   epsilon=epsilon, rng=rng, delta=bool(cfg.get("delta_features", False)),
-                   wind_frame=bool(cfg.get("wind_frame", False)), visits=bool(cfg.get("visit_features", False)),
-                   visit_reach=int(cfg.get("visit_reach", 1)))
+    return QPolicy.of(network, task, cfg, bool(model["found_count"]), epsilon=epsilon, rng=rng)

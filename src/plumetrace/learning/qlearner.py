@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import torch
 
-from plumetrace.errors import check
+from plumetrace.errors import PlumetraceError, check
 from plumetrace.learning.networks import QNetwork
 from plumetrace.learning.demos import DemoBatch
 from plumetrace.learning.replay import SequenceBatch
@@ -74,6 +74,9 @@ class LearnerConfig:
     """Tell each agent which of its moves lead to cells the swarm has visited (features.py; beyond the paper)."""
     visit_reach: int = 1
     """With visit_features: also the visited share of the cells 2..visit_reach moves away per direction."""
+    fault_features: bool = False
+    """Tell each agent every drone's alive flag and message age (docs/faults.md; all alive and
+    current when the task has no faults), so a model can work on after a teammate fails."""
     shared: bool = False
     """One network for every agent, with a learned agent-index embedding (beyond the paper)."""
     layer_norm: bool = False
@@ -132,6 +135,20 @@ class QLearner:
             p.requires_grad_(False)
         self.optimizer = torch.optim.Adam(self.online.parameters(), lr=config.lr)
         self.n_updates = 0
+
+    def start_from(self, path) -> None:
+        """Online and target weights from a model file (fine-tuning); a network of another shape
+        is refused in one line."""
+        from plumetrace.learning.checkpoint import load_model
+
+        model = load_model(path)
+        try:
+            self.online.load_state_dict(model["state_dict"])
+        except RuntimeError as exc:
+            first = str(exc).splitlines()[0].rstrip(":. ")
+            raise PlumetraceError(f"train init_from={str(path)!r}: its network does not fit this run's "
+                                  f"({first}; the agents, features and learner sizes must match)") from None
+        self.target.load_state_dict(model["state_dict"])
 
     def update(self, batch: SequenceBatch) -> dict:
         """One gradient step on ``batch`` and a soft target update; returns scalar metrics."""

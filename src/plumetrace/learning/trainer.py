@@ -46,6 +46,7 @@ import torch
 
 from plumetrace.config import dumps_toml, load_toml
 from plumetrace.envs.core import EnvConfig, PlumeCore
+from plumetrace.envs.faults import draw_failure_steps, resolve_profile
 from plumetrace.envs.sensors import SensorConfig
 from plumetrace.errors import PlumetraceError, check
 from plumetrace.learning.checkpoint import load_checkpoint, save_checkpoint, save_model
@@ -137,9 +138,12 @@ def validation_suite(dataset: MapDataset, map_ids: np.ndarray, config: RunConfig
     flat = rng.integers(dataset.grid.n_cells, size=(n, tc.n_agents))
     starts = np.stack(np.unravel_index(flat, dataset.grid.shape), axis=-1).astype(np.int64)
     seeds = rng.integers(0, 2**63 - 1, size=n, dtype=np.int64)
+    profile, faults = resolve_profile(tc.faults)  # model selection meets the faults training does
+    fail_steps = draw_failure_steps(faults, n, tc.n_agents, rng) if faults.enabled else None
     return Suite(dataset_checksum=dataset.checksum(), dataset_label=tc.dataset, map_ids=ids, starts=starts,
                  noise_seeds=seeds, max_steps=tc.val_max_steps, n_agents=tc.n_agents, sensor=tc.sensor,
-                 split="train", seed=config.seed, grid_shape=tuple(int(g) for g in dataset.grid.shape))
+                 split="train", seed=config.seed, grid_shape=tuple(int(g) for g in dataset.grid.shape),
+                 faults=faults, fault_profile=profile if faults.enabled else "none", fail_steps=fail_steps)
 
 
 # ----------------------------------------------------------------------------- the trainer
@@ -169,7 +173,7 @@ class Trainer:
               f"train device={tc.device!r}: this torch build sees no CUDA GPU (use device=cpu)")
         self.dataset, self.train_ds, self.train_ids, self.val_ids = training_data(config)
         env_cfg = EnvConfig(n_agents=tc.n_agents, max_steps=tc.max_steps, sensor=SensorConfig.named(tc.sensor),
-                            observe_found_count=tc.observe_found_count)
+                            observe_found_count=tc.observe_found_count, faults=resolve_profile(tc.faults)[1])
         self.env_cfg = env_cfg
         streams = Streams(config.seed)
         self.rng = {name: streams.generator(name) for name in ("starts", "noise", "exploration", "replay", "maps")}
@@ -177,16 +181,16 @@ class Trainer:
         self.core = self.new_core()
         self.task = TaskInfo.from_core(self.core)
         self.n_features = feature_size(tc.n_agents, tc.observe_found_count, lc.delta_features, lc.visit_features,
-                                       lc.visit_reach)
+                                       lc.visit_reach, lc.fault_features)
         self.learner = QLearner(lc, tc.n_agents, self.n_features, seed=config.seed, device=tc.device)
+        if tc.init_from:
+            self.learner.start_from(tc.init_from)
         # with overlap the actor acts with its own copy while the learner updates the online network
         self.acting_net = copy.deepcopy(self.learner.online) if tc.overlap else self.learner.online
         self.collector = ThreadPoolExecutor(1, thread_name_prefix="collector") if tc.overlap else None
         self.pending: RolloutBatch | None = None  # overlap: the rollout collected, not yet learned
-        self.actor = QPolicy(self.acting_net, self.task, tc.observe_found_count, lc.mask_invalid,
-                             epsilon=1.0, rng=self.rng["exploration"], explore_repeat=tc.explore_repeat,
-                             delta=lc.delta_features, wind_frame=lc.wind_frame, visits=lc.visit_features,
-                             visit_reach=lc.visit_reach)
+        self.actor = QPolicy.of(self.acting_net, self.task, lc.__dict__, tc.observe_found_count, epsilon=1.0,
+                                rng=self.rng["exploration"], explore_repeat=tc.explore_repeat)
         self.rollout = RolloutBuffer() if tc.experience == "rollout" else None
         self.teacher = self.teacher_memory = None  # DAgger: labels the first dagger_rows rows
         if tc.dagger_rows:
@@ -406,9 +410,7 @@ class Trainer:
         from plumetrace.evaluation.runner import run_suite
 
         lc = self.config.learner
-        policy = QPolicy(self.learner.policy_network, self.task, self.config.train.observe_found_count,
-                         lc.mask_invalid, delta=lc.delta_features, wind_frame=lc.wind_frame,
-                         visits=lc.visit_features, visit_reach=lc.visit_reach)
+        policy = QPolicy.of(self.learner.policy_network, self.task, lc.__dict__, self.config.train.observe_found_count)
         res = run_suite(policy, self.val_suite, self.dataset, batch_size=self.val_suite.n_episodes,
                         progress=False, name="val")
         val = {"val/success_rate": float(res.success.mean()), "val/steps_mean": float(res.steps.mean()),

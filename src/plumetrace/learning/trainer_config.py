@@ -79,6 +79,12 @@ class TrainConfig:
     """Gradient updates (every agent) per joint step of the whole env batch (paper: 1, one env)."""
     sensor: str = "paper"
     """Named sensor model of the training env."""
+    init_from: str = ""
+    """A model file (best.pt, model.pt) whose weights start the run: fine-tuning on other maps
+    or faults; the network must have the same shape ("" = fresh weights, the paper)."""
+    faults: str = "none"
+    """UAV faults of the training env and its validation suite: a profile name (none, failures,
+    blackouts, battery, harsh) or a TOML file (docs/faults.md); "none" is the paper's task."""
     observe_found_count: bool = False
     """Give the agents the number of sources found so far (beyond the paper)."""
     mirror_maps: bool = False
@@ -134,6 +140,8 @@ class TrainConfig:
         check(math.isfinite(self.eps_decay) and self.eps_decay > 0, f"train eps_decay={self.eps_decay!r} must be > 0")
         check(math.isfinite(self.updates_per_step) and self.updates_per_step > 0,
               f"train updates_per_step={self.updates_per_step!r} must be > 0")
+        from plumetrace.envs.faults import resolve_profile
+        resolve_profile(self.faults)  # a one-line error for an unknown profile or a bad file
         check(self.sensor in SENSOR_MODELS, f"train sensor={self.sensor!r} is not one of {', '.join(SENSOR_MODELS)}")
         check(self.time_limit_s >= 0, f"train time_limit_s={self.time_limit_s!r} must be >= 0")
         check(isinstance(self.device, str) and re.fullmatch(r"cpu|cuda(:\d+)?", self.device) is not None,
