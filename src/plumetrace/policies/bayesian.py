@@ -34,6 +34,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
 
+import numba
 import numpy as np
 
 from plumetrace.envs.core import FIND_REWARD, CoreState
@@ -526,9 +527,9 @@ class BayesPolicy:
         cfg = self.config
         L = self.lattice
         R, N = pos.shape[:2]
-        dist = np.abs(pos[:, :, None, :] - L.coords[None, None]).sum(-1)  # (R, N, cells)
-        dist = np.where(avail[:, :, None], dist, np.iinfo(np.int64).max // 4)
-        key = cell_logp - cfg.distance_weight * dist.min(axis=1)
+        dist = moves_to_cells(pos, L.coords)  # (R, N, cells)
+        dist = np.where(avail[:, :, None], dist, np.iinfo(dist.dtype).max)
+        key = cell_logp - cfg.distance_weight * dist.min(axis=1).astype(np.float64)
         key = np.where(st.visited[rows], -np.inf, key)
         K = min(max(cfg.n_candidates, N), L.n_cells)
         cand = np.argpartition(-key, K - 1, axis=1)[:, :K]  # (R, K)
@@ -665,14 +666,9 @@ class BayesPolicy:
         thr = np.maximum(tot + np.log(cfg.reveal_share), B.ZERO_LOG)
         if self.soft_zeros:
             thr = np.maximum(thr, np.where(np.isfinite(st.floor_log[rows]), st.floor_log[rows], -50.0)[:, None])
-        # margin = log g - thr: seen when log q > -margin; -inf where the cell is not downwind
-        margin = L.log_g_at(cells[:, :, None, :], hyp[:, None, :])  # (R, C, S) float32
-        margin -= thr.astype(f32)[:, :, None]
-        seen_known = margin > -lq[:, None, :]
-        margin += upper[:, None, :]
-        margin *= inv_width[:, None, :]
-        np.clip(margin, 0, 1, out=margin)  # -inf -> 0
-        return np.where(known[:, None, :], seen_known, margin).astype(f32, copy=False)
+        out = np.empty(cells.shape[:2] + hyp.shape[1:], f32)
+        _detect_kernel(L.table, L.base(cells), L.offsets[hyp], thr.astype(f32), known, lq, upper, inv_width, out)
+        return out
 
     def _explained(self, st, rows, hyp) -> np.ndarray:
         """(R, K, P) whether each candidate hypothesis explains each current positive reading."""
@@ -702,6 +698,29 @@ class BayesPolicy:
             free[rr[s], agent[s]] = False
         # agents without a sure target keep the remaining targets in order (used if no probe)
         return goal, free
+
+
+@numba.njit(cache=True, nogil=True)
+def _detect_kernel(table, base, offsets, thr, known, lq, upper, inv_width, out):
+    """out[r, c, s]: with margin = log g - thr (log g of hypothesis s at cell c; -inf where the
+    cell is not downwind), 1 if a hypothesis that explains readings (known) is seen there
+    (log q > -margin), else the share of its free q range that is seen."""
+    for r in range(out.shape[0]):
+        for c in range(out.shape[1]):
+            b, t = base[r, c], thr[r, c]
+            for s in range(out.shape[2]):
+                margin = table[b + offsets[r, s]] - t
+                if known[r, s]:
+                    out[r, c, s] = 1.0 if margin > -lq[r, s] else 0.0
+                else:
+                    out[r, c, s] = min(max((margin + upper[r, s]) * inv_width[r, s], 0.0), 1.0)
+
+
+def moves_to_cells(pos: np.ndarray, coords: np.ndarray) -> np.ndarray:
+    """Moves (..., N, C) int16 from agents at pos (..., N, 3) to cells coords (C, 3), one axis
+    at a time (no (..., N, C, 3) temporary)."""
+    p, c = pos.astype(np.int16), coords.T.astype(np.int16)
+    return sum(np.abs(p[..., k, None] - c[k]) for k in range(3))
 
 
 def finds_in_reward(reward: np.ndarray) -> np.ndarray:
