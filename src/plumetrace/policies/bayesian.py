@@ -632,14 +632,9 @@ class BayesPolicy:
 
     def _draw(self, score, n_samples: int) -> np.ndarray:
         """(R, S) hypotheses drawn from the belief by systematic resampling (deterministic)."""
-        w = np.exp(score - score.max(axis=1, keepdims=True)).astype(np.float64)
-        cdf = np.cumsum(w, axis=1)
-        cdf /= cdf[:, -1:]
-        R, H = cdf.shape
-        shift = 2.0 * np.arange(R)[:, None]  # one sorted search for all rows: row r lives in [2r, 2r + 1]
-        u = (np.arange(n_samples) + 0.5) / n_samples
-        flat = np.searchsorted((cdf + shift).ravel(), (u[None, :] + shift).ravel()).reshape(R, n_samples)
-        return np.minimum(flat - H * np.arange(R)[:, None], H - 1)
+        out = np.empty((score.shape[0], n_samples), np.int64)
+        _systematic_draw(score, out)
+        return out
 
     def _detect(self, st, rows, cells, hyp) -> np.ndarray:
         """(R, C, S) float32: whether a reading at each cell (R, C, 3) would reveal each drawn
@@ -714,6 +709,28 @@ def _detect_kernel(table, base, offsets, thr, known, lq, upper, inv_width, out):
                     out[r, c, s] = 1.0 if margin > -lq[r, s] else 0.0
                 else:
                     out[r, c, s] = min(max((margin + upper[r, s]) * inv_width[r, s], 0.0), 1.0)
+
+
+@numba.njit(cache=True, nogil=True)
+def _systematic_draw(score, out):
+    """out[r, k]: the first hypothesis whose cumulative weight exp(score) reaches the share
+    (k + 1/2) / S of row r's total (the inverse CDF at evenly spaced points)."""
+    n_rows, n_hyp = score.shape
+    n_samples = out.shape[1]
+    for r in range(n_rows):
+        top = score[r].max()
+        total = 0.0
+        for h in range(n_hyp):
+            total += np.exp(np.float64(score[r, h]) - top)
+        acc, k = 0.0, 0
+        for h in range(n_hyp):
+            acc += np.exp(np.float64(score[r, h]) - top)
+            while k < n_samples and acc >= (k + 0.5) * total / n_samples:
+                out[r, k] = h
+                k += 1
+        while k < n_samples:  # rounding at the top end
+            out[r, k] = n_hyp - 1
+            k += 1
 
 
 def moves_to_cells(pos: np.ndarray, coords: np.ndarray) -> np.ndarray:
