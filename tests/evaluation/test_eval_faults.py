@@ -146,3 +146,22 @@ def test_dead_reckoning_keeps_the_sweep_going_under_dropouts(dataset):
     suite = make_suite(dataset, n_episodes=24, max_steps=400, seed=7, faults=FaultConfig(dropout_probability=0.5))
     results = run_suite(make_suite_policy("lawnmower", suite, dataset), suite, dataset, progress=False)
     assert results.success.all()
+
+
+def test_suites_on_maps_with_no_fly_cells(dataset):
+    """Start cells are drawn among the free cells; every searcher runs, and none enters a wall."""
+    blocked = np.zeros(dataset.fields.shape, dtype=bool)
+    blocked[:, 4, :, 2:6] = True  # a wall across y, open below z = 2 and above z = 5
+    source_flat = dataset.cells @ np.array([64, 8, 1])
+    blocked.reshape(dataset.n_maps, -1)[np.arange(dataset.n_maps)[:, None], source_flat] = False
+    walled = dataclasses.replace(dataset, blocked=blocked)
+    suite = make_suite(walled, n_episodes=40, max_steps=150, seed=8)
+    flat = suite.starts @ np.array([64, 8, 1])
+    assert not blocked.reshape(6, -1)[suite.map_ids[:, None], flat].any()
+    assert make_suite(dataset, n_episodes=40, seed=8).fingerprint() != suite.fingerprint()
+    for name in SEARCHERS:
+        results = run_suite(make_suite_policy(name, suite, walled), suite, walled, progress=False, record_paths=True)
+        for path, map_id in zip(results.paths, suite.map_ids):
+            assert not blocked[map_id][tuple(path.reshape(-1, 3).T)].any(), name
+    with pytest.raises(PlumetraceError, match="checksum"):  # the walls are part of the maps
+        suite.check_dataset(dataset)
