@@ -25,9 +25,17 @@ Each joint step, per episode:
    agent without a sure target probes (``_probe``): the nearby cell or candidate whose reading
    would reveal the most of the hidden belief mass per move, keeping its previous goal unless
    another is clearly better (hysteresis).
+4. The next source before the first is found: once the best cell is likely
+   (``condition_prob``) and the agent sent there is on its way, the other agents plan (step 3)
+   on a second belief (``BayesState.shadow``) in which that cell's best hypothesis is taken
+   as confirmed: the readings it explains become bounds, the rest is evidence for the next
+   source.
 
 Of ``env_state`` only the found set is read (a test checks it): its count, and whether an
-episode has ended (the runner keeps stepping finished rows; those rows skip the update).
+episode has ended (the runner keeps stepping finished rows; those rows skip the update). In a
+plain Gymnasium / PettingZoo loop the global reward tells the same (``act(..., reward=...)``).
+The per-hypothesis loops are compiled with numba (belief.py, ``_detect_kernel``,
+``_systematic_draw``).
 """
 
 from __future__ import annotations
@@ -52,8 +60,9 @@ class BayesConfig:
     """Likelihood constants."""
     confirm_prob: float = 0.5
     """Posterior probability at which a visited top cell counts as a found source."""
-    distance_weight: float = 0.3
-    """Nats of log-probability one move of distance is worth when ranking targets."""
+    distance_weight: float = 0.6
+    """Nats of log-probability one move of distance is worth when ranking targets (issue 6:
+    0.3; 0.6 measured 49.7 vs 50.4 mean steps on 300 tuning episodes, benchmarks/README.md)."""
     overlap_weight: float = 6.0
     """Nats a candidate loses per reading already explained by a chosen target."""
     n_candidates: int = 12
@@ -72,25 +81,19 @@ class BayesConfig:
     probe_commitment: float = 1.25
     """An agent's previous probe goal, while still unvisited, counts this much more (hysteresis:
     without it two near-equal goals can make an agent step back and forth for ever)."""
-    lattice_spacing: int = 0
-    """Global exploration lattice: every this many cells along each axis a cell whose value as a
-    probe goal is counted too (0: none). It lets an agent head for a distant cell where the
-    unexplained source's plume would show, not only for cells near it."""
-    lattice_samples: int = 256
-    """Hypotheses drawn from the belief to value the lattice cells."""
-    value_per_move: bool = False
-    """Value probe goals by revealed mass per move (mass / moves) instead of mass x
-    ``probe_discount`` ** moves."""
+    value_per_move: bool = True
+    """Value probe goals by the belief mass they resolve per move (mass / moves); False: mass x
+    ``probe_discount`` ** moves (issue 6)."""
     explained_share: float = 0.5
     """A reading of which the confirmed sources predict at least this share is an upper bound
     for the others; below it, its residual is a positive reading for them."""
     reveal_share: float = 0.3
     """A probe reveals a hypothesis where it predicts at least this share of what the
     confirmed sources predict there."""
-    condition_prob: float = 2.0
+    condition_prob: float = 0.3
     """When the belief's best cell is this likely and another source remains, the agents not
-    heading there plan on the belief over the next source given that cell's best hypothesis
-    (> 1: never)."""
+    heading there plan on the belief over the next source given that cell's best hypothesis,
+    so the second source's search starts before the first is found (> 1: never, issue 6)."""
     chunk: int = 256
     """Episodes scored together (bounds temporary memory)."""
 
@@ -155,9 +158,6 @@ class BayesPolicy:
         """When True, episode row 0's belief (P(source at cell), (n_cells,)) is kept every step
         in ``belief_history`` (for `plumetrace simulate`, which draws it)."""
         self.belief_history: list[np.ndarray] = []
-        spacing = self.config.lattice_spacing
-        self.lattice_cells = (self.lattice.coords[(self.lattice.coords % spacing == spacing // 2).all(axis=1)]
-                              if spacing > 0 else np.zeros((0, 3), np.int64))
 
     # ---- memory -----------------------------------------------------------------------------
     def initial_state(self, n_envs: int, shadow: bool = True) -> BayesState:
@@ -560,10 +560,10 @@ class BayesPolicy:
         return goal, free, cand
 
     def _probe(self, st, rows, pos, free, goal, score, cand, cell_logp) -> np.ndarray:
-        """Goals for the free agents: the cell (nearby probes along the axes, the candidate
-        targets, the global lattice) that resolves the most belief mass per move: the
-        probability that its reading reveals a source the belief still hides (over hypotheses
-        drawn from the belief) plus the probability that a source sits on it."""
+        """Goals for the free agents: the cell (nearby probes along the axes, or the candidate
+        targets) that resolves the most belief mass per move: the probability that its reading
+        reveals a source the belief still hides (over hypotheses drawn from the belief) plus
+        the probability that a source sits on it."""
         cfg, L = self.config, self.lattice
         R, N = pos.shape[:2]
         grid = np.asarray(self.task.grid_shape)
@@ -578,14 +578,6 @@ class BayesPolicy:
         hyp = self._draw(score, cfg.probe_samples)  # (R, S)
         detect = self._detect(st, rows, probes.reshape(R, N * D, 3), hyp).reshape(R, N, D, -1)
         dist = np.abs(probes - pos[:, :, None, :]).sum(-1)  # (R, N, D)
-        Lc = len(self.lattice_cells)
-        if Lc:
-            lat = np.broadcast_to(self.lattice_cells, (R, Lc, 3))
-            lat_hyp = self._draw(score, cfg.lattice_samples)
-            lat_detect = self._detect(st, rows, lat, lat_hyp)  # (R, Lc, S_l)
-            lat_flat = L.flat(self.lattice_cells)
-            lat_dist = np.abs(self.lattice_cells[None, None] - pos[:, :, None, :]).sum(-1)  # (R, N, Lc)
-            lat_seen = np.zeros((R, lat_detect.shape[-1]), np.float32)
         seen = np.zeros((R, detect.shape[-1]), np.float32)
         out = goal.copy()
         rr = np.arange(R)
@@ -600,28 +592,10 @@ class BayesPolicy:
             fresh = ~st.visited[rows[:, None], flat_a]
             val = np.where((dist[:, a] > 0) & fresh, val, -1.0)
             pick = val.argmax(axis=1)
-            best_val = val[rr, pick]
-            goal_a = probes[rr, a, pick]
-            goal_flat = flat_a[rr, pick]
-            if Lc:
-                lat_mass = np.einsum("rcs,rs->rc", lat_detect, 1 - lat_seen) / lat_detect.shape[-1]
-                lat_mass += np.where(taken[:, lat_flat], 0.0, np.exp(cell_logp[:, lat_flat]))
-                lat_val = self._goal_value(lat_mass, lat_dist[:, a])
-                lat_val = np.where((lat_dist[:, a] > 0) & ~st.visited[rows][:, lat_flat], lat_val, -1.0)
-                lat_pick = lat_val.argmax(axis=1)
-                better = lat_val[rr, lat_pick] > best_val
-                goal_a = np.where(better[:, None], self.lattice_cells[lat_pick], goal_a)
-                goal_flat = np.where(better, lat_flat[lat_pick], goal_flat)
             use = free[:, a]
-            out[use, a] = goal_a[use]
-            if Lc:  # both sample sets learn what this agent's goal will reveal
-                lat_seen = np.where(use[:, None], np.maximum(lat_seen, self._detect(
-                    st, rows, goal_a[:, None, :], lat_hyp)[:, 0]), lat_seen)
-                seen = np.where(use[:, None], np.maximum(seen, self._detect(st, rows, goal_a[:, None, :], hyp)[:, 0]),
-                                seen)
-            else:
-                seen = np.where(use[:, None], np.maximum(seen, detect[rr, a, pick]), seen)
-            taken[rr[use], goal_flat[use]] = True
+            out[use, a] = probes[rr, a, pick][use]
+            seen = np.where(use[:, None], np.maximum(seen, detect[rr, a, pick]), seen)
+            taken[rr[use], flat_a[rr, pick][use]] = True
         return out
 
     def _goal_value(self, mass: np.ndarray, moves: np.ndarray) -> np.ndarray:
