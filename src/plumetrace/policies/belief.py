@@ -278,12 +278,31 @@ def _scores(lo, n, a1, a2, zb1, zb2, rows, n_pos, log_else, q_lo, q_hi, q_max, s
 
 
 def cell_log_marginal(score: np.ndarray, n_classes: int) -> tuple[np.ndarray, np.ndarray]:
-    """Normalised log P(source at cell) (R, n_cells) and the best class per cell."""
+    """Normalised log P(source at cell) (R, n_cells) float32 and the best class per cell."""
     R = score.shape[0]
-    s3 = score.reshape(R, n_classes, -1)
-    best = s3.argmax(axis=1)
-    top = s3.max(axis=1)
-    cell = top + np.log(np.exp(s3 - top[:, None]).sum(axis=1))
-    m = cell.max(axis=1, keepdims=True)
-    logz = m + np.log(np.exp(cell - m).sum(axis=1, keepdims=True))
-    return cell - logz, best
+    s3 = np.ascontiguousarray(score).reshape(R, n_classes, -1)
+    cell = np.empty((R, s3.shape[2]), np.float32)
+    best = np.empty((R, s3.shape[2]), np.int64)
+    _cell_log_marginal(s3, cell, best)
+    return cell, best
+
+
+@numba.njit(cache=True, nogil=True)
+def _cell_log_marginal(s3, cell, best):
+    n_rows, n_classes, n_cells = s3.shape
+    for r in range(n_rows):
+        for c in range(n_cells):
+            k, top = 0, s3[r, 0, c]
+            for s in range(1, n_classes):
+                if s3[r, s, c] > top:  # the first of equal scores, as argmax
+                    k, top = s, s3[r, s, c]
+            total = 0.0
+            for s in range(n_classes):
+                total += np.exp(np.float64(s3[r, s, c]) - top)
+            cell[r, c] = top + np.log(total)
+            best[r, c] = k
+        m = cell[r].max()
+        total = 0.0
+        for c in range(n_cells):
+            total += np.exp(np.float64(cell[r, c]) - m)
+        cell[r] -= m + np.log(total)
