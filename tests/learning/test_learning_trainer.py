@@ -172,3 +172,41 @@ def test_init_from_starts_from_a_models_weights_and_refuses_another_shape(tmp_pa
         Trainer(_config(tiny_maps, **{"train.init_from": f'"{model}"', "learner.hidden": 8}), tmp_path / "x",
                 progress=False)
     assert "\n" not in str(caught.value)
+
+
+def test_feature_names_follow_the_features_for_every_option():
+    import itertools
+
+    from plumetrace.learning.features import feature_names, feature_size
+
+    for found, delta, visits, reach, faults in itertools.product([False, True], [False, True], [False, True],
+                                                                 [1, 4], [False, True]):
+        names = feature_names(3, found, delta, visits, reach, faults)
+        assert len(names) == len(set(names)) == feature_size(3, found, delta, visits, reach, faults)
+
+
+def test_init_from_a_model_without_fault_features_acts_as_it_did(tmp_path, tiny_maps):
+    import numpy as np
+    import torch
+
+    from plumetrace.learning.policy import load_policy
+    from plumetrace.learning.trainer import Trainer
+
+    first = train(_config(tiny_maps, **ROLLOUT), tmp_path / "first", progress=False)
+    sets = {**ROLLOUT, "train.init_from": f'"{first.out / "best.pt"}"', "learner.fault_features": "true",
+            "train.faults": '"failures"'}
+    wider = Trainer(_config(tiny_maps, **sets), tmp_path / "wider", progress=False)
+    old = load_policy(first.out / "best.pt", wider.task)
+    obs = wider.core.observation(wider.env_state)  # the faulty task's layout; every drone alive at the start
+    start = np.ones(len(obs), dtype=bool)
+    new_policy = wider.actor
+    new_policy.epsilon = 0.0
+    a, _ = old.act(obs, old.initial_state(len(obs)), start, wider.env_state)
+    b, _ = new_policy.act(obs, new_policy.initial_state(len(obs)), start, wider.env_state)
+    assert np.array_equal(a, b)
+    from plumetrace.learning.features import feature_names
+
+    lc, tc = wider.config.learner, wider.config.train
+    names = feature_names(2, tc.observe_found_count, lc.delta_features, lc.visit_features, lc.visit_reach, True)
+    new_columns = [i for i, name in enumerate(names) if name.endswith((".alive", ".age"))]
+    assert len(new_columns) == 4 and torch.count_nonzero(wider.learner.online.obs_w[:, new_columns]) == 0

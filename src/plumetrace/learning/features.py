@@ -55,6 +55,22 @@ def feature_size(n_agents: int, found_count: bool, delta: bool = False, visits: 
     return n_agents * per_agent + int(found_count)
 
 
+def feature_names(n_agents: int, found_count: bool, delta: bool = False, visits: bool = False,
+                  visit_reach: int = 1, faults: bool = False) -> list[str]:
+    """The name of every column of ``scale_observation``'s output, in order (what lets a model
+    trained with fewer options start a run with more: train.init_from matches columns by name)."""
+    agents = range(n_agents)
+    names = [f"a{i}.{k}" for i in agents for k in ("zero", "coarse", "fine", "x", "y", "z")]
+    if delta:
+        names += [f"a{i}.delta_{k}" for i in agents for k in ("coarse", "fine")]
+    if visits:
+        groups = ("near", "far") if visit_reach > 1 else ("near",)
+        names += [f"a{i}.visit_{g}{m}" for i in agents for g in groups for m in range(len(MOVES))]
+    if faults:
+        names += [f"a{i}.alive" for i in agents] + [f"a{i}.age" for i in agents]
+    return names + (["found"] if found_count else [])
+
+
 def fault_features(observation: np.ndarray, n_agents: int) -> np.ndarray:
     """(E, 2N) float32: every drone's alive flag, then its message age / AGE_HORIZON (capped at
     1), read after the per-agent entries of a faulty task's observation (docs/faults.md); a

@@ -136,19 +136,34 @@ class QLearner:
         self.optimizer = torch.optim.Adam(self.online.parameters(), lr=config.lr)
         self.n_updates = 0
 
-    def start_from(self, path) -> None:
-        """Online and target weights from a model file (fine-tuning); a network of another shape
-        is refused in one line."""
+    def start_from(self, path, columns: list[str]) -> None:
+        """Online and target weights from a model file (fine-tuning). ``columns`` names this run's
+        input features (features.feature_names); a model trained with fewer of them (e.g. without
+        fault features) starts with zero weights on the new ones, so it first acts exactly as it
+        did. Any other difference of shape is refused in one line."""
         from plumetrace.learning.checkpoint import load_model
+        from plumetrace.learning.features import feature_names
 
         model = load_model(path)
+        cfg, state = model["learner"], dict(model["state_dict"])
+        theirs = feature_names(int(model["n_agents"]), bool(model["found_count"]), bool(cfg.get("delta_features")),
+                               bool(cfg.get("visit_features")), int(cfg.get("visit_reach", 1)),
+                               bool(cfg.get("fault_features")))
+        if theirs != columns and int(model["n_agents"]) == self.online.n_agents:
+            missing = [name for name in theirs if name not in columns]
+            check(not missing, f"train init_from={str(path)!r}: the model reads inputs this run does not have "
+                               f"({', '.join(missing[:4])}{', ...' if len(missing) > 4 else ''})")
+            old = state["obs_w"]  # (k, F_theirs, embed)
+            wide = old.new_zeros(old.shape[0], len(columns), old.shape[2])
+            wide[:, [columns.index(name) for name in theirs]] = old
+            state["obs_w"] = wide
         try:
-            self.online.load_state_dict(model["state_dict"])
+            self.online.load_state_dict(state)
         except RuntimeError as exc:
             first = str(exc).splitlines()[0].rstrip(":. ")
             raise PlumetraceError(f"train init_from={str(path)!r}: its network does not fit this run's "
                                   f"({first}; the agents, features and learner sizes must match)") from None
-        self.target.load_state_dict(model["state_dict"])
+        self.target.load_state_dict(state)
 
     def update(self, batch: SequenceBatch) -> dict:
         """One gradient step on ``batch`` and a soft target update; returns scalar metrics."""
