@@ -165,3 +165,18 @@ def test_suites_on_maps_with_no_fly_cells(dataset):
             assert not blocked[map_id][tuple(path.reshape(-1, 3).T)].any(), name
     with pytest.raises(PlumetraceError, match="checksum"):  # the walls are part of the maps
         suite.check_dataset(dataset)
+
+
+def test_simulate_with_faults_and_a_walled_scenario(tmp_path):
+    """simulate draws its start cells off the no-fly cells (three quarters of this grid) and
+    records the episode's faults."""
+    scenario = tmp_path / "walled.toml"
+    scenario.write_text('grid = [8, 8, 4]\n[[sources]]\nx = 1.0\ny = 1.0\nheight = 1.0\nemission_rate = 5.0\n'
+                        'wind_speed = 3.0\nstability = "C"\n[[obstacles]]\nmin = [2, 0, 0]\nmax = [7, 7, 3]\n')
+    for seed in range(4):
+        out = tmp_path / f"sim{seed}"
+        assert main(["simulate", "--policy", "greedy", "--scenario", str(scenario), "--agents", "2", "--seed",
+                     str(seed), "--max-steps", "60", "--faults", "failures", "--out", str(out)]) == 0
+        record = json.loads((out / "episode.json").read_text())
+        assert np.asarray(record["path"])[:, :, 0].max() <= 1, "no drone ever in the walled cells x >= 2"
+        assert record["faults"] == "failures" and sorted(record["fail_steps"])[0] == 0

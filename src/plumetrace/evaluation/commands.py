@@ -82,6 +82,9 @@ def register(sub) -> None:
     sim.add_argument("--max-steps", type=int, default=1000, help="step cap (default: 1000)")
     sim.add_argument("--seed", type=int, default=0, help="seed of the start cells and noise (default: 0)")
     sim.add_argument("--sensor", default="paper", choices=SENSORS, help="sensor model (default: paper)")
+    sim.add_argument("--faults", default="none", metavar="PROFILE",
+                     help="UAV faults: none (default), failures, blackouts, battery, harsh or a TOML file "
+                          "(docs/faults.md)")
     sim.add_argument("--out", default="out/simulate", metavar="FOLDER",
                      help="FOLDER for trajectory.png, trajectory.gif, episode.json (default: out/simulate)")
     sim.set_defaults(run=run_simulate)

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from plumetrace.envs.faults import draw_failure_steps, resolve_profile
 from plumetrace.errors import check
 from plumetrace.evaluation.runner import run_suite
 from plumetrace.evaluation.suite import Suite
@@ -17,18 +18,29 @@ from plumetrace.seeding import Streams
 
 
 def one_episode_suite(dataset: MapDataset, map_id: int, n_agents: int, max_steps: int, seed: int,
-                      sensor: str = "paper", label: str = "scenario") -> Suite:
-    """A one-episode suite on ``map_id``: start cells and noise seed from ``seed``."""
+                      sensor: str = "paper", label: str = "scenario", faults="none") -> Suite:
+    """A one-episode suite on ``map_id``: start cells (off the no-fly cells), noise seed and the
+    failure steps of ``faults`` (a profile name, TOML file or FaultConfig) from ``seed``."""
     dataset.check_map_id(map_id)
     check(isinstance(n_agents, int) and n_agents >= 1, f"agents {n_agents!r} must be an integer >= 1")
     check(isinstance(max_steps, int) and max_steps >= 1, f"max_steps {max_steps!r} must be an integer >= 1")
+    profile, fault_config = resolve_profile(faults)
+    check(fault_config.failures <= n_agents,
+          f"fault profile {profile!r} fails {fault_config.failures} drones; the swarm has only {n_agents}")
     streams = Streams(seed)
-    flat = streams.generator("starts").integers(dataset.grid.n_cells, size=(1, n_agents))
+    if dataset.blocked is None:
+        flat = streams.generator("starts").integers(dataset.grid.n_cells, size=(1, n_agents))
+    else:
+        free = np.flatnonzero(~dataset.blocked[map_id].reshape(-1))
+        flat = free[streams.generator("starts").integers(len(free), size=(1, n_agents))]
     starts = np.stack(np.unravel_index(flat, dataset.grid.shape), axis=-1).astype(np.int64)
     noise_seed = streams.generator("noise").integers(0, 2**63 - 1, size=1, dtype=np.int64)
+    fail_steps = (draw_failure_steps(fault_config, 1, n_agents, streams.generator("eval"))
+                  if fault_config.enabled else None)
     return Suite(dataset_checksum=dataset.checksum(), dataset_label=label, map_ids=np.array([map_id]),
                  starts=starts, noise_seeds=noise_seed, max_steps=max_steps, n_agents=n_agents, sensor=sensor,
-                 split="all", seed=seed, grid_shape=tuple(dataset.grid.shape))
+                 split="all", seed=seed, grid_shape=tuple(dataset.grid.shape), faults=fault_config,
+                 fault_profile=profile if fault_config.enabled else "none", fail_steps=fail_steps)
 
 
 def found_steps(path: np.ndarray, cells: np.ndarray) -> np.ndarray:
@@ -56,7 +68,8 @@ def simulate(args) -> dict[str, Path]:
     from plumetrace.reports.trajectory import trajectory_animation, trajectory_figure
 
     dataset, map_id, label = _scenario(args)
-    suite = one_episode_suite(dataset, map_id, args.agents, args.max_steps, args.seed, args.sensor, label)
+    suite = one_episode_suite(dataset, map_id, args.agents, args.max_steps, args.seed, args.sensor, label,
+                              getattr(args, "faults", "none"))
     from plumetrace.evaluation.commands import _policy_from_args
 
     policy, name = _policy_from_args(args, suite, dataset)
@@ -73,6 +86,9 @@ def simulate(args) -> dict[str, Path]:
     record = {"policy": name, "map_id": map_id, "dataset": label, "success": bool(results.success[0]),
               "steps": int(results.steps[0]), "oracle_steps": int(results.oracle_steps[0]),
               "reward": float(results.reward[0]), "found_steps": found.tolist(), "path": path.tolist()}
+    if suite.faults.enabled:
+        record.update(faults=suite.fault_profile, fail_steps=suite.fail_steps[0].tolist(),
+                      alive=int(results.alive[0]), collisions=int(results.collisions[0]), moves=int(results.moves[0]))
     if getattr(policy, "belief_history", None):
         from plumetrace.reports.belief import belief_figure
 
