@@ -6,8 +6,9 @@ import dataclasses
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
-from pettingzoo.test import parallel_api_test, parallel_seed_test
+from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test
 
+from plumetrace.envs import plumetrace_v0
 from plumetrace.envs.core import OBS_PER_AGENT, EnvConfig, PlumeCore
 from plumetrace.envs.faults import FAILED_READING, PROFILES, FaultConfig, collision_pairs, resolve_profile
 from plumetrace.envs.gym_env import PlumeTraceEnv
@@ -217,6 +218,7 @@ def test_shells_pass_their_api_checks_with_faults(small_dataset, faults):
     parallel_api_test(PlumeTraceParallelEnv(n_agents=3, dataset=small_dataset, faults=faults, max_steps=80),
                       num_cycles=300)
     parallel_seed_test(lambda: PlumeTraceParallelEnv(n_agents=3, dataset=small_dataset, faults=faults, max_steps=80))
+    api_test(plumetrace_v0.env(n_agents=3, dataset=small_dataset, faults=faults, max_cycles=80), num_cycles=300)
     vec = PlumeTraceVectorEnv(num_envs=8, n_agents=3, dataset=small_dataset, faults=faults, max_steps=60)
     obs, info = vec.reset(seed=0)
     assert obs.shape == (8, 18) and vec.single_observation_space.contains(obs[0]) and info["alive"].all()
