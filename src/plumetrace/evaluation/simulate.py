@@ -11,7 +11,7 @@ import numpy as np
 from plumetrace.envs.faults import draw_failure_steps, resolve_profile
 from plumetrace.errors import check
 from plumetrace.evaluation.runner import run_suite
-from plumetrace.evaluation.suite import Suite
+from plumetrace.evaluation.suite import Suite, draw_starts
 from plumetrace.files import write_text
 from plumetrace.scenarios.dataset import MapDataset
 from plumetrace.seeding import Streams
@@ -28,12 +28,7 @@ def one_episode_suite(dataset: MapDataset, map_id: int, n_agents: int, max_steps
     check(fault_config.failures <= n_agents,
           f"fault profile {profile!r} fails {fault_config.failures} drones; the swarm has only {n_agents}")
     streams = Streams(seed)
-    if dataset.blocked is None:
-        flat = streams.generator("starts").integers(dataset.grid.n_cells, size=(1, n_agents))
-    else:
-        free = np.flatnonzero(~dataset.blocked[map_id].reshape(-1))
-        flat = free[streams.generator("starts").integers(len(free), size=(1, n_agents))]
-    starts = np.stack(np.unravel_index(flat, dataset.grid.shape), axis=-1).astype(np.int64)
+    starts = draw_starts(dataset, np.array([map_id]), n_agents, streams.generator("starts"))
     noise_seed = streams.generator("noise").integers(0, 2**63 - 1, size=1, dtype=np.int64)
     fail_steps = (draw_failure_steps(fault_config, 1, n_agents, streams.generator("eval"))
                   if fault_config.enabled else None)

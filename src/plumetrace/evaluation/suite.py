@@ -142,14 +142,7 @@ def make_suite(dataset: MapDataset, n_episodes: int = 10000, n_agents: int = 2, 
     check(len(ids) > 0, f"split {split!r} of the dataset has no maps")
     rng = Streams(seed).generator("eval")
     map_ids = rng.permutation(np.resize(ids, n_episodes)).astype(np.int64)
-    if dataset.blocked is None:
-        flat = rng.integers(dataset.grid.n_cells, size=(n_episodes, n_agents))
-    else:  # uniform over each map's free cells
-        free = ~dataset.blocked.reshape(dataset.n_maps, -1)
-        order = np.argsort(~free, axis=1, kind="stable")
-        pick = rng.integers(free.sum(axis=1)[map_ids][:, None], size=(n_episodes, n_agents))
-        flat = order[map_ids[:, None], pick]
-    starts = np.stack(np.unravel_index(flat, dataset.grid.shape), axis=-1).astype(np.int64)
+    starts = draw_starts(dataset, map_ids, n_agents, rng)
     noise_seeds = rng.integers(0, 2**63 - 1, size=n_episodes, dtype=np.int64)
     fail_steps = draw_failure_steps(fault_config, n_episodes, n_agents, rng) if fault_config.enabled else None
     return Suite(dataset_checksum=dataset.checksum(), dataset_label=str(dataset_label), map_ids=map_ids,
@@ -157,6 +150,19 @@ def make_suite(dataset: MapDataset, n_episodes: int = 10000, n_agents: int = 2, 
                  sensor=sensor, split=split, seed=int(seed), grid_shape=tuple(int(n) for n in dataset.grid.shape),
                  faults=fault_config, fault_profile=profile if fault_config.enabled else "none",
                  fail_steps=fail_steps)
+
+
+def draw_starts(dataset: MapDataset, map_ids: np.ndarray, n_agents: int, rng: np.random.Generator) -> np.ndarray:
+    """Start cells (E, N, 3) int64, uniform over the grid, or over each map's free cells when the
+    dataset has no-fly cells."""
+    if dataset.blocked is None:
+        flat = rng.integers(dataset.grid.n_cells, size=(len(map_ids), n_agents))
+    else:
+        free = ~dataset.blocked.reshape(dataset.n_maps, -1)
+        order = np.argsort(~free, axis=1, kind="stable")  # each map's free cells first
+        pick = rng.integers(free.sum(axis=1)[map_ids][:, None], size=(len(map_ids), n_agents))
+        flat = order[map_ids[:, None], pick]
+    return np.stack(np.unravel_index(flat, dataset.grid.shape), axis=-1).astype(np.int64)
 
 
 def save_suite(suite: Suite, path: str | Path) -> Path:
