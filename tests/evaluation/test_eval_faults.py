@@ -13,6 +13,7 @@ from plumetrace.errors import PlumetraceError
 from plumetrace.evaluation.metrics import summarize
 from plumetrace.evaluation.runner import make_suite_policy, run_suite
 from plumetrace.evaluation.suite import load_suite, make_suite, save_suite
+from plumetrace.policies.oracle import oracle_steps, wall_distances
 from plumetrace.scenarios import GeneratorConfig, GridConfig, generate, save
 
 SEARCHERS = ("random", "lawnmower", "greedy", "cast_surge", "spiral_surge", "oracle")
@@ -163,6 +164,10 @@ def test_suites_on_maps_with_no_fly_cells(dataset):
         results = run_suite(make_suite_policy(name, suite, walled), suite, walled, progress=False, record_paths=True)
         for path, map_id in zip(results.paths, suite.map_ids):
             assert not blocked[map_id][tuple(path.reshape(-1, 3).T)].any(), name
+        if name == "oracle":  # it flies around the wall and meets the bound, which counts the detours
+            assert results.success.all() and np.array_equal(results.steps, results.oracle_steps)
+            manhattan = oracle_steps(suite.starts, dataset.cells[suite.map_ids], dataset.grid.shape)
+            assert (results.oracle_steps >= manhattan).all() and (results.oracle_steps > manhattan).sum() >= 5
     with pytest.raises(PlumetraceError, match="checksum"):  # the walls are part of the maps
         suite.check_dataset(dataset)
 
@@ -180,3 +185,16 @@ def test_simulate_with_faults_and_a_walled_scenario(tmp_path):
         record = json.loads((out / "episode.json").read_text())
         assert np.asarray(record["path"])[:, :, 0].max() <= 1, "no drone ever in the walled cells x >= 2"
         assert record["faults"] == "failures" and sorted(record["fail_steps"])[0] == 0
+
+
+def test_wall_distances_are_manhattan_without_walls_and_detour_around_them():
+    open_grid = np.zeros((5, 4, 3), dtype=bool)
+    coords = np.stack(np.unravel_index(np.arange(60), (5, 4, 3)), axis=-1)
+    targets = np.array([0, 37])
+    dist = wall_distances(open_grid, targets)
+    assert np.array_equal(dist, np.abs(coords[None] - coords[targets][:, None]).sum(-1))
+    wall = open_grid.copy()
+    wall[2, :3, :] = True  # a wall at x = 2, open only at y = 3
+    dist = wall_distances(wall, np.array([0]))[0].reshape(5, 4, 3)
+    assert dist[4, 0, 0] == 4 + 2 * 3  # along x, plus up to y = 3 and back down
+    assert (dist[wall] > 10**9).all()

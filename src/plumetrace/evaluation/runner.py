@@ -151,7 +151,7 @@ def run_suite(policy: Policy, suite: Suite, dataset: MapDataset, batch_size: int
                 paths[rows[0]:rows[0] + len(rows)] = batch["paths"]
             bar.update(len(rows))
     wall = time.perf_counter() - start
-    bound = oracle_steps(suite.starts, dataset.cells[suite.map_ids], dataset.grid.shape)
+    bound = oracle_steps(suite.starts, dataset.cells[suite.map_ids], dataset.grid.shape, dataset.blocked, suite.map_ids)
     layout = {"batch_size": int(batch_size), "workers": int(workers), "keyed_policy_draws": salt is not None}
     return EpisodeResults(policy=name, suite=suite.fingerprint(), n_agents=suite.n_agents,
                           n_sources=dataset.n_sources, n_cells=dataset.grid.n_cells, max_steps=suite.max_steps,

@@ -15,8 +15,9 @@ put and the move counts), otherwise 2 (step away and back). No trajectory of any
 all sources in fewer joint steps, so this is the lower bound every policy's steps are divided by.
 The policy reads the core's state (``env_state``), which fair searchers never do. Under faults it
 takes the drones' true cells from there, and when a drone fails the survivors re-plan over the
-sources not yet found (the same exact plan, from where they stand). It plans Manhattan paths, so
-it does not route around no-fly cells.
+sources not yet found (the same exact plan, from where they stand). On maps with no-fly cells the
+moves between cells are shortest paths around them (breadth-first distances from each source,
+``wall_distances``), in the plan, in the bound and in the oracle's own moves.
 """
 
 from __future__ import annotations
@@ -39,6 +40,59 @@ def start_costs(starts: np.ndarray, cells: np.ndarray, grid_shape) -> np.ndarray
     shape = np.asarray(grid_shape)
     on_edge = ((starts == 0) | (starts == shape - 1)).any(-1)  # (E, N): a move off the grid exists
     return np.where(d == 0, np.where(on_edge, 1, 2)[:, :, None], d)
+
+
+def _neighbours(grid_shape) -> np.ndarray:
+    """(C, 6) flat cell of each move from each cell; C (a padding index) where it leaves the grid."""
+    shape = np.asarray(grid_shape, dtype=np.int64)
+    strides = np.array([shape[1] * shape[2], shape[2], 1])
+    coords = np.stack(np.unravel_index(np.arange(int(shape.prod())), tuple(shape)), axis=-1)
+    new = coords[:, None, :] + MOVES[None]
+    inside = ((new >= 0) & (new < shape)).all(-1)
+    return np.where(inside, new @ strides, int(shape.prod()))
+
+
+def wall_distances(blocked: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """(K, C) fewest moves from every cell to each target cell (flat, (K,)) through cells that are
+    not ``blocked`` ((nx, ny, nz) bool); _INF where a wall cuts the cell off (or it is blocked)."""
+    grid_shape = blocked.shape
+    nb = _neighbours(grid_shape)
+    C = nb.shape[0]
+    free = ~blocked.reshape(-1)
+    dist = np.full((len(targets), C), _INF, dtype=np.int64)
+    frontier = np.zeros((len(targets), C + 1), dtype=bool)
+    dist[np.arange(len(targets)), targets] = 0
+    frontier[np.arange(len(targets)), targets] = True
+    d = 0
+    while frontier.any():
+        d += 1
+        new = frontier[:, nb].any(axis=-1) & free & (dist == _INF)
+        dist[new] = d
+        frontier[:, :C] = new
+    return dist
+
+
+def wall_costs(starts: np.ndarray, cells: np.ndarray, map_ids: np.ndarray, blocked: np.ndarray):
+    """start_costs (E, N, M) and source-to-source moves (E, M, M) around no-fly cells: ``blocked``
+    (n_maps, nx, ny, nz) of the maps ``map_ids`` (E,) index, ``cells`` (E, M, 3) their sources."""
+    grid_shape = blocked.shape[1:]
+    strides = np.array([grid_shape[1] * grid_shape[2], grid_shape[2], 1])
+    nb = _neighbours(grid_shape)
+    start_flat, cell_flat = starts @ strides, cells @ strides  # (E, N), (E, M)
+    E, N = start_flat.shape
+    M = cell_flat.shape[1]
+    d0 = np.zeros((E, N, M), dtype=np.int64)
+    dss = np.zeros((E, M, M), dtype=np.int64)
+    for map_id in np.unique(map_ids):
+        rows = np.flatnonzero(map_ids == map_id)
+        fields = wall_distances(blocked[map_id], cell_flat[rows[0]])  # (M, C): the map's sources
+        d0[rows] = fields[:, start_flat[rows]].transpose(1, 2, 0)
+        dss[rows] = fields[:, cell_flat[rows]].transpose(1, 2, 0)
+        # standing on a source: a move that stays put (off the grid or into a wall) makes it 1 move
+        stays = (nb[start_flat[rows]] == nb.shape[0]) | np.append(blocked[map_id].reshape(-1), True)[
+            nb[start_flat[rows]]]
+        d0[rows] = np.where(d0[rows] == 0, np.where(stays.any(-1), 1, 2)[:, :, None], d0[rows])
+    return d0, dss
 
 
 def _path_costs(d0: np.ndarray, dss: np.ndarray):
@@ -94,15 +148,15 @@ def _split(cost: np.ndarray):
     return value[:, full_set], subsets
 
 
-def plan(starts: np.ndarray, cells: np.ndarray, grid_shape) -> tuple[np.ndarray, np.ndarray]:
-    """Optimal joint steps (E,) and each agent's visiting order (E, N, M), padded with -1."""
+def plan(starts: np.ndarray, cells: np.ndarray, grid_shape, costs=None) -> tuple[np.ndarray, np.ndarray]:
+    """Optimal joint steps (E,) and each agent's visiting order (E, N, M), padded with -1;
+    ``costs`` = (start costs, source-to-source moves) replaces the Manhattan ones (wall_costs)."""
     starts = np.asarray(starts, dtype=np.int64)
     cells = np.asarray(cells, dtype=np.int64)
     E, N, _ = starts.shape
     M = cells.shape[1]
     check(M <= MAX_EXACT_SOURCES, f"the oracle plans exactly for at most {MAX_EXACT_SOURCES} sources, not {M}")
-    d0 = start_costs(starts, cells, grid_shape)
-    dss = np.abs(cells[:, :, None, :] - cells[:, None, :, :]).sum(-1)
+    d0, dss = costs if costs is not None else _manhattan_costs(starts, cells, grid_shape)
     cost, best = _path_costs(d0, dss)
     value, subsets = _split(cost)
     orders = np.full((E, N, M), -1, dtype=np.int64)
@@ -130,12 +184,19 @@ def _backtrack(best: np.ndarray, dss: np.ndarray, subset: int) -> list[int]:
     return order[::-1]
 
 
-def oracle_steps(starts: np.ndarray, cells: np.ndarray, grid_shape) -> np.ndarray:
-    """The lower bound alone: fewest joint steps to find every source, (E,)."""
+def _manhattan_costs(starts: np.ndarray, cells: np.ndarray, grid_shape):
+    return start_costs(starts, cells, grid_shape), np.abs(cells[:, :, None, :] - cells[:, None, :, :]).sum(-1)
+
+
+def oracle_steps(starts: np.ndarray, cells: np.ndarray, grid_shape, blocked=None, map_ids=None) -> np.ndarray:
+    """The lower bound alone: fewest joint steps to find every source, (E,); with ``blocked``
+    (n_maps, nx, ny, nz) and the episodes' ``map_ids``, around the no-fly cells."""
     starts = np.asarray(starts, dtype=np.int64)
     cells = np.asarray(cells, dtype=np.int64)
-    d0 = start_costs(starts, cells, grid_shape)
-    dss = np.abs(cells[:, :, None, :] - cells[:, None, :, :]).sum(-1)
+    if blocked is None:
+        d0, dss = _manhattan_costs(starts, cells, grid_shape)
+    else:
+        d0, dss = wall_costs(starts, cells, np.asarray(map_ids), blocked)
     check(cells.shape[1] <= MAX_EXACT_SOURCES,
           f"the oracle plans exactly for at most {MAX_EXACT_SOURCES} sources, not {cells.shape[1]}")
     cost, _ = _path_costs(d0, dss)
@@ -162,7 +223,8 @@ def brute_force_steps(start: np.ndarray, cells: np.ndarray, grid_shape) -> int:
 
 
 class OraclePolicy:
-    """Moves every agent along the optimal plan (x first, then y, then z towards each target)."""
+    """Moves every agent along the optimal plan (x first, then y, then z towards each target;
+    around no-fly cells, to the neighbour closest to the target by breadth-first distance)."""
 
     def __init__(self, task: TaskInfo, rng: np.random.Generator, core: PlumeCore | None = None,
                  source_cells: np.ndarray | None = None):
@@ -171,6 +233,32 @@ class OraclePolicy:
         self.task = task
         self.cells = np.asarray(core.source_cells if source_cells is None else source_cells, dtype=np.int64)
         self.grid = np.asarray(task.grid_shape, dtype=np.int64)
+        blocked = None if core is None else core.blocked  # (n_maps, C) no-fly cells, or None
+        self.blocked = None if blocked is None else blocked.reshape(len(blocked), *self.task.grid_shape)
+        if self.blocked is not None:
+            self._nb = _neighbours(self.task.grid_shape)
+            self._stuck = np.concatenate([self.blocked.reshape(len(blocked), -1),
+                                          np.ones((len(blocked), 1), dtype=bool)], axis=1)  # + off the grid
+            self._fields: dict[int, np.ndarray] = {}  # map -> (M, C + 1) moves to each source
+
+    def _costs(self, pos, cells, map_index):
+        """The plan's move counts: Manhattan, or around the no-fly cells."""
+        return None if self.blocked is None else wall_costs(pos, cells, map_index, self.blocked)
+
+    def _wall_moves(self, pos, current, map_index) -> tuple[np.ndarray, np.ndarray]:
+        """Moves towards the targets around no-fly cells (E, N), and a move that stays put (-1: none)."""
+        for m in np.unique(map_index):
+            if int(m) not in self._fields:
+                flat = self.cells[m] @ np.array([self.grid[1] * self.grid[2], self.grid[2], 1])
+                field = wall_distances(self.blocked[m], flat)
+                self._fields[int(m)] = np.concatenate([field, np.full((len(flat), 1), _INF)], axis=1)
+        fields = np.stack([self._fields[int(m)] for m in map_index])  # (E, M, C + 1)
+        which = (self.cells[map_index][:, None, :, :] == current[:, :, None, :]).all(-1).argmax(-1)  # (E, N)
+        nb = self._nb[pos @ np.array([self.grid[1] * self.grid[2], self.grid[2], 1])]  # (E, N, 6)
+        ahead = np.take_along_axis(fields, which[..., None], 1)  # (E, N, C + 1)
+        moves = np.argmin(np.take_along_axis(ahead, nb, 2), axis=-1)
+        stuck = self._stuck[map_index[:, None, None], nb]
+        return moves, np.where(stuck.any(-1), np.argmax(stuck, -1), -1)
 
     def select_rows(self, state: dict, rows: np.ndarray) -> dict:
         """Memory of a subset of rows (lets the runner drop finished episodes)."""
@@ -210,8 +298,11 @@ class OraclePolicy:
         current = np.take_along_axis(targets, np.minimum(pointer, last)[..., None, None], 2)[:, :, 0]
         done = pointer >= length
         diff = current - pos
-        actions = _toward(diff)
-        blocked = _blocked_move(pos, self.grid)  # -1 where every move stays on the grid
+        if self.blocked is None:
+            actions = _toward(diff)
+            blocked = _blocked_move(pos, self.grid)  # -1 where every move stays on the grid
+        else:
+            actions, blocked = self._wall_moves(pos, current, env_state.map_index)
         at_target = (diff == 0).all(-1)  # only before the first move: start on a source
         stay = np.where(blocked >= 0, blocked, np.where(pos[..., 0] > 0, 1, 0))
         actions = np.where(at_target | done, stay, actions)
@@ -227,14 +318,15 @@ class OraclePolicy:
         state["moved"][row] = False
         if len(alive) == 0 or len(cells) == 0:
             return
-        _, orders = plan(pos[alive][None], cells[None], self.grid)
+        _, orders = plan(pos[alive][None], cells[None], self.grid,
+                         self._costs(pos[alive][None], cells[None], env_state.map_index[row:row + 1]))
         for i, agent in enumerate(alive):
             order = orders[0, i][orders[0, i] >= 0]
             state["targets"][row, agent, : len(order)] = cells[order]
             state["length"][row, agent] = len(order)
 
     def _plan_rows(self, state, rows, pos, map_index) -> None:
-        _, orders = plan(pos, self.cells[map_index], self.grid)
+        _, orders = plan(pos, self.cells[map_index], self.grid, self._costs(pos, self.cells[map_index], map_index))
         for key in ("targets", "length", "pointer", "moved"):
             state[key][rows] = 0
         valid = orders >= 0
