@@ -207,3 +207,17 @@ def test_sigterm_is_handled_as_sigint(monkeypatch, capsys):
     assert run(["compare", "x.json"]) == 130
     assert "interrupted" in capsys.readouterr().err
     assert signal.getsignal(signal.SIGTERM) == before, "the handler is restored"
+
+
+def test_a_closed_output_pipe_ends_the_cli_quietly(tmp_path):
+    import subprocess
+    import sys
+
+    from pathlib import Path
+
+    script = Path(sys.executable).with_name("plumetrace")  # the console script beside this interpreter
+    proc = subprocess.Popen([str(script), "suite", "make", "--episodes", "5", "--out", str(tmp_path / "s.json")],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()  # the reader is gone before the command writes (`... | head -0`)
+    _, err = proc.communicate(timeout=120)
+    assert b"Traceback" not in err and proc.returncode in (0, 141)

@@ -7,6 +7,7 @@ this file only wires them together and turns bad input into a one-line message w
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from plumetrace.errors import PlumetraceError
@@ -43,7 +44,6 @@ RESUME_FIXED = ("--algo", "--preset", "--agents", "--seed")
 def check_train_args(args, argv: list[str]) -> None:
     """Argument checks of ``train`` made before any work: --resume refuses the flags it would
     ignore, and --out must be a folder this process can write (or a path it can create)."""
-    import os
     from pathlib import Path
 
     from plumetrace.errors import check
@@ -76,6 +76,10 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("plumetrace: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the reader went away (`plumetrace compare ... | head`): stop quietly
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # so the interpreter's final flush does not complain
+        return 141
     finally:
         if previous is not None:
             import signal
@@ -88,7 +92,6 @@ def _sigterm_as_sigint():
     passed on as SIGINT, so whatever handles Ctrl-C at that moment (a trainer's checkpoint on
     interrupt, or Python's KeyboardInterrupt) handles it. Returns the previous handler (None when
     signals cannot be handled here, e.g. off the main thread)."""
-    import os
     import signal
     import threading
 
