@@ -198,3 +198,32 @@ def test_wall_distances_are_manhattan_without_walls_and_detour_around_them():
     dist = wall_distances(wall, np.array([0]))[0].reshape(5, 4, 3)
     assert dist[4, 0, 0] == 4 + 2 * 3  # along x, plus up to y = 3 and back down
     assert (dist[wall] > 10**9).all()
+
+
+def test_older_result_files_compare_beside_new_ones(capsys):
+    """A result file from before the fault KPIs (benchmarks/results/greedy.json) shows "-" in
+    their rows and still compares."""
+    from pathlib import Path
+
+    old = Path(__file__).resolve().parents[2] / "benchmarks" / "results" / "greedy.json"
+    assert "eval/moves_mean" not in json.loads(old.read_text())["metrics"]
+    assert main(["compare", str(old)]) == 0
+    rows = {line.split("  ")[0]: line.split()[-1] for line in capsys.readouterr().out.splitlines() if "  " in line}
+    assert rows["Moves (energy, mean)"] == "-" and rows["Drones alive at end (mean)"] == "-"
+
+
+def test_a_damaged_faults_entry_is_refused(dataset, tmp_path):
+    from plumetrace.evaluation.suite import _checksum
+
+    path = save_suite(make_suite(dataset, n_episodes=6, faults="failures"), tmp_path / "s.json")
+    data = json.loads(path.read_text())
+    data.pop("checksum")
+    data["faults"]["config"]["failures"] = -1
+    path.write_text(json.dumps({**data, "checksum": _checksum(data)}))
+    with pytest.raises(PlumetraceError, match="failures=-1 must be an integer >= 0"):
+        load_suite(path)
+    data["faults"]["config"]["failures"] = 1
+    data["faults"]["fail_steps"] = data["faults"]["fail_steps"][:3]
+    path.write_text(json.dumps({**data, "checksum": _checksum(data)}))
+    with pytest.raises(PlumetraceError, match="damaged"):
+        load_suite(path)
