@@ -246,10 +246,11 @@ def _play(policy, core, suite, rows, record_paths, keyed) -> dict:
                                                   sense=lambda s: _readings(core, s, field_max, noise))
         previous, flat = flat, core.flat(state.positions)
         active = np.flatnonzero(~done)
-        res["reward"][live[active]] += reward[active]
-        res["moves"][live[active]] += (flat[active] != previous[active]).sum(axis=1)
-        res["collisions"][live[active]] += collision_pairs(flat[active], None if flying is None else flying[active])
-        _mark(visited, live[active], flat[active])
+        rows_active = live[active]
+        res["reward"][rows_active] += reward[active]
+        res["moves"][rows_active] += moved_count(flat, previous)[active]
+        res["collisions"][rows_active] += collision_pairs(flat, flying)[active]
+        _mark(visited, rows_active, flat[active])
         if trail is not None:
             trail.append(state.positions.copy())
         ended = ~done & (terminated | truncated)
@@ -290,6 +291,15 @@ def _select_state(state: CoreState, keep: np.ndarray) -> CoreState:
 def _readings(core: PlumeCore, state, field_max: np.ndarray, noise: EpisodeNoise) -> np.ndarray:
     conc = core.fields[state.map_index[:, None], core.flat(state.positions)]
     return episode_readings(core.config.sensor, conc, state.noise_k, field_max, noise)
+
+
+def moved_count(flat: np.ndarray, previous: np.ndarray) -> np.ndarray:
+    """(E,) drones whose cell changed, from flat cells (E, N) after and before a step (a column
+    loop: NumPy's reductions over a short last axis are slow)."""
+    count = (flat[:, 0] != previous[:, 0]).astype(np.int64)
+    for i in range(1, flat.shape[1]):
+        count += flat[:, i] != previous[:, i]
+    return count
 
 
 def _mark(visited: np.ndarray, rows: np.ndarray, flat: np.ndarray) -> None:
