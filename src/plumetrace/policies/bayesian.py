@@ -49,7 +49,8 @@ from plumetrace.envs.core import FIND_REWARD, CoreState
 from plumetrace.envs.sensors import SensorConfig
 from plumetrace.errors import check
 from plumetrace.policies import belief as B
-from plumetrace.policies.base import TaskInfo, split_observation
+from plumetrace.policies.base import TaskInfo, fault_view, split_observation
+from plumetrace.policies.classical import reckon
 
 
 @dataclass(frozen=True)
@@ -119,6 +120,10 @@ class BayesState:
     probe_goal: np.ndarray  # (E, N, 3) int64 each agent's last probe goal, -1: none
     floor_log: np.ndarray  # (E,) realistic sensor: log of the smallest positive reading
     ended: np.ndarray  # (E,) bool
+    guess: np.ndarray  # (E, N, 3) int64 faults: the cells planned from last step (dead reckoning)
+    last_act: np.ndarray  # (E, N) int64 faults: the actions given last step
+    was_alive: np.ndarray  # (E, N) bool faults: alive before this step (so it made a move)
+    finder: np.ndarray  # (E, N) bool faults: drones a find of this step may be credited to
     last_cell_logp: np.ndarray | None = None  # (E, n_cells) float32, for drawing
     shadow: "BayesState | None" = None  # the belief given the best cell's hypothesis (``condition_prob``)
 
@@ -173,7 +178,9 @@ class BayesPolicy:
             conf_lq=np.zeros((E, self.n_src)), src_cell=np.full((E, self.n_src), -1, np.int64),
             n_found=np.full(E, -1, np.int64), pending=np.zeros(E, np.int64),
             probe_goal=np.full((E, self.n_agents, 3), -1, np.int64), floor_log=np.full(E, np.inf),
-            ended=np.zeros(E, bool))
+            ended=np.zeros(E, bool), guess=np.zeros((E, self.n_agents, 3), np.int64),
+            last_act=np.zeros((E, self.n_agents), np.int64), was_alive=np.ones((E, self.n_agents), bool),
+            finder=np.ones((E, self.n_agents), bool))
 
     def select_rows(self, state: BayesState, keep: np.ndarray) -> BayesState:
         """The memory of a subset of rows, in order (the runner drops ended episodes)."""
@@ -198,6 +205,8 @@ class BayesPolicy:
         st.probe_goal[rows] = -1
         st.floor_log[rows] = np.inf
         st.ended[rows] = False
+        st.was_alive[rows] = True
+        st.finder[rows] = True
         if st.shadow is not None:
             self._reset_rows(st.shadow, rows)
 
@@ -215,10 +224,26 @@ class BayesPolicy:
         start = np.asarray(episode_start, dtype=bool)
         if start.any():
             self._reset_rows(state, np.flatnonzero(start))
+        faulty = bool(getattr(self.task, "faults", False))
+        if faulty:  # docs/faults.md: fold, mark and credit only current entries
+            alive, current = fault_view(observation, self.n_agents)
+            # plan a drone out of contact from where its last command took it (dead reckoning)
+            pos = reckon(cells, current | ~alive | start[:, None], state.guess, state.last_act,
+                         np.asarray(self.task.grid_shape))
+            readings = np.where(current, readings, np.nan)  # NaN: unused (kind 0), never the sentinel
+            state.finder = np.where(start[:, None], True, current & state.was_alive)
+            state.was_alive = alive.copy()
+        else:
+            alive = current = None
+            pos = cells
         moved = np.flatnonzero(~start)
         if len(moved):
             flat = self.lattice.flat(cells[moved])
-            state.visited[np.repeat(moved, self.n_agents), flat.ravel()] = True
+            if faulty:
+                state.visited[np.repeat(moved, self.n_agents)[current[moved].ravel()],
+                              flat.ravel()[current[moved].ravel()]] = True
+            else:
+                state.visited[np.repeat(moved, self.n_agents), flat.ravel()] = True
         if env_state is not None:
             found = env_state.found.sum(axis=1)
         elif reward is not None:
@@ -232,7 +257,7 @@ class BayesPolicy:
             state.n_found = np.asarray(found, dtype=np.int64)
         else:
             state.n_found[:] = -1
-        rows = np.flatnonzero(~state.ended)
+        rows = np.flatnonzero(~state.ended if alive is None else ~state.ended & alive.any(axis=1))
         actions = np.zeros((E, self.n_agents), dtype=np.int64)
         if len(rows) == 0:
             return actions, state
@@ -241,7 +266,10 @@ class BayesPolicy:
             self._observe_shadow(state, rows, readings[rows], cells[rows])
         for lo in range(0, len(rows), self.config.chunk):
             part = rows[lo:lo + self.config.chunk]
-            actions[part] = self._plan(state, part, cells[part])
+            actions[part] = self._plan(state, part, pos[part], None if alive is None else alive[part])
+        if faulty:
+            state.guess = pos.copy()
+            state.last_act = actions.copy()
         return actions, state
 
     # ---- belief update ----------------------------------------------------------------------
@@ -420,6 +448,9 @@ class BayesPolicy:
         score, lq, cell_logp, best = self._score(st, rows, mask_visited=False)
         for i, r in enumerate(rows):
             agent_cells = self.lattice.flat(pos[i])
+            if not st.finder[r].all():  # faults: only a drone that moved and reported this step
+                alive_now = st.was_alive[r]  # alive after the step: made a move in it
+                agent_cells = agent_cells[st.finder[r] if st.finder[r].any() else alive_now]
             for _ in range(int(st.pending[r])):
                 free = np.flatnonzero(st.src_cell[r] < 0)
                 fresh = ~np.isin(agent_cells, st.src_cell[r])
@@ -460,18 +491,19 @@ class BayesPolicy:
             score, lq, cell_logp, best = self._score(st, rows)
         return score, lq, cell_logp, best
 
-    def _plan(self, st: BayesState, rows: np.ndarray, pos: np.ndarray) -> np.ndarray:
-        """Joint actions (R, N) for agents at pos (R, N, 3)."""
+    def _plan(self, st: BayesState, rows: np.ndarray, pos: np.ndarray, alive: np.ndarray | None = None) -> np.ndarray:
+        """Joint actions (R, N) for agents at pos (R, N, 3); with faults only the drones ``alive``
+        (R, N) get goals."""
         score, lq, cell_logp, best = self._confirm(st, rows, pos)
         if st.last_cell_logp is not None and st.last_cell_logp.shape[0] == st.visited.shape[0]:
             st.last_cell_logp[rows] = cell_logp
         if self.record_belief and rows[0] == 0:
             self.belief_history.append(np.exp(cell_logp[0].astype(np.float64)))
-        avail = np.ones(pos.shape[:2], bool)
+        avail = np.ones(pos.shape[:2], bool) if alive is None else alive
         goal, free, cand = self._goals(st, rows, pos, score, cell_logp, best, avail, probe=False)
         planned = np.zeros(len(rows), bool)
         if st.shadow is not None:
-            planned = self._plan_next_source(st, rows, pos, lq, cell_logp, best, goal, free)
+            planned = self._plan_next_source(st, rows, pos, lq, cell_logp, best, goal, free, alive)
         rest = np.flatnonzero(~planned & free.any(axis=1))  # the other rows' free agents probe here
         if len(rest):
             goal[rest] = self._probe(st, rows[rest], pos[rest], free[rest], goal[rest], score[rest], cand[rest],
@@ -479,7 +511,7 @@ class BayesPolicy:
         st.probe_goal[rows[~planned]] = np.where(free[:, :, None], goal, -1)[~planned]
         return move_towards(pos, goal, np.asarray(self.task.grid_shape))
 
-    def _plan_next_source(self, st, rows, pos, lq, cell_logp, best, goal, free) -> np.ndarray:
+    def _plan_next_source(self, st, rows, pos, lq, cell_logp, best, goal, free, alive=None) -> np.ndarray:
         """Where the belief's best cell is likely (P >= ``condition_prob``) and another source
         remains, the agent heading there keeps its goal and the others plan on the belief
         over the next source given that cell's best hypothesis (``st.shadow``: the readings it
@@ -491,8 +523,12 @@ class BayesPolicy:
         rr = np.arange(len(rows))
         top = cell_logp.argmax(axis=1)
         chaser = (~free) & (L.flat(goal) == top[:, None])  # (R, N): the agents sent to the best cell
+        others = ~chaser
+        if alive is not None:  # faults: the chaser and the others must be alive
+            chaser &= alive
+            others = alive & ~chaser
         use = ((self._remaining(st, rows) >= 2) & (cell_logp[rr, top] >= np.log(cfg.condition_prob))
-               & chaser.any(axis=1) & (~chaser).any(axis=1))
+               & chaser.any(axis=1) & others.any(axis=1))
         sh.conf_hyp[rows[~use]] = STALE
         if not use.any():
             return use
@@ -515,7 +551,7 @@ class BayesPolicy:
         s3[np.arange(len(r_use)), :, top[i_use]] = B.NEG
         cell_logp_s[np.arange(len(r_use)), top[i_use]] = -np.inf
         sh.probe_goal[r_use] = st.probe_goal[r_use]
-        avail = ~chaser[i_use]
+        avail = others[i_use]
         goal_s, free_s, _ = self._goals(sh, r_use, pos[i_use], score_s, cell_logp_s, best_s, avail)
         goal[i_use] = np.where(avail[:, :, None], goal_s, goal[i_use])
         st.probe_goal[r_use] = np.where((avail & free_s)[:, :, None], goal_s, -1)

@@ -1,0 +1,133 @@
+"""The Bayesian planner under UAV faults (issue 13, docs/faults.md): it folds, marks and credits only
+current entries, never the failed-drone sentinel, gives goals only to live drones, and stays
+bit-identical without faults."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from plumetrace.envs.core import FIND_REWARD
+from plumetrace.envs.faults import FAILED_READING, FaultConfig
+from plumetrace.evaluation.runner import make_suite_policy, run_suite
+from plumetrace.evaluation.suite import make_suite
+from plumetrace.policies.base import TaskInfo, fault_view
+from plumetrace.policies.bayesian import BayesPolicy
+from plumetrace.scenarios import GeneratorConfig, GridConfig, generate
+
+PROFILES = ("none", "failures", "blackouts", "battery", "harsh")
+# the planner before it knew faults (commit 746f3ad), N = 2 on the suite below: steps per episode
+BEFORE_STEPS = [15, 46, 16, 32, 18, 16, 11, 19, 48, 31, 13, 47, 10, 28, 34, 43, 19, 54, 21, 20, 18, 37, 10, 12]
+
+
+@pytest.fixture(scope="module")
+def dataset():
+    return generate(GeneratorConfig(grid=GridConfig(8, 8, 8), n_maps=6, n_train=2))
+
+
+def _run(dataset, suite, **kw):
+    return run_suite(make_suite_policy("bayes", suite, dataset), suite, dataset, progress=False, **kw)
+
+
+def test_profile_none_and_inert_faults_play_the_steps_of_before(dataset):
+    suite = make_suite(dataset, n_episodes=24, n_agents=2, max_steps=300, seed=11)
+    none = make_suite(dataset, n_episodes=24, n_agents=2, max_steps=300, seed=11, faults="none")
+    inert = dataclasses.replace(suite, faults=FaultConfig(battery_moves=10**6), fault_profile="inert",
+                                fail_steps=np.zeros((24, 2), dtype=np.int64))
+    plain = _run(dataset, suite, record_paths=True)
+    assert plain.steps.tolist() == BEFORE_STEPS
+    for other in (none, inert):  # the fault path with faults that never trigger: the same moves
+        got = _run(dataset, other, record_paths=True)
+        assert np.array_equal(got.steps, plain.steps)
+        assert all(np.array_equal(a, b) for a, b in zip(got.paths, plain.paths))
+
+
+def _counting(monkeypatch):
+    calls = {"rebuild": 0, "bad_avail": 0, "nan": 0}
+    rebuild, goals, act = BayesPolicy._rebuild, BayesPolicy._goals, BayesPolicy.act
+
+    def count_rebuild(self, st, row):
+        calls["rebuild"] += 1
+        return rebuild(self, st, row)
+
+    def check_act(self, observation, state, episode_start, env_state=None, reward=None):
+        self._alive_now = fault_view(observation, self.n_agents)[0] if self.task.faults else None
+        out = act(self, observation, state, episode_start, env_state, reward)
+        calls["nan"] += int(any(np.isnan(getattr(state.stats, f)).any() for f in state.stats.fields()))
+        return out
+
+    def check_goals(self, st, rows, pos, score, cell_logp, best, avail, probe=True):
+        if self._alive_now is not None:
+            calls["bad_avail"] += int((avail & ~self._alive_now[rows]).sum())
+        goal, free, cand = goals(self, st, rows, pos, score, cell_logp, best, avail, probe)
+        if self._alive_now is not None:
+            calls["bad_avail"] += int((free & ~self._alive_now[rows]).sum())
+        return goal, free, cand
+
+    monkeypatch.setattr(BayesPolicy, "_rebuild", count_rebuild)
+    monkeypatch.setattr(BayesPolicy, "act", check_act)
+    monkeypatch.setattr(BayesPolicy, "_goals", check_goals)
+    return calls
+
+
+def test_failures_no_goal_for_a_failed_drone_and_no_rebuilds_from_the_sentinel(dataset, monkeypatch):
+    calls = _counting(monkeypatch)
+    early = FaultConfig(failures=1, failure_step_low=1, failure_step_high=10)
+    suite = make_suite(dataset, n_episodes=24, n_agents=2, max_steps=300, seed=11, faults=early)
+    failed = _run(dataset, suite)
+    rebuilds_failed = calls["rebuild"]
+    assert calls["bad_avail"] == 0 and calls["nan"] == 0
+    calls["rebuild"] = 0
+    plain = _run(dataset, make_suite(dataset, n_episodes=24, n_agents=2, max_steps=300, seed=11))
+    # before the fix the sentinel forced a rebuild nearly every step (385 in 585 episode-steps)
+    assert rebuilds_failed <= 2 * calls["rebuild"] + 10
+    assert rebuilds_failed < 0.2 * failed.steps.sum()
+    assert failed.success.mean() >= 0.95 and plain.success.all()
+
+
+def _task(n_agents=1, n_sources=1):
+    return TaskInfo(grid_shape=(8, 8, 8), cell_size=1.0, n_agents=n_agents, n_sources=n_sources, wind_direction=0.0,
+                    scheme="briggs_rural", max_steps=300, observe_found_count=False, faults=True)
+
+
+def _obs(entries, alive, ages):
+    return np.array([[v for e in entries for v in e] + list(alive) + list(ages)], dtype=np.float64)
+
+
+def test_a_stale_reading_is_not_folded_again_and_the_sentinel_never():
+    policy = BayesPolicy(_task())
+    st = policy.initial_state(1)
+    _, st = policy.act(_obs([(0.0, 4, 4, 2)], [1], [0]), st, np.array([True]))
+    _, st = policy.act(_obs([(0.02, 5, 4, 2)], [1], [0]), st, np.array([False]))
+    snap = {f: getattr(st.stats, f).copy() for f in st.stats.fields()}
+    n_pos = int(st.n_pos[0])
+    for age in (1, 2, 3):  # the same message repeated while the radio is out
+        _, st = policy.act(_obs([(0.02, 5, 4, 2)], [1], [age]), st, np.array([False]))
+    for f, v in snap.items():
+        assert np.array_equal(getattr(st.stats, f), v), f
+    assert int(st.n_pos[0]) == n_pos
+    assert np.count_nonzero(~np.isnan(st.hist_y[0, : st.hist_len[0]])) == 2  # two delivered readings
+    assert st.visited[0].sum() == 1  # the start cell is not visited (no move)
+    _, st = policy.act(_obs([(FAILED_READING, 5, 4, 2)], [0], [0]), st, np.array([False]))
+    for f, v in snap.items():
+        assert np.array_equal(getattr(st.stats, f), v), f
+
+
+def test_a_find_goes_to_a_drone_that_moved_and_reported():
+    policy = BayesPolicy(_task(n_agents=2, n_sources=2))
+    st = policy.initial_state(1)
+    _, st = policy.act(_obs([(0.0, 1, 1, 1), (0.0, 6, 6, 2)], [1, 1], [0, 0]), st, np.array([True]),
+                       reward=np.zeros(1))
+    # drone 0's message is lost this step; drone 1 reports; the reward tells one find
+    _, st = policy.act(_obs([(0.0, 1, 1, 1), (0.5, 6, 5, 2)], [1, 1], [1, 0]), st, np.array([False]),
+                       reward=np.array([FIND_REWARD]))
+    assert st.src_cell[0].tolist() == [int(np.ravel_multi_index((6, 5, 2), (8, 8, 8))), -1]
+
+
+@pytest.mark.parametrize("profile", PROFILES)
+def test_the_planner_finishes_a_small_suite_under_every_profile(dataset, profile):
+    suite = make_suite(dataset, n_episodes=16, n_agents=2, max_steps=300, seed=12, faults=profile)
+    results = _run(dataset, suite)
+    assert results.success.mean() >= 0.9, results.success.mean()
