@@ -34,6 +34,15 @@ Each joint step, per episode:
 Of ``env_state`` only the found set is read (a test checks it): its count, and whether an
 episode has ended (the runner keeps stepping finished rows; those rows skip the update). In a
 plain Gymnasium / PettingZoo loop the global reward tells the same (``act(..., reward=...)``).
+Under UAV faults (``task.faults``, docs/faults.md) it reads ``fault_view``: only current entries
+(alive, message of this step) are folded and mark visited cells; a stale entry (radio dropout)
+or a failed drone's sentinel (``FAILED_READING``) is unused (NaN in the history: kind 0), so no
+evidence is counted twice and the sentinel never contradicts a confirmation. A drone out of
+contact is planned from where its last command took it (``classical.reckon``); only live drones
+get goals (and chase the best cell); a find goes to a drone that was alive before the step and
+reported in it (else, while the finder's message is lost, to a reckoned live drone). Without
+faults the decisions are bit-identical to before (tested). Under ``collision_rule="penalise"``
+the reward no longer tells finds exactly: pass ``env_state`` (the runner does).
 The per-hypothesis loops are compiled with numba (belief.py, ``_detect_kernel``,
 ``_systematic_draw``).
 """
