@@ -9,7 +9,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from plumetrace.envs.core import FIND_REWARD
+from plumetrace.envs.core import FIND_REWARD, MOVES
 from plumetrace.envs.faults import FAILED_READING, FaultConfig
 from plumetrace.evaluation.runner import make_suite_policy, run_suite
 from plumetrace.evaluation.suite import make_suite
@@ -115,15 +115,31 @@ def test_a_stale_reading_is_not_folded_again_and_the_sentinel_never():
         assert np.array_equal(getattr(st.stats, f), v), f
 
 
-def test_a_find_goes_to_a_drone_that_moved_and_reported():
+def test_a_find_goes_to_a_drone_that_moved_never_to_one_failing_in_the_step():
     policy = BayesPolicy(_task(n_agents=2, n_sources=2))
     st = policy.initial_state(1)
     _, st = policy.act(_obs([(0.0, 1, 1, 1), (0.0, 6, 6, 2)], [1, 1], [0, 0]), st, np.array([True]),
                        reward=np.zeros(1))
-    # drone 0's message is lost this step; drone 1 reports; the reward tells one find
-    _, st = policy.act(_obs([(0.0, 1, 1, 1), (0.5, 6, 5, 2)], [1, 1], [1, 0]), st, np.array([False]),
+    # drone 0 fails in this step (sentinel at its cell); drone 1 reports; the reward tells one find
+    _, st = policy.act(_obs([(FAILED_READING, 1, 1, 2), (0.5, 6, 5, 2)], [0, 1], [0, 0]), st, np.array([False]),
                        reward=np.array([FIND_REWARD]))
     assert st.src_cell[0].tolist() == [int(np.ravel_multi_index((6, 5, 2), (8, 8, 8))), -1]
+
+
+def test_a_find_while_the_finders_message_is_lost_goes_to_its_reckoned_cell():
+    policy = BayesPolicy(_task(n_agents=2, n_sources=2))
+    st = policy.initial_state(1)
+    acts, st = policy.act(_obs([(0.0, 1, 1, 1), (0.0, 6, 6, 2)], [1, 1], [0, 0]), st, np.array([True]),
+                          reward=np.zeros(1))
+    ahead = np.clip(np.array([1, 1, 1]) + MOVES[acts[0, 0]], 0, 7)  # where drone 0's command took it
+    assert st.finder[0].all()
+    # drone 0's message is lost; its entry repeats its start cell; drone 1 reports a zero
+    _, st = policy.act(_obs([(0.0, 1, 1, 1), (0.0, 6, 5, 2)], [1, 1], [1, 0]), st, np.array([False]),
+                       reward=np.array([FIND_REWARD]))
+    assert st.finder[0].all()  # both drones moved in the step: either may have found it
+    assert st.src_cell[0, 0] in (int(np.ravel_multi_index(tuple(ahead), (8, 8, 8))),
+                                 int(np.ravel_multi_index((6, 5, 2), (8, 8, 8))))
+    assert st.src_cell[0, 0] != int(np.ravel_multi_index((1, 1, 1), (8, 8, 8)))  # not the stale cell
 
 
 @pytest.mark.parametrize("profile", PROFILES)

@@ -39,8 +39,10 @@ Under UAV faults (``task.faults``, docs/faults.md) it reads ``fault_view``: only
 or a failed drone's sentinel (``FAILED_READING``) is unused (NaN in the history: kind 0), so no
 evidence is counted twice and the sentinel never contradicts a confirmation. A drone out of
 contact is planned from where its last command took it (``classical.reckon``); only live drones
-get goals (and chase the best cell); a find goes to a drone that was alive before the step and
-reported in it (else, while the finder's message is lost, to a reckoned live drone). Without
+get goals (and chase the best cell); a find goes to a drone that was alive before and after the
+step (a drone failing in it finds nothing), at its reported cell or, while its message is lost,
+at its reckoned cell (crediting only drones that reported put finds of drones out of contact on
+the wrong cell: 98.6 % and 106.6 steps under blackouts instead of 100 % and 54.5). Without
 faults the decisions are bit-identical to before (tested). Under ``collision_rule="penalise"``
 the reward no longer tells finds exactly: pass ``env_state`` (the runner does).
 The per-hypothesis loops are compiled with numba (belief.py, ``_detect_kernel``,
@@ -240,7 +242,9 @@ class BayesPolicy:
             pos = reckon(cells, current | ~alive | start[:, None], state.guess, state.last_act,
                          np.asarray(self.task.grid_shape))
             readings = np.where(current, readings, np.nan)  # NaN: unused (kind 0), never the sentinel
-            state.finder = np.where(start[:, None], True, current & state.was_alive)
+            # a find of this step: by a drone that made a move in it (alive before and after); a
+            # drone out of contact is at its reckoned cell (pos)
+            state.finder = np.where(start[:, None], True, alive & state.was_alive)
             state.was_alive = alive.copy()
         else:
             alive = current = None
@@ -457,9 +461,8 @@ class BayesPolicy:
         score, lq, cell_logp, best = self._score(st, rows, mask_visited=False)
         for i, r in enumerate(rows):
             agent_cells = self.lattice.flat(pos[i])
-            if not st.finder[r].all():  # faults: only a drone that moved and reported this step
-                alive_now = st.was_alive[r]  # alive after the step: made a move in it
-                agent_cells = agent_cells[st.finder[r] if st.finder[r].any() else alive_now]
+            if not st.finder[r].all():  # faults: only a drone alive before and after the step (it moved)
+                agent_cells = agent_cells[st.finder[r]]
             for _ in range(int(st.pending[r])):
                 free = np.flatnonzero(st.src_cell[r] < 0)
                 fresh = ~np.isin(agent_cells, st.src_cell[r])
