@@ -256,6 +256,7 @@ def test_large_margin_loss_by_hand():
 
 
 def test_dagger_teacher_labels_its_rows_in_the_learners_frame(tmp_path):
+    from plumetrace.learning.trainer import _rows_of
     from plumetrace.policies.registry import make_policy
     from plumetrace.scenarios import save
     from plumetrace.seeding import Streams
@@ -271,18 +272,13 @@ def test_dagger_teacher_labels_its_rows_in_the_learners_frame(tmp_path):
     obs, state = trainer.core.observation(trainer.env_state), trainer.env_state
     labels = trainer.teacher_labels(obs, state)
     twin = make_policy("bayes", trainer.task, Streams(config.seed).generator("policy"))
-    moves, _ = twin.act(obs[:4], twin.initial_state(4), np.ones(4, dtype=bool), _found_rows(state, 4))
+    moves, _ = twin.act(obs[:4], twin.initial_state(4), np.ones(4, dtype=bool), _rows_of(state, np.arange(4)))
     assert np.array_equal(frame.to_world(labels[:4]), moves) and (labels[4:] == -1).all()
     batch = Trainer(config, tmp_path / "run2", progress=False).collect_rollout()
     assert (batch.teacher[:4] >= 0).all() and (batch.teacher[4:] == -1).all()
     trainer.learn_rollout(batch)
     assert "demo_agree" in trainer.losses[-1]
 
-
-def _found_rows(state, k):
-    from types import SimpleNamespace
-
-    return SimpleNamespace(found=state.found[:k])
 
 
 def test_fault_features_read_alive_flags_and_ages_and_default_to_all_well():

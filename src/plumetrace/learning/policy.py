@@ -102,7 +102,8 @@ class QPolicy:
         n, found = self.task.n_agents, None
         first = np.asarray(episode_start, dtype=bool)
         if self.found_count:
-            if observation.shape[1] in (n * OBS_PER_AGENT + 1, n * (OBS_PER_AGENT + 2) + 1):  # with faults: +2N
+            per_drone = n * OBS_PER_AGENT + 2 * n * int(self.task.faults)  # faults add alive flags and ages
+            if observation.shape[1] == per_drone + 1:
                 found = observation[:, -1]
             else:
                 check(env_state is not None, "this model needs the found count (env_state) to act")
