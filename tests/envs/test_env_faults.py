@@ -57,6 +57,20 @@ def test_failure_draws_are_deterministic_per_seed(small_dataset):
     assert set(np.flatnonzero((a > 0).any(axis=0))) == {0, 1, 2}, "every drone can be the one that fails"
 
 
+def test_absent_drones_vary_the_team_size_and_leave_one_drone_flying(small_dataset):
+    core = core_with(small_dataset, n_agents=3, failures=1, absent=2, failure_step_low=5, failure_step_high=9)
+    steps = core.reset(600, np.random.default_rng(3)).fail_steps
+    absent = (steps == 1).sum(axis=1)
+    assert set(absent) == {0, 1, 2}, "every count of absent drones 0..absent is drawn"
+    failing = ((steps >= 5) & (steps <= 9)).sum(axis=1)
+    assert np.array_equal(failing, np.minimum(1, 2 - absent)), "the failures strike the others, never the last"
+    assert (((steps == 0) | (steps == 1) | ((steps >= 5) & (steps <= 9)))).all()
+    assert set(np.flatnonzero((steps == 1).any(axis=0))) == {0, 1, 2}, "any drone can be absent"
+    assert np.array_equal(steps, core.reset(600, np.random.default_rng(3)).fail_steps)
+    lone = core_with(small_dataset, n_agents=1, failures=1, absent=3).reset(50, np.random.default_rng(0)).fail_steps
+    assert (lone == 0).all(), "a lone drone is never absent, nor struck by the failures absent makes room for"
+
+
 def test_a_failed_drone_never_moves_again_and_shows_the_sentinel(small_dataset):
     core = core_with(small_dataset, n_agents=3, failures=1, failure_step_low=1, failure_step_high=20)
     rng = np.random.default_rng(1)

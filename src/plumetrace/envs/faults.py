@@ -44,6 +44,9 @@ class FaultConfig:
     """Earliest step a failure is drawn at (a drone failing at step s makes moves 1..s-1)."""
     failure_step_high: int = 50
     """Latest step a failure is drawn at."""
+    absent: int = 0
+    """Team-size variation: per episode a uniform count 0..absent (at most N - 1) of drones miss
+    the whole episode (they fail at step 1); the ``failures`` then strike the others, never the last."""
     dropout_probability: float = 0.0
     """Chance, per step and drone, that its message does not reach the swarm."""
     battery_moves: int = 0
@@ -54,7 +57,7 @@ class FaultConfig:
     """Reward subtracted per colliding drone pair and step under collision_rule "penalise"."""
 
     def __post_init__(self) -> None:
-        for name in ("failures", "failure_step_low", "failure_step_high", "battery_moves"):
+        for name in ("failures", "failure_step_low", "failure_step_high", "absent", "battery_moves"):
             value = getattr(self, name)
             check(isinstance(value, (int, np.integer)) and not isinstance(value, bool) and value >= 0,
                   f"faults {name}={value!r} must be an integer >= 0")
@@ -72,7 +75,7 @@ class FaultConfig:
     @property
     def enabled(self) -> bool:
         """Whether any fault is on (the observation then carries the alive and age entries)."""
-        return (self.failures > 0 or self.dropout_probability > 0 or self.battery_moves > 0
+        return (self.failures > 0 or self.absent > 0 or self.dropout_probability > 0 or self.battery_moves > 0
                 or self.collision_rule != "count")
 
     def to_dict(self) -> dict:
@@ -124,7 +127,10 @@ def resolve_profile(profile) -> tuple[str, FaultConfig]:
 def draw_failure_steps(config: FaultConfig, n_episodes: int, n_agents: int,
                        rng: np.random.Generator) -> np.ndarray:
     """(E, N) int64 failure step of every drone (NEVER = 0 for those that do not fail): which
-    drones fail (uniformly, without replacement), then their steps (uniform, inclusive)."""
+    drones fail (uniformly, without replacement), then their steps (uniform, inclusive). With
+    ``absent``, the absent drones are drawn first (step 1) and the failures among the rest."""
+    if config.absent > 0:
+        return _draw_with_absent(config, n_episodes, n_agents, rng)
     steps = np.zeros((n_episodes, n_agents), dtype=np.int64)
     k = min(config.failures, n_agents)
     if k == 0 or n_episodes == 0:
@@ -132,6 +138,20 @@ def draw_failure_steps(config: FaultConfig, n_episodes: int, n_agents: int,
     who = np.argsort(rng.random((n_episodes, n_agents)), axis=1)[:, :k]
     when = rng.integers(config.failure_step_low, config.failure_step_high + 1, size=(n_episodes, k))
     np.put_along_axis(steps, who, when, axis=1)
+    return steps
+
+
+def _draw_with_absent(config: FaultConfig, n_episodes: int, n_agents: int, rng: np.random.Generator) -> np.ndarray:
+    """draw_failure_steps with absent drones: a uniform order of the drones per episode; its first
+    ``absent_count`` drones are absent, the next ones (at most all but the last) fail in low..high."""
+    order = np.argsort(rng.random((n_episodes, n_agents)), axis=1)
+    n_absent = rng.integers(0, min(config.absent, n_agents - 1) + 1, size=n_episodes)
+    when = rng.integers(config.failure_step_low, config.failure_step_high + 1, size=(n_episodes, n_agents))
+    rank = np.arange(n_agents)[None, :]
+    n_failing = np.minimum(config.failures, n_agents - 1 - n_absent)[:, None]
+    by_rank = np.where(rank < n_absent[:, None], 1, np.where(rank < n_absent[:, None] + n_failing, when, NEVER))
+    steps = np.zeros((n_episodes, n_agents), dtype=np.int64)
+    np.put_along_axis(steps, order, by_rank, axis=1)
     return steps
 
 

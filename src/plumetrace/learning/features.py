@@ -31,9 +31,13 @@ is slow to learn to remember. The visited cells are kept by the policy (QMemory.
 
 from __future__ import annotations
 
+import re
+from dataclasses import dataclass
+
 import numpy as np
 
 from plumetrace.envs.core import MOVES, OBS_PER_AGENT
+from plumetrace.errors import PlumetraceError
 
 FEATURES_PER_AGENT = 6
 FINE_LOW, FINE_HIGH = -12.0, 4.0
@@ -43,6 +47,7 @@ DELTA_PER_AGENT = 2
 
 
 FAULT_PER_AGENT = 2
+_DRONE_COLUMN = re.compile(r"a\d+\.")
 AGE_HORIZON = 16.0
 """Message ages are scaled by this many steps (and capped at 1): older news is simply old."""
 
@@ -69,6 +74,45 @@ def feature_names(n_agents: int, found_count: bool, delta: bool = False, visits:
     if faults:
         names += [f"a{i}.alive" for i in agents] + [f"a{i}.age" for i in agents]
     return names + (["found"] if found_count else [])
+
+
+@dataclass(frozen=True)
+class TeamLayout:
+    """Where a permutation-invariant network finds each drone's block among the feature columns."""
+
+    keys: tuple[str, ...]
+    """The per-drone feature names, in block order (zero, coarse, ..., alive, age)."""
+    blocks: np.ndarray
+    """(N, len(keys)) int64: drone i's columns, in ``keys`` order."""
+    swarm: tuple[str, ...]
+    """The names of the swarm's own columns (the found count), after the blocks."""
+    swarm_columns: np.ndarray
+    """(len(swarm),) int64: their columns."""
+
+    @property
+    def alive(self) -> int:
+        """The place of ``alive`` in a block, -1 without fault features (every drone counts)."""
+        return self.keys.index("alive") if "alive" in self.keys else -1
+
+
+def team_layout(names: list[str], n_agents: int) -> TeamLayout:
+    """The TeamLayout of the columns ``names`` (feature_names) of an N-drone task."""
+    keys = tuple(name.split(".", 1)[1] for name in names if name.startswith("a0."))
+    index = {name: i for i, name in enumerate(names)}
+    missing = [f"a{i}.{k}" for i in range(n_agents) for k in keys if f"a{i}.{k}" not in index]
+    if missing:
+        raise PlumetraceError(f"feature columns lack {missing[0]!r}: every drone needs the same block")
+    blocks = np.array([[index[f"a{i}.{k}"] for k in keys] for i in range(n_agents)], dtype=np.int64)
+    swarm = tuple(name for name in names if not _DRONE_COLUMN.match(name))
+    return TeamLayout(keys, blocks.reshape(n_agents, len(keys)), swarm,
+                      np.array([index[name] for name in swarm], dtype=np.int64))
+
+
+def columns_of(learner: dict, n_agents: int, found_count: bool) -> list[str]:
+    """feature_names of a model trained with the learner settings ``learner`` (a LearnerConfig's
+    fields, as a model file stores them; options it lacks are off) for an N-drone task."""
+    return feature_names(n_agents, found_count, bool(learner.get("delta_features")), bool(learner.get("visit_features")),
+                         int(learner.get("visit_reach", 1)), bool(learner.get("fault_features")))
 
 
 def fault_features(observation: np.ndarray, n_agents: int) -> np.ndarray:

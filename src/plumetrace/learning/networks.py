@@ -22,6 +22,12 @@ Two options beyond the paper (the ``fast`` preset uses both):
   data, and its LSTM runs all agents' rows in one call.
 - ``layer_norm=True``: LayerNorm (per agent affine) on the embedding and the LSTM output, as in
   PQN (Gallici et al. 2025), which keeps Q-learning without a target network stable.
+- ``teammates=TeamLayout`` (with ``shared``; the published follow-up's permutation-invariant
+  teammate encoder): no agent index and no joint input layer. Agent i's embedding is
+  W_own [own block, swarm columns] + W_mate mean_j(block_j) + W_mix mean_j relu(W_pair [block_j,
+  own block]) + count w_count over its live teammates j != i (Deep Sets, Zaheer et al. 2017; a
+  teammate is live while its alive flag is set). No weight depends on N, so one model acts for
+  any team size, and a failed teammate drops out of the means instead of leaving a hole.
 
 Shapes: agents N first, then batch B, then time T: x (N, B, T, F), prev_action (N, B, T) int64
 with N_ACTIONS meaning "none"; Q (N, B, T, 6). Recurrent state: (h, c), each (N, B, H).
@@ -35,6 +41,7 @@ import torch
 from torch import nn
 
 from plumetrace.envs.core import N_ACTIONS
+from plumetrace.errors import check
 
 NO_ACTION = N_ACTIONS  # previous-action index at an episode's first step
 BIG_BATCH = 512
@@ -57,6 +64,12 @@ def _dense(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return y.reshape(*shape[:-1], w.shape[-1])
 
 
+def _linear(x: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+    """Per-agent dense layer without bias: x (N, ..., F) -> (N, ..., F_out)."""
+    shape = x.shape
+    return torch.bmm(x.reshape(shape[0], -1, shape[-1]), w).reshape(*shape[:-1], w.shape[-1])
+
+
 def _layer_norm(x: torch.Tensor, gain: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
     """LayerNorm over the last axis with per-agent affine gain/bias (n, 1, F) on x (n, ..., F)."""
     y = torch.nn.functional.layer_norm(x, x.shape[-1:])
@@ -69,16 +82,33 @@ class QNetwork(nn.Module):
 
     def __init__(self, n_agents: int, n_features: int, hidden: int, embed: int, action_embed: int,
                  recurrent: bool, action_input: bool, seed: int = 0, shared: bool = False,
-                 layer_norm: bool = False):
+                 layer_norm: bool = False, teammates=None):
         super().__init__()
         self.n_agents, self.hidden = n_agents, hidden
         self.recurrent, self.action_input = recurrent, action_input
         self.shared, self.layer_norm = shared, layer_norm
+        self.teammates = teammates
+        if teammates is not None:
+            check(shared, "the teammate encoder needs shared weights (learner shared=true)")
+            check(teammates.blocks.shape[0] == n_agents,
+                  f"the team layout has {teammates.blocks.shape[0]} drones, the network {n_agents}")
+            # not saved: the weights are the same for every team size, the columns are not
+            self.register_buffer("blocks", torch.from_numpy(teammates.blocks), persistent=False)
+            self.register_buffer("swarm_columns", torch.from_numpy(teammates.swarm_columns), persistent=False)
+            self.register_buffer("not_self", ~torch.eye(n_agents, dtype=torch.bool), persistent=False)
         k = 1 if shared else n_agents  # the weights' agent axis
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(int(seed))  # weights depend on the seed only, never on global state
-            self.obs_w, self.obs_b = _stacked(k, n_features, embed)
-            if shared:
+            if teammates is not None:
+                block = len(teammates.keys)
+                self.obs_w, self.obs_b = _stacked(1, block + len(teammates.swarm), embed)
+                self.mate_w, _ = _stacked(1, block, embed)
+                self.pair_w, self.pair_b = _stacked(1, 2 * block, embed)
+                self.mix_w, _ = _stacked(1, embed, embed)
+                self.count_w = nn.Parameter(torch.zeros(1, 1, embed))
+            else:
+                self.obs_w, self.obs_b = _stacked(k, n_features, embed)
+            if shared and teammates is None:
                 self.agent_emb = nn.Parameter(torch.zeros(n_agents, 1, embed))
             width = embed
             if action_input:
@@ -101,8 +131,11 @@ class QNetwork(nn.Module):
 
     def embed(self, x: torch.Tensor, prev_action: torch.Tensor) -> torch.Tensor:
         """LSTM input (N, B, T, width): observation embedding [+ previous-action embedding]."""
-        z = _dense(x, self._w(self.obs_w), self._w(self.obs_b))
-        if self.shared:
+        if self.teammates is not None:
+            z = self._team_embed(x)
+        else:
+            z = _dense(x, self._w(self.obs_w), self._w(self.obs_b))
+        if self.shared and self.teammates is None:
             z = z + self.agent_emb.view(self.n_agents, *([1] * (z.dim() - 2)), -1)
         if self.layer_norm:
             z = _layer_norm(z, self._w(self.ln_in[0]), self._w(self.ln_in[1]))
@@ -112,6 +145,24 @@ class QNetwork(nn.Module):
             table = self.act_emb.expand(self.n_agents, -1, -1) if self.shared else self.act_emb
             z = torch.cat([z, table[agent, prev_action]], dim=-1)
         return z
+
+    def _team_embed(self, x: torch.Tensor) -> torch.Tensor:
+        """The teammate encoder's embedding (module docstring): x (N, ..., F) -> (N, ..., embed)."""
+        N = self.n_agents
+        blocks = x[..., self.blocks]  # (N, ..., N, block): row i sees every drone's block
+        own = blocks.diagonal(dim1=0, dim2=-2).movedim(-1, 0)  # (N, ..., block)
+        mate = self.not_self.view(N, *([1] * (x.dim() - 2)), N).expand(blocks.shape[:-1])
+        if self.teammates.alive >= 0:
+            mate = mate & (blocks[..., self.teammates.alive] > 0.5)
+        weight = mate.to(x.dtype).unsqueeze(-1)  # (N, ..., N, 1)
+        count = weight.sum(dim=-2)  # (N, ..., 1) live teammates
+        per = 1.0 / count.clamp(min=1.0)
+        pair = torch.relu(_dense(torch.cat([blocks, own.unsqueeze(-2).expand_as(blocks)], dim=-1),
+                                 self._w(self.pair_w), self._w(self.pair_b)))
+        z = _dense(torch.cat([own, x[..., self.swarm_columns]], dim=-1), self._w(self.obs_w), self._w(self.obs_b))
+        z = z + _linear((blocks * weight).sum(dim=-2) * per, self._w(self.mate_w))
+        z = z + _linear((pair * weight).sum(dim=-2) * per, self._w(self.mix_w))
+        return z + count * self.count_w.view(1, *([1] * (x.dim() - 2)), -1)
 
     def head(self, y: torch.Tensor) -> torch.Tensor:
         """Q-values (N, ..., 6) from the LSTM (or middle layer) output."""

@@ -21,6 +21,7 @@ comes from the task (TaskInfo.wind_direction, the swarm's anemometer).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,7 +29,7 @@ import torch
 
 from plumetrace.envs.core import N_ACTIONS, OBS_PER_AGENT
 from plumetrace.errors import check
-from plumetrace.learning.features import action_masks, mark_visited, neighbour_visits, scale_observation
+from plumetrace.learning.features import action_masks, columns_of, mark_visited, neighbour_visits, scale_observation
 from plumetrace.learning.frame import WindFrame
 from plumetrace.learning.networks import NO_ACTION, QNetwork
 from plumetrace.policies.base import TaskInfo, split_observation
@@ -223,19 +224,22 @@ def load_policy(path, task: TaskInfo, rng: np.random.Generator | None = None, ep
     one thread was 12x faster than two on this project's busy 2-core machine."""
     from plumetrace.learning.checkpoint import load_model
 
+    from plumetrace.learning.qlearner import LearnerConfig, make_network
+
     if threads is not None:
         torch.set_num_threads(int(threads))
 
     model = load_model(path)
     cfg = model["learner"]
-    check(int(model["n_agents"]) == task.n_agents,
-          f"model {str(path)!r} was trained for {model['n_agents']} agents; the task has {task.n_agents}")
+    check(int(model["n_agents"]) == task.n_agents or bool(cfg.get("teammates")),
+          f"model {str(path)!r} was trained for {model['n_agents']} agents; the task has {task.n_agents} "
+          f"(only a model with the teammate encoder acts for another team size)")
     check(tuple(model["grid_shape"]) == tuple(task.grid_shape),
           f"model {str(path)!r} was trained on grid {tuple(model['grid_shape'])}; the task's is {task.grid_shape}")
-    network = QNetwork(task.n_agents, int(model["n_features"]), hidden=cfg["hidden"], embed=cfg["embed"],
-                       action_embed=cfg["action_embed"], recurrent=cfg["recurrent"],
-                       action_input=cfg["action_input"], shared=bool(cfg.get("shared", False)),
-                       layer_norm=bool(cfg.get("layer_norm", False)))
+    columns = columns_of(cfg, task.n_agents, bool(model["found_count"]))
+    known = {f.name for f in dataclasses.fields(LearnerConfig)}
+    network = make_network(LearnerConfig(**{k: v for k, v in cfg.items() if k in known}), task.n_agents,
+                           len(columns), columns=columns)
     network.load_state_dict(model["state_dict"])
     network.eval()
     return QPolicy.of(network, task, cfg, bool(model["found_count"]), epsilon=epsilon, rng=rng)

@@ -79,6 +79,9 @@ class LearnerConfig:
     current when the task has no faults), so a model can work on after a teammate fails."""
     shared: bool = False
     """One network for every agent, with a learned agent-index embedding (beyond the paper)."""
+    teammates: bool = False
+    """With shared: the permutation-invariant teammate encoder instead of the agent index and the
+    joint input layer (networks.py), so one model acts for any team size (docs/faults.md)."""
     layer_norm: bool = False
     """LayerNorm on the embedding and the LSTM output, as in PQN (beyond the paper)."""
     wind_frame: bool = False
@@ -112,6 +115,7 @@ class LearnerConfig:
             check(math.isfinite(value) and value >= 0, f"learner {name}={value!r} must be >= 0")
         check(math.isfinite(self.reward_scale) and self.reward_scale > 0,
               f"learner reward_scale={self.reward_scale!r} must be > 0")
+        check(self.shared or not self.teammates, "learner teammates=true needs shared=true (one network for all)")
 
 
 def epsilon_at(episode: float, explore_episodes: int, eps_max: float, eps_min: float, decay: float) -> float:
@@ -126,10 +130,10 @@ class QLearner:
     """Online and target networks of every agent, and their optimiser."""
 
     def __init__(self, config: LearnerConfig, n_agents: int, n_features: int, seed: int = 0,
-                 device: str = "cpu"):
+                 device: str = "cpu", columns: list[str] | None = None):
         self.config = config
         self.device = torch.device(device)
-        self.online = make_network(config, n_agents, n_features, seed).to(self.device)
+        self.online = make_network(config, n_agents, n_features, seed, columns).to(self.device)
         self.target = copy.deepcopy(self.online)
         for p in self.target.parameters():
             p.requires_grad_(False)
@@ -142,14 +146,14 @@ class QLearner:
         fault features) starts with zero weights on the new ones, so it first acts exactly as it
         did. Any other difference of shape is refused in one line."""
         from plumetrace.learning.checkpoint import load_model
-        from plumetrace.learning.features import feature_names
+        from plumetrace.learning.features import columns_of
 
         model = load_model(path)
         cfg, state = model["learner"], dict(model["state_dict"])
-        theirs = feature_names(int(model["n_agents"]), bool(model["found_count"]), bool(cfg.get("delta_features")),
-                               bool(cfg.get("visit_features")), int(cfg.get("visit_reach", 1)),
-                               bool(cfg.get("fault_features")))
-        if theirs != columns and int(model["n_agents"]) == self.online.n_agents:
+        theirs = columns_of(cfg, int(model["n_agents"]), bool(model["found_count"]))
+        if self.online.teammates is not None and not cfg.get("teammates"):
+            state = self._team_state(state, theirs, path)
+        elif theirs != columns and int(model["n_agents"]) == self.online.n_agents:
             missing = [name for name in theirs if name not in columns]
             check(not missing, f"train init_from={str(path)!r}: the model reads inputs this run does not have "
                                f"({', '.join(missing[:4])}{', ...' if len(missing) > 4 else ''})")
@@ -164,6 +168,32 @@ class QLearner:
             raise PlumetraceError(f"train init_from={str(path)!r}: its network does not fit this run's "
                                   f"({first}; the agents, features and learner sizes must match)") from None
         self.target.load_state_dict(state)
+
+    def _team_state(self, state: dict, theirs: list[str], path) -> dict:
+        """A teammate encoder's weights that act as agent 0 of a shared joint-input model did: its
+        own block and swarm columns from agent 0's, the teammates' mean from the sum of the others'
+        (exact for two drones), the agent index folded into the bias, the new terms at zero."""
+        check(state["obs_w"].shape[0] == 1 and "agent_emb" in state,
+              f"train init_from={str(path)!r}: a teammate encoder starts only from a shared network")
+        from plumetrace.learning.features import team_layout
+
+        team, old = self.online.teammates, state.pop("obs_w")[0]  # (F_theirs, embed)
+        source = team_layout(theirs, len(state["agent_emb"]))
+        zero = old.new_zeros(old.shape[1])
+
+        def row(drone: int, key: str) -> torch.Tensor:
+            return old[source.blocks[drone, source.keys.index(key)]] if key in source.keys else zero
+
+        swarm = {name: old[i] for name, i in zip(source.swarm, source.swarm_columns)}
+        state["obs_w"] = torch.stack([row(0, k) for k in team.keys] + [swarm.get(name, zero) for name in team.swarm])[None]
+        state["mate_w"] = torch.stack([sum((row(j, k) for j in range(1, len(source.blocks))), zero)
+                                       for k in team.keys])[None]
+        state["obs_b"] = state["obs_b"] + state.pop("agent_emb")[0]
+        fresh = self.online.state_dict()
+        for name in ("pair_w", "pair_b"):
+            state[name] = fresh[name]
+        state["mix_w"], state["count_w"] = torch.zeros_like(fresh["mix_w"]), torch.zeros_like(fresh["count_w"])
+        return state
 
     def update(self, batch: SequenceBatch) -> dict:
         """One gradient step on ``batch`` and a soft target update; returns scalar metrics."""
@@ -299,9 +329,18 @@ def large_margin(q: torch.Tensor, expert: torch.Tensor, valid: torch.Tensor, mar
     return per_agent.sum(), float((agree * weight).sum() / weight.sum().clamp(min=1.0))
 
 
-def make_network(config: LearnerConfig, n_agents: int, n_features: int, seed: int = 0) -> QNetwork:
-    """The stacked per-agent Q-network a LearnerConfig describes."""
+def make_network(config: LearnerConfig, n_agents: int, n_features: int, seed: int = 0,
+                 columns: list[str] | None = None) -> QNetwork:
+    """The stacked per-agent Q-network a LearnerConfig describes; the teammate encoder reads its
+    drones' blocks from the feature ``columns`` (features.feature_names)."""
+    from plumetrace.learning.features import team_layout
+
+    teammates = None
+    if config.teammates:
+        check(columns is not None and len(columns) == n_features,
+              "the teammate encoder needs the names of the input columns")
+        teammates = team_layout(columns, n_agents)
     return QNetwork(n_agents, n_features, hidden=config.hidden, embed=config.embed,
                     action_embed=config.action_embed, recurrent=config.recurrent,
                     action_input=config.action_input, seed=seed, shared=config.shared,
-                    layer_norm=config.layer_norm)
+                    layer_norm=config.layer_norm, teammates=teammates)

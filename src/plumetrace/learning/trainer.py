@@ -53,7 +53,7 @@ from plumetrace.learning.checkpoint import load_checkpoint, save_checkpoint, sav
 from plumetrace.learning.config import RunConfig, from_file_dict
 from plumetrace.learning.demos import DemoSet, Demonstrations, collect_demonstrations
 from plumetrace.envs.core import OBS_PER_AGENT
-from plumetrace.learning.features import feature_names, feature_size, fine_readings
+from plumetrace.learning.features import columns_of, fine_readings
 from plumetrace.learning.networks import NO_ACTION
 from plumetrace.learning.policy import QPolicy
 from plumetrace.learning.qlearner import QLearner, epsilon_at
@@ -180,12 +180,11 @@ class Trainer:
         self.map_seed = int(self.rng["maps"].integers(2**31)) if tc.fresh_maps else None
         self.core = self.new_core()
         self.task = TaskInfo.from_core(self.core)
-        self.n_features = feature_size(tc.n_agents, tc.observe_found_count, lc.delta_features, lc.visit_features,
-                                       lc.visit_reach, lc.fault_features)
-        self.learner = QLearner(lc, tc.n_agents, self.n_features, seed=config.seed, device=tc.device)
+        columns = columns_of(lc.__dict__, tc.n_agents, tc.observe_found_count)
+        self.n_features = len(columns)
+        self.learner = QLearner(lc, tc.n_agents, self.n_features, seed=config.seed, device=tc.device, columns=columns)
         if tc.init_from:
-            self.learner.start_from(tc.init_from, feature_names(tc.n_agents, tc.observe_found_count, lc.delta_features,
-                                                                lc.visit_features, lc.visit_reach, lc.fault_features))
+            self.learner.start_from(tc.init_from, columns)
         # with overlap the actor acts with its own copy while the learner updates the online network
         self.acting_net = copy.deepcopy(self.learner.online) if tc.overlap else self.learner.online
         self.collector = ThreadPoolExecutor(1, thread_name_prefix="collector") if tc.overlap else None
