@@ -3,7 +3,8 @@
     .venv/bin/python benchmarks/generalisation.py --checkpoint models/addrqn-fast-n2/model.pt \
         [--episodes 2000] [--test-episodes 10000] [--out benchmarks/results/generalisation.json]
 
-Suites (cap 1000, N from the model):
+Suites (cap 1000, N from the model or ``--agents``, which a model with the teammate encoder
+accepts for any team size):
 - ``test``: the default test suite (the paper's maps, test split, suite seed 0), --test-episodes;
 - ``test-seed1``: the same maps, starts and noise from suite seed 1;
 - ``maps-seed7``: a dataset generated with seed 7 (its test split), wind at 0 degrees;
@@ -58,11 +59,12 @@ def main() -> int:
     ap.add_argument("--test-episodes", type=int, default=10000, help="episodes of the test suite")
     ap.add_argument("--suites", default=",".join(SUITES), help=f"comma-separated subset of {', '.join(SUITES)}")
     ap.add_argument("--workers", type=int, default=1, help="processes per suite")
+    ap.add_argument("--agents", type=int, default=0, help="drones N of every suite (default: the model's)")
     ap.add_argument("--faults", default="none", help="fault profile of every suite (docs/faults.md; default none)")
     ap.add_argument("--out", default=None, help="JSON file to write (default: print only)")
     args = ap.parse_args()
     checkpoint = Path(args.checkpoint)
-    n_agents = int(load_model(checkpoint)["n_agents"])
+    n_agents = args.agents or int(load_model(checkpoint)["n_agents"])
     rows = []
     for name in args.suites.split(","):
         start = time.perf_counter()
@@ -74,7 +76,7 @@ def main() -> int:
               f"steps {row['eval/steps_mean']:7.2f} (successes {row['eval/steps_success_mean'] or float('nan'):6.2f})"
               f"  {time.perf_counter() - start:5.0f} s", flush=True)
     if args.out:
-        record = {"checkpoint": str(checkpoint), "faults": args.faults, "rows": rows,
+        record = {"checkpoint": str(checkpoint), "n_agents": n_agents, "faults": args.faults, "rows": rows,
                   "machine": f"{platform.machine()} {platform.system()}, {platform.python_version()}"}
         Path(args.out).write_text(json.dumps(record, indent=2))
     return 0
