@@ -290,3 +290,95 @@ def test_zero_readings_never_rule_out_the_true_sources_on_the_test_maps():
         core.step(state, actions, rng)
     assert checked > E  # unfound sources were checked over many steps
     assert state.found.any(axis=1).mean() > 0.5
+
+
+def test_route_search_values_the_readings_on_the_way_by_hand():
+    """``_best_route`` on a tiny belief (4 drawn hypotheses, 2 moves, goal at (+2, +1, 0)): a
+    route's value is the union of what its readings reveal, the largest share per hypothesis
+    (a reading reveals an upper interval of its q), plus the source probability of its cells."""
+    from plumetrace.policies.bayesian import _best_route, _octant
+
+    offs, lookup = _octant(2)
+    C = len(offs)
+    A, Bc, Cc, D, far = (lookup[1, 0, 0], lookup[2, 0, 0], lookup[0, 1, 0], lookup[1, 1, 0], lookup[0, 2, 0])
+    det = np.zeros((1, C, 4), np.float32)
+    det[0, A, 0] = 0.5
+    det[0, Bc, 0], det[0, Bc, 1] = 0.75, 1.0
+    det[0, Cc, 2] = 1.0
+    det[0, D, 3] = 0.5
+    det[0, far] = 1.0  # beyond the goal's y: outside the box, never on a route
+    on_cell = np.zeros((1, C), np.float32)
+    on_cell[0, Cc] = 0.07
+    inside = (offs <= np.array([2, 1, 0])).all(-1)[None]
+    unseen = np.ones((1, 4), np.float32)
+    first, after = np.full(1, -1, np.int64), np.ones((1, 4), np.float32)
+    _best_route(det, on_cell, unseen, offs, lookup, inside, 8, first, after)
+    # +x +x reveals (0.5 + 0.25 + 1) / 4 = 0.4375 (a product rule would say (0.5 + 0.375 + 1) / 4 =
+    # 0.469); +y +x reveals (1 + 0.5) / 4 + 0.07 = 0.445; +x +y 0.25
+    assert first[0] == Cc
+    np.testing.assert_allclose(after[0], [1.0, 1.0, 0.0, 0.5])
+    on_cell[0, Cc] = 0.06  # now +x +x is worth more (0.4375 > 0.435)
+    _best_route(det, on_cell, unseen, offs, lookup, inside, 8, first, after)
+    assert first[0] == A
+    np.testing.assert_allclose(after[0], [0.25, 0.0, 1.0, 1.0])
+
+
+def test_routes_step_towards_the_probe_goal_and_find_both_sources():
+    from dataclasses import replace
+
+    from plumetrace.policies.bayesian import BayesConfig
+
+    srcs = [Source(x=x, y=y, height=z, emission_rate=10, wind_speed=4, stability=c)
+            for x, y, z, c in [(3, 4, 2, "C"), (5, 11, 6, "B")]]
+    _, core = _core(srcs, n_agents=2, max_steps=80)
+    policy = BayesPolicy(TaskInfo.from_core(core), config=replace(BayesConfig(), route_len=4))
+    rng = np.random.default_rng(1)
+    state = core.reset(1, rng, starts=np.array([[[12, 8, 8], [10, 2, 1]]]))
+    memory, start = policy.initial_state(1), np.ones(1, bool)
+    routed = 0
+    for _ in range(80):
+        actions, memory = policy.act(core.observation(state), memory, start, state)
+        start[:] = False
+        via, goal = memory.probe_via[0], memory.probe_goal[0]
+        for a in np.flatnonzero((via >= 0).all(-1)):
+            here = core.observation(state)[0].reshape(2, 4)[a, 1:].astype(int)
+            assert np.abs(via[a] - here).sum() == 1  # the next cell
+            assert np.abs(goal[a] - via[a]).sum() == np.abs(goal[a] - here).sum() - 1  # closer to the goal
+            routed += 1
+        _, terminated, _ = core.step(state, actions, rng)
+        if terminated[0]:
+            break
+    assert terminated[0] and routed > 0
+
+
+def test_pruned_support_keeps_the_scores_of_the_hypotheses_it_keeps():
+    """``prune``: fed the same readings, the pruned belief scores every hypothesis of its
+    support exactly as the full one, has dropped hypotheses (their score NEG), and only ones
+    an exact zero rules out for every q of the prior."""
+    from dataclasses import replace
+
+    from plumetrace.policies.bayesian import BayesConfig
+
+    src = Source(x=3, y=8, height=2, emission_rate=10, wind_speed=4, stability="D")
+    dataset, core = _core([src])
+    task = TaskInfo.from_core(core)
+    cells = [(1, 8, 2), (2, 3, 9), (6, 8, 2), (0, 12, 5), (7, 8, 2), (9, 8, 3)]  # zeros upwind of x = 3
+    field = dataset.fields[0]
+    readings = [field[c] for c in cells]
+    assert sum(y == 0 for y in readings) >= 2 and sum(y > 0 for y in readings) >= 2
+    full = BayesPolicy(task)
+    pruned = BayesPolicy(task, config=replace(BayesConfig(), prune=True))
+    s_full, s_pruned = _feed(full, cells, readings), _feed(pruned, cells, readings)
+    keep = np.zeros(full.lattice.n_hyp, bool)
+    keep[s_pruned.support.idx[0, :s_pruned.support.n[0]]] = True
+    assert 0 < keep.sum() < full.lattice.n_hyp - 500
+    rows = np.array([0])
+    a, _, _, _ = full._score(s_full, rows)
+    b, _, _, _ = pruned._score(s_pruned, rows)
+    np.testing.assert_array_equal(a[0, keep], b[0, keep])
+    assert (b[0, ~keep] == B.NEG).all()
+    # dropped: ruled out by a zero for every q of the prior (the bound is exact for them)
+    q_min = full.config.belief.log_q_range[0]
+    assert (s_full.stats.zb1[0, ~keep] + q_min > 0).all()
+    true_hyp = 3 * full.lattice.n_cells + _flat((3, 8, 2))
+    assert keep[true_hyp]

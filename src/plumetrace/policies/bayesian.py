@@ -46,7 +46,9 @@ the wrong cell: 98.6 % and 106.6 steps under blackouts instead of 100 % and 54.5
 faults the decisions are bit-identical to before (tested). Under ``collision_rule="penalise"``
 the reward no longer tells finds exactly: pass ``env_state`` (the runner does).
 The per-hypothesis loops are compiled with numba (belief.py, ``_detect_kernel``,
-``_systematic_draw``).
+``_systematic_draw``). Measured and left off (docs/bayesian.md): ``route_len`` (routes to the
+probe goals through the cells whose readings reveal the most) and ``prune`` (exact zeros drop
+hypotheses for good).
 """
 
 from __future__ import annotations
@@ -106,6 +108,14 @@ class BayesConfig:
     """When the belief's best cell is this likely and another source remains, the agents not
     heading there plan on the belief over the next source given that cell's best hypothesis,
     so the second source's search starts before the first is found (> 1: never, issue 6)."""
+    route_len: int = 0
+    """> 0: an agent probing a goal two or more moves away takes, over its next this many moves,
+    the shortest route whose readings reveal the most belief mass (0: the largest gap first)."""
+    route_beam: int = 8
+    """Partial routes kept per move by the route search (``route_len``)."""
+    prune: bool = False
+    """Paper sensor: drop for good the hypotheses an exact zero reading rules out for every q of
+    the prior (``belief.Support``), so that the folds and scores skip them."""
     chunk: int = 256
     """Episodes scored together (bounds temporary memory)."""
 
@@ -135,8 +145,10 @@ class BayesState:
     last_act: np.ndarray  # (E, N) int64 faults: the actions given last step
     was_alive: np.ndarray  # (E, N) bool faults: alive before this step (so it made a move)
     finder: np.ndarray  # (E, N) bool faults: drones a find of this step may be credited to
+    probe_via: np.ndarray  # (E, N, 3) int64 the next cell of this step's route to the probe goal (``route_len``), -1
     last_cell_logp: np.ndarray | None = None  # (E, n_cells) float32, for drawing
     shadow: "BayesState | None" = None  # the belief given the best cell's hypothesis (``condition_prob``)
+    support: "B.Support | None" = None  # the hypotheses still possible (``prune``), shared with the shadow
 
 
 STALE = -2
@@ -168,6 +180,7 @@ class BayesPolicy:
         self.log_violation = (float(np.log(max(self.sensor.miss_probability, 1e-3))) if self.soft_zeros
                               else self.config.belief.log_violation)
         self.lattice = B.PlumeLattice(task.grid_shape, task.cell_size, task.scheme, task.wind_direction)
+        self._pruned = self.config.prune and not self.soft_zeros  # only exact zeros rule out for good
         self.n_src = task.n_sources
         self.n_agents = task.n_agents
         self.record_belief = False
@@ -179,8 +192,12 @@ class BayesPolicy:
     def initial_state(self, n_envs: int, shadow: bool = True) -> BayesState:
         L, E = self.lattice, n_envs
         shadow = shadow and self.config.condition_prob <= 1 and self.n_src >= 2 and self.n_agents >= 2
+        support = B.Support.full(E, L.n_hyp) if self._pruned else None
+        sub = self.initial_state(n_envs, shadow=False) if shadow else None
+        if sub is not None:
+            sub.support = support
         return BayesState(
-            shadow=self.initial_state(n_envs, shadow=False) if shadow else None,
+            shadow=sub, support=support,
             stats=B.Stats.empty(E, L.n_hyp), visited=np.zeros((E, L.n_cells), bool),
             banned=np.zeros((E, L.n_cells), bool), hist_y=np.zeros((E, 64)),
             hist_cell=np.zeros((E, 64, 3), np.int16), hist_len=np.zeros(E, np.int64),
@@ -191,20 +208,26 @@ class BayesPolicy:
             probe_goal=np.full((E, self.n_agents, 3), -1, np.int64), floor_log=np.full(E, np.inf),
             ended=np.zeros(E, bool), guess=np.zeros((E, self.n_agents, 3), np.int64),
             last_act=np.zeros((E, self.n_agents), np.int64), was_alive=np.ones((E, self.n_agents), bool),
-            finder=np.ones((E, self.n_agents), bool))
+            finder=np.ones((E, self.n_agents), bool),
+            probe_via=np.full((E, self.n_agents, 3), -1, np.int64))
 
     def select_rows(self, state: BayesState, keep: np.ndarray) -> BayesState:
         """The memory of a subset of rows, in order (the runner drops ended episodes)."""
         keep = np.asarray(keep)
         stats = B.Stats(*(getattr(state.stats, f)[keep] for f in state.stats.fields()))
         rows = {f.name: getattr(state, f.name)[keep] for f in fields(state)
-                if f.name not in ("stats", "last_cell_logp", "shadow")}
+                if f.name not in ("stats", "last_cell_logp", "shadow", "support")}
         last = None if state.last_cell_logp is None else state.last_cell_logp[keep]
+        support = None if state.support is None else state.support.select(keep)
         shadow = None if state.shadow is None else self.select_rows(state.shadow, keep)
-        return BayesState(stats=stats, last_cell_logp=last, shadow=shadow, **rows)
+        if shadow is not None:
+            shadow.support = support
+        return BayesState(stats=stats, last_cell_logp=last, shadow=shadow, support=support, **rows)
 
     def _reset_rows(self, st: BayesState, rows: np.ndarray) -> None:
         st.stats.reset_rows(rows)
+        if st.support is not None:
+            st.support.reset_rows(rows)
         st.visited[rows] = False
         st.banned[rows] = False
         st.hist_len[rows] = 0
@@ -291,6 +314,7 @@ class BayesPolicy:
         main history (rows it skips are rebuilt from it when next used)."""
         sh = st.shadow
         sh.hist_y, sh.hist_cell, sh.hist_len = st.hist_y, st.hist_cell, st.hist_len
+        sh.support = st.support
         # only rows whose shadow the last plan used; the others are rebuilt when next used
         keep = (self._remaining(st, rows) >= 2) & (sh.conf_hyp[rows] != STALE).all(axis=1)
         sh.conf_hyp[rows[~keep]] = STALE
@@ -317,6 +341,7 @@ class BayesPolicy:
             rebuild |= new_floor < st.floor_log[rows] - np.log(10.0)
             st.floor_log[rows] = new_floor
         kinds, values, bad = self._classify(st, rows, y, cells)
+        hard = (y <= 0) & (st.support is not None)  # exact zeros rule hypotheses out for good (``prune``)
         rebuild |= bad.any(axis=(1, 2))
         if bad.any():
             self._drop_contradicted(st, rows, y, cells, bad)
@@ -324,7 +349,7 @@ class BayesPolicy:
         for lo in range(0, len(inc), self.config.chunk):  # bounded temporary memory
             part = inc[lo:lo + self.config.chunk]
             for a in range(N):
-                self._fold(st, rows[part], kinds[part, a], values[part, a], cells[part, a])
+                self._fold(st, rows[part], kinds[part, a], values[part, a], cells[part, a], hard[part, a])
         for r in rows[rebuild]:
             self._rebuild(st, int(r))
 
@@ -374,17 +399,19 @@ class BayesPolicy:
         r_idx, m_idx = np.nonzero(drop)
         st.conf_hyp[rows[r_idx], m_idx] = -1
 
-    def _fold(self, st: BayesState, rows, kind, value, cells) -> None:
-        """Fold one reading per row (kind, value, cell) into the stats and positive list."""
+    def _fold(self, st: BayesState, rows, kind, value, cells, hard=None) -> None:
+        """Fold one reading per row (kind, value, cell) into the stats and positive list; the
+        readings ``hard`` (exact zeros) also shrink the support (``prune``)."""
         L = self.lattice
         p = kind == 1
         if p.any():
             pr = rows[p]
-            B.fold_positive(L, st.stats, pr, cells[p], value[p])
+            B.fold_positive(L, st.stats, pr, cells[p], value[p], st.support)
             self._append_pos(st, pr, cells[p], value[p])
         b = kind == 2
         if b.any():
-            B.fold_bound(L, st.stats, rows[b], cells[b], value[b])
+            B.fold_bound(L, st.stats, rows[b], cells[b], value[b], st.support, None if hard is None else hard[b],
+                         self.config.belief.log_q_range[0])
 
     def _append_pos(self, st, rows, cells, logy) -> None:
         need = int(st.n_pos[rows].max()) + 1
@@ -407,7 +434,9 @@ class BayesPolicy:
             self._drop_contradicted(st, rows, y, cells, bad)
         kinds, values, cells = kinds[0], values[0], cells[0]
         p, b = kinds == 1, kinds == 2
-        B.build_stats(self.lattice, st.stats, row, cells[p], values[p], cells[b], values[b])
+        hard = (y[0] <= 0)[b] if st.support is not None else None  # exact zeros (``prune``)
+        B.build_stats(self.lattice, st.stats, row, cells[p], values[p], cells[b], values[b], st.support, hard,
+                      self.config.belief.log_q_range[0])
         st.n_pos[row] = 0
         if p.any():
             k = int(p.sum())
@@ -434,7 +463,8 @@ class BayesPolicy:
         """Scores of the next source's hypotheses. Where the found count is told, a visited cell
         holds no unfound source, so its hypotheses are out (``mask_visited``)."""
         cfg = self.config.belief
-        score, lq = B.scores(st.stats, rows, st.n_pos[rows], self._log_else(st, rows), cfg, self.log_violation)
+        score, lq = B.scores(st.stats, rows, st.n_pos[rows], self._log_else(st, rows), cfg, self.log_violation,
+                             st.support)
         if mask_visited:
             out = st.visited[rows] & (st.n_found[rows] >= 0)[:, None]
             if out.any():
@@ -512,6 +542,8 @@ class BayesPolicy:
         if self.record_belief and rows[0] == 0:
             self.belief_history.append(np.exp(cell_logp[0].astype(np.float64)))
         avail = np.ones(pos.shape[:2], bool) if alive is None else alive
+        if self.config.route_len > 0:
+            st.probe_via[rows] = -1
         goal, free, cand = self._goals(st, rows, pos, score, cell_logp, best, avail, probe=False)
         planned = np.zeros(len(rows), bool)
         if st.shadow is not None:
@@ -521,6 +553,9 @@ class BayesPolicy:
             goal[rest] = self._probe(st, rows[rest], pos[rest], free[rest], goal[rest], score[rest], cand[rest],
                                      cell_logp[rest])
         st.probe_goal[rows[~planned]] = np.where(free[:, :, None], goal, -1)[~planned]
+        if self.config.route_len > 0:  # a probe goal's route: its next cell
+            via = st.probe_via[rows]
+            goal = np.where((via >= 0).all(-1, keepdims=True), via, goal)
         return move_towards(pos, goal, np.asarray(self.task.grid_shape))
 
     def _plan_next_source(self, st, rows, pos, lq, cell_logp, best, goal, free, alive=None) -> np.ndarray:
@@ -532,6 +567,8 @@ class BayesPolicy:
         cfg, L = self.config, self.lattice
         sh = st.shadow
         sh.visited, sh.n_found = st.visited, st.n_found  # the same facts
+        sh.support = st.support
+        sh.probe_via = st.probe_via  # an agent's route, whichever belief planned it
         rr = np.arange(len(rows))
         top = cell_logp.argmax(axis=1)
         chaser = (~free) & (L.flat(goal) == top[:, None])  # (R, N): the agents sent to the best cell
@@ -631,6 +668,8 @@ class BayesPolicy:
         rr = np.arange(R)
         on_cell = np.exp(cell_logp[rr[:, None, None], L.flat(probes)])  # (R, N, D)
         taken = np.zeros((R, L.n_cells), bool)
+        if cfg.route_len > 0:
+            routes = _Routes(self, st, rows, pos, hyp, cell_logp)
         for a in range(N):
             flat_a = L.flat(probes[:, a])
             mass = (detect[:, a] * (1 - seen[:, None, :])).mean(-1) + np.where(taken[rr[:, None], flat_a], 0.0,
@@ -642,6 +681,12 @@ class BayesPolicy:
             pick = val.argmax(axis=1)
             use = free[:, a]
             out[use, a] = probes[rr, a, pick][use]
+            if cfg.route_len > 0:  # the shortest route to the goal that reveals the most on the way
+                far = use & (dist[rr, a, pick] >= 2)
+                if far.any():
+                    via, unseen = routes.route(a, far, out[:, a], seen, taken)
+                    st.probe_via[rows[far], a] = via
+                    seen[far] = 1 - unseen
             seen = np.where(use[:, None], np.maximum(seen, detect[rr, a, pick]), seen)
             taken[rr[use], flat_a[rr, pick][use]] = True
         return out
@@ -717,6 +762,118 @@ class BayesPolicy:
         return goal, free
 
 
+class _Routes:
+    """Shortest routes to the probe goals (``route_len``): among the monotone move sequences
+    from an agent towards its goal, the first ``route_len`` moves whose readings reveal the most
+    (``_best_route``); the detection of the drawn hypotheses is computed on the cells of the
+    box between agent and goal within that many moves only."""
+
+    def __init__(self, policy, st, rows, pos, hyp, cell_logp):
+        self.policy, self.st, self.rows, self.pos, self.hyp, self.cell_logp = policy, st, rows, pos, hyp, cell_logp
+        self.offs, self.lookup = _octant(policy.config.route_len)
+
+    def route(self, a, far, goal, seen, taken):
+        """The next cell (F, 3) of agent a's route to its goal (R, 3) in the rows ``far`` (F of
+        them), and the drawn hypotheses' unseen weight after its first moves (F, S)."""
+        policy, L = self.policy, self.policy.lattice
+        i = np.flatnonzero(far)
+        p = self.pos[i, a]
+        gap = goal[i] - p
+        cells = p[:, None, :] + self.offs[None] * np.sign(gap)[:, None, :]  # (F, C, 3)
+        inside = (self.offs[None] <= np.abs(gap)[:, None, :]).all(-1)  # between agent and goal
+        cells = np.clip(cells, 0, np.asarray(policy.task.grid_shape) - 1)  # (the others are never used)
+        det = policy._detect(self.st, self.rows[i], cells, self.hyp[i])
+        flat = L.flat(cells)
+        on = np.exp(self.cell_logp[i[:, None], flat].astype(np.float64))
+        out_cell = self.st.visited[self.rows[i][:, None], flat] | ~inside | taken[i[:, None], flat]
+        on = np.where(out_cell, 0.0, on).astype(np.float32)
+        unseen = (1 - seen[i]).astype(np.float32)
+        first = np.full(len(i), -1, np.int64)
+        after = unseen.copy()
+        _best_route(det, on, unseen, self.offs, self.lookup, inside, self.policy.config.route_beam, first, after)
+        via = cells[np.arange(len(i)), np.maximum(first, 0)]
+        return np.where((first >= 0)[:, None], via, -1), after
+
+
+def _octant(radius: int):
+    """Offsets (C, 3) >= 0 within ``radius`` moves (the origin first) and a lookup
+    (r+1)^3 -> index."""
+    r = np.arange(radius + 1)
+    o = np.stack(np.meshgrid(r, r, r, indexing="ij"), -1).reshape(-1, 3)
+    o = o[o.sum(-1) <= radius]
+    o = o[np.argsort(o.sum(-1), kind="stable")]
+    lookup = np.full((radius + 1,) * 3, -1, np.int64)
+    lookup[o[:, 0], o[:, 1], o[:, 2]] = np.arange(len(o))
+    return o.astype(np.int64), lookup
+
+
+@numba.njit(cache=True, nogil=True)
+def _best_route(det, on_cell, unseen, offs, lookup, inside, beam, out_first, out_unseen):
+    """Per row r: beam search (``beam`` kept per move) over the monotone move sequences from the
+    origin (offsets offs >= 0 on the agent-to-goal axes, index lookup; only cells ``inside``
+    the box) of up to lookup.shape[0] - 1 moves. A sequence's value is
+    sum_k mean_s(max(det[c_k, s] - (1 - u_s), 0)) (u_s: the share of drawn hypothesis s not yet
+    revealed, min(u_s, 1 - det[c, s]) after each cell: a reading reveals an upper interval of a
+    hypothesis's q, so the union over readings is the largest) plus on_cell of its cells.
+    Writes the first cell (index) of the most valuable of the longest sequences and the unseen
+    weight after it."""
+    n_rows, n_cells, S = det.shape
+    depth = lookup.shape[0] - 1
+    inv_s = 1.0 / S
+    for r in range(n_rows):
+        u = np.empty((beam, S), np.float32)
+        val = np.zeros(beam)
+        last = np.zeros(beam, np.int64)  # the origin is index 0
+        first = np.full(beam, -1, np.int64)
+        u[0] = unseen[r]
+        nb = 1
+        cval = np.empty(beam * 3)
+        cpar = np.empty(beam * 3, np.int64)
+        ccell = np.empty(beam * 3, np.int64)
+        nu = np.empty((beam, S), np.float32)
+        nval, nlast, nfirst = np.empty(beam), np.empty(beam, np.int64), np.empty(beam, np.int64)
+        out_unseen[r] = unseen[r]
+        for k in range(depth):
+            m = 0
+            for b in range(nb):
+                for d in range(3):  # x, y, z: one step further along that axis
+                    x, y, z = offs[last[b], 0], offs[last[b], 1], offs[last[b], 2]
+                    if d == 0:
+                        x += 1
+                    elif d == 1:
+                        y += 1
+                    else:
+                        z += 1
+                    if x + y + z > depth:
+                        continue
+                    c = lookup[x, y, z]
+                    if c < 0 or not inside[r, c]:
+                        continue
+                    g = 0.0
+                    for s in range(S):
+                        g += max(det[r, c, s] + u[b, s] - 1.0, 0.0)
+                    cval[m] = val[b] + g * inv_s + on_cell[r, c]
+                    cpar[m] = b
+                    ccell[m] = c
+                    m += 1
+            if m == 0:
+                break
+            order = np.argsort(-cval[:m], kind="mergesort")
+            keep = min(beam, m)
+            for i in range(keep):
+                j = order[i]
+                b, c = cpar[j], ccell[j]
+                for s in range(S):
+                    nu[i, s] = min(u[b, s], 1.0 - det[r, c, s])
+                nval[i], nlast[i] = cval[j], c
+                nfirst[i] = c if k == 0 else first[b]
+            nb = keep
+            u[:nb] = nu[:nb]
+            val[:nb], last[:nb], first[:nb] = nval[:nb], nlast[:nb], nfirst[:nb]
+            out_first[r] = first[0]
+            out_unseen[r] = u[0]
+
+
 @numba.njit(cache=True, nogil=True)
 def _detect_kernel(table, base, offsets, thr, known, lq, upper, inv_width, out):
     """out[r, c, s]: with margin = log g - thr (log g of hypothesis s at cell c; -inf where the
@@ -739,14 +896,20 @@ def _systematic_draw(score, out):
     (k + 1/2) / S of row r's total (the inverse CDF at evenly spaced points)."""
     n_rows, n_hyp = score.shape
     n_samples = out.shape[1]
+    neg = B.NEG
+    w = np.empty(n_hyp)  # each weight computed once, used by both passes
     for r in range(n_rows):
         top = score[r].max()
         total = 0.0
         for h in range(n_hyp):
-            total += np.exp(np.float64(score[r, h]) - top)
+            if score[r, h] != neg:  # exp(NEG - top) is exactly 0: skipping it changes nothing
+                w[h] = np.exp(np.float64(score[r, h]) - top)
+                total += w[h]
         acc, k = 0.0, 0
         for h in range(n_hyp):
-            acc += np.exp(np.float64(score[r, h]) - top)
+            if score[r, h] == neg:  # acc unchanged: the loop below would draw nothing here
+                continue
+            acc += w[h]
             while k < n_samples and acc >= (k + 0.5) * total / n_samples:
                 out[r, k] = h
                 k += 1

@@ -165,10 +165,12 @@ class Stats:
 # planner's time (benchmarks/README.md, "issue 11"). Arithmetic inside is float64.
 
 @numba.njit(cache=True, nogil=True)
-def _fold_positive(lo, n, a1, a2, rows, base, logy, table, offsets):
+def _fold_positive(lo, n, a1, a2, rows, base, logy, table, offsets, act, n_act):
+    pruned = act.shape[0] > 0  # else every hypothesis, in order
     for i in range(rows.shape[0]):  # in order: several readings of one row fold one after another
         r, b, y = rows[i], base[i], np.float64(logy[i])
-        for h in range(offsets.shape[0]):
+        for j in range(n_act[r] if pruned else offsets.shape[0]):
+            h = act[r, j] if pruned else j
             d = y - table[b + offsets[h]]  # +inf where the hypothesis does not reach the cell
             old = np.float64(lo[r, h])
             new_lo = min(old, d)
@@ -189,36 +191,82 @@ def _fold_positive(lo, n, a1, a2, rows, base, logy, table, offsets):
 
 
 @numba.njit(cache=True, nogil=True)
-def _fold_bound(zb1, zb2, rows, base, logb, table, offsets):
+def _fold_bound(zb1, zb2, rows, base, logb, table, offsets, act, n_act, kill, kill_above):
+    pruned = act.shape[0] > 0
     for i in range(rows.shape[0]):
         r, b, v0 = rows[i], base[i], np.float64(logb[i])
-        for h in range(offsets.shape[0]):
+        w = 0
+        for j in range(n_act[r] if pruned else offsets.shape[0]):
+            h = act[r, j] if pruned else j
             v = table[b + offsets[h]] - v0
+            if pruned:
+                if kill[i] and v > kill_above:  # no q of the prior fits under this zero: drop h
+                    continue
+                act[r, w] = h
+                w += 1
             top = zb1[r, h]
             zb2[r, h] = max(zb2[r, h], min(top, v))
             zb1[r, h] = max(top, v)
+        if pruned:
+            n_act[r] = w
 
 
-def fold_positive(lattice: "PlumeLattice", st: Stats, rows: np.ndarray, cells: np.ndarray, logy: np.ndarray) -> None:
+@dataclass
+class Support:
+    """The hypotheses still possible per row (``BayesConfig.prune``): ``idx[r, :n[r]]`` (int32,
+    ascending). A hard zero reading (paper sensor) at which even the prior's weakest q would
+    read above underflow (log g + log q_min > ``ZERO_LOG``) removes a hypothesis for good; the
+    folds and the scores then skip it (its score is ``NEG``)."""
+
+    idx: np.ndarray  # (R, n_hyp) int32
+    n: np.ndarray  # (R,) int64
+
+    @classmethod
+    def full(cls, n_rows: int, n_hyp: int) -> "Support":
+        return cls(np.tile(np.arange(n_hyp, dtype=np.int32), (n_rows, 1)), np.full(n_rows, n_hyp, np.int64))
+
+    def reset_rows(self, rows: np.ndarray) -> None:
+        self.idx[rows] = np.arange(self.idx.shape[1], dtype=np.int32)
+        self.n[rows] = self.idx.shape[1]
+
+    def select(self, keep: np.ndarray) -> "Support":
+        return Support(self.idx[keep], self.n[keep])
+
+
+_ALL = (np.zeros((0, 0), np.int32), np.zeros(0, np.int64))
+
+
+def _support(support: "Support | None"):
+    return _ALL if support is None else (support.idx, support.n)
+
+
+def fold_positive(lattice: "PlumeLattice", st: Stats, rows: np.ndarray, cells: np.ndarray, logy: np.ndarray,
+                  support: "Support | None" = None) -> None:
     """Fold one positive reading per entry (log reading logy at cell cells[i], episode rows[i];
-    repeated rows fold in order) into the residual clusters of every hypothesis."""
+    repeated rows fold in order) into the residual clusters of every hypothesis (of the
+    support, if given)."""
     _fold_positive(st.lo, st.n, st.a1, st.a2, np.asarray(rows, np.int64), lattice.base(cells),
-                   np.asarray(logy, np.float32), lattice.table, lattice.offsets)
+                   np.asarray(logy, np.float32), lattice.table, lattice.offsets, *_support(support))
 
 
-def fold_bound(lattice: "PlumeLattice", st: Stats, rows: np.ndarray, cells: np.ndarray, logb: np.ndarray) -> None:
+def fold_bound(lattice: "PlumeLattice", st: Stats, rows: np.ndarray, cells: np.ndarray, logb: np.ndarray,
+               support: "Support | None" = None, hard: np.ndarray | None = None,
+               q_min: float = 0.0) -> None:
     """Fold one upper bound per entry (log bound logb at cell cells[i], episode rows[i]): the
-    two tightest bounds on log q per hypothesis."""
+    two tightest bounds on log q per hypothesis. With a support, the entries ``hard`` (exact
+    zeros) also remove the hypotheses no q >= exp(q_min) fits under."""
+    kill = np.zeros(len(rows), bool) if hard is None else np.asarray(hard, bool)
     _fold_bound(st.zb1, st.zb2, np.asarray(rows, np.int64), lattice.base(cells), np.asarray(logb, np.float32),
-                lattice.table, lattice.offsets)
+                lattice.table, lattice.offsets, *_support(support), kill, -float(q_min))
 
 
-def build_stats(lattice: PlumeLattice, st: Stats, row: int, pos_cells, pos_logy, bnd_cells, bnd_logb) -> None:
+def build_stats(lattice: PlumeLattice, st: Stats, row: int, pos_cells, pos_logy, bnd_cells, bnd_logb,
+                support: "Support | None" = None, hard: np.ndarray | None = None, q_min: float = 0.0) -> None:
     """Recompute one row's stats from scratch (after the confirmed sources changed): the same
-    folds, in the history's order."""
+    folds, in the history's order (over the support, if given, which the bounds ``hard`` shrink)."""
     st.reset_rows(np.array([row]))
-    fold_positive(lattice, st, np.full(len(pos_logy), row), pos_cells, pos_logy)
-    fold_bound(lattice, st, np.full(len(bnd_logb), row), bnd_cells, bnd_logb)
+    fold_positive(lattice, st, np.full(len(pos_logy), row), pos_cells, pos_logy, support)
+    fold_bound(lattice, st, np.full(len(bnd_logb), row), bnd_cells, bnd_logb, support, hard, q_min)
 
 
 def explains(n: np.ndarray, lq: np.ndarray, cfg: BeliefConfig) -> np.ndarray:
@@ -231,32 +279,50 @@ def explains(n: np.ndarray, lq: np.ndarray, cfg: BeliefConfig) -> np.ndarray:
 
 
 def scores(st: Stats, rows: np.ndarray, n_pos: np.ndarray, log_else: np.ndarray, cfg: BeliefConfig,
-           log_violation: float) -> tuple[np.ndarray, np.ndarray]:
+           log_violation: float, support: "Support | None" = None) -> tuple[np.ndarray, np.ndarray]:
     """Log posterior score (len(rows), n_hyp) float32 of each hypothesis being a (next) source,
     and its profiled log q. n_pos (len(rows),) counts the positive readings, log_else per row.
 
     Explained readings (``explains``): Gaussian marginal likelihood of the cluster with log q
     integrated over its log-uniform prior; no explained reading: the share of the prior range
     of q that stays below every bound. Then a penalty per violated bound (two tracked) and per
-    reading left to other sources."""
+    reading left to other sources. Outside the support (if given): ``NEG`` (log q: the prior's
+    lower end)."""
     rows = np.asarray(rows, np.int64)
-    ll = np.empty((len(rows), st.lo.shape[1]), np.float32)
-    lq = np.empty_like(ll)
     q_lo, q_hi = cfg.log_q_range
+    if support is None:
+        ll = np.empty((len(rows), st.lo.shape[1]), np.float32)
+        lq = np.empty_like(ll)
+    else:  # the kernel writes NEG (and q_lo) outside the support
+        ll = np.empty((len(rows), st.lo.shape[1]), np.float32)
+        lq = np.empty_like(ll)
     _scores(st.lo, st.n, st.a1, st.a2, st.zb1, st.zb2, rows, np.asarray(n_pos, np.float64),
             np.asarray(log_else, np.float64), q_lo, q_hi, q_hi + Q_SLACK, cfg.sigma, log_violation,
-            cfg.free_violations, ll, lq)
+            cfg.free_violations, ll, lq, *_support(support))
     return ll, lq
 
 
 @numba.njit(cache=True, nogil=True)
 def _scores(lo, n, a1, a2, zb1, zb2, rows, n_pos, log_else, q_lo, q_hi, q_max, sigma, log_violation,
-            free_violations, ll, lq_out):
+            free_violations, ll, lq_out, act, n_act):
     log_norm = np.log(sigma * np.sqrt(2 * np.pi))
     inv_2s2 = 1.0 / (2 * sigma * sigma)
+    pruned = act.shape[0] > 0
+    n_hyp = lo.shape[1]
     for i in range(rows.shape[0]):
         r, npos, le = rows[i], n_pos[i], log_else[i]
-        for h in range(lo.shape[1]):
+        gap = 0  # pruned: the support is ascending; the hypotheses between its entries are out
+        for j in range(n_act[r] + 1 if pruned else n_hyp):
+            if pruned:
+                h = act[r, j] if j < n_act[r] else n_hyp
+                for g in range(gap, h):
+                    ll[i, g] = NEG
+                    lq_out[i, g] = q_lo
+                gap = h + 1
+                if h == n_hyp:
+                    break
+            else:
+                h = j
             cnt, low = np.float64(n[r, h]), np.float64(lo[r, h])
             safe = max(cnt, 1.0)
             mean = a1[r, h] / safe
@@ -290,19 +356,25 @@ def cell_log_marginal(score: np.ndarray, n_classes: int) -> tuple[np.ndarray, np
 @numba.njit(cache=True, nogil=True)
 def _cell_log_marginal(s3, cell, best):
     n_rows, n_classes, n_cells = s3.shape
+    neg = NEG
     for r in range(n_rows):
         for c in range(n_cells):
             k, top = 0, s3[r, 0, c]
             for s in range(1, n_classes):
                 if s3[r, s, c] > top:  # the first of equal scores, as argmax
                     k, top = s, s3[r, s, c]
+            best[r, c] = k
+            if top == neg:  # every class out (visited, pruned): NEG + log(n_classes) is NEG in float32
+                cell[r, c] = neg
+                continue
             total = 0.0
             for s in range(n_classes):
-                total += np.exp(np.float64(s3[r, s, c]) - top)
+                if s3[r, s, c] != neg:  # exp(NEG - top) is exactly 0
+                    total += np.exp(np.float64(s3[r, s, c]) - top)
             cell[r, c] = top + np.log(total)
-            best[r, c] = k
         m = cell[r].max()
         total = 0.0
         for c in range(n_cells):
-            total += np.exp(np.float64(cell[r, c]) - m)
+            if cell[r, c] != neg:
+                total += np.exp(np.float64(cell[r, c]) - m)
         cell[r] -= m + np.log(total)
