@@ -382,3 +382,22 @@ def test_pruned_support_keeps_the_scores_of_the_hypotheses_it_keeps():
     assert (s_full.stats.zb1[0, ~keep] + q_min > 0).all()
     true_hyp = 3 * full.lattice.n_cells + _flat((3, 8, 2))
     assert keep[true_hyp]
+
+
+def test_routes_and_pruning_leave_the_batch_layout_irrelevant():
+    """select_rows (the runner drops ended rows) carries the support and the routes' state."""
+    from dataclasses import replace
+
+    from plumetrace.evaluation.runner import run_suite, suite_task
+    from plumetrace.evaluation.suite import make_suite
+    from plumetrace.policies.bayesian import BayesConfig
+    from plumetrace.scenarios import GeneratorConfig, GridConfig, generate
+
+    dataset = generate(GeneratorConfig(grid=GridConfig(8, 8, 8), n_maps=6, n_train=2))
+    suite = make_suite(dataset, n_episodes=12, max_steps=120, seed=5)
+    config = replace(BayesConfig(), prune=True, route_len=4)
+    runs = [run_suite(BayesPolicy(suite_task(suite, dataset), config=config), suite, dataset, batch_size=b,
+                      progress=False) for b in (12, 5)]
+    assert runs[0].success.mean() > 0.5
+    for key in ("success", "steps", "found"):
+        assert np.array_equal(getattr(runs[0], key), getattr(runs[1], key)), key
