@@ -67,6 +67,9 @@ def test_absent_drones_vary_the_team_size_and_leave_one_drone_flying(small_datas
     assert (((steps == 0) | (steps == 1) | ((steps >= 5) & (steps <= 9)))).all()
     assert set(np.flatnonzero((steps == 1).any(axis=0))) == {0, 1, 2}, "any drone can be absent"
     assert np.array_equal(steps, core.reset(600, np.random.default_rng(3)).fail_steps)
+    assert "absent" not in PROFILES["failures"].to_dict(), "suites made before absent existed keep their fingerprint"
+    config = FaultConfig(failures=1, absent=2)
+    assert FaultConfig.from_dict(config.to_dict()) == config and config.to_dict()["absent"] == 2
     lone = core_with(small_dataset, n_agents=1, failures=1, absent=3).reset(50, np.random.default_rng(0)).fail_steps
     assert (lone == 0).all(), "a lone drone is never absent, nor struck by the failures absent makes room for"
 

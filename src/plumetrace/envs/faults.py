@@ -79,7 +79,10 @@ class FaultConfig:
                 or self.collision_rule != "count")
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        data = asdict(self)
+        if self.absent == 0:  # came after the first fault suites: left out at 0 so they keep their fingerprints
+            del data["absent"]
+        return data
 
     @classmethod
     def from_dict(cls, data, where: str = "faults") -> "FaultConfig":
