@@ -96,6 +96,7 @@ class QNetwork(nn.Module):
             self.register_buffer("blocks", torch.from_numpy(teammates.blocks), persistent=False)
             self.register_buffer("swarm_columns", torch.from_numpy(teammates.swarm_columns), persistent=False)
             self.register_buffer("not_self", ~torch.eye(n_agents, dtype=torch.bool), persistent=False)
+            self.alive_at = teammates.alive  # the alive flag's place in a block (-1: every drone counts)
         k = 1 if shared else n_agents  # the weights' agent axis
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(int(seed))  # weights depend on the seed only, never on global state
@@ -135,8 +136,8 @@ class QNetwork(nn.Module):
             z = self._team_embed(x)
         else:
             z = _dense(x, self._w(self.obs_w), self._w(self.obs_b))
-        if self.shared and self.teammates is None:
-            z = z + self.agent_emb.view(self.n_agents, *([1] * (z.dim() - 2)), -1)
+            if self.shared:
+                z = z + self.agent_emb.view(self.n_agents, *([1] * (z.dim() - 2)), -1)
         if self.layer_norm:
             z = _layer_norm(z, self._w(self.ln_in[0]), self._w(self.ln_in[1]))
         z = torch.relu(z)
@@ -152,8 +153,8 @@ class QNetwork(nn.Module):
         blocks = x[..., self.blocks]  # (N, ..., N, block): row i sees every drone's block
         own = blocks.diagonal(dim1=0, dim2=-2).movedim(-1, 0)  # (N, ..., block)
         mate = self.not_self.view(N, *([1] * (x.dim() - 2)), N).expand(blocks.shape[:-1])
-        if self.teammates.alive >= 0:
-            mate = mate & (blocks[..., self.teammates.alive] > 0.5)
+        if self.alive_at >= 0:
+            mate = mate & (blocks[..., self.alive_at] > 0.5)
         weight = mate.to(x.dtype).unsqueeze(-1)  # (N, ..., N, 1)
         count = weight.sum(dim=-2)  # (N, ..., 1) live teammates
         per = 1.0 / count.clamp(min=1.0)
