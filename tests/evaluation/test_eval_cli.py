@@ -45,6 +45,8 @@ def test_simulate_writes_png_and_gif(files, tmp_path):
     (["evaluate", "--policy", "random", "--suite", "{root}/missing.json"], "does not exist"),
     (["evaluate", "--policy", "random", "--suite", "{root}/broken.json"], "damaged"),
     (["evaluate", "--policy", "random", "--suite", "{suite}", "--dataset", "{root}/other.npz"], "suite was made for"),
+    (["evaluate", "--policy", "random", "--suite", "{suite}", "--epsilon", "0.1"], "--epsilon applies to --checkpoint"),
+    (["evaluate", "--checkpoint", "{suite}", "--suite", "{suite}", "--epsilon", "1.5"], "--epsilon 1.5 must be in [0, 1)"),
     (["compare", "{suite}"], "not a plumetrace evaluation result"),
     (["suite", "make", "--dataset", "{data}", "--episodes", "0", "--out", "{root}/x.json"], "episodes 0"),
 ])

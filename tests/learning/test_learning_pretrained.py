@@ -25,3 +25,23 @@ def test_pretrained_addrqn_plays_a_suite():
     policy = load_policy(MODEL, suite_task(suite, dataset), np.random.default_rng(0))
     res = run_suite(policy, suite, dataset, progress=False)
     assert res.n_episodes == 6 and (res.steps <= 20).all()
+
+
+@pytest.mark.skipif(not MODEL.is_file(), reason="no pretrained model in this checkout")
+def test_epsilon_greedy_evaluation_does_not_depend_on_the_batch_layout():
+    """`evaluate --epsilon`: the random moves are keyed per episode, so batches and workers leave
+    the results as they are, while the policy seed and epsilon still matter."""
+    dataset = default_dataset()
+    suite = make_suite(dataset, n_episodes=12, n_agents=2, max_steps=60, seed=2)
+    task = suite_task(suite, dataset)
+
+    def play(epsilon, seed=0, batch_size=12, workers=1):
+        policy = load_policy(MODEL, task, np.random.default_rng(seed), epsilon=epsilon)
+        return run_suite(policy, suite, dataset, batch_size=batch_size, workers=workers, progress=False)
+
+    first = play(0.2)
+    assert first.layout["keyed_policy_draws"] and not play(0.0).layout["keyed_policy_draws"]
+    for other in (play(0.2, batch_size=5), play(0.2, batch_size=4, workers=2)):
+        assert np.array_equal(first.steps, other.steps) and np.array_equal(first.visited_share, other.visited_share)
+    assert not np.array_equal(first.visited_share, play(0.2, seed=1).visited_share)
+    assert not np.array_equal(first.visited_share, play(0.0).visited_share)

@@ -240,6 +240,26 @@ def test_visit_reach_reports_the_searched_share_of_the_corridor_ahead():
     assert feature_size(2, True, True, True, 3) == 2 * (6 + 2 + 12) + 1
 
 
+def test_visit_global_reports_the_searched_share_of_each_half_grid():
+    from plumetrace.envs.core import MOVES
+    from plumetrace.learning.features import feature_names, neighbour_visits
+
+    rng = np.random.default_rng(5)
+    grid = (4, 5, 3)
+    visited = rng.random((2, 60)) < 0.4
+    cells = np.array([[[0, 2, 1], [3, 4, 0]], [[1, 1, 2], [2, 0, 1]]])
+    half = neighbour_visits(visited, cells, grid, reach=2, half=True).reshape(2, 2, 18)[..., 12:]
+    cube, coords = visited.reshape((2,) + grid), np.indices(grid)
+    for e in range(2):
+        for i in range(2):
+            for m, move in enumerate(MOVES):
+                axis = int(np.flatnonzero(move)[0])
+                beyond = (coords[axis] - cells[e, i, axis]) * move[axis] > 0  # the cells past the drone's plane
+                expected = cube[e][beyond].mean() if beyond.any() else 1.0
+                assert half[e, i, m] == pytest.approx(expected), (e, i, m)
+    assert "a1.visit_half5" in feature_names(2, False, visits=True, visit_reach=4, visit_global=True)
+
+
 def test_large_margin_loss_by_hand():
     from plumetrace.learning.qlearner import large_margin
 

@@ -106,6 +106,27 @@ def test_the_warm_start_acts_as_agent_zero_of_the_joint_model(tmp_path):
     torch.testing.assert_close(learner.target.state_dict()["mate_w"], learner.online.state_dict()["mate_w"])
 
 
+def test_a_team_model_starts_a_run_with_more_inputs_and_acts_as_before(tmp_path):
+    """visit_global added to a trained team model: its rows start at zero, so Q is unchanged."""
+    small = dataclasses.replace(TEAM, visit_features=True, visit_reach=2)
+    old, columns_small = team_net(3, small, seed=2)
+    path = save_model(tmp_path / "team.pt", old.state_dict(), small.__dict__, 3, len(columns_small), True, (4, 4, 1))
+    wide = dataclasses.replace(small, visit_global=True)
+    columns = columns_of(wide.__dict__, 2, found_count=True)
+    learner = QLearner(wide, 2, len(columns), columns=columns)
+    learner.start_from(path, columns)
+    x, prev = random_inputs(columns, 2, np.random.default_rng(6))
+    narrow = team_net(2, small)[1]
+    x_small = x[..., [columns.index(name) for name in narrow]]
+    reference = make_network(small, 2, len(narrow), columns=narrow)
+    reference.load_state_dict(old.state_dict())
+    torch.testing.assert_close(q_of(learner.online, x, prev), q_of(reference, x_small, prev), rtol=1e-5, atol=1e-5)
+    with pytest.raises(PlumetraceError, match="does not have"):
+        QLearner(small, 2, len(narrow), columns=narrow).start_from(
+            save_model(tmp_path / "wide.pt", learner.online.state_dict(), wide.__dict__, 2, len(columns), True,
+                       (4, 4, 1)), narrow)
+
+
 def task(n_agents):
     return TaskInfo(grid_shape=(4, 4, 1), cell_size=1.0, n_agents=n_agents, n_sources=1, wind_direction=0.0,
                     scheme="paper", max_steps=20, observe_found_count=False, faults=True)

@@ -151,6 +151,7 @@ def _policy_from_args(args, suite, dataset):
                                       ("--callable", callable_spec)) if value]
     check(len(given) <= 1, f"give one of --policy, --checkpoint and --callable, not {' and '.join(given)}")
     check(given, "evaluate needs --policy NAME, --checkpoint FILE or --callable MODULE:NAME")
+    check(not getattr(args, "epsilon", 0.0) or checkpoint, "--epsilon applies to --checkpoint only")
     if checkpoint:
         try:
             from plumetrace.learning.policy import load_policy
@@ -159,8 +160,11 @@ def _policy_from_args(args, suite, dataset):
         from plumetrace.seeding import Streams
 
         check(Path(checkpoint).is_file(), f"--checkpoint {checkpoint!r} is not a file")
-        return load_policy(checkpoint, suite_task(suite, dataset), Streams(args.seed).generator("policy")), \
-            model_result_name(checkpoint)
+        epsilon = getattr(args, "epsilon", 0.0)
+        check(0 <= epsilon < 1, f"--epsilon {epsilon!r} must be in [0, 1)")
+        name = model_result_name(checkpoint) + (f"-eps{epsilon:g}" if epsilon > 0 else "")
+        return load_policy(checkpoint, suite_task(suite, dataset), Streams(args.seed).generator("policy"),
+                           epsilon=epsilon), name
     if callable_spec:
         from plumetrace.evaluation.external import ExternalPolicy
 

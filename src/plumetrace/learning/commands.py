@@ -26,6 +26,9 @@ def register(sub) -> None:
     if evaluate is not None:
         evaluate.add_argument("--checkpoint", metavar="FILE",
                               help="a trained model file (best.pt, final.pt, models/...) instead of --policy")
+        evaluate.add_argument("--epsilon", type=float, default=0.0, metavar="E",
+                              help="with --checkpoint: a random legal move with probability E per drone and "
+                                   "step, keyed per episode (default 0: greedy; docs/learning.md)")
 
 
 def run(args) -> int:

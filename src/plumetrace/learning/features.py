@@ -27,6 +27,10 @@ With ``visits`` (the visit_features option, beyond the paper) every agent also g
 its 6 moves, 1.0 if that move leads to a cell the swarm has already stood on in this episode (or
 off the grid), else 0.0: where the swarm has searched, which a drone's own log knows and an LSTM
 is slow to learn to remember. The visited cells are kept by the policy (QMemory.visited).
+With ``visit_reach`` > 1 the visited share of the corridor 2..reach cells ahead follows, and with
+``visit_global`` (issue 13) the visited share of the whole half of the grid beyond the drone's
+plane in each move's direction (1.0 where nothing lies beyond): where the unsearched space is,
+which a lone drone needs once its neighbourhood is searched.
 """
 
 from __future__ import annotations
@@ -53,15 +57,17 @@ AGE_HORIZON = 16.0
 
 
 def feature_size(n_agents: int, found_count: bool, delta: bool = False, visits: bool = False,
-                 visit_reach: int = 1, faults: bool = False) -> int:
+                 visit_reach: int = 1, faults: bool = False, visit_global: bool = False) -> int:
     """Length of the scaled joint observation."""
-    per_agent = FEATURES_PER_AGENT + DELTA_PER_AGENT * int(delta) + len(MOVES) * int(visits) * (1 + int(visit_reach > 1)) \
-        + FAULT_PER_AGENT * int(faults)
-    return n_agents * per_agent + int(found_count)
+    return len(feature_names(n_agents, found_count, delta, visits, visit_reach, faults, visit_global))
+
+
+def _visit_groups(visit_reach: int, visit_global: bool) -> tuple[str, ...]:
+    return ("near",) + (("far",) if visit_reach > 1 else ()) + (("half",) if visit_global else ())
 
 
 def feature_names(n_agents: int, found_count: bool, delta: bool = False, visits: bool = False,
-                  visit_reach: int = 1, faults: bool = False) -> list[str]:
+                  visit_reach: int = 1, faults: bool = False, visit_global: bool = False) -> list[str]:
     """The name of every column of ``scale_observation``'s output, in order (what lets a model
     trained with fewer options start a run with more: train.init_from matches columns by name)."""
     agents = range(n_agents)
@@ -69,7 +75,7 @@ def feature_names(n_agents: int, found_count: bool, delta: bool = False, visits:
     if delta:
         names += [f"a{i}.delta_{k}" for i in agents for k in ("coarse", "fine")]
     if visits:
-        groups = ("near", "far") if visit_reach > 1 else ("near",)
+        groups = _visit_groups(visit_reach, visit_global)
         names += [f"a{i}.visit_{g}{m}" for i in agents for g in groups for m in range(len(MOVES))]
     if faults:
         names += [f"a{i}.alive" for i in agents] + [f"a{i}.age" for i in agents]
@@ -112,7 +118,8 @@ def columns_of(learner: dict, n_agents: int, found_count: bool) -> list[str]:
     """feature_names of a model trained with the learner settings ``learner`` (a LearnerConfig's
     fields, as a model file stores them; options it lacks are off) for an N-drone task."""
     return feature_names(n_agents, found_count, bool(learner.get("delta_features")), bool(learner.get("visit_features")),
-                         int(learner.get("visit_reach", 1)), bool(learner.get("fault_features")))
+                         int(learner.get("visit_reach", 1)), bool(learner.get("fault_features")),
+                         bool(learner.get("visit_global")))
 
 
 def fault_features(observation: np.ndarray, n_agents: int) -> np.ndarray:
@@ -136,17 +143,42 @@ def mark_visited(visited: np.ndarray, cells: np.ndarray, grid_shape, copy: bool 
     return out
 
 
-def neighbour_visits(visited: np.ndarray, cells: np.ndarray, grid_shape, move_order=None, reach: int = 1) -> np.ndarray:
+def neighbour_visits(visited: np.ndarray, cells: np.ndarray, grid_shape, move_order=None, reach: int = 1,
+                     half: bool = False) -> np.ndarray:
     """(E, N * 6) float32: 1 where an agent's move (in ``move_order``, world action indices; default
     0..5) leads to a visited cell or off the grid, else 0 (see the module docstring). With
     ``reach`` > 1, per agent 6 more values follow: the share of visited (or off-grid) cells 2..reach
-    cells away in each move's direction (how searched the corridor ahead is)."""
+    cells away in each move's direction (how searched the corridor ahead is). With ``half``, 6 more:
+    the visited share of the half-grid beyond the agent's plane in each move's direction."""
     order = np.arange(len(MOVES)) if move_order is None else np.asarray(move_order)
-    near = _seen_at(visited, cells, grid_shape, order, 1)
-    if reach <= 1:
-        return near.reshape(len(visited), -1)
-    far = np.mean([_seen_at(visited, cells, grid_shape, order, d) for d in range(2, reach + 1)], axis=0)
-    return np.concatenate([near, far.astype(np.float32)], axis=-1).reshape(len(visited), -1)
+    groups = [_seen_at(visited, cells, grid_shape, order, 1)]
+    if reach > 1:
+        groups.append(np.mean([_seen_at(visited, cells, grid_shape, order, d) for d in range(2, reach + 1)],
+                              axis=0).astype(np.float32))
+    if half:
+        groups.append(_half_seen(visited, cells, grid_shape, order))
+    return np.concatenate(groups, axis=-1).reshape(len(visited), -1)
+
+
+def _half_seen(visited, cells, grid_shape, order) -> np.ndarray:
+    """(E, N, 6) float32: the visited share of the cells beyond each agent's plane in each move's
+    direction (1.0 where the agent is on the grid's last plane that way)."""
+    E, grid = len(visited), tuple(int(n) for n in grid_shape)
+    cube = visited.reshape((E,) + grid)
+    planes = [cube.sum(axis=tuple(a + 1 for a in range(3) if a != axis)) for axis in range(3)]  # (E, n_axis)
+    out = np.empty(cells.shape[:2] + (len(order),), np.float32)
+    for j, move in enumerate(MOVES[order]):
+        axis = int(np.flatnonzero(move)[0])
+        per_plane = planes[axis]
+        if move[axis] < 0:  # count from the other end: beyond plane c is then planes 0..c-1
+            per_plane = per_plane[:, ::-1]
+        coord = cells[:, :, axis] if move[axis] > 0 else grid[axis] - 1 - cells[:, :, axis]
+        after = np.cumsum(per_plane[:, ::-1], axis=1)[:, ::-1]  # after[:, c]: visited in planes c..end
+        after = np.concatenate([after, np.zeros((E, 1), after.dtype)], axis=1)
+        beyond = np.take_along_axis(after, coord + 1, axis=1)  # planes coord+1..end
+        size = (grid[axis] - 1 - coord) * (np.prod(grid) // grid[axis])
+        out[:, :, j] = np.where(size > 0, beyond / np.maximum(size, 1), 1.0)
+    return out
 
 
 def _seen_at(visited, cells, grid_shape, order, distance: int) -> np.ndarray:

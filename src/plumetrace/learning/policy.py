@@ -62,7 +62,7 @@ class QPolicy:
     def __init__(self, network: QNetwork, task: TaskInfo, found_count: bool, mask_invalid: bool,
                  epsilon: float = 0.0, rng: np.random.Generator | None = None, explore_repeat: int = 1,
                  delta: bool = False, wind_frame: bool = False, visits: bool = False, visit_reach: int = 1,
-                 faults: bool = False):
+                 faults: bool = False, visit_global: bool = False):
         check(network.n_agents == task.n_agents,
               f"the model has {network.n_agents} agents, the task {task.n_agents}")
         self.network, self.task = network, task
@@ -70,9 +70,17 @@ class QPolicy:
         self.epsilon = float(epsilon)
         self.explore_repeat = int(explore_repeat)
         self.delta, self.visits, self.visit_reach = bool(delta), bool(visits), int(visit_reach)
+        self.visit_global = bool(visit_global)
         self.faults = bool(faults)
         self.rng = rng if rng is not None else np.random.default_rng(0)
         self.frame = WindFrame(task.wind_direction, task.grid_shape, enabled=wind_frame)
+
+    @property
+    def rows_first_rng(self) -> bool:
+        """Every draw of ``_explore`` has the episode rows first, so the evaluation runner may key
+        them per episode (evaluation.runner): an epsilon-greedy result then does not depend on
+        the batch layout."""
+        return self.epsilon > 0
 
     @classmethod
     def of(cls, network: QNetwork, task: TaskInfo, learner: dict, found_count: bool, **kwargs) -> "QPolicy":
@@ -81,7 +89,8 @@ class QPolicy:
         return cls(network, task, found_count=found_count, mask_invalid=bool(learner["mask_invalid"]),
                    delta=bool(learner.get("delta_features", False)), wind_frame=bool(learner.get("wind_frame", False)),
                    visits=bool(learner.get("visit_features", False)), visit_reach=int(learner.get("visit_reach", 1)),
-                   faults=bool(learner.get("fault_features", False)), **kwargs)
+                   faults=bool(learner.get("fault_features", False)),
+                   visit_global=bool(learner.get("visit_global", False)), **kwargs)
 
     def initial_state(self, n_envs: int) -> QMemory:
         h, c = self.network.initial_state(n_envs)
@@ -117,7 +126,7 @@ class QPolicy:
         if self.visits:
             _, cells = split_observation(observation, n)
             visits = neighbour_visits(self._visited(memory, first, cells), cells, self.task.grid_shape,
-                                      self.frame.world_action, self.visit_reach)
+                                      self.frame.world_action, self.visit_reach, self.visit_global)
         framed = self.frame.observation(observation, n)
         features = scale_observation(framed, n, self.frame.grid_shape, self.task.n_sources, found, previous, first,
                                      visits, self.faults)
@@ -156,7 +165,7 @@ class QPolicy:
         q, (h, c) = self._q(features, masks, state)
         actions = q.argmax(axis=-1)
         hold = np.zeros_like(actions) if state.hold is None else np.where(start[:, None], 0, state.hold)
-        if self.epsilon > 0:
+        if np.any(self.epsilon > 0):
             actions, hold = self._explore(actions, masks, state.prev_action, hold)
         actions = actions.astype(np.int64)
         memory = self.advance(QMemory(h, c, actions.copy(), hold, state.prev_obs, state.visited), observation, start) \

@@ -74,6 +74,8 @@ class LearnerConfig:
     """Tell each agent which of its moves lead to cells the swarm has visited (features.py; beyond the paper)."""
     visit_reach: int = 1
     """With visit_features: also the visited share of the cells 2..visit_reach moves away per direction."""
+    visit_global: bool = False
+    """With visit_features: also the visited share of the half-grid beyond each move (features.py; issue 13)."""
     fault_features: bool = False
     """Tell each agent every drone's alive flag and message age (docs/faults.md; all alive and
     current when the task has no faults), so a model can work on after a teammate fails."""
@@ -115,6 +117,7 @@ class LearnerConfig:
             check(math.isfinite(value) and value >= 0, f"learner {name}={value!r} must be >= 0")
         check(math.isfinite(self.reward_scale) and self.reward_scale > 0,
               f"learner reward_scale={self.reward_scale!r} must be > 0")
+        check(self.visit_features or not self.visit_global, "learner visit_global=true needs visit_features=true")
         check(self.shared or not self.teammates, "learner teammates=true needs shared=true (one network for all)")
 
 
@@ -153,6 +156,8 @@ class QLearner:
         theirs = columns_of(cfg, int(model["n_agents"]), bool(model["found_count"]))
         if self.online.teammates is not None and not cfg.get("teammates"):
             state = self._team_state(state, theirs, path)
+        elif self.online.teammates is not None:
+            state = self._widened_team_state(state, theirs, path)
         elif theirs != columns and int(model["n_agents"]) == self.online.n_agents:
             missing = [name for name in theirs if name not in columns]
             check(not missing, f"train init_from={str(path)!r}: the model reads inputs this run does not have "
@@ -168,6 +173,30 @@ class QLearner:
             raise PlumetraceError(f"train init_from={str(path)!r}: its network does not fit this run's "
                                   f"({first}; the agents, features and learner sizes must match)") from None
         self.target.load_state_dict(state)
+
+    def _widened_team_state(self, state: dict, theirs: list[str], path) -> dict:
+        """A teammate encoder's weights for this run's per-drone and swarm features: the ones it
+        was trained with keep their rows, new ones (e.g. visit_global) start at zero."""
+        from plumetrace.learning.features import team_layout
+
+        ours, old = self.online.teammates, team_layout(theirs, 1)
+        missing = [k for k in old.keys + old.swarm if k not in ours.keys + ours.swarm]
+        check(not missing, f"train init_from={str(path)!r}: the model reads inputs this run does not have "
+                           f"({', '.join(missing[:4])})")
+        if (old.keys, old.swarm) == (ours.keys, ours.swarm):
+            return state
+
+        def widen(w: torch.Tensor, theirs_rows: tuple, ours_rows: tuple) -> torch.Tensor:
+            out = w.new_zeros(w.shape[0], len(ours_rows), w.shape[2])
+            out[:, [ours_rows.index(name) for name in theirs_rows]] = w
+            return out
+
+        state["obs_w"] = widen(state["obs_w"], old.keys + old.swarm, ours.keys + ours.swarm)
+        state["mate_w"] = widen(state["mate_w"], old.keys, ours.keys)
+        pair = tuple(f"mate.{k}" for k in old.keys) + tuple(f"own.{k}" for k in old.keys)
+        state["pair_w"] = widen(state["pair_w"], pair, tuple(f"mate.{k}" for k in ours.keys)
+                                + tuple(f"own.{k}" for k in ours.keys))
+        return state
 
     def _team_state(self, state: dict, theirs: list[str], path) -> dict:
         """A teammate encoder's weights that act as agent 0 of a shared joint-input model did: its
