@@ -44,10 +44,13 @@ ROLLOUT = {"train.experience": '"rollout"', "train.rollout_len": 4, "train.minib
 """The rollout path with every one of its options (tests/learning/test_learning_rollout.py too)."""
 OVERLAP = {**ROLLOUT, "train.overlap": "true"}
 """The same, collecting in the collector thread while the learner updates."""
+FAULTS = {**ROLLOUT, "train.faults": '"benchmarks/faults_teams.toml"', "learner.fault_features": "true",
+          "learner.teammates": "true"}
+"""Training under failures and absent drones, with noise injection (the fault state is in the checkpoint)."""
 
 
-@pytest.mark.parametrize("sets", [{}, BEYOND_PAPER, ROLLOUT, OVERLAP],
-                         ids=["paper-options", "beyond-paper-options", "rollout", "rollout-overlap"])
+@pytest.mark.parametrize("sets", [{}, BEYOND_PAPER, ROLLOUT, OVERLAP, FAULTS],
+                         ids=["paper-options", "beyond-paper-options", "rollout", "rollout-overlap", "faults"])
 def test_resume_continues_as_uninterrupted(tmp_path, tiny_maps, sets):
     full = train(_config(tiny_maps, **sets), tmp_path / "full", progress=False)
     part = train(_config(tiny_maps, **sets), tmp_path / "part", progress=False, stop_after_updates=full.updates // 2)

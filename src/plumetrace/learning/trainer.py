@@ -38,7 +38,7 @@ import signal
 import time
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
@@ -456,8 +456,7 @@ class Trainer:
         s = self.env_state
         return {"config": self.config.to_dict(), "learner": self.learner.state_dict(),
                 "replay": None if self.replay is None else self.replay.state_dict(),
-                "env": {k: getattr(s, k) for k in ("map_index", "positions", "found", "steps", "noise_k",
-                                                   "readings")},
+                "env": {f.name: getattr(s, f.name) for f in fields(s) if getattr(s, f.name) is not None},  # faults too
                 "memory": {"h": self.memory.h, "c": self.memory.c, "prev_action": self.memory.prev_action,
                            "hold": self.memory.hold, "prev_obs": self.memory.prev_obs,
                            "visited": self.memory.visited},
