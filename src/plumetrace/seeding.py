@@ -14,7 +14,7 @@ import numpy as np
 
 from plumetrace.errors import check
 
-STREAM_NAMES = ("maps", "starts", "noise", "exploration", "init", "replay", "eval", "policy")
+STREAM_NAMES = ("maps", "starts", "noise", "exploration", "init", "replay", "eval", "policy", "injection")
 
 
 def stream_seed(root_seed: int, name: str) -> np.random.SeedSequence:

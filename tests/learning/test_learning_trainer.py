@@ -45,7 +45,7 @@ ROLLOUT = {"train.experience": '"rollout"', "train.rollout_len": 4, "train.minib
 OVERLAP = {**ROLLOUT, "train.overlap": "true"}
 """The same, collecting in the collector thread while the learner updates."""
 FAULTS = {**ROLLOUT, "train.faults": '"benchmarks/faults_teams.toml"', "learner.fault_features": "true",
-          "learner.teammates": "true"}
+          "learner.teammates": "true", "train.noisy_share": 0.5}
 """Training under failures and absent drones, with noise injection (the fault state is in the checkpoint)."""
 
 
@@ -213,3 +213,25 @@ def test_init_from_a_model_without_fault_features_acts_as_it_did(tmp_path, tiny_
     names = feature_names(2, tc.observe_found_count, lc.delta_features, lc.visit_features, lc.visit_reach, True)
     new_columns = [i for i, name in enumerate(names) if name.endswith((".alive", ".age"))]
     assert len(new_columns) == 4 and torch.count_nonzero(wider.learner.online.obs_w[:, new_columns]) == 0
+
+
+def test_noise_injection_reads_the_injected_episodes_through_the_realistic_floor_and_misses(tmp_path, tiny_maps):
+    import numpy as np
+
+    from plumetrace.learning.trainer import Trainer
+
+    trainer = Trainer(_config(tiny_maps, **{"train.noisy_share": 0.5, "train.n_envs": 64}), tmp_path / "run",
+                      progress=False)
+    assert 0 < trainer.noisy.sum() < 64  # drawn per episode
+    state, core = trainer.env_state, trainer.core
+    trainer.noisy[:] = np.arange(64) % 2 == 0
+    before = state.readings.copy()
+    out = trainer.sensed(state, rows=np.arange(64) < 40)
+    assert np.array_equal(out[40:], before[40:])  # rows not read afresh keep their readings
+    floor = trainer.injected.relative_floor * core.field_max[state.map_index]
+    noisy, plain = out[:40][trainer.noisy[:40]], out[:40][~trainer.noisy[:40]]
+    assert ((noisy == 0) | (noisy >= floor[:40][trainer.noisy[:40]][:, None])).all()
+    exact = core.read(state, np.arange(40), np.random.default_rng(0)) > 0  # the plume is there
+    assert (noisy == 0).sum() > (plain == 0).sum() or not exact.any()
+    with pytest.raises(PlumetraceError, match="noisy_share"):
+        _config(tiny_maps, **{"train.noisy_share": 1.5})

@@ -280,6 +280,10 @@ class PlumeCore:
         state.heard[rows, :, 1:] = state.positions[rows]
         state.age[rows] = 0
 
+    def read(self, state: CoreState, rows: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Fresh readings (len(rows), N) of this core's sensor at the positions of ``rows`` (indices)."""
+        return self._read(state.map_index[rows], self.flat(state.positions[rows]), state.noise_k[rows], rng)
+
     def _read(self, map_index, flat, noise_k, rng) -> np.ndarray:
         cells = flat + (map_index * self.n_cells)[:, None]
         conc = self._fields_flat.take(cells)

@@ -176,7 +176,10 @@ class Trainer:
                             observe_found_count=tc.observe_found_count, faults=resolve_profile(tc.faults)[1])
         self.env_cfg = env_cfg
         streams = Streams(config.seed)
-        self.rng = {name: streams.generator(name) for name in ("starts", "noise", "exploration", "replay", "maps")}
+        self.rng = {name: streams.generator(name)
+                    for name in ("starts", "noise", "exploration", "replay", "maps", "injection")}
+        self.noisy = np.zeros(tc.n_envs, dtype=bool)  # the episodes under noise injection (noisy_share)
+        self.injected = SensorConfig.named("realistic")
         self.map_seed = int(self.rng["maps"].integers(2**31)) if tc.fresh_maps else None
         self.core = self.new_core()
         self.task = TaskInfo.from_core(self.core)
@@ -283,7 +286,8 @@ class Trainer:
         actor.epsilon = self.epsilon()
         labels = self.teacher_labels(obs, state) if self.teacher is not None else None
         actions, q, self.memory = actor.act_features(feats, masks, self.memory, self.episode_start, obs, with_q=True)
-        reward, terminated, truncated = core.step(state, actor.frame.to_world(actions), self.rng["noise"])
+        sense = self.sensed if self.config.train.noisy_share else None
+        reward, terminated, truncated = core.step(state, actor.frame.to_world(actions), self.rng["noise"], sense=sense)
         end = terminated | truncated
         next_obs = core.observation(state)
         train_reward = reward + self.shaping(obs, next_obs, terminated) if self.config.train.shaping else reward
@@ -331,12 +335,33 @@ class Trainer:
             return tc.shaping * best_fine_reading(o, tc.n_agents)
         return lc.gamma * np.where(terminated, 0.0, phi(next_obs)) - phi(obs)
 
+    def sensed(self, state, rows: np.ndarray | None = None) -> np.ndarray:
+        """Readings (E, N) for the core's ``sense`` hook under noise injection: the run's sensor at
+        ``rows`` (all by default; the others keep theirs), then for the injected episodes the
+        realistic sensor's floor (a share of the map's maximum) and missed readings."""
+        core, out = self.core, state.readings.copy()
+        rows = np.arange(len(out)) if rows is None else np.flatnonzero(rows)
+        fresh = core.read(state, rows, self.rng["noise"])
+        hit = self.noisy[rows]
+        if hit.any():
+            sub = fresh[hit]
+            sub[sub < self.injected.relative_floor * core.field_max[state.map_index[rows[hit]]][:, None]] = 0.0
+            sub[self.rng["injection"].random(sub.shape) < self.injected.miss_probability] = 0.0
+            fresh[hit] = sub
+        out[rows] = fresh
+        return out
+
     def reset_rows(self, rows: np.ndarray) -> None:
-        """New episodes in ``rows``: uniform starts, or curriculum starts near a source."""
+        """New episodes in ``rows``: uniform starts, or curriculum starts near a source; with
+        noise injection each new episode is drawn noisy or not."""
         tc, core, rng = self.config.train, self.core, self.rng["starts"]
         n = int(rows.sum())
+        sense = None
+        if tc.noisy_share and n:
+            self.noisy[rows] = self.rng["injection"].random(n) < tc.noisy_share
+            sense = (lambda state: self.sensed(state, rows))
         if not tc.start_curriculum or n == 0:
-            core.reset_where(self.env_state, rows, rng)
+            core.reset_where(self.env_state, rows, rng, sense=sense)
             return
         grid = core.grid_shape
         maps = rng.integers(len(core.map_ids), size=n)
@@ -348,7 +373,7 @@ class Trainer:
         near = np.clip(core.source_cells[maps[:, None], pick] + offset, 0, grid - 1)
         use = (rng.random(n) < tc.curriculum_share) & (self.episodes < tc.start_curriculum)
         starts = np.where(use[:, None, None], near, starts)
-        core.reset_where(self.env_state, rows, rng, map_index=maps, starts=starts)
+        core.reset_where(self.env_state, rows, rng, map_index=maps, starts=starts, sense=sense)
 
     def learn(self) -> None:
         """The updates due after this step (none during the T_init exploration episodes)."""
@@ -466,7 +491,7 @@ class Trainer:
                          "update_credit": self.update_credit, "next_val": self.next_val, "best": self.best,
                          "map_seed": self.map_seed,
                          "bad_vals": self.bad_vals, "recent": list(self.recent), "window": self.window,
-                         "losses": self.losses, "wall": wall, "rollouts": self.rollouts},
+                         "losses": self.losses, "wall": wall, "rollouts": self.rollouts, "noisy": self.noisy},
                 "pending": None if self.pending is None else self.pending.__dict__,
                 "rows": self.rows}
 
@@ -488,6 +513,7 @@ class Trainer:
             self.rng[k].bit_generator.state = st
         loop = data["loop"]
         self.episode_start, self.ep_return = np.array(loop["episode_start"]), np.array(loop["ep_return"])
+        self.noisy = np.array(loop.get("noisy", self.noisy))
         for key in ("episodes", "env_steps", "iterations", "update_credit", "next_val", "best", "bad_vals",
                     "window", "losses"):
             setattr(self, key, loop[key])

@@ -79,6 +79,9 @@ class TrainConfig:
     """Gradient updates (every agent) per joint step of the whole env batch (paper: 1, one env)."""
     sensor: str = "paper"
     """Named sensor model of the training env."""
+    noisy_share: float = 0.0
+    """Noise injection (issue 13): the share of training episodes whose readings also pass the
+    realistic sensor's floor and missed readings, drawn per episode (0 = off; docs/learning.md)."""
     init_from: str = ""
     """A model file (best.pt, model.pt) whose weights start the run: fine-tuning on other maps
     or faults; the network must have the same shape ("" = fresh weights, the paper)."""
@@ -143,6 +146,8 @@ class TrainConfig:
         from plumetrace.envs.faults import resolve_profile
         resolve_profile(self.faults)  # a one-line error for an unknown profile or a bad file
         check(self.sensor in SENSOR_MODELS, f"train sensor={self.sensor!r} is not one of {', '.join(SENSOR_MODELS)}")
+        check(math.isfinite(self.noisy_share) and 0 <= self.noisy_share <= 1,
+              f"train noisy_share={self.noisy_share!r} must be in [0, 1]")
         check(self.time_limit_s >= 0, f"train time_limit_s={self.time_limit_s!r} must be >= 0")
         check(isinstance(self.device, str) and re.fullmatch(r"cpu|cuda(:\d+)?", self.device) is not None,
               f"train device={self.device!r} must be cpu, cuda or cuda:N")
