@@ -200,9 +200,12 @@ def test_human_mode_prints_and_rgb_frames_follow_the_drones(small_dataset, capsy
     assert "found 0/2" in capsys.readouterr().out
     env = PlumeTraceEnv(dataset=small_dataset, render_mode="rgb_array")
     env.reset(seed=0)
+    env.action_space.seed(0)  # unseeded, the walk could find both sources and end early: a flaky test
     first = env.render()
     for _ in range(50):
-        env.step(env.action_space.sample())
+        _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        if terminated or truncated:
+            break
     frame = env.render()  # NumPy-drawn (benchmarks/README.md gives its speed)
     assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape == first.shape
     assert not np.array_equal(frame, first), "the drones moved"
