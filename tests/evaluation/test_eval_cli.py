@@ -47,6 +47,8 @@ def test_simulate_writes_png_and_gif(files, tmp_path):
     (["evaluate", "--policy", "random", "--suite", "{suite}", "--dataset", "{root}/other.npz"], "suite was made for"),
     (["evaluate", "--policy", "random", "--suite", "{suite}", "--epsilon", "0.1"], "--epsilon applies to --checkpoint"),
     (["evaluate", "--checkpoint", "{suite}", "--suite", "{suite}", "--epsilon", "1.5"], "--epsilon 1.5 must be in [0, 1)"),
+    (["evaluate", "--policy", "random", "--suite", "{suite}", "--novelty", "0.1"], "--novelty applies to --checkpoint"),
+    (["evaluate", "--checkpoint", "{suite}", "--suite", "{suite}", "--novelty", "-1"], "--novelty -1.0 must be >= 0"),
     (["compare", "{suite}"], "not a plumetrace evaluation result"),
     (["suite", "make", "--dataset", "{data}", "--episodes", "0", "--out", "{root}/x.json"], "episodes 0"),
 ])

@@ -45,3 +45,33 @@ def test_epsilon_greedy_evaluation_does_not_depend_on_the_batch_layout():
         assert np.array_equal(first.steps, other.steps) and np.array_equal(first.visited_share, other.visited_share)
     assert not np.array_equal(first.visited_share, play(0.2, seed=1).visited_share)
     assert not np.array_equal(first.visited_share, play(0.0).visited_share)
+
+
+def test_the_novelty_rule_by_hand():
+    from plumetrace.learning.policy import novel_greedy
+
+    q = np.array([[[1.0, 0.95, 0.5, 0.9, 0.0, 0.0], [1.0, 0.95, 0.5, 0.9, 0.0, 0.0]]])  # (E=1, N=2, 6)
+    seen = np.zeros((1, 2, 6), dtype=bool)
+    seen[0, 0, [0]] = True  # drone 0: the best move leads to a visited cell
+    seen[0, 1, [0, 1, 3]] = True  # drone 1: every near-best move does
+    legal = np.ones((1, 2, 6), dtype=bool)
+    assert novel_greedy(q, seen, legal, 0.1).tolist() == [[1, 0]]  # the best unvisited near-best; else greedy
+    assert novel_greedy(q, seen, legal, 0.6).tolist() == [[1, 2]]
+    assert novel_greedy(q, seen, legal, 0.0).tolist() == [[0, 0]]
+    legal[0, 0, 1] = False
+    assert novel_greedy(q, seen, legal, 0.1).tolist() == [[3, 0]]
+
+
+@pytest.mark.skipif(not MODEL.is_file(), reason="no pretrained model in this checkout")
+def test_novelty_acting_is_deterministic_and_changes_the_search():
+    dataset = default_dataset()
+    suite = make_suite(dataset, n_episodes=12, n_agents=2, max_steps=60, seed=2)
+    task = suite_task(suite, dataset)
+
+    def play(novelty, batch_size=12):
+        policy = load_policy(MODEL, task, np.random.default_rng(0), novelty=novelty)
+        return run_suite(policy, suite, dataset, batch_size=batch_size, progress=False)
+
+    first = play(0.2)
+    assert np.array_equal(first.visited_share, play(0.2, batch_size=5).visited_share)
+    assert not np.array_equal(first.visited_share, play(0.0).visited_share)

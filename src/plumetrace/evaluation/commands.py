@@ -151,7 +151,8 @@ def _policy_from_args(args, suite, dataset):
                                       ("--callable", callable_spec)) if value]
     check(len(given) <= 1, f"give one of --policy, --checkpoint and --callable, not {' and '.join(given)}")
     check(given, "evaluate needs --policy NAME, --checkpoint FILE or --callable MODULE:NAME")
-    check(not getattr(args, "epsilon", 0.0) or checkpoint, "--epsilon applies to --checkpoint only")
+    for flag in ("epsilon", "novelty"):
+        check(not getattr(args, flag, 0.0) or checkpoint, f"--{flag} applies to --checkpoint only")
     if checkpoint:
         try:
             from plumetrace.learning.policy import load_policy
@@ -162,9 +163,12 @@ def _policy_from_args(args, suite, dataset):
         check(Path(checkpoint).is_file(), f"--checkpoint {checkpoint!r} is not a file")
         epsilon = getattr(args, "epsilon", 0.0)
         check(0 <= epsilon < 1, f"--epsilon {epsilon!r} must be in [0, 1)")
-        name = model_result_name(checkpoint) + (f"-eps{epsilon:g}" if epsilon > 0 else "")
+        novelty = getattr(args, "novelty", 0.0)
+        check(novelty >= 0, f"--novelty {novelty!r} must be >= 0")
+        name = model_result_name(checkpoint) + (f"-eps{epsilon:g}" if epsilon > 0 else "") \
+            + (f"-nov{novelty:g}" if novelty > 0 else "")
         return load_policy(checkpoint, suite_task(suite, dataset), Streams(args.seed).generator("policy"),
-                           epsilon=epsilon), name
+                           epsilon=epsilon, novelty=novelty), name
     if callable_spec:
         from plumetrace.evaluation.external import ExternalPolicy
 

@@ -29,6 +29,9 @@ def register(sub) -> None:
         evaluate.add_argument("--epsilon", type=float, default=0.0, metavar="E",
                               help="with --checkpoint: a random legal move with probability E per drone and "
                                    "step, keyed per episode (default 0: greedy; docs/learning.md)")
+        evaluate.add_argument("--novelty", type=float, default=0.0, metavar="D",
+                              help="with --checkpoint: among moves within D of the best Q-value, take the best "
+                                   "one into an unvisited cell (default 0: greedy; docs/learning.md)")
 
 
 def run(args) -> int:

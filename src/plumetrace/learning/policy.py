@@ -29,7 +29,8 @@ import torch
 
 from plumetrace.envs.core import N_ACTIONS, OBS_PER_AGENT
 from plumetrace.errors import check
-from plumetrace.learning.features import action_masks, columns_of, mark_visited, neighbour_visits, scale_observation
+from plumetrace.learning.features import (action_masks, columns_of, feature_names, mark_visited, neighbour_visits,
+                                          scale_observation)
 from plumetrace.learning.frame import WindFrame
 from plumetrace.learning.networks import NO_ACTION, QNetwork
 from plumetrace.policies.base import TaskInfo, split_observation
@@ -62,7 +63,7 @@ class QPolicy:
     def __init__(self, network: QNetwork, task: TaskInfo, found_count: bool, mask_invalid: bool,
                  epsilon: float = 0.0, rng: np.random.Generator | None = None, explore_repeat: int = 1,
                  delta: bool = False, wind_frame: bool = False, visits: bool = False, visit_reach: int = 1,
-                 faults: bool = False, visit_global: bool = False):
+                 faults: bool = False, visit_global: bool = False, novelty: float = 0.0):
         check(network.n_agents == task.n_agents,
               f"the model has {network.n_agents} agents, the task {task.n_agents}")
         self.network, self.task = network, task
@@ -72,6 +73,13 @@ class QPolicy:
         self.delta, self.visits, self.visit_reach = bool(delta), bool(visits), int(visit_reach)
         self.visit_global = bool(visit_global)
         self.faults = bool(faults)
+        self.novelty = float(novelty)
+        check(self.novelty >= 0 and np.isfinite(self.novelty), f"novelty {novelty!r} must be a number >= 0")
+        check(self.novelty == 0 or self.visits, "novelty needs a model with visit features (learner.visit_features)")
+        names = feature_names(task.n_agents, found_count, self.delta, self.visits, self.visit_reach, self.faults,
+                              self.visit_global)
+        self._near = [names.index(f"a{i}.visit_near{m}") for i in range(task.n_agents) for m in range(N_ACTIONS)] \
+            if self.novelty else []
         self.rng = rng if rng is not None else np.random.default_rng(0)
         self.frame = WindFrame(task.wind_direction, task.grid_shape, enabled=wind_frame)
 
@@ -163,7 +171,8 @@ class QPolicy:
         start = np.asarray(episode_start, dtype=bool)
         state = _restarted(state, start)
         q, (h, c) = self._q(features, masks, state)
-        actions = q.argmax(axis=-1)
+        actions = q.argmax(axis=-1) if not self.novelty else novel_greedy(
+            q, features[:, self._near].reshape(q.shape) > 0.5, masks, self.novelty)
         hold = np.zeros_like(actions) if state.hold is None else np.where(start[:, None], 0, state.hold)
         if np.any(self.epsilon > 0):
             actions, hold = self._explore(actions, masks, state.prev_action, hold)
@@ -216,6 +225,14 @@ class QPolicy:
         return actions, hold
 
 
+def novel_greedy(q: np.ndarray, seen: np.ndarray, masks: np.ndarray, novelty: float) -> np.ndarray:
+    """(E, N) moves: among the legal moves whose Q-value is within ``novelty`` of the best, the
+    best one into a cell the swarm has not stood on (``seen`` (E, N, 6): visited or off the grid);
+    the greedy move where there is none. A loop-breaking rule for acting (docs/learning.md)."""
+    fresh = (q >= q.max(axis=-1, keepdims=True) - novelty) & ~seen & masks
+    return np.where(fresh.any(axis=-1), np.where(fresh, q, -np.inf).argmax(axis=-1), q.argmax(axis=-1))
+
+
 def _restarted(state: QMemory, start: np.ndarray) -> QMemory:
     """The memory with the rows where an episode starts set back to their initial values."""
     if not start.any():
@@ -226,8 +243,9 @@ def _restarted(state: QMemory, start: np.ndarray) -> QMemory:
 
 
 def load_policy(path, task: TaskInfo, rng: np.random.Generator | None = None, epsilon: float = 0.0,
-                threads: int | None = 1) -> QPolicy:
-    """The greedy (or epsilon-greedy) Policy of a model file written by the trainer.
+                threads: int | None = 1, novelty: float = 0.0) -> QPolicy:
+    """The greedy (or epsilon-greedy) Policy of a model file written by the trainer; with
+    ``novelty`` > 0, greedy with the loop-breaking rule of ``novel_greedy``.
 
     Sets torch's CPU threads to ``threads`` (None: leave them): acting is many tiny matmuls, and
     one thread was 12x faster than two on this project's busy 2-core machine."""
@@ -251,4 +269,4 @@ def load_policy(path, task: TaskInfo, rng: np.random.Generator | None = None, ep
                            len(columns), columns=columns)
     network.load_state_dict(model["state_dict"])
     network.eval()
-    return QPolicy.of(network, task, cfg, bool(model["found_count"]), epsilon=epsilon, rng=rng)
+    return QPolicy.of(network, task, cfg, bool(model["found_count"]), epsilon=epsilon, rng=rng, novelty=novelty)
