@@ -76,10 +76,11 @@ class QPolicy:
         self.novelty = float(novelty)
         check(self.novelty >= 0 and np.isfinite(self.novelty), f"novelty {novelty!r} must be a number >= 0")
         check(self.novelty == 0 or self.visits, "novelty needs a model with visit features (learner.visit_features)")
-        names = feature_names(task.n_agents, found_count, self.delta, self.visits, self.visit_reach, self.faults,
-                              self.visit_global)
-        self._near = [names.index(f"a{i}.visit_near{m}") for i in range(task.n_agents) for m in range(N_ACTIONS)] \
-            if self.novelty else []
+        self._near = []  # with novelty: the visit_near columns of the features, drone by drone
+        if self.novelty:
+            names = feature_names(task.n_agents, found_count, self.delta, self.visits, self.visit_reach, self.faults,
+                                  self.visit_global)
+            self._near = [names.index(f"a{i}.visit_near{m}") for i in range(task.n_agents) for m in range(N_ACTIONS)]
         self.rng = rng if rng is not None else np.random.default_rng(0)
         self.frame = WindFrame(task.wind_direction, task.grid_shape, enabled=wind_frame)
 
@@ -174,7 +175,7 @@ class QPolicy:
         actions = q.argmax(axis=-1) if not self.novelty else novel_greedy(
             q, features[:, self._near].reshape(q.shape) > 0.5, masks, self.novelty)
         hold = np.zeros_like(actions) if state.hold is None else np.where(start[:, None], 0, state.hold)
-        if np.any(self.epsilon > 0):
+        if self.epsilon > 0:
             actions, hold = self._explore(actions, masks, state.prev_action, hold)
         actions = actions.astype(np.int64)
         memory = self.advance(QMemory(h, c, actions.copy(), hold, state.prev_obs, state.visited), observation, start) \

@@ -38,6 +38,7 @@ import signal
 import time
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
+import dataclasses
 from dataclasses import dataclass, fields
 from pathlib import Path
 
@@ -179,7 +180,8 @@ class Trainer:
         self.rng = {name: streams.generator(name)
                     for name in ("starts", "noise", "exploration", "replay", "maps", "injection")}
         self.noisy = np.zeros(tc.n_envs, dtype=bool)  # the episodes under noise injection (noisy_share)
-        self.injected = SensorConfig.named("realistic")
+        # the realistic sensor's floor and misses only: the run's own sensor has drawn the noise
+        self.injected = dataclasses.replace(SensorConfig.named("realistic"), noise_low=0.0, noise_high=0.0)
         self.map_seed = int(self.rng["maps"].integers(2**31)) if tc.fresh_maps else None
         self.core = self.new_core()
         self.task = TaskInfo.from_core(self.core)
@@ -342,12 +344,11 @@ class Trainer:
         core, out = self.core, state.readings.copy()
         rows = np.arange(len(out)) if rows is None else np.flatnonzero(rows)
         fresh = core.read(state, rows, self.rng["noise"])
-        hit = self.noisy[rows]
-        if hit.any():
-            sub = fresh[hit]
-            sub[sub < self.injected.relative_floor * core.field_max[state.map_index[rows[hit]]][:, None]] = 0.0
-            sub[self.rng["injection"].random(sub.shape) < self.injected.miss_probability] = 0.0
-            fresh[hit] = sub
+        noisy = self.noisy[rows]
+        if noisy.any():  # the shared sensor code: floor (relative to each map's maximum), then misses
+            hit = rows[noisy]
+            fresh[noisy] = self.injected.read(fresh[noisy], state.noise_k[hit], core.field_max[state.map_index[hit]],
+                                              self.rng["injection"])
         out[rows] = fresh
         return out
 
