@@ -84,7 +84,13 @@ def main() -> None:
     p.add_argument("--json", help="also write the numbers to this file")
     p.add_argument("--out", help="also write a result file (<name>.json) for `plumetrace compare` here")
     p.add_argument("--name", default="bayes", help="policy name in the result file (default: bayes)")
+    p.add_argument("--default-memory", action="store_true",
+                   help="keep NumPy's and glibc's memory defaults (plumetrace.memory; for an A/B of its effect)")
     args = p.parse_args()
+    if not args.default_memory:
+        from plumetrace.memory import tune_for_batches
+
+        tune_for_batches()
 
     from plumetrace.evaluation.runner import run_suite, suite_task
     from plumetrace.evaluation.suite import make_suite

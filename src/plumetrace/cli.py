@@ -11,6 +11,7 @@ import os
 import sys
 
 from plumetrace.errors import PlumetraceError
+from plumetrace.memory import tune_for_batches
 
 
 class _Parser(argparse.ArgumentParser):
@@ -65,6 +66,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     argv = sys.argv[1:] if argv is None else list(argv)
     args = parser.parse_args(argv)
+    tune_for_batches()  # freed arrays stay in the process: long batched runs fault less (plumetrace.memory)
     previous = _sigterm_as_sigint()
     try:
         if args.command == "train":
