@@ -116,13 +116,6 @@ class BayesConfig:
     prune: bool = False
     """Paper sensor: drop for good the hypotheses an exact zero reading rules out for every q of
     the prior (``belief.Support``), so that the folds and scores skip them."""
-    relative_footprint: bool = True
-    """A sensor with a relative floor (the realistic one): a hypothesis's footprint is the cells
-    where its plume reaches twice the floor's share of its own peak in the grid (the margin
-    covers the noise and the other source's part of the map's maximum). While no source is
-    confirmed, a zero inside a hypothesis's footprint bounds every q of it (were it the map's
-    strongest source, that reading would have shown it), and a probe reveals a hypothesis only
-    inside its footprint."""
     chunk: int = 256
     """Episodes scored together (bounds temporary memory)."""
 
@@ -188,9 +181,6 @@ class BayesPolicy:
                               else self.config.belief.log_violation)
         self.lattice = B.PlumeLattice(task.grid_shape, task.cell_size, task.scheme, task.wind_direction)
         self._pruned = self.config.prune and not self.soft_zeros  # only exact zeros rule out for good
-        self._rel_log = (float(np.log(2 * self.sensor.relative_floor))
-                         if self.sensor.relative_floor > 0 and self.config.relative_footprint else None)
-        """log g - own peak at a hypothesis's footprint edge (``relative_footprint``), None: off."""
         self.n_src = task.n_sources
         self.n_agents = task.n_agents
         self.record_belief = False
@@ -350,7 +340,7 @@ class BayesPolicy:
             new_floor = np.minimum(st.floor_log[rows], np.log(pos))
             rebuild |= new_floor < st.floor_log[rows] - np.log(10.0)
             st.floor_log[rows] = new_floor
-        kinds, values, bad, relative = self._classify(st, rows, y, cells)
+        kinds, values, bad = self._classify(st, rows, y, cells)
         hard = (y <= 0) & (st.support is not None)  # exact zeros rule hypotheses out for good (``prune``)
         rebuild |= bad.any(axis=(1, 2))
         if bad.any():
@@ -359,8 +349,7 @@ class BayesPolicy:
         for lo in range(0, len(inc), self.config.chunk):  # bounded temporary memory
             part = inc[lo:lo + self.config.chunk]
             for a in range(N):
-                self._fold(st, rows[part], kinds[part, a], values[part, a], cells[part, a], hard[part, a],
-                           relative[part, a])
+                self._fold(st, rows[part], kinds[part, a], values[part, a], cells[part, a], hard[part, a])
         for r in rows[rebuild]:
             self._rebuild(st, int(r))
 
@@ -381,15 +370,11 @@ class BayesPolicy:
         kinds = np.zeros(y.shape, np.int8)
         values = np.zeros(y.shape)
         zero = y <= 0
-        relative = np.zeros(y.shape, bool)
         if self.soft_zeros:
             fl = st.floor_log[rows][:, None] + 0.3
             zb = zero & np.isfinite(fl)
-            if self._rel_log is not None:  # before a confirmation, also the footprint bound
-                relative = zero & (self._remaining(st, rows) == self.n_src)[:, None]
-                zb |= relative
             kinds[zb] = 2
-            values[zb] = np.broadcast_to(fl, y.shape)[zb]  # +inf (floor unknown): the footprint bound only
+            values[zb] = np.broadcast_to(fl, y.shape)[zb]
             bad_zero = np.zeros(logc.shape, bool)
         else:
             kinds[zero] = 2
@@ -407,17 +392,16 @@ class BayesPolicy:
         kinds[free] = 1
         with np.errstate(invalid="ignore"):
             values[free] = (logy + np.log1p(-np.minimum(rho, share)))[free]
-        return kinds, values, bad_zero | bad_pos, relative
+        return kinds, values, bad_zero | bad_pos
 
     def _drop_contradicted(self, st, rows, y, cells, bad):
         drop = bad.any(axis=1)  # (R, M)
         r_idx, m_idx = np.nonzero(drop)
         st.conf_hyp[rows[r_idx], m_idx] = -1
 
-    def _fold(self, st: BayesState, rows, kind, value, cells, hard=None, relative=None) -> None:
+    def _fold(self, st: BayesState, rows, kind, value, cells, hard=None) -> None:
         """Fold one reading per row (kind, value, cell) into the stats and positive list; the
-        readings ``hard`` (exact zeros) also shrink the support (``prune``), the ``relative``
-        ones also bound the hypotheses whose footprint they lie in (``relative_footprint``)."""
+        readings ``hard`` (exact zeros) also shrink the support (``prune``)."""
         L = self.lattice
         p = kind == 1
         if p.any():
@@ -427,8 +411,7 @@ class BayesPolicy:
         b = kind == 2
         if b.any():
             B.fold_bound(L, st.stats, rows[b], cells[b], value[b], st.support, None if hard is None else hard[b],
-                         self.config.belief.log_q_range[0], None if relative is None else relative[b],
-                         self._rel_log or 0.0)
+                         self.config.belief.log_q_range[0])
 
     def _append_pos(self, st, rows, cells, logy) -> None:
         need = int(st.n_pos[rows].max()) + 1
@@ -445,7 +428,7 @@ class BayesPolicy:
         y = st.hist_y[row, :n].reshape(1, n)
         cells = st.hist_cell[row, :n].astype(np.int64).reshape(1, n, 3)
         for _ in range(self.n_src + 1):
-            kinds, values, bad, relative = self._classify(st, rows, y, cells)
+            kinds, values, bad = self._classify(st, rows, y, cells)
             if not bad.any():
                 break
             self._drop_contradicted(st, rows, y, cells, bad)
@@ -453,7 +436,7 @@ class BayesPolicy:
         p, b = kinds == 1, kinds == 2
         hard = (y[0] <= 0)[b] if st.support is not None else None  # exact zeros (``prune``)
         B.build_stats(self.lattice, st.stats, row, cells[p], values[p], cells[b], values[b], st.support, hard,
-                      self.config.belief.log_q_range[0], relative[0][b], self._rel_log or 0.0)
+                      self.config.belief.log_q_range[0])
         st.n_pos[row] = 0
         if p.any():
             k = int(p.sum())
@@ -745,13 +728,8 @@ class BayesPolicy:
         thr = np.maximum(tot + np.log(cfg.reveal_share), B.ZERO_LOG)
         if self.soft_zeros:
             thr = np.maximum(thr, np.where(np.isfinite(st.floor_log[rows]), st.floor_log[rows], -50.0)[:, None])
-        if self._rel_log is not None:
-            own = L.peak()[hyp] + f32(self._rel_log)  # its footprint, as the map's strongest source
-        else:
-            own = np.full(hyp.shape, -np.inf, f32)
         out = np.empty(cells.shape[:2] + hyp.shape[1:], f32)
-        _detect_kernel(L.table, L.base(cells), L.offsets[hyp], thr.astype(f32), known, lq, upper, inv_width, own,
-                       out)
+        _detect_kernel(L.table, L.base(cells), L.offsets[hyp], thr.astype(f32), known, lq, upper, inv_width, out)
         return out
 
     def _explained(self, st, rows, hyp) -> np.ndarray:
@@ -897,20 +875,16 @@ def _best_route(det, on_cell, unseen, offs, lookup, inside, beam, out_first, out
 
 
 @numba.njit(cache=True, nogil=True)
-def _detect_kernel(table, base, offsets, thr, known, lq, upper, inv_width, own, out):
+def _detect_kernel(table, base, offsets, thr, known, lq, upper, inv_width, out):
     """out[r, c, s]: with margin = log g - thr (log g of hypothesis s at cell c; -inf where the
     cell is not downwind), 1 if a hypothesis that explains readings (known) is seen there
-    (log q > -margin), else the share of its free q range that is seen; 0 where log g is below
-    ``own[r, s]`` (a relative floor: below that share of the hypothesis's own peak)."""
+    (log q > -margin), else the share of its free q range that is seen."""
     for r in range(out.shape[0]):
         for c in range(out.shape[1]):
             b, t = base[r, c], thr[r, c]
             for s in range(out.shape[2]):
-                g = table[b + offsets[r, s]]
-                margin = g - t
-                if g < own[r, s]:
-                    out[r, c, s] = 0.0
-                elif known[r, s]:
+                margin = table[b + offsets[r, s]] - t
+                if known[r, s]:
                     out[r, c, s] = 1.0 if margin > -lq[r, s] else 0.0
                 else:
                     out[r, c, s] = min(max((margin + upper[r, s]) * inv_width[r, s], 0.0), 1.0)

@@ -113,16 +113,6 @@ class PlumeLattice:
         self._b0 = (nx - 1) * B * Z * Z + (ny - 1) * Z * Z
         self.strides = np.array([ny * nz, nz, 1], dtype=np.int64)
         self.coords = np.stack(np.unravel_index(np.arange(self.n_cells), self.grid_shape), axis=-1)
-        self._peak: np.ndarray | None = None
-
-    def peak(self) -> np.ndarray:
-        """(n_hyp,) float32: each hypothesis's largest log g over the grid's cells (-inf for a
-        source whose plume never enters the grid, e.g. in the last downwind plane); computed
-        once, on first use."""
-        if self._peak is None:
-            self._peak = np.empty(self.n_hyp, np.float32)
-            _peak(self.table, self.base(self.coords), self.offsets, self._peak)
-        return self._peak
 
     def base(self, cells: np.ndarray) -> np.ndarray:
         """Table offset of receptor cells (..., 3) -> (...,) int32."""
@@ -138,15 +128,6 @@ class PlumeLattice:
 
     def flat(self, cells: np.ndarray) -> np.ndarray:
         return cells @ self.strides
-
-
-@numba.njit(cache=True, nogil=True)
-def _peak(table, bases, offsets, out):
-    for h in range(offsets.shape[0]):
-        top = -np.inf
-        for b in bases:
-            top = max(top, table[b + offsets[h]])
-        out[h] = top
 
 
 @dataclass
@@ -210,18 +191,14 @@ def _fold_positive(lo, n, a1, a2, rows, base, logy, table, offsets, act, n_act):
 
 
 @numba.njit(cache=True, nogil=True)
-def _fold_bound(zb1, zb2, rows, base, logb, table, offsets, act, n_act, kill, kill_above, relative, peak, rel_log):
+def _fold_bound(zb1, zb2, rows, base, logb, table, offsets, act, n_act, kill, kill_above):
     pruned = act.shape[0] > 0
     for i in range(rows.shape[0]):
         r, b, v0 = rows[i], base[i], np.float64(logb[i])
         w = 0
         for j in range(n_act[r] if pruned else offsets.shape[0]):
             h = act[r, j] if pruned else j
-            g = table[b + offsets[h]]
-            if relative[i] and g - peak[h] >= rel_log:  # inside its own footprint: no q fits
-                v = np.inf
-            else:
-                v = g - v0
+            v = table[b + offsets[h]] - v0
             if pruned:
                 if kill[i] and v > kill_above:  # no q of the prior fits under this zero: drop h
                     continue
@@ -274,32 +251,22 @@ def fold_positive(lattice: "PlumeLattice", st: Stats, rows: np.ndarray, cells: n
 
 def fold_bound(lattice: "PlumeLattice", st: Stats, rows: np.ndarray, cells: np.ndarray, logb: np.ndarray,
                support: "Support | None" = None, hard: np.ndarray | None = None,
-               q_min: float = 0.0, relative: np.ndarray | None = None, rel_log: float = 0.0) -> None:
+               q_min: float = 0.0) -> None:
     """Fold one upper bound per entry (log bound logb at cell cells[i], episode rows[i]): the
     two tightest bounds on log q per hypothesis. With a support, the entries ``hard`` (exact
-    zeros) also remove the hypotheses no q >= exp(q_min) fits under. The entries ``relative``
-    (zeros of a sensor with a relative floor) bound every q of a hypothesis whose log g there is
-    within ``rel_log`` of its own peak (``PlumeLattice.peak``): were it the map's strongest
-    source, the reading would have shown it."""
+    zeros) also remove the hypotheses no q >= exp(q_min) fits under."""
     kill = np.zeros(len(rows), bool) if hard is None else np.asarray(hard, bool)
-    rel = np.zeros(len(rows), bool) if relative is None else np.asarray(relative, bool)
-    peak = lattice.peak() if rel.any() else _NO_PEAK
     _fold_bound(st.zb1, st.zb2, np.asarray(rows, np.int64), lattice.base(cells), np.asarray(logb, np.float32),
-                lattice.table, lattice.offsets, *_support(support), kill, -float(q_min), rel, peak, float(rel_log))
-
-
-_NO_PEAK = np.zeros(1, np.float32)  # read only where an entry is relative
+                lattice.table, lattice.offsets, *_support(support), kill, -float(q_min))
 
 
 def build_stats(lattice: PlumeLattice, st: Stats, row: int, pos_cells, pos_logy, bnd_cells, bnd_logb,
-                support: "Support | None" = None, hard: np.ndarray | None = None, q_min: float = 0.0,
-                relative: np.ndarray | None = None, rel_log: float = 0.0) -> None:
+                support: "Support | None" = None, hard: np.ndarray | None = None, q_min: float = 0.0) -> None:
     """Recompute one row's stats from scratch (after the confirmed sources changed): the same
     folds, in the history's order (over the support, if given, which the bounds ``hard`` shrink)."""
     st.reset_rows(np.array([row]))
     fold_positive(lattice, st, np.full(len(pos_logy), row), pos_cells, pos_logy, support)
-    fold_bound(lattice, st, np.full(len(bnd_logb), row), bnd_cells, bnd_logb, support, hard, q_min, relative,
-               rel_log)
+    fold_bound(lattice, st, np.full(len(bnd_logb), row), bnd_cells, bnd_logb, support, hard, q_min)
 
 
 def explains(n: np.ndarray, lq: np.ndarray, cfg: BeliefConfig) -> np.ndarray:
