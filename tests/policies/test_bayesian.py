@@ -401,3 +401,45 @@ def test_routes_and_pruning_leave_the_batch_layout_irrelevant():
     assert runs[0].success.mean() > 0.5
     for key in ("success", "steps", "found"):
         assert np.array_equal(getattr(runs[0], key), getattr(runs[1], key)), key
+
+
+def test_probe_lattice_reaches_the_grid_faces_and_refuses_bad_strides():
+    from dataclasses import replace
+
+    from plumetrace.errors import PlumetraceError
+    from plumetrace.policies.bayesian import BayesConfig
+
+    _, core = _core([Source(x=3, y=5, height=2, emission_rate=10, wind_speed=4, stability="C")], n_agents=2)
+    task = TaskInfo.from_core(core)
+    assert BayesPolicy(task, sensor="realistic")._lattice is None  # off by default
+    lattice = BayesPolicy(task, config=replace(BayesConfig(), probe_lattice=3))._lattice
+    assert lattice.shape == (216, 3) and set(np.unique(lattice)) == {0, 3, 6, 9, 12, 15}
+    assert len(BayesPolicy(task, config=replace(BayesConfig(), probe_lattice=5))._lattice) == 64
+    with pytest.raises(PlumetraceError, match="probe_lattice"):
+        BayesPolicy(task, config=replace(BayesConfig(), probe_lattice=-1))
+
+
+@pytest.mark.parametrize("stride", [0, 3])
+def test_realistic_sensor_finds_sources_and_the_batch_layout_is_irrelevant(stride):
+    """The realistic sensor's planner (soft zeros, floor estimate; with and without the probe
+    lattice): it finds the sources, and batches and workers leave every episode unchanged."""
+    from dataclasses import replace
+
+    from plumetrace.evaluation.runner import run_suite, suite_task
+    from plumetrace.evaluation.suite import make_suite
+    from plumetrace.policies.bayesian import BayesConfig
+    from plumetrace.scenarios import GeneratorConfig, GridConfig, generate
+
+    dataset = generate(GeneratorConfig(grid=GridConfig(8, 8, 8), n_maps=6, n_train=2))
+    suite = make_suite(dataset, n_episodes=10, max_steps=150, seed=3, sensor="realistic")
+
+    def planner():
+        return BayesPolicy(suite_task(suite, dataset), config=replace(BayesConfig(), probe_lattice=stride))
+
+    assert planner().soft_zeros
+    runs = [run_suite(planner(), suite, dataset, batch_size=b, workers=w, progress=False)
+            for b, w in ((10, 1), (4, 1), (4, 2))]
+    assert runs[0].success.mean() >= 0.5
+    for other in runs[1:]:
+        for key in ("success", "steps", "reward", "found", "visited_share"):
+            assert np.array_equal(getattr(runs[0], key), getattr(other, key)), key

@@ -85,6 +85,12 @@ class BayesConfig:
     """A target less probable than this sends its agent to probe instead (information moves)."""
     probe_distances: tuple[int, ...] = (1, 3, 6)
     """Probe cells: this many cells from an agent along each axis direction."""
+    probe_lattice: int = 0
+    """> 0: the probe goals also include a global lattice of cells, every this many cells along
+    each axis and always the grid's faces (3 on a 16-cube grid: 216 cells), so a probe can aim
+    far when nothing nearby reveals much (0: only the nearby probes, the candidate targets and
+    the previous goal). Measured for the realistic sensor (issue 11, seventh session): -5.7 +-
+    6.0 mean steps on 1,000 episodes at 2.2x the time per step, so off."""
     probe_samples: int = 1024
     """Hypotheses drawn from the belief to value probe cells. After the first source is found the
     belief over the second is nearly flat over thousands of cells and one probe reveals a few
@@ -181,6 +187,12 @@ class BayesPolicy:
                               else self.config.belief.log_violation)
         self.lattice = B.PlumeLattice(task.grid_shape, task.cell_size, task.scheme, task.wind_direction)
         self._pruned = self.config.prune and not self.soft_zeros  # only exact zeros rule out for good
+        stride = self.config.probe_lattice
+        check(isinstance(stride, int) and stride >= 0, f"probe_lattice={stride!r} must be an integer >= 0")
+        edge = (np.asarray(task.grid_shape) - 1) % stride if stride > 0 else None
+        self._lattice = (None if stride == 0 else
+                         self.lattice.coords[(self.lattice.coords % stride == edge).all(axis=1)])
+        """The probe lattice's cells (K, 3) (``probe_lattice``), None: none."""
         self.n_src = task.n_sources
         self.n_agents = task.n_agents
         self.record_belief = False
@@ -658,7 +670,10 @@ class BayesPolicy:
         targets = np.broadcast_to(L.coords[cand][:, None], (R, N) + L.coords[cand].shape[1:])
         prev = st.probe_goal[rows]  # (R, N, 3), -1: none
         prev = np.where((prev < 0).any(-1, keepdims=True), pos, prev)[:, :, None, :]
-        probes = np.concatenate([probes, targets, prev], axis=2)  # (R, N, D, 3); last: the agent's last goal
+        parts = [probes, targets]
+        if self._lattice is not None:  # far goals too
+            parts.append(np.broadcast_to(self._lattice, (R, N) + self._lattice.shape))
+        probes = np.concatenate(parts + [prev], axis=2)  # (R, N, D, 3); last: the agent's last goal
         D = probes.shape[2]
         hyp = self._draw(score, cfg.probe_samples)  # (R, S)
         detect = self._detect(st, rows, probes.reshape(R, N * D, 3), hyp).reshape(R, N, D, -1)
