@@ -403,7 +403,7 @@ def test_routes_and_pruning_leave_the_batch_layout_irrelevant():
         assert np.array_equal(getattr(runs[0], key), getattr(runs[1], key)), key
 
 
-def test_probe_lattice_reaches_the_grid_faces_and_refuses_bad_strides():
+def test_probe_lattice_reaches_the_far_faces_and_refuses_bad_strides():
     from dataclasses import replace
 
     from plumetrace.errors import PlumetraceError

@@ -87,7 +87,8 @@ class BayesConfig:
     """Probe cells: this many cells from an agent along each axis direction."""
     probe_lattice: int = 0
     """> 0: the probe goals also include a global lattice of cells, every this many cells along
-    each axis and always the grid's faces (3 on a 16-cube grid: 216 cells), so a probe can aim
+    each axis counted back from its last cell, so the far faces (the last downwind plane, for
+    wind along an axis) are in it (3 on a 16-cube grid: 216 cells), so a probe can aim
     far when nothing nearby reveals much (0: only the nearby probes, the candidate targets and
     the previous goal). Measured for the realistic sensor (issue 11, seventh session): -5.7 +-
     6.0 mean steps on 1,000 episodes at 2.2x the time per step, so off."""
