@@ -118,10 +118,6 @@ class BayesConfig:
     route_len: int = 0
     """> 0: an agent probing a goal two or more moves away takes, over its next this many moves,
     the shortest route whose readings reveal the most belief mass (0: the largest gap first)."""
-    chase_route: int = 0
-    """> 0: an agent heading for the likely first source while the others plan on the next one
-    (``condition_prob``) takes, over its next this many moves, the shortest route whose readings
-    reveal the most of the next source's belief (0: the largest gap first)."""
     route_beam: int = 8
     """Partial routes kept per move by the route search (``route_len``)."""
     prune: bool = False
@@ -198,7 +194,6 @@ class BayesPolicy:
         self._lattice = (None if stride == 0 else
                          self.lattice.coords[(self.lattice.coords % stride == edge).all(axis=1)])
         """The probe lattice's cells (K, 3) (``probe_lattice``), None: none."""
-        self._routed = self.config.route_len > 0 or self.config.chase_route > 0
         self.n_src = task.n_sources
         self.n_agents = task.n_agents
         self.record_belief = False
@@ -560,7 +555,7 @@ class BayesPolicy:
         if self.record_belief and rows[0] == 0:
             self.belief_history.append(np.exp(cell_logp[0].astype(np.float64)))
         avail = np.ones(pos.shape[:2], bool) if alive is None else alive
-        if self._routed:
+        if self.config.route_len > 0:
             st.probe_via[rows] = -1
         goal, free, cand = self._goals(st, rows, pos, score, cell_logp, best, avail, probe=False)
         planned = np.zeros(len(rows), bool)
@@ -571,7 +566,7 @@ class BayesPolicy:
             goal[rest] = self._probe(st, rows[rest], pos[rest], free[rest], goal[rest], score[rest], cand[rest],
                                      cell_logp[rest])
         st.probe_goal[rows[~planned]] = np.where(free[:, :, None], goal, -1)[~planned]
-        if self._routed:  # a probe goal's (or the chaser's) route: its next cell
+        if self.config.route_len > 0:  # a probe goal's route: its next cell
             via = st.probe_via[rows]
             goal = np.where((via >= 0).all(-1, keepdims=True), via, goal)
         return move_towards(pos, goal, np.asarray(self.task.grid_shape))
@@ -620,25 +615,9 @@ class BayesPolicy:
         sh.probe_goal[r_use] = st.probe_goal[r_use]
         avail = others[i_use]
         goal_s, free_s, _ = self._goals(sh, r_use, pos[i_use], score_s, cell_logp_s, best_s, avail)
-        if cfg.chase_route > 0:
-            self._chase_routes(sh, r_use, pos[i_use], goal[i_use], chaser[i_use], score_s, cell_logp_s)
         goal[i_use] = np.where(avail[:, :, None], goal_s, goal[i_use])
         st.probe_goal[r_use] = np.where((avail & free_s)[:, :, None], goal_s, -1)
         return use
-
-    def _chase_routes(self, sh, rows, pos, goal, chaser, score, cell_logp) -> None:
-        """``chase_route``: the next cell (in ``probe_via``) of each chaser (R, N) two or more
-        moves from its goal: of the shortest routes there, the one whose first moves' readings
-        reveal the most of the next source's belief ``sh`` (its scores and cell marginal)."""
-        hyp = self._draw(score, self.config.probe_samples)
-        routes = _Routes(self, sh, rows, pos, hyp, cell_logp, self.config.chase_route)
-        seen = np.zeros(hyp.shape, np.float32)
-        taken = np.zeros((len(rows), self.lattice.n_cells), bool)
-        for a in range(self.n_agents):
-            far = chaser[:, a] & (np.abs(goal[:, a] - pos[:, a]).sum(-1) >= 2)
-            if far.any():
-                via, _ = routes.route(a, far, goal[:, a], seen, taken)
-                sh.probe_via[rows[far], a] = via  # the main memory's array (shared)
 
     def _goals(self, st, rows, pos, score, cell_logp, best, avail, probe: bool = True):
         """Goals (R, N, 3) of the agents ``avail`` (R, N), which of them probe (R, N) (their
@@ -706,7 +685,7 @@ class BayesPolicy:
         on_cell = np.exp(cell_logp[rr[:, None, None], L.flat(probes)])  # (R, N, D)
         taken = np.zeros((R, L.n_cells), bool)
         if cfg.route_len > 0:
-            routes = _Routes(self, st, rows, pos, hyp, cell_logp, cfg.route_len)
+            routes = _Routes(self, st, rows, pos, hyp, cell_logp)
         for a in range(N):
             flat_a = L.flat(probes[:, a])
             mass = (detect[:, a] * (1 - seen[:, None, :])).mean(-1) + np.where(taken[rr[:, None], flat_a], 0.0,
@@ -805,9 +784,9 @@ class _Routes:
     (``_best_route``); the detection of the drawn hypotheses is computed on the cells of the
     box between agent and goal within that many moves only."""
 
-    def __init__(self, policy, st, rows, pos, hyp, cell_logp, length: int):
+    def __init__(self, policy, st, rows, pos, hyp, cell_logp):
         self.policy, self.st, self.rows, self.pos, self.hyp, self.cell_logp = policy, st, rows, pos, hyp, cell_logp
-        self.offs, self.lookup = _octant(length)
+        self.offs, self.lookup = _octant(policy.config.route_len)
 
     def route(self, a, far, goal, seen, taken):
         """The next cell (F, 3) of agent a's route to its goal (R, 3) in the rows ``far`` (F of
