@@ -115,11 +115,6 @@ class BayesConfig:
     """When the belief's best cell is this likely and another source remains, the agents not
     heading there plan on the belief over the next source given that cell's best hypothesis,
     so the second source's search starts before the first is found (> 1: never, issue 6)."""
-    defer_chase: int = 0
-    """> 0: in an episode's first this many joint steps, while the next source is not located
-    (the next-source belief's best cell below ``explore_below``), the agent sent to the likely
-    first source searches for the next one too; the first stays known and is chased once the
-    next is located or the steps are over (0: it is chased at once)."""
     route_len: int = 0
     """> 0: an agent probing a goal two or more moves away takes, over its next this many moves,
     the shortest route whose readings reveal the most belief mass (0: the largest gap first)."""
@@ -619,10 +614,6 @@ class BayesPolicy:
         cell_logp_s[np.arange(len(r_use)), top[i_use]] = -np.inf
         sh.probe_goal[r_use] = st.probe_goal[r_use]
         avail = others[i_use]
-        if cfg.defer_chase > 0:  # both search while the next source is not located
-            located = cell_logp_s.max(axis=1) >= np.log(cfg.explore_below)
-            early = st.hist_len[r_use] < cfg.defer_chase * self.n_agents
-            avail = avail | (chaser[i_use] & (early & ~located)[:, None])
         goal_s, free_s, _ = self._goals(sh, r_use, pos[i_use], score_s, cell_logp_s, best_s, avail)
         goal[i_use] = np.where(avail[:, :, None], goal_s, goal[i_use])
         st.probe_goal[r_use] = np.where((avail & free_s)[:, :, None], goal_s, -1)
