@@ -115,10 +115,6 @@ class BayesConfig:
     """When the belief's best cell is this likely and another source remains, the agents not
     heading there plan on the belief over the next source given that cell's best hypothesis,
     so the second source's search starts before the first is found (> 1: never, issue 6)."""
-    face_sweep: bool = False
-    """A sensor with soft zeros (the realistic one), before any positive reading: the probing
-    agents sweep every third cell of the grid's downwind face, nearest unvisited first (a
-    plume tube ends there; the greedy cover of benchmarks/bayes_footprints.py starts there)."""
     route_len: int = 0
     """> 0: an agent probing a goal two or more moves away takes, over its next this many moves,
     the shortest route whose readings reveal the most belief mass (0: the largest gap first)."""
@@ -198,15 +194,6 @@ class BayesPolicy:
         self._lattice = (None if stride == 0 else
                          self.lattice.coords[(self.lattice.coords % stride == edge).all(axis=1)])
         """The probe lattice's cells (K, 3) (``probe_lattice``), None: none."""
-        self._face = None
-        """Cells (K, 3) of the downwind face's lattice (``face_sweep``)."""
-        if self.config.face_sweep and self.soft_zeros:
-            from plumetrace.physics.plume import plume_frame
-
-            c = self.lattice.coords
-            down, _ = plume_frame(c[:, 0], c[:, 1], 0.0, 0.0, task.wind_direction)
-            grid = np.asarray(task.grid_shape)
-            self._face = c[(down >= down.max() - 0.5) & (c % 3 == (grid - 1) % 3).all(axis=1)]
         self.n_src = task.n_sources
         self.n_agents = task.n_agents
         self.record_belief = False
@@ -578,10 +565,6 @@ class BayesPolicy:
         if len(rest):
             goal[rest] = self._probe(st, rows[rest], pos[rest], free[rest], goal[rest], score[rest], cand[rest],
                                      cell_logp[rest])
-        if self._face is not None:
-            blind = np.isinf(st.floor_log[rows]) & ~planned
-            if blind.any():
-                goal[blind] = self._sweep_face(st, rows[blind], pos[blind], free[blind], goal[blind])
         st.probe_goal[rows[~planned]] = np.where(free[:, :, None], goal, -1)[~planned]
         if self.config.route_len > 0:  # a probe goal's route: its next cell
             via = st.probe_via[rows]
@@ -722,21 +705,6 @@ class BayesPolicy:
                     seen[far] = 1 - unseen
             seen = np.where(use[:, None], np.maximum(seen, detect[rr, a, pick]), seen)
             taken[rr[use], flat_a[rr, pick][use]] = True
-        return out
-
-    def _sweep_face(self, st, rows, pos, free, goal) -> np.ndarray:
-        """``face_sweep``: each free agent's goal is the nearest unvisited cell of the downwind
-        face's lattice that no earlier agent of its row took."""
-        face = self._face
-        open_ = ~st.visited[rows][:, self.lattice.flat(face)]  # (R, K)
-        out = goal.copy()
-        rr = np.arange(len(rows))
-        for a in range(self.n_agents):
-            d = np.where(open_, np.abs(face[None] - pos[:, a, None, :]).sum(-1), np.iinfo(np.int64).max)
-            pick = d.argmin(axis=1)
-            ok = free[:, a] & open_[rr, pick]
-            out[ok, a] = face[pick[ok]]
-            open_[rr[ok], pick[ok]] = False
         return out
 
     def _goal_value(self, mass: np.ndarray, moves: np.ndarray) -> np.ndarray:
