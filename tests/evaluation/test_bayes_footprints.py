@@ -1,25 +1,12 @@
 """benchmarks/bayes_footprints.py: where a source can show, and the cover estimates built on it."""
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 
 from plumetrace.physics import Source
 from plumetrace.scenarios import from_sources
 
-SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "bayes_footprints.py"
-
-
-def _module():
-    spec = importlib.util.spec_from_file_location("bayes_footprints", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_a_last_plane_source_shows_only_at_its_cell_and_the_realistic_floor_shrinks_a_plume():
-    fp = _module()
+def test_a_last_plane_source_shows_only_at_its_cell_and_the_realistic_floor_shrinks_a_plume(benchmark_script):
+    fp = benchmark_script("bayes_footprints")
     dataset = from_sources([Source(x=3, y=8, height=4, emission_rate=10, wind_speed=4, stability="D"),
                             Source(x=15, y=2, height=6, emission_rate=10, wind_speed=4, stability="D")])
     upwind, last = fp.footprints(dataset, 0, "paper", 0.05)
@@ -29,8 +16,8 @@ def test_a_last_plane_source_shows_only_at_its_cell_and_the_realistic_floor_shri
     assert set(real_upwind) < set(upwind) and (3 * 16 + 8) * 16 + 4 in set(real_upwind)
 
 
-def test_greedy_cover_and_the_expected_steps_of_a_cover():
-    fp = _module()
+def test_greedy_cover_and_the_expected_steps_of_a_cover(benchmark_script):
+    fp = benchmark_script("bayes_footprints")
     sets = [np.array([0, 1]), np.array([1, 2]), np.array([5])]
     share, chosen = fp.greedy_cover(sets, 8)
     assert chosen[0] == 1 and share.tolist() == [2 / 3, 1.0]  # cell 1 reveals two maps, then cell 5

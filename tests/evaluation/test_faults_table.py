@@ -1,19 +1,8 @@
 """benchmarks/faults_table.py: the policies x profiles table from result files."""
 
-import importlib.util
 import json
-from pathlib import Path
 
 import pytest
-
-SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "faults_table.py"
-
-
-def _module():
-    spec = importlib.util.spec_from_file_location("faults_table", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def _result(root, profile, policy, success, suite="s1"):
@@ -24,18 +13,18 @@ def _result(root, profile, policy, success, suite="s1"):
     (folder / f"{policy}.json").write_text(json.dumps(doc))
 
 
-def test_the_table_has_a_row_per_profile_and_a_dash_where_a_result_is_missing(tmp_path, capsys):
+def test_the_table_has_a_row_per_profile_and_a_dash_where_a_result_is_missing(tmp_path, capsys, benchmark_script):
     _result(tmp_path, "none", "greedy", 0.8)
     _result(tmp_path, "none", "oracle", 1.0)
     _result(tmp_path, "failures", "greedy", 0.6, suite="s2")
-    assert _module().main(["--root", str(tmp_path)]) == 0
+    assert benchmark_script("faults_table").main(["--root", str(tmp_path)]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert lines[0] == "| profile | greedy | oracle |"
     assert lines[2] == "| none | 80.0 % | 100.0 % |" and lines[3] == "| failures | 60.0 % | - |"
 
 
-def test_results_of_one_profile_from_two_suites_are_refused(tmp_path):
+def test_results_of_one_profile_from_two_suites_are_refused(tmp_path, benchmark_script):
     _result(tmp_path, "none", "greedy", 0.8, suite="a")
     _result(tmp_path, "none", "oracle", 1.0, suite="b")
     with pytest.raises(SystemExit, match="2 suites"):
-        _module().main(["--root", str(tmp_path)])
+        benchmark_script("faults_table").main(["--root", str(tmp_path)])
