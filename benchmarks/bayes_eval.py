@@ -46,6 +46,16 @@ def visibility(dataset, map_ids: np.ndarray) -> np.ndarray:
     return np.array([classes[int(m)] for m in map_ids])
 
 
+def cpu_usage() -> dict:
+    """User and system CPU seconds and minor page faults of this process and its finished
+    workers (``resource.getrusage``; where the time goes besides the planner's own loops)."""
+    import resource
+
+    mine, workers = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return {"user_s": mine.ru_utime + workers.ru_utime, "system_s": mine.ru_stime + workers.ru_stime,
+            "minor_faults": mine.ru_minflt + workers.ru_minflt}
+
+
 def bayes_config(overrides):
     """BayesConfig with ``key=value`` overrides (``belief.`` prefix for BeliefConfig fields)."""
     import ast
@@ -140,10 +150,11 @@ def main() -> None:
         return np.where(new > 0, FIND_REWARD * new, STEP_PENALTY)
 
     policy.act = timed_act
-    t0 = time.perf_counter()
+    t0, before = time.perf_counter(), cpu_usage()
     res = run_suite(policy, suite, dataset, batch_size=args.batch_size, progress=False, name="bayes",
                     record_paths=args.finds, workers=args.workers)
     wall = time.perf_counter() - t0
+    cpu = {k: v - before[k] for k, v in cpu_usage().items()}
     vis = visibility(dataset, res.map_ids)
     ci = 1.96 * np.sqrt(res.success.mean() * (1 - res.success.mean()) / res.n_episodes)
     out = {"agents": args.agents, "sensor": args.sensor, "episodes": res.n_episodes, "told": args.told,
@@ -155,7 +166,7 @@ def main() -> None:
            "ms_per_episode_step": (1000 * counter["time"] / max(counter["rows"], 1) if args.workers == 1
                                    else 1000 * wall * args.workers / max(float(res.steps.sum()), 1)),
            "ms_per_joint_step_call": 1000 * counter["time"] / max(counter["steps"], 1) if args.workers == 1 else None,
-           "workers": args.workers,
+           "workers": args.workers, "cpu": cpu,
            "wall_s": wall, "per_episode": {"map_ids": res.map_ids.tolist(), "steps": res.steps.tolist(),
                                          "success": res.success.tolist(), "visibility": vis.tolist()},
            "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores"}

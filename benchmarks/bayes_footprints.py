@@ -5,8 +5,9 @@ source (issue 11: why the realistic sensor's search is a blind one).
     .venv/bin/python benchmarks/bayes_footprints.py --dataset wind90.npz --split test
 
 A cell can reveal source s when a reading there can be positive (paper sensor: its true
-concentration C > 0; realistic sensor: C >= 0.6 x the floor, 1e-3 of the map's largest C, since
-the noise is at most +60 %) and s makes at least ``--share`` of C there (5 %: the paper noise's
+concentration C > 0; realistic sensor: C >= floor / (1 + 0.10 x 6), the floor being 1e-3 of the
+map's largest C and the noise at most k = 0.10 times a draw capped at 6, from the sensor model
+``SensorConfig.named``) and s makes at least ``--share`` of C there (5 %: the paper noise's
 lower level; a smaller share hides in the noise of the other source's plume); the source's own
 cell always counts (a drone on it finds it). Prints per map the two counts, and the mean of the
 smaller one: the cells a searcher must hit, out of the grid's, before it learns anything of the
@@ -34,22 +35,23 @@ import numpy as np
 
 def footprints(dataset, map_id: int, sensor: str, share: float) -> list[np.ndarray]:
     """Flat indices of the cells that can reveal each source of the map (see the module docstring)."""
+    from plumetrace.envs.sensors import Z_BOUND, SensorConfig
     from plumetrace.physics.plume import single_plume
 
+    model = SensorConfig.named(sensor)
     x, y, z = dataset.grid.points()
-    sources = dataset.sources(map_id)
     fields = [single_plume(s, x, y, z, dataset.config.scheme, dataset.config.wind_direction).ravel()
-              for s in sources]
+              for s in dataset.sources(map_id)]
     total = np.sum(fields, axis=0)
-    readable = total > 0 if sensor == "paper" else total >= 0.6 * 1e-3 * total.max()
-    g = dataset.grid
-    counts = []
-    for s, c in zip(sources, fields):
+    floor = max(model.detection_floor, model.relative_floor * total.max()) / (1 + model.noise_high * float(Z_BOUND))
+    readable = (total > 0) & (total >= floor)
+    own_cells = np.ravel_multi_index(tuple(dataset.cells[map_id].T), dataset.grid.shape)
+    out = []
+    for c, cell in zip(fields, own_cells):
         seen = readable & (c > 0) & (c >= share * total)
-        i, j, k = (int(round(v / g.cell_size)) for v in (s.x, s.y, s.height))
-        seen[(i * g.ny + j) * g.nz + k] = True
-        counts.append(np.flatnonzero(seen))
-    return counts
+        seen[cell] = True  # a drone on it finds it
+        out.append(np.flatnonzero(seen))
+    return out
 
 
 def hitting_floor(cells: list[np.ndarray], n_cells: int, n_agents: int) -> float:

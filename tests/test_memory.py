@@ -2,7 +2,6 @@
 
 import sys
 
-import numpy as np
 import pytest
 
 from plumetrace.memory import tune_for_batches
@@ -24,9 +23,10 @@ def test_tuning_turns_off_numpy_hugepage_advice_and_reports_both_changes():
     assert "glibc mmap/trim thresholds 1 GiB" in changed
 
 
-def test_arrays_behave_the_same_after_tuning():
-    tune_for_batches()
-    big = np.full((64, 1 << 16), 1.5, np.float32)  # 16 MB: above glibc's default mmap threshold
-    del big
-    again = np.zeros((64, 1 << 16), np.float32)
-    assert again.sum() == 0.0  # reused heap memory is still handed out zeroed where asked
+def test_the_cli_applies_the_settings_before_a_command_runs(tmp_path, monkeypatch):
+    import plumetrace.cli as cli
+
+    calls = []
+    monkeypatch.setattr(cli, "tune_for_batches", lambda: calls.append("tuned") or [])
+    assert cli.main(["suite", "make", "--episodes", "2", "--out", str(tmp_path / "s.json")]) == 0
+    assert calls == ["tuned"] and (tmp_path / "s.json").is_file()

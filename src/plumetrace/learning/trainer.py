@@ -38,8 +38,7 @@ import signal
 import time
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
-import dataclasses
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -181,7 +180,7 @@ class Trainer:
                     for name in ("starts", "noise", "exploration", "replay", "maps", "injection")}
         self.noisy = np.zeros(tc.n_envs, dtype=bool)  # the episodes under noise injection (noisy_share)
         # the realistic sensor's floor and misses only: the run's own sensor has drawn the noise
-        self.injected = dataclasses.replace(SensorConfig.named("realistic"), noise_low=0.0, noise_high=0.0)
+        self.injected = replace(SensorConfig.named("realistic"), noise_low=0.0, noise_high=0.0)
         self.map_seed = int(self.rng["maps"].integers(2**31)) if tc.fresh_maps else None
         self.core = self.new_core()
         self.task = TaskInfo.from_core(self.core)
