@@ -443,3 +443,38 @@ def test_realistic_sensor_finds_sources_and_the_batch_layout_is_irrelevant(strid
     for other in runs[1:]:
         for key in ("success", "steps", "reward", "found", "visited_share"):
             assert np.array_equal(getattr(runs[0], key), getattr(other, key)), key
+
+
+def test_confirmed_sources_give_the_relative_floor_and_zeros_are_bounded_by_it():
+    """Realistic sensor (``floor_from_sources``): once the map's strong source is confirmed, the
+    floor it implies is the sensor's (1e-3 of the map's largest concentration), and a zero
+    reading bounds every other hypothesis by it, before any positive reading; off, that zero
+    says nothing (no floor estimate yet)."""
+    from dataclasses import replace
+
+    from plumetrace.policies.bayesian import SOURCE_FLOOR_MARGIN, BayesConfig
+
+    strong = Source(x=3, y=4, height=2, emission_rate=20, wind_speed=2, stability="D")
+    weak = Source(x=9, y=12, height=6, emission_rate=5, wind_speed=8, stability="B")
+    dataset, core = _core([strong, weak])
+    task = TaskInfo.from_core(core)
+    zero_cell = np.array([[[12, 12, 6]]])  # in the weak source's plume
+    bounds = []
+    for on in (True, False):
+        policy = BayesPolicy(task, config=replace(BayesConfig(), floor_from_sources=on), sensor="realistic")
+        state = policy.initial_state(1)
+        state.conf_hyp[0, 0] = 3 * policy.lattice.n_cells + _flat((3, 4, 2))  # class D at the strong cell
+        state.conf_lq[0, 0] = np.log(20 / 2)
+        policy._rebuild(state, 0)
+        if on:
+            assert state.source_floor[0] == pytest.approx(np.log(1e-3 * dataset.fields[0].max()), abs=1e-4)
+        else:
+            assert np.isinf(state.source_floor[0])
+        policy._observe(state, np.array([0]), np.zeros((1, 1)), zero_cell)
+        bounds.append(state.stats.zb1[0].copy())
+    weak_hyp = 1 * policy.lattice.n_cells + _flat((9, 12, 6))
+    log_g = policy.lattice.log_g_at(zero_cell[0, 0], np.array(weak_hyp))
+    floor = np.log(1e-3 * dataset.fields[0].max()) + SOURCE_FLOOR_MARGIN
+    assert bounds[0][weak_hyp] == pytest.approx(log_g - floor, abs=1e-3)
+    assert floor - log_g < policy.config.belief.log_q_range[1]  # it rules out part of the prior's q range
+    assert (bounds[1] == B.NEG).all()  # off: a zero before any positive reading is unused

@@ -120,6 +120,14 @@ class BayesConfig:
     the shortest route whose readings reveal the most belief mass (0: the largest gap first)."""
     route_beam: int = 8
     """Partial routes kept per move by the route search (``route_len``)."""
+    floor_from_sources: bool = True
+    """A sensor with a relative floor (the realistic one: 1e-3 of the map's largest
+    concentration): once a source is confirmed, zero readings bound the others' q by the floor
+    its predicted field implies (that share of its largest concentration in the grid, +
+    ``SOURCE_FLOOR_MARGIN``), not by the smallest positive reading, which lies ~3 nats (median)
+    above the floor. Assumes the confirmed sources make the map's maximum; a stronger remaining
+    source pays the sensor's miss penalty for the zeros it breaks (two tracked), not exclusion
+    (issue 11, eighth session: 247.9 -> 211.5 mean steps on 200 realistic episodes)."""
     prune: bool = False
     """Paper sensor: drop for good the hypotheses an exact zero reading rules out for every q of
     the prior (``belief.Support``), so that the folds and scores skip them."""
@@ -147,6 +155,7 @@ class BayesState:
     pending: np.ndarray  # (E,) finds reported this step, not yet placed on a cell
     probe_goal: np.ndarray  # (E, N, 3) int64 each agent's last probe goal, -1: none
     floor_log: np.ndarray  # (E,) realistic sensor: log of the smallest positive reading
+    source_floor: np.ndarray  # (E,) relative floor: log of the floor the confirmed sources imply, +inf: none
     ended: np.ndarray  # (E,) bool
     guess: np.ndarray  # (E, N, 3) int64 faults: the cells planned from last step (dead reckoning)
     last_act: np.ndarray  # (E, N) int64 faults: the actions given last step
@@ -160,6 +169,10 @@ class BayesState:
 
 STALE = -2
 """A shadow belief's confirmation slot that never equals a wanted one: rebuild before use."""
+SOURCE_FLOOR_MARGIN = 0.5
+"""Nats above the floor the confirmed sources imply that a zero reading still allows: a reading
+is C (1 + k e) with k <= 0.10, so C reads below the floor for e below -3 at C up to 1 / 0.7 of it
+(0.36 nats); the rest covers the error of the confirmed sources' q."""
 
 
 def _grow(arr: np.ndarray, size: int, fill) -> np.ndarray:
@@ -219,6 +232,7 @@ class BayesPolicy:
             conf_lq=np.zeros((E, self.n_src)), src_cell=np.full((E, self.n_src), -1, np.int64),
             n_found=np.full(E, -1, np.int64), pending=np.zeros(E, np.int64),
             probe_goal=np.full((E, self.n_agents, 3), -1, np.int64), floor_log=np.full(E, np.inf),
+            source_floor=np.full(E, np.inf),
             ended=np.zeros(E, bool), guess=np.zeros((E, self.n_agents, 3), np.int64),
             last_act=np.zeros((E, self.n_agents), np.int64), was_alive=np.ones((E, self.n_agents), bool),
             finder=np.ones((E, self.n_agents), bool),
@@ -251,6 +265,7 @@ class BayesPolicy:
         st.pending[rows] = 0
         st.probe_goal[rows] = -1
         st.floor_log[rows] = np.inf
+        st.source_floor[rows] = np.inf
         st.ended[rows] = False
         st.was_alive[rows] = True
         st.finder[rows] = True
@@ -384,7 +399,7 @@ class BayesPolicy:
         values = np.zeros(y.shape)
         zero = y <= 0
         if self.soft_zeros:
-            fl = st.floor_log[rows][:, None] + 0.3
+            fl = self._zero_bound(st, rows)[:, None]
             zb = zero & np.isfinite(fl)
             kinds[zb] = 2
             values[zb] = np.broadcast_to(fl, y.shape)[zb]
@@ -406,6 +421,27 @@ class BayesPolicy:
         with np.errstate(invalid="ignore"):
             values[free] = (logy + np.log1p(-np.minimum(rho, share)))[free]
         return kinds, values, bad_zero | bad_pos
+
+    def _zero_bound(self, st, rows) -> np.ndarray:
+        """(R,) log C that a zero reading bounds (soft zeros; +inf: unknown): the smallest
+        positive reading (the floor lies below it) or, tighter, the floor the confirmed sources
+        imply (``floor_from_sources``), each with a margin for the noise."""
+        return np.minimum(st.floor_log[rows] + 0.3, st.source_floor[rows] + SOURCE_FLOOR_MARGIN)
+
+    def _set_source_floor(self, st, rows) -> None:
+        """The relative floor the rows' confirmed sources imply: the sensor's share of their
+        summed predicted field's largest value over the grid (``floor_from_sources``)."""
+        rel = self.sensor.relative_floor
+        st.source_floor[rows] = np.inf
+        hyp = st.conf_hyp[rows]
+        have = hyp >= 0
+        if rel <= 0 or not self.config.floor_from_sources or not have.any():
+            return
+        L = self.lattice
+        i = np.flatnonzero(have.any(axis=1))
+        g = L.table.take(L.base(L.coords)[None, None, :] + L.offsets[np.where(have[i], hyp[i], 0)][:, :, None])
+        log_c = np.where(have[i][:, :, None], g + st.conf_lq[rows[i]][:, :, None], -np.inf)  # (R, M, cells)
+        st.source_floor[rows[i]] = np.logaddexp.reduce(log_c, axis=1).max(axis=1) + np.log(rel)
 
     def _drop_contradicted(self, st, rows, y, cells, bad):
         drop = bad.any(axis=1)  # (R, M)
@@ -441,6 +477,7 @@ class BayesPolicy:
         y = st.hist_y[row, :n].reshape(1, n)
         cells = st.hist_cell[row, :n].astype(np.int64).reshape(1, n, 3)
         for _ in range(self.n_src + 1):
+            self._set_source_floor(st, rows)
             kinds, values, bad = self._classify(st, rows, y, cells)
             if not bad.any():
                 break
@@ -743,7 +780,8 @@ class BayesPolicy:
         tot = np.logaddexp.reduce(logc, axis=2) if logc.shape[2] > 1 else logc[:, :, 0]
         thr = np.maximum(tot + np.log(cfg.reveal_share), B.ZERO_LOG)
         if self.soft_zeros:
-            thr = np.maximum(thr, np.where(np.isfinite(st.floor_log[rows]), st.floor_log[rows], -50.0)[:, None])
+            floor = np.minimum(st.floor_log[rows], st.source_floor[rows])
+            thr = np.maximum(thr, np.where(np.isfinite(floor), floor, -50.0)[:, None])
         out = np.empty(cells.shape[:2] + hyp.shape[1:], f32)
         _detect_kernel(L.table, L.base(cells), L.offsets[hyp], thr.astype(f32), known, lq, upper, inv_width, out)
         return out
