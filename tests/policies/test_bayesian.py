@@ -478,3 +478,10 @@ def test_confirmed_sources_give_the_relative_floor_and_zeros_are_bounded_by_it()
     assert bounds[0][weak_hyp] == pytest.approx(log_g - floor, abs=1e-3)
     assert floor - log_g < policy.config.belief.log_q_range[1]  # it rules out part of the prior's q range
     assert (bounds[1] == B.NEG).all()  # off: a zero before any positive reading is unused
+    # a source confirmed without a reading that pins its q (the prior's lower end) leaves the floor unknown
+    policy = BayesPolicy(task, sensor="realistic")
+    state = policy.initial_state(1)
+    state.conf_hyp[0, 0] = 3 * policy.lattice.n_cells + _flat((3, 4, 2))
+    state.conf_lq[0, 0] = policy.config.belief.log_q_range[0]
+    policy._rebuild(state, 0)
+    assert np.isinf(state.source_floor[0])

@@ -430,15 +430,20 @@ class BayesPolicy:
 
     def _set_source_floor(self, st, rows) -> None:
         """The relative floor the rows' confirmed sources imply: the sensor's share of their
-        summed predicted field's largest value over the grid (``floor_from_sources``)."""
+        summed predicted field's largest value over the grid (``floor_from_sources``). Unknown
+        (+inf) where a confirmed source's q is not pinned by readings (it explained none when
+        confirmed, e.g. found by standing on it: its q is the prior's lower end)."""
         rel = self.sensor.relative_floor
         st.source_floor[rows] = np.inf
         hyp = st.conf_hyp[rows]
         have = hyp >= 0
         if rel <= 0 or not self.config.floor_from_sources or not have.any():
             return
+        pinned = ~have | (st.conf_lq[rows] > self.config.belief.log_q_range[0])
         L = self.lattice
-        i = np.flatnonzero(have.any(axis=1))
+        i = np.flatnonzero(have.any(axis=1) & pinned.all(axis=1))
+        if len(i) == 0:
+            return
         g = L.table.take(L.base(L.coords)[None, None, :] + L.offsets[np.where(have[i], hyp[i], 0)][:, :, None])
         log_c = np.where(have[i][:, :, None], g + st.conf_lq[rows[i]][:, :, None], -np.inf)  # (R, M, cells)
         st.source_floor[rows[i]] = np.logaddexp.reduce(log_c, axis=1).max(axis=1) + np.log(rel)
