@@ -124,10 +124,11 @@ class BayesConfig:
     """A sensor with a relative floor (the realistic one: 1e-3 of the map's largest
     concentration): once a source is confirmed, zero readings bound the others' q by the floor
     its predicted field implies (that share of its largest concentration in the grid, +
-    ``SOURCE_FLOOR_MARGIN``), not by the smallest positive reading, which lies ~3 nats (median)
-    above the floor. Assumes the confirmed sources make the map's maximum; a stronger remaining
-    source pays the sensor's miss penalty for the zeros it breaks (two tracked), not exclusion
-    (issue 11, eighth session: 247.9 -> 211.5 mean steps on 200 realistic episodes)."""
+    ``SOURCE_FLOOR_MARGIN``), not by the smallest positive reading, which lies 3.3 nats (median)
+    above the floor while the second source is searched (``benchmarks/bayes_floor.py --off``).
+    Assumes the confirmed sources make the map's maximum; a stronger remaining source pays the
+    sensor's miss penalty for the zeros it breaks (two tracked), not exclusion. Issue 11, eighth
+    session: 228.6 -> 207.7 mean steps and 98.4 -> 99.2 % success on 1,000 realistic episodes."""
     prune: bool = False
     """Paper sensor: drop for good the hypotheses an exact zero reading rules out for every q of
     the prior (``belief.Support``), so that the folds and scores skip them."""
@@ -429,24 +430,11 @@ class BayesPolicy:
         return np.minimum(st.floor_log[rows] + 0.3, st.source_floor[rows] + SOURCE_FLOOR_MARGIN)
 
     def _set_source_floor(self, st, rows) -> None:
-        """The relative floor the rows' confirmed sources imply: the sensor's share of their
-        summed predicted field's largest value over the grid (``floor_from_sources``). Unknown
-        (+inf) where a confirmed source's q is not pinned by readings (it explained none when
-        confirmed, e.g. found by standing on it: its q is the prior's lower end)."""
-        rel = self.sensor.relative_floor
+        """The floor the rows' confirmed sources imply (``floor_from_sources``, ``confirmed_floor``)."""
         st.source_floor[rows] = np.inf
-        hyp = st.conf_hyp[rows]
-        have = hyp >= 0
-        if rel <= 0 or not self.config.floor_from_sources or not have.any():
-            return
-        pinned = ~have | (st.conf_lq[rows] > self.config.belief.log_q_range[0])
-        L = self.lattice
-        i = np.flatnonzero(have.any(axis=1) & pinned.all(axis=1))
-        if len(i) == 0:
-            return
-        g = L.table.take(L.base(L.coords)[None, None, :] + L.offsets[np.where(have[i], hyp[i], 0)][:, :, None])
-        log_c = np.where(have[i][:, :, None], g + st.conf_lq[rows[i]][:, :, None], -np.inf)  # (R, M, cells)
-        st.source_floor[rows[i]] = np.logaddexp.reduce(log_c, axis=1).max(axis=1) + np.log(rel)
+        if self.sensor.relative_floor > 0 and self.config.floor_from_sources:
+            st.source_floor[rows] = confirmed_floor(self.lattice, st.conf_hyp[rows], st.conf_lq[rows],
+                                                    self.sensor.relative_floor, self.config.belief.log_q_range[0])
 
     def _drop_contradicted(self, st, rows, y, cells, bad):
         drop = bad.any(axis=1)  # (R, M)
@@ -975,6 +963,26 @@ def _systematic_draw(score, out):
         while k < n_samples:  # rounding at the top end
             out[r, k] = n_hyp - 1
             k += 1
+
+
+def confirmed_floor(lattice: B.PlumeLattice, hyp: np.ndarray, lq: np.ndarray, relative_floor: float,
+                    q_min: float) -> np.ndarray:
+    """(R,) log of the relative floor that confirmed sources imply: ``relative_floor`` times the
+    largest concentration of their summed predicted field over the grid (hypotheses hyp (R, M),
+    -1 empty, log q lq (R, M)). +inf where none is confirmed, or where one's q is not pinned by
+    readings (at or below the prior's lower end ``q_min``: it explained none when confirmed,
+    e.g. found by standing on it)."""
+    out = np.full(len(hyp), np.inf)
+    have = hyp >= 0
+    pinned = ~have | (lq > q_min)
+    i = np.flatnonzero(have.any(axis=1) & pinned.all(axis=1))
+    if len(i) == 0:
+        return out
+    L = lattice
+    g = L.table.take(L.base(L.coords)[None, None, :] + L.offsets[np.where(have[i], hyp[i], 0)][:, :, None])
+    log_c = np.where(have[i][:, :, None], g + lq[i][:, :, None], -np.inf)  # (R, M, cells)
+    out[i] = np.logaddexp.reduce(log_c, axis=1).max(axis=1) + np.log(relative_floor)
+    return out
 
 
 def moves_to_cells(pos: np.ndarray, coords: np.ndarray) -> np.ndarray:
