@@ -9,6 +9,11 @@ bound leaves no q in the prior's range: zb1 + log q_min > 0). Mean and maximum o
 a batch can only shrink to its largest row. ``--prune`` runs the planner with
 ``BayesConfig(prune=True)`` and prints the support it keeps instead (``belief.Support``: what
 the folds and scores still visit, per row; only exact zeros shrink it, for good).
+
+The last column is the spread of the belief itself: the number of cells that hold 90 % of the
+posterior mass of the next unfound source (the smallest such set; mean over the episodes with
+a source found and another still to find, their number in brackets). It stays in the thousands after the first find, because a weak source can hide under
+the first source's plume: a reading there shows it only where it adds a clear share.
 """
 
 from __future__ import annotations
@@ -40,10 +45,10 @@ def main() -> None:
     memory, start = policy.initial_state(args.episodes), np.ones(args.episodes, bool)
     q_min = policy.config.belief.log_q_range[0]
     if args.prune:  # the dropped hypotheses' stats are no longer kept: only the support says
-        print("| joint step | kept support (prune), mean | max over episodes | sources found (mean) |")
+        print("| joint step | kept support (prune), mean | max over episodes | sources found (mean) | cells with 90 % of the next source's belief (episodes) |")
     else:
-        print("| joint step | possible hypotheses, mean | max over episodes | sources found (mean) |")
-    print("|---:|---:|---:|---:|")
+        print("| joint step | possible hypotheses, mean | max over episodes | sources found (mean) | cells with 90 % of the next source's belief (episodes) |")
+    print("|---:|---:|---:|---:|---:|")
     for t in range(1, args.steps + 1):
         actions, memory = policy.act(core.observation(state), memory, start, state)
         start[:] = False
@@ -55,7 +60,18 @@ def main() -> None:
                 ruled_out = memory.stats.zb1 + q_min > 0
                 visited = np.tile(memory.visited, policy.lattice.n_classes)
                 possible = (~(ruled_out | visited)).mean(axis=1)
-            print(f"| {t} | {possible.mean():.1%} | {possible.max():.1%} | {state.found.sum(axis=1).mean():.2f} |")
+            n_found = state.found.sum(axis=1)
+            searching = np.flatnonzero((n_found >= 1) & (n_found < dataset.n_sources))
+            spread = (f"{credible_cells(policy.cell_posterior(memory, searching), 0.9).mean():.0f} ({len(searching)})"
+                      if len(searching) else "-")
+            print(f"| {t} | {possible.mean():.1%} | {possible.max():.1%} | {n_found.mean():.2f} | {spread} |")
+
+
+def credible_cells(posterior: np.ndarray, mass: float) -> np.ndarray:
+    """(R,) the number of cells in the smallest set holding ``mass`` of each row's posterior
+    (R, n_cells)."""
+    top = -np.sort(-posterior, axis=1)
+    return (np.cumsum(top, axis=1) < mass * posterior.sum(axis=1, keepdims=True)).sum(axis=1) + 1
 
 
 if __name__ == "__main__":
