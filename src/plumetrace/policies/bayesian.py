@@ -697,19 +697,22 @@ class BayesPolicy:
         grid = np.asarray(self.task.grid_shape)
         dirs = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]])
         offs = np.concatenate([dirs * d for d in cfg.probe_distances])  # (D, 3)
-        probes = np.clip(pos[:, :, None, :] + offs[None, None], 0, grid - 1)  # (R, N, D0, 3)
-        targets = np.broadcast_to(L.coords[cand][:, None], (R, N) + L.coords[cand].shape[1:])
+        near = np.clip(pos[:, :, None, :] + offs[None, None], 0, grid - 1)  # (R, N, D0, 3)
         prev = st.probe_goal[rows]  # (R, N, 3), -1: none
         prev = np.where((prev < 0).any(-1, keepdims=True), pos, prev)[:, :, None, :]
-        parts = [probes, targets]
+        own = np.concatenate([near, prev], axis=2)  # (R, N, D0 + 1, 3): each agent's own goals
+        shared = L.coords[cand]  # (R, K, 3): goals every agent weighs (the candidate targets, the lattice)
         if self._lattice is not None:  # far goals too
-            parts.append(np.broadcast_to(self._lattice, (R, N) + self._lattice.shape))
-        probes = np.concatenate(parts + [prev], axis=2)  # (R, N, D, 3); last: the agent's last goal
-        D = probes.shape[2]
+            shared = np.concatenate([shared, np.broadcast_to(self._lattice, (R,) + self._lattice.shape)], axis=1)
+        D0, K = near.shape[2], shared.shape[1]
+        # an agent's goals in order: its nearby probes, the shared goals, its last goal
+        probes = np.concatenate([near, np.broadcast_to(shared[:, None], (R, N, K, 3)), prev], axis=2)  # (R, N, D, 3)
         hyp = self._draw(score, cfg.probe_samples)  # (R, S)
-        detect = self._detect(st, rows, probes.reshape(R, N * D, 3), hyp).reshape(R, N, D, -1)
+        # the detection of the shared goals once per row, not once per agent
+        det_own = self._detect(st, rows, own.reshape(R, N * (D0 + 1), 3), hyp).reshape(R, N, D0 + 1, -1)
+        det_shared = self._detect(st, rows, shared, hyp)  # (R, K, S)
         dist = np.abs(probes - pos[:, :, None, :]).sum(-1)  # (R, N, D)
-        seen = np.zeros((R, detect.shape[-1]), np.float32)
+        seen = np.zeros((R, hyp.shape[1]), np.float32)
         out = goal.copy()
         rr = np.arange(R)
         on_cell = np.exp(cell_logp[rr[:, None, None], L.flat(probes)])  # (R, N, D)
@@ -718,8 +721,10 @@ class BayesPolicy:
             routes = _Routes(self, st, rows, pos, hyp, cell_logp)
         for a in range(N):
             flat_a = L.flat(probes[:, a])
-            mass = (detect[:, a] * (1 - seen[:, None, :])).mean(-1) + np.where(taken[rr[:, None], flat_a], 0.0,
-                                                                                 on_cell[:, a])
+            unseen = (1 - seen)[:, None, :]
+            m_own, m_shared = (det_own[:, a] * unseen).mean(-1), (det_shared * unseen).mean(-1)
+            mass = (np.concatenate([m_own[:, :D0], m_shared, m_own[:, D0:]], axis=1)
+                    + np.where(taken[rr[:, None], flat_a], 0.0, on_cell[:, a]))
             val = self._goal_value(mass, dist[:, a])
             val[:, -1] *= cfg.probe_commitment  # hysteresis: no flip-flopping between near-equal goals
             fresh = ~st.visited[rows[:, None], flat_a]
@@ -733,7 +738,10 @@ class BayesPolicy:
                     via, unseen = routes.route(a, far, out[:, a], seen, taken)
                     st.probe_via[rows[far], a] = via
                     seen[far] = 1 - unseen
-            seen = np.where(use[:, None], np.maximum(seen, detect[rr, a, pick]), seen)
+            in_shared = (pick >= D0) & (pick < D0 + K)
+            det_pick = np.where(in_shared[:, None], det_shared[rr, np.clip(pick - D0, 0, K - 1)],
+                                det_own[rr, a, np.where(pick < D0, pick, D0)])
+            seen = np.where(use[:, None], np.maximum(seen, det_pick), seen)
             taken[rr[use], flat_a[rr, pick][use]] = True
         return out
 
