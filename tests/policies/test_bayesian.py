@@ -485,3 +485,12 @@ def test_confirmed_sources_give_the_relative_floor_and_zeros_are_bounded_by_it()
     state.conf_lq[0, 0] = policy.config.belief.log_q_range[0]
     policy._rebuild(state, 0)
     assert np.isinf(state.source_floor[0])
+    # an absolute floor above the implied one is the floor
+    from plumetrace.envs.sensors import SensorConfig
+
+    policy = BayesPolicy(task, sensor=SensorConfig(relative_floor=1e-3, detection_floor=5.0))
+    state = policy.initial_state(1)
+    state.conf_hyp[0, 0] = 3 * policy.lattice.n_cells + _flat((3, 4, 2))
+    state.conf_lq[0, 0] = np.log(20 / 2)
+    policy._rebuild(state, 0)
+    assert state.source_floor[0] == pytest.approx(np.log(5.0))

@@ -430,11 +430,15 @@ class BayesPolicy:
         return np.minimum(st.floor_log[rows] + 0.3, st.source_floor[rows] + SOURCE_FLOOR_MARGIN)
 
     def _set_source_floor(self, st, rows) -> None:
-        """The floor the rows' confirmed sources imply (``floor_from_sources``, ``confirmed_floor``)."""
+        """The floor the rows' confirmed sources imply (``floor_from_sources``, ``confirmed_floor``;
+        never below the sensor's absolute floor, the larger of the two applies)."""
         st.source_floor[rows] = np.inf
         if self.sensor.relative_floor > 0 and self.config.floor_from_sources:
-            st.source_floor[rows] = confirmed_floor(self.lattice, st.conf_hyp[rows], st.conf_lq[rows],
-                                                    self.sensor.relative_floor, self.config.belief.log_q_range[0])
+            implied = confirmed_floor(self.lattice, st.conf_hyp[rows], st.conf_lq[rows], self.sensor.relative_floor,
+                                      self.config.belief.log_q_range[0])
+            if self.sensor.detection_floor > 0:
+                implied = np.maximum(implied, np.log(self.sensor.detection_floor))
+            st.source_floor[rows] = implied
 
     def _drop_contradicted(self, st, rows, y, cells, bad):
         drop = bad.any(axis=1)  # (R, M)
