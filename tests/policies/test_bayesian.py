@@ -494,3 +494,25 @@ def test_confirmed_sources_give_the_relative_floor_and_zeros_are_bounded_by_it()
     state.conf_lq[0, 0] = np.log(20 / 2)
     policy._rebuild(state, 0)
     assert state.source_floor[0] == pytest.approx(np.log(5.0))
+
+
+def test_a_zero_that_a_miss_explains_costs_a_hypothesis_the_miss_probability():
+    """Soft zeros with misses (``belief.scores(miss=...)``): a hypothesis that explains no reading
+    and would read far above a zero keeps the miss probability of its q range (two tracked
+    bounds), not 1e-3 of the range; without misses it keeps the 1e-3."""
+    cfg = B.BeliefConfig()
+    q_lo, q_hi = cfg.log_q_range
+    inside = q_lo + 2.0  # a bound on log q inside the prior's range
+    st = B.Stats.empty(1, 4)
+    st.zb1[0] = [B.NEG, -inside, 100.0, 100.0]  # no bound; one inside; one far below the prior; two far below
+    st.zb2[0] = [B.NEG, B.NEG, B.NEG, 90.0]
+    args = (st, np.array([0]), np.zeros(1), np.zeros(1), cfg, np.log(0.05))
+    with_miss, _ = B.scores(*args, miss=0.05)
+    without, _ = B.scores(*args)
+    width = q_hi - q_lo
+    assert with_miss[0, 0] == pytest.approx(np.log(width)) and without[0, 0] == pytest.approx(np.log(width))
+    assert without[0, 1] == pytest.approx(np.log(inside - q_lo))
+    assert with_miss[0, 1] == pytest.approx(np.log(inside - q_lo + 0.05 * (q_hi - inside)), rel=1e-5)
+    assert with_miss[0, 2] == pytest.approx(np.log(0.05 * width), rel=1e-5)
+    assert with_miss[0, 3] == pytest.approx(np.log(0.05 ** 2 * width), rel=1e-5)
+    assert without[0, 2] == pytest.approx(np.log(1e-3)) and without[0, 3] == pytest.approx(np.log(1e-3))

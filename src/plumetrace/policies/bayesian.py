@@ -511,7 +511,7 @@ class BayesPolicy:
         holds no unfound source, so its hypotheses are out (``mask_visited``)."""
         cfg = self.config.belief
         score, lq = B.scores(st.stats, rows, st.n_pos[rows], self._log_else(st, rows), cfg, self.log_violation,
-                             st.support)
+                             st.support, miss=self.sensor.miss_probability if self.soft_zeros else 0.0)
         if mask_visited:
             out = st.visited[rows] & (st.n_found[rows] >= 0)[:, None]
             if out.any():

@@ -279,15 +279,19 @@ def explains(n: np.ndarray, lq: np.ndarray, cfg: BeliefConfig) -> np.ndarray:
 
 
 def scores(st: Stats, rows: np.ndarray, n_pos: np.ndarray, log_else: np.ndarray, cfg: BeliefConfig,
-           log_violation: float, support: "Support | None" = None) -> tuple[np.ndarray, np.ndarray]:
+           log_violation: float, support: "Support | None" = None,
+           miss: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Log posterior score (len(rows), n_hyp) float32 of each hypothesis being a (next) source,
     and its profiled log q. n_pos (len(rows),) counts the positive readings, log_else per row.
 
     Explained readings (``explains``): Gaussian marginal likelihood of the cluster with log q
     integrated over its log-uniform prior; no explained reading: the share of the prior range
-    of q that stays below every bound. Then a penalty per violated bound (two tracked) and per
-    reading left to other sources. Outside the support (if given): ``NEG`` (log q: the prior's
-    lower end)."""
+    of q that stays below every bound; with a sensor that misses readings (``miss`` > 0, the
+    probability that a reading reports 0), the q above a bound counts too, at ``miss`` per bound
+    it breaks (two tracked): a zero where the hypothesis would read clearly costs it the chance
+    of a miss, not nearly all its mass (1e-3 of the range otherwise). Then a penalty per violated
+    bound (two tracked) and per reading left to other sources. Outside the support (if given):
+    ``NEG`` (log q: the prior's lower end)."""
     rows = np.asarray(rows, np.int64)
     q_lo, q_hi = cfg.log_q_range
     if support is None:
@@ -298,13 +302,13 @@ def scores(st: Stats, rows: np.ndarray, n_pos: np.ndarray, log_else: np.ndarray,
         lq = np.empty_like(ll)
     _scores(st.lo, st.n, st.a1, st.a2, st.zb1, st.zb2, rows, np.asarray(n_pos, np.float64),
             np.asarray(log_else, np.float64), q_lo, q_hi, q_hi + Q_SLACK, cfg.sigma, log_violation,
-            cfg.free_violations, ll, lq, *_support(support))
+            cfg.free_violations, float(miss), ll, lq, *_support(support))
     return ll, lq
 
 
 @numba.njit(cache=True, nogil=True)
 def _scores(lo, n, a1, a2, zb1, zb2, rows, n_pos, log_else, q_lo, q_hi, q_max, sigma, log_violation,
-            free_violations, ll, lq_out, act, n_act):
+            free_violations, miss, ll, lq_out, act, n_act):
     log_norm = np.log(sigma * np.sqrt(2 * np.pi))
     inv_2s2 = 1.0 / (2 * sigma * sigma)
     pruned = act.shape[0] > 0
@@ -335,7 +339,15 @@ def _scores(lo, n, a1, a2, zb1, zb2, rows, n_pos, log_else, q_lo, q_hi, q_max, s
                 ll[i, h] = fit + broken * log_violation + (npos - cnt) * le
                 lq_out[i, h] = q
             else:  # q free below every bound (every positive reading bounds it too)
-                upper = max(min(low - DELTA, -zb1[r, h], q_hi) - q_lo, 1e-3)
+                if miss > 0:  # above the tightest bound, each broken one reads as a miss
+                    cap = min(low - DELTA, q_hi)
+                    u1, u2 = -zb1[r, h], -zb2[r, h]  # u1 <= u2
+                    w0 = max(min(u1, cap) - q_lo, 0.0)
+                    w1 = max(min(u2, cap) - max(u1, q_lo), 0.0)
+                    w2 = max(cap - max(u2, q_lo), 0.0)
+                    upper = max(w0 + miss * w1 + miss * miss * w2, 1e-3)
+                else:
+                    upper = max(min(low - DELTA, -zb1[r, h], q_hi) - q_lo, 1e-3)
                 free = np.log(upper)  # the common -log(width) is left out of both branches
                 if free_violations:  # bounds below the prior: even the weakest q breaks them
                     free += ((zb1[r, h] + q_lo > 0) + (zb2[r, h] + q_lo > 0)) * log_violation
