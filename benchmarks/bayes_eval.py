@@ -56,6 +56,27 @@ def cpu_usage() -> dict:
             "minor_faults": mine.ru_minflt + workers.ru_minflt}
 
 
+def suite_head(suite_path: str | None, dataset_path: str | None, n_episodes: int, **defaults):
+    """(suite, dataset): a suite file's first ``n_episodes`` and its map dataset
+    (``dataset_path``, else the one the suite names), or without a file the default suite of
+    that many episodes (``make_suite`` on the default dataset with ``defaults``)."""
+    import dataclasses
+
+    from plumetrace.evaluation.suite import load_suite, make_suite
+    from plumetrace.scenarios import default_dataset, load
+
+    if suite_path is None:
+        dataset = default_dataset()
+        return make_suite(dataset, n_episodes=n_episodes, **defaults), dataset
+    suite = load_suite(suite_path)
+    label = dataset_path or (None if suite.dataset_label == "default" else suite.dataset_label)
+    dataset = load(label) if label else default_dataset()
+    head = slice(0, min(n_episodes, suite.n_episodes))
+    suite = dataclasses.replace(suite, map_ids=suite.map_ids[head], starts=suite.starts[head],
+                                noise_seeds=suite.noise_seeds[head])
+    return suite, dataset
+
+
 def bayes_config(overrides):
     """BayesConfig with ``key=value`` overrides (``belief.`` prefix for BeliefConfig fields)."""
     import ast
@@ -103,28 +124,12 @@ def main() -> None:
         tune_for_batches()
 
     from plumetrace.evaluation.runner import run_suite, suite_task
-    from plumetrace.evaluation.suite import make_suite
     from plumetrace.policies.bayesian import BayesPolicy
-    from plumetrace.scenarios import default_dataset
 
+    suite, dataset = suite_head(args.suite, args.dataset, args.episodes, n_agents=args.agents,
+                                max_steps=args.max_steps, sensor=args.sensor)
     if args.suite:
-        from plumetrace.evaluation.suite import load_suite
-        from plumetrace.scenarios import load
-
-        suite = load_suite(args.suite)
-        label = args.dataset or (None if suite.dataset_label == "default" else suite.dataset_label)
-        dataset = load(label) if label else default_dataset()
-        if args.episodes < suite.n_episodes:
-            import dataclasses
-
-            head = slice(0, args.episodes)
-            suite = dataclasses.replace(suite, map_ids=suite.map_ids[head], starts=suite.starts[head],
-                                        noise_seeds=suite.noise_seeds[head])
         args.agents, args.sensor, args.max_steps = suite.n_agents, suite.sensor, suite.max_steps
-    else:
-        dataset = default_dataset()
-        suite = make_suite(dataset, n_episodes=args.episodes, n_agents=args.agents, max_steps=args.max_steps,
-                           sensor=args.sensor)
     policy = BayesPolicy(suite_task(suite, dataset), None, config=bayes_config(args.overrides), sensor=args.sensor)
     counter = {"steps": 0, "rows": 0, "time": 0.0}  # per process: exact with --workers 1
     act = policy.act

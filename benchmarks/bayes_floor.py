@@ -17,7 +17,6 @@ bounds less than it could; negative: below, so a zero claims more than it says.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 
 import numpy as np
 
@@ -57,23 +56,15 @@ def main() -> None:
                    help="run the planner with floor_from_sources=False (its zeros use the smallest reading)")
     args = p.parse_args()
 
+    from bayes_eval import suite_head
+
     from plumetrace.evaluation.runner import suite_task
-    from plumetrace.evaluation.suite import load_suite, make_suite
     from plumetrace.memory import tune_for_batches
     from plumetrace.policies.bayesian import BayesConfig, BayesPolicy
-    from plumetrace.scenarios import default_dataset, load
 
     tune_for_batches()
-    if args.suite:
-        suite = load_suite(args.suite)
-        label = args.dataset or (None if suite.dataset_label == "default" else suite.dataset_label)
-        dataset = load(label) if label else default_dataset()
-    else:
-        dataset = default_dataset()
-        suite = make_suite(dataset, n_episodes=args.episodes, sensor="realistic")
-    n = min(args.episodes, suite.n_episodes)
-    suite = dataclasses.replace(suite, map_ids=suite.map_ids[:n], starts=suite.starts[:n],
-                                noise_seeds=suite.noise_seeds[:n])
+    suite, dataset = suite_head(args.suite, args.dataset, args.episodes, sensor="realistic")
+    n = suite.n_episodes
     config = BayesConfig(floor_from_sources=not args.off)
     policy = BayesPolicy(suite_task(suite, dataset), None, config=config, sensor=suite.sensor)
     if policy.sensor.relative_floor <= 0:

@@ -15,7 +15,6 @@ the source found first and the one found last, over the successful episodes. The
 from __future__ import annotations
 
 import argparse
-import dataclasses
 
 import numpy as np
 
@@ -28,26 +27,15 @@ def main() -> None:
     p.add_argument("--known", type=float, nargs="+", default=[0.05, 0.3], help="probabilities (0.05 0.3)")
     args = p.parse_args()
 
-    from bayes_eval import visibility
+    from bayes_eval import suite_head, visibility
 
     from plumetrace.evaluation.runner import run_suite, suite_task
-    from plumetrace.evaluation.suite import load_suite, make_suite
     from plumetrace.memory import tune_for_batches
     from plumetrace.policies.bayesian import BayesPolicy
-    from plumetrace.scenarios import default_dataset, load
 
     tune_for_batches()
-    if args.suite:
-        suite = load_suite(args.suite)
-        label = args.dataset or (None if suite.dataset_label == "default" else suite.dataset_label)
-        dataset = load(label) if label else default_dataset()
-    else:
-        dataset = default_dataset()
-        suite = make_suite(dataset, n_episodes=args.episodes)
-    n = min(args.episodes, suite.n_episodes)
-    head = slice(0, n)
-    suite = dataclasses.replace(suite, map_ids=suite.map_ids[head], starts=suite.starts[head],
-                                noise_seeds=suite.noise_seeds[head])
+    suite, dataset = suite_head(args.suite, args.dataset, args.episodes)
+    n = suite.n_episodes
     policy = BayesPolicy(suite_task(suite, dataset), None, sensor=suite.sensor)
     L = policy.lattice
     cells = L.flat(dataset.cells[suite.map_ids])  # (E, M) the sources' cells, in the found set's order
