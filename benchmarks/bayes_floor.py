@@ -21,17 +21,17 @@ import argparse
 import numpy as np
 
 
-def floor_gaps(policy, suite, dataset) -> np.ndarray:
+def floor_gaps(policy, suite, dataset) -> tuple[np.ndarray, np.ndarray]:
     """(K, 2) log floor estimates minus the true log floor (smallest positive reading; the
     confirmed sources'), over the (episode, joint step) pairs with one source found and both
-    estimates known."""
+    estimates known, and the (K,) map ids of those pairs."""
     from plumetrace.evaluation.runner import run_suite
     from plumetrace.policies.bayesian import confirmed_floor
 
     rel, q_min = policy.sensor.relative_floor, policy.config.belief.log_q_range[0]
     true_floor = np.log(policy.sensor.relative_floor * dataset.fields.reshape(len(dataset.fields), -1).max(axis=1))
     true_floor = true_floor[suite.map_ids]
-    gaps = []
+    gaps, maps = [], []
     act = policy.act
 
     def watched_act(obs, state, start, env_state=None):
@@ -39,12 +39,14 @@ def floor_gaps(policy, suite, dataset) -> np.ndarray:
         rows = np.flatnonzero((env_state.found.sum(axis=1) == 1) & ~state.ended)
         implied = confirmed_floor(policy.lattice, state.conf_hyp[rows], state.conf_lq[rows], rel, q_min)
         gaps.append(np.stack([state.floor_log[rows], implied], axis=1) - true_floor[rows, None])
+        maps.append(suite.map_ids[rows])
         return actions, state
 
     policy.act = watched_act
     run_suite(policy, suite, dataset, batch_size=suite.n_episodes, progress=False, record_paths=True)  # rows stay put
-    out = np.concatenate(gaps)
-    return out[np.isfinite(out).all(axis=1)]
+    out, maps = np.concatenate(gaps), np.concatenate(maps)
+    known = np.isfinite(out).all(axis=1)
+    return out[known], maps[known]
 
 
 def main() -> None:
@@ -69,13 +71,17 @@ def main() -> None:
     policy = BayesPolicy(suite_task(suite, dataset), None, config=config, sensor=suite.sensor)
     if policy.sensor.relative_floor <= 0:
         raise SystemExit(f"error: the suite's sensor {suite.sensor!r} has no relative floor (use the realistic one)")
-    gaps = floor_gaps(policy, suite, dataset)
+    gaps, maps = floor_gaps(policy, suite, dataset)
     print(f"{n} episodes, {len(gaps)} joint steps with one source found; estimate - true log floor, nats:")
     print("| estimate | mean | median | 10th percentile | 90th percentile |\n|---|---:|---:|---:|---:|")
     for k, name in enumerate(("smallest positive reading", "confirmed sources (floor_from_sources)")):
         g = gaps[:, k]
         print(f"| {name} | {g.mean():+.2f} | {np.median(g):+.2f} | {np.percentile(g, 10):+.2f} | "
               f"{np.percentile(g, 90):+.2f} |")
+    low = [(int(m), gaps[maps == m, 1].mean()) for m in np.unique(maps)]
+    low = [f"{m} ({g:+.2f})" for m, g in low if g < -0.5]
+    print("maps where the confirmed sources' estimate lies more than 0.5 nats low on average "
+          f"(the remaining source is the stronger one): {', '.join(low) or 'none'}")
 
 
 if __name__ == "__main__":
