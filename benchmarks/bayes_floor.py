@@ -70,7 +70,7 @@ def main() -> None:
     config = BayesConfig(floor_from_sources=not args.off)
     policy = BayesPolicy(suite_task(suite, dataset), None, config=config, sensor=suite.sensor)
     if policy.sensor.relative_floor <= 0:
-        raise SystemExit(f"error: the suite's sensor {suite.sensor!r} has no relative floor (use the realistic one)")
+        p.error(f"the suite's sensor {suite.sensor!r} has no relative floor: use a realistic suite")
     gaps, maps = floor_gaps(policy, suite, dataset)
     print(f"{n} episodes, {len(gaps)} joint steps with one source found; estimate - true log floor, nats:")
     print("| estimate | mean | median | 10th percentile | 90th percentile |\n|---|---:|---:|---:|---:|")

@@ -294,12 +294,8 @@ def scores(st: Stats, rows: np.ndarray, n_pos: np.ndarray, log_else: np.ndarray,
     ``NEG`` (log q: the prior's lower end)."""
     rows = np.asarray(rows, np.int64)
     q_lo, q_hi = cfg.log_q_range
-    if support is None:
-        ll = np.empty((len(rows), st.lo.shape[1]), np.float32)
-        lq = np.empty_like(ll)
-    else:  # the kernel writes NEG (and q_lo) outside the support
-        ll = np.empty((len(rows), st.lo.shape[1]), np.float32)
-        lq = np.empty_like(ll)
+    ll = np.empty((len(rows), st.lo.shape[1]), np.float32)  # with a support the kernel writes NEG outside it
+    lq = np.empty_like(ll)
     _scores(st.lo, st.n, st.a1, st.a2, st.zb1, st.zb2, rows, np.asarray(n_pos, np.float64),
             np.asarray(log_else, np.float64), q_lo, q_hi, q_hi + Q_SLACK, cfg.sigma, log_violation,
             cfg.free_violations, float(miss), ll, lq, *_support(support))
