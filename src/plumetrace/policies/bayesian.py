@@ -788,12 +788,7 @@ class BayesPolicy:
             floor = np.minimum(st.floor_log[rows], st.source_floor[rows])
             thr = np.maximum(thr, np.where(np.isfinite(floor), floor, -50.0)[:, None])
         out = np.empty(cells.shape[:2] + hyp.shape[1:], f32)
-        own = np.full(hyp.shape, -np.inf, f32)
-        if self.sensor.relative_floor > 0:  # floor unknown: seen at most in its own core (were it the map's maximum)
-            blind = ~np.isfinite(np.minimum(st.floor_log[rows], st.source_floor[rows]))
-            if blind.any():
-                own[blind] = L.peak()[hyp[blind]] + f32(np.log(2 * self.sensor.relative_floor))
-        _detect_kernel(L.table, L.base(cells), L.offsets[hyp], thr.astype(f32), known, lq, upper, inv_width, own, out)
+        _detect_kernel(L.table, L.base(cells), L.offsets[hyp], thr.astype(f32), known, lq, upper, inv_width, out)
         return out
 
     def _explained(self, st, rows, hyp) -> np.ndarray:
@@ -939,7 +934,7 @@ def _best_route(det, on_cell, unseen, offs, lookup, inside, beam, out_first, out
 
 
 @numba.njit(cache=True, nogil=True)
-def _detect_kernel(table, base, offsets, thr, known, lq, upper, inv_width, own, out):
+def _detect_kernel(table, base, offsets, thr, known, lq, upper, inv_width, out):
     """out[r, c, s]: with margin = log g - thr (log g of hypothesis s at cell c; -inf where the
     cell is not downwind), 1 if a hypothesis that explains readings (known) is seen there
     (log q > -margin), else the share of its free q range that is seen."""
@@ -947,11 +942,8 @@ def _detect_kernel(table, base, offsets, thr, known, lq, upper, inv_width, own, 
         for c in range(out.shape[1]):
             b, t = base[r, c], thr[r, c]
             for s in range(out.shape[2]):
-                g = table[b + offsets[r, s]]
-                margin = g - t
-                if g < own[r, s]:
-                    out[r, c, s] = 0.0
-                elif known[r, s]:
+                margin = table[b + offsets[r, s]] - t
+                if known[r, s]:
                     out[r, c, s] = 1.0 if margin > -lq[r, s] else 0.0
                 else:
                     out[r, c, s] = min(max((margin + upper[r, s]) * inv_width[r, s], 0.0), 1.0)

@@ -129,23 +129,6 @@ class PlumeLattice:
     def flat(self, cells: np.ndarray) -> np.ndarray:
         return cells @ self.strides
 
-    def peak(self) -> np.ndarray:
-        """(n_hyp,) float32: each hypothesis's largest log g over the grid's cells (-inf where
-        its plume never enters the grid); computed once, on first use."""
-        if getattr(self, "_peak", None) is None:
-            self._peak = np.empty(self.n_hyp, np.float32)
-            _peak(self.table, self.base(self.coords), self.offsets, self._peak)
-        return self._peak
-
-
-@numba.njit(cache=True, nogil=True)
-def _peak(table, bases, offsets, out):
-    for h in range(offsets.shape[0]):
-        top = -np.inf
-        for b in bases:
-            top = max(top, table[b + offsets[h]])
-        out[h] = top
-
 
 @dataclass
 class Stats:
