@@ -516,3 +516,72 @@ def test_a_zero_that_a_miss_explains_costs_a_hypothesis_the_miss_probability():
     assert with_miss[0, 2] == pytest.approx(np.log(0.05 * width), rel=1e-5)
     assert with_miss[0, 3] == pytest.approx(np.log(0.05 ** 2 * width), rel=1e-5)
     assert without[0, 2] == pytest.approx(np.log(1e-3)) and without[0, 3] == pytest.approx(np.log(1e-3))
+
+
+def test_peak_is_each_hypothesis_largest_log_g_over_the_grid():
+    """``PlumeLattice.peak``: the largest log g of every hypothesis over the grid's cells (a
+    small grid, brute force), -inf where its plume never enters the grid (the last downwind
+    plane)."""
+    shape = (6, 5, 4)
+    lattice = B.PlumeLattice(shape, 1.0, "briggs_rural", 0.0)
+    every = lattice.table.take(lattice.base(lattice.coords)[:, None] + lattice.offsets[None, :])  # (cells, hyp)
+    assert np.array_equal(lattice.peak(), every.max(axis=0))
+    last_plane = lattice.coords[np.arange(lattice.n_hyp) % lattice.n_cells][:, 0] == shape[0] - 1
+    assert np.isneginf(lattice.peak()[last_plane]).all() and np.isfinite(lattice.peak()[~last_plane]).all()
+
+
+def test_a_positive_reading_outside_a_hypothesis_own_footprint_is_not_explained_by_it():
+    """``fold_positive(reach=...)``: a reading where a hypothesis's log g lies further below its
+    own peak than the reach counts as not reaching it (no residual cluster); inside the reach it
+    folds as without one."""
+    lattice = B.PlumeLattice(SHAPE, 1.0, "briggs_rural", 0.0)
+    h = 3 * lattice.n_cells + _flat((2, 8, 1))  # class D, near the upwind edge, 1 m up
+    near, far = np.array([[3, 8, 1]]), np.array([[15, 8, 1]])
+    drop = lattice.peak()[h] - lattice.log_g_at(far[0], np.array(h))
+    assert drop > 2.0 and lattice.peak()[h] - lattice.log_g_at(near[0], np.array(h)) < 1.0
+    reach = -np.array([float(drop) - 1.0], np.float32)  # excludes the far cell, keeps the near one
+    for cell, explained in ((near, True), (far, False)):
+        gated, plain = B.Stats.empty(1, lattice.n_hyp), B.Stats.empty(1, lattice.n_hyp)
+        B.fold_positive(lattice, gated, np.array([0]), cell, np.array([0.0], np.float32), reach=reach)
+        B.fold_positive(lattice, plain, np.array([0]), cell, np.array([0.0], np.float32))
+        assert np.isfinite(plain.lo[0, h])
+        assert np.isfinite(gated.lo[0, h]) == explained
+        if explained:
+            assert gated.lo[0, h] == plain.lo[0, h] and gated.n[0, h] == plain.n[0, h] == 1
+
+
+def test_the_own_footprint_gate_keeps_every_reading_a_true_source_explains_on_the_test_maps():
+    """Realistic sensor (``own_footprint``): wherever a reading of a test map can be positive
+    (its concentration times the largest noise factor reaches the floor) and a source makes
+    enough of it to be the one that explains it (e^-DELTA: the residual cluster's width), that
+    source's true hypothesis lies within the gate's reach of its own peak. So the gate never
+    takes a true source's own readings from it."""
+    from plumetrace.envs.sensors import Z_BOUND, SensorConfig
+    from plumetrace.physics import STABILITY_CLASSES
+    from plumetrace.physics.plume import single_plume
+    from plumetrace.scenarios import default_dataset
+
+    dataset = default_dataset()
+    sensor = SensorConfig.named("realistic")
+    policy = BayesPolicy(TaskInfo.from_core(PlumeCore(dataset, EnvConfig(n_agents=2))), sensor=sensor)
+    lattice, nc = policy.lattice, policy.lattice.n_cells
+    state = policy.initial_state(1)
+    state.floor_log[0] = 0.0
+    reach = policy._footprint_reach(state, np.array([0]), np.array([0.0]))[0]  # a reading at the smallest positive one
+    assert reach == pytest.approx(np.log(1e-3) - np.log1p(float(Z_BOUND) * 0.10) - B.DELTA)
+    x, y, z = dataset.grid.points()
+    checked, tightest = 0, np.inf
+    for m in dataset.split_ids("test"):
+        sources = dataset.sources(int(m))
+        fields = [single_plume(s, x, y, z, dataset.config.scheme, dataset.config.wind_direction).ravel() for s in sources]
+        total = np.sum(fields, axis=0)
+        readable = total * (1 + float(Z_BOUND) * sensor.noise_high) >= sensor.relative_floor * total.max()
+        for s, field in zip(sources, fields):
+            h = STABILITY_CLASSES.index(s.stability) * nc + _flat((int(s.x), int(s.y), int(s.height)))
+            cells = np.flatnonzero(readable & (field >= np.exp(-B.DELTA) * total))
+            log_g = lattice.log_g_at(lattice.coords[cells], np.full(len(cells), h))
+            margin = log_g - (lattice.peak()[h] + reach)
+            assert (margin >= -1e-4).all(), f"map {m}"
+            checked, tightest = checked + len(cells), min([tightest, *margin.tolist()])
+    assert checked > 500
+    assert tightest < 2.0  # the gate is not vacuous: some true readings lie near its edge

@@ -59,7 +59,7 @@ import numba
 import numpy as np
 
 from plumetrace.envs.core import FIND_REWARD, CoreState
-from plumetrace.envs.sensors import SensorConfig
+from plumetrace.envs.sensors import Z_BOUND, SensorConfig
 from plumetrace.errors import check
 from plumetrace.policies import belief as B
 from plumetrace.policies.base import TaskInfo, fault_view, split_observation
@@ -129,6 +129,14 @@ class BayesConfig:
     Assumes the confirmed sources make the map's maximum; a stronger remaining source pays the
     sensor's miss penalty for the zeros it breaks (two tracked), not exclusion. Issue 11, eighth
     session: 228.6 -> 207.7 mean steps and 98.4 -> 99.2 % success on 1,000 realistic episodes."""
+    own_footprint: bool = True
+    """A sensor with a relative floor: a positive reading can only be explained by a hypothesis
+    whose own footprint holds the cell, i.e. whose log g there is within ``footprint_reach`` of
+    its own peak in the grid. (The map's maximum is at least a source's own peak, the floor is
+    that share of the maximum, and a positive reading lies above the floor, so the source that
+    makes a reading reads there at least ~the floor's share of its own peak.) Before, a far
+    hypothesis with a large q could explain it. Issue 11, ninth session: -3.3 +- 2.8 mean steps
+    on 1,000 realistic episodes (benchmarks/README.md)."""
     prune: bool = False
     """Paper sensor: drop for good the hypotheses an exact zero reading rules out for every q of
     the prior (``belief.Support``), so that the folds and scores skip them."""
@@ -343,6 +351,7 @@ class BayesPolicy:
         main history (rows it skips are rebuilt from it when next used)."""
         sh = st.shadow
         sh.hist_y, sh.hist_cell, sh.hist_len = st.hist_y, st.hist_cell, st.hist_len
+        sh.floor_log = st.floor_log  # the same fact; a shadow that skipped rows must not lag behind
         sh.support = st.support
         # only rows whose shadow the last plan used; the others are rebuilt when next used
         keep = (self._remaining(st, rows) >= 2) & (sh.conf_hyp[rows] != STALE).all(axis=1)
@@ -452,12 +461,26 @@ class BayesPolicy:
         p = kind == 1
         if p.any():
             pr = rows[p]
-            B.fold_positive(L, st.stats, pr, cells[p], value[p], st.support)
+            B.fold_positive(L, st.stats, pr, cells[p], value[p], st.support, self._footprint_reach(st, pr, value[p]))
             self._append_pos(st, pr, cells[p], value[p])
         b = kind == 2
         if b.any():
             B.fold_bound(L, st.stats, rows[b], cells[b], value[b], st.support, None if hard is None else hard[b],
                          self.config.belief.log_q_range[0])
+
+    def _footprint_reach(self, st, rows, logy) -> np.ndarray | None:
+        """Per positive reading (log residual logy of episode row rows): how far below its own
+        peak a hypothesis's log g may lie and still explain it (``own_footprint``); None: no
+        such limit. A source q g with own peak q g_max: the floor f = share x maximum >= share x
+        q g_max, and the smallest positive reading so far lies above f (``floor_log``). A
+        residual y it explains reads q g (1 + k e), so g / g_max >= share (y / f) / (1 + 6 k_max),
+        and y / f >= min(1, y / smallest reading). DELTA more covers the rest of the cluster (the
+        other sources' share)."""
+        share = self.sensor.relative_floor
+        if share <= 0 or not self.config.own_footprint:
+            return None
+        noise = np.log1p(float(Z_BOUND) * self.sensor.noise_high)
+        return np.log(share) - noise - B.DELTA + np.minimum(0.0, logy - st.floor_log[rows])
 
     def _append_pos(self, st, rows, cells, logy) -> None:
         need = int(st.n_pos[rows].max()) + 1
@@ -483,7 +506,7 @@ class BayesPolicy:
         p, b = kinds == 1, kinds == 2
         hard = (y[0] <= 0)[b] if st.support is not None else None  # exact zeros (``prune``)
         B.build_stats(self.lattice, st.stats, row, cells[p], values[p], cells[b], values[b], st.support, hard,
-                      self.config.belief.log_q_range[0])
+                      self.config.belief.log_q_range[0], self._footprint_reach(st, np.full(int(p.sum()), row), values[p]))
         st.n_pos[row] = 0
         if p.any():
             k = int(p.sum())

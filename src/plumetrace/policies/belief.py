@@ -113,6 +113,7 @@ class PlumeLattice:
         self._b0 = (nx - 1) * B * Z * Z + (ny - 1) * Z * Z
         self.strides = np.array([ny * nz, nz, 1], dtype=np.int64)
         self.coords = np.stack(np.unravel_index(np.arange(self.n_cells), self.grid_shape), axis=-1)
+        self._peak: np.ndarray | None = None
 
     def base(self, cells: np.ndarray) -> np.ndarray:
         """Table offset of receptor cells (..., 3) -> (...,) int32."""
@@ -128,6 +129,14 @@ class PlumeLattice:
 
     def flat(self, cells: np.ndarray) -> np.ndarray:
         return cells @ self.strides
+
+    def peak(self) -> np.ndarray:
+        """(n_hyp,) float32: each hypothesis's largest log g over the grid's cells (-inf where its
+        plume never enters the grid). Computed on first use (~0.1 s on a 16-cube grid)."""
+        if self._peak is None:
+            self._peak = np.full(self.n_hyp, -np.inf, np.float32)
+            _peak(self.table, self.base(self.coords), self.offsets, self._peak)
+        return self._peak
 
 
 @dataclass
@@ -165,13 +174,27 @@ class Stats:
 # planner's time (benchmarks/README.md, "issue 11"). Arithmetic inside is float64.
 
 @numba.njit(cache=True, nogil=True)
-def _fold_positive(lo, n, a1, a2, rows, base, logy, table, offsets, act, n_act):
+def _peak(table, bases, offsets, out):
+    for c in range(bases.shape[0]):
+        b = bases[c]
+        for h in range(offsets.shape[0]):
+            v = table[b + offsets[h]]
+            if v > out[h]:
+                out[h] = v
+
+
+@numba.njit(cache=True, nogil=True)
+def _fold_positive(lo, n, a1, a2, rows, base, logy, table, offsets, act, n_act, peak, reach):
     pruned = act.shape[0] > 0  # else every hypothesis, in order
+    gated = peak.shape[0] > 0
     for i in range(rows.shape[0]):  # in order: several readings of one row fold one after another
         r, b, y = rows[i], base[i], np.float64(logy[i])
         for j in range(n_act[r] if pruned else offsets.shape[0]):
             h = act[r, j] if pruned else j
-            d = y - table[b + offsets[h]]  # +inf where the hypothesis does not reach the cell
+            g = table[b + offsets[h]]
+            if gated and g < peak[h] + reach[i]:  # outside its own footprint: it cannot explain y
+                g = -np.inf
+            d = y - g  # +inf where the hypothesis does not reach the cell (or is gated out)
             old = np.float64(lo[r, h])
             new_lo = min(old, d)
             shift = old - new_lo  # nan when both are inf: a fresh cluster
@@ -234,6 +257,7 @@ class Support:
 
 
 _ALL = (np.zeros((0, 0), np.int32), np.zeros(0, np.int64))
+_NO_GATE = (np.zeros(0, np.float32), np.zeros(0, np.float32))
 
 
 def _support(support: "Support | None"):
@@ -241,12 +265,15 @@ def _support(support: "Support | None"):
 
 
 def fold_positive(lattice: "PlumeLattice", st: Stats, rows: np.ndarray, cells: np.ndarray, logy: np.ndarray,
-                  support: "Support | None" = None) -> None:
+                  support: "Support | None" = None, reach: np.ndarray | None = None) -> None:
     """Fold one positive reading per entry (log reading logy at cell cells[i], episode rows[i];
     repeated rows fold in order) into the residual clusters of every hypothesis (of the
-    support, if given)."""
+    support, if given). With ``reach`` (per entry), a hypothesis whose log g at the cell lies
+    more than reach[i] below its own peak (``PlumeLattice.peak``; reach <= 0) cannot explain
+    that reading: it counts as not reaching the cell."""
+    gate = _NO_GATE if reach is None else (lattice.peak(), np.asarray(reach, np.float32))
     _fold_positive(st.lo, st.n, st.a1, st.a2, np.asarray(rows, np.int64), lattice.base(cells),
-                   np.asarray(logy, np.float32), lattice.table, lattice.offsets, *_support(support))
+                   np.asarray(logy, np.float32), lattice.table, lattice.offsets, *_support(support), *gate)
 
 
 def fold_bound(lattice: "PlumeLattice", st: Stats, rows: np.ndarray, cells: np.ndarray, logb: np.ndarray,
@@ -261,11 +288,13 @@ def fold_bound(lattice: "PlumeLattice", st: Stats, rows: np.ndarray, cells: np.n
 
 
 def build_stats(lattice: PlumeLattice, st: Stats, row: int, pos_cells, pos_logy, bnd_cells, bnd_logb,
-                support: "Support | None" = None, hard: np.ndarray | None = None, q_min: float = 0.0) -> None:
+                support: "Support | None" = None, hard: np.ndarray | None = None, q_min: float = 0.0,
+                reach: np.ndarray | None = None) -> None:
     """Recompute one row's stats from scratch (after the confirmed sources changed): the same
-    folds, in the history's order (over the support, if given, which the bounds ``hard`` shrink)."""
+    folds, in the history's order (over the support, if given, which the bounds ``hard`` shrink;
+    the positive readings gated by ``reach``, as in ``fold_positive``)."""
     st.reset_rows(np.array([row]))
-    fold_positive(lattice, st, np.full(len(pos_logy), row), pos_cells, pos_logy, support)
+    fold_positive(lattice, st, np.full(len(pos_logy), row), pos_cells, pos_logy, support, reach)
     fold_bound(lattice, st, np.full(len(bnd_logb), row), bnd_cells, bnd_logb, support, hard, q_min)
 
 
