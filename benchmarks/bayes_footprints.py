@@ -24,6 +24,17 @@ whose cells overlap, so it is loose; ``--floor`` also prints the same sum for a 
 next cell the one that reveals the most maps not yet revealed): what a searcher that could jump
 to any cell would need, an estimate (greedy is within 1 - 1/e of the best cover), and the first
 cells that cover picks.
+
+``--sweep K --prior maps2000.npz``: what a sweep achieves when it can only be planned in advance
+(the realistic sensor before a drone reads a source's footprint: every reading is a zero, so
+nothing adapts the search). N drones from K random start sets fly a path planned against the
+footprints of the prior dataset's maps (``sweep``: each drone in turn heads for the cell that
+reveals the most prior footprints not yet revealed, per moves ** 0.5, a goal kept while it is
+unvisited unless another is 1.25x better). On the maps evaluated, a source counts as found
+when its footprint is first read plus the moves from there to it, as if it were located at
+once and the drone never left the sweep (``found_steps``). So the estimate is optimistic
+about the localization and pessimistic only in that the path is greedy; it says what a
+searcher that sweeps as the maps' distribution suggests would need, not what any searcher needs.
 """
 
 from __future__ import annotations
@@ -88,6 +99,64 @@ def expected_steps(covered: np.ndarray, n_agents: int) -> float:
     return float(np.clip(1.0 - covered[k], 0.0, None).sum())
 
 
+def sweep(prior: list[np.ndarray], shape, starts: np.ndarray, steps: int, power: float = 0.5,
+          commitment: float = 1.25) -> np.ndarray:
+    """Flat cells (steps + 1, N) read by N drones starting at ``starts`` (N, 3) on a sweep
+    planned against the footprints ``prior`` (flat index arrays; see the module docstring)."""
+    shape = tuple(int(v) for v in shape)
+    n_cells = int(np.prod(shape))
+    coords = np.stack(np.unravel_index(np.arange(n_cells), shape), axis=-1)
+    hits = [[] for _ in range(n_cells)]
+    for i, c in enumerate(prior):
+        for x in c:
+            hits[x].append(i)
+    weight = np.zeros(n_cells)  # prior footprints not yet revealed, per cell
+    for c in prior:
+        weight[c] += 1.0
+    alive = np.ones(len(prior), bool)
+    visited = np.zeros(n_cells, bool)
+    pos = np.array(starts, dtype=np.int64)
+    goals = [-1] * len(pos)
+    trail = np.zeros((steps + 1, len(pos)), np.int64)
+
+    def read(cell: int) -> None:
+        visited[cell] = True
+        for i in hits[cell]:
+            if alive[i]:
+                alive[i] = False
+                weight[prior[i]] -= 1.0
+
+    for a, p in enumerate(pos):
+        trail[0, a] = np.ravel_multi_index(tuple(p), shape)
+        read(int(trail[0, a]))
+    for t in range(1, steps + 1):
+        for a in range(len(pos)):
+            moves = np.maximum(np.abs(coords - pos[a]).sum(axis=1), 1)
+            value = np.where(visited, -1.0, weight / moves ** power)
+            if goals[a] >= 0 and not visited[goals[a]]:
+                value[goals[a]] *= commitment
+            goals[a] = int(value.argmax())
+            gap = coords[goals[a]] - pos[a]
+            axis = int(np.abs(gap).argmax())
+            pos[a, axis] += int(np.sign(gap[axis]))
+            trail[t, a] = np.ravel_multi_index(tuple(pos[a]), shape)
+            read(int(trail[t, a]))
+    return trail
+
+
+def found_steps(trail: np.ndarray, footprint: np.ndarray, source: np.ndarray, shape) -> float:
+    """The step a source is reached on a sweep's trail (steps + 1, N) if it is located when its
+    footprint (flat cells) is first read: that step plus the moves from there to the source
+    cell (3,); inf if the trail never reads it."""
+    read = np.isin(trail, footprint)
+    if not read.any():
+        return float("inf")
+    t = int(np.flatnonzero(read.any(axis=1))[0])
+    cells = trail[t][read[t]]
+    moves = np.abs(np.stack(np.unravel_index(cells, tuple(shape)), axis=-1) - source).sum(axis=1)
+    return float(t + moves.min())
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--dataset", help="a map dataset file (default: the paper dataset)")
@@ -96,7 +165,16 @@ def main() -> None:
     p.add_argument("--floor", action="store_true", help="also print the hitting bound (see above) for --agents drones")
     p.add_argument("--agents", type=int, default=2)
     p.add_argument("--quiet", action="store_true", help="no per-map table")
+    p.add_argument("--sweep", type=int, default=0, metavar="K",
+                   help="also print the sweep estimate (see above) over K random start sets")
+    p.add_argument("--prior", help="the map dataset file the sweep is planned against (--sweep; e.g. 2,000 "
+                                   "generated maps)")
+    p.add_argument("--prior-maps", type=int, default=1000, help="its first maps used (1000)")
+    p.add_argument("--sensor", default="realistic", choices=("paper", "realistic"), help="for --sweep")
+    p.add_argument("--steps", type=int, default=1000, help="the sweep's length (--sweep; the episode cap)")
     args = p.parse_args()
+    if args.sweep and not args.prior:
+        p.error("--sweep needs --prior (a map dataset file to plan the sweep against)")
 
     from plumetrace.scenarios import default_dataset, load
 
@@ -124,6 +202,27 @@ def main() -> None:
                      f"greedy cover {expected_steps(share, args.agents):.1f} steps ({len(chosen)} cells reveal "
                      f"every map; the first: {first})")
         print(line)
+    if args.sweep:
+        prior_set = load(args.prior)
+        prior = [c for m in prior_set.split_ids("all")[: args.prior_maps]
+                 for c in footprints(prior_set, int(m), args.sensor, args.share)]
+        rng = np.random.default_rng(0)
+        shape = dataset.grid.shape
+        first, both = [], []
+        for _ in range(args.sweep):
+            starts = np.stack(np.unravel_index(rng.integers(0, cells, args.agents), shape), axis=-1)
+            trail = sweep(prior, shape, starts, args.steps)
+            for m in maps:
+                at = [found_steps(trail, c, src, shape)
+                      for c, src in zip(footprints(dataset, int(m), args.sensor, args.share), dataset.cells[m])]
+                first.append(min(at))
+                both.append(max(at))
+        first, both = np.array(first), np.array(both)
+        done = np.isfinite(both)
+        print(f"{args.sensor} sweep ({len(prior)} prior footprints, {args.sweep} start sets x {len(maps)} maps, "
+              f"N = {args.agents}): first source reached at {first[np.isfinite(first)].mean():.1f} steps, both at "
+              f"{both[done].mean():.1f} (median {np.median(both):.0f}); {100 * (~done).mean():.1f} % not within "
+              f"{args.steps} steps, {np.minimum(both, args.steps).mean():.1f} counting those as {args.steps}")
 
 
 if __name__ == "__main__":

@@ -25,3 +25,27 @@ def test_greedy_cover_and_the_expected_steps_of_a_cover(benchmark_script):
     assert np.isclose(fp.expected_steps(share, 1), 1 / 3)
     # the hitting bound double-counts: the top cell holds 2/3 of the maps, the next two 1/3 each
     assert np.isclose(fp.hitting_floor(sets, 8, 1), 1 / 3)
+
+
+def test_the_sweep_heads_for_the_most_prior_footprints_per_move_and_finds_by_hand(benchmark_script):
+    fp = benchmark_script("bayes_footprints")
+    shape = (5, 1, 1)
+    prior = [np.array([4]), np.array([4]), np.array([0])]  # two prior maps show at cell 4, one at cell 0
+    trail = fp.sweep(prior, shape, np.array([[2, 0, 0]]), steps=3)
+    # from cell 2 both ends are 2 moves away; cell 4 reveals two footprints, so it goes there first
+    # and then turns back for cell 0
+    assert trail[:, 0].tolist() == [2, 3, 4, 3]
+    assert fp.found_steps(trail, np.array([4]), np.array([4, 0, 0]), shape) == 2  # read at step 2, standing on it
+    assert fp.found_steps(trail, np.array([3]), np.array([1, 0, 0]), shape) == 1 + 2  # read at step 1, 2 moves on
+    assert fp.found_steps(trail, np.array([0]), np.array([0, 0, 0]), shape) == float("inf")  # not read yet
+
+
+def test_the_sweep_without_a_prior_is_a_usage_error(benchmark_script, monkeypatch, capsys):
+    import pytest
+
+    fp = benchmark_script("bayes_footprints")
+    monkeypatch.setattr("sys.argv", ["bayes_footprints.py", "--sweep", "3"])
+    with pytest.raises(SystemExit) as exit_info:
+        fp.main()
+    assert exit_info.value.code == 2
+    assert "--sweep needs --prior" in capsys.readouterr().err
