@@ -135,8 +135,9 @@ class BayesConfig:
     its own peak in the grid. (The map's maximum is at least a source's own peak, the floor is
     that share of the maximum, and a positive reading lies above the floor, so the source that
     makes a reading reads there at least ~the floor's share of its own peak.) Before, a far
-    hypothesis with a large q could explain it. Issue 11, ninth session: -3.3 +- 2.8 mean steps
-    on 1,000 realistic episodes (benchmarks/README.md)."""
+    hypothesis with a large q could explain it. Issue 11, ninth session: on the 10,000 realistic
+    episodes 210.1 -> 209.3 mean steps (paired -0.8 +- 1.1, not a measurable gain) and 99.56 ->
+    99.58 % success; kept because the sensor model implies it (benchmarks/README.md)."""
     prune: bool = False
     """Paper sensor: drop for good the hypotheses an exact zero reading rules out for every q of
     the prior (``belief.Support``), so that the folds and scores skip them."""
