@@ -115,8 +115,6 @@ class BayesConfig:
     """When the belief's best cell is this likely and another source remains, the agents not
     heading there plan on the belief over the next source given that cell's best hypothesis,
     so the second source's search starts before the first is found (> 1: never, issue 6)."""
-    probe_distance_power: float = 1.0
-    """EXPERIMENT (ninth session, reverted): probe goals valued by mass / moves ** this."""
     route_len: int = 0
     """> 0: an agent probing a goal two or more moves away takes, over its next this many moves,
     the shortest route whose readings reveal the most belief mass (0: the largest gap first)."""
@@ -778,7 +776,7 @@ class BayesPolicy:
     def _goal_value(self, mass: np.ndarray, moves: np.ndarray) -> np.ndarray:
         """A probe goal's value from the belief mass its reading resolves and its distance."""
         if self.config.value_per_move:
-            return mass / np.maximum(moves, 1) ** self.config.probe_distance_power
+            return mass / np.maximum(moves, 1)
         return mass * self.config.probe_discount ** moves
 
     def _draw(self, score, n_samples: int) -> np.ndarray:
