@@ -131,8 +131,8 @@ class BayesConfig:
     session: 228.6 -> 207.7 mean steps and 98.4 -> 99.2 % success on 1,000 realistic episodes."""
     own_footprint: bool = True
     """A sensor with a relative floor: a positive reading can only be explained by a hypothesis
-    whose own footprint holds the cell, i.e. whose log g there is within ``footprint_reach`` of
-    its own peak in the grid. (The map's maximum is at least a source's own peak, the floor is
+    whose own footprint holds the cell, i.e. whose log g there lies within the reach
+    ``_footprint_reach`` gives of its own peak in the grid. (The map's maximum is at least a source's own peak, the floor is
     that share of the maximum, and a positive reading lies above the floor, so the source that
     makes a reading reads there at least ~the floor's share of its own peak.) Before, a far
     hypothesis with a large q could explain it. Issue 11, ninth session: on the 10,000 realistic

@@ -132,7 +132,7 @@ class PlumeLattice:
 
     def peak(self) -> np.ndarray:
         """(n_hyp,) float32: each hypothesis's largest log g over the grid's cells (-inf where its
-        plume never enters the grid). Computed on first use (~0.1 s on a 16-cube grid)."""
+        plume never enters the grid). Computed on first use (0.15 s on a 16-cube grid here)."""
         if self._peak is None:
             self._peak = np.full(self.n_hyp, -np.inf, np.float32)
             _peak(self.table, self.base(self.coords), self.offsets, self._peak)
