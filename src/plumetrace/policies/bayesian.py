@@ -138,16 +138,6 @@ class BayesConfig:
     hypothesis with a large q could explain it. Issue 11, ninth session: on the 10,000 realistic
     episodes 210.1 -> 209.3 mean steps (paired -0.8 +- 1.1, not a measurable gain) and 99.56 ->
     99.58 % success; kept because the sensor model implies it (benchmarks/README.md)."""
-    blind_footprint: bool = True
-    """EXPERIMENT (issue 11, ninth session, reverted): before any positive reading, a zero inside a
-    hypothesis's own footprint (``blind_share`` of its own peak) breaks it (the miss penalty),
-    probes reveal a hypothesis inside its own footprint, are valued per moves ** ``blind_power``
-    and include a lattice of every ``blind_lattice``-th cell."""
-    blind_share: float = 1e-3
-    blind_power: float = 1.0
-    blind_lattice: int = 0
-    blind_detect: bool = False
-    """EXPERIMENT: probes reveal inside own footprints before the floor is known (e3145ef: on)."""
     prune: bool = False
     """Paper sensor: drop for good the hypotheses an exact zero reading rules out for every q of
     the prior (``belief.Support``), so that the folds and scores skip them."""
@@ -220,7 +210,6 @@ class BayesPolicy:
         self.log_violation = (float(np.log(max(self.sensor.miss_probability, 1e-3))) if self.soft_zeros
                               else self.config.belief.log_violation)
         self.lattice = B.PlumeLattice(task.grid_shape, task.cell_size, task.scheme, task.wind_direction)
-        self._blind = self.sensor.relative_floor > 0 and self.config.blind_footprint
         self._pruned = self.config.prune and not self.soft_zeros  # only exact zeros rule out for good
         stride = self.config.probe_lattice
         check(isinstance(stride, int) and stride >= 0, f"probe_lattice={stride!r} must be an integer >= 0")
@@ -425,10 +414,6 @@ class BayesPolicy:
             zb = zero & np.isfinite(fl)
             kinds[zb] = 2
             values[zb] = np.broadcast_to(fl, y.shape)[zb]
-            if self._blind:
-                bz = zero & ~np.isfinite(fl)
-                kinds[bz] = 3
-                values[bz] = np.log(self.config.blind_share)
             bad_zero = np.zeros(logc.shape, bool)
         else:
             kinds[zero] = 2
@@ -479,10 +464,10 @@ class BayesPolicy:
             pr = rows[p]
             B.fold_positive(L, st.stats, pr, cells[p], value[p], st.support, self._footprint_reach(st, pr, value[p]))
             self._append_pos(st, pr, cells[p], value[p])
-        b = kind >= 2
+        b = kind == 2
         if b.any():
             B.fold_bound(L, st.stats, rows[b], cells[b], value[b], st.support, None if hard is None else hard[b],
-                         self.config.belief.log_q_range[0], (kind[b] == 3) if self._blind else None)
+                         self.config.belief.log_q_range[0])
 
     def _footprint_reach(self, st, rows, logy) -> np.ndarray | None:
         """Per positive reading (log residual logy of episode row rows): how far below its own
@@ -519,11 +504,10 @@ class BayesPolicy:
                 break
             self._drop_contradicted(st, rows, y, cells, bad)
         kinds, values, cells = kinds[0], values[0], cells[0]
-        p, b = kinds == 1, kinds >= 2
+        p, b = kinds == 1, kinds == 2
         hard = (y[0] <= 0)[b] if st.support is not None else None  # exact zeros (``prune``)
         B.build_stats(self.lattice, st.stats, row, cells[p], values[p], cells[b], values[b], st.support, hard,
-                      self.config.belief.log_q_range[0], self._footprint_reach(st, np.full(int(p.sum()), row), values[p]),
-                      (kinds[b] == 3) if self._blind else None)
+                      self.config.belief.log_q_range[0], self._footprint_reach(st, np.full(int(p.sum()), row), values[p]))
         st.n_pos[row] = 0
         if p.any():
             k = int(p.sum())
@@ -748,15 +732,6 @@ class BayesPolicy:
         shared = L.coords[cand]  # (R, K, 3): goals every agent weighs (the candidate targets, the lattice)
         if self._lattice is not None:  # far goals too
             shared = np.concatenate([shared, np.broadcast_to(self._lattice, (R,) + self._lattice.shape)], axis=1)
-        blind = np.zeros(R, bool)
-        K_blind = shared.shape[1]
-        if self._blind:
-            blind = ~np.isfinite(np.minimum(st.floor_log[rows], st.source_floor[rows]))
-            if blind.any() and cfg.blind_lattice > 0:
-                stride = cfg.blind_lattice
-                c = L.coords
-                lat = c[(c % stride == (np.asarray(self.task.grid_shape) - 1) % stride).all(axis=1)]
-                shared = np.concatenate([shared, np.broadcast_to(lat, (R,) + lat.shape)], axis=1)
         D0, K = near.shape[2], shared.shape[1]
         # an agent's goals in order: its nearby probes, the shared goals, its last goal
         probes = np.concatenate([near, np.broadcast_to(shared[:, None], (R, N, K, 3)), prev], axis=2)  # (R, N, D, 3)
@@ -779,10 +754,6 @@ class BayesPolicy:
             mass = (np.concatenate([m_own[:, :D0], m_shared, m_own[:, D0:]], axis=1)
                     + np.where(taken[rr[:, None], flat_a], 0.0, on_cell[:, a]))
             val = self._goal_value(mass, dist[:, a])
-            if blind.any():
-                val = np.where(blind[:, None], mass / np.maximum(dist[:, a], 1) ** cfg.blind_power, val)
-                if K > K_blind:
-                    val[~blind, D0 + K_blind:D0 + K] = -1.0
             val[:, -1] *= cfg.probe_commitment  # hysteresis: no flip-flopping between near-equal goals
             fresh = ~st.visited[rows[:, None], flat_a]
             val = np.where((dist[:, a] > 0) & fresh, val, -1.0)
@@ -840,14 +811,6 @@ class BayesPolicy:
         if self.soft_zeros:
             floor = np.minimum(st.floor_log[rows], st.source_floor[rows])
             thr = np.maximum(thr, np.where(np.isfinite(floor), floor, -50.0)[:, None])
-            if self._blind and cfg.blind_detect:  # floor unknown: a hypothesis shows inside its own footprint
-                bl = ~np.isfinite(floor)
-                if bl.any():
-                    known = np.where(bl[:, None], True, known)
-                    own = -(L.peak()[hyp] + f32(np.log(self.config.blind_share)))
-                    own = np.where(np.isfinite(own), own, f32(-1e30))
-                    lq = np.where(bl[:, None], own, lq).astype(f32)
-                    thr = np.where(bl[:, None], 0.0, thr)
         out = np.empty(cells.shape[:2] + hyp.shape[1:], f32)
         _detect_kernel(L.table, L.base(cells), L.offsets[hyp], thr.astype(f32), known, lq, upper, inv_width, out)
         return out

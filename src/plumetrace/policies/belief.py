@@ -213,12 +213,8 @@ def _fold_positive(lo, n, a1, a2, rows, base, logy, table, offsets, act, n_act, 
             lo[r, h], n[r, h], a1[r, h], a2[r, h] = new_lo, cnt, s1, s2
 
 
-BROKEN = np.float32(1e6)
-"""EXPERIMENT: a bound that every q breaks (a blind zero inside a hypothesis's own footprint)."""
-
-
 @numba.njit(cache=True, nogil=True)
-def _fold_bound(zb1, zb2, rows, base, logb, table, offsets, act, n_act, kill, kill_above, peak, blind):
+def _fold_bound(zb1, zb2, rows, base, logb, table, offsets, act, n_act, kill, kill_above):
     pruned = act.shape[0] > 0
     for i in range(rows.shape[0]):
         r, b, v0 = rows[i], base[i], np.float64(logb[i])
@@ -226,8 +222,6 @@ def _fold_bound(zb1, zb2, rows, base, logb, table, offsets, act, n_act, kill, ki
         for j in range(n_act[r] if pruned else offsets.shape[0]):
             h = act[r, j] if pruned else j
             v = table[b + offsets[h]] - v0
-            if blind.shape[0] > 0 and blind[i]:  # v0: log share of its own peak; inside: broken for every q
-                v = BROKEN if table[b + offsets[h]] >= peak[h] + v0 else NEG
             if pruned:
                 if kill[i] and v > kill_above:  # no q of the prior fits under this zero: drop h
                     continue
@@ -284,25 +278,24 @@ def fold_positive(lattice: "PlumeLattice", st: Stats, rows: np.ndarray, cells: n
 
 def fold_bound(lattice: "PlumeLattice", st: Stats, rows: np.ndarray, cells: np.ndarray, logb: np.ndarray,
                support: "Support | None" = None, hard: np.ndarray | None = None,
-               q_min: float = 0.0, blind: np.ndarray | None = None) -> None:
+               q_min: float = 0.0) -> None:
     """Fold one upper bound per entry (log bound logb at cell cells[i], episode rows[i]): the
     two tightest bounds on log q per hypothesis. With a support, the entries ``hard`` (exact
     zeros) also remove the hypotheses no q >= exp(q_min) fits under."""
     kill = np.zeros(len(rows), bool) if hard is None else np.asarray(hard, bool)
-    gate = (_NO_GATE[0], np.zeros(0, bool)) if blind is None else (lattice.peak(), np.asarray(blind, bool))
     _fold_bound(st.zb1, st.zb2, np.asarray(rows, np.int64), lattice.base(cells), np.asarray(logb, np.float32),
-                lattice.table, lattice.offsets, *_support(support), kill, -float(q_min), *gate)
+                lattice.table, lattice.offsets, *_support(support), kill, -float(q_min))
 
 
 def build_stats(lattice: PlumeLattice, st: Stats, row: int, pos_cells, pos_logy, bnd_cells, bnd_logb,
                 support: "Support | None" = None, hard: np.ndarray | None = None, q_min: float = 0.0,
-                reach: np.ndarray | None = None, blind: np.ndarray | None = None) -> None:
+                reach: np.ndarray | None = None) -> None:
     """Recompute one row's stats from scratch (after the confirmed sources changed): the same
     folds, in the history's order (over the support, if given, which the bounds ``hard`` shrink;
     the positive readings gated by ``reach``, as in ``fold_positive``)."""
     st.reset_rows(np.array([row]))
     fold_positive(lattice, st, np.full(len(pos_logy), row), pos_cells, pos_logy, support, reach)
-    fold_bound(lattice, st, np.full(len(bnd_logb), row), bnd_cells, bnd_logb, support, hard, q_min, blind)
+    fold_bound(lattice, st, np.full(len(bnd_logb), row), bnd_cells, bnd_logb, support, hard, q_min)
 
 
 def explains(n: np.ndarray, lq: np.ndarray, cfg: BeliefConfig) -> np.ndarray:
