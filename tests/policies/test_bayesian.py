@@ -573,7 +573,8 @@ def test_the_own_footprint_gate_keeps_every_reading_a_true_source_explains_on_th
     checked, tightest = 0, np.inf
     for m in dataset.split_ids("test"):
         sources = dataset.sources(int(m))
-        fields = [single_plume(s, x, y, z, dataset.config.scheme, dataset.config.wind_direction).ravel() for s in sources]
+        fields = [single_plume(s, x, y, z, dataset.config.scheme, dataset.config.wind_direction).ravel()
+                  for s in sources]
         total = np.sum(fields, axis=0)
         readable = total * (1 + float(Z_BOUND) * sensor.noise_high) >= sensor.relative_floor * total.max()
         for s, field in zip(sources, fields):

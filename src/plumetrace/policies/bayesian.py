@@ -132,12 +132,13 @@ class BayesConfig:
     own_footprint: bool = True
     """A sensor with a relative floor: a positive reading can only be explained by a hypothesis
     whose own footprint holds the cell, i.e. whose log g there lies within the reach
-    ``_footprint_reach`` gives of its own peak in the grid. (The map's maximum is at least a source's own peak, the floor is
-    that share of the maximum, and a positive reading lies above the floor, so the source that
-    makes a reading reads there at least ~the floor's share of its own peak.) Before, a far
-    hypothesis with a large q could explain it. Issue 11, ninth session: on the 10,000 realistic
-    episodes 210.1 -> 209.3 mean steps (paired -0.8 +- 1.1, not a measurable gain) and 99.56 ->
-    99.58 % success; kept because the sensor model implies it (benchmarks/README.md)."""
+    ``_footprint_reach`` gives of its own peak in the grid. (The map's maximum is at least a
+    source's own peak, the floor is that share of the maximum, and a positive reading lies above
+    the floor, so the source that makes a reading reads there at least ~the floor's share of its
+    own peak.) Before, a far hypothesis with a large q could explain it. Issue 11, ninth
+    session: on the 10,000 realistic episodes 210.1 -> 209.3 mean steps (paired -0.8 +- 1.1, not
+    a measurable gain) and 99.56 -> 99.58 % success; kept because the sensor model implies it
+    (benchmarks/README.md)."""
     prune: bool = False
     """Paper sensor: drop for good the hypotheses an exact zero reading rules out for every q of
     the prior (``belief.Support``), so that the folds and scores skip them."""
@@ -507,7 +508,8 @@ class BayesPolicy:
         p, b = kinds == 1, kinds == 2
         hard = (y[0] <= 0)[b] if st.support is not None else None  # exact zeros (``prune``)
         B.build_stats(self.lattice, st.stats, row, cells[p], values[p], cells[b], values[b], st.support, hard,
-                      self.config.belief.log_q_range[0], self._footprint_reach(st, np.full(int(p.sum()), row), values[p]))
+                      self.config.belief.log_q_range[0],
+                      self._footprint_reach(st, np.full(int(p.sum()), row), values[p]))
         st.n_pos[row] = 0
         if p.any():
             k = int(p.sum())
