@@ -32,7 +32,7 @@ footprints of the prior dataset's maps (``sweep``: each drone in turn heads for 
 reveals the most prior footprints not yet revealed, per moves ** 0.5, a goal kept while it is
 unvisited unless another is 1.25x better). On the maps evaluated, a source counts as found
 when its footprint is first read plus the moves from there to it, as if it were located at
-once and the drone never left the sweep (``found_steps``). So the estimate is optimistic
+once and the drone never left the sweep (``sweep_find_step``). So the estimate is optimistic
 about the localization and pessimistic only in that the path is greedy; it says what a
 searcher that sweeps as the maps' distribution suggests would need, not what any searcher needs.
 """
@@ -144,7 +144,7 @@ def sweep(prior: list[np.ndarray], shape, starts: np.ndarray, steps: int, power:
     return trail
 
 
-def found_steps(trail: np.ndarray, footprint: np.ndarray, source: np.ndarray, shape) -> float:
+def sweep_find_step(trail: np.ndarray, footprint: np.ndarray, source: np.ndarray, shape) -> float:
     """The step a source is reached on a sweep's trail (steps + 1, N) if it is located when its
     footprint (flat cells) is first read: that step plus the moves from there to the source
     cell (3,); inf if the trail never reads it."""
@@ -175,10 +175,18 @@ def main() -> None:
     args = p.parse_args()
     if args.sweep and not args.prior:
         p.error("--sweep needs --prior (a map dataset file to plan the sweep against)")
+    for name in ("sweep", "prior_maps", "steps"):
+        if getattr(args, name) < (0 if name == "sweep" else 1):
+            p.error(f"--{name.replace('_', '-')} {getattr(args, name)} must be >= {0 if name == 'sweep' else 1}")
 
+    from plumetrace.errors import PlumetraceError
     from plumetrace.scenarios import default_dataset, load
 
-    dataset = load(args.dataset) if args.dataset else default_dataset()
+    try:  # a missing or malformed file: a one-line usage error
+        dataset = load(args.dataset) if args.dataset else default_dataset()
+        prior_set = load(args.prior) if args.sweep else None
+    except PlumetraceError as exc:
+        p.error(str(exc))
     maps = dataset.split_ids(args.split)
     if not args.quiet:
         print("| map | paper: cells per source | realistic: cells per source |\n|---:|---|---|")
@@ -203,7 +211,6 @@ def main() -> None:
                      f"every map; the first: {first})")
         print(line)
     if args.sweep:
-        prior_set = load(args.prior)
         prior = [c for m in prior_set.split_ids("all")[: args.prior_maps]
                  for c in footprints(prior_set, int(m), args.sensor, args.share)]
         rng = np.random.default_rng(0)
@@ -213,7 +220,7 @@ def main() -> None:
             starts = np.stack(np.unravel_index(rng.integers(0, cells, args.agents), shape), axis=-1)
             trail = sweep(prior, shape, starts, args.steps)
             for m in maps:
-                at = [found_steps(trail, c, src, shape)
+                at = [sweep_find_step(trail, c, src, shape)
                       for c, src in zip(footprints(dataset, int(m), args.sensor, args.share), dataset.cells[m])]
                 first.append(min(at))
                 both.append(max(at))

@@ -35,9 +35,9 @@ def test_the_sweep_heads_for_the_most_prior_footprints_per_move_and_finds_by_han
     # from cell 2 both ends are 2 moves away; cell 4 reveals two footprints, so it goes there first
     # and then turns back for cell 0
     assert trail[:, 0].tolist() == [2, 3, 4, 3]
-    assert fp.found_steps(trail, np.array([4]), np.array([4, 0, 0]), shape) == 2  # read at step 2, standing on it
-    assert fp.found_steps(trail, np.array([3]), np.array([1, 0, 0]), shape) == 1 + 2  # read at step 1, 2 moves on
-    assert fp.found_steps(trail, np.array([0]), np.array([0, 0, 0]), shape) == float("inf")  # not read yet
+    assert fp.sweep_find_step(trail, np.array([4]), np.array([4, 0, 0]), shape) == 2  # read at step 2, standing on it
+    assert fp.sweep_find_step(trail, np.array([3]), np.array([1, 0, 0]), shape) == 1 + 2  # read at step 1, 2 moves on
+    assert fp.sweep_find_step(trail, np.array([0]), np.array([0, 0, 0]), shape) == float("inf")  # not read yet
 
 
 def test_the_sweep_without_a_prior_is_a_usage_error(benchmark_script, monkeypatch, capsys):
@@ -49,3 +49,15 @@ def test_the_sweep_without_a_prior_is_a_usage_error(benchmark_script, monkeypatc
         fp.main()
     assert exit_info.value.code == 2
     assert "--sweep needs --prior" in capsys.readouterr().err
+
+
+def test_a_missing_prior_file_is_a_one_line_usage_error(benchmark_script, monkeypatch, capsys, tmp_path):
+    import pytest
+
+    fp = benchmark_script("bayes_footprints")
+    monkeypatch.setattr("sys.argv", ["bayes_footprints.py", "--sweep", "1", "--prior", str(tmp_path / "none.npz")])
+    with pytest.raises(SystemExit) as exit_info:
+        fp.main()
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert "does not exist" in err and "Traceback" not in err
