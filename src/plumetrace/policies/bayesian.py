@@ -62,7 +62,6 @@ from plumetrace.envs.core import FIND_REWARD, CoreState
 from plumetrace.envs.sensors import Z_BOUND, SensorConfig
 from plumetrace.errors import check
 from plumetrace.policies import belief as B
-from plumetrace.policies import sweep as S
 from plumetrace.policies.base import TaskInfo, fault_view, split_observation
 from plumetrace.policies.classical import reckon
 
@@ -140,18 +139,6 @@ class BayesConfig:
     session: on the 10,000 realistic episodes 210.1 -> 209.3 mean steps (paired -0.8 +- 1.1, not
     a measurable gain) and 99.56 -> 99.58 % success; kept because the sensor model implies it
     (benchmarks/README.md)."""
-    blind_sweep: int = 1000
-    """A sensor with a detection floor: before the first positive reading the drones sweep
-    against this many maps drawn from the planner's prior (``policies.sweep``: each heads for
-    the cell whose reading would be positive on the most drawn maps that its zeros have not yet
-    ruled out, per moves ** ``blind_sweep_power``); 0: the planner's probes steer that phase too."""
-    blind_sweep_power: float = 0.5
-    """Exponent of the moves a sweep goal's weight is divided by (``blind_sweep``)."""
-    blind_sweep_sources: bool = False
-    """EXPERIMENT: one footprint per drawn source instead of one per drawn map."""
-    blind_sweep_seed: int = 0
-    """Seed of the maps the sweep draws (the same maps in every episode, so decisions stay a
-    function of the observations)."""
     prune: bool = False
     """Paper sensor: drop for good the hypotheses an exact zero reading rules out for every q of
     the prior (``belief.Support``), so that the folds and scores skip them."""
@@ -186,9 +173,6 @@ class BayesState:
     was_alive: np.ndarray  # (E, N) bool faults: alive before this step (so it made a move)
     finder: np.ndarray  # (E, N) bool faults: drones a find of this step may be credited to
     probe_via: np.ndarray  # (E, N, 3) int64 the next cell of this step's route to the probe goal (``route_len``), -1
-    sweep_map_w: np.ndarray  # (E, P) float64 ``blind_sweep``: each drawn map's weight given the zeros ((E, 0): off)
-    sweep_cell_w: np.ndarray  # (E, n_cells) float64 the drawn maps' weight per cell their footprints hold
-    sweep_goal: np.ndarray  # (E, N) int64 each drone's last sweep goal (flat cell), -1: none
     last_cell_logp: np.ndarray | None = None  # (E, n_cells) float32, for drawing
     shadow: "BayesState | None" = None  # the belief given the best cell's hypothesis (``condition_prob``)
     support: "B.Support | None" = None  # the hypotheses still possible (``prune``), shared with the shadow
@@ -236,26 +220,17 @@ class BayesPolicy:
         """The probe lattice's cells (K, 3) (``probe_lattice``), None: none."""
         self.n_src = task.n_sources
         self.n_agents = task.n_agents
-        check(isinstance(self.config.blind_sweep, int) and self.config.blind_sweep >= 0,
-              f"blind_sweep={self.config.blind_sweep!r} must be an integer >= 0")
-        self._sweeps = self.config.blind_sweep > 0 and (self.sensor.relative_floor > 0
-                                                       or self.sensor.detection_floor > 0)
-        self._sweep_prior: S.SweepPrior | None = None
         self.record_belief = False
         """When True, episode row 0's belief (P(source at cell), (n_cells,)) is kept every step
         in ``belief_history`` (for `plumetrace simulate`, which draws it)."""
         self.belief_history: list[np.ndarray] = []
 
     # ---- memory -----------------------------------------------------------------------------
-    def initial_state(self, n_envs: int, shadow: bool = True, sweep: bool = True) -> BayesState:
-        """Memory for n_envs episodes (``shadow``: with the next-source belief; ``sweep``: with
-        the blind sweep's weights, which the shadow, a belief only, does without)."""
+    def initial_state(self, n_envs: int, shadow: bool = True) -> BayesState:
         L, E = self.lattice, n_envs
         shadow = shadow and self.config.condition_prob <= 1 and self.n_src >= 2 and self.n_agents >= 2
         support = B.Support.full(E, L.n_hyp) if self._pruned else None
-        sub = self.initial_state(n_envs, shadow=False, sweep=False) if shadow else None
-        main = sweep and self._sweeps
-        prior = self.sweep_prior() if main else None
+        sub = self.initial_state(n_envs, shadow=False) if shadow else None
         if sub is not None:
             sub.support = support
         return BayesState(
@@ -272,20 +247,7 @@ class BayesPolicy:
             ended=np.zeros(E, bool), guess=np.zeros((E, self.n_agents, 3), np.int64),
             last_act=np.zeros((E, self.n_agents), np.int64), was_alive=np.ones((E, self.n_agents), bool),
             finder=np.ones((E, self.n_agents), bool),
-            probe_via=np.full((E, self.n_agents, 3), -1, np.int64),
-            sweep_map_w=np.ones((E, prior.n_maps if main else 0)),
-            sweep_cell_w=np.broadcast_to(prior.weight0, (E, L.n_cells)).copy() if main else np.zeros((E, 0)),
-            sweep_goal=np.full((E, self.n_agents), -1, np.int64))
-
-    def sweep_prior(self) -> S.SweepPrior:
-        """The maps the blind sweep plans against (``blind_sweep``), drawn on first use."""
-        if self._sweep_prior is None:
-            cfg = self.config
-            self._sweep_prior = S.sample_prior(
-                self.lattice, self.sensor.detection_floor, self.sensor.relative_floor, self.sensor.miss_probability,
-                cfg.belief.log_q_range, self.n_src, cfg.blind_sweep, np.random.default_rng(cfg.blind_sweep_seed),
-                cfg.blind_sweep_sources)
-        return self._sweep_prior
+            probe_via=np.full((E, self.n_agents, 3), -1, np.int64))
 
     def select_rows(self, state: BayesState, keep: np.ndarray) -> BayesState:
         """The memory of a subset of rows, in order (the runner drops ended episodes)."""
@@ -318,10 +280,6 @@ class BayesPolicy:
         st.ended[rows] = False
         st.was_alive[rows] = True
         st.finder[rows] = True
-        st.sweep_goal[rows] = -1
-        if st.sweep_map_w.shape[1]:
-            st.sweep_map_w[rows] = 1.0
-            st.sweep_cell_w[rows] = self.sweep_prior().weight0
         if st.shadow is not None:
             self._reset_rows(st.shadow, rows)
 
@@ -361,10 +319,6 @@ class BayesPolicy:
                               flat.ravel()[current[moved].ravel()]] = True
             else:
                 state.visited[np.repeat(moved, self.n_agents), flat.ravel()] = True
-        if state.sweep_map_w.shape[1] and start.any():  # the sweep reads its later cells as it plans them
-            first = np.flatnonzero(start)
-            S.read_zeros(self.sweep_prior(), state.sweep_map_w, state.sweep_cell_w,
-                         np.repeat(first, self.n_agents), self.lattice.flat(cells[first]).ravel())
         if env_state is not None:
             found = env_state.found.sum(axis=1)
         elif reward is not None:
@@ -675,37 +629,7 @@ class BayesPolicy:
         if self.config.route_len > 0:  # a probe goal's route: its next cell
             via = st.probe_via[rows]
             goal = np.where((via >= 0).all(-1, keepdims=True), via, goal)
-        if st.sweep_map_w.shape[1]:
-            self._sweep(st, rows, pos, goal, avail)
         return move_towards(pos, goal, np.asarray(self.task.grid_shape))
-
-    def _sweep(self, st: BayesState, rows: np.ndarray, pos: np.ndarray, goal: np.ndarray, avail: np.ndarray) -> None:
-        """Before the first positive reading (and any find), the drones ``avail`` (R, N) sweep
-        (``blind_sweep``, ``policies.sweep``): goal (R, N, 3) is replaced in place. Each drone's
-        next cell is read as a zero before the next drone chooses, so they spread."""
-        blind = np.flatnonzero(~np.isfinite(st.floor_log[rows]) & (st.src_cell[rows] < 0).all(axis=1))
-        if len(blind) == 0:
-            return
-        cfg, L, prior = self.config, self.lattice, self.sweep_prior()
-        r, p = rows[blind], pos[blind]
-        grid = np.asarray(self.task.grid_shape)
-        here = np.zeros((len(r), L.n_cells), bool)
-        here[np.repeat(np.arange(len(r)), self.n_agents), L.flat(p).ravel()] = True  # start cells too
-        moves = moves_to_cells(p, L.coords)  # (R, N, cells)
-        for a in range(self.n_agents):
-            use = np.flatnonzero(avail[blind, a])
-            if len(use) == 0:
-                continue
-            ru = r[use]
-            g = S.sweep_goal(st.sweep_cell_w[ru], st.visited[ru] | here[use], moves[use, a],
-                             st.sweep_goal[ru, a], cfg.blind_sweep_power, cfg.probe_commitment)
-            st.sweep_goal[ru, a] = g
-            goal[blind[use], a] = L.coords[g]
-            act = move_towards(p[use, a], L.coords[g], grid)
-            step = np.where(act % 2 == 0, 1, -1)[:, None] * np.eye(3, dtype=np.int64)[act // 2]
-            nxt = L.flat(np.clip(p[use, a] + step, 0, grid - 1))
-            here[use, nxt] = True
-            S.read_zeros(prior, st.sweep_map_w, st.sweep_cell_w, ru, nxt)
 
     def _plan_next_source(self, st, rows, pos, lq, cell_logp, best, goal, free, alive=None) -> np.ndarray:
         """Where the belief's best cell is likely (P >= ``condition_prob``) and another source
