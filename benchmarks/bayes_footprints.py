@@ -30,17 +30,24 @@ cells that cover picks.
 nothing adapts the search). N drones from K random start sets fly a path planned against the
 footprints of the prior dataset's maps (``sweep``: each drone in turn heads for the cell that
 reveals the most prior footprints not yet revealed, per moves ** 0.5, a goal kept while it is
-unvisited unless another is 1.25x better). On the maps evaluated, a source counts as found
-when its footprint is first read plus the moves from there to it, as if it were located at
-once and the drone never left the sweep (``sweep_find_step``). So the estimate is optimistic
-about the localization and pessimistic only in that the path is greedy; it says what a
-searcher that sweeps as the maps' distribution suggests would need, not what any searcher needs.
+unvisited unless another is 1.25x better; every unvisited cell also weighs ``--fallback``, so
+that once the prior's footprints are all read the sweep covers the nearest cells next instead
+of stalling). On the maps evaluated, a source counts as found when its footprint is first read
+plus the moves from there to it, as if it were located at once and the drone never left the
+sweep (``sweep_find_step``). So the estimate is optimistic about the localization and
+pessimistic in that the path is greedy; it says what a searcher that sweeps as the maps'
+distribution suggests would need, not what any searcher needs. ``--rollout H`` takes the
+greedy path's myopia out of that: each move is the one of the six after which the greedy sweep,
+followed for H more joint steps, reads the prior footprints soonest (``rollout_sweep``; one step
+of policy improvement, numba). The sweep also ignores what a positive reading of the first
+source says about the second; by the sources' independence that is little beyond its zeros.
 """
 
 from __future__ import annotations
 
 import argparse
 
+import numba
 import numpy as np
 
 
@@ -100,9 +107,10 @@ def expected_steps(covered: np.ndarray, n_agents: int) -> float:
 
 
 def sweep(prior: list[np.ndarray], shape, starts: np.ndarray, steps: int, power: float = 0.5,
-          commitment: float = 1.25) -> np.ndarray:
+          commitment: float = 1.25, fallback: float = 0.0) -> np.ndarray:
     """Flat cells (steps + 1, N) read by N drones starting at ``starts`` (N, 3) on a sweep
-    planned against the footprints ``prior`` (flat index arrays; see the module docstring)."""
+    planned against the footprints ``prior`` (flat index arrays; see the module docstring);
+    ``fallback``: the weight every unvisited cell has besides them."""
     shape = tuple(int(v) for v in shape)
     n_cells = int(np.prod(shape))
     coords = np.stack(np.unravel_index(np.arange(n_cells), shape), axis=-1)
@@ -132,7 +140,7 @@ def sweep(prior: list[np.ndarray], shape, starts: np.ndarray, steps: int, power:
     for t in range(1, steps + 1):
         for a in range(len(pos)):
             moves = np.maximum(np.abs(coords - pos[a]).sum(axis=1), 1)
-            value = np.where(visited, -1.0, weight / moves ** power)
+            value = np.where(visited, -1.0, (weight + fallback) / moves ** power)
             if goals[a] >= 0 and not visited[goals[a]]:
                 value[goals[a]] *= commitment
             goals[a] = int(value.argmax())
@@ -141,6 +149,121 @@ def sweep(prior: list[np.ndarray], shape, starts: np.ndarray, steps: int, power:
             pos[a, axis] += int(np.sign(gap[axis]))
             trail[t, a] = np.ravel_multi_index(tuple(pos[a]), shape)
             read(int(trail[t, a]))
+    return trail
+
+
+def rollout_sweep(prior: list[np.ndarray], shape, starts: np.ndarray, steps: int, horizon: int,
+                  power: float = 0.5, commitment: float = 1.25, fallback: float = 1e-3) -> np.ndarray:
+    """Like ``sweep``, but each drone's move is the one of its (up to) six moves after which
+    the greedy sweep, followed for ``horizon`` more joint steps, reveals the prior footprints
+    soonest (the least sum of their hit times, a footprint not hit counting as hit just after
+    the horizon): one step of policy improvement over the greedy path (rollout), never worse
+    than it on that objective in the prior's terms. Same trail layout as ``sweep``."""
+    shape = tuple(int(v) for v in shape)
+    n_cells = int(np.prod(shape))
+    coords = np.stack(np.unravel_index(np.arange(n_cells), shape), axis=-1).astype(np.int64)
+    sizes = np.array([len(c) for c in prior], np.int64)
+    fp_ptr = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+    fp_cells = np.concatenate(prior).astype(np.int64)
+    owner = np.repeat(np.arange(len(prior), dtype=np.int64), sizes)
+    order = np.argsort(fp_cells, kind="stable")
+    cell_ptr = np.concatenate([[0], np.cumsum(np.bincount(fp_cells, minlength=n_cells))]).astype(np.int64)
+    trail = np.zeros((steps + 1, len(starts)), np.int64)
+    _rollout_sweep(np.array(starts, np.int64), coords, np.array(shape, np.int64), cell_ptr, owner[order], fp_ptr,
+                   fp_cells, int(steps), int(horizon), float(power), float(commitment), float(fallback), trail)
+    return trail
+
+
+@numba.njit(cache=True)
+def _read(cell, t, weight, alive, visited, cell_ptr, cell_fps, fp_ptr, fp_cells, end):
+    """Read a (zero) at cell at time t; returns the gain sum(end - t) over the footprints it hits."""
+    visited[cell] = True
+    gain = 0.0
+    for k in range(cell_ptr[cell], cell_ptr[cell + 1]):
+        i = cell_fps[k]
+        if alive[i]:
+            alive[i] = False
+            gain += end - t
+            for j in range(fp_ptr[i], fp_ptr[i + 1]):
+                weight[fp_cells[j]] -= 1.0
+    return gain
+
+
+@numba.njit(cache=True)
+def _greedy_goal(p, goal, weight, visited, coords, power, commitment, fallback):
+    best, g = -1.0, -1
+    for c in range(coords.shape[0]):
+        if visited[c]:
+            continue
+        d = abs(coords[c, 0] - p[0]) + abs(coords[c, 1] - p[1]) + abs(coords[c, 2] - p[2])
+        v = (weight[c] + fallback) / max(d, 1) ** power
+        if c == goal:
+            v *= commitment
+        if v > best:
+            best, g = v, c
+    return g
+
+
+@numba.njit(cache=True)
+def _step_towards(p, g, coords):
+    axis, gap = 0, 0
+    for k in range(3):
+        if abs(coords[g, k] - p[k]) > abs(gap):
+            axis, gap = k, coords[g, k] - p[k]
+    if gap != 0:
+        p[axis] += 1 if gap > 0 else -1
+
+
+@numba.njit(cache=True)
+def _flat(p, shape):
+    return (p[0] * shape[1] + p[1]) * shape[2] + p[2]
+
+
+@numba.njit(cache=True)
+def _rollout_sweep(pos, coords, shape, cell_ptr, cell_fps, fp_ptr, fp_cells, steps, horizon, power,
+                   commitment, fallback, trail):
+    n_cells, N = coords.shape[0], pos.shape[0]
+    weight = np.zeros(n_cells)
+    for j in range(fp_cells.shape[0]):
+        weight[fp_cells[j]] += 1.0
+    alive = np.ones(fp_ptr.shape[0] - 1, np.bool_)
+    visited = np.zeros(n_cells, np.bool_)
+    goals = np.full(N, -1, np.int64)
+    for a in range(N):
+        trail[0, a] = _flat(pos[a], shape)
+        _read(trail[0, a], 0, weight, alive, visited, cell_ptr, cell_fps, fp_ptr, fp_cells, 0.0)
+    moves = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]])
+    for t in range(1, steps + 1):
+        end = float(t + horizon + 1)
+        for a in range(N):
+            g0 = _greedy_goal(pos[a], goals[a], weight, visited, coords, power, commitment, fallback)
+            greedy = pos[a].copy()
+            if g0 >= 0:
+                _step_towards(greedy, g0, coords)
+            best_cell, best_gain, best_goal = greedy.copy(), -1.0, g0
+            for m in range(-1, 6):  # -1: the greedy move, first, so that it wins ties
+                cand = greedy.copy() if m < 0 else pos[a] + moves[m]
+                if m >= 0 and ((cand < 0).any() or (cand >= shape).any() or (cand == greedy).all()):
+                    continue
+                w, al, vi, ps, gs = weight.copy(), alive.copy(), visited.copy(), pos.copy(), goals.copy()
+                ps[a] = cand
+                gs[a] = g0 if m < 0 else -1  # a move off the greedy path drops its goal
+                gain = _read(_flat(cand, shape), t, w, al, vi, cell_ptr, cell_fps, fp_ptr, fp_cells, end)
+                for s in range(horizon + 1):
+                    for b in range(N):
+                        if s == 0 and b <= a:
+                            continue
+                        g = _greedy_goal(ps[b], gs[b], w, vi, coords, power, commitment, fallback)
+                        gs[b] = g
+                        if g >= 0:
+                            _step_towards(ps[b], g, coords)
+                        gain += _read(_flat(ps[b], shape), t + s, w, al, vi, cell_ptr, cell_fps, fp_ptr, fp_cells, end)
+                if gain > best_gain:
+                    best_gain, best_cell, best_goal = gain, cand.copy(), g0 if m < 0 else -1
+            pos[a] = best_cell
+            goals[a] = best_goal
+            trail[t, a] = _flat(pos[a], shape)
+            _read(trail[t, a], t, weight, alive, visited, cell_ptr, cell_fps, fp_ptr, fp_cells, end)
     return trail
 
 
@@ -172,12 +295,18 @@ def main() -> None:
     p.add_argument("--prior-maps", type=int, default=1000, help="its first maps used (1000)")
     p.add_argument("--sensor", default="realistic", choices=("paper", "realistic"), help="for --sweep")
     p.add_argument("--steps", type=int, default=1000, help="the sweep's length (--sweep; the episode cap)")
+    p.add_argument("--rollout", type=int, default=0, metavar="H",
+                   help="--sweep: each move by rollout of the greedy sweep over H joint steps (0: greedy)")
+    p.add_argument("--fallback", type=float, default=1e-3,
+                   help="--sweep: weight of every unvisited cell besides the prior footprints, so that a sweep "
+                        "that has read them all covers the nearest cells next (1e-3; 0: none)")
     args = p.parse_args()
     if args.sweep and not args.prior:
         p.error("--sweep needs --prior (a map dataset file to plan the sweep against)")
-    for name in ("sweep", "prior_maps", "steps"):
-        if getattr(args, name) < (0 if name == "sweep" else 1):
-            p.error(f"--{name.replace('_', '-')} {getattr(args, name)} must be >= {0 if name == 'sweep' else 1}")
+    for name in ("sweep", "prior_maps", "steps", "rollout", "fallback"):
+        if getattr(args, name) < (1 if name in ("prior_maps", "steps") else 0):
+            p.error(f"--{name.replace('_', '-')} {getattr(args, name)} must be >= "
+                    f"{1 if name in ('prior_maps', 'steps') else 0}")
 
     from plumetrace.errors import PlumetraceError
     from plumetrace.scenarios import default_dataset, load
@@ -218,7 +347,8 @@ def main() -> None:
         first, both = [], []
         for _ in range(args.sweep):
             starts = np.stack(np.unravel_index(rng.integers(0, cells, args.agents), shape), axis=-1)
-            trail = sweep(prior, shape, starts, args.steps)
+            trail = (rollout_sweep(prior, shape, starts, args.steps, args.rollout, fallback=args.fallback)
+                     if args.rollout else sweep(prior, shape, starts, args.steps, fallback=args.fallback))
             for m in maps:
                 at = [sweep_find_step(trail, c, src, shape)
                       for c, src in zip(footprints(dataset, int(m), args.sensor, args.share), dataset.cells[m])]
@@ -226,7 +356,8 @@ def main() -> None:
                 both.append(max(at))
         first, both = np.array(first), np.array(both)
         done = np.isfinite(both)
-        print(f"{args.sensor} sweep ({len(prior)} prior footprints, {args.sweep} start sets x {len(maps)} maps, "
+        kind = f"rollout sweep (horizon {args.rollout})" if args.rollout else "sweep"
+        print(f"{args.sensor} {kind} ({len(prior)} prior footprints, {args.sweep} start sets x {len(maps)} maps, "
               f"N = {args.agents}): first source reached at {first[np.isfinite(first)].mean():.1f} steps, both at "
               f"{both[done].mean():.1f} (median {np.median(both):.0f}); {100 * (~done).mean():.1f} % not within "
               f"{args.steps} steps, {np.minimum(both, args.steps).mean():.1f} counting those as {args.steps}")

@@ -40,6 +40,32 @@ def test_the_sweep_heads_for_the_most_prior_footprints_per_move_and_finds_by_han
     assert fp.sweep_find_step(trail, np.array([0]), np.array([0, 0, 0]), shape) == float("inf")  # not read yet
 
 
+def test_the_sweep_covers_the_nearest_unvisited_cells_once_it_has_read_every_prior_footprint(benchmark_script):
+    fp = benchmark_script("bayes_footprints")
+    prior, start = [np.array([8])], np.array([[2, 1, 0]])  # a 3 x 3 grid; the one footprint is cell (2, 2)
+    # after (2, 2) and (1, 2) the unvisited cells (0, 2) and (1, 1) are nearest: the first of them
+    assert fp.sweep(prior, (3, 3, 1), start, 3, fallback=1e-3)[:, 0].tolist() == [7, 8, 5, 2]
+    assert fp.rollout_sweep(prior, (3, 3, 1), start, 3, 2)[:, 0].tolist() == [7, 8, 5, 2]
+    # without the fallback every unvisited cell is worth 0, and the goal is cell (0, 0)
+    assert fp.sweep(prior, (3, 3, 1), start, 3)[:, 0].tolist() == [7, 8, 5, 4]
+
+
+def test_the_rollout_sweep_sees_past_the_greedy_goal(benchmark_script):
+    fp = benchmark_script("bayes_footprints")
+    shape, start = (9, 1, 1), np.array([[4, 0, 0]])
+    prior = [np.array([2])] * 3 + [np.array([c]) for c in (5, 6, 7, 8) for _ in range(2)]
+
+    def hit_times(trail):
+        return sum(int(np.flatnonzero(np.isin(trail[:, 0], c))[0]) for c in prior)
+
+    # greedy: cell 2 (3 footprints, 2 moves: 3 / 2 ** 0.5 = 2.12) beats cell 5 (2 footprints, 1 move)
+    greedy = fp.sweep(prior, shape, start, 10)
+    assert greedy[:3, 0].tolist() == [4, 3, 2] and hit_times(greedy) == 3 * 2 + 2 * (5 + 6 + 7 + 8)
+    # the right side first reads the prior footprints sooner: 2 x (1 + 2 + 3 + 4) + 3 x 10
+    rolled = fp.rollout_sweep(prior, shape, start, 10, 10, fallback=0.0)
+    assert rolled[:, 0].tolist() == [4, 5, 6, 7, 8, 7, 6, 5, 4, 3, 2] and hit_times(rolled) == 50
+
+
 def test_the_sweep_without_a_prior_is_a_usage_error(benchmark_script, monkeypatch, capsys):
     import pytest
 
@@ -61,3 +87,14 @@ def test_a_missing_prior_file_is_a_one_line_usage_error(benchmark_script, monkey
     assert exit_info.value.code == 2
     err = capsys.readouterr().err
     assert "does not exist" in err and "Traceback" not in err
+
+
+def test_a_negative_rollout_horizon_is_a_one_line_usage_error(benchmark_script, monkeypatch, capsys):
+    import pytest
+
+    fp = benchmark_script("bayes_footprints")
+    monkeypatch.setattr("sys.argv", ["bayes_footprints.py", "--sweep", "1", "--prior", "maps.npz", "--rollout", "-1"])
+    with pytest.raises(SystemExit) as exit_info:
+        fp.main()
+    assert exit_info.value.code == 2
+    assert "--rollout -1 must be >= 0" in capsys.readouterr().err
