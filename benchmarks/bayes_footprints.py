@@ -111,45 +111,7 @@ def sweep(prior: list[np.ndarray], shape, starts: np.ndarray, steps: int, power:
     """Flat cells (steps + 1, N) read by N drones starting at ``starts`` (N, 3) on a sweep
     planned against the footprints ``prior`` (flat index arrays; see the module docstring);
     ``fallback``: the weight every unvisited cell has besides them."""
-    shape = tuple(int(v) for v in shape)
-    n_cells = int(np.prod(shape))
-    coords = np.stack(np.unravel_index(np.arange(n_cells), shape), axis=-1)
-    hits = [[] for _ in range(n_cells)]
-    for i, c in enumerate(prior):
-        for x in c:
-            hits[x].append(i)
-    weight = np.zeros(n_cells)  # prior footprints not yet revealed, per cell
-    for c in prior:
-        weight[c] += 1.0
-    alive = np.ones(len(prior), bool)
-    visited = np.zeros(n_cells, bool)
-    pos = np.array(starts, dtype=np.int64)
-    goals = [-1] * len(pos)
-    trail = np.zeros((steps + 1, len(pos)), np.int64)
-
-    def read(cell: int) -> None:
-        visited[cell] = True
-        for i in hits[cell]:
-            if alive[i]:
-                alive[i] = False
-                weight[prior[i]] -= 1.0
-
-    for a, p in enumerate(pos):
-        trail[0, a] = np.ravel_multi_index(tuple(p), shape)
-        read(int(trail[0, a]))
-    for t in range(1, steps + 1):
-        for a in range(len(pos)):
-            moves = np.maximum(np.abs(coords - pos[a]).sum(axis=1), 1)
-            value = np.where(visited, -1.0, (weight + fallback) / moves ** power)
-            if goals[a] >= 0 and not visited[goals[a]]:
-                value[goals[a]] *= commitment
-            goals[a] = int(value.argmax())
-            gap = coords[goals[a]] - pos[a]
-            axis = int(np.abs(gap).argmax())
-            pos[a, axis] += int(np.sign(gap[axis]))
-            trail[t, a] = np.ravel_multi_index(tuple(pos[a]), shape)
-            read(int(trail[t, a]))
-    return trail
+    return rollout_sweep(prior, shape, starts, steps, -1, power, commitment, fallback)
 
 
 def rollout_sweep(prior: list[np.ndarray], shape, starts: np.ndarray, steps: int, horizon: int,
@@ -157,8 +119,8 @@ def rollout_sweep(prior: list[np.ndarray], shape, starts: np.ndarray, steps: int
     """Like ``sweep``, but each drone's move is the one of its (up to) six moves after which
     the greedy sweep, followed for ``horizon`` more joint steps, reveals the prior footprints
     soonest (the least sum of their hit times, a footprint not hit counting as hit just after
-    the horizon): one step of policy improvement over the greedy path (rollout), never worse
-    than it on that objective in the prior's terms. Same trail layout as ``sweep``."""
+    the horizon): one step of policy improvement over the greedy path (rollout), each move at
+    least as good as the greedy one by that measure. ``horizon`` < 0: the greedy sweep."""
     shape = tuple(int(v) for v in shape)
     n_cells = int(np.prod(shape))
     coords = np.stack(np.unravel_index(np.arange(n_cells), shape), axis=-1).astype(np.int64)
@@ -174,7 +136,7 @@ def rollout_sweep(prior: list[np.ndarray], shape, starts: np.ndarray, steps: int
     return trail
 
 
-@numba.njit(cache=True)
+@numba.njit
 def _read(cell, t, weight, alive, visited, cell_ptr, cell_fps, fp_ptr, fp_cells, end):
     """Read a (zero) at cell at time t; returns the gain sum(end - t) over the footprints it hits."""
     visited[cell] = True
@@ -189,7 +151,7 @@ def _read(cell, t, weight, alive, visited, cell_ptr, cell_fps, fp_ptr, fp_cells,
     return gain
 
 
-@numba.njit(cache=True)
+@numba.njit
 def _greedy_goal(p, goal, weight, visited, coords, power, commitment, fallback):
     best, g = -1.0, -1
     for c in range(coords.shape[0]):
@@ -204,7 +166,7 @@ def _greedy_goal(p, goal, weight, visited, coords, power, commitment, fallback):
     return g
 
 
-@numba.njit(cache=True)
+@numba.njit
 def _step_towards(p, g, coords):
     axis, gap = 0, 0
     for k in range(3):
@@ -214,12 +176,12 @@ def _step_towards(p, g, coords):
         p[axis] += 1 if gap > 0 else -1
 
 
-@numba.njit(cache=True)
+@numba.njit
 def _flat(p, shape):
     return (p[0] * shape[1] + p[1]) * shape[2] + p[2]
 
 
-@numba.njit(cache=True)
+@numba.njit
 def _rollout_sweep(pos, coords, shape, cell_ptr, cell_fps, fp_ptr, fp_cells, steps, horizon, power,
                    commitment, fallback, trail):
     n_cells, N = coords.shape[0], pos.shape[0]
@@ -241,7 +203,7 @@ def _rollout_sweep(pos, coords, shape, cell_ptr, cell_fps, fp_ptr, fp_cells, ste
             if g0 >= 0:
                 _step_towards(greedy, g0, coords)
             best_cell, best_gain, best_goal = greedy.copy(), -1.0, g0
-            for m in range(-1, 6):  # -1: the greedy move, first, so that it wins ties
+            for m in range(-1, 6 if horizon >= 0 else -1):  # -1: the greedy move, first, so that it wins ties
                 cand = greedy.copy() if m < 0 else pos[a] + moves[m]
                 if m >= 0 and ((cand < 0).any() or (cand >= shape).any() or (cand == greedy).all()):
                     continue
