@@ -139,9 +139,6 @@ class BayesConfig:
     session: on the 10,000 realistic episodes 210.1 -> 209.3 mean steps (paired -0.8 +- 1.1, not
     a measurable gain) and 99.56 -> 99.58 % success; kept because the sensor model implies it
     (benchmarks/README.md)."""
-    probe_pairs: bool = False
-    """EXPERIMENT (issue 11, tenth session): a probe goal is worth the best rate (belief mass
-    resolved per move) of a tour through it and one more goal, if better than its own."""
     prune: bool = False
     """Paper sensor: drop for good the hypotheses an exact zero reading rules out for every q of
     the prior (``belief.Support``), so that the folds and scores skip them."""
@@ -759,17 +756,8 @@ class BayesPolicy:
             mass = (np.concatenate([m_own[:, :D0], m_shared, m_own[:, D0:]], axis=1)
                     + np.where(taken[rr[:, None], flat_a], 0.0, on_cell[:, a]))
             val = self._goal_value(mass, dist[:, a])
-            fresh = ~st.visited[rows[:, None], flat_a]
-            if cfg.probe_pairs:  # a goal is worth the best rate of a tour through it and one more goal
-                det_a = np.concatenate([det_own[:, a, :D0], det_shared, det_own[:, a, D0:]], axis=1)  # (R, D, S)
-                on_a = np.where(taken[rr[:, None], flat_a], 0.0, on_cell[:, a])  # (R, D)
-                ok2 = fresh & (dist[:, a] > 0)
-                for g in range(det_a.shape[1]):
-                    both = (np.maximum(det_a[:, g:g + 1], det_a) * unseen).mean(-1) + on_a[:, g:g + 1] + on_a
-                    leg = np.abs(probes[:, a] - probes[:, a, g:g + 1]).sum(-1)  # (R, D)
-                    rate = np.where(ok2 & (leg > 0), both / np.maximum(dist[:, a, g:g + 1] + leg, 1), -1.0)
-                    val[:, g] = np.maximum(val[:, g], rate.max(axis=1))
             val[:, -1] *= cfg.probe_commitment  # hysteresis: no flip-flopping between near-equal goals
+            fresh = ~st.visited[rows[:, None], flat_a]
             val = np.where((dist[:, a] > 0) & fresh, val, -1.0)
             pick = val.argmax(axis=1)
             use = free[:, a]
