@@ -139,14 +139,6 @@ class BayesConfig:
     session: on the 10,000 realistic episodes 210.1 -> 209.3 mean steps (paired -0.8 +- 1.1, not
     a measurable gain) and 99.56 -> 99.58 % success; kept because the sensor model implies it
     (benchmarks/README.md)."""
-    probe_rollout: int = 0
-    """EXPERIMENT (issue 11, tenth session): > 0, a free agent's move is the one of its six (or
-    the greedy one) after which the greedy probe rule over the belief's 64 richest cells,
-    followed for this many joint steps, resolves the belief mass soonest (rollout)."""
-    rollout_search_only: bool = False
-    """EXPERIMENT: the rollout only in rows with no unexplained positive reading (a search)."""
-    rollout_stride: int = 8
-    """EXPERIMENT: every this-many-th probe draw is used by the rollout."""
     prune: bool = False
     """Paper sensor: drop for good the hypotheses an exact zero reading rules out for every q of
     the prior (``belief.Support``), so that the folds and scores skip them."""
@@ -781,38 +773,7 @@ class BayesPolicy:
                                 det_own[rr, a, np.where(pick < D0, pick, D0)])
             seen = np.where(use[:, None], np.maximum(seen, det_pick), seen)
             taken[rr[use], flat_a[rr, pick][use]] = True
-        if cfg.probe_rollout > 0:
-            self._rollout(st, rows, pos, free, out, hyp[:, ::cfg.rollout_stride], cell_logp)
         return out
-
-    def _rollout(self, st, rows, pos, free, out, hyp, cell_logp) -> None:
-        """EXPERIMENT (``probe_rollout``): replaces the free agents' goals in out (R, N, 3)."""
-        L = self.lattice
-        R, N = pos.shape[:2]
-        det = self._detect(st, rows, np.broadcast_to(L.coords, (R,) + L.coords.shape), hyp)  # (R, C, S)
-        on = np.where(st.visited[rows], 0.0, np.exp(cell_logp.astype(np.float64)))
-        mass = det.mean(-1) + on  # (R, C)
-        mass = np.where(st.visited[rows], -1.0, mass)
-        cand = np.argpartition(-mass, 63, axis=1)[:, :64]
-        shape = np.asarray(self.task.grid_shape, np.int64)
-        coords = L.coords.astype(np.int64)
-        for i in range(R):
-            if not free[i].any() or (self.config.rollout_search_only and st.n_pos[rows[i]] > 0):
-                continue
-            unseen = np.ones(hyp.shape[1])
-            vis = st.visited[rows[i]].copy()
-            on_i = on[i].copy()
-            p = pos[i].astype(np.int64).copy()
-            for a in range(N):
-                if not free[i, a]:
-                    continue
-                nxt = _rollout_move(a, p, free[i], det[i], on_i, unseen, vis, coords, shape, cand[i],
-                                    self.config.probe_rollout)
-                out[i, a] = nxt
-                c = int(L.flat(nxt))
-                unseen *= 1.0 - det[i, c]
-                on_i[c] = 0.0
-                vis[c] = True
 
     def _goal_value(self, mass: np.ndarray, moves: np.ndarray) -> np.ndarray:
         """A probe goal's value from the belief mass its reading resolves and its distance."""
@@ -996,84 +957,6 @@ def _best_route(det, on_cell, unseen, offs, lookup, inside, beam, out_first, out
             val[:nb], last[:nb], first[:nb] = nval[:nb], nlast[:nb], nfirst[:nb]
             out_first[r] = first[0]
             out_unseen[r] = u[0]
-
-
-@numba.njit(cache=True)
-def _rollout_mass(c, det, on, unseen, vis):
-    if vis[c]:
-        return 0.0
-    m = on[c]
-    S = det.shape[1]
-    for s in range(S):
-        m += det[c, s] * unseen[s] / S
-    return m
-
-
-@numba.njit(cache=True)
-def _rollout_read(c, det, on, unseen, vis):
-    m = _rollout_mass(c, det, on, unseen, vis)
-    for s in range(det.shape[1]):
-        unseen[s] *= 1.0 - det[c, s]
-    on[c] = 0.0
-    vis[c] = True
-    return m
-
-
-@numba.njit(cache=True)
-def _rollout_goal(p, det, on, unseen, vis, coords, cand):
-    best, g = -1.0, -1
-    for k in range(cand.shape[0]):
-        c = cand[k]
-        if vis[c]:
-            continue
-        d = abs(coords[c, 0] - p[0]) + abs(coords[c, 1] - p[1]) + abs(coords[c, 2] - p[2])
-        v = _rollout_mass(c, det, on, unseen, vis) / max(d, 1)
-        if v > best:
-            best, g = v, c
-    return g
-
-
-@numba.njit(cache=True)
-def _rollout_step(p, g, coords):
-    axis, gap = 0, 0
-    for k in range(3):
-        if abs(coords[g, k] - p[k]) > abs(gap):
-            axis, gap = k, coords[g, k] - p[k]
-    if gap != 0:
-        p[axis] += 1 if gap > 0 else -1
-
-
-@numba.njit(cache=True)
-def _rollout_move(a, pos, free, det, on, unseen, vis, coords, shape, cand, horizon):
-    N = pos.shape[0]
-    end = float(horizon + 1)
-    moves = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]])
-    g0 = _rollout_goal(pos[a], det, on, unseen, vis, coords, cand)
-    greedy = pos[a].copy()
-    if g0 >= 0:
-        _rollout_step(greedy, g0, coords)
-    best, best_gain = greedy.copy(), -1.0
-    for m in range(-1, 6):
-        cand_p = greedy.copy() if m < 0 else pos[a] + moves[m]
-        if m >= 0 and ((cand_p < 0).any() or (cand_p >= shape).any() or (cand_p == greedy).all()):
-            continue
-        on2, un2, vi2, ps = on.copy(), unseen.copy(), vis.copy(), pos.copy()
-        ps[a] = cand_p
-        gain = (end - 0.0) * _rollout_read((cand_p[0] * shape[1] + cand_p[1]) * shape[2] + cand_p[2], det, on2,
-                                           un2, vi2)
-        for s in range(horizon + 1):
-            for b in range(N):
-                if (s == 0 and b <= a) or not free[b]:
-                    continue
-                g = _rollout_goal(ps[b], det, on2, un2, vi2, coords, cand)
-                if g < 0:
-                    continue
-                _rollout_step(ps[b], g, coords)
-                c = (ps[b, 0] * shape[1] + ps[b, 1]) * shape[2] + ps[b, 2]
-                gain += (end - s) * _rollout_read(c, det, on2, un2, vi2)
-        if gain > best_gain:
-            best_gain, best = gain, cand_p.copy()
-    return best
 
 
 @numba.njit(cache=True, nogil=True)
