@@ -41,6 +41,9 @@ greedy path's myopia out of that: each move is the one of the six after which th
 followed for H more joint steps, reads the prior footprints soonest (``rollout_sweep``; one step
 of policy improvement, numba). The sweep also ignores what a positive reading of the first
 source says about the second; by the sources' independence that is little beyond its zeros.
+A footprint is where a reading *could* be positive; ``--readings`` counts it as read only where
+the sensor model does read positive along the trail (its noise, floor and misses; the realistic
+sensor's footprint edges lie near the floor, where most readings are zeros).
 """
 
 from __future__ import annotations
@@ -229,11 +232,27 @@ def _rollout_sweep(pos, coords, shape, cell_ptr, cell_fps, fp_ptr, fp_cells, ste
     return trail
 
 
-def sweep_find_step(trail: np.ndarray, footprint: np.ndarray, source: np.ndarray, shape) -> float:
+def positive_readings(dataset, map_id: int, sensor: str, trail: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """(steps + 1, N) bool: which readings along a trail of flat cells the sensor model reads as
+    positive on the map (its noise with one k for the episode, its floor and its misses)."""
+    from plumetrace.envs.sensors import SensorConfig
+
+    model = SensorConfig.named(sensor)
+    field = dataset.fields[map_id].reshape(-1).astype(np.float64)
+    steps = trail.shape[0]
+    k = np.full(steps, model.draw_noise_level(1, rng)[0])
+    return model.read(field[trail], k, np.full(steps, field.max()), rng) > 0
+
+
+def sweep_find_step(trail: np.ndarray, footprint: np.ndarray, source: np.ndarray, shape,
+                    positive: np.ndarray | None = None) -> float:
     """The step a source is reached on a sweep's trail (steps + 1, N) if it is located when its
     footprint (flat cells) is first read: that step plus the moves from there to the source
-    cell (3,); inf if the trail never reads it."""
+    cell (3,); inf if the trail never reads it. ``positive`` (steps + 1, N): only readings
+    that are positive count, besides standing on the source cell (a find)."""
     read = np.isin(trail, footprint)
+    if positive is not None:
+        read &= positive | (trail == np.ravel_multi_index(tuple(source), tuple(shape)))
     if not read.any():
         return float("inf")
     t = int(np.flatnonzero(read.any(axis=1))[0])
@@ -259,6 +278,9 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=1000, help="the sweep's length (--sweep; the episode cap)")
     p.add_argument("--rollout", type=int, default=0, metavar="H",
                    help="--sweep: each move by rollout of the greedy sweep over H joint steps (0: greedy)")
+    p.add_argument("--readings", action="store_true",
+                   help="--sweep: a footprint counts as read only where the sensor model reads positive "
+                        "(its noise, floor and misses), not wherever a reading could be positive")
     p.add_argument("--fallback", type=float, default=1e-3,
                    help="--sweep: weight of every unvisited cell besides the prior footprints, so that a sweep "
                         "that has read them all covers the nearest cells next (1e-3; 0: none)")
@@ -304,7 +326,7 @@ def main() -> None:
     if args.sweep:
         prior = [c for m in prior_set.split_ids("all")[: args.prior_maps]
                  for c in footprints(prior_set, int(m), args.sensor, args.share)]
-        rng = np.random.default_rng(0)
+        rng, noise = np.random.default_rng(0), np.random.default_rng(1)
         shape = dataset.grid.shape
         first, both = [], []
         for _ in range(args.sweep):
@@ -312,13 +334,15 @@ def main() -> None:
             trail = (rollout_sweep(prior, shape, starts, args.steps, args.rollout, fallback=args.fallback)
                      if args.rollout else sweep(prior, shape, starts, args.steps, fallback=args.fallback))
             for m in maps:
-                at = [sweep_find_step(trail, c, src, shape)
+                positive = positive_readings(dataset, int(m), args.sensor, trail, noise) if args.readings else None
+                at = [sweep_find_step(trail, c, src, shape, positive)
                       for c, src in zip(footprints(dataset, int(m), args.sensor, args.share), dataset.cells[m])]
                 first.append(min(at))
                 both.append(max(at))
         first, both = np.array(first), np.array(both)
         done = np.isfinite(both)
         kind = f"rollout sweep (horizon {args.rollout})" if args.rollout else "sweep"
+        kind += ", simulated readings" if args.readings else ""
         print(f"{args.sensor} {kind} ({len(prior)} prior footprints, {args.sweep} start sets x {len(maps)} maps, "
               f"N = {args.agents}): first source reached at {first[np.isfinite(first)].mean():.1f} steps, both at "
               f"{both[done].mean():.1f} (median {np.median(both):.0f}); {100 * (~done).mean():.1f} % not within "

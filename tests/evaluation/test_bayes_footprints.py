@@ -66,6 +66,34 @@ def test_the_rollout_sweep_sees_past_the_greedy_goal(benchmark_script):
     assert rolled[:, 0].tolist() == [4, 5, 6, 7, 8, 7, 6, 5, 4, 3, 2] and hit_times(rolled) == 50
 
 
+def test_with_simulated_readings_a_footprint_counts_as_read_only_where_the_reading_is_positive(benchmark_script):
+    fp = benchmark_script("bayes_footprints")
+    shape, source = (9, 1, 1), np.array([8, 0, 0])
+    trail = np.array([[3], [2], [1], [0]])  # flying away from the source
+    footprint = np.array([1, 3])
+    assert fp.sweep_find_step(trail, footprint, source, shape) == 0 + 5
+    positive = np.array([[False], [False], [True], [False]])  # the reading at cell 3 was a zero
+    assert fp.sweep_find_step(trail, footprint, source, shape, positive) == 2 + 7
+    assert fp.sweep_find_step(trail, footprint, source, shape, np.zeros_like(positive)) == float("inf")
+    # standing on the source finds it, whatever it reads (a source cell reads 0)
+    assert fp.sweep_find_step(np.array([[8]]), np.array([8]), source, shape, np.array([[False]])) == 0
+
+
+def test_simulated_readings_follow_the_sensor_models(benchmark_script):
+    fp = benchmark_script("bayes_footprints")
+    dataset = from_sources([Source(x=3, y=8, height=4, emission_rate=10, wind_speed=4, stability="D")])
+    field = dataset.fields[0].reshape(-1)
+    trail = np.arange(field.size).reshape(-1, 2)  # every cell once
+    rng = np.random.default_rng(0)
+    paper = fp.positive_readings(dataset, 0, "paper", trail, rng)
+    assert np.array_equal(paper, field[trail] > 0)  # multiplicative noise: positive wherever C > 0
+    real = fp.positive_readings(dataset, 0, "realistic", trail, rng)
+    below = field[trail] < 1e-3 * field.max() / 1.6  # below the floor even with the largest noise
+    assert not real[below].any() and real.any()
+    strong = field[trail] > 2e-3 * field.max()  # well above it: positive but for the 5 % misses
+    assert 0.9 < real[strong].mean() < 1.0
+
+
 def test_the_sweep_without_a_prior_is_a_usage_error(benchmark_script, monkeypatch, capsys):
     import pytest
 
