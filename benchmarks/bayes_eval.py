@@ -2,7 +2,8 @@
 source's plume is), time per joint step and suite wall time.
 
     .venv/bin/python benchmarks/bayes_eval.py --agents 2 --episodes 10000 --workers 2
-    .venv/bin/python benchmarks/bayes_eval.py --agents 2 --episodes 500 --finds   # when each source is found
+    .venv/bin/python benchmarks/bayes_eval.py --agents 2 --episodes 500 --finds   # when each source is found,
+                                                                                 # and with localization free
     nice -n 10 .venv/bin/python benchmarks/bayes_eval.py --agents 2 --sensor realistic --episodes 1000
 
 Runs the default test suite (plumetrace.evaluation.suite.make_suite, seed 0, cap 1000) through
@@ -77,6 +78,30 @@ def suite_head(suite_path: str | None, dataset_path: str | None, n_episodes: int
     return suite, dataset
 
 
+def free_localization(dataset, res, sensor: str) -> dict:
+    """The planner's own paths scored as ``bayes_footprints.py --sweep`` scores a sweep: each
+    source found when its footprint is first read plus the moves from there to it (localization
+    at no cost), both the later of the two; ``read``: wherever a reading could be positive,
+    ``positive``: where the sensor model reads positive (simulated along the path, seed 0).
+    Mean over the successful episodes; what the planner pays to locate, the rest of its steps."""
+    from bayes_footprints import footprints, positive_readings, sweep_find_step
+
+    shape, rng, cache = dataset.grid.shape, np.random.default_rng(0), {}
+    read, positive = [], []
+    for path, m, ok in zip(res.paths, res.map_ids, res.success):
+        if not ok:
+            continue
+        m = int(m)
+        if m not in cache:
+            cache[m] = footprints(dataset, m, sensor, 0.05)
+        flat = np.ravel_multi_index(tuple(np.moveaxis(path, -1, 0)), shape)  # (T + 1, N)
+        pos = positive_readings(dataset, m, sensor, flat, rng)
+        read.append(max(sweep_find_step(flat, c, s, shape) for c, s in zip(cache[m], dataset.cells[m])))
+        positive.append(max(sweep_find_step(flat, c, s, shape, pos) for c, s in zip(cache[m], dataset.cells[m])))
+    return {"read": float(np.mean(read)), "positive": float(np.mean(positive)),
+            "found": float(np.mean(res.steps[res.success.astype(bool)]))}
+
+
 def bayes_config(overrides):
     """BayesConfig with ``key=value`` overrides (``belief.`` prefix for BeliefConfig fields)."""
     import ast
@@ -107,8 +132,9 @@ def main() -> None:
                    help="a BayesConfig field (Python literal), e.g. probe_samples=2048 or "
                         "belief.log_q_range='(-6.9, 6.9)' (repeatable)")
     p.add_argument("--finds", action="store_true",
-                   help="also report the mean step of the first and the last find, per visibility and per map "
-                        "(records paths: slower)")
+                   help="also report the mean step of the first and the last find, per visibility and per map, "
+                        "and the planner's paths scored with localization free (``free_localization``; "
+                        "records paths: slower)")
     p.add_argument("--told", choices=("env_state", "reward"), default="env_state",
                    help="how the planner learns of finds: the runner's env_state (default), or only the "
                         "global reward of each step, as in a plain Gymnasium/PettingZoo loop")
@@ -181,6 +207,7 @@ def main() -> None:
         at = np.array([np.sort(np.where(f < 0, args.max_steps, f)) for f in
                        (found_steps(p, dataset.cells[m]) for p, m in zip(res.paths, res.map_ids))])
         out["finds"] = {"first": float(at[:, 0].mean()), "last": float(at[:, -1].mean()),
+                        "free_localization": free_localization(dataset, res, args.sensor),
                         "by_visibility": {name: [float(at[vis == k, 0].mean()), float(at[vis == k, -1].mean())]
                                           for k, name in enumerate(("visible", "faint", "hidden")) if (vis == k).any()},
                         "by_map": {int(m): [float(at[res.map_ids == m, 0].mean()), float(at[res.map_ids == m, -1].mean())]
