@@ -81,8 +81,8 @@ def suite_head(suite_path: str | None, dataset_path: str | None, n_episodes: int
 def free_localization(dataset, res, sensor: str) -> dict:
     """The planner's own paths scored as ``bayes_footprints.py --sweep`` scores a sweep: each
     source found when its footprint is first read plus the moves from there to it (localization
-    at no cost), both the later of the two; ``read``: wherever a reading could be positive,
-    ``positive``: where the sensor model reads positive (simulated along the path, seed 0).
+    at no cost), an episode done at the later of its sources; ``read``: wherever a reading could
+    be positive, ``positive``: where the sensor model reads positive (simulated along the path, seed 0).
     Mean over the successful episodes; what the planner pays to locate, the rest of its steps."""
     from bayes_footprints import footprints, positive_readings, sweep_find_step
 

@@ -110,7 +110,7 @@ def expected_steps(covered: np.ndarray, n_agents: int) -> float:
 
 
 def sweep(prior: list[np.ndarray], shape, starts: np.ndarray, steps: int, power: float = 0.5,
-          commitment: float = 1.25, fallback: float = 0.0) -> np.ndarray:
+          commitment: float = 1.25, fallback: float = 1e-3) -> np.ndarray:
     """Flat cells (steps + 1, N) read by N drones starting at ``starts`` (N, 3) on a sweep
     planned against the footprints ``prior`` (flat index arrays; see the module docstring);
     ``fallback``: the weight every unvisited cell has besides them."""
@@ -328,6 +328,7 @@ def main() -> None:
                  for c in footprints(prior_set, int(m), args.sensor, args.share)]
         rng, noise = np.random.default_rng(0), np.random.default_rng(1)
         shape = dataset.grid.shape
+        evaluated = {int(m): footprints(dataset, int(m), args.sensor, args.share) for m in maps}
         first, both = [], []
         for _ in range(args.sweep):
             starts = np.stack(np.unravel_index(rng.integers(0, cells, args.agents), shape), axis=-1)
@@ -336,7 +337,7 @@ def main() -> None:
             for m in maps:
                 positive = positive_readings(dataset, int(m), args.sensor, trail, noise) if args.readings else None
                 at = [sweep_find_step(trail, c, src, shape, positive)
-                      for c, src in zip(footprints(dataset, int(m), args.sensor, args.share), dataset.cells[m])]
+                      for c, src in zip(evaluated[int(m)], dataset.cells[m])]
                 first.append(min(at))
                 both.append(max(at))
         first, both = np.array(first), np.array(both)

@@ -47,7 +47,7 @@ def test_the_sweep_covers_the_nearest_unvisited_cells_once_it_has_read_every_pri
     assert fp.sweep(prior, (3, 3, 1), start, 3, fallback=1e-3)[:, 0].tolist() == [7, 8, 5, 2]
     assert fp.rollout_sweep(prior, (3, 3, 1), start, 3, 2)[:, 0].tolist() == [7, 8, 5, 2]
     # without the fallback every unvisited cell is worth 0, and the goal is cell (0, 0)
-    assert fp.sweep(prior, (3, 3, 1), start, 3)[:, 0].tolist() == [7, 8, 5, 4]
+    assert fp.sweep(prior, (3, 3, 1), start, 3, fallback=0.0)[:, 0].tolist() == [7, 8, 5, 4]
 
 
 def test_the_rollout_sweep_sees_past_the_greedy_goal(benchmark_script):
@@ -59,7 +59,7 @@ def test_the_rollout_sweep_sees_past_the_greedy_goal(benchmark_script):
         return sum(int(np.flatnonzero(np.isin(trail[:, 0], c))[0]) for c in prior)
 
     # greedy: cell 2 (3 footprints, 2 moves: 3 / 2 ** 0.5 = 2.12) beats cell 5 (2 footprints, 1 move)
-    greedy = fp.sweep(prior, shape, start, 10)
+    greedy = fp.sweep(prior, shape, start, 10, fallback=0.0)
     assert greedy[:3, 0].tolist() == [4, 3, 2] and hit_times(greedy) == 3 * 2 + 2 * (5 + 6 + 7 + 8)
     # the right side first reads the prior footprints sooner: 2 x (1 + 2 + 3 + 4) + 3 x 10
     rolled = fp.rollout_sweep(prior, shape, start, 10, 10, fallback=0.0)
