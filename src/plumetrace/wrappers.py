@@ -2,7 +2,7 @@
 
 Raw readings run from about 1e-300 to 1e3 g/m^3, which an ``MlpPolicy`` cannot use.
 ``FeatureObservation`` hands the policy the learner's own features instead, computed by
-``plumetrace.learning.features.scale_observation`` (the one place where they are defined):
+``plumetrace.envs.features.scale_observation`` (the one place where they are defined):
 per drone ``zero``, ``coarse``, ``fine`` (the reading on three scales) and its cell scaled to
 [0, 1], and the found count / M when the env observes it; float32.
 
@@ -24,7 +24,7 @@ from gymnasium.vector import VectorWrapper
 
 from plumetrace.envs.core import OBS_PER_AGENT
 from plumetrace.errors import check
-from plumetrace.learning.features import FEATURES_PER_AGENT, feature_size, scale_observation
+from plumetrace.envs.features import FEATURES_PER_AGENT, feature_size, scale_observation
 
 __all__ = ["FeatureObservation", "FeatureObservationVector", "feature_space", "features"]
 

@@ -1,5 +1,5 @@
 """plumetrace.wrappers (issue 14): the learner's features for off-the-shelf policies, computed by
-plumetrace.learning.features.scale_observation, plain and vector."""
+plumetrace.envs.features.scale_observation, plain and vector."""
 
 import gymnasium as gym
 import numpy as np
@@ -8,7 +8,7 @@ from gymnasium.utils.env_checker import check_env
 
 import plumetrace  # noqa: F401
 from plumetrace.errors import PlumetraceError
-from plumetrace.learning.features import scale_observation
+from plumetrace.envs.features import scale_observation
 from plumetrace.wrappers import FeatureObservation, FeatureObservationVector
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")

@@ -13,7 +13,7 @@ from plumetrace.cli import main
 from plumetrace.evaluation import evaluate_policy, make_suite, run_suite, save_suite
 from plumetrace.evaluation.external import ExternalPolicy
 from plumetrace.errors import PlumetraceError
-from plumetrace.learning.features import scale_observation
+from plumetrace.envs.features import scale_observation
 from plumetrace.scenarios import GeneratorConfig, GridConfig, generate, save
 from plumetrace.wrappers import FeatureObservation
 

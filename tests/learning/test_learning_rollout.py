@@ -219,7 +219,7 @@ def test_rollout_path_solves_the_tiny_grid(tmp_path, tiny_maps, algo):
 
 
 def test_visit_features_mark_moves_into_visited_or_off_grid_cells():
-    from plumetrace.learning.features import mark_visited, neighbour_visits
+    from plumetrace.envs.features import mark_visited, neighbour_visits
 
     visited = mark_visited(np.zeros((1, 27), dtype=bool), np.array([[[1, 1, 1], [2, 1, 1]]]), (3, 3, 3))
     v = neighbour_visits(visited, np.array([[[1, 1, 1], [0, 0, 0]]]), (3, 3, 3)).reshape(2, 6)
@@ -230,7 +230,7 @@ def test_visit_features_mark_moves_into_visited_or_off_grid_cells():
 
 
 def test_visit_reach_reports_the_searched_share_of_the_corridor_ahead():
-    from plumetrace.learning.features import feature_size, mark_visited, neighbour_visits
+    from plumetrace.envs.features import feature_size, mark_visited, neighbour_visits
 
     visited = mark_visited(np.zeros((1, 125), dtype=bool), np.array([[[2, 2, 2], [4, 2, 2]]]), (5, 5, 5))
     v = neighbour_visits(visited, np.array([[[1, 2, 2]]]), (5, 5, 5), reach=3).reshape(12)
@@ -242,7 +242,7 @@ def test_visit_reach_reports_the_searched_share_of_the_corridor_ahead():
 
 def test_visit_global_reports_the_searched_share_of_each_half_grid():
     from plumetrace.envs.core import MOVES
-    from plumetrace.learning.features import feature_names, neighbour_visits
+    from plumetrace.envs.features import feature_names, neighbour_visits
 
     rng = np.random.default_rng(5)
     grid = (4, 5, 3)
@@ -302,7 +302,7 @@ def test_dagger_teacher_labels_its_rows_in_the_learners_frame(tmp_path):
 
 
 def test_fault_features_read_alive_flags_and_ages_and_default_to_all_well():
-    from plumetrace.learning.features import AGE_HORIZON, fault_features, feature_size
+    from plumetrace.envs.features import AGE_HORIZON, fault_features, feature_size
 
     n = 2
     plain = np.zeros((1, 4 * n + 1))

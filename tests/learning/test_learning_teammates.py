@@ -10,7 +10,7 @@ import torch
 
 from plumetrace.errors import PlumetraceError
 from plumetrace.learning.checkpoint import save_model
-from plumetrace.learning.features import columns_of, team_layout
+from plumetrace.envs.features import columns_of, team_layout
 from plumetrace.learning.policy import load_policy
 from plumetrace.learning.qlearner import LearnerConfig, QLearner, make_network
 from plumetrace.policies.base import TaskInfo

@@ -180,7 +180,7 @@ def test_init_from_starts_from_a_models_weights_and_refuses_another_shape(tmp_pa
 def test_feature_names_follow_the_features_for_every_option():
     import itertools
 
-    from plumetrace.learning.features import feature_names, feature_size
+    from plumetrace.envs.features import feature_names, feature_size
 
     for found, delta, visits, reach, faults in itertools.product([False, True], [False, True], [False, True],
                                                                  [1, 4], [False, True]):
@@ -207,7 +207,7 @@ def test_init_from_a_model_without_fault_features_acts_as_it_did(tmp_path, tiny_
     a, _ = old.act(obs, old.initial_state(len(obs)), start, wider.env_state)
     b, _ = new_policy.act(obs, new_policy.initial_state(len(obs)), start, wider.env_state)
     assert np.array_equal(a, b)
-    from plumetrace.learning.features import feature_names
+    from plumetrace.envs.features import feature_names
 
     lc, tc = wider.config.learner, wider.config.train
     names = feature_names(2, tc.observe_found_count, lc.delta_features, lc.visit_features, lc.visit_reach, True)

@@ -68,7 +68,7 @@ class ExternalPolicy:
     def _masks(self, observation) -> np.ndarray:
         """Per row the legal actions of the model's action space, flattened: (E, 6N) or (E, 6**N)."""
         from plumetrace.envs.gym_env import joint_mask
-        from plumetrace.learning.features import action_masks
+        from plumetrace.envs.features import action_masks
 
         per_drone = action_masks(np.asarray(observation), self.n_agents, self.task.grid_shape)  # (E, N, 6)
         if self._joint:
@@ -76,7 +76,7 @@ class ExternalPolicy:
         return per_drone.reshape(len(per_drone), -1)
 
     def _detect(self) -> str:
-        from plumetrace.learning.features import feature_size
+        from plumetrace.envs.features import feature_size
 
         space = getattr(self.policy, "observation_space", None)
         shape = getattr(space, "shape", None)
@@ -121,7 +121,7 @@ class ExternalPolicy:
     def _observe(self, observation, memory, episode_start):
         if self.observation == "raw":
             return observation
-        from plumetrace.learning.features import scale_observation
+        from plumetrace.envs.features import scale_observation
 
         raw = np.asarray(observation, dtype=np.float64)
         found = raw[:, self.n_agents * OBS_PER_AGENT] if self.task.observe_found_count else None

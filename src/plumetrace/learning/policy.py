@@ -29,7 +29,7 @@ import torch
 
 from plumetrace.envs.core import N_ACTIONS, OBS_PER_AGENT
 from plumetrace.errors import check
-from plumetrace.learning.features import (action_masks, columns_of, feature_names, mark_visited, neighbour_visits,
+from plumetrace.envs.features import (action_masks, columns_of, feature_names, mark_visited, neighbour_visits,
                                           scale_observation)
 from plumetrace.learning.frame import WindFrame
 from plumetrace.learning.networks import NO_ACTION, QNetwork

@@ -149,7 +149,7 @@ class QLearner:
         fault features) starts with zero weights on the new ones, so it first acts exactly as it
         did. Any other difference of shape is refused in one line."""
         from plumetrace.learning.checkpoint import load_model
-        from plumetrace.learning.features import columns_of
+        from plumetrace.envs.features import columns_of
 
         model = load_model(path)
         cfg, state = model["learner"], dict(model["state_dict"])
@@ -177,7 +177,7 @@ class QLearner:
     def _widened_team_state(self, state: dict, theirs: list[str], path) -> dict:
         """A teammate encoder's weights for this run's per-drone and swarm features: the ones it
         was trained with keep their rows, new ones (e.g. visit_global) start at zero."""
-        from plumetrace.learning.features import team_layout
+        from plumetrace.envs.features import team_layout
 
         ours, old = self.online.teammates, team_layout(theirs, 1)
         missing = [k for k in old.keys + old.swarm if k not in ours.keys + ours.swarm]
@@ -204,7 +204,7 @@ class QLearner:
         (exact for two drones), the agent index folded into the bias, the new terms at zero."""
         check(state["obs_w"].shape[0] == 1 and "agent_emb" in state,
               f"train init_from={str(path)!r}: a teammate encoder starts only from a shared network")
-        from plumetrace.learning.features import team_layout
+        from plumetrace.envs.features import team_layout
 
         team, old = self.online.teammates, state.pop("obs_w")[0]  # (F_theirs, embed)
         source = team_layout(theirs, len(state["agent_emb"]))
@@ -362,7 +362,7 @@ def make_network(config: LearnerConfig, n_agents: int, n_features: int, seed: in
                  columns: list[str] | None = None) -> QNetwork:
     """The stacked per-agent Q-network a LearnerConfig describes; the teammate encoder reads its
     drones' blocks from the feature ``columns`` (features.feature_names)."""
-    from plumetrace.learning.features import team_layout
+    from plumetrace.envs.features import team_layout
 
     teammates = None
     if config.teammates:

@@ -53,7 +53,7 @@ from plumetrace.learning.checkpoint import load_checkpoint, save_checkpoint, sav
 from plumetrace.learning.config import RunConfig, from_file_dict
 from plumetrace.learning.demos import DemoSet, Demonstrations, collect_demonstrations
 from plumetrace.envs.core import OBS_PER_AGENT
-from plumetrace.learning.features import columns_of, fine_readings
+from plumetrace.envs.features import columns_of, fine_readings
 from plumetrace.learning.networks import NO_ACTION
 from plumetrace.learning.policy import QPolicy
 from plumetrace.learning.qlearner import QLearner, epsilon_at
@@ -637,7 +637,7 @@ class Trainer:
         write_text(self.out / "summary.json",
                      json.dumps(summary, indent=2))
         try:
-            from plumetrace.learning.figures import learning_curve
+            from plumetrace.reports.curves import learning_curve
             learning_curve(self.rows, self.out / "learning_curve.png", title=f"{self.config.algo} ({self.config.preset})")
         except Exception as exc:  # noqa: BLE001 - a figure must never lose a finished run
             print(f"plumetrace: learning curve not written ({type(exc).__name__}: {exc})")
