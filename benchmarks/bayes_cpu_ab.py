@@ -1,18 +1,18 @@
 """CPU time per episode-step of Bayesian planner configurations, interleaved in one process
-(issue 11): every round runs each configuration on the same block of suite episodes, so load
+every round runs each configuration on the same block of suite episodes, so load
 drift on a shared machine hits them alike; ``time.process_time`` counts this process's CPU only.
 
     nice -n 15 .venv/bin/python benchmarks/bayes_cpu_ab.py --suite check300.json --blocks 6 --block 25 \\
-        --config "" --config prune=True --config route_len=4
+        --config "" --config probe_samples=2048 --config chunk=64
 
 A configuration is a comma-separated list of ``key=value`` BayesConfig overrides (as
-``bayes_eval.py --set``); "" is the default planner.
+``bayes_eval.py --set``, ``plumetrace.policies.bayes.config.with_overrides``); "" is the default
+planner.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import time
 
 
@@ -25,24 +25,19 @@ def main() -> None:
     p.add_argument("--config", action="append", default=[], help="overrides, comma-separated (repeatable)")
     args = p.parse_args()
 
-    from bayes_eval import bayes_config
+    from bayes_eval import suite_and_dataset
 
     from plumetrace.evaluation.runner import run_suite, suite_task
-    from plumetrace.evaluation.suite import load_suite
-    from plumetrace.policies.bayesian import BayesPolicy
-    from plumetrace.scenarios import default_dataset, load
+    from plumetrace.policies.bayes import BayesConfig, BayesPolicy
+    from plumetrace.policies.bayes.config import with_overrides
 
-    full = load_suite(args.suite)
-    label = args.dataset or (None if full.dataset_label == "default" else full.dataset_label)
-    dataset = load(label) if label else default_dataset()
+    full, dataset = suite_and_dataset(args.suite, args.dataset, args.blocks * args.block)
     configs = [[c for c in item.split(",") if c] for item in (args.config or [""])]
     totals = [[0.0, 0, 0] for _ in configs]  # CPU s, episode-steps, steps to the end
     for k in range(args.blocks):
-        head = slice(k * args.block, (k + 1) * args.block)
-        suite = dataclasses.replace(full, map_ids=full.map_ids[head], starts=full.starts[head],
-                                    noise_seeds=full.noise_seeds[head])
+        suite = full.select(slice(k * args.block, (k + 1) * args.block))
         for total, overrides in zip(totals, configs):
-            policy = BayesPolicy(suite_task(suite, dataset), None, config=bayes_config(overrides))
+            policy = BayesPolicy(suite_task(suite, dataset), None, config=with_overrides(BayesConfig(), overrides))
             act = policy.act
 
             def timed(obs, state, start, env_state=None, act=act, total=total):
@@ -60,7 +55,8 @@ def main() -> None:
     print("| configuration | ms of CPU per episode-step | episode-steps | mean steps |")
     print("|---|---:|---:|---:|")
     for c, t in zip(configs, totals):
-        print(f"| {','.join(c) or 'default'} | {1000 * t[0] / t[1]:.3f} | {t[1]} | {t[2] / (args.blocks * args.block):.2f} |")
+        mean_steps = t[2] / (args.blocks * args.block)
+        print(f"| {','.join(c) or 'default'} | {1000 * t[0] / t[1]:.3f} | {t[1]} | {mean_steps:.2f} |")
 
 
 if __name__ == "__main__":

@@ -1,16 +1,15 @@
-"""Benchmark of the Bayesian planner (issue 6): success, steps (split by how visible each
-source's plume is), time per joint step and suite wall time.
+"""Benchmark of the Bayesian planner: success, steps (split by how visible each source's plume
+is), time per joint step and suite wall time.
 
     .venv/bin/python benchmarks/bayes_eval.py --agents 2 --episodes 10000 --workers 2
-    .venv/bin/python benchmarks/bayes_eval.py --agents 2 --episodes 500 --finds   # when each source is found,
-                                                                                 # and with localization free
+    .venv/bin/python benchmarks/bayes_eval.py --agents 2 --episodes 500 --finds   # when each source is found
     nice -n 10 .venv/bin/python benchmarks/bayes_eval.py --agents 2 --sensor realistic --episodes 1000
 
-Runs the default test suite (plumetrace.evaluation.suite.make_suite, seed 0, cap 1000) through
-the evaluation runner and prints one Markdown row per run, plus the split by visibility:
-a source's plume is "hidden" when it lies in the last downwind plane (its plume never enters
-the grid), "faint"/"visible" by how many cells it can be told apart at (see ``visibility``).
-An episode is classed by its least visible source.
+Runs the default test suite (plumetrace.evaluation.suite.make_suite, seed 0, cap 1000) or a
+suite file's first episodes through the evaluation runner and prints one Markdown row per run,
+plus the split by visibility: a source's plume is "hidden" when it lies in the last downwind
+plane (its plume never enters the grid), "faint"/"visible" by how many cells it can be told
+apart at (see ``visibility``). An episode is classed by its least visible source.
 """
 
 from __future__ import annotations
@@ -57,67 +56,22 @@ def cpu_usage() -> dict:
             "minor_faults": mine.ru_minflt + workers.ru_minflt}
 
 
-def suite_head(suite_path: str | None, dataset_path: str | None, n_episodes: int, **defaults):
+def suite_and_dataset(suite_path: str | None, dataset_path: str | None, n_episodes: int, **defaults):
     """(suite, dataset): a suite file's first ``n_episodes`` and its map dataset
     (``dataset_path``, else the one the suite names), or without a file the default suite of
     that many episodes (``make_suite`` on the default dataset with ``defaults``)."""
-    import dataclasses
-
     from plumetrace.evaluation.suite import load_suite, make_suite
     from plumetrace.scenarios import default_dataset, load
 
     if suite_path is None:
         dataset = default_dataset()
         return make_suite(dataset, n_episodes=n_episodes, **defaults), dataset
-    suite = load_suite(suite_path)
+    suite = load_suite(suite_path).select(slice(0, n_episodes))
     label = dataset_path or (None if suite.dataset_label == "default" else suite.dataset_label)
-    dataset = load(label) if label else default_dataset()
-    head = slice(0, min(n_episodes, suite.n_episodes))
-    suite = dataclasses.replace(suite, map_ids=suite.map_ids[head], starts=suite.starts[head],
-                                noise_seeds=suite.noise_seeds[head])
-    return suite, dataset
+    return suite, load(label) if label else default_dataset()
 
 
-def free_localization(dataset, res, sensor: str) -> dict:
-    """The planner's own paths scored as ``bayes_footprints.py --sweep`` scores a sweep: each
-    source found when its footprint is first read plus the moves from there to it (localization
-    at no cost), an episode done at the later of its sources; ``read``: wherever a reading could
-    be positive, ``positive``: where the sensor model reads positive (simulated along the path, seed 0).
-    Mean over the successful episodes; what the planner pays to locate, the rest of its steps."""
-    from bayes_footprints import footprints, positive_readings, sweep_find_step
-
-    shape, rng, cache = dataset.grid.shape, np.random.default_rng(0), {}
-    read, positive = [], []
-    for path, m, ok in zip(res.paths, res.map_ids, res.success):
-        if not ok:
-            continue
-        m = int(m)
-        if m not in cache:
-            cache[m] = footprints(dataset, m, sensor, 0.05)
-        flat = np.ravel_multi_index(tuple(np.moveaxis(path, -1, 0)), shape)  # (T + 1, N)
-        pos = positive_readings(dataset, m, sensor, flat, rng)
-        read.append(max(sweep_find_step(flat, c, s, shape) for c, s in zip(cache[m], dataset.cells[m])))
-        positive.append(max(sweep_find_step(flat, c, s, shape, pos) for c, s in zip(cache[m], dataset.cells[m])))
-    return {"read": float(np.mean(read)), "positive": float(np.mean(positive)),
-            "found": float(np.mean(res.steps[res.success.astype(bool)]))}
-
-
-def bayes_config(overrides):
-    """BayesConfig with ``key=value`` overrides (``belief.`` prefix for BeliefConfig fields)."""
-    import ast
-    import dataclasses
-
-    from plumetrace.policies.bayesian import BayesConfig
-
-    top, belief = {}, {}
-    for item in overrides:
-        key, _, value = item.partition("=")
-        (belief if key.startswith("belief.") else top)[key.removeprefix("belief.")] = ast.literal_eval(value)
-    config = BayesConfig(**top)
-    return dataclasses.replace(config, belief=dataclasses.replace(config.belief, **belief)) if belief else config
-
-
-def main() -> None:
+def parse_args() -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--agents", type=int, default=2)
     p.add_argument("--episodes", type=int, default=10000)
@@ -129,12 +83,11 @@ def main() -> None:
     p.add_argument("--batch-size", type=int, default=500)
     p.add_argument("--workers", type=int, default=1, help="processes running batches in parallel (default 1)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="a BayesConfig field (Python literal), e.g. probe_samples=2048 or "
-                        "belief.log_q_range='(-6.9, 6.9)' (repeatable)")
+                   help="a BayesConfig field (a TOML value), e.g. probe_samples=2048 or "
+                        "belief.log_q_range=[-6.9,6.9] (repeatable)")
     p.add_argument("--finds", action="store_true",
-                   help="also report the mean step of the first and the last find, per visibility and per map, "
-                        "and the planner's paths scored with localization free (``free_localization``; "
-                        "records paths: slower)")
+                   help="also report the mean step of the first and the last find, per visibility and per map "
+                        "(records paths: slower)")
     p.add_argument("--told", choices=("env_state", "reward"), default="env_state",
                    help="how the planner learns of finds: the runner's env_state (default), or only the "
                         "global reward of each step, as in a plain Gymnasium/PettingZoo loop")
@@ -143,26 +96,28 @@ def main() -> None:
     p.add_argument("--name", default="bayes", help="policy name in the result file (default: bayes)")
     p.add_argument("--default-memory", action="store_true",
                    help="keep NumPy's and glibc's memory defaults (plumetrace.memory; for an A/B of its effect)")
-    args = p.parse_args()
-    if not args.default_memory:
-        from plumetrace.memory import tune_for_batches
+    return p.parse_args()
 
-        tune_for_batches()
 
-    from plumetrace.evaluation.runner import run_suite, suite_task
-    from plumetrace.policies.bayesian import BayesPolicy
+def step_reward(state, env_state):
+    """The global reward the env paid for the step into the observation: FIND_REWARD per source
+    found in it, else STEP_PENALTY (read off the found count, as the env computes it; the
+    planner sees only this number)."""
+    from plumetrace.envs.core import FIND_REWARD, STEP_PENALTY
 
-    suite, dataset = suite_head(args.suite, args.dataset, args.episodes, n_agents=args.agents,
-                                max_steps=args.max_steps, sensor=args.sensor)
-    if args.suite:
-        args.agents, args.sensor, args.max_steps = suite.n_agents, suite.sensor, suite.max_steps
-    policy = BayesPolicy(suite_task(suite, dataset), None, config=bayes_config(args.overrides), sensor=args.sensor)
-    counter = {"steps": 0, "rows": 0, "time": 0.0}  # per process: exact with --workers 1
+    new = env_state.found.sum(axis=1) - np.maximum(state.history.n_found, 0)
+    return np.where(new > 0, FIND_REWARD * new, STEP_PENALTY)
+
+
+def timed_policy(policy, told: str) -> dict:
+    """Wrap ``policy.act`` to time it; returns the counter it fills (per process: exact with one
+    worker). ``told="reward"``: the planner gets only the global reward, as in a plain loop."""
+    counter = {"steps": 0, "rows": 0, "time": 0.0}
     act = policy.act
 
     def timed_act(obs, state, start, env_state=None):
         t0 = time.perf_counter()
-        if args.told == "reward":  # what a plain loop has: the global reward of the last step
+        if told == "reward":
             out = act(obs, state, start, reward=step_reward(state, env_state))
         else:
             out = act(obs, state, start, env_state)
@@ -171,66 +126,92 @@ def main() -> None:
         counter["rows"] += int((~state.ended).sum())
         return out
 
-    def step_reward(state, env_state):
-        """The global reward the env paid for the step into ``obs``: FIND_REWARD per source
-        found in it, else STEP_PENALTY (the harness reads it off the found count, as the env
-        computes it; the planner sees only this number)."""
-        from plumetrace.envs.core import FIND_REWARD, STEP_PENALTY
-
-        new = env_state.found.sum(axis=1) - np.maximum(state.n_found, 0)
-        return np.where(new > 0, FIND_REWARD * new, STEP_PENALTY)
-
     policy.act = timed_act
+    return counter
+
+
+def summary(args, res, counter, wall: float, cpu: dict, vis: np.ndarray) -> dict:
+    """The run's numbers (``--json``)."""
+    ci = 1.96 * np.sqrt(res.success.mean() * (1 - res.success.mean()) / res.n_episodes)
+    one = args.workers == 1
+    return {"agents": args.agents, "sensor": args.sensor, "episodes": res.n_episodes, "told": args.told,
+            "success": float(res.success.mean()), "success_ci95": float(ci),
+            "mean_steps": float(res.steps.mean()), "oracle_steps": float(res.oracle_steps.mean()),
+            "steps_by_visibility": {name: (float(res.steps[vis == k].mean()) if (vis == k).any() else None,
+                                           int((vis == k).sum()))
+                                    for k, name in enumerate(("visible", "faint", "hidden"))},
+            "ms_per_episode_step": (1000 * counter["time"] / max(counter["rows"], 1) if one
+                                    else 1000 * wall * args.workers / max(float(res.steps.sum()), 1)),
+            "ms_per_joint_step_call": 1000 * counter["time"] / max(counter["steps"], 1) if one else None,
+            "workers": args.workers, "cpu": cpu,
+            "wall_s": wall, "per_episode": {"map_ids": res.map_ids.tolist(), "steps": res.steps.tolist(),
+                                          "success": res.success.tolist(), "visibility": vis.tolist()},
+            "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores"}
+
+
+def finds(res, dataset, vis: np.ndarray, max_steps: int) -> dict:
+    """The mean step of the first and the last find, overall, per visibility and per map."""
+    from plumetrace.evaluation.simulate import found_steps
+
+    at = np.array([np.sort(np.where(f < 0, max_steps, f)) for f in
+                   (found_steps(p, dataset.cells[m]) for p, m in zip(res.paths, res.map_ids))])
+    return {"first": float(at[:, 0].mean()), "last": float(at[:, -1].mean()),
+            "by_visibility": {name: [float(at[vis == k, 0].mean()), float(at[vis == k, -1].mean())]
+                              for k, name in enumerate(("visible", "faint", "hidden")) if (vis == k).any()},
+            "by_map": {int(m): [float(at[res.map_ids == m, 0].mean()), float(at[res.map_ids == m, -1].mean())]
+                       for m in np.unique(res.map_ids)}}
+
+
+def write_outputs(args, out: dict, res, suite, dataset) -> None:
+    """Print the JSON and the Markdown row; write ``--json`` and the ``--out`` result file."""
+    print(json.dumps({k: v for k, v in out.items() if k != "per_episode"}, indent=1))
+    sv = out["steps_by_visibility"]
+    print(f"| {args.agents} | {args.sensor} | {res.n_episodes} | {100 * out['success']:.1f} ± "
+          f"{100 * out['success_ci95']:.1f} | {out['mean_steps']:.1f} | {out['oracle_steps']:.1f} | "
+          + " | ".join(f"{v[0]:.1f} ({v[1]})" if v[0] is not None else "-" for v in sv.values())
+          + f" | {out['ms_per_episode_step']:.2f} | {out['wall_s']:.0f} |")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(out, f, indent=1)
+    if args.out:
+        from plumetrace.evaluation.records import evaluation_record
+        from plumetrace.reports.tables import write_result
+
+        res.policy = args.name
+        source = args.suite or (f"make_suite(seed=0, episodes={args.episodes}, agents={args.agents}, "
+                                f"sensor={args.sensor})")
+        record = evaluation_record(args.name, res, suite, dataset, args.dataset or suite.dataset_label, source)
+        print(f"result -> {write_result(args.out, record, episodes=res)['json']}")
+
+
+def main() -> None:
+    args = parse_args()
+    if not args.default_memory:
+        from plumetrace.memory import tune_for_batches
+
+        tune_for_batches()
+
+    from plumetrace.evaluation.runner import run_suite, suite_task
+    from plumetrace.policies.bayes import BayesConfig, BayesPolicy
+    from plumetrace.policies.bayes.config import with_overrides
+
+    suite, dataset = suite_and_dataset(args.suite, args.dataset, args.episodes, n_agents=args.agents,
+                                       max_steps=args.max_steps, sensor=args.sensor)
+    if args.suite:
+        args.agents, args.sensor, args.max_steps = suite.n_agents, suite.sensor, suite.max_steps
+    config = with_overrides(BayesConfig(), args.overrides)
+    policy = BayesPolicy(suite_task(suite, dataset), None, config=config, sensor=args.sensor)
+    counter = timed_policy(policy, args.told)
     t0, before = time.perf_counter(), cpu_usage()
     res = run_suite(policy, suite, dataset, batch_size=args.batch_size, progress=False, name="bayes",
                     record_paths=args.finds, workers=args.workers)
     wall = time.perf_counter() - t0
     cpu = {k: v - before[k] for k, v in cpu_usage().items()}
     vis = visibility(dataset, res.map_ids)
-    ci = 1.96 * np.sqrt(res.success.mean() * (1 - res.success.mean()) / res.n_episodes)
-    out = {"agents": args.agents, "sensor": args.sensor, "episodes": res.n_episodes, "told": args.told,
-           "success": float(res.success.mean()), "success_ci95": float(ci),
-           "mean_steps": float(res.steps.mean()), "oracle_steps": float(res.oracle_steps.mean()),
-           "steps_by_visibility": {name: (float(res.steps[vis == k].mean()) if (vis == k).any() else None,
-                                          int((vis == k).sum()))
-                                   for k, name in enumerate(("visible", "faint", "hidden"))},
-           "ms_per_episode_step": (1000 * counter["time"] / max(counter["rows"], 1) if args.workers == 1
-                                   else 1000 * wall * args.workers / max(float(res.steps.sum()), 1)),
-           "ms_per_joint_step_call": 1000 * counter["time"] / max(counter["steps"], 1) if args.workers == 1 else None,
-           "workers": args.workers, "cpu": cpu,
-           "wall_s": wall, "per_episode": {"map_ids": res.map_ids.tolist(), "steps": res.steps.tolist(),
-                                         "success": res.success.tolist(), "visibility": vis.tolist()},
-           "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores"}
+    out = summary(args, res, counter, wall, cpu, vis)
     if args.finds:
-        from plumetrace.evaluation.simulate import found_steps
-
-        at = np.array([np.sort(np.where(f < 0, args.max_steps, f)) for f in
-                       (found_steps(p, dataset.cells[m]) for p, m in zip(res.paths, res.map_ids))])
-        out["finds"] = {"first": float(at[:, 0].mean()), "last": float(at[:, -1].mean()),
-                        "free_localization": free_localization(dataset, res, args.sensor),
-                        "by_visibility": {name: [float(at[vis == k, 0].mean()), float(at[vis == k, -1].mean())]
-                                          for k, name in enumerate(("visible", "faint", "hidden")) if (vis == k).any()},
-                        "by_map": {int(m): [float(at[res.map_ids == m, 0].mean()), float(at[res.map_ids == m, -1].mean())]
-                                   for m in np.unique(res.map_ids)}}
-    print(json.dumps({k: v for k, v in out.items() if k != "per_episode"}, indent=1))
-    sv = out["steps_by_visibility"]
-    print(f"| {args.agents} | {args.sensor} | {res.n_episodes} | {100 * out['success']:.1f} ± {100 * ci:.1f} | "
-          f"{out['mean_steps']:.1f} | {out['oracle_steps']:.1f} | "
-          + " | ".join(f"{v[0]:.1f} ({v[1]})" if v[0] is not None else "-" for v in sv.values())
-          + f" | {out['ms_per_episode_step']:.2f} | {wall:.0f} |")
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(out, f, indent=1)
-    if args.out:
-        from plumetrace.evaluation.commands import evaluation_meta
-        from plumetrace.evaluation.metrics import summarize
-        from plumetrace.reports.tables import result_record, write_result
-
-        res.policy = args.name
-        source = args.suite or f"make_suite(seed=0, episodes={args.episodes}, agents={args.agents}, sensor={args.sensor})"
-        meta = evaluation_meta(suite, dataset, args.dataset or suite.dataset_label, source)
-        paths = write_result(args.out, result_record(args.name, summarize(res), meta), episodes=res)
-        print(f"result -> {paths['json']}")
+        out["finds"] = finds(res, dataset, vis, args.max_steps)
+    write_outputs(args, out, res, suite, dataset)
 
 
 if __name__ == "__main__":

@@ -1,5 +1,5 @@
 """How far the Bayesian planner's floor estimates lie from the realistic sensor's true floor
-(issue 11, eighth session: ``BayesConfig.floor_from_sources``).
+(``BayesConfig.floor_from_sources``).
 
     .venv/bin/python benchmarks/bayes_floor.py --suite real_tune.json --episodes 60
 
@@ -26,7 +26,7 @@ def floor_gaps(policy, suite, dataset) -> tuple[np.ndarray, np.ndarray]:
     confirmed sources'), over the (episode, joint step) pairs with one source found and both
     estimates known, and the (K,) map ids of those pairs."""
     from plumetrace.evaluation.runner import run_suite
-    from plumetrace.policies.bayesian import confirmed_floor
+    from plumetrace.policies.bayes.evidence import confirmed_floor
 
     rel, q_min = policy.sensor.relative_floor, policy.config.belief.log_q_range[0]
     true_floor = np.log(policy.sensor.relative_floor * dataset.fields.reshape(len(dataset.fields), -1).max(axis=1))
@@ -37,8 +37,9 @@ def floor_gaps(policy, suite, dataset) -> tuple[np.ndarray, np.ndarray]:
     def watched_act(obs, state, start, env_state=None):
         actions, state = act(obs, state, start, env_state)
         rows = np.flatnonzero((env_state.found.sum(axis=1) == 1) & ~state.ended)
-        implied = confirmed_floor(policy.lattice, state.conf_hyp[rows], state.conf_lq[rows], rel, q_min)
-        gaps.append(np.stack([state.floor_log[rows], implied], axis=1) - true_floor[rows, None])
+        bel = state.belief
+        implied = confirmed_floor(policy.lattice, bel.conf_hyp[rows], bel.conf_lq[rows], rel, q_min)
+        gaps.append(np.stack([state.history.floor_log[rows], implied], axis=1) - true_floor[rows, None])
         maps.append(suite.map_ids[rows])
         return actions, state
 
@@ -58,14 +59,14 @@ def main() -> None:
                    help="run the planner with floor_from_sources=False (its zeros use the smallest reading)")
     args = p.parse_args()
 
-    from bayes_eval import suite_head
+    from bayes_eval import suite_and_dataset
 
     from plumetrace.evaluation.runner import suite_task
     from plumetrace.memory import tune_for_batches
-    from plumetrace.policies.bayesian import BayesConfig, BayesPolicy
+    from plumetrace.policies.bayes import BayesConfig, BayesPolicy
 
     tune_for_batches()
-    suite, dataset = suite_head(args.suite, args.dataset, args.episodes, sensor="realistic")
+    suite, dataset = suite_and_dataset(args.suite, args.dataset, args.episodes, sensor="realistic")
     n = suite.n_episodes
     config = BayesConfig(floor_from_sources=not args.off)
     policy = BayesPolicy(suite_task(suite, dataset), None, config=config, sensor=suite.sensor)

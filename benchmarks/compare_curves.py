@@ -7,72 +7,60 @@ Runs trained with the same wall-time budget on a shared CPU make different numbe
 this reads each run's metrics.csv and reports, per run, the best validation success (and its
 mean steps) among validations at <= U updates (default: the fewest updates any of the runs
 made), the update and wall time of the first validation >= 10 %, and the run's last row. With
---plot, also a figure of validation success against wall time and against env-steps, one line a
-run (like the paper's Fig. 6).
+--plot, also a figure of validation success against env-steps and against wall time, one line a
+run (reports.curves.success_curves).
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
 from pathlib import Path
 
+import numpy as np
 
-def validations(run: Path) -> list[dict]:
-    with open(run / "metrics.csv") as f:
-        return [{k: float(v) for k, v in row.items() if v not in ("", None)}
-                for row in csv.DictReader(f) if row.get("val/success_rate")]
+from plumetrace.reports.curves import read_metrics, success_curves
+
+FIRST_SUCCESS = 0.10
+"""The validation success whose first update and wall time the table reports."""
 
 
-def main() -> int:
+def validations(columns: dict[str, np.ndarray]) -> list[dict[str, float]]:
+    """The rows of a run's metrics that carry a validation, each as {column: value}."""
+    rows = np.flatnonzero(~np.isnan(columns.get("val/success_rate", np.array([]))))
+    return [{key: float(values[i]) for key, values in columns.items() if not np.isnan(values[i])} for i in rows]
+
+
+def table_row(name: str, rows: list[dict[str, float]], limit: int) -> str:
+    """One run's row of the table: its last update, its best validation within ``limit`` updates
+    (most success, then fewest steps) and its first validation at FIRST_SUCCESS."""
+    last = f"{int(rows[-1]['updates']):,}" if rows else "0"
+    first = next((r for r in rows if r["val/success_rate"] >= FIRST_SUCCESS), None)
+    when = f"{int(first['updates']):,}, {first['wall_s']:.0f}" if first else "never"
+    inside = [r for r in rows if r["updates"] <= limit]
+    best = max(inside, key=lambda r: (r["val/success_rate"], -r["val/steps_mean"]), default=None)
+    if best is None:
+        return f"| {name} | {last} | - | - | {when} |"
+    return f"| {name} | {last} | {100 * best['val/success_rate']:.1f} % | {best['val/steps_mean']:.1f} | {when} |"
+
+
+def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("runs", nargs="+", type=Path)
     ap.add_argument("--updates", type=int, default=None, help="compare within this many updates")
     ap.add_argument("--plot", default=None, metavar="FILE", help="also draw the curves into this PNG file")
-    args = ap.parse_args()
-    curves = {run: validations(run) for run in args.runs}
+    args = ap.parse_args(argv)
+    metrics = {run: read_metrics(run / "metrics.csv") for run in args.runs}
     if args.plot:
-        plot(curves, Path(args.plot))
+        print(f"curves -> {success_curves({run.name: [columns] for run, columns in metrics.items()}, args.plot)}")
+    curves = {run: validations(columns) for run, columns in metrics.items()}
     limit = args.updates or int(min(rows[-1]["updates"] for rows in curves.values() if rows))
     print(f"best validation success within {limit:,} updates")
-    print(f"| run | updates (last validation) | best val success (<= {limit:,} upd.) | its val steps | first val >= 10 % (update, wall s) |")
+    print(f"| run | updates (last validation) | best val success (<= {limit:,} upd.) | its val steps "
+          f"| first val >= {100 * FIRST_SUCCESS:.0f} % (update, wall s) |")
     print("|---|---:|---:|---:|---|")
     for run, rows in curves.items():
-        inside = [r for r in rows if r["updates"] <= limit]
-        best = max(inside, key=lambda r: (r["val/success_rate"], -r["val/steps_mean"]), default=None)
-        first = next((r for r in rows if r["val/success_rate"] >= 0.10), None)
-        when = f"{int(first['updates']):,}, {first['wall_s']:.0f}" if first else "never"
-        if best is None:
-            print(f"| {run.name} | {int(rows[-1]['updates']) if rows else 0:,} | - | - | {when} |")
-            continue
-        print(f"| {run.name} | {int(rows[-1]['updates']):,} | {100 * best['val/success_rate']:.1f} % "
-              f"| {best['val/steps_mean']:.1f} | {when} |")
+        print(table_row(run.name, rows, limit))
     return 0
-
-
-def plot(curves: dict, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
-    for run, rows in curves.items():
-        if not rows:
-            continue
-        success = [100 * r["val/success_rate"] for r in rows]
-        axes[0].plot([r["wall_s"] / 60 for r in rows], success, label=run.name, lw=1.2)
-        axes[1].plot([r["env_steps"] / 1e6 for r in rows], success, label=run.name, lw=1.2)
-    axes[0].set_xlabel("wall time (min)")
-    axes[1].set_xlabel("env-steps (millions)")
-    axes[0].set_ylabel("validation success (%)")
-    for ax in axes:
-        ax.grid(alpha=0.3)
-    axes[1].legend(fontsize=7, loc="upper left")
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    print(f"curves -> {path}")
 
 
 if __name__ == "__main__":

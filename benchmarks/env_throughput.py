@@ -16,35 +16,20 @@ Rows:
 - gymnasium loop: ``PlumeTraceEnv`` stepped in a Python loop (reset on episode end), raw and
   through ``gymnasium.make`` (with its checker/order wrappers).
 
-``--faults PROFILE`` times the fault path (docs/faults.md) instead; without it no fault argument
-is passed, so the script also runs on code from before faults existed (for A/B timings).
+``--faults PROFILE`` times the fault path (docs/faults.md) instead of the paper's task.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
-import time
 
 import numpy as np
 
-
-def timed(step, seconds: float, warmup: int = 3) -> tuple[int, float, float]:
-    """Calls of step() in about ``seconds``: (calls, wall seconds, CPU seconds of this process)."""
-    for _ in range(warmup):
-        step()
-    n, start, cpu = 0, time.perf_counter(), time.process_time()
-    while True:
-        step()
-        n += 1
-        elapsed = time.perf_counter() - start
-        if elapsed >= seconds:
-            return n, elapsed, time.process_time() - cpu
+from common import load_average, rates
 
 
-def bench_core(core, n_envs: int, seconds: float, with_obs: bool) -> float:
+def bench_core(core, n_envs: int, seconds: float, with_obs: bool) -> tuple[float, float]:
     rng = np.random.default_rng(0)
     state = core.reset(n_envs, rng)
     pool = rng.integers(6, size=(16, n_envs, core.n_agents))
@@ -57,11 +42,10 @@ def bench_core(core, n_envs: int, seconds: float, with_obs: bool) -> float:
             core.observation(state)
         i[0] += 1
 
-    n, elapsed, cpu = timed(step, seconds)
-    return n * n_envs / elapsed, n * n_envs / cpu
+    return rates(step, seconds, per_call=n_envs)
 
 
-def bench_vector(dataset, n_envs: int, seconds: float, **faults) -> float:
+def bench_vector(dataset, n_envs: int, seconds: float, **faults) -> tuple[float, float]:
     from plumetrace.envs.vector_env import PlumeTraceVectorEnv
 
     envs = PlumeTraceVectorEnv(num_envs=n_envs, dataset=dataset, split="all", **faults)
@@ -73,11 +57,10 @@ def bench_vector(dataset, n_envs: int, seconds: float, **faults) -> float:
         envs.step(pool[i[0] & 15])
         i[0] += 1
 
-    n, elapsed, cpu = timed(step, seconds)
-    return n * n_envs / elapsed, n * n_envs / cpu
+    return rates(step, seconds, per_call=n_envs)
 
 
-def bench_gym(env, seconds: float) -> float:
+def bench_gym(env, seconds: float) -> tuple[float, float]:
     env.reset(seed=0)
     pool = np.random.default_rng(0).integers(6, size=(1024, 2))
     i = [0]
@@ -88,23 +71,23 @@ def bench_gym(env, seconds: float) -> float:
             env.reset()
         i[0] += 1
 
-    n, elapsed, cpu = timed(step, seconds)
-    return n / elapsed, n / cpu
+    return rates(step, seconds)
 
 
-def main() -> None:
+def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=2.0, help="wall time per configuration")
     parser.add_argument("--sizes", type=int, nargs="+", default=[1, 1024, 16384])
     parser.add_argument("--json", help="also write the results to this JSON file")
     parser.add_argument("--faults", default="none", help="fault profile to time (default: none, the paper's task)")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
 
     import gymnasium as gym
 
     import plumetrace  # noqa: F401  registers the env id
     from plumetrace.envs.core import EnvConfig, PlumeCore
     from plumetrace.envs.gym_env import PlumeTraceEnv
+    from plumetrace.reports import tables
     from plumetrace.scenarios import default_dataset
 
     dataset = default_dataset()
@@ -121,13 +104,13 @@ def main() -> None:
     for n_envs in args.sizes:
         rows.append((f"core+obs n_envs={n_envs}", bench_core(core, n_envs, args.seconds, with_obs=True)))
     rows.append((f"vector n_envs={max(args.sizes)}", bench_vector(dataset, max(args.sizes), args.seconds, **faults)))
-    rows.append(("gymnasium loop (PlumeTraceEnv)", bench_gym(PlumeTraceEnv(dataset=dataset, split="all", **faults),
-                                                             args.seconds)))
-    rows.append(("gymnasium loop (gym.make)", bench_gym(gym.make("plumetrace/PlumeTrace-v0", dataset=dataset, split="all",
-                                                                 **faults), args.seconds)))
-    machine = f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, numpy {np.__version__}"
+    plain = PlumeTraceEnv(dataset=dataset, split="all", **faults)
+    rows.append(("gymnasium loop (PlumeTraceEnv)", bench_gym(plain, args.seconds)))
+    made = gym.make("plumetrace/PlumeTrace-v0", dataset=dataset, split="all", **faults)
+    rows.append(("gymnasium loop (gym.make)", bench_gym(made, args.seconds)))
+    machine = f"{tables.machine()}, NumPy {np.__version__}"
+    load = load_average()
     print(f"# env throughput ({machine}; 2 agents, 2 sources, paper sensor, faults {args.faults})")
-    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"# load average at the end: {load:.2f}")
     print(f"{'configuration':<34} {'env-steps/s':>14} {'per CPU-second':>15}")
     for name, (rate, cpu_rate) in rows:

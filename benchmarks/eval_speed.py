@@ -11,27 +11,27 @@ Prints wall and CPU seconds (the process is single-threaded, so CPU seconds are 
 from __future__ import annotations
 
 import argparse
-import os
 import time
 from pathlib import Path
 
-from plumetrace.evaluation.commands import evaluation_meta
-from plumetrace.evaluation.metrics import summarize
+from plumetrace.evaluation.records import evaluation_record
 from plumetrace.evaluation.runner import make_suite_policy, run_suite
 from plumetrace.evaluation.suite import make_suite
-from plumetrace.reports.tables import compare_markdown, machine, result_record, screen_table, write_result
+from plumetrace.reports.tables import compare_markdown, machine, screen_table, write_result
 from plumetrace.scenarios import default_dataset
+
+from common import load_average
 
 POLICIES = ("random", "lawnmower", "greedy", "cast_surge", "spiral_surge", "oracle")
 
 
-def main() -> None:
+def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=10000)
     parser.add_argument("--batch-size", type=int, default=2000)
     parser.add_argument("--policies", default=",".join(POLICIES))
     parser.add_argument("--out", default="out/bench_eval")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     dataset = default_dataset()
     suite = make_suite(dataset, n_episodes=args.episodes)
     print(f"suite {suite.fingerprint()}: {suite.n_episodes} episodes; machine: {machine()}")
@@ -42,8 +42,8 @@ def main() -> None:
         results = run_suite(policy, suite, dataset, batch_size=args.batch_size, progress=False, name=name)
         wall, cpu = time.perf_counter() - start, time.process_time() - cpu
         print(f"{name:>13}: {wall:6.1f} s wall  {cpu:6.1f} s CPU  {suite.n_episodes / wall:8.0f} episodes/s "
-              f"(load {os.getloadavg()[0]:.1f})", flush=True)
-        record = result_record(name, summarize(results), evaluation_meta(suite, dataset, "default", "(in memory)"))
+              f"(load {load_average():.1f})", flush=True)
+        record = evaluation_record(name, results, suite, dataset, "default", "(in memory)")
         write_result(args.out, record)
         records.append(record)
     print(screen_table(records))

@@ -42,11 +42,12 @@ def markdown(table: dict[str, dict[str, dict]], metric: str) -> str:
             value = results.get(name, {}).get("metrics", {}).get(metric)
             cells.append("-" if value is None else f"{100 * value:.1f} %" if percent else f"{value:.2f}")
         lines.append(f"| {profile} | " + " | ".join(cells) + " |")
-    docs = [next(iter(results.values())) for results in table.values() if results]  # one per profile
-    first = docs[0] if docs else {}
-    suites = ", ".join(f"{profile} {doc['suite']}" for profile, doc in zip([p for p, r in table.items() if r], docs))
-    lines += ["", f"{metric}; {first.get('n_agents', '?')} drones, {first.get('metrics', {}).get('eval/episodes', '?')} "
-                  f"episodes per profile, cap {first.get('max_steps', '?')}; suites {suites}."]
+    one_each = {profile: next(iter(results.values())) for profile, results in table.items() if results}
+    first = next(iter(one_each.values()), {})
+    suites = ", ".join(f"{profile} {doc['suite']}" for profile, doc in one_each.items())
+    episodes = first.get("metrics", {}).get("eval/episodes", "?")
+    lines += ["", f"{metric}; {first.get('n_agents', '?')} drones, {episodes} episodes per profile, "
+                  f"cap {first.get('max_steps', '?')}; suites {suites}."]
     return "\n".join(lines)
 
 

@@ -17,18 +17,16 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import time
 from pathlib import Path
 
-import numpy as np
-
 from plumetrace.evaluation.metrics import summarize
-from plumetrace.evaluation.runner import run_suite, suite_task
 from plumetrace.evaluation.suite import make_suite
 from plumetrace.learning.checkpoint import load_model
-from plumetrace.learning.policy import load_policy
+from plumetrace.reports.tables import machine
 from plumetrace.scenarios import GeneratorConfig, default_dataset, generate
+
+from common import run_model
 
 SUITES = ("test", "test-seed1", "maps-seed7", "wind-90", "wind-180", "wind-270", "maps-seed8-wind-180")
 
@@ -48,13 +46,11 @@ def evaluate(checkpoint: Path, name: str, episodes: int, n_agents: int, workers:
     dataset = dataset_of(name)
     suite = make_suite(dataset, n_episodes=episodes, n_agents=n_agents, max_steps=1000,
                        seed=1 if name == "test-seed1" else 0, faults=faults)
-    policy = load_policy(checkpoint, suite_task(suite, dataset), np.random.default_rng(0), epsilon=epsilon,
-                         novelty=novelty)
-    res = run_suite(policy, suite, dataset, progress=False, name=name, workers=workers)
+    res = run_model(checkpoint, suite, dataset, name, workers=workers, epsilon=epsilon, novelty=novelty)
     return {"suite": name, "fingerprint": suite.fingerprint(), **summarize(res)}
 
 
-def main() -> int:
+def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--checkpoint", required=True, help="model file")
     ap.add_argument("--episodes", type=int, default=2000, help="episodes of each generalisation suite")
@@ -63,10 +59,11 @@ def main() -> int:
     ap.add_argument("--workers", type=int, default=1, help="processes per suite")
     ap.add_argument("--agents", type=int, default=0, help="drones N of every suite (default: the model's)")
     ap.add_argument("--faults", default="none", help="fault profile of every suite (docs/faults.md; default none)")
-    ap.add_argument("--epsilon", type=float, default=0.0, help="epsilon-greedy moves, as `evaluate --epsilon` (default 0)")
+    ap.add_argument("--epsilon", type=float, default=0.0,
+                    help="epsilon-greedy moves, as `evaluate --epsilon` (default 0)")
     ap.add_argument("--novelty", type=float, default=0.0, help="the loop-breaking rule, as `evaluate --novelty`")
     ap.add_argument("--out", default=None, help="JSON file to write (default: print only)")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     checkpoint = Path(args.checkpoint)
     n_agents = args.agents or int(load_model(checkpoint)["n_agents"])
     rows = []
@@ -80,9 +77,8 @@ def main() -> int:
               f"steps {row['eval/steps_mean']:7.2f} (successes {row['eval/steps_success_mean'] or float('nan'):6.2f})"
               f"  {time.perf_counter() - start:5.0f} s", flush=True)
     if args.out:
-        record = {"checkpoint": str(checkpoint), "n_agents": n_agents, "faults": args.faults, "epsilon": args.epsilon, "novelty": args.novelty,
-                  "rows": rows,
-                  "machine": f"{platform.machine()} {platform.system()}, {platform.python_version()}"}
+        record = {"checkpoint": str(checkpoint), "n_agents": n_agents, "faults": args.faults,
+                  "epsilon": args.epsilon, "novelty": args.novelty, "rows": rows, "machine": machine()}
         Path(args.out).write_text(json.dumps(record, indent=2))
     return 0
 

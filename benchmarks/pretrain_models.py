@@ -19,23 +19,20 @@ import json
 import shutil
 from pathlib import Path
 
-import numpy as np
-
-from plumetrace.evaluation.commands import evaluation_meta
-from plumetrace.evaluation.metrics import summarize
-from plumetrace.evaluation.runner import run_suite, suite_task
+from plumetrace.evaluation.records import evaluation_record
 from plumetrace.evaluation.suite import make_suite
-from plumetrace.learning.config import run_config
-from plumetrace.learning.policy import load_policy
-from plumetrace.learning.trainer import resume, train
 from plumetrace.files import write_text
-from plumetrace.reports.tables import compare_markdown, result_record
+from plumetrace.reports.tables import compare_markdown
 from plumetrace.scenarios import default_dataset
+from plumetrace.training import resume, train
+from plumetrace.training.config import run_config
+
+from common import run_model
 
 MODELS = Path(__file__).resolve().parents[1] / "models"
 
 
-def main() -> int:
+def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--agents", default="2", help="comma-separated swarm sizes (default 2)")
     ap.add_argument("--budget-s", type=float, default=600.0, help="training wall time per model (default 600)")
@@ -46,7 +43,7 @@ def main() -> int:
     ap.add_argument("--no-package", action="store_true", help="train and evaluate only")
     ap.add_argument("--readme-only", action="store_true", help="rewrite the model folders' README.md only")
     ap.add_argument("--note", default="", help="a sentence on the machine's load, for the README")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     if args.readme_only:
         for n in (int(a) for a in args.agents.split(",")):
             write_readme(MODELS / f"addrqn-fast-n{n}", args.note)
@@ -61,14 +58,13 @@ def main() -> int:
         else:
             result = train(run_config("addrqn", "fast", n_agents=n, seed=0, overrides=budget + args.overrides), run)
         suite = make_suite(dataset, n_episodes=args.test_episodes, n_agents=n, max_steps=1000, seed=0)
-        policy = load_policy(run / "best.pt", suite_task(suite, dataset), np.random.default_rng(0))
-        results = run_suite(policy, suite, dataset, name=name)
-        record = result_record(name, summarize(results), evaluation_meta(suite, dataset, "default", "(in memory)", results))
+        results = run_model(run / "best.pt", suite, dataset, name, progress=True)
+        record = evaluation_record(name, results, suite, dataset, "default", "(in memory)")
         m = record["metrics"]
         print(f"{name}: {result.updates} updates, {result.env_steps} env-steps in {result.wall_s:.0f} s; test "
               f"{100 * m['eval/success_rate']:.2f} % [{100 * m['eval/success_ci_low']:.2f}, "
               f"{100 * m['eval/success_ci_high']:.2f}], steps {m['eval/steps_mean']:.2f} "
-              f"(successes {m['eval/steps_success_mean']:.2f})", flush=True)
+              f"(successes {m['eval/steps_success_mean'] or float('nan'):.2f})", flush=True)
         if args.no_package:
             continue
         folder = MODELS / name

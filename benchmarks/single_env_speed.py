@@ -1,4 +1,4 @@
-"""One env at speed (issue 14): steps/s of a single episode through ``gymnasium.make``.
+"""One env at speed: steps/s of a single episode through ``gymnasium.make``.
 
     nice -n 10 .venv/bin/python benchmarks/single_env_speed.py [--seconds 3] [--json out.json]
 
@@ -7,7 +7,7 @@ pool (drawing them is not timed); reset on episode end. Rows:
 - ``gym.make`` (the OrderEnforcing and PassiveEnvChecker wrappers), MultiDiscrete actions;
 - the same with ``action_mode="joint"`` and ``FeatureObservation`` (what an SB3 MlpPolicy gets);
 - ``PlumeTraceEnv`` in a plain loop (no wrappers);
-- ``PlumeCore.step`` with n_envs = 1 (the batched NumPy path the shell used before issue 14);
+- ``PlumeCore.step`` with n_envs = 1 (the batched NumPy path, for comparison);
 - one ``rgb_array`` frame after 1,000 steps (seconds per frame).
 Rates per wall second and per CPU second of this process (the second is steadier on a shared
 machine; the run is single-threaded).
@@ -17,24 +17,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import time
+from functools import partial
 
 import numpy as np
 
-
-def timed(step, seconds: float) -> tuple[float, float]:
-    for _ in range(100):
-        step()
-    n, start, cpu = 0, time.perf_counter(), time.process_time()
-    while True:
-        for _ in range(1000):
-            step()
-        n += 1000
-        elapsed = time.perf_counter() - start
-        if elapsed >= seconds:
-            return n / elapsed, n / max(time.process_time() - cpu, 1e-9)
+from common import load_average, rates
 
 
 def env_stepper(env, pool):
@@ -50,26 +38,28 @@ def env_stepper(env, pool):
     return step
 
 
-def main() -> None:
+def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=3.0)
     parser.add_argument("--json", help="also write the numbers to this file")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
 
     import gymnasium as gym
 
     import plumetrace  # noqa: F401
     from plumetrace.envs.gym_env import PlumeTraceEnv
+    from plumetrace.reports import tables
     from plumetrace.wrappers import FeatureObservation
 
+    timed = partial(rates, seconds=args.seconds, warmup=100, chunk=1000)  # short steps: read the clock rarely
     rng = np.random.default_rng(0)
     multi = rng.integers(6, size=(1024, 2))
     joint = rng.integers(36, size=1024)
     rows = {}
-    rows["gym.make, MultiDiscrete"] = timed(env_stepper(gym.make("plumetrace/PlumeTrace-v0"), multi), args.seconds)
+    rows["gym.make, MultiDiscrete"] = timed(env_stepper(gym.make("plumetrace/PlumeTrace-v0"), multi))
     wrapped = FeatureObservation(gym.make("plumetrace/PlumeTrace-v0", action_mode="joint"))
-    rows["gym.make, joint + FeatureObservation"] = timed(env_stepper(wrapped, joint), args.seconds)
-    rows["PlumeTraceEnv, plain loop"] = timed(env_stepper(PlumeTraceEnv(), multi), args.seconds)
+    rows["gym.make, joint + FeatureObservation"] = timed(env_stepper(wrapped, joint))
+    rows["PlumeTraceEnv, plain loop"] = timed(env_stepper(PlumeTraceEnv(), multi))
 
     core = PlumeTraceEnv().core
     core_rng = np.random.default_rng(0)
@@ -83,7 +73,7 @@ def main() -> None:
         core.reset_where(state, terminated | truncated, core_rng)
         i[0] += 1
 
-    rows["PlumeCore.step, n_envs = 1 (+obs)"] = timed(core_step, args.seconds)
+    rows["PlumeCore.step, n_envs = 1 (+obs)"] = timed(core_step)
 
     env = gym.make("plumetrace/PlumeTrace-v0", render_mode="rgb_array", max_steps=100000)
     env.reset(seed=0)
@@ -94,9 +84,8 @@ def main() -> None:
         frame = env.render()
     frame_s = (time.perf_counter() - start) / 10
 
-    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    print(f"machine: {platform.machine()} {platform.system()}, {os.cpu_count()} cores, NumPy {np.__version__}, "
-          f"load {load:.2f}")
+    load = load_average()
+    print(f"machine: {tables.machine()}, NumPy {np.__version__}, load {load:.2f}")
     print(f"{'configuration':40s} {'steps/s (wall)':>15s} {'steps/s (CPU)':>15s}")
     for name, (wall, cpu) in rows.items():
         print(f"{name:40s} {wall:15,.0f} {cpu:15,.0f}")

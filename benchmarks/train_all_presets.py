@@ -5,7 +5,8 @@
 
 Each algo trains with the same preset, seed and wall-time budget (one after another, so they do
 not share the CPU), keeps its best validation model (training maps only), and is evaluated on
-the test suite (seed 0, cap 1000 unless --eval-cap). Prints a table and writes presets.json. A benchmark, not a test.
+the test suite (seed 0, cap 1000 unless --eval-cap). Prints a table and writes presets.json. A
+benchmark, not a test.
 """
 
 from __future__ import annotations
@@ -14,17 +15,15 @@ import argparse
 import json
 from pathlib import Path
 
-import numpy as np
-
-from plumetrace.evaluation.runner import run_suite, suite_task
 from plumetrace.evaluation.suite import make_suite
-from plumetrace.learning.config import run_config
-from plumetrace.learning.policy import load_policy
-from plumetrace.learning.trainer import train
 from plumetrace.scenarios import default_dataset, load
+from plumetrace.training import train
+from plumetrace.training.config import run_config
+
+from common import run_model
 
 
-def main() -> int:
+def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--algos", default="dqn,drqn,ddrqn,adrqn,addrqn")
     ap.add_argument("--preset", default="fast")
@@ -36,7 +35,7 @@ def main() -> int:
     ap.add_argument("--dataset", default=None, help="map dataset file (default: the paper's 40 maps)")
     ap.add_argument("--eval-cap", type=int, default=1000, help="test-suite step cap (default 1000)")
     ap.add_argument("--out", default="runs/presets")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     dataset = load(args.dataset) if args.dataset else default_dataset()
     suite = make_suite(dataset, n_episodes=args.test_episodes, n_agents=args.agents, max_steps=args.eval_cap,
                        seed=0, dataset_label=args.dataset or "default")
@@ -47,8 +46,7 @@ def main() -> int:
         config = run_config(algo, args.preset, n_agents=args.agents, seed=args.seed,
                             overrides=[f"train.time_limit_s={args.budget_s}", *args.overrides])
         result = train(config, Path(args.out) / algo, progress=True)
-        policy = load_policy(result.out / "best.pt", suite_task(suite, dataset), np.random.default_rng(0))
-        res = run_suite(policy, suite, dataset, progress=False, name=algo)
+        res = run_model(result.out / "best.pt", suite, dataset, algo)
         rows.append({"algo": algo, "train_wall_s": result.wall_s, "episodes": result.episodes,
                      "updates": result.updates, "best_val": result.best,
                      "test_success_rate": float(res.success.mean()), "test_steps_mean": float(res.steps.mean()),

@@ -168,9 +168,9 @@ def test_a_result_set_is_written_as_a_whole(tmp_path, monkeypatch):
 def test_train_arguments_are_checked_before_any_work(tmp_path, monkeypatch, capsys):
     import os
 
-    import plumetrace.learning.commands as learning_commands
+    import plumetrace.cli.train as train_command
 
-    monkeypatch.setattr(learning_commands, "run", lambda args: pytest.fail("the trainer must not start"))
+    monkeypatch.setattr(train_command, "start", lambda args: pytest.fail("the trainer must not start"))
     (tmp_path / "afile").write_text("x")
     monkeypatch.chdir(tmp_path)
     assert run(["train", "--out", "afile"]) == 2
@@ -192,7 +192,7 @@ def test_sigterm_is_handled_as_sigint(monkeypatch, capsys):
 
     import threading
 
-    from plumetrace.evaluation import commands
+    from plumetrace.cli import compare as compare_command
 
     if threading.current_thread() is not threading.main_thread():
         pytest.skip("signals are handled in the main thread only")
@@ -202,7 +202,7 @@ def test_sigterm_is_handled_as_sigint(monkeypatch, capsys):
         time.sleep(5)
         pytest.fail("SIGTERM did not stop the command")
 
-    monkeypatch.setattr(commands, "run_compare", stopped_by_a_scheduler)
+    monkeypatch.setattr(compare_command, "run", stopped_by_a_scheduler)
     before = signal.getsignal(signal.SIGTERM)
     assert run(["compare", "x.json"]) == 130
     assert "interrupted" in capsys.readouterr().err

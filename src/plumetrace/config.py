@@ -168,21 +168,3 @@ def dumps_toml(data: Mapping, _table: str = "") -> str:
         return tomli_w.dumps(plain)
     except TypeError as exc:
         raise PlumetraceError(f"cannot write to TOML: {exc}") from None
-
-
-# ----------------------------------------------------------------------------- the maps generator
-
-def generator_config_from_dict(data: Mapping, where: str = "maps"):
-    """A GeneratorConfig from a [maps] table. If n_maps is set and n_train is not, the split is
-    the paper's 50/50 (n_train = n_maps // 2)."""
-    from plumetrace.scenarios.generate import GeneratorConfig
-
-    data = dict(data)
-    if "n_maps" in data and "n_train" not in data and isinstance(data["n_maps"], int):
-        data["n_train"] = data["n_maps"] // 2
-    return build_dataclass(GeneratorConfig, data, where=where)
-
-
-def generator_config_from_toml(path: str | Path, table: str = "maps"):
-    """The GeneratorConfig in table ``[maps]`` (with ``[maps.grid]``) of a TOML file or preset."""
-    return generator_config_from_dict(section(load_preset(path), table), where=table)

@@ -2,9 +2,9 @@
 
 Raw readings run from about 1e-300 to 1e3 g/m^3, which an ``MlpPolicy`` cannot use.
 ``FeatureObservation`` hands the policy the learner's own features instead, computed by
-``plumetrace.envs.features.scale_observation`` (the one place where they are defined):
-per drone ``zero``, ``coarse``, ``fine`` (the reading on three scales) and its cell scaled to
-[0, 1], and the found count / M when the env observes it; float32.
+``plumetrace.envs.features.FeatureSpec`` (the one place where they are defined): per drone
+``zero``, ``coarse``, ``fine`` (the reading on three scales) and its cell scaled to [0, 1], and
+the found count / M when the env observes it; float32. The wrapper's ``feature_spec`` says which.
 
     env = FeatureObservation(gym.make("plumetrace/PlumeTrace-v0", action_mode="joint"))
     envs = FeatureObservationVector(gym.make_vec("plumetrace/PlumeTrace-v0", num_envs=64,
@@ -23,10 +23,10 @@ from gymnasium import spaces
 from gymnasium.vector import VectorWrapper
 
 from plumetrace.envs.core import OBS_PER_AGENT
+from plumetrace.envs.features import FeatureSpec
 from plumetrace.errors import check
-from plumetrace.envs.features import FEATURES_PER_AGENT, feature_size, scale_observation
 
-__all__ = ["FeatureObservation", "FeatureObservationVector", "feature_space", "features"]
+__all__ = ["FeatureObservation", "FeatureObservationVector", "feature_space", "features", "wrapper_spec"]
 
 
 def _task(env):
@@ -35,32 +35,27 @@ def _task(env):
     return core
 
 
+def wrapper_spec(core, delta: bool = False) -> FeatureSpec:
+    """The FeatureSpec of the wrappers on a core: the found count when the env observes it, and
+    the delta features when asked."""
+    return FeatureSpec(found_count=bool(core.config.observe_found_count), delta=bool(delta))
+
+
 def feature_space(core, delta: bool = False) -> spaces.Box:
     """The Box of the features of a core's observations."""
-    n = core.n_agents
-    low = np.zeros((n, FEATURES_PER_AGENT))
-    high = np.ones((n, FEATURES_PER_AGENT))
-    high[:, 1] = 2.0  # coarse: log10(reading) / 300 + 1, clipped to [0, 2]
-    low[:, 2] = -1.0  # fine: [-1, 1]
-    low, high = low.reshape(-1), high.reshape(-1)
-    if delta:  # after every drone's features: each drone's change of coarse (x30) and fine (x2)
-        low = np.concatenate([low, np.tile([-60.0, -4.0], n)])
-        high = np.concatenate([high, np.tile([60.0, 4.0], n)])
-    if core.config.observe_found_count:
-        low, high = np.append(low, 0.0), np.append(high, 1.0)
-    size = feature_size(n, core.config.observe_found_count, delta)
-    assert low.shape == (size,)
-    return spaces.Box(low=low.astype(np.float32), high=high.astype(np.float32), dtype=np.float32)
+    low, high = wrapper_spec(core, delta).bounds(core.n_agents)
+    return spaces.Box(low=low, high=high, dtype=np.float32)
 
 
 def features(core, obs: np.ndarray, previous: np.ndarray | None = None, first=None) -> np.ndarray:
-    """Raw joint observations (E, obs_size) of ``core`` -> features (E, feature_size) float32,
-    through scale_observation (the found count, when observed, is the raw observation's last
-    entry)."""
+    """Raw joint observations (E, obs_size) of ``core`` -> features (E, size) float32, through
+    FeatureSpec.scale (the found count, when observed, is the raw observation's last entry;
+    ``previous`` given means the delta features)."""
     obs = np.asarray(obs, dtype=np.float64)
-    found = obs[:, core.n_agents * OBS_PER_AGENT] if core.config.observe_found_count else None
-    return scale_observation(obs, core.n_agents, tuple(core.grid_shape), core.n_sources, found=found,
-                             previous=previous, first=first)
+    spec = wrapper_spec(core, delta=previous is not None)
+    found = obs[:, core.n_agents * OBS_PER_AGENT] if spec.found_count else None
+    return spec.scale(obs, core.n_agents, tuple(core.grid_shape), core.n_sources, found=found,
+                      previous=previous, first=first)
 
 
 class FeatureObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
@@ -71,6 +66,7 @@ class FeatureObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs
         gym.ObservationWrapper.__init__(self, env)
         self.core = _task(env)
         self.delta = bool(delta)
+        self.feature_spec = wrapper_spec(self.core, self.delta)
         self.observation_space = feature_space(self.core, self.delta)
         self._previous = None
 
@@ -90,7 +86,7 @@ class FeatureObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs
 
 
 class FeatureObservationVector(VectorWrapper):
-    """The vector version: (num_envs, feature_size) float32 features of a plumetrace vector env.
+    """The vector version: (num_envs, feature_spec.size) float32 features of a plumetrace vector env.
     With ``delta``, a row's first step (info ``steps`` == 0, after a reset or an autoreset) has
     zero deltas."""
 
@@ -98,6 +94,7 @@ class FeatureObservationVector(VectorWrapper):
         super().__init__(env)
         self.core = _task(env)
         self.delta = bool(delta)
+        self.feature_spec = wrapper_spec(self.core, self.delta)
         self.single_observation_space = feature_space(self.core, self.delta)
         self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, env.num_envs)
         self._previous = None

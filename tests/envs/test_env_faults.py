@@ -191,7 +191,7 @@ def test_an_obstacle_cell_is_never_entered(small_dataset):
         assert not blocked[state.map_index[:, None], core.flat(state.positions)].any()
         moved = (state.positions != before).any(axis=-1)
         assert np.array_equal(moved, allowed[rows, agents, actions]), "a move is legal exactly when it is made"
-        refused += int((~allowed[rows, agents, actions] & core._inside[core.flat(before), actions]).sum())
+        refused += int((~allowed[rows, agents, actions] & core.inside[core.flat(before), actions]).sum())
         core.reset_where(state, state.found.all(axis=1), rng)
     assert refused > 100, "the walls were tried often (moves on the grid refused by no-fly cells)"
     with pytest.raises(PlumetraceError, match="blocked"):

@@ -55,7 +55,8 @@ def test_detection_floor_background_and_misses():
     assert (floored[0] == 0).all() and (floored[1] == 10).all()
     relative = SensorConfig(noise_low=0, noise_high=0, relative_floor=0.5).read(conc, k, np.array([1.0, 30.0]), rng)
     assert (relative[0] == 0).all() and (relative[1] == 0).all()
-    background = SensorConfig(noise_low=0, noise_high=0, background_std=0.5).read(np.zeros((1, 50000)), k[:1], None, rng)
+    background_only = SensorConfig(noise_low=0, noise_high=0, background_std=0.5)
+    background = background_only.read(np.zeros((1, 50000)), k[:1], None, rng)
     assert (background >= 0).all() and 0.4 < (background > 0).mean() < 0.6
     assert abs(background[background > 0].mean() - 0.5 * np.sqrt(2 / np.pi)) < 0.01  # half-normal
     missed = SensorConfig(miss_probability=0.2).read(conc[1:], np.array([0.05]), None, rng)
@@ -81,3 +82,16 @@ def test_bad_sensor_values_are_named(kwargs, word):
 
     with pytest.raises(PlumetraceError, match=word.replace("[", r"\[")):
         SensorConfig(**kwargs)
+
+
+@pytest.mark.parametrize("model", ["paper", "ideal"])
+def test_plain_python_readings_equal_the_batched_sensor(model):
+    """The one-episode path's readings (SensorConfig.read_plain) are the batched read's, draw for draw."""
+    sensor = SensorConfig.named(model)
+    assert sensor.plain and not SensorConfig.named("realistic").plain
+    conc = np.random.default_rng(0).random((200, 3)) * np.array([0.0, 1e-6, 2.0])
+    k = np.full(1, 0.08)
+    fast, batched = np.random.default_rng(4), np.random.default_rng(4)
+    for row in conc:
+        expected = sensor.read(row[None], k, None, batched)[0]
+        assert sensor.read_plain(row.tolist(), 0.08, fast) == expected.tolist()

@@ -1,5 +1,5 @@
-"""plumetrace.wrappers (issue 14): the learner's features for off-the-shelf policies, computed by
-plumetrace.envs.features.scale_observation, plain and vector."""
+"""plumetrace.wrappers: the learner's features for off-the-shelf policies, computed by
+plumetrace.envs.features.FeatureSpec, plain and vector; and the spec itself."""
 
 import gymnasium as gym
 import numpy as np
@@ -7,8 +7,8 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import plumetrace  # noqa: F401
+from plumetrace.envs.features import FeatureSpec, scale_observation
 from plumetrace.errors import PlumetraceError
-from plumetrace.envs.features import scale_observation
 from plumetrace.wrappers import FeatureObservation, FeatureObservationVector
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
@@ -35,3 +35,36 @@ def test_feature_wrappers_call_the_learners_features(small_dataset):
         assert vec.observation_space.contains(obs)
     with pytest.raises(PlumetraceError, match="not a plumetrace env"):
         FeatureObservation(gym.make("CartPole-v1"))
+
+
+def test_the_feature_spec_names_sizes_bounds_and_round_trips_every_column():
+    spec = FeatureSpec(found_count=True, delta=True, visits=True, visit_reach=3, visit_global=True, faults=True,
+                       wind_frame=True)
+    names = spec.names(2)
+    assert len(names) == len(set(names)) == spec.size(2) == 2 * (6 + 2 + 18 + 2) + 1
+    assert names[-1] == "found" and "a1.visit_half5" in names and "a0.delta_fine" in names
+    low, high = spec.bounds(2)
+    assert low.dtype == high.dtype == np.float32 and low.shape == (spec.size(2),)
+    assert (low[names.index("a1.fine")], high[names.index("a1.coarse")]) == (-1.0, 2.0)
+    assert (low[names.index("a0.delta_coarse")], high[names.index("a0.delta_fine")]) == (-60.0, 4.0)
+    assert FeatureSpec.from_dict(spec.to_dict()) == spec
+    assert FeatureSpec().size(3) == 18 and FeatureSpec().names(1) == ["a0.zero", "a0.coarse", "a0.fine", "a0.x",
+                                                                      "a0.y", "a0.z"]
+    with pytest.raises(PlumetraceError, match="unknown feature option 'colour'"):
+        FeatureSpec.from_dict({"colour": True})
+    with pytest.raises(PlumetraceError, match="visit_global=true needs visits"):
+        FeatureSpec(visit_global=True)
+    with pytest.raises(PlumetraceError, match="visit_reach"):
+        FeatureSpec(visits=True, visit_reach=0)
+
+
+def test_the_spec_scales_exactly_what_it_names():
+    rng = np.random.default_rng(0)
+    obs = np.concatenate([rng.random((3, 8)), np.full((3, 1), 1.0)], axis=1)  # 2 drones, found count 1
+    spec = FeatureSpec(found_count=True, delta=True)
+    out = spec.scale(obs, 2, (4, 4, 4), 2, found=obs[:, -1], previous=obs, first=np.ones(3, dtype=bool))
+    assert out.shape == (3, spec.size(2)) and (out[:, -1] == 0.5).all()
+    with pytest.raises(PlumetraceError, match="previous must be given"):
+        spec.scale(obs, 2, (4, 4, 4), 2, found=obs[:, -1])
+    with pytest.raises(PlumetraceError, match="found must be given"):
+        FeatureSpec().scale(obs, 2, (4, 4, 4), 2, found=obs[:, -1])

@@ -1,25 +1,17 @@
-"""benchmarks/bayes_eval.py: the planner's paths scored with localization at no cost."""
-
-from pathlib import Path
-from types import SimpleNamespace
+"""benchmarks/bayes_eval.py: a suite file's first episodes, with their fault draws."""
 
 import numpy as np
 
-from plumetrace.physics import Source
-from plumetrace.scenarios import from_sources
 
+def test_a_suite_files_first_episodes_keep_their_fault_draws(benchmark_script, tmp_path):
+    from plumetrace.evaluation.suite import make_suite, save_suite
+    from plumetrace.scenarios import default_dataset
 
-def test_free_localization_scores_the_planners_paths_as_the_sweep_estimate_does(benchmark_script, monkeypatch):
-    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[2] / "benchmarks"))  # its sibling import
     ev = benchmark_script("bayes_eval")
-    # two sources in the last downwind plane: their plumes never enter the grid, so each shows
-    # only at its own cell
-    dataset = from_sources([Source(x=15, y=2, height=6, emission_rate=10, wind_speed=4, stability="D"),
-                            Source(x=15, y=4, height=6, emission_rate=10, wind_speed=4, stability="D")])
-    walk = np.array([[[15, 1, 6]], [[15, 2, 6]], [[15, 3, 6]], [[15, 4, 6]]])  # (T + 1, N = 1, 3)
-    lost = np.array([[[0, 0, 0]], [[1, 0, 0]]])
-    res = SimpleNamespace(paths=[walk, lost], map_ids=np.array([0, 0]), success=np.array([True, False]),
-                          steps=np.array([3, 1000]))
-    for sensor in ("paper", "realistic"):
-        # found at steps 1 and 3, on the cells themselves: nothing to locate; the failure is left out
-        assert ev.free_localization(dataset, res, sensor) == {"read": 3.0, "positive": 3.0, "found": 3.0}
+    full = make_suite(default_dataset(), n_episodes=5, seed=2, faults="harsh")
+    save_suite(full, tmp_path / "suite.json")
+    suite, dataset = ev.suite_and_dataset(str(tmp_path / "suite.json"), None, 3)
+    assert suite.n_episodes == 3 and dataset.checksum() == full.dataset_checksum
+    for key in ("map_ids", "starts", "noise_seeds", "fail_steps"):
+        assert np.array_equal(getattr(suite, key), getattr(full, key)[:3]), key
+    assert ev.suite_and_dataset(str(tmp_path / "suite.json"), None, 10)[0].n_episodes == 5

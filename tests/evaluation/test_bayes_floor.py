@@ -6,7 +6,7 @@ import numpy as np
 def test_the_smallest_reading_lies_above_the_floor_and_the_confirmed_sources_estimate_is_tighter(benchmark_script):
     from plumetrace.evaluation.runner import suite_task
     from plumetrace.evaluation.suite import make_suite
-    from plumetrace.policies.bayesian import BayesPolicy
+    from plumetrace.policies.bayes import BayesPolicy
     from plumetrace.scenarios import GeneratorConfig, GridConfig, generate
 
     bf = benchmark_script("bayes_floor")

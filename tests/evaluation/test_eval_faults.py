@@ -1,4 +1,4 @@
-"""Faults in evaluation (issue 13): suites carry their fault draws, every searcher runs under every
+"""Faults in evaluation: suites carry their fault draws, every searcher runs under every
 profile, the fault KPIs, and profile "none" leaves every result as it was."""
 
 import dataclasses
@@ -43,9 +43,10 @@ def test_profile_none_writes_the_file_it_wrote_before_faults(dataset, tmp_path):
     path = save_suite(make_suite(dataset, n_episodes=50, seed=3, faults="none"), tmp_path / "none.json")
     assert "faults" not in json.loads(path.read_text())
     assert path.read_bytes() == save_suite(make_suite(dataset, n_episodes=50, seed=3), tmp_path / "x.json").read_bytes()
-    # the fingerprint this suite had before faults existed (commit cdb5af3); a suite file without
-    # a faults entry is such an older file, and loads as profile none
-    assert load_suite(path).fingerprint() == "8d3ed7ab3490"
+    # a suite file without a faults entry (as every file before faults) loads as profile none and
+    # keeps the fingerprint of a suite made without faults (no constant here: the dataset checksum
+    # hashes float fields, whose last bits follow the NumPy build)
+    assert load_suite(path).fingerprint() == make_suite(dataset, n_episodes=50, seed=3).fingerprint()
     assert load_suite(path).fault_profile == "none" and load_suite(path).fail_steps is None
 
 
@@ -174,17 +175,29 @@ def test_suites_on_maps_with_no_fly_cells(dataset):
 
 def test_simulate_with_faults_and_a_walled_scenario(tmp_path):
     """simulate draws its start cells off the no-fly cells (three quarters of this grid) and
-    records the episode's faults."""
+    records the episode's faults. The episodes run through what simulate runs (one_episode_suite,
+    simulate_episode) without drawing them; one short CLI episode checks that simulate passes
+    --faults on and writes that same record (its figures have their own test in test_eval_cli)."""
+    from plumetrace.evaluation.simulate import one_episode_suite, simulate_episode
+    from plumetrace.scenarios.scenario_file import load_scenario
+
     scenario = tmp_path / "walled.toml"
     scenario.write_text('grid = [8, 8, 4]\n[[sources]]\nx = 1.0\ny = 1.0\nheight = 1.0\nemission_rate = 5.0\n'
                         'wind_speed = 3.0\nstability = "C"\n[[obstacles]]\nmin = [2, 0, 0]\nmax = [7, 7, 3]\n')
+    walled = load_scenario(scenario)
+
+    def record(seed: int, max_steps: int) -> dict:
+        suite = one_episode_suite(walled, 0, 2, max_steps, seed, label=str(scenario), faults="failures")
+        return simulate_episode(make_suite_policy("greedy", suite, walled, seed=seed), suite, walled, "greedy").record
+
     for seed in range(4):
-        out = tmp_path / f"sim{seed}"
-        assert main(["simulate", "--policy", "greedy", "--scenario", str(scenario), "--agents", "2", "--seed",
-                     str(seed), "--max-steps", "60", "--faults", "failures", "--out", str(out)]) == 0
-        record = json.loads((out / "episode.json").read_text())
-        assert np.asarray(record["path"])[:, :, 0].max() <= 1, "no drone ever in the walled cells x >= 2"
-        assert record["faults"] == "failures" and sorted(record["fail_steps"])[0] == 0
+        episode = record(seed, max_steps=60)
+        assert np.asarray(episode["path"])[:, :, 0].max() <= 1, "no drone ever in the walled cells x >= 2"
+        assert episode["faults"] == "failures" and sorted(episode["fail_steps"])[0] == 0
+    out = tmp_path / "sim"
+    assert main(["simulate", "--policy", "greedy", "--scenario", str(scenario), "--agents", "2", "--seed", "1",
+                 "--max-steps", "3", "--faults", "failures", "--out", str(out)]) == 0
+    assert json.loads((out / "episode.json").read_text()) == json.loads(json.dumps(record(1, max_steps=3)))
 
 
 def test_wall_distances_are_manhattan_without_walls_and_detour_around_them():

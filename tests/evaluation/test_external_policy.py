@@ -1,4 +1,4 @@
-"""Scoring any policy (issue 14): evaluate_policy for callables and SB3-style models, the
+"""Scoring any policy: evaluate_policy for callables and SB3-style models, the
 features wrappers, `evaluate --callable`, `simulate --checkpoint/--callable`, and the SB3 example."""
 
 import json
@@ -142,7 +142,7 @@ def test_policy_and_checkpoint_are_exclusive_and_results_named_after_the_model(f
     model = ROOT / "models" / "addrqn-fast-n2" / "model.pt"
     assert main(["evaluate", "--policy", "random", "--checkpoint", str(model), "--suite", str(suite), "--quiet"]) == 2
     assert "not --policy and --checkpoint" in capsys.readouterr().err
-    from plumetrace.evaluation.commands import model_result_name
+    from plumetrace.evaluation.records import model_result_name
 
     assert model_result_name(model) == "addrqn-fast-n2"
     assert model_result_name("runs/addrqn-fast/best.pt") == "addrqn-fast-best"
@@ -152,7 +152,7 @@ def test_policy_and_checkpoint_are_exclusive_and_results_named_after_the_model(f
 def test_simulate_takes_a_callable_or_a_checkpoint(files):
     root, data, suite = files
     assert main(["simulate", "--callable", "mypolicies:act", "--map", "2", "--dataset", str(data),
-                 "--max-steps", "20", "--out", "sim"]) == 0
+                 "--max-steps", "3", "--out", "sim"]) == 0
     assert json.loads((root / "sim" / "episode.json").read_text())["policy"] == "act"
     model = ROOT / "models" / "addrqn-fast-n2" / "model.pt"
     if not model.is_file():

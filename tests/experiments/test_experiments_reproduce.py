@@ -147,7 +147,7 @@ class _no_raise:
 
 def test_a_trial_killed_while_training_continues_from_its_checkpoint(tmp_path, tiny_maps):
     from plumetrace.experiments.reproduce import run_config_of, run_trial
-    from plumetrace.learning.trainer import train
+    from plumetrace.training import train
 
     s = Settings(table="table2", preset="tiny", seeds=1, test_episodes=20, overrides=(f"train.dataset={tiny_maps}",))
     trial = next(t for t in plan(s) if t.algo == "addrqn")

@@ -5,10 +5,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from plumetrace.envs.features import FeatureSpec
 from plumetrace.evaluation.runner import run_suite, suite_task
 from plumetrace.evaluation.suite import make_suite
-from plumetrace.learning.checkpoint import load_model
+from plumetrace.learning.checkpoint import load_model, save_model
 from plumetrace.learning.policy import load_policy
+from plumetrace.learning.qlearner import saved_features
 from plumetrace.scenarios import default_dataset
 
 MODEL = Path(__file__).resolve().parents[2] / "models" / "addrqn-fast-n2" / "model.pt"
@@ -25,6 +27,25 @@ def test_pretrained_addrqn_plays_a_suite():
     policy = load_policy(MODEL, suite_task(suite, dataset), np.random.default_rng(0))
     res = run_suite(policy, suite, dataset, progress=False)
     assert res.n_episodes == 6 and (res.steps <= 20).all()
+
+
+@pytest.mark.skipif(not MODEL.is_file(), reason="no pretrained model in this checkout")
+def test_a_packaged_model_implies_its_feature_spec_and_a_new_file_stores_it(tmp_path):
+    """The packaged models were written before model files stored their FeatureSpec: their learner
+    settings imply it. A file that stores it plays exactly the same."""
+    model = load_model(MODEL)
+    assert "features" not in model
+    spec = saved_features(model)
+    assert spec == FeatureSpec(found_count=True, delta=True, visits=True, visit_reach=4, wind_frame=True)
+    assert spec.size(model["n_agents"]) == model["n_features"]
+    path = save_model(tmp_path / "model.pt", model["state_dict"], model["learner"], model["n_agents"],
+                      model["n_features"], model["found_count"], model["grid_shape"], features=spec)
+    assert load_model(path)["features"] == spec.to_dict() and saved_features(load_model(path)) == spec
+    dataset = default_dataset()
+    suite = make_suite(dataset, n_episodes=8, n_agents=2, max_steps=40, seed=4)
+    task = suite_task(suite, dataset)
+    old, new = (run_suite(load_policy(file, task), suite, dataset, progress=False) for file in (MODEL, path))
+    assert np.array_equal(old.steps, new.steps) and np.array_equal(old.visited_share, new.visited_share)
 
 
 @pytest.mark.skipif(not MODEL.is_file(), reason="no pretrained model in this checkout")

@@ -4,7 +4,7 @@ import numpy as np
 import torch
 
 from plumetrace.learning.networks import NO_ACTION, QNetwork
-from plumetrace.learning.replay import SequenceReplay
+from plumetrace.training.replay import SequenceReplay
 
 
 def _filled_replay(E=3, C=20, N=2, F=4, steps=30, seed=0):

@@ -1,23 +1,20 @@
-"""The rollout path: Q(lambda) arithmetic, shared networks, the wind frame, fresh maps, and
-determinism / resume / a small learning test through the trainer."""
+"""The rollout path's learner: Q(lambda) arithmetic, shared networks, the wind frame, visit and
+fault features (the rollout collector itself: tests/training/test_training_rollout.py)."""
 
 import numpy as np
 import pytest
 import torch
 
 from plumetrace.envs.core import EnvConfig, PlumeCore
-from plumetrace.learning.config import run_config
+from plumetrace.envs.features import FeatureSpec
 from plumetrace.learning.frame import WindFrame
 from plumetrace.learning.networks import QNetwork
 from plumetrace.learning.policy import QPolicy
 from plumetrace.learning.targets import lambda_returns
-from plumetrace.learning.trainer import Trainer, fresh_maps, train
 from plumetrace.physics import Source
 from plumetrace.policies.base import TaskInfo
-from plumetrace.scenarios import GeneratorConfig, GridConfig, generate, load
+from plumetrace.scenarios import GridConfig
 from plumetrace.scenarios.dataset import from_sources
-
-from tests.learning.test_learning_trainer import OVERLAP, ROLLOUT, _config, _rows
 
 R = torch.tensor([1.0, 2.0, 3.0, 4.0])
 V = torch.tensor([10.0, 20.0, 30.0, 40.0])
@@ -110,8 +107,8 @@ def test_wind_frame_makes_a_turned_map_look_the_same():
         task = TaskInfo.from_core(core)
         net = QNetwork(2, 28, hidden=8, embed=6, action_embed=4, recurrent=True, action_input=True, seed=0,
                        shared=True)
-        policy = QPolicy(net, task, found_count=False, mask_invalid=True, epsilon=0.3,
-                         rng=np.random.default_rng(1), wind_frame=True, delta=True, visits=True)
+        policy = QPolicy(net, task, FeatureSpec(wind_frame=True, delta=True, visits=True), mask_invalid=True,
+                         epsilon=0.3, rng=np.random.default_rng(1))
         rng = np.random.default_rng(0)
         state = core.reset(1, rng, starts=starts)
         memory, start, feats, world = policy.initial_state(1), np.ones(1, dtype=bool), [], []
@@ -146,78 +143,6 @@ def test_wind_frame_turns_cells_and_moves_consistently():
         assert np.array_equal(frame.to_frame(frame.to_world(moves)), moves)  # a teacher's moves map back
 
 
-def test_fresh_maps_never_hold_a_test_split_map():
-    ds = generate(GeneratorConfig(grid=GridConfig(4, 4, 1), n_sources=1, n_maps=2, n_train=1, seed=3))
-    same_seed = fresh_maps(ds, 2, seed=3)  # the same generator and seed would redraw the test map
-    assert same_seed.n_maps == 1 and np.array_equal(same_seed.cells[0], ds.cells[0])
-    test = ds.split_ids("test")[0]
-    for seed in range(20):
-        pool = fresh_maps(ds, 50, seed)
-        clash = (pool.cells == ds.cells[test]).all(axis=(1, 2)) & (pool.stabilities == ds.stabilities[test]).all(1) \
-            & (pool.emission_rates == ds.emission_rates[test]).all(1) & (pool.wind_speeds == ds.wind_speeds[test]).all(1)
-        assert not clash.any()
-
-
-@pytest.mark.parametrize("sets", [ROLLOUT, OVERLAP], ids=["rollout", "rollout-overlap"])
-def test_rollout_path_is_deterministic(tmp_path, tiny_maps, sets):
-    # resume on the rollout path: test_learning_trainer.test_resume_continues_as_uninterrupted[rollout*]
-    full = train(_config(tiny_maps, **sets), tmp_path / "full", progress=False)
-    again = train(_config(tiny_maps, **sets), tmp_path / "again", progress=False)
-    assert full.updates > 20 and _rows(tmp_path / "full") == _rows(tmp_path / "again")
-
-
-def test_overlap_acts_one_update_round_behind(tmp_path, tiny_maps):
-    """The rollout learned in iteration k was collected with the parameters before iteration
-    k - 1's updates; without overlap, with those before iteration k's (the same rollout)."""
-    ahead = Trainer(_config(tiny_maps, **OVERLAP), tmp_path / "a", progress=False)
-    plain = Trainer(_config(tiny_maps, **ROLLOUT), tmp_path / "b", progress=False)
-    for trainer in (ahead, plain):
-        trainer.iterate()
-    # both learned the first rollout with the initial parameters: same updates so far
-    for a, b in zip(ahead.learner.online.parameters(), plain.learner.online.parameters()):
-        assert torch.equal(a, b)
-    # the overlapped run's next rollout was acted with the initial parameters, the plain one's
-    # next rollout will use the updated ones
-    assert all(torch.equal(a, b) for a, b in zip(ahead.acting_net.parameters(),
-                                                  Trainer(_config(tiny_maps, **OVERLAP), tmp_path / "c",
-                                                          progress=False).learner.online.parameters()))
-    assert not all(torch.equal(a, b) for a, b in zip(ahead.acting_net.parameters(),
-                                                      ahead.learner.online.parameters()))
-    ahead.iterate()
-    plain.iterate()
-    assert not all(torch.equal(a, b) for a, b in zip(ahead.learner.online.parameters(),
-                                                      plain.learner.online.parameters()))
-
-
-def test_fresh_map_training_never_plays_a_test_map(tmp_path, tiny_maps):
-    ds = load(tiny_maps)
-    test = ds.split_ids("test")[0]
-    trainer = Trainer(_config(tiny_maps, **ROLLOUT), tmp_path / "run", progress=False)
-    for _ in range(12):  # through several pool renewals
-        trainer.iterate()
-        trainer.iterations += 1
-        pool = trainer.core.dataset
-        played = pool.cells[trainer.core.map_ids[trainer.env_state.map_index]]  # (E, M, 3)
-        assert not ((played == ds.cells[test]).all(axis=(1, 2))
-                    & (pool.stabilities[trainer.env_state.map_index] == ds.stabilities[test]).all(1)
-                    & (pool.emission_rates[trainer.env_state.map_index] == ds.emission_rates[test]).all(1)).any()
-    assert trainer.map_seed is not None
-
-
-@pytest.mark.parametrize("algo", ["addrqn", pytest.param("dqn", marks=pytest.mark.slow),
-                                  pytest.param("drqn", marks=pytest.mark.slow),
-                                  pytest.param("ddrqn", marks=pytest.mark.slow),
-                                  pytest.param("adrqn", marks=pytest.mark.slow)])
-def test_rollout_path_solves_the_tiny_grid(tmp_path, tiny_maps, algo):
-    from tests.learning.test_learning_solves import _solve
-
-    sets = ["train.experience=\"rollout\"", "train.rollout_len=8", "train.minibatches=2", "learner.shared=true",
-            "learner.layer_norm=true", "learner.reward_scale=0.1", "train.n_envs=64", "train.episodes=3000",
-            "train.eps_decay=200.0"]
-    _, success, steps = _solve(tmp_path, tiny_maps, algo, 3000, extra=sets)
-    assert success >= 0.95 and steps <= 6.0
-
-
 def test_visit_features_mark_moves_into_visited_or_off_grid_cells():
     from plumetrace.envs.features import mark_visited, neighbour_visits
 
@@ -230,19 +155,19 @@ def test_visit_features_mark_moves_into_visited_or_off_grid_cells():
 
 
 def test_visit_reach_reports_the_searched_share_of_the_corridor_ahead():
-    from plumetrace.envs.features import feature_size, mark_visited, neighbour_visits
+    from plumetrace.envs.features import mark_visited, neighbour_visits
 
     visited = mark_visited(np.zeros((1, 125), dtype=bool), np.array([[[2, 2, 2], [4, 2, 2]]]), (5, 5, 5))
     v = neighbour_visits(visited, np.array([[[1, 2, 2]]]), (5, 5, 5), reach=3).reshape(12)
     assert v[:6].tolist() == [1, 0, 0, 0, 0, 0]  # +x neighbour (2,2,2) visited
     assert v[6] == 0.5  # +x at 2 and 3 cells: (3,2,2) no, (4,2,2) yes
     assert v[7] == 1.0  # -x at 2 and 3 cells: both off the grid
-    assert feature_size(2, True, True, True, 3) == 2 * (6 + 2 + 12) + 1
+    assert FeatureSpec(found_count=True, delta=True, visits=True, visit_reach=3).size(2) == 2 * (6 + 2 + 12) + 1
 
 
 def test_visit_global_reports_the_searched_share_of_each_half_grid():
     from plumetrace.envs.core import MOVES
-    from plumetrace.envs.features import feature_names, neighbour_visits
+    from plumetrace.envs.features import neighbour_visits
 
     rng = np.random.default_rng(5)
     grid = (4, 5, 3)
@@ -257,52 +182,11 @@ def test_visit_global_reports_the_searched_share_of_each_half_grid():
                 beyond = (coords[axis] - cells[e, i, axis]) * move[axis] > 0  # the cells past the drone's plane
                 expected = cube[e][beyond].mean() if beyond.any() else 1.0
                 assert half[e, i, m] == pytest.approx(expected), (e, i, m)
-    assert "a1.visit_half5" in feature_names(2, False, visits=True, visit_reach=4, visit_global=True)
-
-
-def test_large_margin_loss_by_hand():
-    from plumetrace.learning.qlearner import large_margin
-
-    q = torch.tensor([[[[1.0, 0.5, 0.0], [0.0, 2.0, 1.95]]]])  # (N=1, B=1, T=2, A=3)
-    expert = torch.tensor([[[1, 2]]])
-    loss, agree = large_margin(q, expert, torch.tensor([[[True, True]]]), margin=0.1)
-    # step 0: max(1.1, 0.5, 0.1) - 0.5 = 0.6; step 1: max(0.1, 2.1, 1.95) - 1.95 = 0.15; mean 0.375
-    assert loss.item() == pytest.approx(0.375) and agree == 0.0
-    loss, agree = large_margin(q, expert, torch.tensor([[[False, True]]]), margin=0.1)
-    assert loss.item() == pytest.approx(0.15) and agree == 0.0
-    legal = torch.tensor([[[[False, True, True], [True, True, True]]]])  # move 0 illegal at step 0
-    loss, agree = large_margin(q, expert, torch.tensor([[[True, False]]]), margin=0.1, mask=legal)
-    assert loss.item() == pytest.approx(0.0) and agree == 1.0
-
-
-def test_dagger_teacher_labels_its_rows_in_the_learners_frame(tmp_path):
-    from plumetrace.learning.trainer import _rows_of
-    from plumetrace.policies.registry import make_policy
-    from plumetrace.scenarios import save
-    from plumetrace.seeding import Streams
-
-    ds = generate(GeneratorConfig(grid=GridConfig(5, 4, 2), n_sources=1, n_maps=3, n_train=2, seed=5,
-                                  wind_direction=90.0))
-    path = save(ds, tmp_path / "turned.npz")
-    config = _config(str(path), **{**ROLLOUT, "train.fresh_maps": 0, "train.n_envs": 6, "train.dagger_rows": 4})
-    trainer = Trainer(config, tmp_path / "run", progress=False)
-    frame = trainer.actor.frame
-    assert not frame.identity
-    # the same planner, fed the same first observation, moves as the labels say once turned back
-    obs, state = trainer.core.observation(trainer.env_state), trainer.env_state
-    labels = trainer.teacher_labels(obs, state)
-    twin = make_policy("bayes", trainer.task, Streams(config.seed).generator("policy"))
-    moves, _ = twin.act(obs[:4], twin.initial_state(4), np.ones(4, dtype=bool), _rows_of(state, np.arange(4)))
-    assert np.array_equal(frame.to_world(labels[:4]), moves) and (labels[4:] == -1).all()
-    batch = Trainer(config, tmp_path / "run2", progress=False).collect_rollout()
-    assert (batch.teacher[:4] >= 0).all() and (batch.teacher[4:] == -1).all()
-    trainer.learn_rollout(batch)
-    assert "demo_agree" in trainer.losses[-1]
-
+    assert "a1.visit_half5" in FeatureSpec(visits=True, visit_reach=4, visit_global=True).names(2)
 
 
 def test_fault_features_read_alive_flags_and_ages_and_default_to_all_well():
-    from plumetrace.envs.features import AGE_HORIZON, fault_features, feature_size
+    from plumetrace.envs.features import AGE_HORIZON, fault_features
 
     n = 2
     plain = np.zeros((1, 4 * n + 1))
@@ -310,22 +194,4 @@ def test_fault_features_read_alive_flags_and_ages_and_default_to_all_well():
     faulty = np.zeros((1, 6 * n + 1))
     faulty[0, 8:12] = [1, 0, 3, 40]  # drone 1 failed; drone 0's message is 3 steps old, drone 1's 40
     assert np.allclose(fault_features(faulty, n), [[1, 0, 3 / AGE_HORIZON, 1.0]])
-    assert feature_size(n, True, faults=True) == feature_size(n, True) + 4
-
-
-def test_training_under_failures_with_fault_features(tmp_path, tiny_maps):
-    from plumetrace.learning.policy import load_policy
-
-    sets = {**ROLLOUT, "train.faults": '"failures"', "learner.fault_features": "true"}
-    trainer = Trainer(_config(tiny_maps, **sets), tmp_path / "run", progress=False)
-    assert trainer.val_suite.fail_steps is not None and (trainer.val_suite.fail_steps > 0).sum(axis=1).max() == 1
-    for _ in range(3):
-        trainer.iterate()
-    state = trainer.env_state
-    feats, _ = trainer.actor.inputs(trainer.core.observation(state), trainer.memory, trainer.episode_start, state)
-    n_feats = feats.shape[1]
-    alive = feats[:, n_feats - 1 - 4: n_feats - 1 - 2]  # the alive flags sit before the ages and the found count
-    assert np.array_equal(alive, state.alive.astype(np.float32))
-    result = train(_config(tiny_maps, **sets), tmp_path / "full", progress=False)
-    policy = load_policy(result.out / "best.pt", trainer.task)
-    assert policy.faults and result.updates > 0
+    assert FeatureSpec(found_count=True, faults=True).size(n) == FeatureSpec(found_count=True).size(n) + 4

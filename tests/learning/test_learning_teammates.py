@@ -1,4 +1,4 @@
-"""The permutation-invariant teammate encoder (issue 13): equivariance, failed teammates dropping
+"""The permutation-invariant teammate encoder: equivariance, failed teammates dropping
 out, one set of weights for every team size, the warm start from a joint-input model, and loading
 a model for another team size."""
 
@@ -8,19 +8,25 @@ import numpy as np
 import pytest
 import torch
 
+from plumetrace.envs.features import team_layout
 from plumetrace.errors import PlumetraceError
 from plumetrace.learning.checkpoint import save_model
-from plumetrace.envs.features import columns_of, team_layout
+from plumetrace.learning.config import LearnerConfig
 from plumetrace.learning.policy import load_policy
-from plumetrace.learning.qlearner import LearnerConfig, QLearner, make_network
+from plumetrace.learning.qlearner import QLearner, learner_features, make_network
 from plumetrace.policies.base import TaskInfo
 
 TEAM = LearnerConfig(hidden=8, embed=6, action_embed=4, shared=True, layer_norm=True, teammates=True,
                      fault_features=True, delta_features=True)
 
 
+def columns_for(config: LearnerConfig, n_agents: int) -> list[str]:
+    """The input columns of a learner with ``config`` on a task that tells the found count."""
+    return learner_features(config, found_count=True).names(n_agents)
+
+
 def team_net(n_agents: int, config: LearnerConfig = TEAM, seed: int = 0):
-    columns = columns_of(config.__dict__, n_agents, found_count=True)
+    columns = columns_for(config, n_agents)
     return make_network(config, n_agents, len(columns), seed=seed, columns=columns), columns
 
 
@@ -45,7 +51,7 @@ def q_of(net, x, prev):
 
 
 def test_the_layout_finds_every_drones_block_in_one_key_order():
-    columns = columns_of(TEAM.__dict__, 3, found_count=True)
+    columns = columns_for(TEAM, 3)
     layout = team_layout(columns, 3)
     assert layout.swarm == ("found",) and columns[layout.swarm_columns[0]] == "found"
     for i in range(3):
@@ -91,7 +97,7 @@ def test_a_lone_drone_has_no_teammates_and_the_step_path_agrees():
 
 def test_the_warm_start_acts_as_agent_zero_of_the_joint_model(tmp_path):
     joint = dataclasses.replace(TEAM, teammates=False, fault_features=False)
-    columns_joint = columns_of(joint.__dict__, 2, found_count=True)
+    columns_joint = columns_for(joint, 2)
     old = make_network(joint, 2, len(columns_joint), seed=3, columns=columns_joint)
     with torch.no_grad():
         old.agent_emb.normal_()
@@ -112,7 +118,7 @@ def test_a_team_model_starts_a_run_with_more_inputs_and_acts_as_before(tmp_path)
     old, columns_small = team_net(3, small, seed=2)
     path = save_model(tmp_path / "team.pt", old.state_dict(), small.__dict__, 3, len(columns_small), True, (4, 4, 1))
     wide = dataclasses.replace(small, visit_global=True)
-    columns = columns_of(wide.__dict__, 2, found_count=True)
+    columns = columns_for(wide, 2)
     learner = QLearner(wide, 2, len(columns), columns=columns)
     learner.start_from(path, columns)
     x, prev = random_inputs(columns, 2, np.random.default_rng(6))
@@ -142,7 +148,7 @@ def test_one_team_model_acts_for_every_team_size_and_a_joint_one_only_for_its_ow
         actions, _ = policy.act(obs, policy.initial_state(3), np.ones(3, dtype=bool), env_state=_found(3))
         assert actions.shape == (3, n) and ((actions >= 0) & (actions < 6)).all()
     joint = dataclasses.replace(TEAM, teammates=False)
-    columns_joint = columns_of(joint.__dict__, 2, found_count=True)
+    columns_joint = columns_for(joint, 2)
     plain = make_network(joint, 2, len(columns_joint), columns=columns_joint)
     path = save_model(tmp_path / "joint.pt", plain.state_dict(), joint.__dict__, 2, len(columns_joint), True, (4, 4, 1))
     with pytest.raises(PlumetraceError, match="teammate encoder"):

@@ -77,15 +77,15 @@ def test_registry_has_every_searcher_and_the_oracle():
 
 def test_large_grid_fallbacks_match_the_lookup_tables(monkeypatch):
     """Cones and spiral orders computed on the fly (big grids) act exactly as the tables."""
-    from plumetrace.policies import classical
+    from plumetrace.policies.classical import common, surge
 
     dataset = generate(GeneratorConfig(grid=GridConfig(8, 8, 8), n_maps=4, n_train=2))
     suite = make_suite(dataset, n_episodes=30, max_steps=300)
     runs = []
     for limit in (None, 10):
         if limit is not None:
-            monkeypatch.setattr(classical, "_SPIRAL_TABLE_CELLS", limit)
-            monkeypatch.setattr(classical, "_CONE_TABLE_CELLS", limit)
+            monkeypatch.setattr(surge, "SPIRAL_TABLE_CELLS", limit)
+            monkeypatch.setattr(common, "CONE_TABLE_CELLS", limit)
         runs.append([run_suite(make_suite_policy(n, suite, dataset), suite, dataset, progress=False).steps
                      for n in ("spiral_surge", "greedy")])
     assert all(np.array_equal(a, b) for a, b in zip(*runs))

@@ -4,10 +4,10 @@ from dataclasses import dataclass, field
 
 import pytest
 
-from plumetrace.config import (build_dataclass, dumps_toml, generator_config_from_dict,
-                               generator_config_from_toml, load_preset, load_toml, preset_names, section)
+from plumetrace.config import build_dataclass, dumps_toml, load_preset, load_toml, preset_names, section
 from plumetrace.errors import PlumetraceError
 from plumetrace.scenarios import GeneratorConfig, GridConfig
+from plumetrace.scenarios.generate import generator_config_from_dict, generator_config_from_toml
 
 
 @dataclass(frozen=True)

@@ -1,23 +1,25 @@
 """THE dynamics of plume tracing, written once and batched over parallel episodes.
 
 Every shell (Gymnasium, PettingZoo, vector) and every runner (evaluation, training) steps this
-core; none has task logic of its own. Arrays have a leading axis of episodes E and, where it
-applies, agents N. All randomness comes from the Generator passed in.
+core; none has task logic of its own. The Gymnasium shell steps one episode through
+:class:`plumetrace.envs.single.SingleEpisode`, the core's one-episode path: the same rules in
+plain Python. Arrays have a leading axis of episodes E and, where it applies, agents N. All
+randomness comes from the Generator passed in.
 
 Actions (per agent): 0 Forward (+x), 1 Backward (-x), 2 Left (+y), 3 Right (-y), 4 Up (+z),
 5 Down (-z); one cell, and a move off the grid leaves the agent where it is.
 
-Rules (DESIGN.md): a source is found when an agent stands on its cell after a joint step (start
-cells do not count; a blocked move that leaves an agent on a source cell is a step there, so it
-counts); the found set is shared. One global reward per joint step: +10 for each source
-found for the first time in that step, otherwise -1 ("default"). "paper_literal" also pays 0
-while an agent stands on an already-found source; as a global reward that makes parking on a
-found source better than searching, and learners find that out. An episode terminates when all
-sources are found and is truncated at ``max_steps``.
+Rules (docs/envs.md, "The task contract"): a source is found when an agent stands on its cell
+after a joint step (start cells do not count; a blocked move that leaves an agent on a source
+cell is a step there, so it counts); the found set is shared. One global reward per joint step:
++10 for each source found for the first time in that step, otherwise -1 ("default").
+"paper_literal" also pays 0 while an agent stands on an already-found source; as a global reward
+that makes parking on a found source better than searching, and learners find that out. An
+episode terminates when all sources are found and is truncated at ``max_steps``.
 
 Faults (``EnvConfig.faults``, envs/faults.py, docs/faults.md) and no-fly cells (the maps'
-``blocked`` cells) are off by default; the core branches once per step on ``self.faulty``, so the
-fault-free path is the one above, unchanged.
+``blocked`` cells) are off by default; the core branches once per step on ``self.faulty``, so
+the fault-free step stays the plain one above.
 """
 
 from __future__ import annotations
@@ -143,21 +145,23 @@ class PlumeCore:
         coords = np.stack(np.unravel_index(np.arange(self.n_cells), tuple(self.grid_shape)), axis=-1)
         new = coords[:, None, :] + MOVES[None]  # (cells, 6, 3)
         inside = ((new >= 0) & (new < self.grid_shape)).all(axis=-1)  # (cells, 6)
-        self._flat_step = np.where(inside, MOVES @ self.strides, 0).reshape(-1)  # (cells * 6,)
+        self.flat_step = np.where(inside, MOVES @ self.strides, 0).reshape(-1)
+        """(cells * 6,) the flat-index change of each (cell, action); 0 where the move would leave the grid."""
         self._coord_step = np.where(inside, MOVES.sum(axis=1), 0).reshape(-1)  # -1, 0 or +1
         self._action_axis = np.abs(MOVES).argmax(axis=1)  # (6,) which coordinate a move changes
         self._fields_flat = self.fields.reshape(-1)  # (maps * cells,)
         on_source = np.zeros(self.fields.shape, dtype=bool)
         np.put_along_axis(on_source, self.source_flat, True, axis=1)
         self._on_source = on_source.reshape(-1)
-        self._inside = inside  # (cells, 6), for action masks
+        self.inside = inside
+        """(cells, 6) bool: the moves that stay on the grid."""
         self._offsets: dict[tuple[int, int], np.ndarray] = {}
         self._coords = coords
         if self.blocked is not None:
-            targets = np.arange(self.n_cells)[:, None] + self._flat_step.reshape(self.n_cells, N_ACTIONS)
+            targets = np.arange(self.n_cells)[:, None] + self.flat_step.reshape(self.n_cells, N_ACTIONS)
             allowed = inside[None] & ~self.blocked[:, targets]  # (maps, cells, 6)
             self._allowed = allowed
-            self._map_flat_step = np.where(allowed, self._flat_step.reshape(self.n_cells, N_ACTIONS), 0).reshape(-1)
+            self._map_flat_step = np.where(allowed, self.flat_step.reshape(self.n_cells, N_ACTIONS), 0).reshape(-1)
             free = ~self.blocked
             self._n_free = free.sum(axis=1)
             check(bool(np.all(self._n_free >= 1)), "every map needs at least one cell that is not blocked")
@@ -287,9 +291,11 @@ class PlumeCore:
     def _read(self, map_index, flat, noise_k, rng) -> np.ndarray:
         cells = flat + (map_index * self.n_cells)[:, None]
         conc = self._fields_flat.take(cells)
-        return self._sense(conc, map_index, noise_k, rng)
+        return self.sense(conc, map_index, noise_k, rng)
 
-    def _sense(self, conc, map_index, noise_k, rng) -> np.ndarray:
+    def sense(self, conc: np.ndarray, map_index: np.ndarray, noise_k: np.ndarray,
+              rng: np.random.Generator) -> np.ndarray:
+        """Readings (E, N) of this core's sensor for concentrations (E, N) on maps ``map_index`` (E,)."""
         sensor = self.config.sensor
         field_max = self.field_max.take(map_index) if sensor.relative_floor > 0 else None
         return sensor.read(conc, noise_k, field_max, rng)
@@ -326,7 +332,7 @@ class PlumeCore:
         coord_index += self._agent_offsets(n_envs, n_agents)
         pos_flat = positions.reshape(-1)  # a view: positions is contiguous
         pos_flat[coord_index] += self._coord_step.take(table)
-        flat += self._flat_step.take(table)
+        flat += self.flat_step.take(table)
         cells = flat + (state.map_index * self.n_cells)[:, None]
         reward = np.full(n_envs, STEP_PENALTY)
         on_source = self._on_source.take(cells)
@@ -346,7 +352,7 @@ class PlumeCore:
         if state.visited is not None:
             state.visited.reshape(-1)[flat + (np.arange(len(flat)) * self.n_cells)[:, None]] = True
         if sense is None:
-            state.readings = self._sense(self._fields_flat.take(cells), state.map_index, state.noise_k, rng)
+            state.readings = self.sense(self._fields_flat.take(cells), state.map_index, state.noise_k, rng)
         else:
             state.readings = sense(state)
         return terminated, truncated
@@ -360,7 +366,7 @@ class PlumeCore:
         if self.blocked is not None:
             delta = self._map_flat_step.take((flat + base) * N_ACTIONS + actions)
         else:
-            delta = self._flat_step.take(flat * N_ACTIONS + actions)
+            delta = self.flat_step.take(flat * N_ACTIONS + actions)
         new = flat + np.where(acting, delta, 0)
         if self.faults.collision_rule == "forbid":
             new = undo_shared_moves(flat, new)
@@ -451,7 +457,7 @@ class PlumeCore:
         A failed drone's row is unchanged: its actions are ignored, whatever they are."""
         if self.blocked is not None:
             return self._allowed[state.map_index[:, None], self.flat(state.positions)]
-        return self._inside[self.flat(state.positions)]
+        return self.inside[self.flat(state.positions)]
 
 
 def found_count(found: np.ndarray) -> np.ndarray:

@@ -1,4 +1,7 @@
-"""THE one place where env observations are scaled for the Q-networks.
+"""THE one place where env observations are scaled for the Q-networks, and the typed spec of them.
+
+``FeatureSpec`` names every input option of the learner; a model file stores it, and the policy,
+the Gymnasium wrappers and the evaluation of external policies all build their inputs from it.
 
 The env's joint observation is raw: per agent (reading g/m^3, x, y, z cell), optionally followed
 by the number of sources found. Readings span about 1e-300 .. 1e3 (the Gaussian plume's tails
@@ -14,72 +17,130 @@ upwind of me in this row"). A network cannot use such raw numbers, so every agen
 and every coordinate becomes cell / (cells - 1) in [0, 1] (0 on an axis of one cell). The found
 count, when the task has it, becomes found / n_sources. Order per agent: zero, coarse, fine, x, y, z.
 
-With ``previous`` (the delta_features option, beyond the paper) every agent also gets the change
-of its coarse and fine values since the previous step (x30 and x2, so one decade of concentration
-is about 0.1 and 0.25), 0 at an episode's first step: the along-track gradient, which an LSTM
-could compute itself but learns slowly.
+With ``delta`` (beyond the paper) every agent also gets the change of its coarse and fine values
+since the previous step (x30 and x2, so one decade of concentration is about 0.1 and 0.25), 0 at
+an episode's first step: the along-track gradient, which an LSTM could compute itself but learns
+slowly.
 
-With ``faults`` (the fault_features option) every drone's alive flag and message age follow
-(docs/faults.md): a failed drone's reading is the sentinel -1, which the scaling above reads as
-"no reading" (zero flag set), and the alive flag says why.
+With ``faults`` every drone's alive flag and message age follow (docs/faults.md): a failed
+drone's reading is the sentinel -1, which the scaling above reads as "no reading" (zero flag
+set), and the alive flag says why.
 
-With ``visits`` (the visit_features option, beyond the paper) every agent also gets, for each of
-its 6 moves, 1.0 if that move leads to a cell the swarm has already stood on in this episode (or
-off the grid), else 0.0: where the swarm has searched, which a drone's own log knows and an LSTM
-is slow to learn to remember. The visited cells are kept by the policy (QMemory.visited).
-With ``visit_reach`` > 1 the visited share of the corridor 2..reach cells ahead follows, and with
-``visit_global`` (issue 13) the visited share of the whole half of the grid beyond the drone's
-plane in each move's direction (1.0 where nothing lies beyond): where the unsearched space is,
-which a lone drone needs once its neighbourhood is searched.
+With ``visits`` (beyond the paper) every agent also gets, for each of its 6 moves, 1.0 if that
+move leads to a cell the swarm has already stood on in this episode (or off the grid), else 0.0:
+where the swarm has searched, which a drone's own log knows and an LSTM is slow to learn to
+remember. The visited cells are kept by the policy (QMemory.visited). With ``visit_reach`` > 1
+the visited share of the corridor 2..reach cells ahead follows, and with ``visit_global`` the
+visited share of the whole half of the grid beyond the drone's plane in each move's direction
+(1.0 where nothing lies beyond): where the unsearched space is, which a lone drone needs once its
+neighbourhood is searched.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import re
 from dataclasses import dataclass
 
 import numpy as np
 
 from plumetrace.envs.core import MOVES, OBS_PER_AGENT
-from plumetrace.errors import PlumetraceError
+from plumetrace.errors import PlumetraceError, check
 
 FEATURES_PER_AGENT = 6
 FINE_LOW, FINE_HIGH = -12.0, 4.0
-
-
-DELTA_PER_AGENT = 2
-
-
-FAULT_PER_AGENT = 2
+DELTA_SCALE = (30.0, 2.0)
+"""The delta features' factors for coarse and fine: one decade is about 0.1 and 0.25."""
 _DRONE_COLUMN = re.compile(r"a\d+\.")
 AGE_HORIZON = 16.0
 """Message ages are scaled by this many steps (and capped at 1): older news is simply old."""
+_BOUNDS = {"zero": (0.0, 1.0), "coarse": (0.0, 2.0), "fine": (-1.0, 1.0),
+           "delta_coarse": (-2 * DELTA_SCALE[0], 2 * DELTA_SCALE[0]),
+           "delta_fine": (-2 * DELTA_SCALE[1], 2 * DELTA_SCALE[1])}
+"""Range of a column by its key (name after the drone prefix); every other column is in [0, 1]."""
 
 
-def feature_size(n_agents: int, found_count: bool, delta: bool = False, visits: bool = False,
-                 visit_reach: int = 1, faults: bool = False, visit_global: bool = False) -> int:
-    """Length of the scaled joint observation."""
-    return len(feature_names(n_agents, found_count, delta, visits, visit_reach, faults, visit_global))
+@dataclass(frozen=True)
+class FeatureSpec:
+    """What a learner sees: the options of its input columns (see the module docstring)."""
 
+    found_count: bool = False
+    """The number of sources found / M follows the drones' columns (the task tells the count)."""
+    delta: bool = False
+    """Each drone's change of coarse and fine reading since the previous step."""
+    visits: bool = False
+    """Per drone and move: whether the move leads to a cell the swarm has stood on (or off the grid)."""
+    visit_reach: int = 1
+    """With visits and > 1: also the visited share of the cells 2..visit_reach moves away per move."""
+    visit_global: bool = False
+    """With visits: also the visited share of the half-grid beyond the drone's plane per move."""
+    faults: bool = False
+    """Every drone's alive flag and message age (all alive and current on a task without faults)."""
+    wind_frame: bool = False
+    """Cells are seen, and moves taken, in the wind's frame (the wind along +x; learning/frame.py)."""
 
-def _visit_groups(visit_reach: int, visit_global: bool) -> tuple[str, ...]:
-    return ("near",) + (("far",) if visit_reach > 1 else ()) + (("half",) if visit_global else ())
+    def __post_init__(self) -> None:
+        check(isinstance(self.visit_reach, int) and self.visit_reach >= 1,
+              f"feature visit_reach={self.visit_reach!r} must be an integer >= 1")
+        check(self.visits or not self.visit_global, "feature visit_global=true needs visits=true")
 
+    def to_dict(self) -> dict:
+        """Plain values for a model file."""
+        return dataclasses.asdict(self)
 
-def feature_names(n_agents: int, found_count: bool, delta: bool = False, visits: bool = False,
-                  visit_reach: int = 1, faults: bool = False, visit_global: bool = False) -> list[str]:
-    """The name of every column of ``scale_observation``'s output, in order (what lets a model
-    trained with fewer options start a run with more: train.init_from matches columns by name)."""
-    agents = range(n_agents)
-    names = [f"a{i}.{k}" for i in agents for k in ("zero", "coarse", "fine", "x", "y", "z")]
-    if delta:
-        names += [f"a{i}.delta_{k}" for i in agents for k in ("coarse", "fine")]
-    if visits:
-        groups = _visit_groups(visit_reach, visit_global)
-        names += [f"a{i}.visit_{g}{m}" for i in agents for g in groups for m in range(len(MOVES))]
-    if faults:
-        names += [f"a{i}.alive" for i in agents] + [f"a{i}.age" for i in agents]
-    return names + (["found"] if found_count else [])
+    @classmethod
+    def from_dict(cls, data: dict) -> "FeatureSpec":
+        """The spec a model file stores; an unknown key is refused in one line."""
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise PlumetraceError(f"unknown feature option {unknown[0]!r} (allowed: {', '.join(sorted(known))})")
+        return cls(**data)
+
+    @property
+    def visit_groups(self) -> tuple[str, ...]:
+        """The visit columns' groups per drone, 6 moves each (none without visits)."""
+        if not self.visits:
+            return ()
+        return ("near",) + (("far",) if self.visit_reach > 1 else ()) + (("half",) if self.visit_global else ())
+
+    def names(self, n_agents: int) -> list[str]:
+        """The name of every column of ``scale``'s output for an N-drone task, in order (what lets
+        a model trained with fewer options start a run with more: train.init_from matches columns
+        by name)."""
+        agents = range(n_agents)
+        names = [f"a{i}.{k}" for i in agents for k in ("zero", "coarse", "fine", "x", "y", "z")]
+        if self.delta:
+            names += [f"a{i}.delta_{k}" for i in agents for k in ("coarse", "fine")]
+        names += [f"a{i}.visit_{g}{m}" for i in agents for g in self.visit_groups for m in range(len(MOVES))]
+        if self.faults:
+            names += [f"a{i}.alive" for i in agents] + [f"a{i}.age" for i in agents]
+        return names + (["found"] if self.found_count else [])
+
+    def size(self, n_agents: int) -> int:
+        """Length of the scaled joint observation of an N-drone task."""
+        return len(self.names(n_agents))
+
+    def bounds(self, n_agents: int) -> tuple[np.ndarray, np.ndarray]:
+        """(low, high) float32 of every column (a Gymnasium Box's bounds)."""
+        ranges = [_BOUNDS.get(_DRONE_COLUMN.sub("", name, count=1), (0.0, 1.0)) for name in self.names(n_agents)]
+        low, high = np.array(ranges, dtype=np.float32).reshape(-1, 2).T
+        return low.copy(), high.copy()
+
+    def scale(self, obs: np.ndarray, n_agents: int, grid_shape, n_sources: int, found: np.ndarray | None = None,
+              previous: np.ndarray | None = None, first: np.ndarray | None = None,
+              visits: np.ndarray | None = None) -> np.ndarray:
+        """Raw joint observations (E, obs_size) -> the spec's features (E, size) float32.
+
+        ``found`` (E,) sources found, given exactly with ``found_count``; ``previous`` (E,
+        obs_size) the raw observations of the step before, exactly with ``delta`` (rows where
+        ``first`` (E,) is True get zero deltas); ``visits`` (neighbour_visits of the swarm's
+        visited cells), exactly with ``visits``. Cells are taken as given: a wind-frame model's
+        caller turns them first."""
+        for name, value, wanted in (("found", found, self.found_count), ("previous", previous, self.delta),
+                                    ("visits", visits, self.visits)):
+            check((value is not None) == wanted, f"features {self}: {name} must be given exactly when the spec has it")
+        return scale_observation(obs, n_agents, grid_shape, n_sources, found, previous, first, visits, self.faults)
 
 
 @dataclass(frozen=True)
@@ -102,7 +163,7 @@ class TeamLayout:
 
 
 def team_layout(names: list[str], n_agents: int) -> TeamLayout:
-    """The TeamLayout of the columns ``names`` (feature_names) of an N-drone task."""
+    """The TeamLayout of the columns ``names`` (FeatureSpec.names) of an N-drone task."""
     keys = tuple(name.split(".", 1)[1] for name in names if name.startswith("a0."))
     index = {name: i for i, name in enumerate(names)}
     missing = [f"a{i}.{k}" for i in range(n_agents) for k in keys if f"a{i}.{k}" not in index]
@@ -112,14 +173,6 @@ def team_layout(names: list[str], n_agents: int) -> TeamLayout:
     swarm = tuple(name for name in names if not _DRONE_COLUMN.match(name))
     return TeamLayout(keys, blocks.reshape(n_agents, len(keys)), swarm,
                       np.array([index[name] for name in swarm], dtype=np.int64))
-
-
-def columns_of(learner: dict, n_agents: int, found_count: bool) -> list[str]:
-    """feature_names of a model trained with the learner settings ``learner`` (a LearnerConfig's
-    fields, as a model file stores them; options it lacks are off) for an N-drone task."""
-    return feature_names(n_agents, found_count, bool(learner.get("delta_features")), bool(learner.get("visit_features")),
-                         int(learner.get("visit_reach", 1)), bool(learner.get("fault_features")),
-                         bool(learner.get("visit_global")))
 
 
 def fault_features(observation: np.ndarray, n_agents: int) -> np.ndarray:
@@ -195,18 +248,19 @@ def scale_observation(obs: np.ndarray, n_agents: int, grid_shape, n_sources: int
                       found: np.ndarray | None = None, previous: np.ndarray | None = None,
                       first: np.ndarray | None = None, visits: np.ndarray | None = None,
                       faults: bool = False) -> np.ndarray:
-    """Raw joint observations (E, obs_size) -> network features (E, feature_size) float32.
+    """Raw joint observations (E, obs_size) -> network features (E, F) float32.
 
-    ``found`` (E,) is the number of sources found, appended when given (the observe_found_count
-    option). ``previous`` (E, obs_size) raw observations of the step before add the delta
-    features; rows where ``first`` (E,) is True get zero deltas.
+    The kernel of FeatureSpec.scale. ``found`` (E,) is the number of sources found, appended when
+    given. ``previous`` (E, obs_size) raw observations of the step before add the delta features;
+    rows where ``first`` (E,) is True get zero deltas. ``visits`` (E, V) are appended as given,
+    and ``faults`` adds every drone's alive flag and message age.
     """
     out = _scale(obs, n_agents, grid_shape)
     if previous is not None:
         before = _scale(previous, n_agents, grid_shape)
         E = obs.shape[0]
         now3 = out.reshape(E, n_agents, FEATURES_PER_AGENT)
-        delta = (now3[:, :, 1:3] - before.reshape(E, n_agents, FEATURES_PER_AGENT)[:, :, 1:3]) * np.array([30.0, 2.0])
+        delta = (now3[:, :, 1:3] - before.reshape(E, n_agents, FEATURES_PER_AGENT)[:, :, 1:3]) * np.array(DELTA_SCALE)
         if first is not None:
             delta[np.asarray(first, dtype=bool)] = 0.0
         out = np.concatenate([out, delta.reshape(E, -1)], axis=1)

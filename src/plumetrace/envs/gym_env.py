@@ -8,15 +8,14 @@ from gymnasium import spaces
 
 from plumetrace.envs import render as draw
 from plumetrace.envs.build import episode_options, shell_core
-from plumetrace.envs.core import FIND_REWARD, N_ACTIONS, OBS_PER_AGENT, STEP_PENALTY, PlumeCore
+from plumetrace.envs.core import N_ACTIONS, OBS_PER_AGENT, PlumeCore
 from plumetrace.envs.faults import FAILED_READING
-from plumetrace.envs.sensors import SMALL_DRAW, Z_BOUND
-from plumetrace.errors import check
+from plumetrace.envs.single import SingleEpisode
+from plumetrace.errors import PlumetraceError, check
 
 RENDER_MODES = ("rgb_array", "ansi", "human")
 ACTION_MODES = ("multi", "joint")
 MAX_JOINT_ACTIONS = 6 ** 8
-Z_LIMIT = float(Z_BOUND)
 
 
 def reading_bound(core: PlumeCore) -> float:
@@ -129,10 +128,9 @@ class PlumeTraceEnv(gym.Env):
     "ansi": a text grid; "human": the text grid printed to stdout).
 
     ## Speed
-    One env steps in plain Python over the core's lookup tables (the core's batched NumPy path
-    costs ~100 us at one episode); resets go through the core. ``env.state`` is the core's
-    CoreState of the episode, brought up to date when read; the parity tests check that both
-    paths agree exactly, readings included.
+    One env steps through the core's one-episode path (:class:`SingleEpisode`: the core's rules
+    in plain Python, where NumPy's per-call overhead would dominate); ``env.state`` is the core's
+    CoreState of the episode, brought up to date when read.
 
     ## Info
     ``found`` (sources found so far), ``steps`` (joint steps taken), ``map_id`` (dataset id),
@@ -156,224 +154,77 @@ class PlumeTraceEnv(gym.Env):
         self.action_mode = action_mode
         self.action_space = action_space(self.n_agents, action_mode)
         self.observation_space = observation_space(self.core)
-        self._state = None
-        self._seen = None
-        self._setup_fast_path()
-
-    # ------------------------------------------------------------------ the one-episode fast path
-
-    def _setup_fast_path(self) -> None:
-        core = self.core
-        sensor = core.config.sensor
-        self._flat_step = core._flat_step.tolist() if core._flat_step.size <= 6_000_000 else core._flat_step
-        self._s0, self._s1 = int(core.strides[0]), int(core.strides[1])
-        self._literal = core.config.reward_rule == "paper_literal"
-        self._max_steps = core.config.max_steps
-        self._count_found = core.config.observe_found_count
-        self._n_sources = core.n_sources
-        # the paper and ideal sensors are read in Python; the others go through SensorConfig.read
-        self._plain_sensor = (sensor.background_std == 0 and sensor.detection_floor == 0
-                              and sensor.relative_floor == 0 and sensor.miss_probability == 0
-                              and self.n_agents < SMALL_DRAW)
-        self._noisy = sensor.noisy
-        self._faulty = core.faulty  # faults and no-fly cells step through the core itself
+        self.episode = SingleEpisode(self.core)
+        """The episode and its steps (the core's one-episode path)."""
         self._ready = False
         self._done = False
-        self._synced = True
-
-    def _load(self, state) -> None:
-        """Take the Python copy of a freshly reset one-episode CoreState."""
-        core = self.core
-        self._state = state
-        self._map = int(state.map_index[0])
-        self._field_row = core.fields[self._map]
-        self._sources = core.source_flat[self._map].tolist()
-        self._flat = core.flat(state.positions)[0].tolist()
-        self._found = [False] * self._n_sources
-        self._n_found = 0
-        self._steps = 0
-        self._k = float(state.noise_k[0])
-        self._readings = state.readings[0].tolist()
-        self._ready, self._done, self._synced = True, False, True
+        self._seen = None
 
     @property
     def state(self):
-        """The episode's CoreState (E = 1), up to date with the fast path; None before reset()."""
-        if not self._synced:
-            s = self._state
-            s.positions[0] = [self._cell(f) for f in self._flat]
-            s.readings[0] = self._readings
-            s.found[0] = self._found
-            s.steps[0] = self._steps
-            self._synced = True
-        return self._state
-
-    def _cell(self, f: int) -> tuple[int, int, int]:
-        x, rest = divmod(f, self._s0)
-        y, z = divmod(rest, self._s1)
-        return x, y, z
-
-    def _moves(self, action) -> list[int]:
-        """Per-drone moves of an action of this env's action space; anything else is refused."""
-        n = self.n_agents
-        if self.action_mode == "joint":
-            a = action
-            if isinstance(a, np.ndarray) and a.size == 1 and a.dtype.kind in "iu":
-                a = a.reshape(-1)[0]
-            check(isinstance(a, (int, np.integer)) and not isinstance(a, (bool, np.bool_))
-                  and 0 <= a < N_ACTIONS ** n,
-                  f"action {action!r} must be an integer in 0..{N_ACTIONS ** n - 1} (joint mode, 6**{n})")
-            return joint_to_moves(int(a), n)
-        if isinstance(action, np.ndarray):
-            check(action.dtype.kind in "iu" and action.size == n,
-                  f"action {action.tolist()!r} ({action.dtype}) must hold one move per drone: {n} integers in "
-                  f"0..{N_ACTIONS - 1}")
-            moves = action.reshape(-1).tolist()
-        elif isinstance(action, (list, tuple)):
-            check(len(action) == n and all(isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
-                                           for v in action),
-                  f"action {list(action)!r} must hold one move per drone: {n} integers in 0..{N_ACTIONS - 1}")
-            moves = [int(v) for v in action]
-        else:
-            check(n == 1 and isinstance(action, (int, np.integer)) and not isinstance(action, (bool, np.bool_)),
-                  f"action {action!r} must hold one move per drone: {n} integers in 0..{N_ACTIONS - 1}")
-            moves = [int(action)]
-        for m in moves:
-            check(0 <= m < N_ACTIONS, f"action {moves!r} must hold moves in 0..{N_ACTIONS - 1}")
-        return moves
+        """The episode's CoreState (E = 1), up to date; None before reset()."""
+        return self.episode.state
 
     # ------------------------------------------------------------------ Gymnasium API
 
     @property
     def map_id(self) -> int:
         """Dataset id of the current episode's map."""
-        return int(self.core.map_ids[self._map])
+        return int(self.core.map_ids[self.episode.map_index])
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Start an episode. ``options`` may fix ``map_index`` (into the env's maps), ``starts``
         ((N, 3) integer cells) and ``noise_k`` (finite, >= 0); the rest is drawn from
         ``self.np_random``. Unknown keys and bad values are refused."""
         super().reset(seed=seed)
-        opts = episode_options(options)
-        self._load(self.core.reset(1, self.np_random, **opts))
+        self.episode.reset(self.np_random, **episode_options(options))
+        self._ready, self._done = True, False
         if self.render_mode == "rgb_array":  # the cells each drone has been on, for the frame
             self._seen = np.zeros((self.n_agents, self.core.n_cells), dtype=bool)
-            self._seen[np.arange(self.n_agents), self._flat] = True
-        return self._observation(), self._info()
+            self._mark_seen()
+        return self.episode.observation(), self._info()
 
     def step(self, action):
         check(self._ready, "call reset() before step()")
         check(not self._done, "the episode has ended (terminated or truncated); call reset() before step()")
-        moves = self._moves(action)
-        if self._faulty:
-            return self._step_core(moves)
-        flat, fs, sources, found = self._flat, self._flat_step, self._sources, self._found
-        n_new = 0
-        on_source = False
-        for i, a in enumerate(moves):
-            f = flat[i]
-            f += fs[f * N_ACTIONS + a]
-            flat[i] = f
-            if f in sources:
-                on_source = True
-                for m, cell in enumerate(sources):
-                    if cell == f and not found[m]:
-                        found[m] = True
-                        n_new += 1
-        if n_new:
-            reward = FIND_REWARD * n_new
-            self._n_found += n_new
-        else:
-            reward = 0.0 if (on_source and self._literal) else STEP_PENALTY
-        self._steps += 1
-        terminated = self._n_found == self._n_sources
-        truncated = not terminated and self._steps >= self._max_steps
-        self._read()
-        self._synced = False
+        moves = action_moves(action, self.n_agents, self.action_mode)
+        reward, terminated, truncated = self.episode.step(moves, self.np_random)
         self._done = terminated or truncated
-        if self.render_mode == "rgb_array":
-            seen = self._seen
-            for i, f in enumerate(flat):
-                seen[i, f] = True
-        return self._observation(), float(reward), terminated, truncated, self._info()
+        if self._seen is not None:
+            self._mark_seen()
+        return self.episode.observation(), reward, terminated, truncated, self._info()
 
-    def _step_core(self, moves: list[int]):
-        """The step with faults: the core's own step at one episode, then the Python copies."""
-        state = self._state
-        reward, terminated, truncated = self.core.step(state, np.array([moves], dtype=np.int64), self.np_random)
-        self._flat = self.core.flat(state.positions)[0].tolist()
-        self._found = state.found[0].tolist()
-        self._n_found = int(state.found[0].sum())
-        self._steps = int(state.steps[0])
-        self._readings = state.readings[0].tolist()
-        self._done = bool(terminated[0] or truncated[0])
-        if self.render_mode == "rgb_array":
-            self._seen[np.arange(self.n_agents), self._flat] = True
-        return self._observation(), float(reward[0]), bool(terminated[0]), bool(truncated[0]), self._info()
-
-    def _read(self) -> None:
-        """The drones' readings at their cells: the same arithmetic and draws as SensorConfig.read
-        (for the plain sensors: float32 normals from the env's Generator, clipped as
-        sensors.standard_normal clips small draws; reading = max((z * k + 1) * C, 0))."""
-        row = self._field_row
-        conc = [row.item(f) for f in self._flat]
-        if not self._plain_sensor:
-            readings = self.core._sense(np.array([conc]), np.array([self._map]), np.array([self._k]), self.np_random)
-            self._readings = readings[0].tolist()
-            return
-        if not self._noisy:
-            self._readings = [c if c > 0.0 else 0.0 for c in conc]
-            return
-        k = self._k
-        z = self.np_random.standard_normal(self.n_agents, dtype=np.float32).tolist()
-        out = []
-        for zi, c in zip(z, conc):
-            zi = Z_LIMIT if zi > Z_LIMIT else (-Z_LIMIT if zi < -Z_LIMIT else zi)
-            r = (zi * k + 1.0) * c
-            out.append(r if r > 0.0 else 0.0)
-        self._readings = out
-
-    def _observation(self) -> np.ndarray:
-        if self._faulty:
-            return self.core.observation(self._state)[0]
-        values = []
-        for f, r in zip(self._flat, self._readings):
-            x, rest = divmod(f, self._s0)
-            y, z = divmod(rest, self._s1)
-            values += (r, x, y, z)
-        if self._count_found:
-            values.append(self._n_found)
-        return np.array(values, dtype=np.float64)
+    def _mark_seen(self) -> None:
+        seen = self._seen
+        for i, f in enumerate(self.episode.flat):
+            seen[i, f] = True
 
     def _info(self) -> dict:
-        info = {"found": self._n_found, "steps": self._steps, "map_id": self.map_id}
+        episode = self.episode
+        info = {"found": episode.n_found, "steps": episode.steps, "map_id": self.map_id}
         if self.action_mask_in_info:
-            info["action_mask"] = self._drone_masks().astype(np.int8)
-        if self._faulty:
-            state = self._state
+            info["action_mask"] = episode.action_mask().astype(np.int8)
+        if self.core.faulty:
+            state = episode.state
             info.update(alive=state.alive[0].copy(), moves=state.moves[0].copy(), collisions=int(state.collisions[0]))
         return info
-
-    def _drone_masks(self) -> np.ndarray:
-        """(N, 6) bool: the moves that stay on the grid and out of no-fly cells."""
-        return self.core.action_mask(self._state)[0] if self._faulty else self.core._inside[self._flat]
 
     def action_masks(self) -> np.ndarray:
         """The moves that stay on the grid (and out of no-fly cells), bool: (N, 6) per drone and move or, with
         ``action_mode="joint"``, (6**N,) per joint action (legal when every drone's move is).
         sb3-contrib's MaskablePPO calls this."""
         check(self._ready, "call reset() before action_masks()")
-        per_drone = self._drone_masks()
+        per_drone = self.episode.action_mask()
         return joint_mask(per_drone) if self.action_mode == "joint" else per_drone
 
     def render(self):
-        if self.render_mode is None or self._state is None:
+        if self.render_mode is None or not self._ready:
             return None
-        state = self.state
-        field = self.core.fields[self._map].reshape(tuple(self.core.grid_shape))
-        cells = self.core.source_cells[self._map]
+        state, index = self.state, self.episode.map_index
+        field = self.core.fields[index].reshape(tuple(self.core.grid_shape))
+        cells = self.core.source_cells[index]
         found = state.found[0]
-        header = f"map {self.map_id}  step {self._steps}  found {self._n_found}/{len(found)}"
+        header = f"map {self.map_id}  step {self.episode.steps}  found {self.episode.n_found}/{len(found)}"
         if self.render_mode in ("ansi", "human"):
             text = draw.ansi_view(field, cells, found, state.positions[0], header)
             if self.render_mode == "ansi":
@@ -381,6 +232,43 @@ class PlumeTraceEnv(gym.Env):
             print(text, end="")
             return None
         return draw.frame_rgb(field, cells, found, state.positions[0], self._seen)
+
+
+def action_moves(action, n_agents: int, action_mode: str) -> list[int]:
+    """Per-drone moves of an action of the env's action space; anything else is refused (the
+    messages are built only then: this runs every step)."""
+    if action_mode == "joint":
+        a = action
+        if isinstance(a, np.ndarray) and a.size == 1 and a.dtype.kind in "iu":
+            a = a.reshape(-1)[0]
+        if not (_is_integer(a) and 0 <= a < N_ACTIONS ** n_agents):
+            raise PlumetraceError(f"action {action!r} must be an integer in 0..{N_ACTIONS ** n_agents - 1} "
+                                  f"(joint mode, 6**{n_agents})")
+        return joint_to_moves(int(a), n_agents)
+    if isinstance(action, np.ndarray):
+        if not (action.dtype.kind in "iu" and action.size == n_agents):
+            raise PlumetraceError(f"action {action.tolist()!r} ({action.dtype}) {_one_move_each(n_agents)}")
+        moves = action.reshape(-1).tolist()
+    elif isinstance(action, (list, tuple)):
+        if not (len(action) == n_agents and all(_is_integer(v) for v in action)):
+            raise PlumetraceError(f"action {list(action)!r} {_one_move_each(n_agents)}")
+        moves = [int(v) for v in action]
+    else:
+        if not (n_agents == 1 and _is_integer(action)):
+            raise PlumetraceError(f"action {action!r} {_one_move_each(n_agents)}")
+        moves = [int(action)]
+    for m in moves:
+        if not 0 <= m < N_ACTIONS:
+            raise PlumetraceError(f"action {moves!r} must hold moves in 0..{N_ACTIONS - 1}")
+    return moves
+
+
+def _is_integer(value) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+
+def _one_move_each(n_agents: int) -> str:
+    return f"must hold one move per drone: {n_agents} integers in 0..{N_ACTIONS - 1}"
 
 
 def joint_to_moves(action: int, n_agents: int) -> list[int]:

@@ -11,10 +11,10 @@ negative. Beyond the paper, for realistic studies (all off by default):
 
 Order of operations per reading: multiplicative noise, additive background, clip at 0, floor,
 miss. The standard normals come from :func:`standard_normal`: NumPy's float32 ziggurat for small
-draws (one episode's readings: 1 us against 17 us for the transform below at 2 elements), a
-float32 Box-Muller transform of the Generator's uniforms for large batches (twice as fast as the
-float32 ziggurat at 32,768 elements; exact in law up to float32 resolution, so |z| is capped near
-5.8, i.e. 0.58 C at k = 0.10). Readings themselves are float64.
+draws (one episode's readings, where the transform's setup would dominate), a float32 Box-Muller
+transform of the Generator's uniforms for large batches, where it is the faster of the two (exact
+in law up to float32 resolution, so |z| is capped near 5.8, i.e. 0.58 C at k = 0.10). Readings
+themselves are float64.
 """
 
 from __future__ import annotations
@@ -34,6 +34,7 @@ Z_BOUND = np.float32(6.0)
 """No draw exceeds this in magnitude (the Box-Muller draws stay below 5.8)."""
 SMALL_DRAW = 256
 """Draws of fewer elements use NumPy's ziggurat, larger ones the Box-Muller transform."""
+_Z_LIMIT = float(Z_BOUND)
 
 
 def standard_normal(rng: np.random.Generator, shape) -> np.ndarray:
@@ -102,6 +103,12 @@ class SensorConfig:
         """Whether the multiplicative (paper) noise is on."""
         return self.noise_high > 0
 
+    @property
+    def plain(self) -> bool:
+        """Whether the multiplicative noise is all there is (no floors, background or misses)."""
+        return (self.background_std == 0 and self.detection_floor == 0 and self.relative_floor == 0
+                and self.miss_probability == 0)
+
     def draw_noise_level(self, n: int, rng: np.random.Generator) -> np.ndarray:
         """Per-episode k, shape (n,)."""
         return rng.uniform(self.noise_low, self.noise_high, size=n)
@@ -128,3 +135,17 @@ class SensorConfig:
         if self.miss_probability > 0:
             reading[rng.random(concentration.shape) < self.miss_probability] = 0.0
         return reading
+
+    def read_plain(self, concentration: list[float], noise_k: float, rng: np.random.Generator) -> list[float]:
+        """One episode's readings, for a ``plain`` sensor and fewer than SMALL_DRAW drones, in plain
+        Python: the same arithmetic and draws as ``read`` (float32 normals from ``rng``, clipped to
+        Z_BOUND; reading = max((z * k + 1) * C, 0)), without NumPy's per-call overhead."""
+        if not self.noisy:
+            return [c if c > 0.0 else 0.0 for c in concentration]
+        z = rng.standard_normal(len(concentration), dtype=np.float32).tolist()
+        out = []
+        for zi, c in zip(z, concentration):
+            zi = _Z_LIMIT if zi > _Z_LIMIT else (-_Z_LIMIT if zi < -_Z_LIMIT else zi)
+            r = (zi * noise_k + 1.0) * c
+            out.append(r if r > 0.0 else 0.0)
+        return out

@@ -13,7 +13,6 @@ over episodes.
 from __future__ import annotations
 
 import numpy as np
-from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
@@ -39,7 +38,8 @@ class PlumeTraceVectorEnv(VectorEnv):
                  observe_found_count: bool = False, action_mask_in_info: bool = False,
                  render_mode: str | None = None, scenario=None, max_episode_steps: int | None = None,
                  action_mode: str = "multi", faults=None):
-        check(isinstance(num_envs, (int, np.integer)) and num_envs >= 1, f"num_envs {num_envs!r} must be an integer >= 1")
+        check(isinstance(num_envs, (int, np.integer)) and num_envs >= 1,
+              f"num_envs {num_envs!r} must be an integer >= 1")
         check(action_mode in ACTION_MODES, f"action_mode {action_mode!r} is not one of {', '.join(ACTION_MODES)}")
         check(render_mode is None, f"render_mode {render_mode!r}: the vector env does not render; "
                                    "use PlumeTraceEnv for frames")

@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from plumetrace.envs.core import N_ACTIONS, OBS_PER_AGENT
+from plumetrace.envs.features import FeatureSpec, action_masks
 from plumetrace.errors import check
 from plumetrace.policies.base import TaskInfo
 
@@ -51,6 +52,9 @@ class ExternalPolicy:
         self.deterministic = bool(deterministic)
         self.n_agents = task.n_agents
         self.raw_size = task.n_agents * OBS_PER_AGENT + int(task.observe_found_count)
+        found = task.observe_found_count  # the wrappers' features of each featured observation
+        self._specs = {"features": FeatureSpec(found_count=found),
+                       "features+delta": FeatureSpec(found_count=found, delta=True)}
         if observation == "auto":
             observation = self._detect() if self.model else "raw"
         self.observation = observation
@@ -68,7 +72,6 @@ class ExternalPolicy:
     def _masks(self, observation) -> np.ndarray:
         """Per row the legal actions of the model's action space, flattened: (E, 6N) or (E, 6**N)."""
         from plumetrace.envs.gym_env import joint_mask
-        from plumetrace.envs.features import action_masks
 
         per_drone = action_masks(np.asarray(observation), self.n_agents, self.task.grid_shape)  # (E, N, 6)
         if self._joint:
@@ -76,19 +79,15 @@ class ExternalPolicy:
         return per_drone.reshape(len(per_drone), -1)
 
     def _detect(self) -> str:
-        from plumetrace.envs.features import feature_size
-
         space = getattr(self.policy, "observation_space", None)
         shape = getattr(space, "shape", None)
         if shape is None:
             return "raw"
-        found = self.task.observe_found_count
-        sizes = {(self.raw_size,): "raw", (feature_size(self.n_agents, found),): "features",
-                 (feature_size(self.n_agents, found, delta=True),): "features+delta"}
+        plain, delta = (self._specs[name].size(self.n_agents) for name in ("features", "features+delta"))
+        sizes = {(self.raw_size,): "raw", (plain,): "features", (delta,): "features+delta"}
         check(tuple(shape) in sizes,
               f"the model's observation space has shape {tuple(shape)}; this suite's raw observation has "
-              f"{self.raw_size} values and its features {feature_size(self.n_agents, found)} "
-              f"(or {feature_size(self.n_agents, found, delta=True)} with delta)")
+              f"{self.raw_size} values and its features {plain} (or {delta} with delta)")
         return sizes[tuple(shape)]
 
     # ------------------------------------------------------------------ the Policy protocol
@@ -121,15 +120,13 @@ class ExternalPolicy:
     def _observe(self, observation, memory, episode_start):
         if self.observation == "raw":
             return observation
-        from plumetrace.envs.features import scale_observation
-
+        spec = self._specs[self.observation]
         raw = np.asarray(observation, dtype=np.float64)
-        found = raw[:, self.n_agents * OBS_PER_AGENT] if self.task.observe_found_count else None
-        delta = self.observation == "features+delta"
-        previous = (raw if memory["previous"] is None else memory["previous"]) if delta else None
-        memory["previous"] = raw if delta else None
-        return scale_observation(raw, self.n_agents, self.task.grid_shape, self.task.n_sources, found=found,
-                                 previous=previous, first=np.asarray(episode_start) if delta else None)
+        found = raw[:, self.n_agents * OBS_PER_AGENT] if spec.found_count else None
+        previous = (raw if memory["previous"] is None else memory["previous"]) if spec.delta else None
+        memory["previous"] = raw if spec.delta else None
+        return spec.scale(raw, self.n_agents, self.task.grid_shape, self.task.n_sources, found=found,
+                          previous=previous, first=np.asarray(episode_start) if spec.delta else None)
 
     def _moves(self, actions, n_rows: int) -> np.ndarray:
         """(E, N) int64 moves from (E, N) moves or (E,) joint actions."""

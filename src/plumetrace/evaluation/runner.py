@@ -23,7 +23,7 @@ generator), so it too gives the same results for any layout (tested). Other poli
 random numbers, and learned policies whose network arithmetic can differ in the last bits between
 batch sizes (which can flip a near-tie of Q-values), may still depend on the layout; every result
 therefore records it (``EpisodeResults.layout``, and the result file's ``layout``), and
-``plumetrace evaluate --workers`` no longer changes the batch size.
+``plumetrace evaluate --workers`` does not change the batch size.
 """
 
 from __future__ import annotations
@@ -210,49 +210,60 @@ def _run_batch(policy: Policy, core: PlumeCore, suite: Suite, rows: np.ndarray, 
         policy.rng = own
 
 
-def _play(policy, core, suite, rows, record_paths, keyed) -> dict:
-    E = len(rows)
-    sensor = core.config.sensor
-    seeds = suite.noise_seeds[rows]
-    noise = EpisodeNoise(seeds)
-    scratch = np.random.default_rng(0)  # the core draws nothing from it: readings and dropouts are keyed
-    field_max = core.field_max[suite.map_ids[rows]]
-    state = core.reset(E, scratch, map_index=suite.map_ids[rows], starts=suite.starts[rows],
-                       noise_k=noise_levels(seeds, sensor.noise_low, sensor.noise_high),
-                       fail_steps=None if suite.fail_steps is None else suite.fail_steps[rows],
-                       sense=lambda s: _readings(core, s, field_max, noise.at(0)))
-    dropout = suite.faults.dropout_probability
-    memory = policy.initial_state(E)
-    select = None if record_paths else getattr(policy, "select_rows", None)
-    live = np.arange(E)  # batch row of each row of the (possibly compacted) state
-    episode_start = np.ones(E, dtype=bool)
-    visited = np.zeros((E, core.n_cells), dtype=bool)
-    _mark(visited, live, core.flat(state.positions))
-    done = np.zeros(E, dtype=bool)  # per row of the state
-    res = {"success": np.zeros(E, dtype=bool), "steps": np.full(E, suite.max_steps, dtype=np.int64),
-           "reward": np.zeros(E), "found": np.zeros(E, dtype=np.int64), "collisions": np.zeros(E, dtype=np.int64),
-           "moves": np.zeros(E, dtype=np.int64), "alive": np.full(E, suite.n_agents, dtype=np.int64)}
-    trail = [state.positions.copy()] if record_paths else None
-    flat = core.flat(state.positions)
-    for t in range(suite.max_steps):
-        if keyed is not None:
-            policy.rng = keyed.at(t)
-        actions, memory = policy.act(core.observation(state), memory, episode_start, state)
-        episode_start = np.zeros(len(live), dtype=bool)
+class _Batch:
+    """The episodes of one batch in play: the core's state of the rows still in it, the policy's
+    memory, the keyed noise and the results so far (indexed by batch row)."""
+
+    def __init__(self, policy, core: PlumeCore, suite: Suite, rows: np.ndarray, keyed: EpisodeRandom | None):
+        E = len(rows)
+        self.core, self.keyed = core, keyed
+        self.seeds = suite.noise_seeds[rows]
+        self.noise = EpisodeNoise(self.seeds)
+        self.scratch = np.random.default_rng(0)  # the core draws nothing from it: readings and dropouts are keyed
+        self.field_max = core.field_max[suite.map_ids[rows]]
+        sensor = core.config.sensor
+        self.state = core.reset(E, self.scratch, map_index=suite.map_ids[rows], starts=suite.starts[rows],
+                                noise_k=noise_levels(self.seeds, sensor.noise_low, sensor.noise_high),
+                                fail_steps=None if suite.fail_steps is None else suite.fail_steps[rows],
+                                sense=lambda s: _readings(core, s, self.field_max, self.noise.at(0)))
+        self.memory = policy.initial_state(E)
+        self.live = np.arange(E)  # batch row of each row of the (possibly compacted) state
+        self.episode_start = np.ones(E, dtype=bool)
+        self.done = np.zeros(E, dtype=bool)  # per row of the state
+        self.flat = core.flat(self.state.positions)
+        self.visited = np.zeros((E, core.n_cells), dtype=bool)
+        _mark(self.visited, self.live, self.flat)
+        self.results = {"success": np.zeros(E, dtype=bool), "steps": np.full(E, suite.max_steps, dtype=np.int64),
+                        "reward": np.zeros(E), "found": np.zeros(E, dtype=np.int64),
+                        "collisions": np.zeros(E, dtype=np.int64), "moves": np.zeros(E, dtype=np.int64),
+                        "alive": np.full(E, suite.n_agents, dtype=np.int64)}
+
+    def step(self, policy, t: int, dropout: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The policy's actions and the core's step ``t``; returns reward, terminated, truncated and
+        which drones were flying before the step."""
+        core, state = self.core, self.state
+        if self.keyed is not None:
+            policy.rng = self.keyed.at(t)
+        actions, self.memory = policy.act(core.observation(state), self.memory, self.episode_start, state)
+        self.episode_start = np.zeros(len(self.live), dtype=bool)
         flying = state.alive  # before the step: a pair with a drone flying collides, two wrecks do not
-        noise.at(t + 1)
-        dropped = episode_dropouts(noise, flat.shape, dropout) if dropout > 0 else None
-        reward, terminated, truncated = core.step(state, np.asarray(actions, dtype=np.int64), scratch, dropped=dropped,
-                                                  sense=lambda s: _readings(core, s, field_max, noise))
-        previous, flat = flat, core.flat(state.positions)
+        self.noise.at(t + 1)
+        dropped = episode_dropouts(self.noise, self.flat.shape, dropout) if dropout > 0 else None
+        reward, terminated, truncated = core.step(state, np.asarray(actions, dtype=np.int64), self.scratch,
+                                                  dropped=dropped,
+                                                  sense=lambda s: _readings(core, s, self.field_max, self.noise))
+        return reward, terminated, truncated, flying
+
+    def record(self, t: int, reward, terminated, truncated, flying) -> None:
+        """Add step ``t``'s outcome to the rows still running; freeze the rows that ended in it."""
+        res, state, live, done = self.results, self.state, self.live, self.done
+        previous, self.flat = self.flat, self.core.flat(state.positions)
         active = np.flatnonzero(~done)
         rows_active = live[active]
         res["reward"][rows_active] += reward[active]
-        res["moves"][rows_active] += moved_count(flat, previous)[active]
-        res["collisions"][rows_active] += collision_pairs(flat, flying)[active]
-        _mark(visited, rows_active, flat[active])
-        if trail is not None:
-            trail.append(state.positions.copy())
+        res["moves"][rows_active] += moved_count(self.flat, previous)[active]
+        res["collisions"][rows_active] += collision_pairs(self.flat, flying)[active]
+        _mark(self.visited, rows_active, self.flat[active])
         ended = ~done & (terminated | truncated)
         res["steps"][live[ended]] = t + 1
         res["success"][live[ended]] = terminated[ended]
@@ -260,21 +271,38 @@ def _play(policy, core, suite, rows, record_paths, keyed) -> dict:
         if state.alive is not None:
             res["alive"][live[ended]] = state.alive[ended].sum(axis=1)
         done |= ended
-        if done.all():
+
+    def compact(self, select) -> None:
+        """Drop the ended rows from the state, the policy's memory and the keyed draws."""
+        keep = np.flatnonzero(~self.done)
+        self.memory = select(self.memory, keep)
+        self.state = _select_state(self.state, keep)
+        if self.keyed is not None:
+            self.keyed = self.keyed.select(keep)
+        self.noise = EpisodeNoise(self.seeds[self.live[keep]])
+        self.field_max, self.live, self.done = self.field_max[keep], self.live[keep], self.done[keep]
+        self.episode_start, self.flat = self.episode_start[keep], self.flat[keep]
+
+
+def _play(policy, core, suite, rows, record_paths, keyed) -> dict:
+    """The batch's episodes from reset to the last one's end (or the suite's cap)."""
+    batch = _Batch(policy, core, suite, rows, keyed)
+    select = None if record_paths else getattr(policy, "select_rows", None)
+    dropout = suite.faults.dropout_probability
+    trail = [batch.state.positions.copy()] if record_paths else None
+    for t in range(suite.max_steps):
+        batch.record(t, *batch.step(policy, t, dropout))
+        if trail is not None:
+            trail.append(batch.state.positions.copy())
+        if batch.done.all():
             break
-        if select is not None and done.sum() * 4 >= len(done):
-            keep = np.flatnonzero(~done)
-            memory = select(memory, keep)
-            state = _select_state(state, keep)
-            if keyed is not None:
-                keyed = keyed.select(keep)
-            noise = EpisodeNoise(seeds[live[keep]])
-            field_max, live, done, episode_start = field_max[keep], live[keep], done[keep], episode_start[keep]
-            flat = flat[keep]
-    res["visited_share"] = visited.sum(axis=1) / visited.shape[1]
+        if select is not None and batch.done.sum() * 4 >= len(batch.done):
+            batch.compact(select)
+    res = batch.results
+    res["visited_share"] = batch.visited.sum(axis=1) / batch.visited.shape[1]
     if trail is not None:
         stacked = np.stack(trail, axis=1)  # (E, T + 1, N, 3)
-        res["paths"] = [stacked[i, : res["steps"][i] + 1] for i in range(E)]
+        res["paths"] = [stacked[i, : res["steps"][i] + 1] for i in range(len(rows))]
     return res
 
 

@@ -1,18 +1,16 @@
-"""``plumetrace simulate``: one episode of a policy on one map, drawn as a 3-D trajectory
-figure (PNG) and an animated GIF of the swarm (reports.trajectory)."""
+"""One episode of a policy on one map, with the swarm's path recorded: the suite of that one
+episode, the run and its record (what ``plumetrace simulate`` draws and writes to episode.json)."""
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
 from plumetrace.envs.faults import draw_failure_steps, resolve_profile
 from plumetrace.errors import check
-from plumetrace.evaluation.runner import run_suite
+from plumetrace.evaluation.runner import EpisodeResults, run_suite
 from plumetrace.evaluation.suite import Suite, draw_starts
-from plumetrace.files import write_text
 from plumetrace.scenarios.dataset import MapDataset
 from plumetrace.seeding import Streams
 
@@ -44,50 +42,26 @@ def found_steps(path: np.ndarray, cells: np.ndarray) -> np.ndarray:
     return np.where(on.any(0), on.argmax(0) + 1, -1)
 
 
-def _scenario(args) -> tuple[MapDataset, int, str]:
-    from plumetrace.scenarios import default_dataset, load
+class EpisodeRun(NamedTuple):
+    """One recorded episode: the runner's results, the path (T+1, N, 3), the step each source was
+    found at (-1 never) and the episode's record (a JSON-ready dict)."""
 
-    if args.scenario:
-        path = Path(args.scenario)
-        if path.suffix == ".npz":
-            return load(path), 0, str(path)
-        from plumetrace.scenarios.scenario_file import load_scenario
-
-        return load_scenario(path), 0, str(path)
-    dataset = load(args.dataset) if args.dataset else default_dataset()
-    return dataset, int(args.map), args.dataset or "default"
+    results: EpisodeResults
+    path: np.ndarray
+    found: np.ndarray
+    record: dict
 
 
-def simulate(args) -> dict[str, Path]:
-    """Run the episode and write trajectory.png, trajectory.gif and episode.json to args.out."""
-    from plumetrace.reports.trajectory import trajectory_animation, trajectory_figure
-
-    dataset, map_id, label = _scenario(args)
-    suite = one_episode_suite(dataset, map_id, args.agents, args.max_steps, args.seed, args.sensor, label,
-                              getattr(args, "faults", "none"))
-    from plumetrace.evaluation.commands import _policy_from_args
-
-    policy, name = _policy_from_args(args, suite, dataset)
-    if hasattr(policy, "record_belief"):  # the Bayesian planner: also draw its belief
-        policy.record_belief = True
+def simulate_episode(policy, suite: Suite, dataset: MapDataset, name: str) -> EpisodeRun:
+    """Run the one episode of ``suite`` with its path recorded."""
+    map_id = int(suite.map_ids[0])
     results = run_suite(policy, suite, dataset, progress=False, record_paths=True, name=name)
     path = results.paths[0]
     found = found_steps(path, dataset.cells[map_id])
-    out = Path(args.out)
-    title = (f"{name} on map {map_id}: {'all found' if results.success[0] else 'not all found'} "
-             f"in {int(results.steps[0])} steps (oracle {int(results.oracle_steps[0])})")
-    paths = {"figure": trajectory_figure(dataset, map_id, path, found, out=out / "trajectory.png", title=title),
-             "animation": trajectory_animation(dataset, map_id, path, found, out=out / "trajectory.gif")}
-    record = {"policy": name, "map_id": map_id, "dataset": label, "success": bool(results.success[0]),
+    record = {"policy": name, "map_id": map_id, "dataset": suite.dataset_label, "success": bool(results.success[0]),
               "steps": int(results.steps[0]), "oracle_steps": int(results.oracle_steps[0]),
               "reward": float(results.reward[0]), "found_steps": found.tolist(), "path": path.tolist()}
     if suite.faults.enabled:
         record.update(faults=suite.fault_profile, fail_steps=suite.fail_steps[0].tolist(),
                       alive=int(results.alive[0]), collisions=int(results.collisions[0]), moves=int(results.moves[0]))
-    if getattr(policy, "belief_history", None):
-        from plumetrace.reports.belief import belief_figure
-
-        paths["belief"] = belief_figure(dataset, map_id, path, policy.belief_history, out=out / "belief.png")
-    paths["episode"] = out / "episode.json"
-    write_text(paths["episode"], json.dumps(record) + "\n")
-    return paths
+    return EpisodeRun(results, path, found, record)

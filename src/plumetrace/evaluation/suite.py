@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -78,6 +78,12 @@ class Suite:
     @property
     def n_episodes(self) -> int:
         return int(self.map_ids.shape[0])
+
+    def select(self, keep: slice | np.ndarray) -> "Suite":
+        """The suite of the episodes ``keep`` (a slice or an index array), in order: a suite
+        file's first episodes are ``suite.select(slice(0, n))``."""
+        return replace(self, map_ids=self.map_ids[keep], starts=self.starts[keep], noise_seeds=self.noise_seeds[keep],
+                       fail_steps=None if self.fail_steps is None else self.fail_steps[keep])
 
     def fingerprint(self) -> str:
         """Short content hash naming this suite in results: the episodes, the protocol and the

@@ -8,11 +8,11 @@
 - Table 3: ADDRQN at N = 1..5 (or the sizes given) x K seeds.
 
 A trial is an ordinary run folder, ``DIR/trials/NAME`` (``NAME`` = ``ALGO-nN-sSEED``), trained by
-``learning.trainer.train`` exactly as ``plumetrace train`` does, then its ``best.pt`` is played on
+``training.train`` exactly as ``plumetrace train`` does, then its ``best.pt`` is played on
 the default test suite for N (seed 0, cap 1000, ``test_episodes`` episodes; the run's own dataset).
 The trial writes its record to ``DIR/trials/NAME/trial.json`` last: a trial with that file is
 finished, whatever Ray's own experiment state says, so ``--resume`` keeps it and reruns none of
-them. A trial killed while training continues from its checkpoint (``trainer.resume``), one
+them. A trial killed while training continues from its checkpoint (``training.resume``), one
 killed while evaluating is only evaluated again.
 
 Trials run as Ray Tune trials of one CPU each: by default on a local Ray started for the sweep with
@@ -97,7 +97,7 @@ class Trial:
 
 def check_settings(s: Settings) -> None:
     """One-line errors for settings no sweep can run."""
-    from plumetrace.learning.config import preset_names
+    from plumetrace.training.config import preset_names
 
     check(s.table in TABLES, f"table {s.table!r} is not one of {', '.join(TABLES)}")
     check(s.preset in preset_names(), f"--preset {s.preset!r} is not one of {', '.join(preset_names())}")
@@ -124,7 +124,7 @@ def plan(s: Settings) -> list[Trial]:
 
 def run_config_of(trial: Trial):
     """The RunConfig of a trial (as ``plumetrace train --algo A --preset P --agents N --seed S``)."""
-    from plumetrace.learning.config import run_config
+    from plumetrace.training.config import run_config
 
     return run_config(trial.algo, trial.settings["preset"], n_agents=trial.agents, seed=trial.seed,
                       overrides=trial.run_overrides())
@@ -156,7 +156,7 @@ def run_trial(spec: dict) -> dict:
     from plumetrace.evaluation.runner import run_suite, suite_task
     from plumetrace.files import write_text
     from plumetrace.learning.policy import load_policy
-    from plumetrace.learning.trainer import PAUSES, load_run_config, resume, train
+    from plumetrace.training.loop import PAUSES, load_run_config, resume, train
     from plumetrace.reports.tables import machine
 
     trial = Trial(**spec["trial"])
@@ -188,7 +188,7 @@ def run_trial(spec: dict) -> dict:
               "val/best_success_rate": (summary.get("best") or {}).get("success_rate"),
               "val/best_steps_mean": (summary.get("best") or {}).get("steps_mean"),
               "suite": suite.fingerprint(), "dataset": config.train.dataset,
-              "demo_episodes": config.train.demo_episodes, "machine": machine(), "how": how,
+              "machine": machine(), "how": how,
               "trial_wall_s": time.perf_counter() - start, "settings": trial.settings, **summarize(results)}
     write_text(folder / TRIAL_FILE, json.dumps(record, indent=2) + "\n")
     return record

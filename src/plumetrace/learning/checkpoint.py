@@ -1,11 +1,11 @@
 """Files of the learners, always written atomically (temporary file, then rename).
 
 - A *model file* (``best.pt``, ``final.pt``, models/...): what acting needs -- the online network's
-  weights, the learner settings, the task it was trained for and the features it expects. Plain
-  tensors and Python scalars only, so it loads with ``torch.load(weights_only=True)``.
-- A *run checkpoint* (``checkpoint.pt``): everything a stopped run needs to continue exactly as
-  if it had not stopped -- learner (online, target, Adam), replay buffer, env batch state, actor
-  memory, every random stream, counters and the metrics rows written so far.
+  weights, the learner settings, the task it was trained for and the features it expects (its
+  FeatureSpec as a table; files written before it was stored imply it by their learner settings,
+  learning/qlearner.py ``saved_features``). Plain tensors and Python scalars only, so it loads
+  with ``torch.load(weights_only=True)``.
+- A *run checkpoint* (``checkpoint.pt``) is the training loop's: training/run_folder.py.
 """
 
 from __future__ import annotations
@@ -14,11 +14,11 @@ from pathlib import Path
 
 import torch
 
+from plumetrace.envs.features import FeatureSpec
 from plumetrace.errors import PlumetraceError, check
 from plumetrace.files import atomic_write
 
 MODEL_FORMAT = "plumetrace-qmodel"
-CHECKPOINT_FORMAT = "plumetrace-run-checkpoint"
 VERSION = 1
 
 
@@ -28,13 +28,15 @@ def _save(obj, path: Path) -> Path:
 
 
 def save_model(path, state_dict: dict, learner: dict, n_agents: int, n_features: int, found_count: bool,
-               grid_shape, extra: dict | None = None) -> Path:
+               grid_shape, features: FeatureSpec | None = None, extra: dict | None = None) -> Path:
     """Write a model file (see the module docstring)."""
     obj = {"format": MODEL_FORMAT, "version": VERSION,
            "state_dict": {k: v.detach().clone() for k, v in state_dict.items()},
            "learner": dict(learner), "n_agents": int(n_agents), "n_features": int(n_features),
            "found_count": bool(found_count), "grid_shape": [int(g) for g in grid_shape],
            "extra": extra or {}}
+    if features is not None:
+        obj["features"] = features.to_dict()
     return _save(obj, path)
 
 
@@ -51,23 +53,4 @@ def load_model(path) -> dict:
           f"file {str(path)!r} is not a plumetrace model file (a run checkpoint? use best.pt or final.pt)")
     check(obj.get("version") == VERSION,
           f"model file {str(path)!r} has version {obj.get('version')!r}; this plumetrace reads {VERSION}")
-    return obj
-
-
-def save_checkpoint(path, state: dict) -> Path:
-    """Write a run checkpoint (see the module docstring)."""
-    return _save({"format": CHECKPOINT_FORMAT, "version": VERSION, **state}, path)
-
-
-def load_checkpoint(path) -> dict:
-    """Read a run checkpoint written by save_checkpoint."""
-    path = Path(path)
-    check(path.is_file(), f"checkpoint {str(path)!r} does not exist (nothing to resume)")
-    try:
-        obj = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as exc:  # noqa: BLE001
-        raise PlumetraceError(f"checkpoint {str(path)!r} is damaged ({type(exc).__name__})") from None
-    check(isinstance(obj, dict) and obj.get("format") == CHECKPOINT_FORMAT,
-          f"file {str(path)!r} is not a plumetrace run checkpoint")
-    check(obj.get("version") == VERSION, f"checkpoint {str(path)!r} has version {obj.get('version')!r}")
     return obj

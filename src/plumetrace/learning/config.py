@@ -1,108 +1,96 @@
-"""Run configs of the learners: algorithm flags x hyper-parameter preset x overrides.
+"""Settings of the Q-learner: network shape, update rule and input options.
 
-    config = run_config("addrqn", "fast", n_agents=2, seed=0, overrides=["learner.lr=3e-4"])
-
-``presets/learners.toml`` holds ``[algos.NAME]`` (the three flags of each named learner) and
-``[presets.NAME.learner]`` / ``[presets.NAME.train]`` (hyper-parameters). An override is
-``key=value`` with key ``learner.FIELD``, ``train.FIELD`` or a bare FIELD name (unique across
-both); the value is parsed as TOML (``true``, ``3e-4``, ``"paper"``) or taken as a string.
-Unknown keys and bad values are one-line PlumetraceErrors.
+Plain data with no torch, so the training config and the CLI's ``--help`` can read them without
+loading the networks. The learner that uses them is learning/qlearner.py.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import tomllib
-from dataclasses import dataclass, field
+import math
+from dataclasses import dataclass
 
-from plumetrace.config import build_dataclass, load_preset, section, to_plain
-from plumetrace.errors import PlumetraceError, check
-from plumetrace.learning.qlearner import LearnerConfig
-from plumetrace.learning.trainer_config import TrainConfig
+from plumetrace.errors import check
 
-PRESET_FILE = "learners"
-ALGOS = ("dqn", "drqn", "ddrqn", "adrqn", "addrqn")
+LOSSES = ("mse", "huber")
 
 
 @dataclass(frozen=True)
-class RunConfig:
-    """Everything one training run is made of (saved beside the run as config.toml)."""
+class LearnerConfig:
+    """Network and update settings of the Q-learner (presets in presets/learners.toml)."""
 
-    algo: str = "addrqn"
-    """Named learner: dqn, drqn, ddrqn, adrqn or addrqn."""
-    preset: str = "fast"
-    """Hyper-parameter preset it started from."""
-    seed: int = 0
-    """Root seed of every random stream."""
-    learner: LearnerConfig = field(default_factory=LearnerConfig)
-    """Network and update settings."""
-    train: TrainConfig = field(default_factory=TrainConfig)
-    """Collection, budget, validation and logging settings."""
+    recurrent: bool = True
+    """LSTM over the action-observation history (else a feed-forward layer on the current input)."""
+    double: bool = True
+    """Double-Q target (online argmax, target value; Eq. ddrqn-loss) instead of the target max."""
+    action_input: bool = True
+    """Feed the agent's previous action (embedded one-hot) to the network (paper Fig. 3)."""
+    hidden: int = 1024
+    """LSTM (or dense) hidden units per agent (paper: 1024)."""
+    embed: int = 64
+    """Observation embedding units per agent."""
+    action_embed: int = 16
+    """Previous-action embedding units per agent (with action_input)."""
+    lr: float = 0.001
+    """Adam learning rate (paper: 0.001)."""
+    gamma: float = 0.999
+    """Discount factor (paper: 0.999)."""
+    tau: float = 0.01
+    """Soft target update rate (paper: 0.01)."""
+    batch_size: int = 768
+    """Windows per agent per update (paper: 768)."""
+    seq_len: int = 75
+    """Trained transitions per window (paper: 75)."""
+    burn_in: int = 0
+    """Extra leading transitions per window that only warm up the LSTM state (0: zero state)."""
+    n_step: int = 1
+    """Return horizon of the targets (1 = the paper's one-step target)."""
+    loss: str = "mse"
+    """TD loss: "mse" (the paper's) or "huber"."""
+    grad_clip: float = 0.0
+    """Clip the global gradient norm to this value (0 = off, the paper)."""
+    delta_features: bool = False
+    """Add each agent's change of log reading since the previous step to the input (beyond the paper)."""
+    mask_invalid: bool = False
+    """Leave moves off the grid out of greedy choices, exploration and targets (beyond the paper)."""
+    visit_features: bool = False
+    """Tell each agent which of its moves lead to cells the swarm has visited (features.py; beyond the paper)."""
+    visit_reach: int = 1
+    """With visit_features: also the visited share of the cells 2..visit_reach moves away per direction."""
+    visit_global: bool = False
+    """With visit_features: also the visited share of the half-grid beyond each move (features.py)."""
+    fault_features: bool = False
+    """Tell each agent every drone's alive flag and message age (docs/faults.md; all alive and
+    current when the task has no faults), so a model can work on after a teammate fails."""
+    shared: bool = False
+    """One network for every agent, with a learned agent-index embedding (beyond the paper)."""
+    teammates: bool = False
+    """With shared: the permutation-invariant teammate encoder instead of the agent index and the
+    joint input layer (networks.py), so one model acts for any team size (docs/faults.md)."""
+    layer_norm: bool = False
+    """LayerNorm on the embedding and the LSTM output, as in PQN (beyond the paper)."""
+    wind_frame: bool = False
+    """Observe and act in the wind's frame, turned by the anemometer's heading (learning/frame.py)."""
+    lam: float = 0.65
+    """lambda of the Q(lambda) targets of the rollout path (the replay path uses n_step)."""
+    reward_scale: float = 1.0
+    """Rewards are multiplied by this in the targets (the task's reward is reported unscaled)."""
+    average_policy: bool = False
+    """Validate and save the Polyak average of the online weights (the target network, rate tau)
+    instead of the latest weights: a steadier greedy policy (beyond the paper)."""
 
-    def to_dict(self) -> dict:
-        return to_plain(self)
-
-    @classmethod
-    def from_dict(cls, data: dict) -> "RunConfig":
-        return build_dataclass(cls, data, where="run")
-
-
-def preset_names() -> list[str]:
-    return sorted(section(load_preset(PRESET_FILE), "presets"))
-
-
-def run_config(algo: str, preset: str = "fast", n_agents: int | None = None, seed: int = 0,
-               overrides: list[str] | tuple[str, ...] = ()) -> RunConfig:
-    """The resolved config of a run (see the module docstring)."""
-    data = load_preset(PRESET_FILE)
-    algos, presets = section(data, "algos"), section(data, "presets")
-    check(algo in algos, f"algo {algo!r} is not one of {', '.join(algos)}")
-    check(preset in presets, f"preset {preset!r} is not one of {', '.join(presets)}")
-    learner = {**section(presets[preset], "learner", required=False), **algos[algo]}
-    train = dict(section(presets[preset], "train", required=False))
-    if n_agents is not None:
-        train["n_agents"] = n_agents
-    tables = {"learner": learner, "train": train}
-    for item in overrides:
-        apply_override(tables, item)
-    return RunConfig(algo=algo, preset=preset, seed=seed,
-                     learner=build_dataclass(LearnerConfig, tables["learner"], where="learner"),
-                     train=build_dataclass(TrainConfig, tables["train"], where="train"))
-
-
-def apply_override(tables: dict, item: str) -> None:
-    """Apply one ``key=value`` override to {"learner": {...}, "train": {...}} in place."""
-    check("=" in item, f"override {item!r} must look like key=value")
-    key, text = (s.strip() for s in item.split("=", 1))
-    owners = {"learner": LearnerConfig, "train": TrainConfig}
-    if "." in key:
-        table, name = key.split(".", 1)
-        check(table in owners, f"unknown config key {key!r} (tables: learner, train)")
-    else:
-        hits = [t for t, cls in owners.items() if name_in(cls, key)]
-        check(len(hits) == 1, f"unknown config key {key!r}" if not hits else
-              f"config key {key!r} is ambiguous; write {' or '.join(h + '.' + key for h in hits)}")
-        table, name = hits[0], key
-    check(name_in(owners[table], name), f"unknown config key {table}.{name} (allowed: "
-                                       f"{', '.join(f.name for f in dataclasses.fields(owners[table]))})")
-    tables[table][name] = parse_value(text)
-
-
-def name_in(cls, name: str) -> bool:
-    return name in {f.name for f in dataclasses.fields(cls)}
-
-
-def parse_value(text: str):
-    """A TOML scalar (true, 3, 3e-4, "x") or, failing that, the text itself."""
-    try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
-        return text
-
-
-def from_file_dict(data: dict) -> RunConfig:
-    """A RunConfig from a saved config table (config.toml of a run)."""
-    try:
-        return RunConfig.from_dict(data)
-    except PlumetraceError as exc:
-        raise PlumetraceError(f"saved run config is invalid: {exc}") from None
+    def __post_init__(self) -> None:
+        for name in ("hidden", "embed", "action_embed", "batch_size", "seq_len", "n_step", "visit_reach"):
+            value = getattr(self, name)
+            check(isinstance(value, int) and value >= 1, f"learner {name}={value!r} must be an integer >= 1")
+        check(isinstance(self.burn_in, int) and self.burn_in >= 0,
+              f"learner burn_in={self.burn_in!r} must be an integer >= 0")
+        check(math.isfinite(self.lr) and self.lr > 0, f"learner lr={self.lr!r} must be > 0")
+        check(0 <= self.gamma <= 1, f"learner gamma={self.gamma!r} must be in [0, 1]")
+        check(0 < self.tau <= 1, f"learner tau={self.tau!r} must be in (0, 1]")
+        check(self.loss in LOSSES, f"learner loss={self.loss!r} is not one of {', '.join(LOSSES)}")
+        check(self.grad_clip >= 0, f"learner grad_clip={self.grad_clip!r} must be >= 0")
+        check(0 <= self.lam <= 1, f"learner lam={self.lam!r} must be in [0, 1]")
+        check(math.isfinite(self.reward_scale) and self.reward_scale > 0,
+              f"learner reward_scale={self.reward_scale!r} must be > 0")
+        check(self.visit_features or not self.visit_global, "learner visit_global=true needs visit_features=true")
+        check(self.shared or not self.teammates, "learner teammates=true needs shared=true (one network for all)")

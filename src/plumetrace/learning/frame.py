@@ -6,7 +6,7 @@ turned into the wind's frame: a quarter turn about the vertical axis, about the 
 that takes the wind heading to +x. Cells in the observation are turned into that frame, the
 legal-move masks follow, and the network's moves (in the frame) are turned back into the world's
 moves before they reach the env. A map and its wind rotated together therefore give the learner
-exactly the same input (tests/learning/test_learning_frame.py).
+exactly the same input (tested).
 
 Headings that are not multiples of 90 degrees are turned by the nearest quarter turn: the plume
 then runs up to 45 degrees off the frame's x axis, as the grid itself cannot be turned by less.

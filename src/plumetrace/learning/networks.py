@@ -9,8 +9,8 @@ concatenated and fed to an LSTM, whose output a linear layer turns into the 6 Q-
 
 Agents' layers are stacked: the dense layers of all N agents are one batched matmul
 (``baddbmm`` over an agent axis) and the action embedding one gather. The LSTMs are one
-``nn.LSTM`` per agent: on this CPU, nn.LSTM over a sequence was 2-5x faster than a hand-written
-stacked LSTM (benchmarks/README.md, "Learners"), and N is small. Acting step by step uses the
+``nn.LSTM`` per agent: its fused CPU kernel over a sequence beats a hand-written stacked LSTM
+(benchmarks/README.md, "Learners"), and N is small. Acting step by step uses the
 same weights through ``torch.lstm_cell`` (what ``nn.LSTMCell`` calls), no copy; from BIG_BATCH rows
 on (evaluation) through nn.LSTM on a length-1 sequence, which is faster there.
 
@@ -45,8 +45,8 @@ from plumetrace.errors import check
 
 NO_ACTION = N_ACTIONS  # previous-action index at an episode's first step
 BIG_BATCH = 512
-"""From this many rows on, a step runs nn.LSTM on a length-1 sequence instead of the cell: measured
-on this CPU, 23 ms vs 42-47 ms at 2000 rows; at 64 rows the cell is as fast or faster."""
+"""From this many rows on, a step runs nn.LSTM on a length-1 sequence instead of the cell: its fused
+kernel is faster on large batches, the cell on small ones."""
 
 
 def _stacked(n: int, fan_in: int, fan_out: int) -> tuple[nn.Parameter, nn.Parameter]:

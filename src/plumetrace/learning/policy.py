@@ -8,11 +8,13 @@ Each agent acts greedily on its own Q-values (epsilon-greedy while training, ``e
 with the policy's Generator); the joint action goes to the env. Memory per env row: every
 agent's LSTM state and previous action, reset where ``episode_start`` is True.
 
-observe_found_count: a model trained with the found count in its input needs it at test time
-too. If the observation does not carry it (evaluation suites use the paper's observation), the
-count is read from ``env_state.found`` -- the same number the env's observe_found_count option
-would append, i.e. the drones are told how many sources have been confirmed. Nothing else of the
-env state is ever read.
+What the network reads is the model's FeatureSpec (envs/features.py), stored in its file.
+
+found_count: a model trained with the found count in its input needs it at test time too. If
+the observation does not carry it (evaluation suites use the paper's observation), the count is
+read from ``env_state.found`` -- the same number the env's observe_found_count option would
+append, i.e. the drones are told how many sources have been confirmed. Nothing else of the env
+state is ever read.
 
 wind_frame: a model trained in the wind's frame (learning/frame.py) sees cells turned so that
 the wind blows along +x, and its moves are turned back before they reach the env; the heading
@@ -21,16 +23,14 @@ comes from the task (TaskInfo.wind_direction, the swarm's anemometer).
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 import torch
 
 from plumetrace.envs.core import N_ACTIONS, OBS_PER_AGENT
+from plumetrace.envs.features import FeatureSpec, action_masks, mark_visited, neighbour_visits
 from plumetrace.errors import check
-from plumetrace.envs.features import (action_masks, columns_of, feature_names, mark_visited, neighbour_visits,
-                                          scale_observation)
 from plumetrace.learning.frame import WindFrame
 from plumetrace.learning.networks import NO_ACTION, QNetwork
 from plumetrace.policies.base import TaskInfo, split_observation
@@ -60,29 +60,25 @@ class QMemory:
 class QPolicy:
     """Epsilon-greedy joint action from N stacked per-agent Q-networks."""
 
-    def __init__(self, network: QNetwork, task: TaskInfo, found_count: bool, mask_invalid: bool,
+    def __init__(self, network: QNetwork, task: TaskInfo, features: FeatureSpec, mask_invalid: bool = False,
                  epsilon: float = 0.0, rng: np.random.Generator | None = None, explore_repeat: int = 1,
-                 delta: bool = False, wind_frame: bool = False, visits: bool = False, visit_reach: int = 1,
-                 faults: bool = False, visit_global: bool = False, novelty: float = 0.0):
+                 novelty: float = 0.0):
         check(network.n_agents == task.n_agents,
               f"the model has {network.n_agents} agents, the task {task.n_agents}")
         self.network, self.task = network, task
-        self.found_count, self.mask_invalid = found_count, mask_invalid
+        self.features, self.mask_invalid = features, bool(mask_invalid)
         self.epsilon = float(epsilon)
         self.explore_repeat = int(explore_repeat)
-        self.delta, self.visits, self.visit_reach = bool(delta), bool(visits), int(visit_reach)
-        self.visit_global = bool(visit_global)
-        self.faults = bool(faults)
         self.novelty = float(novelty)
         check(self.novelty >= 0 and np.isfinite(self.novelty), f"novelty {novelty!r} must be a number >= 0")
-        check(self.novelty == 0 or self.visits, "novelty needs a model with visit features (learner.visit_features)")
+        check(self.novelty == 0 or features.visits,
+              "novelty needs a model with visit features (learner.visit_features)")
         self._near = []  # with novelty: the visit_near columns of the features, drone by drone
         if self.novelty:
-            names = feature_names(task.n_agents, found_count, self.delta, self.visits, self.visit_reach, self.faults,
-                                  self.visit_global)
+            names = features.names(task.n_agents)
             self._near = [names.index(f"a{i}.visit_near{m}") for i in range(task.n_agents) for m in range(N_ACTIONS)]
         self.rng = rng if rng is not None else np.random.default_rng(0)
-        self.frame = WindFrame(task.wind_direction, task.grid_shape, enabled=wind_frame)
+        self.frame = WindFrame(task.wind_direction, task.grid_shape, enabled=features.wind_frame)
 
     @property
     def rows_first_rng(self) -> bool:
@@ -90,16 +86,6 @@ class QPolicy:
         them per episode (evaluation.runner): an epsilon-greedy result then does not depend on
         the batch layout."""
         return self.epsilon > 0
-
-    @classmethod
-    def of(cls, network: QNetwork, task: TaskInfo, learner: dict, found_count: bool, **kwargs) -> "QPolicy":
-        """The policy of a network trained with the learner settings ``learner`` (a LearnerConfig's
-        fields, as a model file stores them; options it lacks are off)."""
-        return cls(network, task, found_count=found_count, mask_invalid=bool(learner["mask_invalid"]),
-                   delta=bool(learner.get("delta_features", False)), wind_frame=bool(learner.get("wind_frame", False)),
-                   visits=bool(learner.get("visit_features", False)), visit_reach=int(learner.get("visit_reach", 1)),
-                   faults=bool(learner.get("fault_features", False)),
-                   visit_global=bool(learner.get("visit_global", False)), **kwargs)
 
     def initial_state(self, n_envs: int) -> QMemory:
         h, c = self.network.initial_state(n_envs)
@@ -115,12 +101,12 @@ class QPolicy:
 
     def inputs(self, observation: np.ndarray, memory: QMemory, episode_start: np.ndarray, env_state=None):
         """Network input and legal-move masks, both in the learner's frame: features (E, F)
-        (features.scale_observation of the observation turned into the wind frame) and masks
+        (FeatureSpec.scale of the observation turned into the wind frame) and masks
         (E, N, 6). The memory's previous observation and visited cells feed the delta and visit
         features; rows where ``episode_start`` is True start afresh."""
-        n, found = self.task.n_agents, None
+        n, found, spec = self.task.n_agents, None, self.features
         first = np.asarray(episode_start, dtype=bool)
-        if self.found_count:
+        if spec.found_count:
             per_drone = n * OBS_PER_AGENT + 2 * n * int(self.task.faults)  # faults add alive flags and ages
             if observation.shape[1] == per_drone + 1:
                 found = observation[:, -1]
@@ -128,17 +114,16 @@ class QPolicy:
                 check(env_state is not None, "this model needs the found count (env_state) to act")
                 found = env_state.found.sum(axis=1)
         previous = None
-        if self.delta:
+        if spec.delta:
             previous = observation if memory.prev_obs is None else memory.prev_obs
             first = first | (memory.prev_obs is None)
         visits = None
-        if self.visits:
+        if spec.visits:
             _, cells = split_observation(observation, n)
             visits = neighbour_visits(self._visited(memory, first, cells), cells, self.task.grid_shape,
-                                      self.frame.world_action, self.visit_reach, self.visit_global)
+                                      self.frame.world_action, spec.visit_reach, spec.visit_global)
         framed = self.frame.observation(observation, n)
-        features = scale_observation(framed, n, self.frame.grid_shape, self.task.n_sources, found, previous, first,
-                                     visits, self.faults)
+        features = spec.scale(framed, n, self.frame.grid_shape, self.task.n_sources, found, previous, first, visits)
         return features, action_masks(framed, n, self.frame.grid_shape)
 
     def _visited(self, memory: QMemory, first: np.ndarray, cells: np.ndarray) -> np.ndarray:
@@ -153,7 +138,7 @@ class QPolicy:
     def advance(self, memory: QMemory, observation: np.ndarray, episode_start: np.ndarray) -> QMemory:
         """The memory's observation history moved on past ``observation`` (no network call)."""
         visited = None
-        if self.visits:
+        if self.features.visits:
             visited = self._visited(memory, np.asarray(episode_start, dtype=bool),
                                     split_observation(observation, self.task.n_agents)[1])
         return QMemory(memory.h, memory.c, memory.prev_action, memory.hold, observation, visited)
@@ -248,26 +233,23 @@ def load_policy(path, task: TaskInfo, rng: np.random.Generator | None = None, ep
     """The greedy (or epsilon-greedy) Policy of a model file written by the trainer; with
     ``novelty`` > 0, greedy with the loop-breaking rule of ``novel_greedy``.
 
-    Sets torch's CPU threads to ``threads`` (None: leave them): acting is many tiny matmuls, and
-    one thread was 12x faster than two on this project's busy 2-core machine."""
+    Sets torch's CPU threads to ``threads`` (None: leave them): acting is many tiny matmuls, for
+    which one thread beats several on a busy machine."""
     from plumetrace.learning.checkpoint import load_model
-
-    from plumetrace.learning.qlearner import LearnerConfig, make_network
+    from plumetrace.learning.qlearner import make_network, saved_features, saved_learner
 
     if threads is not None:
         torch.set_num_threads(int(threads))
 
     model = load_model(path)
-    cfg = model["learner"]
-    check(int(model["n_agents"]) == task.n_agents or bool(cfg.get("teammates")),
+    learner, features = saved_learner(model), saved_features(model)
+    check(int(model["n_agents"]) == task.n_agents or learner.teammates,
           f"model {str(path)!r} was trained for {model['n_agents']} agents; the task has {task.n_agents} "
           f"(only a model with the teammate encoder acts for another team size)")
     check(tuple(model["grid_shape"]) == tuple(task.grid_shape),
           f"model {str(path)!r} was trained on grid {tuple(model['grid_shape'])}; the task's is {task.grid_shape}")
-    columns = columns_of(cfg, task.n_agents, bool(model["found_count"]))
-    known = {f.name for f in dataclasses.fields(LearnerConfig)}
-    network = make_network(LearnerConfig(**{k: v for k, v in cfg.items() if k in known}), task.n_agents,
-                           len(columns), columns=columns)
+    columns = features.names(task.n_agents)
+    network = make_network(learner, task.n_agents, len(columns), columns=columns)
     network.load_state_dict(model["state_dict"])
     network.eval()
-    return QPolicy.of(network, task, cfg, bool(model["found_count"]), epsilon=epsilon, rng=rng, novelty=novelty)
+    return QPolicy(network, task, features, learner.mask_invalid, epsilon=epsilon, rng=rng, novelty=novelty)

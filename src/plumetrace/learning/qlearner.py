@@ -10,115 +10,24 @@ the unmasked transitions of each agent's windows, summed over agents (their para
 disjoint, so each agent's gradient is its own loss's); Adam; then the soft update
 theta^- <- tau theta + (1 - tau) theta^-. The learner returns metrics and never logs.
 
-The rollout path (learning/rollout.py) needs no target network: its bootstrap values are the
+The rollout path (training/rollout.py) needs no target network: its bootstrap values are the
 Q-values the acting network gave while it collected the rollout.
 """
 
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
-from dataclasses import dataclass
 
 import torch
 
+from plumetrace.envs.features import FeatureSpec, team_layout
 from plumetrace.errors import PlumetraceError, check
+from plumetrace.learning.batches import RolloutBatch, SequenceBatch
+from plumetrace.learning.config import LearnerConfig
 from plumetrace.learning.networks import QNetwork
-from plumetrace.learning.demos import DemoBatch
-from plumetrace.learning.replay import SequenceBatch
-from plumetrace.learning.rollout import RolloutBatch
 from plumetrace.learning.targets import NEG, bootstrap_values, lambda_returns, n_step_targets
-
-LOSSES = ("mse", "huber")
-
-
-@dataclass(frozen=True)
-class LearnerConfig:
-    """Network and update settings of the Q-learner (presets in presets/learners.toml)."""
-
-    recurrent: bool = True
-    """LSTM over the action-observation history (else a feed-forward layer on the current input)."""
-    double: bool = True
-    """Double-Q target (online argmax, target value; Eq. ddrqn-loss) instead of the target max."""
-    action_input: bool = True
-    """Feed the agent's previous action (embedded one-hot) to the network (paper Fig. 3)."""
-    hidden: int = 1024
-    """LSTM (or dense) hidden units per agent (paper: 1024)."""
-    embed: int = 64
-    """Observation embedding units per agent."""
-    action_embed: int = 16
-    """Previous-action embedding units per agent (with action_input)."""
-    lr: float = 0.001
-    """Adam learning rate (paper: 0.001)."""
-    gamma: float = 0.999
-    """Discount factor (paper: 0.999)."""
-    tau: float = 0.01
-    """Soft target update rate (paper: 0.01)."""
-    batch_size: int = 768
-    """Windows per agent per update (paper: 768)."""
-    seq_len: int = 75
-    """Trained transitions per window (paper: 75)."""
-    burn_in: int = 0
-    """Extra leading transitions per window that only warm up the LSTM state (0: zero state)."""
-    n_step: int = 1
-    """Return horizon of the targets (1 = the paper's one-step target)."""
-    loss: str = "mse"
-    """TD loss: "mse" (the paper's) or "huber"."""
-    grad_clip: float = 0.0
-    """Clip the global gradient norm to this value (0 = off, the paper)."""
-    delta_features: bool = False
-    """Add each agent's change of log reading since the previous step to the input (beyond the paper)."""
-    mask_invalid: bool = False
-    """Leave moves off the grid out of greedy choices, exploration and targets (beyond the paper)."""
-    visit_features: bool = False
-    """Tell each agent which of its moves lead to cells the swarm has visited (features.py; beyond the paper)."""
-    visit_reach: int = 1
-    """With visit_features: also the visited share of the cells 2..visit_reach moves away per direction."""
-    visit_global: bool = False
-    """With visit_features: also the visited share of the half-grid beyond each move (features.py; issue 13)."""
-    fault_features: bool = False
-    """Tell each agent every drone's alive flag and message age (docs/faults.md; all alive and
-    current when the task has no faults), so a model can work on after a teammate fails."""
-    shared: bool = False
-    """One network for every agent, with a learned agent-index embedding (beyond the paper)."""
-    teammates: bool = False
-    """With shared: the permutation-invariant teammate encoder instead of the agent index and the
-    joint input layer (networks.py), so one model acts for any team size (docs/faults.md)."""
-    layer_norm: bool = False
-    """LayerNorm on the embedding and the LSTM output, as in PQN (beyond the paper)."""
-    wind_frame: bool = False
-    """Observe and act in the wind's frame, turned by the anemometer's heading (learning/frame.py)."""
-    lam: float = 0.65
-    """lambda of the Q(lambda) targets of the rollout path (the replay path uses n_step)."""
-    reward_scale: float = 1.0
-    """Rewards are multiplied by this in the targets (the task's reward is reported unscaled)."""
-    average_policy: bool = False
-    """Validate and save the Polyak average of the online weights (the target network, rate tau)
-    instead of the latest weights: a steadier greedy policy (beyond the paper)."""
-    demo_weight: float = 1.0
-    """Weight of the large-margin demonstration loss (DQfD) beside the TD loss (with demonstrations)."""
-    demo_margin: float = 0.1
-    """Margin by which a demonstrated move must beat every other move's Q-value."""
-
-    def __post_init__(self) -> None:
-        for name in ("hidden", "embed", "action_embed", "batch_size", "seq_len", "n_step", "visit_reach"):
-            value = getattr(self, name)
-            check(isinstance(value, int) and value >= 1, f"learner {name}={value!r} must be an integer >= 1")
-        check(isinstance(self.burn_in, int) and self.burn_in >= 0,
-              f"learner burn_in={self.burn_in!r} must be an integer >= 0")
-        check(math.isfinite(self.lr) and self.lr > 0, f"learner lr={self.lr!r} must be > 0")
-        check(0 <= self.gamma <= 1, f"learner gamma={self.gamma!r} must be in [0, 1]")
-        check(0 < self.tau <= 1, f"learner tau={self.tau!r} must be in (0, 1]")
-        check(self.loss in LOSSES, f"learner loss={self.loss!r} is not one of {', '.join(LOSSES)}")
-        check(self.grad_clip >= 0, f"learner grad_clip={self.grad_clip!r} must be >= 0")
-        check(0 <= self.lam <= 1, f"learner lam={self.lam!r} must be in [0, 1]")
-        for name in ("demo_weight", "demo_margin"):
-            value = getattr(self, name)
-            check(math.isfinite(value) and value >= 0, f"learner {name}={value!r} must be >= 0")
-        check(math.isfinite(self.reward_scale) and self.reward_scale > 0,
-              f"learner reward_scale={self.reward_scale!r} must be > 0")
-        check(self.visit_features or not self.visit_global, "learner visit_global=true needs visit_features=true")
-        check(self.shared or not self.teammates, "learner teammates=true needs shared=true (one network for all)")
 
 
 def epsilon_at(episode: float, explore_episodes: int, eps_max: float, eps_min: float, decay: float) -> float:
@@ -145,16 +54,15 @@ class QLearner:
 
     def start_from(self, path, columns: list[str]) -> None:
         """Online and target weights from a model file (fine-tuning). ``columns`` names this run's
-        input features (features.feature_names); a model trained with fewer of them (e.g. without
+        input features (FeatureSpec.names); a model trained with fewer of them (e.g. without
         fault features) starts with zero weights on the new ones, so it first acts exactly as it
         did. Any other difference of shape is refused in one line."""
         from plumetrace.learning.checkpoint import load_model
-        from plumetrace.envs.features import columns_of
 
         model = load_model(path)
-        cfg, state = model["learner"], dict(model["state_dict"])
-        theirs = columns_of(cfg, int(model["n_agents"]), bool(model["found_count"]))
-        if self.online.teammates is not None and not cfg.get("teammates"):
+        state = dict(model["state_dict"])
+        theirs = saved_features(model).names(int(model["n_agents"]))
+        if self.online.teammates is not None and not saved_learner(model).teammates:
             state = self._team_state(state, theirs, path)
         elif self.online.teammates is not None:
             state = self._widened_team_state(state, theirs, path)
@@ -177,8 +85,6 @@ class QLearner:
     def _widened_team_state(self, state: dict, theirs: list[str], path) -> dict:
         """A teammate encoder's weights for this run's per-drone and swarm features: the ones it
         was trained with keep their rows, new ones (e.g. visit_global) start at zero."""
-        from plumetrace.envs.features import team_layout
-
         ours, old = self.online.teammates, team_layout(theirs, 1)
         missing = [k for k in old.keys + old.swarm if k not in ours.keys + ours.swarm]
         check(not missing, f"train init_from={str(path)!r}: the model reads inputs this run does not have "
@@ -204,8 +110,6 @@ class QLearner:
         (exact for two drones), the agent index folded into the bias, the new terms at zero."""
         check(state["obs_w"].shape[0] == 1 and "agent_emb" in state,
               f"train init_from={str(path)!r}: a teammate encoder starts only from a shared network")
-        from plumetrace.envs.features import team_layout
-
         team, old = self.online.teammates, state.pop("obs_w")[0]  # (F_theirs, embed)
         source = team_layout(theirs, len(state["agent_emb"]))
         zero = old.new_zeros(old.shape[1])
@@ -214,7 +118,8 @@ class QLearner:
             return old[source.blocks[drone, source.keys.index(key)]] if key in source.keys else zero
 
         swarm = {name: old[i] for name, i in zip(source.swarm, source.swarm_columns)}
-        state["obs_w"] = torch.stack([row(0, k) for k in team.keys] + [swarm.get(name, zero) for name in team.swarm])[None]
+        own = [row(0, k) for k in team.keys] + [swarm.get(name, zero) for name in team.swarm]
+        state["obs_w"] = torch.stack(own)[None]
         state["mate_w"] = torch.stack([sum((row(j, k) for j in range(1, len(source.blocks))), zero)
                                        for k in team.keys])[None]
         state["obs_b"] = state["obs_b"] + state.pop("agent_emb")[0]
@@ -235,8 +140,8 @@ class QLearner:
             q_tgt, _ = self.target(batch.obs, batch.prev_action)
             mask = batch.next_mask if cfg.mask_invalid else None
             values = bootstrap_values(q_all[:, :, 1:].detach(), q_tgt[:, :, 1:], cfg.double, mask)
-            y = n_step_targets(batch.reward * cfg.reward_scale, batch.terminated, batch.end, batch.valid, values, cfg.gamma,
-                               cfg.n_step)
+            y = n_step_targets(batch.reward * cfg.reward_scale, batch.terminated, batch.end, batch.valid, values,
+                               cfg.gamma, cfg.n_step)
         m = batch.loss_mask.float()
         err = q_sa - y
         per = err.pow(2) if cfg.loss == "mse" else torch.nn.functional.huber_loss(
@@ -254,9 +159,8 @@ class QLearner:
         return {"loss": float(per_agent.detach().mean()), "q_mean": float((q_sa.detach() * m).sum() / count),
                 "td_abs": float((err.detach().abs() * m).sum() / count)}
 
-    def update_rollout(self, batch: RolloutBatch, demos: "DemoBatch | None" = None) -> dict:
-        """One gradient step on (a minibatch of) a rollout with Q(lambda) targets (rollout.py),
-        plus the large-margin loss on a batch of demonstrated episodes when given."""
+    def update_rollout(self, batch: RolloutBatch) -> dict:
+        """One gradient step on (a minibatch of) a rollout with Q(lambda) targets (learning/batches.py)."""
         cfg = self.config
         if self.device.type != "cpu":
             batch = batch.to(self.device)
@@ -284,17 +188,6 @@ class QLearner:
         per = err.pow(2) if cfg.loss == "mse" else torch.nn.functional.huber_loss(
             q_sa, y, reduction="none", delta=1.0)
         loss = per.mean(dim=(1, 2)).sum()  # per agent, summed (shared weights get every agent's gradient)
-        metrics = {}
-        if demos is not None:
-            margin, agree = self.demo_loss(demos)
-            loss = loss + cfg.demo_weight * margin
-            metrics = {"demo_margin": float(margin.detach()) / N, "demo_agree": agree}
-        if batch.teacher is not None:  # DAgger: the teacher's labels of the states visited
-            labels = batch.teacher.permute(2, 0, 1)  # (N, B, T)
-            mask = batch.mask[:, :-1].permute(2, 0, 1, 3) if cfg.mask_invalid else None
-            margin, agree = large_margin(q_all[:, :, :-1], labels.clamp(min=0), labels >= 0, cfg.demo_margin, mask)
-            loss = loss + cfg.demo_weight * margin
-            metrics = {"demo_margin": float(margin.detach()) / N, "demo_agree": agree}
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         if cfg.grad_clip > 0:
@@ -304,21 +197,7 @@ class QLearner:
             self.soft_update()
         self.n_updates += 1
         return {"loss": float(per.detach().mean()), "q_mean": float(q_sa.detach().mean()),
-                "td_abs": float(err.detach().abs().mean()), **metrics}
-
-    def demo_loss(self, demos: "DemoBatch") -> tuple[torch.Tensor, float]:
-        """DQfD's large-margin loss, summed over agents: mean over demonstrated steps of
-        max_a [Q(s, a) + margin (a != a_E)] - Q(s, a_E); and the share of steps where the
-        greedy move is the teacher's."""
-        cfg = self.config
-        if self.device.type != "cpu":
-            demos = demos.to(self.device)
-        N = self.online.n_agents
-        x = demos.obs.unsqueeze(0).expand(N, -1, -1, -1)
-        q, _ = self.online(x, demos.prev_action.permute(2, 0, 1))  # (N, D, L, A)
-        valid = demos.valid.unsqueeze(0).expand(N, -1, -1)
-        mask = demos.mask.permute(2, 0, 1, 3) if cfg.mask_invalid else None
-        return large_margin(q, demos.action.permute(2, 0, 1), valid, cfg.demo_margin, mask)
+                "td_abs": float(err.detach().abs().mean())}
 
     @property
     def policy_network(self) -> QNetwork:
@@ -341,29 +220,10 @@ class QLearner:
         self.n_updates = int(data["n_updates"])
 
 
-def large_margin(q: torch.Tensor, expert: torch.Tensor, valid: torch.Tensor, margin: float,
-                 mask: torch.Tensor | None = None) -> tuple[torch.Tensor, float]:
-    """DQfD's large-margin loss of Q-values (N, B, T, A) against the teacher's moves (N, B, T)
-    where ``valid``: per agent the mean over valid steps of max_a [Q(s, a) + margin (a != a_E)]
-    - Q(s, a_E), summed over agents; and the share of valid steps whose greedy move is the
-    teacher's. Illegal moves (``mask`` False) take no part."""
-    if mask is not None:
-        q = q.masked_fill(~mask, NEG)
-    expert = expert.unsqueeze(-1)
-    bonus = torch.full_like(q, margin).scatter(-1, expert, 0.0)
-    gap = (q + bonus).max(dim=-1).values - q.gather(-1, expert).squeeze(-1)  # (N, B, T)
-    weight = valid.float()
-    per_agent = (gap * weight).sum(dim=(1, 2)) / weight.sum(dim=(1, 2)).clamp(min=1.0)
-    agree = (q.argmax(-1, keepdim=True) == expert).squeeze(-1).float()
-    return per_agent.sum(), float((agree * weight).sum() / weight.sum().clamp(min=1.0))
-
-
 def make_network(config: LearnerConfig, n_agents: int, n_features: int, seed: int = 0,
                  columns: list[str] | None = None) -> QNetwork:
     """The stacked per-agent Q-network a LearnerConfig describes; the teammate encoder reads its
-    drones' blocks from the feature ``columns`` (features.feature_names)."""
-    from plumetrace.envs.features import team_layout
-
+    drones' blocks from the feature ``columns`` (FeatureSpec.names)."""
     teammates = None
     if config.teammates:
         check(columns is not None and len(columns) == n_features,
@@ -373,3 +233,25 @@ def make_network(config: LearnerConfig, n_agents: int, n_features: int, seed: in
                     action_embed=config.action_embed, recurrent=config.recurrent,
                     action_input=config.action_input, seed=seed, shared=config.shared,
                     layer_norm=config.layer_norm, teammates=teammates)
+
+
+def learner_features(config: LearnerConfig, found_count: bool) -> FeatureSpec:
+    """The inputs a learner with ``config`` reads; ``found_count``: the task tells the found count."""
+    return FeatureSpec(found_count=bool(found_count), delta=config.delta_features, visits=config.visit_features,
+                       visit_reach=config.visit_reach, visit_global=config.visit_global,
+                       faults=config.fault_features, wind_frame=config.wind_frame)
+
+
+def saved_learner(model: dict) -> LearnerConfig:
+    """The LearnerConfig of a model file (load_model): settings it lacks take their defaults (off),
+    settings this version no longer has are ignored."""
+    known = {f.name for f in dataclasses.fields(LearnerConfig)}
+    return LearnerConfig(**{k: v for k, v in model["learner"].items() if k in known})
+
+
+def saved_features(model: dict) -> FeatureSpec:
+    """The FeatureSpec of a model file: the one it stores, or, for a file written before model
+    files stored it, the one its learner settings and found count imply."""
+    if "features" in model:
+        return FeatureSpec.from_dict(model["features"])
+    return learner_features(saved_learner(model), bool(model["found_count"]))

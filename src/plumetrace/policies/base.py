@@ -8,6 +8,10 @@ only privileged policies (the oracle) may read it; a fair searcher must not.
     policy = make_policy("greedy", task, rng)
     state = policy.initial_state(n_envs)
     actions, state = policy.act(observation, state, episode_start, env_state)
+
+A policy may also offer ``select_rows(state, rows)``, its memory for a subset of the rows in
+order (``select_rows`` below does it for the common memory types); the evaluation runner then
+drops finished episodes from a batch.
 """
 
 from __future__ import annotations
@@ -70,6 +74,19 @@ def fault_view(observation: np.ndarray, n_agents: int) -> tuple[np.ndarray, np.n
     alive = observation[:, start: start + n_agents] > 0.5
     current = alive & (observation[:, start + n_agents: start + 2 * n_agents] == 0)
     return alive, current
+
+
+def select_rows(memory, rows: np.ndarray):
+    """A policy memory for a subset of its rows, in order: None, an array, a dict of them, or an
+    object with ``subset(rows)``. What a policy's ``select_rows`` returns when the runner drops
+    finished episodes from a batch."""
+    if memory is None:
+        return None
+    if isinstance(memory, np.ndarray):
+        return memory[rows]
+    if isinstance(memory, dict):
+        return {k: select_rows(v, rows) for k, v in memory.items()}
+    return memory.subset(rows)
 
 
 @runtime_checkable

@@ -28,7 +28,7 @@ import numpy as np
 
 from plumetrace.envs.core import MOVES, CoreState, PlumeCore
 from plumetrace.errors import check
-from plumetrace.policies.base import TaskInfo, split_observation
+from plumetrace.policies.base import TaskInfo, select_rows, split_observation
 
 MAX_EXACT_SOURCES = 10
 _INF = np.iinfo(np.int64).max // 4
@@ -262,7 +262,7 @@ class OraclePolicy:
 
     def select_rows(self, state: dict, rows: np.ndarray) -> dict:
         """Memory of a subset of rows (lets the runner drop finished episodes)."""
-        return {k: v[rows] for k, v in state.items()}
+        return select_rows(state, rows)
 
     def initial_state(self, n_envs: int) -> dict:
         N, M = self.task.n_agents, self.task.n_sources

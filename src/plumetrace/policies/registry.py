@@ -14,8 +14,9 @@ from typing import Callable
 import numpy as np
 
 from plumetrace.errors import check
-from plumetrace.policies import bayesian, classical, oracle
+from plumetrace.policies import classical, oracle
 from plumetrace.policies.base import Policy, TaskInfo
+from plumetrace.policies.bayes import BayesPolicy
 
 Factory = Callable[..., Policy]
 
@@ -26,7 +27,7 @@ POLICIES: dict[str, Factory] = {
     "cast_surge": classical.CastAndSurge,
     "spiral_surge": classical.SpiralSurge,
     "oracle": oracle.OraclePolicy,
-    "bayes": bayesian.BayesPolicy,
+    "bayes": BayesPolicy,
 }
 
 PRIVILEGED = frozenset({"oracle"})

@@ -6,7 +6,7 @@ agents' paths so far and the true sources.
     belief_figure(dataset, map_id, path, history, out="belief.png")
 
 ``history`` is the policy's ``belief_history``: one (n_cells,) array of P(source at cell) per
-step, for the source(s) not yet confirmed (policies.bayesian). Reads data only.
+step, for the source(s) not yet confirmed (policies.bayes). Reads data only.
 """
 
 from __future__ import annotations

@@ -48,6 +48,11 @@ def result_record(name: str, metrics: dict, meta: dict) -> dict:
     return {"format": RESULT_FORMAT, "version": RESULT_VERSION, "policy": name, **meta, "metrics": metrics}
 
 
+def result_file(out_dir: str | Path, name: str) -> Path:
+    """Where write_result puts the JSON document of the result ``name``."""
+    return Path(out_dir) / f"{_safe(name)}.json"
+
+
 def write_result(out_dir: str | Path, record: dict, episodes=None) -> dict[str, Path]:
     """Write ``<policy>.json``, ``.csv`` (one row), ``.md`` and, given results, ``_episodes.csv``,
     as one set (files.write_text_set: the JSON is renamed last, and an older set's

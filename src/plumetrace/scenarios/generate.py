@@ -9,10 +9,13 @@ its own random cell (stack height H = k * dx from the cell), and superpose the f
 from __future__ import annotations
 
 import itertools
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 
 import numpy as np
 
+from plumetrace.config import build_dataclass, load_preset, section
 from plumetrace.errors import check
 from plumetrace.physics import STABILITY_CLASSES, Source, concentration
 from plumetrace.physics.dispersion import check_scheme, check_stability
@@ -130,10 +133,22 @@ class GeneratorConfig:
     @classmethod
     def from_dict(cls, data: dict) -> "GeneratorConfig":
         """The config of a to_dict() mapping; unknown keys and wrong types are PlumetraceErrors."""
-        from plumetrace.config import build_dataclass
-
         return build_dataclass(cls, data, where="generator")
 
+
+
+def generator_config_from_dict(data: Mapping, where: str = "maps") -> GeneratorConfig:
+    """A GeneratorConfig from a [maps] table. If n_maps is set and n_train is not, the split is
+    the paper's 50/50 (n_train = n_maps // 2)."""
+    data = dict(data)
+    if "n_maps" in data and "n_train" not in data and isinstance(data["n_maps"], int):
+        data["n_train"] = data["n_maps"] // 2
+    return build_dataclass(GeneratorConfig, data, where=where)
+
+
+def generator_config_from_toml(path: str | Path, table: str = "maps") -> GeneratorConfig:
+    """The GeneratorConfig in table ``[maps]`` (with ``[maps.grid]``) of a TOML file or preset."""
+    return generator_config_from_dict(section(load_preset(path), table), where=table)
 
 def _is_int(value) -> bool:
     return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))

@@ -1,0 +1,81 @@
+"""``plumetrace simulate``: one episode of a policy on one map, drawn as a 3-D trajectory figure
+(PNG), an animated GIF of the swarm and, for the Bayesian planner, its belief; the episode's
+record goes to episode.json."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from plumetrace.cli.common import add_policy_arguments, build_policy, policy_name
+from plumetrace.envs.sensors import SENSOR_MODELS
+
+
+def register(sub) -> None:
+    p = sub.add_parser("simulate", help="run one episode and draw the swarm's paths (PNG + GIF)")
+    add_policy_arguments(p, exclusive=True)
+    where = p.add_mutually_exclusive_group(required=True)
+    where.add_argument("--map", type=int, help="map id in the dataset")
+    where.add_argument("--scenario", metavar="FILE",
+                       help="scenario file (TOML with [[sources]]) or a map dataset file (.npz)")
+    p.add_argument("--dataset", metavar="FILE", help="map dataset file for --map (default: the paper dataset)")
+    p.add_argument("--agents", type=int, default=2, help="drones N (default: 2)")
+    p.add_argument("--max-steps", type=int, default=1000, help="step cap (default: 1000)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the start cells and noise (default: 0)")
+    p.add_argument("--sensor", default="paper", choices=SENSOR_MODELS, help="sensor model (default: paper)")
+    p.add_argument("--faults", default="none", metavar="PROFILE",
+                   help="UAV faults: none (default), failures, blackouts, battery, harsh or a TOML file "
+                        "(docs/faults.md)")
+    p.add_argument("--out", default="out/simulate", metavar="FOLDER",
+                   help="FOLDER for trajectory.png, trajectory.gif, episode.json (default: out/simulate)")
+    p.set_defaults(run=run)
+
+
+def scenario_from(args):
+    """The dataset, map id and label the arguments name: a scenario file, a dataset file's first
+    map, or --map in --dataset (default: the paper dataset)."""
+    from plumetrace.scenarios import default_dataset, load
+
+    if args.scenario:
+        path = Path(args.scenario)
+        if path.suffix == ".npz":
+            return load(path), 0, str(path)
+        from plumetrace.scenarios.scenario_file import load_scenario
+
+        return load_scenario(path), 0, str(path)
+    dataset = load(args.dataset) if args.dataset else default_dataset()
+    return dataset, int(args.map), args.dataset or "default"
+
+
+def simulate(args) -> dict[str, Path]:
+    """Run the episode and write trajectory.png, trajectory.gif (belief.png) and episode.json to args.out."""
+    from plumetrace.evaluation.simulate import one_episode_suite, simulate_episode
+    from plumetrace.files import write_text
+    from plumetrace.reports.trajectory import trajectory_animation, trajectory_figure
+
+    dataset, map_id, label = scenario_from(args)
+    suite = one_episode_suite(dataset, map_id, args.agents, args.max_steps, args.seed, args.sensor, label,
+                              args.faults)
+    policy, name = build_policy(args, suite, dataset), policy_name(args)
+    if hasattr(policy, "record_belief"):  # the Bayesian planner: also draw its belief
+        policy.record_belief = True
+    episode = simulate_episode(policy, suite, dataset, name)
+    results, path, found = episode.results, episode.path, episode.found
+    out = Path(args.out)
+    title = (f"{name} on map {map_id}: {'all found' if results.success[0] else 'not all found'} "
+             f"in {int(results.steps[0])} steps (oracle {int(results.oracle_steps[0])})")
+    paths = {"figure": trajectory_figure(dataset, map_id, path, found, out=out / "trajectory.png", title=title),
+             "animation": trajectory_animation(dataset, map_id, path, found, out=out / "trajectory.gif")}
+    if getattr(policy, "belief_history", None):
+        from plumetrace.reports.belief import belief_figure
+
+        paths["belief"] = belief_figure(dataset, map_id, path, policy.belief_history, out=out / "belief.png")
+    paths["episode"] = out / "episode.json"
+    write_text(paths["episode"], json.dumps(episode.record) + "\n")
+    return paths
+
+
+def run(args) -> int:
+    for kind, path in simulate(args).items():
+        print(f"{kind}: {path}")
+    return 0

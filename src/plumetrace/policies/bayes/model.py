@@ -1,0 +1,58 @@
+"""What the planner knows of its task, fixed for a policy's life: the lattice of plume
+hypotheses, the sensor model and the settings, shared by the evidence, confirmation and goal
+modules."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from plumetrace.envs.sensors import SensorConfig
+from plumetrace.errors import check
+from plumetrace.policies.base import TaskInfo
+from plumetrace.policies.bayes.belief import PlumeLattice
+from plumetrace.policies.bayes.config import BayesConfig
+
+
+@dataclass(frozen=True)
+class Model:
+    """The planner's fixed knowledge of the task."""
+
+    config: BayesConfig
+    """The planner's settings."""
+    lattice: PlumeLattice
+    """log g of every (class, cell) hypothesis."""
+    sensor: SensorConfig
+    """The sensor model the planner assumes."""
+    n_src: int
+    """Sources to find."""
+    n_agents: int
+    """Drones."""
+    grid: np.ndarray
+    """(3,) cells along x, y, z."""
+    faults: bool
+    """Whether the observation carries fault entries (alive flags, message ages)."""
+
+    @classmethod
+    def from_task(cls, task: TaskInfo, config: BayesConfig, sensor: str | SensorConfig | None) -> "Model":
+        if sensor is None:
+            sensor = getattr(task, "sensor", "paper")
+        named = SensorConfig.named(sensor) if isinstance(sensor, str) else sensor
+        check(isinstance(named, SensorConfig), f"sensor {sensor!r} must be a model name or a SensorConfig")
+        lattice = PlumeLattice(task.grid_shape, task.cell_size, task.scheme, task.wind_direction)
+        return cls(config=config, lattice=lattice, sensor=named, n_src=task.n_sources, n_agents=task.n_agents,
+                   grid=np.asarray(task.grid_shape), faults=bool(getattr(task, "faults", False)))
+
+    @property
+    def soft_zeros(self) -> bool:
+        """Whether a zero reading may come from a floor or a miss (not only from underflow)."""
+        s = self.sensor
+        return s.relative_floor > 0 or s.detection_floor > 0 or s.miss_probability > 0
+
+    @property
+    def log_violation(self) -> float:
+        """Log-probability of a reading below what a hypothesis predicts (a miss, with soft zeros)."""
+        if self.soft_zeros:
+            return float(np.log(max(self.sensor.miss_probability, 1e-3)))
+        return self.config.belief.log_violation

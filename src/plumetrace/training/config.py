@@ -1,0 +1,273 @@
+"""Run configs: algorithm flags x hyper-parameter preset x overrides, and the loop's settings.
+
+    config = run_config("addrqn", "fast", n_agents=2, seed=0, overrides=["learner.lr=3e-4"])
+
+``presets/learners.toml`` holds ``[algos.NAME]`` (the three flags of each named learner) and
+``[presets.NAME.learner]`` / ``[presets.NAME.train]`` (hyper-parameters). An override is
+``key=value`` with key ``learner.FIELD``, ``train.FIELD`` or a bare FIELD name (unique across
+both); the value is parsed as TOML (``true``, ``3e-4``, ``"paper"``) or taken as a string.
+Unknown keys and bad values are one-line PlumetraceErrors.
+
+Plain data only: the CLI's ``--help`` imports this module, so nothing here loads torch.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from plumetrace.config import build_dataclass, load_preset, load_toml, section, to_plain
+from plumetrace.envs.faults import resolve_profile
+from plumetrace.envs.sensors import SENSOR_MODELS
+from plumetrace.errors import PlumetraceError, check
+from plumetrace.learning.config import LearnerConfig
+
+PRESET_FILE = "learners"
+ALGOS = ("dqn", "drqn", "ddrqn", "adrqn", "addrqn")
+"""The named learners (their three flags are in presets/learners.toml)."""
+EXPERIENCE = ("replay", "rollout")
+"""How experience reaches the update (TrainConfig.experience)."""
+RESUME_CHANGES = ("episodes", "time_limit_s", "max_updates", "patience", "stop_at_target", "target_success",
+                  "target_steps", "log_every", "checkpoint_every", "threads", "device", "val_every")
+"""Train settings a resumed run may change; everything else would not fit its checkpoint."""
+REMOVED = {"train": {"overlap": False, "dagger_rows": 0, "demo_episodes": 0, "shaping": 0.0, "demo_teacher": None,
+                     "demo_batch": None, "demo_max_steps": None},
+           "learner": {"demo_weight": None, "demo_margin": None}}
+"""Options that older run folders may still hold, with the value that meant "off" (None: any
+value, the option did nothing on its own). A saved config with one of them off still loads."""
+REMOVED_TAG = "experiments-before-clean-house"
+"""The git tag of the last version with those options."""
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Collection, exploration, budget, validation and logging of one run (defaults: the paper)."""
+
+    n_agents: int = 2
+    """Drones N in the swarm."""
+    dataset: str = "default"
+    """Map dataset: "default" (the paper's 40 maps, cached) or a dataset file path."""
+    episodes: int = 23000
+    """Training episodes in total (paper: 23000)."""
+    max_steps: int = 5000
+    """Training step cap; a capped episode is truncated and bootstrapped (paper: 5000)."""
+    n_envs: int = 1
+    """Episodes collected side by side through the batched env (paper: 1)."""
+    explore_episodes: int = 22000
+    """T_init: episodes with epsilon = 1 before updates and the decay start (paper: 22000)."""
+    eps_max: float = 1.0
+    """epsilon at the decay's start (paper: 1.0)."""
+    eps_min: float = 0.05
+    """epsilon floor (paper: 0.05)."""
+    eps_decay: float = 100.0
+    """lambda of Eq. (e-decay), in episodes (paper: 100)."""
+    explore_repeat: int = 1
+    """epsilon-z-greedy: a random action is held for a uniform 1..z steps (1 = the paper's epsilon-greedy)."""
+    experience: str = "replay"
+    """How experience reaches the update: "replay" (sequence replay, Algorithm 1) or "rollout"
+    (short rollouts of all n_envs episodes, Q(lambda) targets, no replay; in the manner of PQN)."""
+    rollout_len: int = 16
+    """Joint steps per rollout (rollout path)."""
+    minibatches: int = 4
+    """Gradient updates per rollout pass, each on a share of the env rows (rollout path)."""
+    epochs: int = 1
+    """Passes over each rollout (rollout path)."""
+    fresh_maps: int = 0
+    """Train on this many maps drawn fresh from the dataset's generator, never the test split
+    (0 = the dataset's training maps, as in the paper)."""
+    fresh_every: int = 64
+    """Rollouts (or joint steps on the replay path) between fresh map pools; episodes in flight
+    are cut there and bootstrapped (with fresh_maps)."""
+    replay_size: int = 200000
+    """Transitions kept in the replay buffer (all parallel envs together)."""
+    updates_per_step: float = 1.0
+    """Gradient updates (every agent) per joint step of the whole env batch (paper: 1, one env)."""
+    sensor: str = "paper"
+    """Named sensor model of the training env."""
+    noisy_share: float = 0.0
+    """Noise injection: the share of training episodes whose readings also pass the realistic
+    sensor's floor and missed readings, drawn per episode (0 = off; docs/learning.md)."""
+    init_from: str = ""
+    """A model file (best.pt, model.pt) whose weights start the run: fine-tuning on other maps
+    or faults; the network must have the same shape ("" = fresh weights, the paper)."""
+    faults: str = "none"
+    """UAV faults of the training env and its validation suite: a profile name (none, failures,
+    blackouts, battery, harsh) or a TOML file (docs/faults.md); "none" is the paper's task."""
+    observe_found_count: bool = False
+    """Give the agents the number of sources found so far (beyond the paper)."""
+    mirror_maps: bool = False
+    """Also train on every training map mirrored across y (the wind axis is a symmetry; beyond the paper)."""
+    start_curriculum: int = 0
+    """Episodes over which curriculum starts widen from 1 cell around a source to the whole grid
+    (0 = off: uniform start cells, as in the paper; training only, evaluation never)."""
+    curriculum_share: float = 0.5
+    """Share of training episodes that use a curriculum start while the curriculum runs."""
+    val_every: int = 0
+    """Updates between validations on training-map episodes (0 = no validation)."""
+    val_episodes: int = 200
+    """Episodes of the validation suite (training maps, fixed starts and noise)."""
+    val_max_steps: int = 1000
+    """Step cap of the validation episodes."""
+    val_holdout_maps: int = 0
+    """Training maps kept out of training and used for validation only (0 = validate on all)."""
+    patience: int = 0
+    """Stop after this many validations without a better model (0 = never)."""
+    target_success: float = 0.9597
+    """Validation success rate the run aims at (the paper's ADDRQN row)."""
+    target_steps: float = 52.07
+    """Validation mean steps (failures at the cap) the run aims at."""
+    stop_at_target: bool = False
+    """Stop as soon as a validation meets both targets."""
+    time_limit_s: float = 0.0
+    """Stop after this many seconds of training (0 = no limit)."""
+    max_updates: int = 0
+    """Stop after this many gradient updates (0 = no limit): a budget of experience that, unlike
+    time_limit_s, does not depend on the machine's speed or load."""
+    threads: int = 2
+    """Torch CPU threads (the cores to use)."""
+    device: str = "cpu"
+    """Torch device of the networks and their updates: "cpu", "cuda" or "cuda:N" (the paper
+    preset is sized for a GPU; collection and the env stay on the CPU)."""
+    log_every: int = 200
+    """Joint env-batch steps between metric rows."""
+    checkpoint_every: int = 5000
+    """Joint env-batch steps between run checkpoints."""
+
+    def __post_init__(self) -> None:
+        at_least = {1: ("n_agents", "episodes", "max_steps", "n_envs", "replay_size", "val_episodes", "val_max_steps",
+                        "threads", "log_every", "checkpoint_every", "explore_repeat", "rollout_len", "minibatches",
+                        "epochs", "fresh_every"),
+                    0: ("explore_episodes", "start_curriculum", "val_every", "val_holdout_maps", "patience",
+                        "max_updates", "fresh_maps")}
+        for low, names in at_least.items():
+            for name in names:
+                value = getattr(self, name)
+                check(isinstance(value, int) and value >= low, f"train {name}={value!r} must be an integer >= {low}")
+        check(0 <= self.curriculum_share <= 1, f"train curriculum_share={self.curriculum_share!r} must be in [0, 1]")
+        check(0 <= self.eps_min <= self.eps_max <= 1,
+              f"train eps_min={self.eps_min!r} and eps_max={self.eps_max!r} need 0 <= eps_min <= eps_max <= 1")
+        check(math.isfinite(self.eps_decay) and self.eps_decay > 0, f"train eps_decay={self.eps_decay!r} must be > 0")
+        check(math.isfinite(self.updates_per_step) and self.updates_per_step > 0,
+              f"train updates_per_step={self.updates_per_step!r} must be > 0")
+        resolve_profile(self.faults)  # a one-line error for an unknown profile or a bad file
+        check(self.sensor in SENSOR_MODELS, f"train sensor={self.sensor!r} is not one of {', '.join(SENSOR_MODELS)}")
+        check(math.isfinite(self.noisy_share) and 0 <= self.noisy_share <= 1,
+              f"train noisy_share={self.noisy_share!r} must be in [0, 1]")
+        check(self.time_limit_s >= 0, f"train time_limit_s={self.time_limit_s!r} must be >= 0")
+        check(isinstance(self.device, str) and re.fullmatch(r"cpu|cuda(:\d+)?", self.device) is not None,
+              f"train device={self.device!r} must be cpu, cuda or cuda:N")
+        check(self.experience in EXPERIENCE,
+              f"train experience={self.experience!r} is not one of {', '.join(EXPERIENCE)}")
+        check(self.experience != "rollout" or self.minibatches <= self.n_envs,
+              f"train minibatches={self.minibatches} must be <= n_envs={self.n_envs}")
+        check(self.replay_size >= self.n_envs, f"train replay_size={self.replay_size} must be >= n_envs={self.n_envs}")
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything one training run is made of (saved beside the run as config.toml)."""
+
+    algo: str = "addrqn"
+    """Named learner: dqn, drqn, ddrqn, adrqn or addrqn."""
+    preset: str = "fast"
+    """Hyper-parameter preset it started from."""
+    seed: int = 0
+    """Root seed of every random stream."""
+    learner: LearnerConfig = field(default_factory=LearnerConfig)
+    """Network and update settings."""
+    train: TrainConfig = field(default_factory=TrainConfig)
+    """Collection, budget, validation and logging settings."""
+
+    def to_dict(self) -> dict:
+        """The config as plain tables (what config.toml holds)."""
+        return to_plain(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "RunConfig":
+        """The config of plain tables; unknown keys and bad values are one-line errors."""
+        return build_dataclass(cls, data, where="run")
+
+
+def preset_names() -> list[str]:
+    """The hyper-parameter presets of presets/learners.toml."""
+    return sorted(section(load_preset(PRESET_FILE), "presets"))
+
+
+def run_config(algo: str, preset: str = "fast", n_agents: int | None = None, seed: int = 0,
+               overrides: list[str] | tuple[str, ...] = ()) -> RunConfig:
+    """The resolved config of a run (see the module docstring)."""
+    data = load_preset(PRESET_FILE)
+    algos, presets = section(data, "algos"), section(data, "presets")
+    check(algo in algos, f"algo {algo!r} is not one of {', '.join(algos)}")
+    check(preset in presets, f"preset {preset!r} is not one of {', '.join(presets)}")
+    learner = {**section(presets[preset], "learner", required=False), **algos[algo]}
+    train = dict(section(presets[preset], "train", required=False))
+    if n_agents is not None:
+        train["n_agents"] = n_agents
+    tables = {"learner": learner, "train": train}
+    for item in overrides:
+        apply_override(tables, item)
+    return RunConfig(algo=algo, preset=preset, seed=seed,
+                     learner=build_dataclass(LearnerConfig, tables["learner"], where="learner"),
+                     train=build_dataclass(TrainConfig, tables["train"], where="train"))
+
+
+def apply_override(tables: dict, item: str) -> None:
+    """Apply one ``key=value`` override to {"learner": {...}, "train": {...}} in place."""
+    check("=" in item, f"override {item!r} must look like key=value")
+    key, text = (s.strip() for s in item.split("=", 1))
+    owners = {"learner": LearnerConfig, "train": TrainConfig}
+    if "." in key:
+        table, name = key.split(".", 1)
+        check(table in owners, f"unknown config key {key!r} (tables: learner, train)")
+    else:
+        hits = [t for t, cls in owners.items() if name_in(cls, key)]
+        check(len(hits) == 1, f"unknown config key {key!r}" if not hits else
+              f"config key {key!r} is ambiguous; write {' or '.join(h + '.' + key for h in hits)}")
+        table, name = hits[0], key
+    check(name_in(owners[table], name), f"unknown config key {table}.{name} (allowed: "
+                                       f"{', '.join(f.name for f in dataclasses.fields(owners[table]))})")
+    tables[table][name] = parse_value(text)
+
+
+def name_in(cls, name: str) -> bool:
+    """Whether dataclass ``cls`` has a field ``name``."""
+    return name in {f.name for f in dataclasses.fields(cls)}
+
+
+def parse_value(text: str):
+    """A TOML scalar (true, 3, 3e-4, "x") or, failing that, the text itself."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def from_file_dict(data: dict) -> RunConfig:
+    """A RunConfig from a saved config table (config.toml of a run, a checkpoint's config).
+    Removed options at their "off" value are dropped; on, they are refused in one line."""
+    data = dict(data)
+    for table, removed in REMOVED.items():
+        if not isinstance(data.get(table), dict):
+            continue
+        kept = dict(data[table])
+        for name, off in removed.items():
+            if name in kept:
+                value = kept.pop(name)
+                check(off is None or value == off,
+                      f"saved run config sets {table}.{name}={value!r}, an option this plumetrace no longer has "
+                      f"(git tag {REMOVED_TAG} has it)")
+        data[table] = kept
+    try:
+        return RunConfig.from_dict(data)
+    except PlumetraceError as exc:
+        raise PlumetraceError(f"saved run config is invalid: {exc}") from None
+
+
+def load_run_config(out) -> RunConfig:
+    """The resolved config of the run in folder ``out`` (its config.toml)."""
+    return from_file_dict(load_toml(Path(out) / "config.toml"))

@@ -1,0 +1,126 @@
+"""CLI: suite make -> evaluate -> compare, simulate, packaged models, and one-line exit-2 errors."""
+
+import json
+
+import pytest
+
+from plumetrace.cli import main
+from plumetrace.scenarios import GeneratorConfig, GridConfig, generate, save
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    root = tmp_path_factory.mktemp("cli")
+    data = save(generate(GeneratorConfig(grid=GridConfig(8, 8, 8), n_maps=4, n_train=2)), root / "maps.npz")
+    suite = root / "suite.json"
+    assert main(["suite", "make", "--dataset", str(data), "--episodes", "20", "--max-steps", "200",
+                 "--out", str(suite)]) == 0
+    return root, data, suite
+
+
+def test_evaluate_and_compare(files, capsys):
+    root, data, suite = files
+    for name in ("random", "oracle"):
+        assert main(["evaluate", "--policy", name, "--suite", str(suite), "--out", str(root / "res"), "--quiet"]) == 0
+    record = json.loads((root / "res" / "oracle.json").read_text())
+    assert record["metrics"]["eval/success_rate"] == 1.0 and record["metrics"]["eval/oracle_ratio"] == 1.0
+    assert (root / "res" / "random_episodes.csv").read_text().count("\n") == 21
+    assert main(["compare", str(root / "res" / "random.json"), str(root / "res" / "oracle.json"),
+                 "--out", str(root / "table.md")]) == 0
+    table = (root / "table.md").read_text()
+    assert "| Metric | random | oracle |" in table and "Success Rate" in table
+    assert "Steps / oracle steps" in capsys.readouterr().out
+
+
+def test_simulate_writes_png_and_gif(files, tmp_path):
+    _, data, _ = files
+    assert main(["simulate", "--policy", "oracle", "--scenario", str(data), "--max-steps", "50",
+                 "--out", str(tmp_path)]) == 0
+    assert (tmp_path / "trajectory.png").stat().st_size > 0 and (tmp_path / "trajectory.gif").stat().st_size > 0
+    assert json.loads((tmp_path / "episode.json").read_text())["success"] is True
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["evaluate", "--policy", "nope", "--suite", "{suite}"], "invalid choice: 'nope'"),
+    (["evaluate", "--policy", "random", "--suite", "{root}/missing.json"], "does not exist"),
+    (["evaluate", "--policy", "random", "--suite", "{root}/broken.json"], "damaged"),
+    (["evaluate", "--policy", "random", "--suite", "{suite}", "--dataset", "{root}/other.npz"], "suite was made for"),
+    (["evaluate", "--policy", "random", "--suite", "{suite}", "--epsilon", "0.1"], "--epsilon applies to --checkpoint"),
+    (["evaluate", "--checkpoint", "{suite}", "--suite", "{suite}", "--epsilon", "1.5"],
+     "--epsilon 1.5 must be in [0, 1)"),
+    (["evaluate", "--policy", "random", "--suite", "{suite}", "--novelty", "0.1"], "--novelty applies to --checkpoint"),
+    (["evaluate", "--checkpoint", "{suite}", "--suite", "{suite}", "--novelty", "-1"], "--novelty -1.0 must be >= 0"),
+    (["compare", "{suite}"], "not a plumetrace evaluation result"),
+    (["suite", "make", "--dataset", "{data}", "--episodes", "0", "--out", "{root}/x.json"], "episodes 0"),
+])
+def test_bad_input_exits_2_with_one_line(files, capsys, argv, message):
+    root, data, suite = files
+    (root / "broken.json").write_text('{"format": "plumetrace-suite", "vers')
+    save(generate(GeneratorConfig(grid=GridConfig(8, 8, 8), n_maps=4, n_train=2, seed=9)), root / "other.npz")
+    argv = [a.format(root=root, data=data, suite=suite) for a in argv]
+    try:
+        code = main(argv + (["--quiet"] if argv[0] == "evaluate" else []))
+    except SystemExit as exc:  # argparse's own errors (choices)
+        code = exc.code
+    assert code == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1
+
+
+def test_compare_warns_when_suites_differ():
+    from plumetrace.reports.tables import compare_markdown, result_record
+
+    metrics = {"eval/success_rate": 0.5, "eval/success_ci_low": 0.4, "eval/success_ci_high": 0.6}
+    a = result_record("a", metrics, {"suite": "s1", "episodes": 10})
+    b = result_record("b", metrics, {"suite": "s2", "episodes": 10})
+    assert "not comparable" in compare_markdown([a, b])
+    assert "not comparable" not in compare_markdown([a, a])
+    assert "| Success Rate | 50.00% | 50.00% |" in compare_markdown([a, b])
+
+
+def test_an_existing_result_is_kept_unless_forced(files, capsys):
+    root, _, suite = files
+    out = root / "kept"
+    argv = ["evaluate", "--policy", "random", "--suite", str(suite), "--out", str(out), "--quiet"]
+    assert main(argv) == 0
+    (out / "random.json").write_text((out / "random.json").read_text().replace('"episodes": 20', '"episodes": 10000'))
+    before = {p.name: p.read_text() for p in out.iterdir()}
+    capsys.readouterr()
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "random.json" in err and "--force" in err and "--name" in err
+    assert {p.name: p.read_text() for p in out.iterdir()} == before, "nothing was touched"
+    assert main(argv + ["--name", "random-again"]) == 0 and (out / "random-again.json").is_file()
+    assert main(argv + ["--force"]) == 0
+    assert '"episodes": 20' in (out / "random.json").read_text()
+
+
+def test_a_packaged_model_is_found_by_name(tmp_path, capsys):
+    from plumetrace.learning.pretrained import pretrained_model
+
+    root = tmp_path
+    data = save(generate(GeneratorConfig(n_maps=2, n_train=1)), root / "maps16.npz")  # the models' 16^3 grid
+    suite = root / "suite16.json"
+    assert main(["suite", "make", "--dataset", str(data), "--episodes", "6", "--max-steps", "60",
+                 "--out", str(suite)]) == 0
+    by_file = ["evaluate", "--checkpoint", str(pretrained_model("addrqn-fast-n2")), "--suite", str(suite), "--quiet"]
+    by_name = ["evaluate", "--checkpoint", "addrqn-fast-n2", "--suite", str(suite), "--quiet"]
+    assert main(by_file + ["--out", str(root / "by_file")]) == 0
+    assert main(by_name + ["--out", str(root / "by_name")]) == 0
+    episodes = "addrqn-fast-n2_episodes.csv"
+    assert (root / "by_name" / episodes).read_text() == (root / "by_file" / episodes).read_text()
+    capsys.readouterr()
+    assert main(["evaluate", "--checkpoint", "addrqn-fast-n9", "--suite", str(suite), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "'addrqn-fast-n9'" in err and "addrqn-fast-n2" in err
+
+
+def test_models_list_names_every_packaged_model(capsys):
+    from plumetrace.learning.pretrained import packaged_models
+
+    assert main(["models", "list"]) == 0
+    out = capsys.readouterr().out
+    assert len(packaged_models()) >= 1
+    for name, path in packaged_models().items():
+        assert name in out and str(path) in out
+    assert "ADDRQN, fast preset, N = 2" in out

@@ -1,0 +1,45 @@
+"""A run folder is never half-replaced, never shared by two processes, and a resume refuses
+settings its checkpoint cannot take."""
+
+import fcntl
+
+import pytest
+
+from plumetrace.errors import PlumetraceError
+from plumetrace.training import resume, train
+
+from tests.training.test_training_loop import _config
+
+
+def test_a_failed_train_leaves_the_existing_run_alone(tmp_path, tiny_maps):
+    out = tmp_path / "run"
+    train(_config(tiny_maps), out, progress=False)
+    before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    with pytest.raises(PlumetraceError, match="typo.npz"):
+        train(_config(tiny_maps, **{"train.dataset": '"typo.npz"'}), out, progress=False)
+    after = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    assert after == before
+
+
+def test_a_second_process_cannot_train_into_a_locked_folder(tmp_path, tiny_maps):
+    out = tmp_path / "run"
+    out.mkdir()
+    with open(out / ".lock", "a+") as other:  # another process holds the folder
+        fcntl.flock(other, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        with pytest.raises(PlumetraceError, match="in use by another training process"):
+            train(_config(tiny_maps), out, progress=False)
+    assert not (out / "metrics.csv").exists()
+    train(_config(tiny_maps), out, progress=False)  # released: the folder is usable again
+    assert (out / "metrics.csv").exists()
+
+
+@pytest.mark.parametrize("item", ["learner.hidden=64", "train.n_agents=3", "train.n_envs=4",
+                                  "train.dataset=\"other.npz\""])
+def test_resume_refuses_settings_the_checkpoint_cannot_take(tmp_path, tiny_maps, item):
+    out = tmp_path / "run"
+    train(_config(tiny_maps), out, progress=False, stop_after_updates=5)
+    config_before = (out / "config.toml").read_text()
+    with pytest.raises(PlumetraceError, match="cannot change"):
+        resume(out, progress=False, overrides=[item])
+    assert (out / "config.toml").read_text() == config_before
+    assert resume(out, progress=False, overrides=["train.episodes=70"]).episodes >= 70
