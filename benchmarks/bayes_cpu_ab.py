@@ -50,8 +50,11 @@ def main() -> None:
             policy.act = timed
             res = run_suite(policy, suite, dataset, batch_size=args.block, progress=False, name="bayes")
             total[2] += int(res.steps.sum())
-        print(f"block {k}: " + "; ".join(f"[{','.join(c) or 'default'}] {1000 * t[0] / t[1]:.2f} ms"
-                                         for c, t in zip(configs, totals)), flush=True)
+        print(
+            f"block {k}: "
+            + "; ".join(f"[{','.join(c) or 'default'}] {1000 * t[0] / t[1]:.2f} ms" for c, t in zip(configs, totals)),
+            flush=True,
+        )
     print("| configuration | ms of CPU per episode-step | episode-steps | mean steps |")
     print("|---|---:|---:|---:|")
     for c, t in zip(configs, totals):

@@ -35,8 +35,10 @@ def visibility(dataset, map_ids: np.ndarray) -> np.ndarray:
     x, y, z = grid.points()
     classes = {}
     for m in np.unique(map_ids):
-        fields = [single_plume(s, x, y, z, dataset.config.scheme, dataset.config.wind_direction)
-                  for s in dataset.sources(int(m))]
+        fields = [
+            single_plume(s, x, y, z, dataset.config.scheme, dataset.config.wind_direction)
+            for s in dataset.sources(int(m))
+        ]
         total = np.sum(fields, axis=0)
         worst = 0
         for c in fields:
@@ -52,8 +54,11 @@ def cpu_usage() -> dict:
     import resource
 
     mine, workers = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
-    return {"user_s": mine.ru_utime + workers.ru_utime, "system_s": mine.ru_stime + workers.ru_stime,
-            "minor_faults": mine.ru_minflt + workers.ru_minflt}
+    return {
+        "user_s": mine.ru_utime + workers.ru_utime,
+        "system_s": mine.ru_stime + workers.ru_stime,
+        "minor_faults": mine.ru_minflt + workers.ru_minflt,
+    }
 
 
 def suite_and_dataset(suite_path: str | None, dataset_path: str | None, n_episodes: int, **defaults):
@@ -76,26 +81,45 @@ def parse_args() -> argparse.Namespace:
     p.add_argument("--agents", type=int, default=2)
     p.add_argument("--episodes", type=int, default=10000)
     p.add_argument("--sensor", default="paper")
-    p.add_argument("--suite", help="a suite file (`plumetrace suite make`) instead of the default suite "
-                                   "(--episodes then takes its first episodes; --agents and --sensor come from it)")
+    p.add_argument(
+        "--suite",
+        help="a suite file (`plumetrace suite make`) instead of the default suite "
+        "(--episodes then takes its first episodes; --agents and --sensor come from it)",
+    )
     p.add_argument("--dataset", help="the suite's map dataset file (default: the one the suite names)")
     p.add_argument("--max-steps", type=int, default=1000)
     p.add_argument("--batch-size", type=int, default=500)
     p.add_argument("--workers", type=int, default=1, help="processes running batches in parallel (default 1)")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="a BayesConfig field (a TOML value), e.g. probe_samples=2048 or "
-                        "belief.log_q_range=[-6.9,6.9] (repeatable)")
-    p.add_argument("--finds", action="store_true",
-                   help="also report the mean step of the first and the last find, per visibility and per map "
-                        "(records paths: slower)")
-    p.add_argument("--told", choices=("env_state", "reward"), default="env_state",
-                   help="how the planner learns of finds: the runner's env_state (default), or only the "
-                        "global reward of each step, as in a plain Gymnasium/PettingZoo loop")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a BayesConfig field (a TOML value), e.g. probe_samples=2048 or "
+        "belief.log_q_range=[-6.9,6.9] (repeatable)",
+    )
+    p.add_argument(
+        "--finds",
+        action="store_true",
+        help="also report the mean step of the first and the last find, per visibility and per map "
+        "(records paths: slower)",
+    )
+    p.add_argument(
+        "--told",
+        choices=("env_state", "reward"),
+        default="env_state",
+        help="how the planner learns of finds: the runner's env_state (default), or only the "
+        "global reward of each step, as in a plain Gymnasium/PettingZoo loop",
+    )
     p.add_argument("--json", help="also write the numbers to this file")
     p.add_argument("--out", help="also write a result file (<name>.json) for `plumetrace compare` here")
     p.add_argument("--name", default="bayes", help="policy name in the result file (default: bayes)")
-    p.add_argument("--default-memory", action="store_true",
-                   help="keep NumPy's and glibc's memory defaults (plumetrace.memory; for an A/B of its effect)")
+    p.add_argument(
+        "--default-memory",
+        action="store_true",
+        help="keep NumPy's and glibc's memory defaults (plumetrace.memory; for an A/B of its effect)",
+    )
     return p.parse_args()
 
 
@@ -134,42 +158,73 @@ def summary(args, res, counter, wall: float, cpu: dict, vis: np.ndarray) -> dict
     """The run's numbers (``--json``)."""
     ci = 1.96 * np.sqrt(res.success.mean() * (1 - res.success.mean()) / res.n_episodes)
     one = args.workers == 1
-    return {"agents": args.agents, "sensor": args.sensor, "episodes": res.n_episodes, "told": args.told,
-            "success": float(res.success.mean()), "success_ci95": float(ci),
-            "mean_steps": float(res.steps.mean()), "oracle_steps": float(res.oracle_steps.mean()),
-            "steps_by_visibility": {name: (float(res.steps[vis == k].mean()) if (vis == k).any() else None,
-                                           int((vis == k).sum()))
-                                    for k, name in enumerate(("visible", "faint", "hidden"))},
-            "ms_per_episode_step": (1000 * counter["time"] / max(counter["rows"], 1) if one
-                                    else 1000 * wall * args.workers / max(float(res.steps.sum()), 1)),
-            "ms_per_joint_step_call": 1000 * counter["time"] / max(counter["steps"], 1) if one else None,
-            "workers": args.workers, "cpu": cpu,
-            "wall_s": wall, "per_episode": {"map_ids": res.map_ids.tolist(), "steps": res.steps.tolist(),
-                                          "success": res.success.tolist(), "visibility": vis.tolist()},
-            "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores"}
+    return {
+        "agents": args.agents,
+        "sensor": args.sensor,
+        "episodes": res.n_episodes,
+        "told": args.told,
+        "success": float(res.success.mean()),
+        "success_ci95": float(ci),
+        "mean_steps": float(res.steps.mean()),
+        "oracle_steps": float(res.oracle_steps.mean()),
+        "steps_by_visibility": {
+            name: (float(res.steps[vis == k].mean()) if (vis == k).any() else None, int((vis == k).sum()))
+            for k, name in enumerate(("visible", "faint", "hidden"))
+        },
+        "ms_per_episode_step": (
+            1000 * counter["time"] / max(counter["rows"], 1)
+            if one
+            else 1000 * wall * args.workers / max(float(res.steps.sum()), 1)
+        ),
+        "ms_per_joint_step_call": 1000 * counter["time"] / max(counter["steps"], 1) if one else None,
+        "workers": args.workers,
+        "cpu": cpu,
+        "wall_s": wall,
+        "per_episode": {
+            "map_ids": res.map_ids.tolist(),
+            "steps": res.steps.tolist(),
+            "success": res.success.tolist(),
+            "visibility": vis.tolist(),
+        },
+        "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
+    }
 
 
 def finds(res, dataset, vis: np.ndarray, max_steps: int) -> dict:
     """The mean step of the first and the last find, overall, per visibility and per map."""
     from plumetrace.evaluation.simulate import found_steps
 
-    at = np.array([np.sort(np.where(f < 0, max_steps, f)) for f in
-                   (found_steps(p, dataset.cells[m]) for p, m in zip(res.paths, res.map_ids))])
-    return {"first": float(at[:, 0].mean()), "last": float(at[:, -1].mean()),
-            "by_visibility": {name: [float(at[vis == k, 0].mean()), float(at[vis == k, -1].mean())]
-                              for k, name in enumerate(("visible", "faint", "hidden")) if (vis == k).any()},
-            "by_map": {int(m): [float(at[res.map_ids == m, 0].mean()), float(at[res.map_ids == m, -1].mean())]
-                       for m in np.unique(res.map_ids)}}
+    at = np.array(
+        [
+            np.sort(np.where(f < 0, max_steps, f))
+            for f in (found_steps(p, dataset.cells[m]) for p, m in zip(res.paths, res.map_ids))
+        ]
+    )
+    return {
+        "first": float(at[:, 0].mean()),
+        "last": float(at[:, -1].mean()),
+        "by_visibility": {
+            name: [float(at[vis == k, 0].mean()), float(at[vis == k, -1].mean())]
+            for k, name in enumerate(("visible", "faint", "hidden"))
+            if (vis == k).any()
+        },
+        "by_map": {
+            int(m): [float(at[res.map_ids == m, 0].mean()), float(at[res.map_ids == m, -1].mean())]
+            for m in np.unique(res.map_ids)
+        },
+    }
 
 
 def write_outputs(args, out: dict, res, suite, dataset) -> None:
     """Print the JSON and the Markdown row; write ``--json`` and the ``--out`` result file."""
     print(json.dumps({k: v for k, v in out.items() if k != "per_episode"}, indent=1))
     sv = out["steps_by_visibility"]
-    print(f"| {args.agents} | {args.sensor} | {res.n_episodes} | {100 * out['success']:.1f} ± "
-          f"{100 * out['success_ci95']:.1f} | {out['mean_steps']:.1f} | {out['oracle_steps']:.1f} | "
-          + " | ".join(f"{v[0]:.1f} ({v[1]})" if v[0] is not None else "-" for v in sv.values())
-          + f" | {out['ms_per_episode_step']:.2f} | {out['wall_s']:.0f} |")
+    print(
+        f"| {args.agents} | {args.sensor} | {res.n_episodes} | {100 * out['success']:.1f} ± "
+        f"{100 * out['success_ci95']:.1f} | {out['mean_steps']:.1f} | {out['oracle_steps']:.1f} | "
+        + " | ".join(f"{v[0]:.1f} ({v[1]})" if v[0] is not None else "-" for v in sv.values())
+        + f" | {out['ms_per_episode_step']:.2f} | {out['wall_s']:.0f} |"
+    )
     if args.json:
         with open(args.json, "w") as f:
             json.dump(out, f, indent=1)
@@ -178,8 +233,9 @@ def write_outputs(args, out: dict, res, suite, dataset) -> None:
         from plumetrace.reports.tables import write_result
 
         res.policy = args.name
-        source = args.suite or (f"make_suite(seed=0, episodes={args.episodes}, agents={args.agents}, "
-                                f"sensor={args.sensor})")
+        source = args.suite or (
+            f"make_suite(seed=0, episodes={args.episodes}, agents={args.agents}, sensor={args.sensor})"
+        )
         record = evaluation_record(args.name, res, suite, dataset, args.dataset or suite.dataset_label, source)
         print(f"result -> {write_result(args.out, record, episodes=res)['json']}")
 
@@ -195,16 +251,25 @@ def main() -> None:
     from plumetrace.policies.bayes import BayesConfig, BayesPolicy
     from plumetrace.policies.bayes.config import with_overrides
 
-    suite, dataset = suite_and_dataset(args.suite, args.dataset, args.episodes, n_agents=args.agents,
-                                       max_steps=args.max_steps, sensor=args.sensor)
+    suite, dataset = suite_and_dataset(
+        args.suite, args.dataset, args.episodes, n_agents=args.agents, max_steps=args.max_steps, sensor=args.sensor
+    )
     if args.suite:
         args.agents, args.sensor, args.max_steps = suite.n_agents, suite.sensor, suite.max_steps
     config = with_overrides(BayesConfig(), args.overrides)
     policy = BayesPolicy(suite_task(suite, dataset), None, config=config, sensor=args.sensor)
     counter = timed_policy(policy, args.told)
     t0, before = time.perf_counter(), cpu_usage()
-    res = run_suite(policy, suite, dataset, batch_size=args.batch_size, progress=False, name="bayes",
-                    record_paths=args.finds, workers=args.workers)
+    res = run_suite(
+        policy,
+        suite,
+        dataset,
+        batch_size=args.batch_size,
+        progress=False,
+        name="bayes",
+        record_paths=args.finds,
+        workers=args.workers,
+    )
     wall = time.perf_counter() - t0
     cpu = {k: v - before[k] for k, v in cpu_usage().items()}
     vis = visibility(dataset, res.map_ids)

@@ -55,8 +55,11 @@ def main() -> None:
     p.add_argument("--suite", help="a suite file with the realistic sensor (default: the default suite, realistic)")
     p.add_argument("--dataset", help="the suite's map dataset file (default: the one the suite names)")
     p.add_argument("--episodes", type=int, default=60, help="the suite's first episodes (default 60)")
-    p.add_argument("--off", action="store_true",
-                   help="run the planner with floor_from_sources=False (its zeros use the smallest reading)")
+    p.add_argument(
+        "--off",
+        action="store_true",
+        help="run the planner with floor_from_sources=False (its zeros use the smallest reading)",
+    )
     args = p.parse_args()
 
     from bayes_eval import suite_and_dataset
@@ -77,12 +80,16 @@ def main() -> None:
     print("| estimate | mean | median | 10th percentile | 90th percentile |\n|---|---:|---:|---:|---:|")
     for k, name in enumerate(("smallest positive reading", "confirmed sources (floor_from_sources)")):
         g = gaps[:, k]
-        print(f"| {name} | {g.mean():+.2f} | {np.median(g):+.2f} | {np.percentile(g, 10):+.2f} | "
-              f"{np.percentile(g, 90):+.2f} |")
+        print(
+            f"| {name} | {g.mean():+.2f} | {np.median(g):+.2f} | {np.percentile(g, 10):+.2f} | "
+            f"{np.percentile(g, 90):+.2f} |"
+        )
     low = [(int(m), gaps[maps == m, 1].mean()) for m in np.unique(maps)]
     low = [f"{m} ({g:+.2f})" for m, g in low if g < -0.5]
-    print("maps where the confirmed sources' estimate lies more than 0.5 nats low on average "
-          f"(the remaining source is the stronger one): {', '.join(low) or 'none'}")
+    print(
+        "maps where the confirmed sources' estimate lies more than 0.5 nats low on average "
+        f"(the remaining source is the stronger one): {', '.join(low) or 'none'}"
+    )
 
 
 if __name__ == "__main__":

@@ -42,8 +42,10 @@ def main() -> None:
     state = core.reset(args.episodes, rng, map_index=suite.map_ids, starts=suite.starts)
     memory, start = policy.initial_state(args.episodes), np.ones(args.episodes, bool)
     q_min = policy.config.belief.log_q_range[0]
-    print("| joint step | possible hypotheses, mean | max over episodes | sources found (mean) | "
-          "cells with 90 % of the next source's belief (episodes) |")
+    print(
+        "| joint step | possible hypotheses, mean | max over episodes | sources found (mean) | "
+        "cells with 90 % of the next source's belief (episodes) |"
+    )
     print("|---:|---:|---:|---:|---:|")
     for t in range(1, args.steps + 1):
         actions, memory = policy.act(core.observation(state), memory, start, state)
@@ -55,8 +57,11 @@ def main() -> None:
             possible = (~(ruled_out | visited)).mean(axis=1)
             n_found = state.found.sum(axis=1)
             searching = np.flatnonzero((n_found >= 1) & (n_found < dataset.n_sources))
-            spread = (f"{credible_cells(policy.cell_posterior(memory, searching), 0.9).mean():.0f} ({len(searching)})"
-                      if len(searching) else "-")
+            spread = (
+                f"{credible_cells(policy.cell_posterior(memory, searching), 0.9).mean():.0f} ({len(searching)})"
+                if len(searching)
+                else "-"
+            )
             print(f"| {t} | {possible.mean():.1%} | {possible.max():.1%} | {n_found.mean():.2f} | {spread} |")
 
 

@@ -83,8 +83,10 @@ def print_table(watch: Watch, res, vis: np.ndarray) -> None:
     found_at = np.where((watch.found_at < 0) & res.success[:, None], res.steps[:, None], watch.found_at)
     order = np.argsort(found_at, axis=1)  # (E, M): the source found first, ..., last
     rr = np.arange(n)
-    print(f"{n} episodes, success {100 * res.success.mean():.1f} %; means over the successful ones, per visibility "
-          "of the episode's least visible source")
+    print(
+        f"{n} episodes, success {100 * res.success.mean():.1f} %; means over the successful ones, per visibility "
+        "of the episode's least visible source"
+    )
     header = " | ".join(f"P >= {v:g} at (nearest drone)" for v in watch.known)
     print(f"| episodes | source | {header} | found at |\n|---|---|" + "---|" * (len(watch.known) + 1))
     for v, name in enumerate(("visible", "faint", "hidden")):

@@ -41,13 +41,22 @@ def load_average() -> float:
     return os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
 
 
-def run_model(model: str | Path, suite, dataset, name: str | None = None, progress: bool = False, workers: int = 1,
-              epsilon: float = 0.0, novelty: float = 0.0):
+def run_model(
+    model: str | Path,
+    suite,
+    dataset,
+    name: str | None = None,
+    progress: bool = False,
+    workers: int = 1,
+    epsilon: float = 0.0,
+    novelty: float = 0.0,
+):
     """The episode results of a trained model file on ``suite``; the policy's own random stream
     (used only with ``epsilon`` > 0) is ``default_rng(0)``."""
     from plumetrace.evaluation.runner import run_suite, suite_task
     from plumetrace.learning.policy import load_policy
 
-    policy = load_policy(Path(model), suite_task(suite, dataset), np.random.default_rng(0), epsilon=epsilon,
-                         novelty=novelty)
+    policy = load_policy(
+        Path(model), suite_task(suite, dataset), np.random.default_rng(0), epsilon=epsilon, novelty=novelty
+    )
     return run_suite(policy, suite, dataset, progress=progress, name=name or Path(model).stem, workers=workers)

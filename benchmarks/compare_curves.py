@@ -55,8 +55,10 @@ def main(argv=None) -> int:
     curves = {run: validations(columns) for run, columns in metrics.items()}
     limit = args.updates or int(min(rows[-1]["updates"] for rows in curves.values() if rows))
     print(f"best validation success within {limit:,} updates")
-    print(f"| run | updates (last validation) | best val success (<= {limit:,} upd.) | its val steps "
-          f"| first val >= {100 * FIRST_SUCCESS:.0f} % (update, wall s) |")
+    print(
+        f"| run | updates (last validation) | best val success (<= {limit:,} upd.) | its val steps "
+        f"| first val >= {100 * FIRST_SUCCESS:.0f} % (update, wall s) |"
+    )
     print("|---|---:|---:|---:|---|")
     for run, rows in curves.items():
         print(table_row(run.name, rows, limit))

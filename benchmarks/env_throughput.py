@@ -117,8 +117,11 @@ def main(argv=None) -> None:
         print(f"{name:<34} {rate:>14,.0f} {cpu_rate:>15,.0f}")
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"machine": machine, "load": load,
-                       "results": {name: {"wall": r, "cpu": c} for name, (r, c) in rows}}, f, indent=2)
+            json.dump(
+                {"machine": machine, "load": load, "results": {name: {"wall": r, "cpu": c} for name, (r, c) in rows}},
+                f,
+                indent=2,
+            )
 
 
 if __name__ == "__main__":

@@ -41,8 +41,11 @@ def main(argv=None) -> None:
         policy = make_suite_policy(name, suite, dataset)
         results = run_suite(policy, suite, dataset, batch_size=args.batch_size, progress=False, name=name)
         wall, cpu = time.perf_counter() - start, time.process_time() - cpu
-        print(f"{name:>13}: {wall:6.1f} s wall  {cpu:6.1f} s CPU  {suite.n_episodes / wall:8.0f} episodes/s "
-              f"(load {load_average():.1f})", flush=True)
+        print(
+            f"{name:>13}: {wall:6.1f} s wall  {cpu:6.1f} s CPU  {suite.n_episodes / wall:8.0f} episodes/s "
+            f"(load {load_average():.1f})",
+            flush=True,
+        )
         record = evaluation_record(name, results, suite, dataset, "default", "(in memory)")
         write_result(args.out, record)
         records.append(record)

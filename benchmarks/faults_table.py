@@ -35,8 +35,10 @@ def markdown(table: dict[str, dict[str, dict]], metric: str) -> str:
     for profile, results in table.items():
         suites = {doc["suite"] for doc in results.values()}
         if len(suites) > 1:
-            raise SystemExit(f"faults_table: the results of profile {profile!r} come from {len(suites)} suites "
-                             f"({', '.join(sorted(suites))}); rerun them on one")
+            raise SystemExit(
+                f"faults_table: the results of profile {profile!r} come from {len(suites)} suites "
+                f"({', '.join(sorted(suites))}); rerun them on one"
+            )
         cells = []
         for name in policies:
             value = results.get(name, {}).get("metrics", {}).get(metric)
@@ -46,8 +48,11 @@ def markdown(table: dict[str, dict[str, dict]], metric: str) -> str:
     first = next(iter(one_each.values()), {})
     suites = ", ".join(f"{profile} {doc['suite']}" for profile, doc in one_each.items())
     episodes = first.get("metrics", {}).get("eval/episodes", "?")
-    lines += ["", f"{metric}; {first.get('n_agents', '?')} drones, {episodes} episodes per profile, "
-                  f"cap {first.get('max_steps', '?')}; suites {suites}."]
+    lines += [
+        "",
+        f"{metric}; {first.get('n_agents', '?')} drones, {episodes} episodes per profile, "
+        f"cap {first.get('max_steps', '?')}; suites {suites}.",
+    ]
     return "\n".join(lines)
 
 

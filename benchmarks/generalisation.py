@@ -41,11 +41,25 @@ def dataset_of(name: str):
     return default_dataset()
 
 
-def evaluate(checkpoint: Path, name: str, episodes: int, n_agents: int, workers: int, faults: str = "none",
-             epsilon: float = 0.0, novelty: float = 0.0) -> dict:
+def evaluate(
+    checkpoint: Path,
+    name: str,
+    episodes: int,
+    n_agents: int,
+    workers: int,
+    faults: str = "none",
+    epsilon: float = 0.0,
+    novelty: float = 0.0,
+) -> dict:
     dataset = dataset_of(name)
-    suite = make_suite(dataset, n_episodes=episodes, n_agents=n_agents, max_steps=1000,
-                       seed=1 if name == "test-seed1" else 0, faults=faults)
+    suite = make_suite(
+        dataset,
+        n_episodes=episodes,
+        n_agents=n_agents,
+        max_steps=1000,
+        seed=1 if name == "test-seed1" else 0,
+        faults=faults,
+    )
     res = run_model(checkpoint, suite, dataset, name, workers=workers, epsilon=epsilon, novelty=novelty)
     return {"suite": name, "fingerprint": suite.fingerprint(), **summarize(res)}
 
@@ -59,8 +73,9 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=1, help="processes per suite")
     ap.add_argument("--agents", type=int, default=0, help="drones N of every suite (default: the model's)")
     ap.add_argument("--faults", default="none", help="fault profile of every suite (docs/faults.md; default none)")
-    ap.add_argument("--epsilon", type=float, default=0.0,
-                    help="epsilon-greedy moves, as `evaluate --epsilon` (default 0)")
+    ap.add_argument(
+        "--epsilon", type=float, default=0.0, help="epsilon-greedy moves, as `evaluate --epsilon` (default 0)"
+    )
     ap.add_argument("--novelty", type=float, default=0.0, help="the loop-breaking rule, as `evaluate --novelty`")
     ap.add_argument("--out", default=None, help="JSON file to write (default: print only)")
     args = ap.parse_args(argv)
@@ -69,16 +84,34 @@ def main(argv=None) -> int:
     rows = []
     for name in args.suites.split(","):
         start = time.perf_counter()
-        row = evaluate(checkpoint, name, args.test_episodes if name == "test" else args.episodes, n_agents,
-                       args.workers, args.faults, args.epsilon, args.novelty)
+        row = evaluate(
+            checkpoint,
+            name,
+            args.test_episodes if name == "test" else args.episodes,
+            n_agents,
+            args.workers,
+            args.faults,
+            args.epsilon,
+            args.novelty,
+        )
         rows.append(row)
-        print(f"{name:11s} {row['eval/episodes']:6d} ep  success {100 * row['eval/success_rate']:6.2f} % "
-              f"[{100 * row['eval/success_ci_low']:.2f}, {100 * row['eval/success_ci_high']:.2f}]  "
-              f"steps {row['eval/steps_mean']:7.2f} (successes {row['eval/steps_success_mean'] or float('nan'):6.2f})"
-              f"  {time.perf_counter() - start:5.0f} s", flush=True)
+        print(
+            f"{name:11s} {row['eval/episodes']:6d} ep  success {100 * row['eval/success_rate']:6.2f} % "
+            f"[{100 * row['eval/success_ci_low']:.2f}, {100 * row['eval/success_ci_high']:.2f}]  "
+            f"steps {row['eval/steps_mean']:7.2f} (successes {row['eval/steps_success_mean'] or float('nan'):6.2f})"
+            f"  {time.perf_counter() - start:5.0f} s",
+            flush=True,
+        )
     if args.out:
-        record = {"checkpoint": str(checkpoint), "n_agents": n_agents, "faults": args.faults,
-                  "epsilon": args.epsilon, "novelty": args.novelty, "rows": rows, "machine": machine()}
+        record = {
+            "checkpoint": str(checkpoint),
+            "n_agents": n_agents,
+            "faults": args.faults,
+            "epsilon": args.epsilon,
+            "novelty": args.novelty,
+            "rows": rows,
+            "machine": machine(),
+        }
         Path(args.out).write_text(json.dumps(record, indent=2))
     return 0
 

@@ -61,10 +61,13 @@ def main(argv=None) -> int:
         results = run_model(run / "best.pt", suite, dataset, name, progress=True)
         record = evaluation_record(name, results, suite, dataset, "default", "(in memory)")
         m = record["metrics"]
-        print(f"{name}: {result.updates} updates, {result.env_steps} env-steps in {result.wall_s:.0f} s; test "
-              f"{100 * m['eval/success_rate']:.2f} % [{100 * m['eval/success_ci_low']:.2f}, "
-              f"{100 * m['eval/success_ci_high']:.2f}], steps {m['eval/steps_mean']:.2f} "
-              f"(successes {m['eval/steps_success_mean'] or float('nan'):.2f})", flush=True)
+        print(
+            f"{name}: {result.updates} updates, {result.env_steps} env-steps in {result.wall_s:.0f} s; test "
+            f"{100 * m['eval/success_rate']:.2f} % [{100 * m['eval/success_ci_low']:.2f}, "
+            f"{100 * m['eval/success_ci_high']:.2f}], steps {m['eval/steps_mean']:.2f} "
+            f"(successes {m['eval/steps_success_mean'] or float('nan'):.2f})",
+            flush=True,
+        )
         if args.no_package:
             continue
         folder = MODELS / name
@@ -86,28 +89,33 @@ def write_readme(folder: Path, note: str = "") -> None:
     record = json.loads((folder / "evaluation.json").read_text())
     m, n = record["metrics"], record["n_agents"]
     best = summary["best"]
-    val = "" if best.get("success_rate") is None else (
-        f" Best validation (200 episodes on the dataset's 20 training maps, cap 400): "
-        f"{100 * best['success_rate']:.1f} % at update {best['updates']:,}.")
+    val = (
+        ""
+        if best.get("success_rate") is None
+        else (
+            f" Best validation (200 episodes on the dataset's 20 training maps, cap 400): "
+            f"{100 * best['success_rate']:.1f} % at update {best['updates']:,}."
+        )
+    )
     text = f"""# ADDRQN, fast preset, N = {n} (pretrained)
 
 The paper's learner (LSTM + previous-action input + double-Q target) trained with the `fast`
 preset of `src/plumetrace/presets/learners.toml` (the rollout path: docs/learning.md), {n}
-drone(s), seed {summary['seed']}, on fresh maps from the paper's generator (never a test-split
+drone(s), seed {summary["seed"]}, on fresh maps from the paper's generator (never a test-split
 map), on the 2-core CPU of the project sandbox (one torch thread). {note}
 
-    .venv/bin/python benchmarks/pretrain_models.py --agents {n} --budget-s {summary['wall_s']:.0f}
-    plumetrace suite make --agents {n} --out suite.json     # {record['episodes']:,} test episodes, cap 1000, seed 0
+    .venv/bin/python benchmarks/pretrain_models.py --agents {n} --budget-s {summary["wall_s"]:.0f}
+    plumetrace suite make --agents {n} --out suite.json     # {record["episodes"]:,} test episodes, cap 1000, seed 0
     plumetrace evaluate --checkpoint models/{folder.name}/model.pt --suite suite.json
 
-Training: {summary['episodes']:,} episodes, {summary['env_steps']:,} env-steps, {summary['updates']:,}
-updates, {summary['wall_s']:.0f} s wall time (stopped: {summary['stopped']}).{val}
+Training: {summary["episodes"]:,} episodes, {summary["env_steps"]:,} env-steps, {summary["updates"]:,}
+updates, {summary["wall_s"]:.0f} s wall time (stopped: {summary["stopped"]}).{val}
 
-Test suite ({record['episodes']:,} episodes on the 20 test maps, cap 1000, seed 0, suite
-{record['suite']}): **{100 * m['eval/success_rate']:.2f} % success** (95 % CI
-{100 * m['eval/success_ci_low']:.2f}-{100 * m['eval/success_ci_high']:.2f} %), mean steps
-{m['eval/steps_mean']:.2f} over all episodes (failures at the cap), {m['eval/steps_success_mean']:.2f}
-over successful ones, {m['eval/found_mean']:.2f} sources found on average.
+Test suite ({record["episodes"]:,} episodes on the 20 test maps, cap 1000, seed 0, suite
+{record["suite"]}): **{100 * m["eval/success_rate"]:.2f} % success** (95 % CI
+{100 * m["eval/success_ci_low"]:.2f}-{100 * m["eval/success_ci_high"]:.2f} %), mean steps
+{m["eval/steps_mean"]:.2f} over all episodes (failures at the cap), {m["eval/steps_success_mean"]:.2f}
+over successful ones, {m["eval/found_mean"]:.2f} sources found on average.
 
 | file | what |
 |---|---|

@@ -37,27 +37,49 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="runs/presets")
     args = ap.parse_args(argv)
     dataset = load(args.dataset) if args.dataset else default_dataset()
-    suite = make_suite(dataset, n_episodes=args.test_episodes, n_agents=args.agents, max_steps=args.eval_cap,
-                       seed=0, dataset_label=args.dataset or "default")
+    suite = make_suite(
+        dataset,
+        n_episodes=args.test_episodes,
+        n_agents=args.agents,
+        max_steps=args.eval_cap,
+        seed=0,
+        dataset_label=args.dataset or "default",
+    )
     if args.dataset:
         args.overrides.insert(0, f'train.dataset="{args.dataset}"')
     rows = []
     for algo in args.algos.split(","):
-        config = run_config(algo, args.preset, n_agents=args.agents, seed=args.seed,
-                            overrides=[f"train.time_limit_s={args.budget_s}", *args.overrides])
+        config = run_config(
+            algo,
+            args.preset,
+            n_agents=args.agents,
+            seed=args.seed,
+            overrides=[f"train.time_limit_s={args.budget_s}", *args.overrides],
+        )
         result = train(config, Path(args.out) / algo, progress=True)
         res = run_model(result.out / "best.pt", suite, dataset, algo)
-        rows.append({"algo": algo, "train_wall_s": result.wall_s, "episodes": result.episodes,
-                     "updates": result.updates, "best_val": result.best,
-                     "test_success_rate": float(res.success.mean()), "test_steps_mean": float(res.steps.mean()),
-                     "test_reward_mean": float(res.reward.mean()), "test_found_mean": float(res.found.mean())})
+        rows.append(
+            {
+                "algo": algo,
+                "train_wall_s": result.wall_s,
+                "episodes": result.episodes,
+                "updates": result.updates,
+                "best_val": result.best,
+                "test_success_rate": float(res.success.mean()),
+                "test_steps_mean": float(res.steps.mean()),
+                "test_reward_mean": float(res.reward.mean()),
+                "test_found_mean": float(res.found.mean()),
+            }
+        )
         print(json.dumps(rows[-1]))
     Path(args.out).mkdir(parents=True, exist_ok=True)
     (Path(args.out) / "presets.json").write_text(json.dumps({"suite": suite.fingerprint(), "rows": rows}, indent=2))
     print(f"{'algo':8s} {'success':>8s} {'steps':>8s} {'found':>6s} {'train s':>8s}")
     for r in rows:
-        print(f"{r['algo']:8s} {r['test_success_rate']:8.4f} {r['test_steps_mean']:8.1f} "
-              f"{r['test_found_mean']:6.2f} {r['train_wall_s']:8.0f}")
+        print(
+            f"{r['algo']:8s} {r['test_success_rate']:8.4f} {r['test_steps_mean']:8.1f} "
+            f"{r['test_found_mean']:6.2f} {r['train_wall_s']:8.0f}"
+        )
     return 0
 
 

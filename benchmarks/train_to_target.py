@@ -37,9 +37,14 @@ def numbers_on_test_suite(model: Path, n_agents: int, episodes: int = 10000) -> 
     dataset = default_dataset()
     suite = make_suite(dataset, n_episodes=episodes, n_agents=n_agents, max_steps=1000, seed=0)
     res = run_model(model, suite, dataset)
-    return {"success_rate": float(res.success.mean()), "steps_mean": float(res.steps.mean()),
-            "reward_mean": float(res.reward.mean()), "episodes": episodes, "suite": suite.fingerprint(),
-            "wall_s": res.wall_s}
+    return {
+        "success_rate": float(res.success.mean()),
+        "steps_mean": float(res.steps.mean()),
+        "reward_mean": float(res.reward.mean()),
+        "episodes": episodes,
+        "suite": suite.fingerprint(),
+        "wall_s": res.wall_s,
+    }
 
 
 def main(argv=None) -> int:
@@ -59,18 +64,32 @@ def main(argv=None) -> int:
     while result.stopped == "target":
         test = numbers_on_test_suite(out / "best.pt", 2, args.test_episodes)
         checks.append({"train_wall_s": result.wall_s, "val": result.best, "test": test})
-        print(f"target met on validation at {result.wall_s:.0f} s; test suite: success {test['success_rate']:.4f}, "
-              f"mean steps {test['steps_mean']:.2f}")
+        print(
+            f"target met on validation at {result.wall_s:.0f} s; test suite: success {test['success_rate']:.4f}, "
+            f"mean steps {test['steps_mean']:.2f}"
+        )
         if test["success_rate"] >= TARGET_SUCCESS and test["steps_mean"] <= TARGET_STEPS:
             break
         result = resume(out, progress=True)
-    final = checks[-1]["test"] if checks and result.stopped == "target" else numbers_on_test_suite(
-        out / "best.pt", 2, args.test_episodes)
+    final = (
+        checks[-1]["test"]
+        if checks and result.stopped == "target"
+        else numbers_on_test_suite(out / "best.pt", 2, args.test_episodes)
+    )
     met = final["success_rate"] >= TARGET_SUCCESS and final["steps_mean"] <= TARGET_STEPS
-    record = {"target_met": met, "train_wall_s": result.wall_s, "total_wall_s": time.perf_counter() - start,
-              "stopped": result.stopped, "episodes": result.episodes, "updates": result.updates,
-              "best_val": result.best, "test": final, "checks": checks, "overrides": overrides,
-              "machine": f"{machine()}, torch threads {torch.get_num_threads()}"}
+    record = {
+        "target_met": met,
+        "train_wall_s": result.wall_s,
+        "total_wall_s": time.perf_counter() - start,
+        "stopped": result.stopped,
+        "episodes": result.episodes,
+        "updates": result.updates,
+        "best_val": result.best,
+        "test": final,
+        "checks": checks,
+        "overrides": overrides,
+        "machine": f"{machine()}, torch threads {torch.get_num_threads()}",
+    }
     (out / "train_to_target.json").write_text(json.dumps(record, indent=2))
     print(json.dumps({k: record[k] for k in ("target_met", "train_wall_s", "stopped", "test")}, indent=2))
     return 0

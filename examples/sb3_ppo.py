@@ -33,27 +33,51 @@ def main(argv=None) -> dict:
     parser.add_argument("--seed", type=int, default=0, help="seed of PPO and of the suite")
     parser.add_argument("--n-steps", type=int, default=512, help="PPO rollout length (default 512)")
     parser.add_argument("--save", metavar="FILE", help="also save the model to this FILE (.zip)")
-    parser.add_argument("--threads", type=int, default=1,
-                        help="torch threads (default 1: on 2 shared cores more threads are slower)")
+    parser.add_argument(
+        "--threads", type=int, default=1, help="torch threads (default 1: on 2 shared cores more threads are slower)"
+    )
     args = parser.parse_args(argv)
 
     import torch
     from stable_baselines3 import PPO
 
     torch.set_num_threads(args.threads)
-    env = FeatureObservation(gym.make("plumetrace/PlumeTrace-v0", n_agents=args.agents, split="train",
-                                      max_steps=args.max_steps))
-    model = PPO("MlpPolicy", env, n_steps=args.n_steps, batch_size=min(64, args.n_steps), n_epochs=4,
-                seed=args.seed, device="cpu", verbose=0)
+    env = FeatureObservation(
+        gym.make("plumetrace/PlumeTrace-v0", n_agents=args.agents, split="train", max_steps=args.max_steps)
+    )
+    model = PPO(
+        "MlpPolicy",
+        env,
+        n_steps=args.n_steps,
+        batch_size=min(64, args.n_steps),
+        n_epochs=4,
+        seed=args.seed,
+        device="cpu",
+        verbose=0,
+    )
     model.learn(total_timesteps=args.timesteps)
     if args.save:
         model.save(args.save)
 
-    suite = make_suite(default_dataset(), n_episodes=args.episodes, n_agents=args.agents,
-                       max_steps=args.max_steps, seed=args.seed)
+    suite = make_suite(
+        default_dataset(), n_episodes=args.episodes, n_agents=args.agents, max_steps=args.max_steps, seed=args.seed
+    )
     metrics = evaluate_policy(model, suite, name="sb3-ppo")
-    print(json.dumps({k: metrics[k] for k in ("eval/episodes", "eval/success_rate", "eval/steps_mean",
-                                              "eval/found_mean", "eval/oracle_ratio")}, indent=1))
+    print(
+        json.dumps(
+            {
+                k: metrics[k]
+                for k in (
+                    "eval/episodes",
+                    "eval/success_rate",
+                    "eval/steps_mean",
+                    "eval/found_mean",
+                    "eval/oracle_ratio",
+                )
+            },
+            indent=1,
+        )
+    )
     return metrics
 
 

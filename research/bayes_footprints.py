@@ -67,8 +67,10 @@ def footprints(dataset, map_id: int, sensor: str, share: float) -> list[np.ndarr
 
     model = SensorConfig.named(sensor)
     x, y, z = dataset.grid.points()
-    fields = [single_plume(s, x, y, z, dataset.config.scheme, dataset.config.wind_direction).ravel()
-              for s in dataset.sources(map_id)]
+    fields = [
+        single_plume(s, x, y, z, dataset.config.scheme, dataset.config.wind_direction).ravel()
+        for s in dataset.sources(map_id)
+    ]
     total = np.sum(fields, axis=0)
     floor = max(model.detection_floor, model.relative_floor * total.max()) / (1 + model.noise_high * float(Z_BOUND))
     readable = (total > 0) & (total >= floor)
@@ -115,16 +117,31 @@ def expected_steps(covered: np.ndarray, n_agents: int) -> float:
     return float(np.clip(1.0 - covered[k], 0.0, None).sum())
 
 
-def sweep(prior: list[np.ndarray], shape, starts: np.ndarray, steps: int, power: float = 0.5,
-          commitment: float = 1.25, fallback: float = 1e-3) -> np.ndarray:
+def sweep(
+    prior: list[np.ndarray],
+    shape,
+    starts: np.ndarray,
+    steps: int,
+    power: float = 0.5,
+    commitment: float = 1.25,
+    fallback: float = 1e-3,
+) -> np.ndarray:
     """Flat cells (steps + 1, N) read by N drones starting at ``starts`` (N, 3) on a sweep
     planned against the footprints ``prior`` (flat index arrays; see the module docstring);
     ``fallback``: the weight every unvisited cell has besides them."""
     return rollout_sweep(prior, shape, starts, steps, -1, power, commitment, fallback)
 
 
-def rollout_sweep(prior: list[np.ndarray], shape, starts: np.ndarray, steps: int, horizon: int,
-                  power: float = 0.5, commitment: float = 1.25, fallback: float = 1e-3) -> np.ndarray:
+def rollout_sweep(
+    prior: list[np.ndarray],
+    shape,
+    starts: np.ndarray,
+    steps: int,
+    horizon: int,
+    power: float = 0.5,
+    commitment: float = 1.25,
+    fallback: float = 1e-3,
+) -> np.ndarray:
     """Like ``sweep``, but each drone's move is the one of its (up to) six moves after which
     the greedy sweep, followed for ``horizon`` more joint steps, reveals the prior footprints
     soonest (the least sum of their hit times, a footprint not hit counting as hit just after
@@ -140,8 +157,21 @@ def rollout_sweep(prior: list[np.ndarray], shape, starts: np.ndarray, steps: int
     order = np.argsort(fp_cells, kind="stable")
     cell_ptr = np.concatenate([[0], np.cumsum(np.bincount(fp_cells, minlength=n_cells))]).astype(np.int64)
     trail = np.zeros((steps + 1, len(starts)), np.int64)
-    _rollout_sweep(np.array(starts, np.int64), coords, np.array(shape, np.int64), cell_ptr, owner[order], fp_ptr,
-                   fp_cells, int(steps), int(horizon), float(power), float(commitment), float(fallback), trail)
+    _rollout_sweep(
+        np.array(starts, np.int64),
+        coords,
+        np.array(shape, np.int64),
+        cell_ptr,
+        owner[order],
+        fp_ptr,
+        fp_cells,
+        int(steps),
+        int(horizon),
+        float(power),
+        float(commitment),
+        float(fallback),
+        trail,
+    )
     return trail
 
 
@@ -191,8 +221,9 @@ def _flat(p, shape):
 
 
 @numba.njit
-def _rollout_sweep(pos, coords, shape, cell_ptr, cell_fps, fp_ptr, fp_cells, steps, horizon, power,
-                   commitment, fallback, trail):
+def _rollout_sweep(
+    pos, coords, shape, cell_ptr, cell_fps, fp_ptr, fp_cells, steps, horizon, power, commitment, fallback, trail
+):
     n_cells, N = coords.shape[0], pos.shape[0]
     weight = np.zeros(n_cells)
     for j in range(fp_cells.shape[0]):
@@ -250,8 +281,9 @@ def positive_readings(dataset, map_id: int, sensor: str, trail: np.ndarray, rng:
     return model.read(field[trail], k, np.full(steps, field.max()), rng) > 0
 
 
-def sweep_find_step(trail: np.ndarray, footprint: np.ndarray, source: np.ndarray, shape,
-                    positive: np.ndarray | None = None) -> float:
+def sweep_find_step(
+    trail: np.ndarray, footprint: np.ndarray, source: np.ndarray, shape, positive: np.ndarray | None = None
+) -> float:
     """The step a source is reached on a sweep's trail (steps + 1, N) if it is located when its
     footprint (flat cells) is first read: that step plus the moves from there to the source
     cell (3,); inf if the trail never reads it. ``positive`` (steps + 1, N): only readings
@@ -285,8 +317,11 @@ def free_localization(dataset, res, sensor: str) -> dict:
         pos = positive_readings(dataset, m, sensor, flat, rng)
         read.append(max(sweep_find_step(flat, c, s, shape) for c, s in zip(cache[m], dataset.cells[m])))
         positive.append(max(sweep_find_step(flat, c, s, shape, pos) for c, s in zip(cache[m], dataset.cells[m])))
-    return {"read": float(np.mean(read)), "positive": float(np.mean(positive)),
-            "found": float(np.mean(res.steps[res.success.astype(bool)]))}
+    return {
+        "read": float(np.mean(read)),
+        "positive": float(np.mean(positive)),
+        "found": float(np.mean(res.steps[res.success.astype(bool)])),
+    }
 
 
 def parse_args(p: argparse.ArgumentParser) -> argparse.Namespace:
@@ -296,30 +331,55 @@ def parse_args(p: argparse.ArgumentParser) -> argparse.Namespace:
     p.add_argument("--floor", action="store_true", help="also print the hitting bound (see above) for --agents drones")
     p.add_argument("--agents", type=int, default=2)
     p.add_argument("--quiet", action="store_true", help="no per-map table")
-    p.add_argument("--sweep", type=int, default=0, metavar="K",
-                   help="also print the sweep estimate (see above) over K random start sets")
-    p.add_argument("--prior", help="the map dataset file the sweep is planned against (--sweep; e.g. 2,000 "
-                                   "generated maps)")
+    p.add_argument(
+        "--sweep",
+        type=int,
+        default=0,
+        metavar="K",
+        help="also print the sweep estimate (see above) over K random start sets",
+    )
+    p.add_argument(
+        "--prior", help="the map dataset file the sweep is planned against (--sweep; e.g. 2,000 generated maps)"
+    )
     p.add_argument("--prior-maps", type=int, default=1000, help="its first maps used (1000)")
     p.add_argument("--sensor", default="realistic", choices=("paper", "realistic"), help="for --sweep and --bayes")
     p.add_argument("--steps", type=int, default=1000, help="the sweep's length (--sweep; the episode cap)")
-    p.add_argument("--rollout", type=int, default=0, metavar="H",
-                   help="--sweep: each move by rollout of the greedy sweep over H joint steps (0: greedy)")
-    p.add_argument("--readings", action="store_true",
-                   help="--sweep: a footprint counts as read only where the sensor model reads positive "
-                        "(its noise, floor and misses), not wherever a reading could be positive")
-    p.add_argument("--fallback", type=float, default=1e-3,
-                   help="--sweep: weight of every unvisited cell besides the prior footprints, so that a sweep "
-                        "that has read them all covers the nearest cells next (1e-3; 0: none)")
-    p.add_argument("--bayes", type=int, default=0, metavar="E",
-                   help="also score the Bayesian planner's paths on the default suite's first E episodes")
+    p.add_argument(
+        "--rollout",
+        type=int,
+        default=0,
+        metavar="H",
+        help="--sweep: each move by rollout of the greedy sweep over H joint steps (0: greedy)",
+    )
+    p.add_argument(
+        "--readings",
+        action="store_true",
+        help="--sweep: a footprint counts as read only where the sensor model reads positive "
+        "(its noise, floor and misses), not wherever a reading could be positive",
+    )
+    p.add_argument(
+        "--fallback",
+        type=float,
+        default=1e-3,
+        help="--sweep: weight of every unvisited cell besides the prior footprints, so that a sweep "
+        "that has read them all covers the nearest cells next (1e-3; 0: none)",
+    )
+    p.add_argument(
+        "--bayes",
+        type=int,
+        default=0,
+        metavar="E",
+        help="also score the Bayesian planner's paths on the default suite's first E episodes",
+    )
     args = p.parse_args()
     if args.sweep and not args.prior:
         p.error("--sweep needs --prior (a map dataset file to plan the sweep against)")
     for name in ("sweep", "prior_maps", "steps", "rollout", "fallback", "bayes"):
         if getattr(args, name) < (1 if name in ("prior_maps", "steps") else 0):
-            p.error(f"--{name.replace('_', '-')} {getattr(args, name)} must be >= "
-                    f"{1 if name in ('prior_maps', 'steps') else 0}")
+            p.error(
+                f"--{name.replace('_', '-')} {getattr(args, name)} must be >= "
+                f"{1 if name in ('prior_maps', 'steps') else 0}"
+            )
     return args
 
 
@@ -358,43 +418,56 @@ def print_footprints(args, dataset, maps) -> None:
     cells = dataset.grid.n_cells
     for sensor, sets in harder.items():
         sizes = [len(c) for c in sets]
-        line = (f"{sensor}: the harder source shows at {np.mean(sizes):.1f} of {cells} cells on average "
-                f"(median {np.median(sizes):.0f}, {len(sizes)} maps)")
+        line = (
+            f"{sensor}: the harder source shows at {np.mean(sizes):.1f} of {cells} cells on average "
+            f"(median {np.median(sizes):.0f}, {len(sizes)} maps)"
+        )
         if args.floor:
             share, chosen = greedy_cover(sets, cells)
             first = [tuple(int(v) for v in np.unravel_index(c, dataset.grid.shape)) for c in chosen[:8]]
-            line += (f"; N = {args.agents}: hitting bound {hitting_floor(sets, cells, args.agents):.1f} steps, "
-                     f"greedy cover {expected_steps(share, args.agents):.1f} steps ({len(chosen)} cells reveal "
-                     f"every map; the first: {first})")
+            line += (
+                f"; N = {args.agents}: hitting bound {hitting_floor(sets, cells, args.agents):.1f} steps, "
+                f"greedy cover {expected_steps(share, args.agents):.1f} steps ({len(chosen)} cells reveal "
+                f"every map; the first: {first})"
+            )
         print(line)
 
 
 def print_sweep(args, dataset, prior_set, maps) -> None:
     """The sweep estimate over ``--sweep`` random start sets (see the module docstring)."""
-    prior = [c for m in prior_set.split_ids("all")[: args.prior_maps]
-             for c in footprints(prior_set, int(m), args.sensor, args.share)]
+    prior = [
+        c
+        for m in prior_set.split_ids("all")[: args.prior_maps]
+        for c in footprints(prior_set, int(m), args.sensor, args.share)
+    ]
     rng, noise = np.random.default_rng(0), np.random.default_rng(1)
     shape, cells = dataset.grid.shape, dataset.grid.n_cells
     evaluated = {int(m): footprints(dataset, int(m), args.sensor, args.share) for m in maps}
     first, both = [], []
     for _ in range(args.sweep):
         starts = np.stack(np.unravel_index(rng.integers(0, cells, args.agents), shape), axis=-1)
-        trail = (rollout_sweep(prior, shape, starts, args.steps, args.rollout, fallback=args.fallback)
-                 if args.rollout else sweep(prior, shape, starts, args.steps, fallback=args.fallback))
+        trail = (
+            rollout_sweep(prior, shape, starts, args.steps, args.rollout, fallback=args.fallback)
+            if args.rollout
+            else sweep(prior, shape, starts, args.steps, fallback=args.fallback)
+        )
         for m in maps:
             positive = positive_readings(dataset, int(m), args.sensor, trail, noise) if args.readings else None
-            at = [sweep_find_step(trail, c, src, shape, positive)
-                  for c, src in zip(evaluated[int(m)], dataset.cells[m])]
+            at = [
+                sweep_find_step(trail, c, src, shape, positive) for c, src in zip(evaluated[int(m)], dataset.cells[m])
+            ]
             first.append(min(at))
             both.append(max(at))
     first, both = np.array(first), np.array(both)
     done = np.isfinite(both)
     kind = f"rollout sweep (horizon {args.rollout})" if args.rollout else "sweep"
     kind += ", simulated readings" if args.readings else ""
-    print(f"{args.sensor} {kind} ({len(prior)} prior footprints, {args.sweep} start sets x {len(maps)} maps, "
-          f"N = {args.agents}): first source reached at {first[np.isfinite(first)].mean():.1f} steps, both at "
-          f"{both[done].mean():.1f} (median {np.median(both):.0f}); {100 * (~done).mean():.1f} % not within "
-          f"{args.steps} steps, {np.minimum(both, args.steps).mean():.1f} counting those as {args.steps}")
+    print(
+        f"{args.sensor} {kind} ({len(prior)} prior footprints, {args.sweep} start sets x {len(maps)} maps, "
+        f"N = {args.agents}): first source reached at {first[np.isfinite(first)].mean():.1f} steps, both at "
+        f"{both[done].mean():.1f} (median {np.median(both):.0f}); {100 * (~done).mean():.1f} % not within "
+        f"{args.steps} steps, {np.minimum(both, args.steps).mean():.1f} counting those as {args.steps}"
+    )
 
 
 def print_planner(args, dataset) -> None:
@@ -406,8 +479,10 @@ def print_planner(args, dataset) -> None:
 
     suite = make_suite(dataset, n_episodes=args.bayes, n_agents=args.agents, sensor=args.sensor)
     res = run_suite(BayesPolicy(suite_task(suite, dataset)), suite, dataset, progress=False, record_paths=True)
-    print(f"the Bayesian planner's paths ({args.sensor}, {res.n_episodes} episodes, N = {args.agents}): "
-          + ", ".join(f"{k} {v:.1f}" for k, v in free_localization(dataset, res, args.sensor).items()))
+    print(
+        f"the Bayesian planner's paths ({args.sensor}, {res.n_episodes} episodes, N = {args.agents}): "
+        + ", ".join(f"{k} {v:.1f}" for k, v in free_localization(dataset, res, args.sensor).items())
+    )
 
 
 if __name__ == "__main__":

@@ -5,10 +5,15 @@ import numpy as np
 from plumetrace.physics import Source
 from plumetrace.scenarios import from_sources
 
+
 def test_a_last_plane_source_shows_only_at_its_cell_and_the_realistic_floor_shrinks_a_plume(research_script):
     fp = research_script("bayes_footprints")
-    dataset = from_sources([Source(x=3, y=8, height=4, emission_rate=10, wind_speed=4, stability="D"),
-                            Source(x=15, y=2, height=6, emission_rate=10, wind_speed=4, stability="D")])
+    dataset = from_sources(
+        [
+            Source(x=3, y=8, height=4, emission_rate=10, wind_speed=4, stability="D"),
+            Source(x=15, y=2, height=6, emission_rate=10, wind_speed=4, stability="D"),
+        ]
+    )
     upwind, last = fp.footprints(dataset, 0, "paper", 0.05)
     assert last.tolist() == [(15 * 16 + 2) * 16 + 6]  # its plume never enters the grid
     real_upwind, real_last = fp.footprints(dataset, 0, "realistic", 0.05)

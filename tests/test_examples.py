@@ -20,5 +20,12 @@ def test_fault_profile_example_loads():
 
     name, faults = resolve_profile(str(EXAMPLES / "faults.toml"))
     assert name == "faults" and faults.enabled
-    assert faults == FaultConfig(failures=1, failure_step_low=10, failure_step_high=100, dropout_probability=0.1,
-                                 battery_moves=400, collision_rule="penalise", collision_penalty=1.0)
+    assert faults == FaultConfig(
+        failures=1,
+        failure_step_low=10,
+        failure_step_high=100,
+        dropout_probability=0.1,
+        battery_moves=400,
+        collision_rule="penalise",
+        collision_penalty=1.0,
+    )

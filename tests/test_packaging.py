@@ -56,7 +56,9 @@ def test_pretrained_model_is_package_data():
     packaged = Path(plumetrace.__file__).parent / "models" / "addrqn-fast-n2" / "model.pt"
     assert pretrained_model() == packaged == packaged_models()["addrqn-fast-n2"]
     assert packaged.samefile(ROOT / "models" / "addrqn-fast-n2" / "model.pt")
-    assert sorted(packaged_models()) == sorted(p.name for p in (ROOT / "models").iterdir() if (p / "model.pt").is_file())
+    assert sorted(packaged_models()) == sorted(
+        p.name for p in (ROOT / "models").iterdir() if (p / "model.pt").is_file()
+    )
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())
     assert "models/*/model.pt" in project["tool"]["setuptools"]["package-data"]["plumetrace"]
     with pytest.raises(plumetrace.PlumetraceError, match="'nope' is not installed .*addrqn-fast-n2"):

@@ -34,13 +34,16 @@ def data(tmp_path_factory):
     return root, save(generate(GeneratorConfig(grid=GridConfig(8, 8, 8), n_maps=4, n_train=2)), root / "maps.npz")
 
 
-@pytest.mark.parametrize("argv, words", [
-    (["maps", "generate", "--grid", "100000", "100000", "100000", "--quiet"], ["100000x100000x100000", "memory"]),
-    (["suite", "make", "--episodes", "1000000000000"], ["1000000000000 episodes", "memory"]),
-    (["suite", "make", "--agents", "100000"], ["agents 100000", "cells"]),
-    (["demo", "--train-minutes", "-1"], ["--train-minutes -1.0"]),
-    (["demo", "--train-minutes", "0"], ["--train-minutes 0.0"]),
-])
+@pytest.mark.parametrize(
+    "argv, words",
+    [
+        (["maps", "generate", "--grid", "100000", "100000", "100000", "--quiet"], ["100000x100000x100000", "memory"]),
+        (["suite", "make", "--episodes", "1000000000000"], ["1000000000000 episodes", "memory"]),
+        (["suite", "make", "--agents", "100000"], ["agents 100000", "cells"]),
+        (["demo", "--train-minutes", "-1"], ["--train-minutes -1.0"]),
+        (["demo", "--train-minutes", "0"], ["--train-minutes 0.0"]),
+    ],
+)
 def test_sizes_and_arguments_are_checked_first(tmp_path, monkeypatch, capsys, argv, words):
     monkeypatch.chdir(tmp_path)
     if argv[0] == "suite":
@@ -93,8 +96,9 @@ def test_forged_suites_are_refused(data, tmp_path, capsys):
 def test_compare_refuses_malformed_metrics(data, tmp_path, capsys):
     root, maps = data
     suite = tmp_path / "suite.json"
-    assert run(["suite", "make", "--dataset", str(maps), "--episodes", "4", "--max-steps", "10",
-                "--out", str(suite)]) == 0
+    assert (
+        run(["suite", "make", "--dataset", str(maps), "--episodes", "4", "--max-steps", "10", "--out", str(suite)]) == 0
+    )
     assert run(["evaluate", "--policy", "oracle", "--suite", str(suite), "--out", str(tmp_path), "--quiet"]) == 0
     result = tmp_path / "oracle.json"
     record = json.loads(result.read_text())
@@ -188,9 +192,8 @@ def test_train_arguments_are_checked_before_any_work(tmp_path, monkeypatch, caps
 def test_sigterm_is_handled_as_sigint(monkeypatch, capsys):
     import os
     import signal
-    import time
-
     import threading
+    import time
 
     from plumetrace.cli import compare as compare_command
 
@@ -212,12 +215,14 @@ def test_sigterm_is_handled_as_sigint(monkeypatch, capsys):
 def test_a_closed_output_pipe_ends_the_cli_quietly(tmp_path):
     import subprocess
     import sys
-
     from pathlib import Path
 
     script = Path(sys.executable).with_name("plumetrace")  # the console script beside this interpreter
-    proc = subprocess.Popen([str(script), "suite", "make", "--episodes", "5", "--out", str(tmp_path / "s.json")],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc = subprocess.Popen(
+        [str(script), "suite", "make", "--episodes", "5", "--out", str(tmp_path / "s.json")],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
     proc.stdout.close()  # the reader is gone before the command writes (`... | head -0`)
     _, err = proc.communicate(timeout=120)
     assert b"Traceback" not in err and proc.returncode in (0, 141)

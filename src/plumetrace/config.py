@@ -18,8 +18,9 @@ from __future__ import annotations
 
 import dataclasses
 import tomllib
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -29,6 +30,7 @@ PRESETS_DIR = Path(__file__).parent / "presets"
 
 
 # ----------------------------------------------------------------------------- reading TOML
+
 
 def load_toml(path: str | Path) -> dict:
     """The tables of a TOML file; a missing or malformed file is a PlumetraceError."""
@@ -54,8 +56,10 @@ def resolve_preset(name_or_path: str | Path) -> Path:
     if path.is_file():
         return path
     bundled = PRESETS_DIR / f"{name_or_path}.toml"
-    check(bundled.is_file(), f"config {str(name_or_path)!r} is neither a file nor a preset "
-                             f"(presets: {', '.join(preset_names()) or 'none'})")
+    check(
+        bundled.is_file(),
+        f"config {str(name_or_path)!r} is neither a file nor a preset (presets: {', '.join(preset_names()) or 'none'})",
+    )
     return bundled
 
 
@@ -76,6 +80,7 @@ def section(data: Mapping, name: str, required: bool = True) -> dict:
 
 # ----------------------------------------------------------------------------- building dataclasses
 
+
 def _default_of(f: dataclasses.Field) -> Any:
     if f.default is not dataclasses.MISSING:
         return f.default
@@ -95,12 +100,16 @@ def _coerce(value: Any, like: Any, name: str) -> Any:
         check(isinstance(value, (bool, np.bool_)), f"{name} = {value!r} must be true or false")
         return bool(value)
     if isinstance(like, (int, np.integer)):
-        check(isinstance(value, (int, np.integer)) and not isinstance(value, bool),
-              f"{name} = {value!r} must be an integer")
+        check(
+            isinstance(value, (int, np.integer)) and not isinstance(value, bool),
+            f"{name} = {value!r} must be an integer",
+        )
         return int(value)
     if isinstance(like, float):
-        check(isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool),
-              f"{name} = {value!r} must be a number")
+        check(
+            isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool),
+            f"{name} = {value!r} must be a number",
+        )
         return float(value)
     if isinstance(like, str):
         check(isinstance(value, str), f"{name} = {value!r} must be a string")
@@ -123,8 +132,7 @@ def build_dataclass(cls, data: Mapping, where: str = ""):
     prefix = f"{where}." if where else ""
     for key in data:
         check(key in fields, f"unknown config key {prefix}{key!s} (allowed: {', '.join(fields)})")
-    kwargs = {key: _coerce(value, _default_of(fields[key]), f"{prefix}{key}")
-              for key, value in data.items()}
+    kwargs = {key: _coerce(value, _default_of(fields[key]), f"{prefix}{key}") for key, value in data.items()}
     try:
         return cls(**kwargs)
     except TypeError as exc:  # a required field without default is missing
@@ -145,6 +153,7 @@ def to_plain(obj: Any) -> Any:
 
 
 # ----------------------------------------------------------------------------- writing TOML
+
 
 def _drop_none(value: Any) -> Any:
     if isinstance(value, dict):

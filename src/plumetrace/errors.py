@@ -36,8 +36,10 @@ def check_memory(n_bytes: float, what: str) -> None:
     """Refuse work whose arrays alone would need more than 80% of the available memory, before
     any of it is allocated; ``what`` names the input that sets the size."""
     have = available_memory()
-    check(n_bytes <= 0.8 * have,
-          f"{what} would need about {_size(n_bytes)} of memory; this machine has {_size(have)} available")
+    check(
+        n_bytes <= 0.8 * have,
+        f"{what} would need about {_size(n_bytes)} of memory; this machine has {_size(have)} available",
+    )
 
 
 def _size(n: float) -> str:

@@ -43,10 +43,13 @@ def remove_orphans(path: str | Path, suffix: str = ".tmp") -> list[Path]:
     if not path.parent.is_dir():
         return removed
     for tmp in path.parent.glob(f".{glob.escape(path.name)}.*{glob.escape(suffix)}"):
-        token = tmp.name[len(path.name) + 2:].split(".", 1)[0]
+        token = tmp.name[len(path.name) + 2 :].split(".", 1)[0]
         try:
-            stale = (not _alive(int(token))) if token.isdigit() and "." in tmp.name[len(path.name) + 2:] \
+            stale = (
+                (not _alive(int(token)))
+                if token.isdigit() and "." in tmp.name[len(path.name) + 2 :]
                 else time.time() - tmp.stat().st_mtime > ORPHAN_AGE_S
+            )
             if stale:
                 tmp.unlink()
                 removed.append(tmp)

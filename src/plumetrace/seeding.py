@@ -20,8 +20,10 @@ STREAM_NAMES = ("maps", "starts", "noise", "exploration", "init", "replay", "eva
 def stream_seed(root_seed: int, name: str) -> np.random.SeedSequence:
     """The SeedSequence of stream ``name`` under ``root_seed`` (stable across runs and machines)."""
     check(name in STREAM_NAMES, f"random stream {name!r} is not one of {', '.join(STREAM_NAMES)}")
-    check(isinstance(root_seed, (int, np.integer)) and root_seed >= 0,
-          f"seed {root_seed!r} must be a non-negative integer")
+    check(
+        isinstance(root_seed, (int, np.integer)) and root_seed >= 0,
+        f"seed {root_seed!r} must be a non-negative integer",
+    )
     key = int.from_bytes(hashlib.sha256(name.encode()).digest()[:4], "little")
     return np.random.SeedSequence([int(root_seed), key])
 

@@ -54,8 +54,9 @@ def features(core, obs: np.ndarray, previous: np.ndarray | None = None, first=No
     obs = np.asarray(obs, dtype=np.float64)
     spec = wrapper_spec(core, delta=previous is not None)
     found = obs[:, core.n_agents * OBS_PER_AGENT] if spec.found_count else None
-    return spec.scale(obs, core.n_agents, tuple(core.grid_shape), core.n_sources, found=found,
-                      previous=previous, first=first)
+    return spec.scale(
+        obs, core.n_agents, tuple(core.grid_shape), core.n_sources, found=found, previous=previous, first=first
+    )
 
 
 class FeatureObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):

@@ -13,8 +13,10 @@ def files(tmp_path_factory):
     root = tmp_path_factory.mktemp("cli")
     data = save(generate(GeneratorConfig(grid=GridConfig(8, 8, 8), n_maps=4, n_train=2)), root / "maps.npz")
     suite = root / "suite.json"
-    assert main(["suite", "make", "--dataset", str(data), "--episodes", "20", "--max-steps", "200",
-                 "--out", str(suite)]) == 0
+    assert (
+        main(["suite", "make", "--dataset", str(data), "--episodes", "20", "--max-steps", "200", "--out", str(suite)])
+        == 0
+    )
     return root, data, suite
 
 
@@ -25,8 +27,18 @@ def test_evaluate_and_compare(files, capsys):
     record = json.loads((root / "res" / "oracle.json").read_text())
     assert record["metrics"]["eval/success_rate"] == 1.0 and record["metrics"]["eval/oracle_ratio"] == 1.0
     assert (root / "res" / "random_episodes.csv").read_text().count("\n") == 21
-    assert main(["compare", str(root / "res" / "random.json"), str(root / "res" / "oracle.json"),
-                 "--out", str(root / "table.md")]) == 0
+    assert (
+        main(
+            [
+                "compare",
+                str(root / "res" / "random.json"),
+                str(root / "res" / "oracle.json"),
+                "--out",
+                str(root / "table.md"),
+            ]
+        )
+        == 0
+    )
     table = (root / "table.md").read_text()
     assert "| Metric | random | oracle |" in table and "Success Rate" in table
     assert "Steps / oracle steps" in capsys.readouterr().out
@@ -34,25 +46,44 @@ def test_evaluate_and_compare(files, capsys):
 
 def test_simulate_writes_png_and_gif(files, tmp_path):
     _, data, _ = files
-    assert main(["simulate", "--policy", "oracle", "--scenario", str(data), "--max-steps", "50",
-                 "--out", str(tmp_path)]) == 0
+    assert (
+        main(["simulate", "--policy", "oracle", "--scenario", str(data), "--max-steps", "50", "--out", str(tmp_path)])
+        == 0
+    )
     assert (tmp_path / "trajectory.png").stat().st_size > 0 and (tmp_path / "trajectory.gif").stat().st_size > 0
     assert json.loads((tmp_path / "episode.json").read_text())["success"] is True
 
 
-@pytest.mark.parametrize("argv,message", [
-    (["evaluate", "--policy", "nope", "--suite", "{suite}"], "invalid choice: 'nope'"),
-    (["evaluate", "--policy", "random", "--suite", "{root}/missing.json"], "does not exist"),
-    (["evaluate", "--policy", "random", "--suite", "{root}/broken.json"], "damaged"),
-    (["evaluate", "--policy", "random", "--suite", "{suite}", "--dataset", "{root}/other.npz"], "suite was made for"),
-    (["evaluate", "--policy", "random", "--suite", "{suite}", "--epsilon", "0.1"], "--epsilon applies to --checkpoint"),
-    (["evaluate", "--checkpoint", "{suite}", "--suite", "{suite}", "--epsilon", "1.5"],
-     "--epsilon 1.5 must be in [0, 1)"),
-    (["evaluate", "--policy", "random", "--suite", "{suite}", "--novelty", "0.1"], "--novelty applies to --checkpoint"),
-    (["evaluate", "--checkpoint", "{suite}", "--suite", "{suite}", "--novelty", "-1"], "--novelty -1.0 must be >= 0"),
-    (["compare", "{suite}"], "not a plumetrace evaluation result"),
-    (["suite", "make", "--dataset", "{data}", "--episodes", "0", "--out", "{root}/x.json"], "episodes 0"),
-])
+@pytest.mark.parametrize(
+    "argv,message",
+    [
+        (["evaluate", "--policy", "nope", "--suite", "{suite}"], "invalid choice: 'nope'"),
+        (["evaluate", "--policy", "random", "--suite", "{root}/missing.json"], "does not exist"),
+        (["evaluate", "--policy", "random", "--suite", "{root}/broken.json"], "damaged"),
+        (
+            ["evaluate", "--policy", "random", "--suite", "{suite}", "--dataset", "{root}/other.npz"],
+            "suite was made for",
+        ),
+        (
+            ["evaluate", "--policy", "random", "--suite", "{suite}", "--epsilon", "0.1"],
+            "--epsilon applies to --checkpoint",
+        ),
+        (
+            ["evaluate", "--checkpoint", "{suite}", "--suite", "{suite}", "--epsilon", "1.5"],
+            "--epsilon 1.5 must be in [0, 1)",
+        ),
+        (
+            ["evaluate", "--policy", "random", "--suite", "{suite}", "--novelty", "0.1"],
+            "--novelty applies to --checkpoint",
+        ),
+        (
+            ["evaluate", "--checkpoint", "{suite}", "--suite", "{suite}", "--novelty", "-1"],
+            "--novelty -1.0 must be >= 0",
+        ),
+        (["compare", "{suite}"], "not a plumetrace evaluation result"),
+        (["suite", "make", "--dataset", "{data}", "--episodes", "0", "--out", "{root}/x.json"], "episodes 0"),
+    ],
+)
 def test_bad_input_exits_2_with_one_line(files, capsys, argv, message):
     root, data, suite = files
     (root / "broken.json").write_text('{"format": "plumetrace-suite", "vers')
@@ -101,8 +132,10 @@ def test_a_packaged_model_is_found_by_name(tmp_path, capsys):
     root = tmp_path
     data = save(generate(GeneratorConfig(n_maps=2, n_train=1)), root / "maps16.npz")  # the models' 16^3 grid
     suite = root / "suite16.json"
-    assert main(["suite", "make", "--dataset", str(data), "--episodes", "6", "--max-steps", "60",
-                 "--out", str(suite)]) == 0
+    assert (
+        main(["suite", "make", "--dataset", str(data), "--episodes", "6", "--max-steps", "60", "--out", str(suite)])
+        == 0
+    )
     by_file = ["evaluate", "--checkpoint", str(pretrained_model("addrqn-fast-n2")), "--suite", str(suite), "--quiet"]
     by_name = ["evaluate", "--checkpoint", "addrqn-fast-n2", "--suite", str(suite), "--quiet"]
     assert main(by_file + ["--out", str(root / "by_file")]) == 0

@@ -24,13 +24,23 @@ COMMAND_LINES = list(command_lines(build_parser()))
 
 
 def test_every_command_is_listed():
-    assert {line[0] for line in COMMAND_LINES} == {"maps", "suite", "evaluate", "compare", "simulate", "train",
-                                                   "reproduce", "demo", "models"}
+    assert {line[0] for line in COMMAND_LINES} == {
+        "maps",
+        "suite",
+        "evaluate",
+        "compare",
+        "simulate",
+        "train",
+        "reproduce",
+        "demo",
+        "models",
+    }
     assert ("maps", "generate") in COMMAND_LINES and ("models", "list") in COMMAND_LINES
 
 
-@pytest.mark.parametrize("argv", [["--help"], ["-h"], *[[*line, "--help"] for line in COMMAND_LINES]],
-                         ids=lambda argv: " ".join(argv))
+@pytest.mark.parametrize(
+    "argv", [["--help"], ["-h"], *[[*line, "--help"] for line in COMMAND_LINES]], ids=lambda argv: " ".join(argv)
+)
 def test_help_prints_and_exits_0(argv, capsys):
     with pytest.raises(SystemExit) as exc:
         main(argv)
@@ -45,15 +55,22 @@ def test_python_dash_m_plumetrace_prints_help():
     assert proc.stdout.startswith("usage: plumetrace") and "reproduce" in proc.stdout and "95% intervals" in proc.stdout
 
 
-def test_help_imports_no_heavy_module():
-    code = ("import contextlib, io, sys\n"
-            "from plumetrace.cli import main\n"
-            "with contextlib.redirect_stdout(io.StringIO()):\n"
-            "    try:\n"
-            "        main(['--help'])\n"
-            "    except SystemExit as exc:\n"
-            "        assert exc.code == 0\n"
-            f"print(' '.join(m for m in {HEAVY!r} if m in sys.modules))\n")
+@pytest.mark.parametrize(
+    "command",
+    [[], ["evaluate"], ["simulate"], ["train"], ["reproduce"]],
+    ids=["top", "evaluate", "simulate", "train", "reproduce"],
+)
+def test_help_imports_no_heavy_module(command):
+    code = (
+        "import contextlib, io, sys\n"
+        "from plumetrace.cli import main\n"
+        "with contextlib.redirect_stdout(io.StringIO()):\n"
+        "    try:\n"
+        f"        main({command + ['--help']!r})\n"
+        "    except SystemExit as exc:\n"
+        "        assert exc.code == 0\n"
+        f"print(' '.join(m for m in {HEAVY!r} if m in sys.modules))\n"
+    )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == "", f"--help loaded {proc.stdout.strip()}"

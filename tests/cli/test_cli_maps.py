@@ -45,12 +45,47 @@ def test_generate_defaults_reproduce_the_papers_dataset(tmp_path, capsys):
 
 
 def test_generate_flags_and_config(tmp_path):
-    assert main(["maps", "generate", "--out", "a.npz", "--seed", "5", "--n-maps", "6", "--n-train", "2",
-                 "--sources", "3", "--grid", "4", "4", "3", "--cell-size", "2", "--scheme", "briggs_urban",
-                 "--wind-direction", "45", "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "maps",
+                "generate",
+                "--out",
+                "a.npz",
+                "--seed",
+                "5",
+                "--n-maps",
+                "6",
+                "--n-train",
+                "2",
+                "--sources",
+                "3",
+                "--grid",
+                "4",
+                "4",
+                "3",
+                "--cell-size",
+                "2",
+                "--scheme",
+                "briggs_urban",
+                "--wind-direction",
+                "45",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     c = load("a.npz").config
-    assert (c.seed, c.n_maps, c.n_train, c.n_sources, c.grid.shape, c.grid.cell_size, c.scheme,
-            c.wind_direction) == (5, 6, 2, 3, (4, 4, 3), 2.0, "briggs_urban", 45.0)
+    assert (c.seed, c.n_maps, c.n_train, c.n_sources, c.grid.shape, c.grid.cell_size, c.scheme, c.wind_direction) == (
+        5,
+        6,
+        2,
+        3,
+        (4, 4, 3),
+        2.0,
+        "briggs_urban",
+        45.0,
+    )
     (tmp_path / "p.toml").write_text("[maps]\nn_maps = 8\nn_train = 6\nseed = 4\n[maps.grid]\nnx = 5\n")
     assert main(["maps", "generate", "--out", "b.npz", "--config", "p.toml", "--seed", "9", "--quiet"]) == 0
     c = load("b.npz").config
@@ -94,22 +129,25 @@ def test_info_lists_maps_and_sources(small_dataset, capsys):
     assert any(r.split()[:4] == ["3", "test", "2", cell] and r.split()[7] == src.stability for r in rows)
 
 
-@pytest.mark.parametrize("argv,named", [
-    (["maps", "generate", "--scheme", "turner"], ["'turner'", "briggs_rural"]),
-    (["maps", "generate", "--grid", "0", "4", "4"], ["nx=0"]),
-    (["maps", "generate", "--grid", "1", "1", "1", "--sources", "2"], ["n_sources 2", "1 cells"]),
-    (["maps", "generate", "--sources", "0"], ["n_sources 0"]),
-    (["maps", "generate", "--n-maps", "4", "--n-train", "9"], ["n_train 9"]),
-    (["maps", "generate", "--seed", "-2"], ["seed -2"]),
-    (["maps", "generate", "--wind-direction", "nan"], ["wind_direction nan"]),
-    (["maps", "generate", "--config", "nonesuch"], ["'nonesuch'"]),
-    (["maps", "generate", "--cell-size", "-1"], ["cell_size -1.0"]),
-    (["maps", "generate", "--out", "."], ["'.'", "directory"]),
-    (["maps", "generate", "--seed", "x"], ["invalid int value: 'x'"]),
-    (["maps", "generate", "--grid", "3", "3"], ["--grid"]),
-    (["maps", "show", "--map", "0"], ["--dataset"]),
-    (["maps", "frobnicate"], ["'frobnicate'"]),
-])
+@pytest.mark.parametrize(
+    "argv,named",
+    [
+        (["maps", "generate", "--scheme", "turner"], ["'turner'", "briggs_rural"]),
+        (["maps", "generate", "--grid", "0", "4", "4"], ["nx=0"]),
+        (["maps", "generate", "--grid", "1", "1", "1", "--sources", "2"], ["n_sources 2", "1 cells"]),
+        (["maps", "generate", "--sources", "0"], ["n_sources 0"]),
+        (["maps", "generate", "--n-maps", "4", "--n-train", "9"], ["n_train 9"]),
+        (["maps", "generate", "--seed", "-2"], ["seed -2"]),
+        (["maps", "generate", "--wind-direction", "nan"], ["wind_direction nan"]),
+        (["maps", "generate", "--config", "nonesuch"], ["'nonesuch'"]),
+        (["maps", "generate", "--cell-size", "-1"], ["cell_size -1.0"]),
+        (["maps", "generate", "--out", "."], ["'.'", "directory"]),
+        (["maps", "generate", "--seed", "x"], ["invalid int value: 'x'"]),
+        (["maps", "generate", "--grid", "3", "3"], ["--grid"]),
+        (["maps", "show", "--map", "0"], ["--dataset"]),
+        (["maps", "frobnicate"], ["'frobnicate'"]),
+    ],
+)
 def test_bad_generate_input(argv, named, tmp_path, capsys):
     before = files(tmp_path)
     try:
@@ -150,8 +188,12 @@ def test_bad_show_and_info_input(small_dataset, tmp_path, capsys):
 
 
 def test_help_everywhere(capsys):
-    for argv in (["maps", "--help"], ["maps", "generate", "--help"], ["maps", "show", "--help"],
-                 ["maps", "info", "--help"]):
+    for argv in (
+        ["maps", "--help"],
+        ["maps", "generate", "--help"],
+        ["maps", "show", "--help"],
+        ["maps", "info", "--help"],
+    ):
         with pytest.raises(SystemExit) as exc:
             main(argv)
         assert exc.value.code == 0

@@ -17,12 +17,21 @@ SOURCE = {"x": 2.0, "y": 3.0, "height": 1.0, "emission_rate": 10.0, "wind_speed"
 
 
 @pytest.mark.parametrize("shell", SHELLS)
-@pytest.mark.parametrize("kwargs, pattern", [
-    ({"n_agents": 0}, "n_agents 0"), ({"n_agents": 1.5}, "n_agents 1.5"),
-    ({"max_steps": 0}, "max_steps 0"), ({"max_steps": -3}, "max_steps -3"),
-    ({"sensor": "perfect"}, "sensor 'perfect'"), ({"reward_rule": "sparse"}, "reward rule 'sparse'"),
-    ({"split": "validation"}, "split 'validation'"), ({"map_ids": [0, 99]}, "map id 99"),
-    ({"render_mode": "video"}, "render_mode 'video'"), ({"dataset": "/no/such/file.npz"}, "/no/such/file.npz")])
+@pytest.mark.parametrize(
+    "kwargs, pattern",
+    [
+        ({"n_agents": 0}, "n_agents 0"),
+        ({"n_agents": 1.5}, "n_agents 1.5"),
+        ({"max_steps": 0}, "max_steps 0"),
+        ({"max_steps": -3}, "max_steps -3"),
+        ({"sensor": "perfect"}, "sensor 'perfect'"),
+        ({"reward_rule": "sparse"}, "reward rule 'sparse'"),
+        ({"split": "validation"}, "split 'validation'"),
+        ({"map_ids": [0, 99]}, "map id 99"),
+        ({"render_mode": "video"}, "render_mode 'video'"),
+        ({"dataset": "/no/such/file.npz"}, "/no/such/file.npz"),
+    ],
+)
 def test_bad_shell_settings(shell, small_dataset, kwargs, pattern):
     kwargs = {"dataset": small_dataset, **kwargs}
     with pytest.raises(PlumetraceError, match=pattern):
@@ -54,7 +63,10 @@ def write(tmp_path, name, text):
 
 
 def test_scenario_file_toml_and_json_agree(tmp_path):
-    toml = write(tmp_path, "site.toml", """grid = [10, 8, 6]
+    toml = write(
+        tmp_path,
+        "site.toml",
+        """grid = [10, 8, 6]
 cell_size = 2.0
 scheme = "briggs_urban"
 wind_direction = 45.0
@@ -65,9 +77,15 @@ height = 1.0
 emission_rate = 10.0
 wind_speed = 4.0
 stability = "C"
-""")
-    data = {"grid": {"nx": 10, "ny": 8, "nz": 6}, "cell_size": 2.0, "scheme": "briggs_urban",
-            "wind_direction": 45.0, "sources": [SOURCE]}
+""",
+    )
+    data = {
+        "grid": {"nx": 10, "ny": 8, "nz": 6},
+        "cell_size": 2.0,
+        "scheme": "briggs_urban",
+        "wind_direction": 45.0,
+        "sources": [SOURCE],
+    }
     js = write(tmp_path, "site.json", json.dumps(data))
     a, b = load_scenario(toml), load_scenario(js)
     np.testing.assert_array_equal(a.fields, b.fields)
@@ -78,21 +96,25 @@ stability = "C"
     assert info["map_id"] == 0 and env.observation_space.contains(obs)
 
 
-@pytest.mark.parametrize("data, pattern", [
-    ({"grid": [4, 4, 4], "sources": [{**SOURCE, "x": 40.0}]}, r"\(40.0, 3.0, 1.0\) m lies outside the grid"),
-    ({"sources": [{**SOURCE, "stability": "Z"}]}, r"sources\[0\]: stability class 'Z'"),
-    ({"sources": [SOURCE, {**SOURCE, "wind_speed": 0.0}]}, r"sources\[1\]: wind speed 0.0"),
-    ({"sources": [{**SOURCE, "emission_rate": -1.0}]}, "emission rate -1.0"),
-    ({"sources": [{k: v for k, v in SOURCE.items() if k != "height"}]}, r"sources\[0\] is missing key 'height'"),
-    ({"sources": [{**SOURCE, "colour": "red"}]}, r"unknown key sources\[0\].colour"),
-    ({"sources": [{**SOURCE, "x": "two"}]}, r"sources\[0\].x='two' must be a number"),
-    ({"sources": []}, r"sources=\[\] must be a non-empty list"),
-    ({"grid": [4, 0, 4], "sources": [SOURCE]}, r"grid=\[4, 0, 4\]"),
-    ({"cell_size": -1.0, "sources": [SOURCE]}, "cell_size=-1.0"),
-    ({"scheme": "gauss", "sources": [SOURCE]}, "scheme 'gauss'"),
-    ({"wind": 3, "sources": [SOURCE]}, "unknown key 'wind'"),
-    ({"grid": [16, 16, 16]}, "missing key 'sources'"),
-    ({"sources": [SOURCE, SOURCE]}, "two sources share")])
+@pytest.mark.parametrize(
+    "data, pattern",
+    [
+        ({"grid": [4, 4, 4], "sources": [{**SOURCE, "x": 40.0}]}, r"\(40.0, 3.0, 1.0\) m lies outside the grid"),
+        ({"sources": [{**SOURCE, "stability": "Z"}]}, r"sources\[0\]: stability class 'Z'"),
+        ({"sources": [SOURCE, {**SOURCE, "wind_speed": 0.0}]}, r"sources\[1\]: wind speed 0.0"),
+        ({"sources": [{**SOURCE, "emission_rate": -1.0}]}, "emission rate -1.0"),
+        ({"sources": [{k: v for k, v in SOURCE.items() if k != "height"}]}, r"sources\[0\] is missing key 'height'"),
+        ({"sources": [{**SOURCE, "colour": "red"}]}, r"unknown key sources\[0\].colour"),
+        ({"sources": [{**SOURCE, "x": "two"}]}, r"sources\[0\].x='two' must be a number"),
+        ({"sources": []}, r"sources=\[\] must be a non-empty list"),
+        ({"grid": [4, 0, 4], "sources": [SOURCE]}, r"grid=\[4, 0, 4\]"),
+        ({"cell_size": -1.0, "sources": [SOURCE]}, "cell_size=-1.0"),
+        ({"scheme": "gauss", "sources": [SOURCE]}, "scheme 'gauss'"),
+        ({"wind": 3, "sources": [SOURCE]}, "unknown key 'wind'"),
+        ({"grid": [16, 16, 16]}, "missing key 'sources'"),
+        ({"sources": [SOURCE, SOURCE]}, "two sources share"),
+    ],
+)
 def test_bad_scenario_files_name_the_key(tmp_path, data, pattern):
     path = write(tmp_path, "bad.json", json.dumps(data))
     with pytest.raises(PlumetraceError, match=pattern) as err:

@@ -22,9 +22,10 @@ pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
 
 # ------------------------------------------------------------------ joint actions and masks
 
+
 def test_joint_mode_is_discrete_and_passes_check_env(small_dataset):
     env = gym.make(ENV_ID, dataset=small_dataset, n_agents=3, action_mode="joint")
-    assert env.action_space == gym.spaces.Discrete(6 ** 3)
+    assert env.action_space == gym.spaces.Discrete(6**3)
     check_env(env.unwrapped, skip_render_check=True)
 
 
@@ -81,6 +82,7 @@ def test_joint_mode_limits_and_bad_actions(small_dataset):
 
 # ------------------------------------------------------------------ silently accepted input, now refused
 
+
 @pytest.mark.parametrize("bad", [np.array([0.7, 1.0]), [0.7, 1], [1, 2, 3], np.array([1, 6]), [True, 0]])
 def test_gym_shell_refuses_bad_actions(small_dataset, bad):
     env = PlumeTraceEnv(dataset=small_dataset)
@@ -115,17 +117,27 @@ def test_step_after_the_episode_ended_is_refused(small_dataset):
     env.step(env.action_space.sample())
 
 
-SHELLS = [lambda ds: PlumeTraceEnv(dataset=ds), lambda ds: PlumeTraceParallelEnv(dataset=ds),
-          lambda ds: PlumeTraceVectorEnv(num_envs=3, dataset=ds)]
+SHELLS = [
+    lambda ds: PlumeTraceEnv(dataset=ds),
+    lambda ds: PlumeTraceParallelEnv(dataset=ds),
+    lambda ds: PlumeTraceVectorEnv(num_envs=3, dataset=ds),
+]
 
 
 @pytest.mark.parametrize("make", SHELLS)
-@pytest.mark.parametrize("options, pattern", [
-    ({"starts": [[0, 0, 0]]}, "start cells of shape \\(1, 3\\)"),
-    ({"starts": [[0, 0, 0], [1.5, 0, 0]]}, "must be integers"),
-    ({"starts": [[0, 0, 0], [99, 0, 0]]}, "on the grid"),
-    ({"noise_k": float("nan")}, "noise_k \\[?nan"), ({"noise_k": -0.1}, "noise_k"),
-    ({"map_index": 1.5}, "map_index 1.5"), ({"map_index": 99}, "map_index"), ("map 3", "must be a dict")])
+@pytest.mark.parametrize(
+    "options, pattern",
+    [
+        ({"starts": [[0, 0, 0]]}, "start cells of shape \\(1, 3\\)"),
+        ({"starts": [[0, 0, 0], [1.5, 0, 0]]}, "must be integers"),
+        ({"starts": [[0, 0, 0], [99, 0, 0]]}, "on the grid"),
+        ({"noise_k": float("nan")}, "noise_k \\[?nan"),
+        ({"noise_k": -0.1}, "noise_k"),
+        ({"map_index": 1.5}, "map_index 1.5"),
+        ({"map_index": 99}, "map_index"),
+        ("map 3", "must be a dict"),
+    ],
+)
 def test_reset_options_are_checked_the_same_way_in_every_shell(small_dataset, make, options, pattern):
     env = make(small_dataset)
     with pytest.raises(PlumetraceError, match=pattern):
@@ -151,8 +163,7 @@ def test_vector_options_per_row_and_with_reset_mask(small_dataset):
     vec = PlumeTraceVectorEnv(num_envs=3, dataset=small_dataset)
     vec.reset(seed=0, options={"map_index": [0, 1, 2]})
     assert vec.state.map_index.tolist() == [0, 1, 2]
-    vec.reset(options={"reset_mask": np.array([False, True, False]), "map_index": 0,
-                       "starts": [[0, 0, 0], [1, 1, 1]]})
+    vec.reset(options={"reset_mask": np.array([False, True, False]), "map_index": 0, "starts": [[0, 0, 0], [1, 1, 1]]})
     assert vec.state.map_index.tolist() == [0, 0, 2]
     assert vec.state.positions[1].tolist() == [[0, 0, 0], [1, 1, 1]]
     with pytest.raises(PlumetraceError, match="reset_mask"):
@@ -162,6 +173,7 @@ def test_vector_options_per_row_and_with_reset_mask(small_dataset):
 def test_vector_reset_takes_a_seed_list(small_dataset):
     def first_obs(seed):
         return PlumeTraceVectorEnv(num_envs=3, dataset=small_dataset).reset(seed=seed)[0]
+
     np.testing.assert_array_equal(first_obs([1, 2, 3]), first_obs([1, 2, 3]))
     assert not np.array_equal(first_obs([1, 2, 3]), first_obs([1, 2, 4]))
     with pytest.raises(PlumetraceError, match="3 integers"):
@@ -173,6 +185,7 @@ def test_vector_reset_takes_a_seed_list(small_dataset):
 
 
 # ------------------------------------------------------------------ PettingZoo conventions, rendering
+
 
 def test_pettingzoo_module_convention(small_dataset):
     api_test(plumetrace_v0.env(dataset=small_dataset, max_cycles=40), num_cycles=100)
@@ -220,8 +233,14 @@ def test_small_normal_draws_are_standard_and_bounded():
 
 
 def test_vector_joint_mode_matches_per_drone_actions(small_dataset):
-    joint = gym.make_vec(ENV_ID, num_envs=4, vectorization_mode="vector_entry_point", dataset=small_dataset,
-                         action_mode="joint", max_steps=20)
+    joint = gym.make_vec(
+        ENV_ID,
+        num_envs=4,
+        vectorization_mode="vector_entry_point",
+        dataset=small_dataset,
+        action_mode="joint",
+        max_steps=20,
+    )
     multi = PlumeTraceVectorEnv(num_envs=4, dataset=small_dataset, max_steps=20)
     assert joint.single_action_space == gym.spaces.Discrete(36)
     a, _ = joint.reset(seed=1)

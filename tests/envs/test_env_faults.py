@@ -22,15 +22,19 @@ FORWARD, BACKWARD, LEFT, RIGHT, UP, DOWN = range(6)
 
 
 def core_with(dataset, n_agents=2, max_steps=500, **faults):
-    return PlumeCore(dataset, EnvConfig(n_agents=n_agents, max_steps=max_steps, sensor=SensorConfig.named("ideal"),
-                                        faults=FaultConfig(**faults)))
+    return PlumeCore(
+        dataset,
+        EnvConfig(
+            n_agents=n_agents, max_steps=max_steps, sensor=SensorConfig.named("ideal"), faults=FaultConfig(**faults)
+        ),
+    )
 
 
 def with_obstacles(dataset, boxes):
     """The dataset with the cells of ``boxes`` ((lo, hi) inclusive cell corners) blocked on every map."""
     blocked = np.zeros(dataset.fields.shape, dtype=bool)
     for lo, hi in boxes:
-        blocked[:, lo[0]:hi[0] + 1, lo[1]:hi[1] + 1, lo[2]:hi[2] + 1] = True
+        blocked[:, lo[0] : hi[0] + 1, lo[1] : hi[1] + 1, lo[2] : hi[2] + 1] = True
     flat_sources = dataset.cells @ np.array([dataset.grid.shape[1] * dataset.grid.shape[2], dataset.grid.shape[2], 1])
     blocked.reshape(dataset.n_maps, -1)[np.arange(dataset.n_maps)[:, None], flat_sources] = False
     return dataclasses.replace(dataset, blocked=blocked)
@@ -64,7 +68,7 @@ def test_absent_drones_vary_the_team_size_and_leave_one_drone_flying(small_datas
     assert set(absent) == {0, 1, 2}, "every count of absent drones 0..absent is drawn"
     failing = ((steps >= 5) & (steps <= 9)).sum(axis=1)
     assert np.array_equal(failing, np.minimum(1, 2 - absent)), "the failures strike the others, never the last"
-    assert (((steps == 0) | (steps == 1) | ((steps >= 5) & (steps <= 9)))).all()
+    assert ((steps == 0) | (steps == 1) | ((steps >= 5) & (steps <= 9))).all()
     assert set(np.flatnonzero((steps == 1).any(axis=0))) == {0, 1, 2}, "any drone can be absent"
     assert np.array_equal(steps, core.reset(600, np.random.default_rng(3)).fail_steps)
     assert "absent" not in PROFILES["failures"].to_dict(), "suites made before absent existed keep their fingerprint"
@@ -134,8 +138,9 @@ def test_collisions_are_counted_on_hand_built_moves(small_dataset):
     assert state.collisions[0] == 3
     flat = np.array([[5, 5, 5, 2], [1, 2, 3, 4]])
     assert collision_pairs(flat).tolist() == [3, 0]
-    assert collision_pairs(flat, np.array([[False, False, True, True], [True] * 4])).tolist() == [2, 0], \
+    assert collision_pairs(flat, np.array([[False, False, True, True], [True] * 4])).tolist() == [2, 0], (
         "two wrecks in one cell do not collide"
+    )
 
 
 def test_collision_rules_forbid_and_penalise(small_dataset):
@@ -202,8 +207,10 @@ def test_scenario_file_obstacles(tmp_path):
     from plumetrace.scenarios.scenario_file import load_scenario
 
     path = tmp_path / "site.toml"
-    path.write_text('grid = [8, 8, 4]\n[[sources]]\nx = 1.0\ny = 4.0\nheight = 1.0\nemission_rate = 5.0\n'
-                    'wind_speed = 3.0\nstability = "C"\n[[obstacles]]\nmin = [4, 0, 0]\nmax = [4, 5, 3]\n')
+    path.write_text(
+        "grid = [8, 8, 4]\n[[sources]]\nx = 1.0\ny = 4.0\nheight = 1.0\nemission_rate = 5.0\n"
+        'wind_speed = 3.0\nstability = "C"\n[[obstacles]]\nmin = [4, 0, 0]\nmax = [4, 5, 3]\n'
+    )
     dataset = load_scenario(path)
     assert dataset.blocked.shape == (1, 8, 8, 4) and dataset.blocked.sum() == 6 * 4
     assert dataset.blocked[0, 4, :6].all() and not dataset.blocked[0, 4, 6:].any()
@@ -224,16 +231,21 @@ def test_dataset_files_round_trip_their_obstacles(small_dataset, tmp_path):
     assert dataset.checksum() != small_dataset.checksum()
 
 
-FAULTY = [FaultConfig(failures=1, failure_step_high=15, dropout_probability=0.3, battery_moves=25),
-          FaultConfig(failures=2, failure_step_high=6, collision_rule="forbid")]
+FAULTY = [
+    FaultConfig(failures=1, failure_step_high=15, dropout_probability=0.3, battery_moves=25),
+    FaultConfig(failures=2, failure_step_high=6, collision_rule="forbid"),
+]
 
 
 @pytest.mark.parametrize("faults", FAULTY)
 def test_shells_pass_their_api_checks_with_faults(small_dataset, faults):
-    check_env(PlumeTraceEnv(dataset=small_dataset, n_agents=3, faults=faults, max_steps=60,
-                            action_mask_in_info=True), skip_render_check=True)
-    parallel_api_test(PlumeTraceParallelEnv(n_agents=3, dataset=small_dataset, faults=faults, max_steps=80),
-                      num_cycles=300)
+    check_env(
+        PlumeTraceEnv(dataset=small_dataset, n_agents=3, faults=faults, max_steps=60, action_mask_in_info=True),
+        skip_render_check=True,
+    )
+    parallel_api_test(
+        PlumeTraceParallelEnv(n_agents=3, dataset=small_dataset, faults=faults, max_steps=80), num_cycles=300
+    )
     parallel_seed_test(lambda: PlumeTraceParallelEnv(n_agents=3, dataset=small_dataset, faults=faults, max_steps=80))
     api_test(plumetrace_v0.env(n_agents=3, dataset=small_dataset, faults=faults, max_cycles=80), num_cycles=300)
     vec = PlumeTraceVectorEnv(num_envs=8, n_agents=3, dataset=small_dataset, faults=faults, max_steps=60)

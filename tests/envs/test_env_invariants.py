@@ -16,12 +16,16 @@ def tasks(draw):
     n_cells = int(np.prod(shape))
     n_sources = draw(st.integers(1, min(3, n_cells)))
     grid = GridConfig(nx=shape[0], ny=shape[1], nz=shape[2])
-    dataset = generate(GeneratorConfig(grid=grid, n_sources=n_sources, n_maps=3, n_train=3,
-                                       seed=draw(st.integers(0, 1000))))
-    config = EnvConfig(n_agents=draw(st.integers(1, 4)), max_steps=draw(st.integers(1, 30)),
-                       reward_rule=draw(st.sampled_from(["default", "paper_literal"])),
-                       sensor=SensorConfig.named(draw(st.sampled_from(["paper", "ideal", "realistic"]))),
-                       observe_found_count=draw(st.booleans()))
+    dataset = generate(
+        GeneratorConfig(grid=grid, n_sources=n_sources, n_maps=3, n_train=3, seed=draw(st.integers(0, 1000)))
+    )
+    config = EnvConfig(
+        n_agents=draw(st.integers(1, 4)),
+        max_steps=draw(st.integers(1, 30)),
+        reward_rule=draw(st.sampled_from(["default", "paper_literal"])),
+        sensor=SensorConfig.named(draw(st.sampled_from(["paper", "ideal", "realistic"]))),
+        observe_found_count=draw(st.booleans()),
+    )
     return dataset, config, draw(st.integers(0, 2**32 - 1)), draw(st.integers(1, 6))
 
 
@@ -99,8 +103,7 @@ def test_action_mask_is_the_set_of_moves_that_change_the_cell(task):
     state = core.reset(n_envs, rng)
     mask = core.action_mask(state)
     for a in range(6):
-        moved = expected_positions(state.positions, np.full((n_envs, config.n_agents), a),
-                                   np.array(dataset.grid.shape))
+        moved = expected_positions(state.positions, np.full((n_envs, config.n_agents), a), np.array(dataset.grid.shape))
         np.testing.assert_array_equal(mask[:, :, a], (moved != state.positions).any(axis=-1))
 
 
@@ -110,9 +113,15 @@ def test_gymnasium_observations_stay_in_their_space(task):
     from plumetrace.envs.gym_env import PlumeTraceEnv
 
     dataset, config, seed, _ = task
-    env = PlumeTraceEnv(dataset=dataset, n_agents=config.n_agents, max_steps=config.max_steps,
-                        reward_rule=config.reward_rule, sensor=config.sensor,
-                        observe_found_count=config.observe_found_count, action_mask_in_info=True)
+    env = PlumeTraceEnv(
+        dataset=dataset,
+        n_agents=config.n_agents,
+        max_steps=config.max_steps,
+        reward_rule=config.reward_rule,
+        sensor=config.sensor,
+        observe_found_count=config.observe_found_count,
+        action_mask_in_info=True,
+    )
     obs, info = env.reset(seed=seed % 2**31)
     env.action_space.seed(seed % 2**31)
     assert env.observation_space.contains(obs)

@@ -17,11 +17,20 @@ CONFIGS = [
     dict(n_agents=1, sensor="ideal", reward_rule="paper_literal", max_steps=20),
     dict(n_agents=4, sensor="realistic", reward_rule="default", max_steps=8, observe_found_count=True),
     dict(n_agents=3, sensor="paper", reward_rule="paper_literal", max_steps=15, split="test"),
-    dict(n_agents=3, sensor="paper", max_steps=14, observe_found_count=True,
-         faults=FaultConfig(failures=2, failure_step_high=10, dropout_probability=0.3, battery_moves=6)),
+    dict(
+        n_agents=3,
+        sensor="paper",
+        max_steps=14,
+        observe_found_count=True,
+        faults=FaultConfig(failures=2, failure_step_high=10, dropout_probability=0.3, battery_moves=6),
+    ),
     dict(n_agents=2, sensor="realistic", max_steps=12, faults="harsh"),
-    dict(n_agents=3, sensor="ideal", max_steps=10,
-         faults=FaultConfig(failures=1, failure_step_high=8, collision_rule="penalise", collision_penalty=0.5)),
+    dict(
+        n_agents=3,
+        sensor="ideal",
+        max_steps=10,
+        faults=FaultConfig(failures=1, failure_step_high=8, collision_rule="penalise", collision_penalty=0.5),
+    ),
 ]
 N_EPISODES = 25
 
@@ -86,8 +95,16 @@ def test_parallel_shell_matches_core(tiny_dataset, kwargs):
             np.testing.assert_array_equal(obs[agent], own)
             failed = state.alive is not None and not state.alive[0, int(agent.split("_")[1])]
             ended = [ref[1][0] or failed], [ref[2][0] and not failed]
-            check_same(core, state, joint[0], [rewards[agent]], [terms[agent]], [truncs[agent]],
-                       env.core_state, (ref[0], *ended))
+            check_same(
+                core,
+                state,
+                joint[0],
+                [rewards[agent]],
+                [terms[agent]],
+                [truncs[agent]],
+                env.core_state,
+                (ref[0], *ended),
+            )
         np.testing.assert_array_equal(env.state()[: 3 * core.n_agents], state.positions[0].ravel())
         if not env.agents:  # every drone terminated, truncated or failed
             ends += 1
@@ -113,7 +130,6 @@ def test_vector_shell_matches_core(tiny_dataset, kwargs):
         ref_reward, ref_term, ref_trunc = core.step(state, actions, rng)
         core.reset_where(state, pending, rng)  # next-step autoreset of the rows that ended
         ref_reward[pending], ref_term[pending], ref_trunc[pending] = 0.0, False, False
-        check_same(core, state, obs, reward, terminated, truncated, envs.state,
-                   (ref_reward, ref_term, ref_trunc))
+        check_same(core, state, obs, reward, terminated, truncated, envs.state, (ref_reward, ref_term, ref_trunc))
         pending = ref_term | ref_trunc
         ends += int(pending.sum())

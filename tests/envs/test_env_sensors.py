@@ -67,16 +67,24 @@ def test_named_models():
     assert SensorConfig.named("paper") == SensorConfig()
     ideal = SensorConfig.named("ideal")
     conc = np.array([[0.0, 1.5, 7.0]])
-    np.testing.assert_array_equal(ideal.read(conc, ideal.draw_noise_level(1, np.random.default_rng(0)), None,
-                                             np.random.default_rng(0)), conc)
+    np.testing.assert_array_equal(
+        ideal.read(conc, ideal.draw_noise_level(1, np.random.default_rng(0)), None, np.random.default_rng(0)), conc
+    )
     realistic = SensorConfig.named("realistic")
     assert realistic.relative_floor > 0 and realistic.miss_probability > 0
 
 
-@pytest.mark.parametrize("kwargs, word", [
-    ({"noise_low": -0.1}, "noise_low=-0.1"), ({"noise_high": float("nan")}, "noise_high=nan"),
-    ({"noise_low": 0.2, "noise_high": 0.1}, "noise_low=0.2"), ({"background_std": -1.0}, "background_std=-1.0"),
-    ({"miss_probability": 1.0}, "miss_probability=1.0"), ({"detection_floor": "a"}, "detection_floor='a'")])
+@pytest.mark.parametrize(
+    "kwargs, word",
+    [
+        ({"noise_low": -0.1}, "noise_low=-0.1"),
+        ({"noise_high": float("nan")}, "noise_high=nan"),
+        ({"noise_low": 0.2, "noise_high": 0.1}, "noise_low=0.2"),
+        ({"background_std": -1.0}, "background_std=-1.0"),
+        ({"miss_probability": 1.0}, "miss_probability=1.0"),
+        ({"detection_floor": "a"}, "detection_floor='a'"),
+    ],
+)
 def test_bad_sensor_values_are_named(kwargs, word):
     from plumetrace.errors import PlumetraceError
 

@@ -17,9 +17,14 @@ from plumetrace.envs.vector_env import PlumeTraceVectorEnv
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
 
 
-@pytest.mark.parametrize("kwargs", [
-    {}, {"n_agents": 3, "observe_found_count": True, "action_mask_in_info": True},
-    {"sensor": "realistic", "reward_rule": "paper_literal", "split": "test"}])
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {},
+        {"n_agents": 3, "observe_found_count": True, "action_mask_in_info": True},
+        {"sensor": "realistic", "reward_rule": "paper_literal", "split": "test"},
+    ],
+)
 def test_gymnasium_check_env(small_dataset, kwargs):
     env = PlumeTraceEnv(dataset=small_dataset, **kwargs)
     check_env(env, skip_render_check=True)
@@ -92,8 +97,10 @@ def test_render_modes(small_dataset):
 
 def test_pettingzoo_parallel_api(small_dataset):
     parallel_api_test(PlumeTraceParallelEnv(n_agents=3, dataset=small_dataset, max_steps=300), num_cycles=400)
-    parallel_api_test(PlumeTraceParallelEnv(n_agents=2, dataset=small_dataset, action_mask_in_info=True,
-                                            observe_found_count=True), num_cycles=200)
+    parallel_api_test(
+        PlumeTraceParallelEnv(n_agents=2, dataset=small_dataset, action_mask_in_info=True, observe_found_count=True),
+        num_cycles=200,
+    )
 
 
 def test_pettingzoo_parallel_seed(small_dataset):
@@ -116,8 +123,7 @@ def test_pettingzoo_agents_removed_on_end_and_state(tiny_dataset):
 
 
 def test_vector_make_vec_spaces_and_metadata(small_dataset):
-    envs = gym.make_vec(ENV_ID, num_envs=5, vectorization_mode="vector_entry_point",
-                        dataset=small_dataset, n_agents=3)
+    envs = gym.make_vec(ENV_ID, num_envs=5, vectorization_mode="vector_entry_point", dataset=small_dataset, n_agents=3)
     assert isinstance(envs.unwrapped, PlumeTraceVectorEnv)
     assert envs.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
     obs, info = envs.reset(seed=0)
@@ -158,6 +164,7 @@ def test_vector_deterministic_and_reset_mask(small_dataset):
         for _ in range(25):
             trace.append(envs.step(envs.action_space.sample())[0])
         return np.stack(trace)
+
     np.testing.assert_array_equal(run(4), run(4))
     envs = PlumeTraceVectorEnv(num_envs=4, dataset=small_dataset)
     envs.reset(seed=0)
@@ -169,7 +176,8 @@ def test_vector_deterministic_and_reset_mask(small_dataset):
 
 def test_vector_works_with_gymnasium_wrappers(small_dataset):
     envs = gym.wrappers.vector.RecordEpisodeStatistics(
-        PlumeTraceVectorEnv(num_envs=16, dataset=small_dataset, max_steps=5))
+        PlumeTraceVectorEnv(num_envs=16, dataset=small_dataset, max_steps=5)
+    )
     envs.reset(seed=0)
     for _ in range(5):  # the 5th step truncates every row
         *_, info = envs.step(envs.action_space.sample())

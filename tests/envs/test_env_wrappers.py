@@ -22,11 +22,20 @@ def test_feature_wrappers_call_the_learners_features(small_dataset):
     ref, _ = raw.reset(seed=3)
     np.testing.assert_array_equal(obs, scale_observation(ref[None], 2, (8, 7, 6), 2)[0])
     assert env.observation_space.contains(obs)
-    delta = FeatureObservation(gym.make("plumetrace/PlumeTrace-v0", dataset=small_dataset, observe_found_count=True),
-                               delta=True)
+    delta = FeatureObservation(
+        gym.make("plumetrace/PlumeTrace-v0", dataset=small_dataset, observe_found_count=True), delta=True
+    )
     check_env(delta, skip_render_check=True)
-    vec = FeatureObservationVector(gym.make_vec("plumetrace/PlumeTrace-v0", num_envs=4, dataset=small_dataset,
-                                                vectorization_mode="vector_entry_point", max_steps=5), delta=True)
+    vec = FeatureObservationVector(
+        gym.make_vec(
+            "plumetrace/PlumeTrace-v0",
+            num_envs=4,
+            dataset=small_dataset,
+            vectorization_mode="vector_entry_point",
+            max_steps=5,
+        ),
+        delta=True,
+    )
     obs, _ = vec.reset(seed=0)
     assert obs.shape == (4, 16) and vec.observation_space.contains(obs)
     assert (obs[:, 12:] == 0).all(), "no deltas at the first step"
@@ -38,8 +47,9 @@ def test_feature_wrappers_call_the_learners_features(small_dataset):
 
 
 def test_the_feature_spec_names_sizes_bounds_and_round_trips_every_column():
-    spec = FeatureSpec(found_count=True, delta=True, visits=True, visit_reach=3, visit_global=True, faults=True,
-                       wind_frame=True)
+    spec = FeatureSpec(
+        found_count=True, delta=True, visits=True, visit_reach=3, visit_global=True, faults=True, wind_frame=True
+    )
     names = spec.names(2)
     assert len(names) == len(set(names)) == spec.size(2) == 2 * (6 + 2 + 18 + 2) + 1
     assert names[-1] == "found" and "a1.visit_half5" in names and "a0.delta_fine" in names
@@ -48,8 +58,14 @@ def test_the_feature_spec_names_sizes_bounds_and_round_trips_every_column():
     assert (low[names.index("a1.fine")], high[names.index("a1.coarse")]) == (-1.0, 2.0)
     assert (low[names.index("a0.delta_coarse")], high[names.index("a0.delta_fine")]) == (-60.0, 4.0)
     assert FeatureSpec.from_dict(spec.to_dict()) == spec
-    assert FeatureSpec().size(3) == 18 and FeatureSpec().names(1) == ["a0.zero", "a0.coarse", "a0.fine", "a0.x",
-                                                                      "a0.y", "a0.z"]
+    assert FeatureSpec().size(3) == 18 and FeatureSpec().names(1) == [
+        "a0.zero",
+        "a0.coarse",
+        "a0.fine",
+        "a0.x",
+        "a0.y",
+        "a0.z",
+    ]
     with pytest.raises(PlumetraceError, match="unknown feature option 'colour'"):
         FeatureSpec.from_dict({"colour": True})
     with pytest.raises(PlumetraceError, match="visit_global=true needs visits"):

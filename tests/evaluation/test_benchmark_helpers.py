@@ -31,8 +31,10 @@ def test_metrics_columns_read_empty_cells_as_nan(tmp_path):
 
 
 def test_compare_curves_reports_the_best_validation_within_the_fewest_updates(tmp_path, capsys, benchmark_script):
-    a = _run(tmp_path / "a", [(1, 100, 10, 60.0, "", 0.05, 90.0), (2, 200, 20, 120.0, "", 0.40, 50.0),
-                              (3, 300, 30, 180.0, "", 0.90, 30.0)])
+    a = _run(
+        tmp_path / "a",
+        [(1, 100, 10, 60.0, "", 0.05, 90.0), (2, 200, 20, 120.0, "", 0.40, 50.0), (3, 300, 30, 180.0, "", 0.90, 30.0)],
+    )
     b = _run(tmp_path / "b", [(1, 100, 10, 30.0, -1.0, "", ""), (2, 200, 20, 60.0, "", 0.20, 70.0)])
     figure = tmp_path / "curves.png"
     assert benchmark_script("compare_curves").main([str(a), str(b), "--plot", str(figure)]) == 0
@@ -43,7 +45,13 @@ def test_compare_curves_reports_the_best_validation_within_the_fewest_updates(tm
 
 
 def test_success_curves_draw_the_mean_of_several_runs(tmp_path):
-    runs = [{"env_steps": np.array([0.0, 10, 20]), "wall_s": np.array([0.0, 60, 120]),
-             "val/success_rate": np.array([0.0, np.nan, 1.0])} for _ in range(2)]
+    runs = [
+        {
+            "env_steps": np.array([0.0, 10, 20]),
+            "wall_s": np.array([0.0, 60, 120]),
+            "val/success_rate": np.array([0.0, np.nan, 1.0]),
+        }
+        for _ in range(2)
+    ]
     path = success_curves({"two seeds": runs, "none": []}, tmp_path / "f" / "curves.png", title="t")
     assert path.stat().st_size > 0 and sorted(p.name for p in (tmp_path / "f").iterdir()) == ["curves.png"]

@@ -70,11 +70,27 @@ def test_a_toml_profile_and_bad_profiles(dataset, tmp_path):
 def test_cli_suite_make_faults_and_its_errors(dataset, tmp_path, capsys):
     data = save(dataset, tmp_path / "maps.npz")
     out = tmp_path / "suite.json"
-    assert main(["suite", "make", "--dataset", str(data), "--episodes", "12", "--max-steps", "120",
-                 "--faults", "failures", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "suite",
+                "make",
+                "--dataset",
+                str(data),
+                "--episodes",
+                "12",
+                "--max-steps",
+                "120",
+                "--faults",
+                "failures",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     assert "faults failures" in capsys.readouterr().out
-    assert main(["evaluate", "--policy", "greedy", "--suite", str(out), "--out", str(tmp_path / "res"),
-                 "--quiet"]) == 0
+    assert main(["evaluate", "--policy", "greedy", "--suite", str(out), "--out", str(tmp_path / "res"), "--quiet"]) == 0
     record = json.loads((tmp_path / "res" / "greedy.json").read_text())
     assert record["faults"] == "failures" and record["metrics"]["eval/alive_mean"] <= 1.0
     assert main(["compare", str(tmp_path / "res" / "greedy.json")]) == 0
@@ -91,8 +107,12 @@ def test_inert_faults_give_the_fault_free_results(dataset, name):
     """The fault path with faults that never trigger (a battery nobody empties) plays exactly the
     episodes of the fault-free path: the two paths share every rule."""
     suite = make_suite(dataset, n_episodes=30, max_steps=150, seed=2)
-    inert = dataclasses.replace(suite, faults=FaultConfig(battery_moves=10**6), fault_profile="inert",
-                                fail_steps=np.zeros((30, 2), dtype=np.int64))
+    inert = dataclasses.replace(
+        suite,
+        faults=FaultConfig(battery_moves=10**6),
+        fault_profile="inert",
+        fail_steps=np.zeros((30, 2), dtype=np.int64),
+    )
     plain = run_suite(make_suite_policy(name, suite, dataset), suite, dataset, progress=False)
     faulty = run_suite(make_suite_policy(name, inert, dataset), inert, dataset, progress=False)
     for key in RESULT_KEYS:
@@ -111,7 +131,7 @@ def test_every_searcher_runs_under_every_profile(dataset, name, profile):
         for agent in np.flatnonzero(failing):
             s = failing[agent]
             if s <= results.steps[i]:  # a failed drone stays in the cell it was in before step s
-                assert (path[s - 1:, agent] == path[s - 1, agent]).all(), (i, agent)
+                assert (path[s - 1 :, agent] == path[s - 1, agent]).all(), (i, agent)
         moves = (np.diff(path, axis=0) != 0).any(axis=-1).sum(axis=0)  # per drone
         assert results.moves[i] == moves.sum()
         if suite.faults.battery_moves:
@@ -136,8 +156,10 @@ def test_survivors_replan_and_finish(dataset):
 
 def test_fault_results_do_not_depend_on_batch_size(dataset):
     suite = make_suite(dataset, n_episodes=20, max_steps=200, seed=6, faults="harsh")
-    runs = [run_suite(make_suite_policy("greedy", suite, dataset), suite, dataset, batch_size=b, progress=False)
-            for b in (20, 3)]
+    runs = [
+        run_suite(make_suite_policy("greedy", suite, dataset), suite, dataset, batch_size=b, progress=False)
+        for b in (20, 3)
+    ]
     for key in RESULT_KEYS:
         assert np.array_equal(getattr(runs[0], key), getattr(runs[1], key)), key
 
@@ -182,8 +204,10 @@ def test_simulate_with_faults_and_a_walled_scenario(tmp_path):
     from plumetrace.scenarios.scenario_file import load_scenario
 
     scenario = tmp_path / "walled.toml"
-    scenario.write_text('grid = [8, 8, 4]\n[[sources]]\nx = 1.0\ny = 1.0\nheight = 1.0\nemission_rate = 5.0\n'
-                        'wind_speed = 3.0\nstability = "C"\n[[obstacles]]\nmin = [2, 0, 0]\nmax = [7, 7, 3]\n')
+    scenario.write_text(
+        "grid = [8, 8, 4]\n[[sources]]\nx = 1.0\ny = 1.0\nheight = 1.0\nemission_rate = 5.0\n"
+        'wind_speed = 3.0\nstability = "C"\n[[obstacles]]\nmin = [2, 0, 0]\nmax = [7, 7, 3]\n'
+    )
     walled = load_scenario(scenario)
 
     def record(seed: int, max_steps: int) -> dict:
@@ -195,8 +219,28 @@ def test_simulate_with_faults_and_a_walled_scenario(tmp_path):
         assert np.asarray(episode["path"])[:, :, 0].max() <= 1, "no drone ever in the walled cells x >= 2"
         assert episode["faults"] == "failures" and sorted(episode["fail_steps"])[0] == 0
     out = tmp_path / "sim"
-    assert main(["simulate", "--policy", "greedy", "--scenario", str(scenario), "--agents", "2", "--seed", "1",
-                 "--max-steps", "3", "--faults", "failures", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                "--policy",
+                "greedy",
+                "--scenario",
+                str(scenario),
+                "--agents",
+                "2",
+                "--seed",
+                "1",
+                "--max-steps",
+                "3",
+                "--faults",
+                "failures",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     assert json.loads((out / "episode.json").read_text()) == json.loads(json.dumps(record(1, max_steps=3)))
 
 

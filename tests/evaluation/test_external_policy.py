@@ -10,10 +10,9 @@ import numpy as np
 import pytest
 
 from plumetrace.cli import main
-from plumetrace.evaluation import evaluate_policy, make_suite, run_suite, save_suite
-from plumetrace.evaluation.external import ExternalPolicy
-from plumetrace.errors import PlumetraceError
 from plumetrace.envs.features import scale_observation
+from plumetrace.errors import PlumetraceError
+from plumetrace.evaluation import evaluate_policy, make_suite, run_suite
 from plumetrace.scenarios import GeneratorConfig, GridConfig, generate, save
 from plumetrace.wrappers import FeatureObservation
 
@@ -54,16 +53,18 @@ def test_callable_plays_the_suites_exact_episodes(setup):
     same_results(results, reference)
     assert results.found.sum() > 0, "the sweep finds something, so the comparison means something"
     assert metrics["eval/episodes"] == 40 and metrics["eval/steps_mean"] == reference.steps.mean()
-    batched = evaluate_policy(lambda obs: np.array([sweep(r) for r in obs]), suite, dataset, batched=True,
-                              return_results=True)[1]
+    batched = evaluate_policy(
+        lambda obs: np.array([sweep(r) for r in obs]), suite, dataset, batched=True, return_results=True
+    )[1]
     same_results(batched, reference)
 
 
 def test_joint_actions_are_decoded(setup):
     dataset, suite = setup
     reference = run_suite(SweepPolicy(), suite, dataset, progress=False)
-    joint = evaluate_policy(lambda obs: np.int64(sweep(obs)[0] + 6 * sweep(obs)[1]), suite, dataset,
-                            return_results=True)[1]
+    joint = evaluate_policy(
+        lambda obs: np.int64(sweep(obs)[0] + 6 * sweep(obs)[1]), suite, dataset, return_results=True
+    )[1]
     same_results(joint, reference)
 
 
@@ -72,7 +73,7 @@ class FakeModel:
 
     def __init__(self, obs_size, n_agents=2, joint=False):
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (obs_size,), np.float32)
-        self.action_space = gym.spaces.Discrete(6 ** n_agents) if joint else gym.spaces.MultiDiscrete([6] * n_agents)
+        self.action_space = gym.spaces.Discrete(6**n_agents) if joint else gym.spaces.MultiDiscrete([6] * n_agents)
         self.seen = []
         self.starts = []
 
@@ -99,9 +100,16 @@ def test_sb3_style_model_gets_the_features_its_space_asks_for(setup):
         evaluate_policy(FakeModel(5), suite, dataset)
 
 
-@pytest.mark.parametrize("bad, pattern", [
-    (lambda obs: [0.7, 1.0], "float64"), (lambda obs: [0, 9], "0..5"), (lambda obs: 36, "0..35"),
-    (lambda obs: [[0, 1, 2]], "shape"), (42, "neither callable")])
+@pytest.mark.parametrize(
+    "bad, pattern",
+    [
+        (lambda obs: [0.7, 1.0], "float64"),
+        (lambda obs: [0, 9], "0..5"),
+        (lambda obs: 36, "0..35"),
+        (lambda obs: [[0, 1, 2]], "shape"),
+        (42, "neither callable"),
+    ],
+)
 def test_bad_policies_are_refused(setup, bad, pattern):
     dataset, suite = setup
     with pytest.raises(PlumetraceError, match=pattern):
@@ -112,8 +120,10 @@ def test_bad_policies_are_refused(setup, bad, pattern):
 def files(tmp_path, monkeypatch):
     data = save(generate(GeneratorConfig(grid=GridConfig(8, 8, 8), n_maps=4, n_train=2)), tmp_path / "maps.npz")
     suite = tmp_path / "suite.json"
-    assert main(["suite", "make", "--dataset", str(data), "--episodes", "20", "--max-steps", "100",
-                 "--out", str(suite)]) == 0
+    assert (
+        main(["suite", "make", "--dataset", str(data), "--episodes", "20", "--max-steps", "100", "--out", str(suite)])
+        == 0
+    )
     (tmp_path / "mypolicies.py").write_text("def act(obs):\n    return [0, 2]\n\ndef bad(obs):\n    return 0.5\n")
     monkeypatch.chdir(tmp_path)
     yield tmp_path, data, suite
@@ -126,11 +136,13 @@ def test_evaluate_callable_cli(files, capsys):
     record = json.loads((root / "res" / "act.json").read_text())
     assert record["policy"] == "act" and record["metrics"]["eval/episodes"] == 20
     assert record["layout"] == {"batch_size": 2000, "workers": 1, "keyed_policy_draws": False}
-    for argv, pattern in ((["--callable", "mypolicies:nothing"], "no attribute 'nothing'"),
-                          (["--callable", "nomodule:act"], "cannot import module 'nomodule'"),
-                          (["--callable", "mypolicies"], "MODULE:NAME"),
-                          (["--callable", "mypolicies:bad"], "float64"),
-                          (["--callable", "mypolicies:act", "--policy", "random"], "not --policy and --callable")):
+    for argv, pattern in (
+        (["--callable", "mypolicies:nothing"], "no attribute 'nothing'"),
+        (["--callable", "nomodule:act"], "cannot import module 'nomodule'"),
+        (["--callable", "mypolicies"], "MODULE:NAME"),
+        (["--callable", "mypolicies:bad"], "float64"),
+        (["--callable", "mypolicies:act", "--policy", "random"], "not --policy and --callable"),
+    ):
         capsys.readouterr()
         assert main(["evaluate", *argv, "--suite", str(suite), "--quiet"]) == 2
         err = capsys.readouterr().err.strip()
@@ -151,8 +163,24 @@ def test_policy_and_checkpoint_are_exclusive_and_results_named_after_the_model(f
 
 def test_simulate_takes_a_callable_or_a_checkpoint(files):
     root, data, suite = files
-    assert main(["simulate", "--callable", "mypolicies:act", "--map", "2", "--dataset", str(data),
-                 "--max-steps", "3", "--out", "sim"]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                "--callable",
+                "mypolicies:act",
+                "--map",
+                "2",
+                "--dataset",
+                str(data),
+                "--max-steps",
+                "3",
+                "--out",
+                "sim",
+            ]
+        )
+        == 0
+    )
     assert json.loads((root / "sim" / "episode.json").read_text())["policy"] == "act"
     model = ROOT / "models" / "addrqn-fast-n2" / "model.pt"
     if not model.is_file():
@@ -174,8 +202,9 @@ def test_sb3_ppo_example_trains_and_scores():
     assert 0 <= metrics["eval/success_rate"] <= 1 and 1 <= metrics["eval/steps_mean"] <= 40
 
 
-@pytest.mark.parametrize("algo, mode", [("MaskablePPO", "joint"), ("MaskablePPO", "multi"), ("RecurrentPPO", "joint"),
-                                        ("DQN", "joint")])
+@pytest.mark.parametrize(
+    "algo, mode", [("MaskablePPO", "joint"), ("MaskablePPO", "multi"), ("RecurrentPPO", "joint"), ("DQN", "joint")]
+)
 def test_sb3_and_contrib_models_train_on_the_env_and_score(setup, algo, mode):
     pytest.importorskip("stable_baselines3")
     contrib = pytest.importorskip("sb3_contrib")

@@ -8,8 +8,12 @@ import pytest
 def _result(root, profile, policy, success, suite="s1"):
     folder = root / profile
     folder.mkdir(parents=True, exist_ok=True)
-    doc = {"suite": suite, "n_agents": 2, "max_steps": 1000, "metrics": {"eval/episodes": 10,
-                                                                        "eval/success_rate": success}}
+    doc = {
+        "suite": suite,
+        "n_agents": 2,
+        "max_steps": 1000,
+        "metrics": {"eval/episodes": 10, "eval/success_rate": success},
+    }
     (folder / f"{policy}.json").write_text(json.dumps(doc))
 
 

@@ -19,8 +19,10 @@ def setup():
 @pytest.mark.parametrize("name", ["greedy", "cast_surge", "lawnmower", "oracle"])
 def test_results_do_not_depend_on_batch_size(setup, name):
     dataset, suite = setup
-    runs = [run_suite(make_suite_policy(name, suite, dataset), suite, dataset, batch_size=b, progress=False)
-            for b in (30, 7, 1)]
+    runs = [
+        run_suite(make_suite_policy(name, suite, dataset), suite, dataset, batch_size=b, progress=False)
+        for b in (30, 7, 1)
+    ]
     for other in runs[1:]:
         for key in ("success", "steps", "reward", "found", "visited_share", "oracle_steps"):
             assert np.array_equal(getattr(runs[0], key), getattr(other, key)), key
@@ -30,8 +32,7 @@ def test_results_do_not_depend_on_batch_size(setup, name):
 def test_workers_give_the_same_results(setup, name):
     dataset, suite = setup
     one = run_suite(make_suite_policy(name, suite, dataset), suite, dataset, batch_size=8, progress=False)
-    two = run_suite(make_suite_policy(name, suite, dataset), suite, dataset, batch_size=8, progress=False,
-                    workers=2)
+    two = run_suite(make_suite_policy(name, suite, dataset), suite, dataset, batch_size=8, progress=False, workers=2)
     for key in ("success", "steps", "reward", "found", "visited_share"):
         assert np.array_equal(getattr(one, key), getattr(two, key)), key
 
@@ -106,14 +107,24 @@ def test_dropping_finished_rows_changes_nothing(setup):
 def test_random_walk_does_not_depend_on_the_batch_layout(setup, kwargs):
     """Issue 14 defect 7: the random policy gave 5.60 % with one layout and 6.50 % with another."""
     dataset, suite = setup
-    runs = [run_suite(make_suite_policy("random", suite, dataset, seed=3, **kwargs), suite, dataset,
-                      batch_size=b, progress=False, workers=w) for b, w in ((30, 1), (7, 1), (1, 1), (8, 2))]
+    runs = [
+        run_suite(
+            make_suite_policy("random", suite, dataset, seed=3, **kwargs),
+            suite,
+            dataset,
+            batch_size=b,
+            progress=False,
+            workers=w,
+        )
+        for b, w in ((30, 1), (7, 1), (1, 1), (8, 2))
+    ]
     assert runs[0].layout == {"batch_size": 30, "workers": 1, "keyed_policy_draws": True}
     for other in runs[1:]:
         for key in ("success", "steps", "reward", "found", "visited_share"):
             assert np.array_equal(getattr(runs[0], key), getattr(other, key)), key
-    other_seed = run_suite(make_suite_policy("random", suite, dataset, seed=4, **kwargs), suite, dataset,
-                           progress=False)
+    other_seed = run_suite(
+        make_suite_policy("random", suite, dataset, seed=4, **kwargs), suite, dataset, progress=False
+    )
     assert not np.array_equal(other_seed.visited_share, runs[0].visited_share), "the policy seed still matters"
 
 
@@ -128,5 +139,6 @@ def test_episode_random_rows_are_independent():
     np.testing.assert_array_equal(part.random((2, 2, 6)), b[[1, 3]])
     many = EpisodeRandom(np.arange(20000), salt=1).at(0).integers(6, size=(20000, 2))
     assert many.min() == 0 and many.max() == 5 and abs(np.bincount(many.ravel()) / 40000 - 1 / 6).max() < 0.01
-    assert not np.array_equal(EpisodeRandom(seeds, salt=10).at(3).random((4, 2)),
-                              EpisodeRandom(seeds, salt=9).at(3).random((4, 2)))
+    assert not np.array_equal(
+        EpisodeRandom(seeds, salt=10).at(3).random((4, 2)), EpisodeRandom(seeds, salt=9).at(3).random((4, 2))
+    )

@@ -14,8 +14,23 @@ SEEDS = 2
 
 
 def _args(out, maps, *extra):
-    return ["reproduce", "table2", "--preset", "tiny", "--seeds", str(SEEDS), "--test-episodes", "50",
-            "--set", f"train.dataset={maps}", "--searchers", "", "--out", str(out), *extra]
+    return [
+        "reproduce",
+        "table2",
+        "--preset",
+        "tiny",
+        "--seeds",
+        str(SEEDS),
+        "--test-episodes",
+        "50",
+        "--set",
+        f"train.dataset={maps}",
+        "--searchers",
+        "",
+        "--out",
+        str(out),
+        *extra,
+    ]
 
 
 @pytest.fixture(scope="module")
@@ -42,7 +57,9 @@ def test_a_tiny_table2_runs_through_ray_and_has_the_papers_shape(tiny_table2):
         assert r["eval/episodes"] == 50 and 0.0 <= r["eval/success_rate"] <= 1.0
         assert {"eval/steps_mean", "eval/reward_mean", "eval/success_ci_low", "eval/oracle_ratio"} <= set(r)
         folder = tiny_table2 / "trials" / r["name"]  # an ordinary run folder, as plumetrace train writes
-        assert {"config.toml", "metrics.csv", "best.pt", "summary.json", TRIAL_FILE} <= {p.name for p in folder.iterdir()}
+        assert {"config.toml", "metrics.csv", "best.pt", "summary.json", TRIAL_FILE} <= {
+            p.name for p in folder.iterdir()
+        }
     assert len({r["suite"] for r in trials}) == 1  # every trial played the same suite
     lines = (tiny_table2 / "table.md").read_text().splitlines()
     rows = [ln for ln in lines if ln.startswith("| ")]
@@ -95,9 +112,20 @@ def test_table3_plans_addrqn_at_each_swarm_size_and_lays_them_out():
     s = Settings(table="table3", preset="tiny", seeds=2, agents=(1, 2, 3, 4, 5), test_episodes=50)
     trials = plan(s)
     assert [(t.algo, t.agents, t.seed) for t in trials] == [("addrqn", n, k) for n in range(1, 6) for k in range(2)]
-    records = [{"name": t.name, "algo": t.algo, "seed": t.seed, "agents": t.agents, "suite": f"s{t.agents}",
-                "eval/success_rate": 0.5 + 0.1 * t.seed, "eval/steps_mean": 10.0, "wall_s": 1.0,
-                "demo_episodes": 0} for t in trials]
+    records = [
+        {
+            "name": t.name,
+            "algo": t.algo,
+            "seed": t.seed,
+            "agents": t.agents,
+            "suite": f"s{t.agents}",
+            "eval/success_rate": 0.5 + 0.1 * t.seed,
+            "eval/steps_mean": 10.0,
+            "wall_s": 1.0,
+            "demo_episodes": 0,
+        }
+        for t in trials
+    ]
     text = table_markdown(s.to_dict(), records)
     header = next(ln for ln in text.splitlines() if ln.startswith("| Metric"))
     assert header == "| Metric | N = 1 | N = 2 | N = 3 | N = 4 | N = 5 |"
@@ -106,18 +134,21 @@ def test_table3_plans_addrqn_at_each_swarm_size_and_lays_them_out():
         assert f"· paper {paper}" in success
 
 
-@pytest.mark.parametrize("extra, message", [
-    (["--seeds", "0"], "--seeds 0"),
-    (["--agents", "1,2"], "table2 takes one swarm size"),
-    (["--agents", "7"], "--agents '7'"),
-    (["--agents", "two"], "--agents 'two'"),
-    (["--budget-s", "-5"], "--budget-s -5.0"),
-    (["--budget-updates", "0"], "--budget-updates 0"),
-    (["--test-episodes", "0"], "--test-episodes 0"),
-    (["--set", "learner.nope=1"], "learner.nope"),
-    (["--preset", "huge"], "invalid choice: 'huge'"),
-    (["--address", "127.0.0.1:1"], "no Ray cluster answers"),
-])
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--seeds", "0"], "--seeds 0"),
+        (["--agents", "1,2"], "table2 takes one swarm size"),
+        (["--agents", "7"], "--agents '7'"),
+        (["--agents", "two"], "--agents 'two'"),
+        (["--budget-s", "-5"], "--budget-s -5.0"),
+        (["--budget-updates", "0"], "--budget-updates 0"),
+        (["--test-episodes", "0"], "--test-episodes 0"),
+        (["--set", "learner.nope=1"], "learner.nope"),
+        (["--preset", "huge"], "invalid choice: 'huge'"),
+        (["--address", "127.0.0.1:1"], "no Ray cluster answers"),
+    ],
+)
 def test_cli_errors_are_one_line_with_exit_2(tmp_path, tiny_maps, capsys, extra, message):
     with pytest.raises(SystemExit) if extra[0] == "--preset" else _no_raise() as caught:
         code = main(_args(tmp_path / "out", tiny_maps, *extra))
@@ -153,8 +184,16 @@ def test_a_trial_killed_while_training_continues_from_its_checkpoint(tmp_path, t
     trial = next(t for t in plan(s) if t.algo == "addrqn")
     folder = tmp_path / "trials" / trial.name
     train(run_config_of(trial), folder, progress=False, stop_after_updates=5)  # a run stopped part-way
-    spec = {"trial": {"name": trial.name, "algo": trial.algo, "seed": trial.seed, "agents": trial.agents,
-                      "settings": trial.settings}, "folder": str(folder)}
+    spec = {
+        "trial": {
+            "name": trial.name,
+            "algo": trial.algo,
+            "seed": trial.seed,
+            "agents": trial.agents,
+            "settings": trial.settings,
+        },
+        "folder": str(folder),
+    }
     record = run_trial(spec)  # the Ray trial's body, without Ray
     assert record["how"] == "continued from its checkpoint" and record["updates"] > 5
     assert record["stopped"] == "episodes" and record["eval/episodes"] == 20
@@ -167,8 +206,7 @@ def test_an_update_budget_becomes_the_trials_max_updates_and_lifts_the_wall_limi
     trial = plan(Settings(table="table2", preset="fast", seeds=1, budget_updates=2000))[0]
     config = run_config_of(trial)
     assert config.train.max_updates == 2000 and config.train.time_limit_s == 0.0
-    both = run_config_of(plan(Settings(table="table2", preset="fast", seeds=1, budget_s=60.0,
-                                       budget_updates=2000))[0])
+    both = run_config_of(plan(Settings(table="table2", preset="fast", seeds=1, budget_s=60.0, budget_updates=2000))[0])
     assert both.train.max_updates == 2000 and both.train.time_limit_s == 60.0
     text = table_markdown(Settings(seeds=1, budget_updates=2000).to_dict(), [])
     assert "2,000 updates per trial" in text

@@ -17,8 +17,9 @@ def test_t_quantile_matches_scipy(df, p):
     assert t_cdf(stats.t.ppf(p, df), df) == pytest.approx(p, abs=1e-12)
 
 
-@pytest.mark.parametrize("values", [[0.61, 0.58, 0.64], [0.5, 0.7], [52.07, 59.12, 86.92, 84.80, 61.0],
-                                    [-28.0, -35.5, -30.25, -29.0]])
+@pytest.mark.parametrize(
+    "values", [[0.61, 0.58, 0.64], [0.5, 0.7], [52.07, 59.12, 86.92, 84.80, 61.0], [-28.0, -35.5, -30.25, -29.0]]
+)
 def test_t_interval_matches_scipy(values):
     mean, low, high = t_interval(values)
     want = stats.t.interval(0.95, len(values) - 1, loc=np.mean(values), scale=stats.sem(values))

@@ -20,8 +20,12 @@ MODEL = Path(__file__).resolve().parents[2] / "models" / "addrqn-fast-n2" / "mod
 def test_pretrained_addrqn_plays_a_suite():
     assert MODEL.stat().st_size < 5 * 2**20
     model = load_model(MODEL)
-    assert model["n_agents"] == 2 and model["learner"]["recurrent"] and model["learner"]["double"] \
+    assert (
+        model["n_agents"] == 2
+        and model["learner"]["recurrent"]
+        and model["learner"]["double"]
         and model["learner"]["action_input"]
+    )
     dataset = default_dataset()
     suite = make_suite(dataset, n_episodes=6, n_agents=2, max_steps=20, seed=1)
     policy = load_policy(MODEL, suite_task(suite, dataset), np.random.default_rng(0))
@@ -38,8 +42,16 @@ def test_a_packaged_model_implies_its_feature_spec_and_a_new_file_stores_it(tmp_
     spec = saved_features(model)
     assert spec == FeatureSpec(found_count=True, delta=True, visits=True, visit_reach=4, wind_frame=True)
     assert spec.size(model["n_agents"]) == model["n_features"]
-    path = save_model(tmp_path / "model.pt", model["state_dict"], model["learner"], model["n_agents"],
-                      model["n_features"], model["found_count"], model["grid_shape"], features=spec)
+    path = save_model(
+        tmp_path / "model.pt",
+        model["state_dict"],
+        model["learner"],
+        model["n_agents"],
+        model["n_features"],
+        model["found_count"],
+        model["grid_shape"],
+        features=spec,
+    )
     assert load_model(path)["features"] == spec.to_dict() and saved_features(load_model(path)) == spec
     dataset = default_dataset()
     suite = make_suite(dataset, n_episodes=8, n_agents=2, max_steps=40, seed=4)

@@ -18,8 +18,17 @@ def _filled_replay(E=3, C=20, N=2, F=4, steps=30, seed=0):
         obs[:, 1] = episode  # column 1: episode number of the row
         obs[:, 2] = t  # column 2: step within the episode
         nxt = obs + 0.5
-        rep.add(obs, np.full((E, N), NO_ACTION), rng.integers(6, size=(E, N)), -np.ones(E), end & (rng.random(E) < .5),
-                end, nxt, np.ones((E, N, 6), bool), t)
+        rep.add(
+            obs,
+            np.full((E, N), NO_ACTION),
+            rng.integers(6, size=(E, N)),
+            -np.ones(E),
+            end & (rng.random(E) < 0.5),
+            end,
+            nxt,
+            np.ones((E, N, 6), bool),
+            t,
+        )
         t = np.where(end, 0, t + 1)
         episode = episode + end
     return rep

@@ -42,19 +42,36 @@ def test_lambda_returns_terminal_and_truncated_inside_a_rollout():
     cut = lambda_returns(R, NO, _flags(1), V, 0.5, 0.5)  # truncated at 1: G1 = r1 + gamma V1
     assert torch.allclose(cut, torch.tensor([1 + 0.5 * (0.5 * 12 + 0.5 * 10), 12.0, 16.5, 24.0]))
     # batch axes broadcast: two rows at once give each row's own returns
-    both = lambda_returns(torch.stack([R, R]), torch.stack([_flags(1), NO]), torch.stack([_flags(1), _flags(1)]),
-                          torch.stack([V, V]), 0.5, 0.5)
+    both = lambda_returns(
+        torch.stack([R, R]),
+        torch.stack([_flags(1), NO]),
+        torch.stack([_flags(1), _flags(1)]),
+        torch.stack([V, V]),
+        0.5,
+        0.5,
+    )
     assert torch.allclose(both, torch.stack([term, cut]))
 
 
 def test_shared_and_per_agent_networks_agree_when_weights_are_tied():
     for recurrent in (True, False):
-        shared = QNetwork(3, 7, hidden=8, embed=6, action_embed=4, recurrent=recurrent, action_input=True, seed=1,
-                          shared=True, layer_norm=True)
+        shared = QNetwork(
+            3,
+            7,
+            hidden=8,
+            embed=6,
+            action_embed=4,
+            recurrent=recurrent,
+            action_input=True,
+            seed=1,
+            shared=True,
+            layer_norm=True,
+        )
         with torch.no_grad():
             shared.agent_emb.normal_()
-        per = QNetwork(3, 7, hidden=8, embed=6, action_embed=4, recurrent=recurrent, action_input=True, seed=2,
-                       layer_norm=True)
+        per = QNetwork(
+            3, 7, hidden=8, embed=6, action_embed=4, recurrent=recurrent, action_input=True, seed=2, layer_norm=True
+        )
         with torch.no_grad():  # tie: every agent gets the shared weights; the agent index lives in the bias
             for name, p in per.named_parameters():
                 if name == "obs_b":
@@ -88,14 +105,18 @@ def _scene(turns: int, n: int = 8):
     """Two sources, and starts, on an n^3 grid; everything turned by ``turns`` quarter turns."""
     cells = np.array([[1, 2, 1], [5, 6, 0]])
     starts = np.array([[[0, 7, 2], [6, 1, 3]]])
+
     def turn(c):
         c = c.copy()
         for _ in range(turns):
             c[..., 0], c[..., 1] = (n - 1) - c[..., 1], c[..., 0].copy()
         return c
+
     cells, starts = turn(cells), turn(starts)
-    sources = [Source(x=float(c[0]), y=float(c[1]), height=float(c[2]), emission_rate=10.0, wind_speed=4.0,
-                      stability=s) for c, s in zip(cells, "BD")]
+    sources = [
+        Source(x=float(c[0]), y=float(c[1]), height=float(c[2]), emission_rate=10.0, wind_speed=4.0, stability=s)
+        for c, s in zip(cells, "BD")
+    ]
     return from_sources(sources, GridConfig(n, n, n), wind_direction=90.0 * turns), starts
 
 
@@ -105,10 +126,15 @@ def test_wind_frame_makes_a_turned_map_look_the_same():
         ds, starts = _scene(turns)
         core = PlumeCore(ds, EnvConfig(n_agents=2, max_steps=50))
         task = TaskInfo.from_core(core)
-        net = QNetwork(2, 28, hidden=8, embed=6, action_embed=4, recurrent=True, action_input=True, seed=0,
-                       shared=True)
-        policy = QPolicy(net, task, FeatureSpec(wind_frame=True, delta=True, visits=True), mask_invalid=True,
-                         epsilon=0.3, rng=np.random.default_rng(1))
+        net = QNetwork(2, 28, hidden=8, embed=6, action_embed=4, recurrent=True, action_input=True, seed=0, shared=True)
+        policy = QPolicy(
+            net,
+            task,
+            FeatureSpec(wind_frame=True, delta=True, visits=True),
+            mask_invalid=True,
+            epsilon=0.3,
+            rng=np.random.default_rng(1),
+        )
         rng = np.random.default_rng(0)
         state = core.reset(1, rng, starts=starts)
         memory, start, feats, world = policy.initial_state(1), np.ones(1, dtype=bool), [], []
@@ -136,6 +162,7 @@ def test_wind_frame_turns_cells_and_moves_consistently():
         assert (turned >= 0).all() and (turned < np.array(frame.grid_shape)).all()
         assert len(np.unique(turned, axis=0)) == len(cells)  # a bijection onto the frame's grid
         from plumetrace.envs.core import MOVES
+
         for a in range(6):  # a world move seen in the frame is the frame move it came from
             start, end = np.array([[2, 1, 1]]), np.array([[2, 1, 1]]) + MOVES[frame.world_action[a]]
             assert np.array_equal(frame.cells(end) - frame.cells(start), MOVES[a][None])

@@ -16,8 +16,16 @@ from plumetrace.learning.policy import load_policy
 from plumetrace.learning.qlearner import QLearner, learner_features, make_network
 from plumetrace.policies.base import TaskInfo
 
-TEAM = LearnerConfig(hidden=8, embed=6, action_embed=4, shared=True, layer_norm=True, teammates=True,
-                     fault_features=True, delta_features=True)
+TEAM = LearnerConfig(
+    hidden=8,
+    embed=6,
+    action_embed=4,
+    shared=True,
+    layer_norm=True,
+    teammates=True,
+    fault_features=True,
+    delta_features=True,
+)
 
 
 def columns_for(config: LearnerConfig, n_agents: int) -> list[str]:
@@ -129,13 +137,25 @@ def test_a_team_model_starts_a_run_with_more_inputs_and_acts_as_before(tmp_path)
     torch.testing.assert_close(q_of(learner.online, x, prev), q_of(reference, x_small, prev), rtol=1e-5, atol=1e-5)
     with pytest.raises(PlumetraceError, match="does not have"):
         QLearner(small, 2, len(narrow), columns=narrow).start_from(
-            save_model(tmp_path / "wide.pt", learner.online.state_dict(), wide.__dict__, 2, len(columns), True,
-                       (4, 4, 1)), narrow)
+            save_model(
+                tmp_path / "wide.pt", learner.online.state_dict(), wide.__dict__, 2, len(columns), True, (4, 4, 1)
+            ),
+            narrow,
+        )
 
 
 def task(n_agents):
-    return TaskInfo(grid_shape=(4, 4, 1), cell_size=1.0, n_agents=n_agents, n_sources=1, wind_direction=0.0,
-                    scheme="paper", max_steps=20, observe_found_count=False, faults=True)
+    return TaskInfo(
+        grid_shape=(4, 4, 1),
+        cell_size=1.0,
+        n_agents=n_agents,
+        n_sources=1,
+        wind_direction=0.0,
+        scheme="paper",
+        max_steps=20,
+        observe_found_count=False,
+        faults=True,
+    )
 
 
 def test_one_team_model_acts_for_every_team_size_and_a_joint_one_only_for_its_own(tmp_path):
@@ -144,7 +164,7 @@ def test_one_team_model_acts_for_every_team_size_and_a_joint_one_only_for_its_ow
     for n in (1, 3, 5):
         policy = load_policy(path, task(n))
         obs = np.zeros((3, n * 4 + 2 * n), dtype=np.float32)
-        obs[:, 4 * n: 5 * n] = 1.0  # every drone alive
+        obs[:, 4 * n : 5 * n] = 1.0  # every drone alive
         actions, _ = policy.act(obs, policy.initial_state(3), np.ones(3, dtype=bool), env_state=_found(3))
         assert actions.shape == (3, n) and ((actions >= 0) & (actions < 6)).all()
     joint = dataclasses.replace(TEAM, teammates=False)

@@ -26,11 +26,18 @@ coords = st.floats(-30.0, 30.0)
 
 @st.composite
 def sources(draw):
-    return Source(x=draw(coords), y=draw(coords), height=draw(heights), emission_rate=draw(rates),
-                  wind_speed=draw(speeds), stability=draw(classes))
+    return Source(
+        x=draw(coords),
+        y=draw(coords),
+        height=draw(heights),
+        emission_rate=draw(rates),
+        wind_speed=draw(speeds),
+        stability=draw(classes),
+    )
 
 
 # ----------------------------------------------------------------------------- published example
+
 
 def test_de_visscher_example_2_1():
     """De Visscher, Air Dispersion Modeling, Ex. 2.1: class D rural, Q = 100 g/s, u = 7 m/s,
@@ -45,16 +52,20 @@ def test_closed_form_at_one_point():
     """C = Q / (2 pi u sy sz) exp(-y^2 / 2 sy^2) [exp(-(z-H)^2 / 2 sz^2) + exp(-(z+H)^2 / 2 sz^2)]."""
     src = Source(x=0.0, y=0.0, height=5.0, emission_rate=12.0, wind_speed=3.0, stability="B")
     sy, sz = sigmas(40.0, "B")
-    expected = (12.0 / (2 * np.pi * 3.0 * sy * sz) * np.exp(-(2.0**2) / (2 * sy**2))
-                * (np.exp(-((3.0 - 5.0) ** 2) / (2 * sz**2)) + np.exp(-((3.0 + 5.0) ** 2) / (2 * sz**2))))
+    expected = (
+        12.0
+        / (2 * np.pi * 3.0 * sy * sz)
+        * np.exp(-(2.0**2) / (2 * sy**2))
+        * (np.exp(-((3.0 - 5.0) ** 2) / (2 * sz**2)) + np.exp(-((3.0 + 5.0) ** 2) / (2 * sz**2)))
+    )
     assert concentration(src, 40.0, 2.0, 3.0) == pytest.approx(expected, rel=1e-14)
 
 
 # ----------------------------------------------------------------------------- identities
 
+
 @FAST
-@given(scheme=schemes, stability=classes, x=st.floats(1.0, 5000.0), H=st.floats(0.0, 80.0),
-       Q=rates, u=speeds)
+@given(scheme=schemes, stability=classes, x=st.floats(1.0, 5000.0), H=st.floats(0.0, 80.0), Q=rates, u=speeds)
 def test_mass_flux_equals_emission_rate(scheme, stability, x, H, Q, u):
     """u * integral of C over y in R and z >= 0 equals Q at any downwind distance (reflection
     keeps all mass above ground). Dense trapezoid quadrature, spectrally accurate for Gaussians."""
@@ -68,8 +79,7 @@ def test_mass_flux_equals_emission_rate(scheme, stability, x, H, Q, u):
 
 
 @FAST
-@given(src=sources(), scheme=schemes, dx=st.floats(0.01, 200.0), dy=st.floats(0.0, 50.0),
-       z=st.floats(0.0, 80.0))
+@given(src=sources(), scheme=schemes, dx=st.floats(0.01, 200.0), dy=st.floats(0.0, 50.0), z=st.floats(0.0, 80.0))
 def test_symmetric_in_y(src, scheme, dx, dy, z):
     left = concentration(src, src.x + dx, src.y + dy, z, scheme=scheme)
     right = concentration(src, src.x + dx, src.y - dy, z, scheme=scheme)
@@ -101,14 +111,21 @@ def test_vertical_gradient_is_not_zero_elsewhere():
 
 
 @FAST
-@given(scheme=schemes, stability=classes, x=st.floats(0.1, 2000.0), y=st.floats(-50.0, 50.0),
-       z=st.floats(0.0, 60.0), H=st.floats(0.0, 60.0))
+@given(
+    scheme=schemes,
+    stability=classes,
+    x=st.floats(0.1, 2000.0),
+    y=st.floats(-50.0, 50.0),
+    z=st.floats(0.0, 60.0),
+    H=st.floats(0.0, 60.0),
+)
 def test_reciprocity_in_z_and_H(scheme, stability, x, y, z, H):
     """C(x, y, z; H) = C(x, y, H; z): swapping source height and receptor height."""
     a = Source(x=0.0, y=0.0, height=H, emission_rate=7.0, wind_speed=3.0, stability=stability)
     b = Source(x=0.0, y=0.0, height=z, emission_rate=7.0, wind_speed=3.0, stability=stability)
     assert concentration(a, x, y, z, scheme=scheme) == pytest.approx(
-        concentration(b, x, y, H, scheme=scheme), rel=1e-13, abs=0.0)
+        concentration(b, x, y, H, scheme=scheme), rel=1e-13, abs=0.0
+    )
 
 
 @FAST
@@ -126,8 +143,7 @@ def test_linear_in_Q_and_inverse_in_u(src, scheme, k):
 @FAST
 @given(a=sources(), b=sources(), c=sources(), scheme=schemes, wind=st.floats(0.0, 360.0))
 def test_superposition(a, b, c, scheme, wind):
-    x, y, z = np.meshgrid(np.linspace(-30, 60, 10), np.linspace(-30, 30, 9), np.linspace(0, 40, 5),
-                          indexing="ij")
+    x, y, z = np.meshgrid(np.linspace(-30, 60, 10), np.linspace(-30, 30, 9), np.linspace(0, 40, 5), indexing="ij")
     total = concentration([a, b, c], x, y, z, scheme=scheme, wind_direction=wind)
     parts = sum(single_plume(s, x, y, z, scheme=scheme, wind_direction=wind) for s in (a, b, c))
     np.testing.assert_allclose(total, parts, rtol=1e-14, atol=0)
@@ -135,8 +151,14 @@ def test_superposition(a, b, c, scheme, wind):
 
 
 @FAST
-@given(src=sources(), scheme=schemes, wind=st.floats(-720.0, 720.0), back=st.floats(0.0, 100.0),
-       side=st.floats(-100.0, 100.0), z=st.floats(0.0, 60.0))
+@given(
+    src=sources(),
+    scheme=schemes,
+    wind=st.floats(-720.0, 720.0),
+    back=st.floats(0.0, 100.0),
+    side=st.floats(-100.0, 100.0),
+    z=st.floats(0.0, 60.0),
+)
 def test_zero_upwind(src, scheme, wind, back, side, z):
     """C = 0 wherever the downwind distance x' <= 0, for any wind heading."""
     t = np.deg2rad(wind)
@@ -156,8 +178,14 @@ def test_source_point_and_its_column_read_zero():
 
 
 @FAST
-@given(src=sources(), scheme=schemes, wind=st.floats(0.0, 360.0), along=st.floats(0.2, 200.0),
-       across=st.floats(-40.0, 40.0), z=st.floats(0.0, 60.0))
+@given(
+    src=sources(),
+    scheme=schemes,
+    wind=st.floats(0.0, 360.0),
+    along=st.floats(0.2, 200.0),
+    across=st.floats(-40.0, 40.0),
+    z=st.floats(0.0, 60.0),
+)
 def test_wind_direction_is_a_rigid_rotation(src, scheme, wind, along, across, z):
     """C with heading theta at source + R(theta) p equals C with heading 0 at source + p."""
     t = np.deg2rad(wind)
@@ -180,9 +208,14 @@ def test_quarter_turns_rotate_the_grid_field_exactly(wind, turn):
 
 
 @settings(max_examples=4 * FAST.max_examples, deadline=None)
-@given(src=sources(), scheme=schemes, wind=st.floats(-400.0, 400.0),
-       x=st.floats(-1e3, 1e3) | st.floats(-1e-200, 1e-200), y=st.floats(-1e3, 1e3),
-       z=st.floats(0.0, 1e3))
+@given(
+    src=sources(),
+    scheme=schemes,
+    wind=st.floats(-400.0, 400.0),
+    x=st.floats(-1e3, 1e3) | st.floats(-1e-200, 1e-200),
+    y=st.floats(-1e3, 1e3),
+    z=st.floats(0.0, 1e3),
+)
 def test_finite_and_non_negative_everywhere(src, scheme, wind, x, y, z):
     """Even a hair downwind (x' below a micrometre: sigma^2 underflows, ISC3's sigma_y fit turns
     negative) the field is finite and >= 0."""
@@ -211,11 +244,18 @@ def test_broadcasting():
     assert np.ndim(concentration(src, 1.0, 0.0, 0.0)) == 0
 
 
-@pytest.mark.parametrize("kwargs,named", [
-    (dict(stability="G"), "'G'"), (dict(wind_speed=0.0), "0.0"), (dict(wind_speed=-2.0), "-2.0"),
-    (dict(emission_rate=-1.0), "-1.0"), (dict(height=-3.0), "-3.0"), (dict(wind_speed=float("nan")), "nan"),
-    (dict(wind_speed="fast"), "'fast'"),
-])
+@pytest.mark.parametrize(
+    "kwargs,named",
+    [
+        (dict(stability="G"), "'G'"),
+        (dict(wind_speed=0.0), "0.0"),
+        (dict(wind_speed=-2.0), "-2.0"),
+        (dict(emission_rate=-1.0), "-1.0"),
+        (dict(height=-3.0), "-3.0"),
+        (dict(wind_speed=float("nan")), "nan"),
+        (dict(wind_speed="fast"), "'fast'"),
+    ],
+)
 def test_bad_sources(kwargs, named):
     params = dict(x=0.0, y=0.0, height=1.0, emission_rate=1.0, wind_speed=1.0, stability="D") | kwargs
     with pytest.raises(PlumetraceError, match=named):

@@ -43,8 +43,11 @@ def test_unit_plume_table_matches_physics():
     # class D (index 3), offset (+4, -1) cells, receptor z=2, stack H=3
     got = table[3, 4 + 15, -1 + 15, 2, 3]
     sy, sz = sigmas(4.0, "D")
-    want = (np.log(1 / (2 * np.pi * sy * sz)) - 1 / (2 * sy**2)
-            + np.logaddexp(-(2 - 3) ** 2 / (2 * sz**2), -(2 + 3) ** 2 / (2 * sz**2)))
+    want = (
+        np.log(1 / (2 * np.pi * sy * sz))
+        - 1 / (2 * sy**2)
+        + np.logaddexp(-((2 - 3) ** 2) / (2 * sz**2), -((2 + 3) ** 2) / (2 * sz**2))
+    )
     assert got == pytest.approx(want, rel=1e-5)
     assert np.isneginf(table[3, 15, 15, 2, 3])  # the source's own plane: not downwind
 
@@ -91,7 +94,7 @@ def test_a_zero_that_a_miss_explains_costs_a_hypothesis_the_miss_probability():
     assert without[0, 1] == pytest.approx(np.log(inside - q_lo))
     assert with_miss[0, 1] == pytest.approx(np.log(inside - q_lo + 0.05 * (q_hi - inside)), rel=1e-5)
     assert with_miss[0, 2] == pytest.approx(np.log(0.05 * width), rel=1e-5)
-    assert with_miss[0, 3] == pytest.approx(np.log(0.05 ** 2 * width), rel=1e-5)
+    assert with_miss[0, 3] == pytest.approx(np.log(0.05**2 * width), rel=1e-5)
     assert without[0, 2] == pytest.approx(np.log(1e-3)) and without[0, 3] == pytest.approx(np.log(1e-3))
 
 
@@ -143,8 +146,10 @@ def test_row_tables_reset_and_select_every_field():
     """``RowTable``: reset_rows restores every array of every nested table to its start value in
     the given rows only, and select_rows takes the given rows of every array (the next-source
     belief too), so no field can be left out of either."""
-    srcs = [Source(x=3, y=5, height=2, emission_rate=10, wind_speed=4, stability="C"),
-            Source(x=6, y=11, height=5, emission_rate=5, wind_speed=2, stability="B")]
+    srcs = [
+        Source(x=3, y=5, height=2, emission_rate=10, wind_speed=4, stability="C"),
+        Source(x=6, y=11, height=5, emission_rate=5, wind_speed=2, stability="B"),
+    ]
     _, core = _core(srcs, n_agents=2)
     policy = BayesPolicy(TaskInfo.from_core(core))
     fresh = _arrays(policy.initial_state(3))

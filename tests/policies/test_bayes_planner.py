@@ -29,11 +29,14 @@ def _core(sources, n_agents=1, max_steps=200):
     return dataset, PlumeCore(dataset, EnvConfig(n_agents=n_agents, max_steps=max_steps))
 
 
-@pytest.mark.parametrize("sources,starts", [
-    ([(3, 4, 2, "C"), (5, 11, 6, "B")], [[12, 8, 8], [10, 2, 1]]),
-    ([(2, 8, 3, "D"), (8, 3, 1, "A")], [[13, 13, 5], [14, 2, 9]]),
-    ([(4, 12, 0, "B"), (9, 6, 4, "C")], [[15, 0, 0], [12, 14, 10]]),
-])
+@pytest.mark.parametrize(
+    "sources,starts",
+    [
+        ([(3, 4, 2, "C"), (5, 11, 6, "B")], [[12, 8, 8], [10, 2, 1]]),
+        ([(2, 8, 3, "D"), (8, 3, 1, "A")], [[13, 13, 5], [14, 2, 9]]),
+        ([(4, 12, 0, "B"), (9, 6, 4, "C")], [[15, 0, 0], [12, 14, 10]]),
+    ],
+)
 def test_planner_finds_both_sources_on_fixed_maps(sources, starts):
     srcs = [Source(x=x, y=y, height=z, emission_rate=10, wind_speed=4, stability=s) for x, y, z, s in sources]
     _, core = _core(srcs, n_agents=2, max_steps=80)
@@ -66,8 +69,9 @@ def _episode(policy, core, seed, told, steps=25):
     trail = []
     for _ in range(steps):
         env_state = {"state": state, "found": SimpleNamespace(found=state.found.copy())}.get(told)
-        actions, memory = policy.act(core.observation(state), memory, start, env_state,
-                                     reward=reward if told == "reward" else None)
+        actions, memory = policy.act(
+            core.observation(state), memory, start, env_state, reward=reward if told == "reward" else None
+        )
         start[:] = False
         trail.append(actions.copy())
         reward, _, _ = core.step(state, actions, rng)
@@ -75,8 +79,10 @@ def _episode(policy, core, seed, told, steps=25):
 
 
 def test_deterministic_for_a_seed_and_reads_only_the_found_set():
-    srcs = [Source(x=3, y=5, height=2, emission_rate=10, wind_speed=4, stability="C"),
-            Source(x=6, y=11, height=5, emission_rate=5, wind_speed=2, stability="B")]
+    srcs = [
+        Source(x=3, y=5, height=2, emission_rate=10, wind_speed=4, stability="C"),
+        Source(x=6, y=11, height=5, emission_rate=5, wind_speed=2, stability="B"),
+    ]
     _, core = _core(srcs, n_agents=2)
     task = TaskInfo.from_core(core)
     a = _episode(make_policy("bayes", task, np.random.default_rng(0)), core, 7, "state")
@@ -92,8 +98,10 @@ def test_deterministic_for_a_seed_and_reads_only_the_found_set():
 def test_the_reward_alone_gives_the_decisions_of_env_state():
     """A plain loop's global reward says how many sources each step found: the same decisions
     as with env_state, through both finds (the episodes run past them: steps 60)."""
-    srcs = [Source(x=3, y=5, height=2, emission_rate=10, wind_speed=4, stability="C"),
-            Source(x=6, y=11, height=5, emission_rate=5, wind_speed=2, stability="B")]
+    srcs = [
+        Source(x=3, y=5, height=2, emission_rate=10, wind_speed=4, stability="C"),
+        Source(x=6, y=11, height=5, emission_rate=5, wind_speed=2, stability="B"),
+    ]
     _, core = _core(srcs, n_agents=2)
     task = TaskInfo.from_core(core)
     with_state = _episode(BayesPolicy(task), core, 7, "state", steps=60)
@@ -157,8 +165,10 @@ def test_belief_figure_writes_a_png(tmp_path):
 
 
 def test_select_rows_keeps_the_chosen_episodes_memory():
-    srcs = [Source(x=3, y=5, height=2, emission_rate=10, wind_speed=4, stability="C"),
-            Source(x=6, y=11, height=5, emission_rate=5, wind_speed=2, stability="B")]
+    srcs = [
+        Source(x=3, y=5, height=2, emission_rate=10, wind_speed=4, stability="C"),
+        Source(x=6, y=11, height=5, emission_rate=5, wind_speed=2, stability="B"),
+    ]
     _, core = _core(srcs, n_agents=2)
     policy = BayesPolicy(TaskInfo.from_core(core))
     rng = np.random.default_rng(3)
@@ -207,8 +217,10 @@ def test_batch_layout_and_workers_leave_the_results_unchanged():
 
     dataset = generate(GeneratorConfig(grid=GridConfig(8, 8, 8), n_maps=6, n_train=2))
     suite = make_suite(dataset, n_episodes=12, max_steps=120, seed=5)
-    runs = [run_suite(make_suite_policy("bayes", suite, dataset), suite, dataset, batch_size=b, workers=w,
-                      progress=False) for b, w in ((12, 1), (5, 1), (5, 2))]
+    runs = [
+        run_suite(make_suite_policy("bayes", suite, dataset), suite, dataset, batch_size=b, workers=w, progress=False)
+        for b, w in ((12, 1), (5, 1), (5, 2))
+    ]
     assert runs[0].success.mean() > 0.5  # the episodes get somewhere (else equal by emptiness)
     for other in runs[1:]:
         for key in ("success", "steps", "reward", "found", "visited_share"):
@@ -230,10 +242,18 @@ def test_zero_readings_never_rule_out_the_true_sources_on_the_test_maps():
     core = suite_core(suite, dataset)
     policy = BayesPolicy(TaskInfo.from_core(core))
     E, nc = suite.n_episodes, policy.lattice.n_cells
-    true_hyp = np.array([[STABILITY_CLASSES.index(s.stability) * nc + _flat((int(s.x), int(s.y), int(s.height)))
-                          for s in dataset.sources(int(m))] for m in suite.map_ids])
-    true_lq = np.array([[np.log(s.emission_rate / s.wind_speed) for s in dataset.sources(int(m))]
-                        for m in suite.map_ids])
+    true_hyp = np.array(
+        [
+            [
+                STABILITY_CLASSES.index(s.stability) * nc + _flat((int(s.x), int(s.y), int(s.height)))
+                for s in dataset.sources(int(m))
+            ]
+            for m in suite.map_ids
+        ]
+    )
+    true_lq = np.array(
+        [[np.log(s.emission_rate / s.wind_speed) for s in dataset.sources(int(m))] for m in suite.map_ids]
+    )
     rng = np.random.default_rng(0)
     state = core.reset(E, rng, map_index=suite.map_ids, starts=suite.starts)
     memory, start = policy.initial_state(E), np.ones(E, bool)
@@ -265,8 +285,10 @@ def test_realistic_sensor_finds_sources_and_the_batch_layout_is_irrelevant():
         return BayesPolicy(suite_task(suite, dataset))
 
     assert planner().soft_zeros
-    runs = [run_suite(planner(), suite, dataset, batch_size=b, workers=w, progress=False)
-            for b, w in ((10, 1), (4, 1), (4, 2))]
+    runs = [
+        run_suite(planner(), suite, dataset, batch_size=b, workers=w, progress=False)
+        for b, w in ((10, 1), (4, 1), (4, 2))
+    ]
     assert runs[0].success.mean() >= 0.5
     for other in runs[1:]:
         for key in ("success", "steps", "reward", "found", "visited_share"):
@@ -349,8 +371,9 @@ def test_the_own_footprint_gate_keeps_every_reading_a_true_source_explains_on_th
     checked, tightest = 0, np.inf
     for m in dataset.split_ids("test"):
         sources = dataset.sources(int(m))
-        fields = [single_plume(s, x, y, z, dataset.config.scheme, dataset.config.wind_direction).ravel()
-                  for s in sources]
+        fields = [
+            single_plume(s, x, y, z, dataset.config.scheme, dataset.config.wind_direction).ravel() for s in sources
+        ]
         total = np.sum(fields, axis=0)
         readable = total * (1 + float(Z_BOUND) * sensor.noise_high) >= sensor.relative_floor * total.max()
         for s, field in zip(sources, fields):

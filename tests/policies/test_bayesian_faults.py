@@ -34,8 +34,12 @@ def _run(dataset, suite, **kw):
 def test_profile_none_and_inert_faults_play_the_steps_of_before(dataset):
     suite = make_suite(dataset, n_episodes=24, n_agents=2, max_steps=300, seed=11)
     none = make_suite(dataset, n_episodes=24, n_agents=2, max_steps=300, seed=11, faults="none")
-    inert = dataclasses.replace(suite, faults=FaultConfig(battery_moves=10**6), fault_profile="inert",
-                                fail_steps=np.zeros((24, 2), dtype=np.int64))
+    inert = dataclasses.replace(
+        suite,
+        faults=FaultConfig(battery_moves=10**6),
+        fault_profile="inert",
+        fail_steps=np.zeros((24, 2), dtype=np.int64),
+    )
     plain = _run(dataset, suite, record_paths=True)
     assert plain.steps.tolist() == BEFORE_STEPS
     for other in (none, inert):  # the fault path with faults that never trigger: the same moves
@@ -93,8 +97,17 @@ def test_failures_no_goal_for_a_failed_drone_and_no_rebuilds_from_the_sentinel(d
 
 
 def _task(n_agents=1, n_sources=1):
-    return TaskInfo(grid_shape=(8, 8, 8), cell_size=1.0, n_agents=n_agents, n_sources=n_sources, wind_direction=0.0,
-                    scheme="briggs_rural", max_steps=300, observe_found_count=False, faults=True)
+    return TaskInfo(
+        grid_shape=(8, 8, 8),
+        cell_size=1.0,
+        n_agents=n_agents,
+        n_sources=n_sources,
+        wind_direction=0.0,
+        scheme="briggs_rural",
+        max_steps=300,
+        observe_found_count=False,
+        faults=True,
+    )
 
 
 def _obs(entries, alive, ages):
@@ -123,27 +136,34 @@ def test_a_stale_reading_is_not_folded_again_and_the_sentinel_never():
 def test_a_find_goes_to_a_drone_that_moved_never_to_one_failing_in_the_step():
     policy = BayesPolicy(_task(n_agents=2, n_sources=2))
     st = policy.initial_state(1)
-    _, st = policy.act(_obs([(0.0, 1, 1, 1), (0.0, 6, 6, 2)], [1, 1], [0, 0]), st, np.array([True]),
-                       reward=np.zeros(1))
+    _, st = policy.act(_obs([(0.0, 1, 1, 1), (0.0, 6, 6, 2)], [1, 1], [0, 0]), st, np.array([True]), reward=np.zeros(1))
     # drone 0 fails in this step (sentinel at its cell); drone 1 reports; the reward tells one find
-    _, st = policy.act(_obs([(FAILED_READING, 1, 1, 2), (0.5, 6, 5, 2)], [0, 1], [0, 0]), st, np.array([False]),
-                       reward=np.array([FIND_REWARD]))
+    _, st = policy.act(
+        _obs([(FAILED_READING, 1, 1, 2), (0.5, 6, 5, 2)], [0, 1], [0, 0]),
+        st,
+        np.array([False]),
+        reward=np.array([FIND_REWARD]),
+    )
     assert st.finds.src_cell[0].tolist() == [int(np.ravel_multi_index((6, 5, 2), (8, 8, 8))), -1]
 
 
 def test_a_find_while_the_finders_message_is_lost_goes_to_its_reckoned_cell():
     policy = BayesPolicy(_task(n_agents=2, n_sources=2))
     st = policy.initial_state(1)
-    acts, st = policy.act(_obs([(0.0, 1, 1, 1), (0.0, 6, 6, 2)], [1, 1], [0, 0]), st, np.array([True]),
-                          reward=np.zeros(1))
+    acts, st = policy.act(
+        _obs([(0.0, 1, 1, 1), (0.0, 6, 6, 2)], [1, 1], [0, 0]), st, np.array([True]), reward=np.zeros(1)
+    )
     ahead = np.clip(np.array([1, 1, 1]) + MOVES[acts[0, 0]], 0, 7)  # where drone 0's command took it
     assert st.swarm.finder[0].all()
     # drone 0's message is lost; its entry repeats its start cell; drone 1 reports a zero
-    _, st = policy.act(_obs([(0.0, 1, 1, 1), (0.0, 6, 5, 2)], [1, 1], [1, 0]), st, np.array([False]),
-                       reward=np.array([FIND_REWARD]))
+    _, st = policy.act(
+        _obs([(0.0, 1, 1, 1), (0.0, 6, 5, 2)], [1, 1], [1, 0]), st, np.array([False]), reward=np.array([FIND_REWARD])
+    )
     assert st.swarm.finder[0].all()  # both drones moved in the step: either may have found it
-    assert st.finds.src_cell[0, 0] in (int(np.ravel_multi_index(tuple(ahead), (8, 8, 8))),
-                                 int(np.ravel_multi_index((6, 5, 2), (8, 8, 8))))
+    assert st.finds.src_cell[0, 0] in (
+        int(np.ravel_multi_index(tuple(ahead), (8, 8, 8))),
+        int(np.ravel_multi_index((6, 5, 2), (8, 8, 8))),
+    )
     assert st.finds.src_cell[0, 0] != int(np.ravel_multi_index((1, 1, 1), (8, 8, 8)))  # not the stale cell
 
 

@@ -24,8 +24,9 @@ def test_unknown_policy_names_the_allowed_ones():
 @pytest.mark.parametrize("name", SEARCHERS)
 @pytest.mark.parametrize("n_agents,n_sources,wind", [(1, 1, 0.0), (3, 3, 90.0), (2, 2, 225.0)])
 def test_actions_are_valid_for_any_swarm_and_heading(name, n_agents, n_sources, wind):
-    dataset = generate(GeneratorConfig(grid=GridConfig(6, 5, 4), n_sources=n_sources, n_maps=3, n_train=0,
-                                       wind_direction=wind))
+    dataset = generate(
+        GeneratorConfig(grid=GridConfig(6, 5, 4), n_sources=n_sources, n_maps=3, n_train=0, wind_direction=wind)
+    )
     core = PlumeCore(dataset, EnvConfig(n_agents=n_agents, max_steps=60))
     rng = np.random.default_rng(1)
     policy = make_policy(name, TaskInfo.from_core(core), rng)
@@ -51,8 +52,9 @@ def _easy(wind: float, n_sources: int = 1):
     return from_sources(sources, GridConfig(8, 6, 6), wind_direction=wind)
 
 
-@pytest.mark.parametrize("name,floor", [("lawnmower", 1.0), ("greedy", 0.95), ("cast_surge", 0.95),
-                                        ("spiral_surge", 0.6), ("random", 0.3)])
+@pytest.mark.parametrize(
+    "name,floor", [("lawnmower", 1.0), ("greedy", 0.95), ("cast_surge", 0.95), ("spiral_surge", 0.6), ("random", 0.3)]
+)
 @pytest.mark.parametrize("wind,n_sources", [(0.0, 1), (180.0, 2), (45.0, 1)])
 def test_searchers_succeed_on_easy_maps(name, floor, wind, n_sources):
     dataset = _easy(wind, n_sources)
@@ -66,8 +68,10 @@ def test_searchers_succeed_on_easy_maps(name, floor, wind, n_sources):
 def test_informed_searchers_beat_the_random_walk_on_the_paper_maps():
     dataset = generate(GeneratorConfig(n_maps=4, n_train=0))
     suite = make_suite(dataset, n_episodes=40, split="all", max_steps=400)
-    rates = {name: run_suite(make_suite_policy(name, suite, dataset), suite, dataset, progress=False).success.mean()
-             for name in ("random", "greedy")}
+    rates = {
+        name: run_suite(make_suite_policy(name, suite, dataset), suite, dataset, progress=False).success.mean()
+        for name in ("random", "greedy")
+    }
     assert rates["greedy"] > rates["random"] + 0.2
 
 
@@ -86,6 +90,10 @@ def test_large_grid_fallbacks_match_the_lookup_tables(monkeypatch):
         if limit is not None:
             monkeypatch.setattr(surge, "SPIRAL_TABLE_CELLS", limit)
             monkeypatch.setattr(common, "CONE_TABLE_CELLS", limit)
-        runs.append([run_suite(make_suite_policy(n, suite, dataset), suite, dataset, progress=False).steps
-                     for n in ("spiral_surge", "greedy")])
+        runs.append(
+            [
+                run_suite(make_suite_policy(n, suite, dataset), suite, dataset, progress=False).steps
+                for n in ("spiral_surge", "greedy")
+            ]
+        )
     assert all(np.array_equal(a, b) for a, b in zip(*runs))

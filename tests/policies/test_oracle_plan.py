@@ -54,9 +54,11 @@ def test_plan_orders_cover_every_source_once():
 
 
 def test_oracle_policy_finds_all_sources_in_exactly_the_planned_steps():
-    sources = [Source(x=2, y=3, height=4, emission_rate=10, wind_speed=4, stability="D"),
-               Source(x=6, y=1, height=0, emission_rate=10, wind_speed=4, stability="C"),
-               Source(x=7, y=7, height=7, emission_rate=10, wind_speed=4, stability="B")]
+    sources = [
+        Source(x=2, y=3, height=4, emission_rate=10, wind_speed=4, stability="D"),
+        Source(x=6, y=1, height=0, emission_rate=10, wind_speed=4, stability="C"),
+        Source(x=7, y=7, height=7, emission_rate=10, wind_speed=4, stability="B"),
+    ]
     dataset = from_sources(sources, GridConfig(8, 8, 8))
     core = PlumeCore(dataset, EnvConfig(n_agents=2, max_steps=200))
     rng = np.random.default_rng(0)
@@ -78,8 +80,9 @@ def test_oracle_policy_finds_all_sources_in_exactly_the_planned_steps():
 
 
 def test_oracle_needs_the_core_and_refuses_too_many_sources():
-    dataset = from_sources([Source(x=1, y=1, height=1, emission_rate=1, wind_speed=2, stability="D")],
-                           GridConfig(4, 4, 4))
+    dataset = from_sources(
+        [Source(x=1, y=1, height=1, emission_rate=1, wind_speed=2, stability="D")], GridConfig(4, 4, 4)
+    )
     task = TaskInfo.from_core(PlumeCore(dataset))
     with pytest.raises(PlumetraceError):
         OraclePolicy(task, np.random.default_rng(0))

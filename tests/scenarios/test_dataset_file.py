@@ -8,13 +8,20 @@ import numpy as np
 import pytest
 
 from plumetrace.errors import PlumetraceError
+from plumetrace.files import atomic_write
 from plumetrace.scenarios import GeneratorConfig, GridConfig, default_dataset, generate, load, save
 from plumetrace.scenarios import dataset as dataset_module
-from plumetrace.files import atomic_write
 from plumetrace.scenarios.dataset import FORMAT_VERSION
 
-CONFIG = GeneratorConfig(grid=GridConfig(5, 4, 3, cell_size=1.5), n_maps=6, n_train=2, n_sources=2,
-                         scheme="briggs_urban", wind_direction=20.0, seed=7)
+CONFIG = GeneratorConfig(
+    grid=GridConfig(5, 4, 3, cell_size=1.5),
+    n_maps=6,
+    n_train=2,
+    n_sources=2,
+    scheme="briggs_urban",
+    wind_direction=20.0,
+    seed=7,
+)
 ARRAYS = ("fields", "cells", "emission_rates", "wind_speeds", "stabilities")
 
 
@@ -94,7 +101,7 @@ def test_truncated_files_are_refused(saved, tmp_path, keep):
 def test_flipped_bytes_in_the_maps_are_refused(saved, tmp_path):
     raw = saved.read_bytes()
     info = zipfile.ZipFile(saved).getinfo("fields.npy")
-    name_len, extra_len = struct.unpack("<HH", raw[info.header_offset + 26: info.header_offset + 30])
+    name_len, extra_len = struct.unpack("<HH", raw[info.header_offset + 26 : info.header_offset + 30])
     start = info.header_offset + 30 + name_len + extra_len  # the compressed payload
     for offset in (0, info.compress_size // 3, info.compress_size // 2):
         damaged = bytearray(raw)
@@ -136,8 +143,7 @@ def test_non_dataset_bytes_are_refused(tmp_path, content):
 def test_other_numpy_files_are_refused(saved, tmp_path):
     np.save(tmp_path / "a.npy", np.arange(4))
     np.savez(tmp_path / "b.npz", x=np.arange(4))
-    np.savez(tmp_path / "c.npz", metadata=np.array(json.dumps({"format": "other"})),
-             **{n: np.zeros(1) for n in ARRAYS})
+    np.savez(tmp_path / "c.npz", metadata=np.array(json.dumps({"format": "other"})), **{n: np.zeros(1) for n in ARRAYS})
     np.savez(tmp_path / "d.npz", metadata=np.array("[1, 2]"), **{n: np.zeros(1) for n in ARRAYS})
     for name in ("a.npy", "b.npz"):
         with pytest.raises(PlumetraceError, match="damaged or not a plumetrace dataset"):

@@ -14,8 +14,10 @@ SMALL = GeneratorConfig(grid=GridConfig(6, 5, 4), n_maps=12, n_train=5, n_source
 
 
 def same_bits(a, b) -> bool:
-    return all(np.array_equal(getattr(a, n), getattr(b, n)) and getattr(a, n).dtype == getattr(b, n).dtype
-               for n in ("fields", "cells", "emission_rates", "wind_speeds", "stabilities"))
+    return all(
+        np.array_equal(getattr(a, n), getattr(b, n)) and getattr(a, n).dtype == getattr(b, n).dtype
+        for n in ("fields", "cells", "emission_rates", "wind_speeds", "stabilities")
+    )
 
 
 def test_defaults_are_the_papers_dataset():
@@ -46,8 +48,7 @@ def test_first_maps_do_not_depend_on_n_maps():
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_every_source_in_its_own_cell_with_H_from_the_cell(seed):
-    config = GeneratorConfig(grid=GridConfig(3, 3, 2, cell_size=2.5), n_maps=30, n_train=0, n_sources=5,
-                             seed=seed)
+    config = GeneratorConfig(grid=GridConfig(3, 3, 2, cell_size=2.5), n_maps=30, n_train=0, n_sources=5, seed=seed)
     ds = generate(config)
     for m in range(ds.n_maps):
         cells = {tuple(c) for c in ds.cells[m]}
@@ -67,13 +68,14 @@ def test_parameters_come_from_the_grid_without_repeats():
 
 
 def test_fields_are_the_superposition_of_the_stored_sources():
-    for config in (SMALL, GeneratorConfig(grid=GridConfig(5, 5, 3), n_maps=3, n_train=1,
-                                          scheme="pasquill_gifford", wind_direction=30.0)):
+    for config in (
+        SMALL,
+        GeneratorConfig(grid=GridConfig(5, 5, 3), n_maps=3, n_train=1, scheme="pasquill_gifford", wind_direction=30.0),
+    ):
         ds = generate(config)
         x, y, z = config.grid.points()
         for m in range(ds.n_maps):
-            expected = concentration(ds.sources(m), x, y, z, scheme=config.scheme,
-                                     wind_direction=config.wind_direction)
+            expected = concentration(ds.sources(m), x, y, z, scheme=config.scheme, wind_direction=config.wind_direction)
             np.testing.assert_array_equal(ds.fields[m], expected)
 
 
@@ -88,7 +90,8 @@ def test_a_source_cell_gets_nothing_from_its_own_plume():
             others = [s for k, s in enumerate(sources) if k != n]
             # (approx: NumPy's SIMD exp on the grid and its scalar exp may differ in the last bit)
             assert ds.fields[m][tuple(cell)] == pytest.approx(
-                concentration(others, src.x, src.y, src.height), rel=1e-14, abs=0.0)
+                concentration(others, src.x, src.y, src.height), rel=1e-14, abs=0.0
+            )
     one = generate(GeneratorConfig(n_sources=1, n_maps=10, n_train=5))
     for m in range(one.n_maps):
         cell = tuple(one.cells[m, 0])
@@ -134,29 +137,38 @@ def test_own_scenario_from_sources():
         from_sources([], grid)
 
 
-@pytest.mark.parametrize("changes,named", [
-    (dict(stabilities=("A", "G")), "'G'"),
-    (dict(stabilities=()), "stabilities"),
-    (dict(scheme="gaussian"), "'gaussian'"),
-    (dict(wind_speeds=(2.0, 0.0)), "wind speed 0.0"),
-    (dict(wind_speeds=(-4.0,)), "wind speed -4.0"),
-    (dict(emission_rates=(5.0, -1.0)), "emission rate -1.0"),
-    (dict(n_sources=0), "n_sources 0"),
-    (dict(n_maps=0, n_train=0), "n_maps 0"),
-    (dict(n_train=41), "n_train 41"),
-    (dict(seed=-1), "seed -1"),
-    (dict(wind_direction=float("nan")), "wind_direction nan"),
-    (dict(grid=GridConfig(2, 1, 1), n_sources=3), "n_sources 3 exceeds the 2 cells"),
-])
+@pytest.mark.parametrize(
+    "changes,named",
+    [
+        (dict(stabilities=("A", "G")), "'G'"),
+        (dict(stabilities=()), "stabilities"),
+        (dict(scheme="gaussian"), "'gaussian'"),
+        (dict(wind_speeds=(2.0, 0.0)), "wind speed 0.0"),
+        (dict(wind_speeds=(-4.0,)), "wind speed -4.0"),
+        (dict(emission_rates=(5.0, -1.0)), "emission rate -1.0"),
+        (dict(n_sources=0), "n_sources 0"),
+        (dict(n_maps=0, n_train=0), "n_maps 0"),
+        (dict(n_train=41), "n_train 41"),
+        (dict(seed=-1), "seed -1"),
+        (dict(wind_direction=float("nan")), "wind_direction nan"),
+        (dict(grid=GridConfig(2, 1, 1), n_sources=3), "n_sources 3 exceeds the 2 cells"),
+    ],
+)
 def test_bad_generator_configs(changes, named):
     with pytest.raises(PlumetraceError, match=re.escape(named)):
         GeneratorConfig(**changes)
 
 
-@pytest.mark.parametrize("changes,named", [
-    (dict(nx=0), "nx=0"), (dict(ny=-3), "ny=-3"), (dict(nz=2.5), "nz=2.5"),
-    (dict(cell_size=0.0), "cell_size 0.0"), (dict(cell_size=float("inf")), "cell_size inf"),
-])
+@pytest.mark.parametrize(
+    "changes,named",
+    [
+        (dict(nx=0), "nx=0"),
+        (dict(ny=-3), "ny=-3"),
+        (dict(nz=2.5), "nz=2.5"),
+        (dict(cell_size=0.0), "cell_size 0.0"),
+        (dict(cell_size=float("inf")), "cell_size inf"),
+    ],
+)
 def test_bad_grids(changes, named):
     with pytest.raises(PlumetraceError, match=re.escape(named)):
         GridConfig(**changes)

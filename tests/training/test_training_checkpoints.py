@@ -3,12 +3,11 @@ line, and a checkpoint missing a part names it."""
 
 import pytest
 import torch
+from tests.training.test_training_loop import ROLLOUT, _config
 
 from plumetrace.errors import PlumetraceError
 from plumetrace.training import resume, train
 from plumetrace.training.run_folder import RunFolder
-
-from tests.training.test_training_loop import ROLLOUT, _config
 
 
 class _Payload:
@@ -58,8 +57,7 @@ def test_a_checkpoint_loads_without_pickled_objects(tmp_path, tiny_maps, sets):
     assert data["format"] == "plumetrace-run-checkpoint" and "loop" in data
 
 
-@pytest.mark.parametrize("drop", [("loop", "episodes"), ("loop", "env", "positions"), ("replay", "obs"),
-                                  ("learner",)])
+@pytest.mark.parametrize("drop", [("loop", "episodes"), ("loop", "env", "positions"), ("replay", "obs"), ("learner",)])
 def test_a_checkpoint_missing_a_part_names_it(tmp_path, tiny_maps, drop):
     out = tmp_path / "run"
     train(_config(tiny_maps), out, progress=False, stop_after_updates=5)

@@ -27,29 +27,56 @@ def test_same_seed_same_metrics(tmp_path, tiny_maps):
     b = train(_config(tiny_maps), tmp_path / "b", progress=False)
     assert a.updates > 20
     assert _rows(tmp_path / "a") == _rows(tmp_path / "b")
-    other = run_config("addrqn", "tiny", n_agents=2, seed=2, overrides=[
-        f'train.dataset="{tiny_maps}"', "train.val_every=20", "train.val_episodes=8"])
+    other = run_config(
+        "addrqn",
+        "tiny",
+        n_agents=2,
+        seed=2,
+        overrides=[f'train.dataset="{tiny_maps}"', "train.val_every=20", "train.val_episodes=8"],
+    )
     train(other, tmp_path / "c", progress=False)
     assert _rows(tmp_path / "c") != _rows(tmp_path / "a")
 
 
-BEYOND_PAPER = {"learner.delta_features": "true", "train.observe_found_count": "true", "train.explore_repeat": 4,
-                "train.start_curriculum": 40, "learner.n_step": 3, "learner.burn_in": 2}
+BEYOND_PAPER = {
+    "learner.delta_features": "true",
+    "train.observe_found_count": "true",
+    "train.explore_repeat": 4,
+    "train.start_curriculum": 40,
+    "learner.n_step": 3,
+    "learner.burn_in": 2,
+}
 
 
-ROLLOUT = {"train.experience": '"rollout"', "train.rollout_len": 4, "train.minibatches": 2, "learner.shared": "true",
-           "learner.layer_norm": "true", "learner.wind_frame": "true", "learner.reward_scale": 0.1,
-           "train.fresh_maps": 30, "train.fresh_every": 5,
-           "learner.visit_features": "true", "learner.delta_features": "true", "learner.visit_reach": 3,
-           "learner.average_policy": "true"}
+ROLLOUT = {
+    "train.experience": '"rollout"',
+    "train.rollout_len": 4,
+    "train.minibatches": 2,
+    "learner.shared": "true",
+    "learner.layer_norm": "true",
+    "learner.wind_frame": "true",
+    "learner.reward_scale": 0.1,
+    "train.fresh_maps": 30,
+    "train.fresh_every": 5,
+    "learner.visit_features": "true",
+    "learner.delta_features": "true",
+    "learner.visit_reach": 3,
+    "learner.average_policy": "true",
+}
 """The rollout path with every one of its options (tests/training/test_training_rollout.py too)."""
-FAULTS = {**ROLLOUT, "train.faults": '"benchmarks/faults_teams.toml"', "learner.fault_features": "true",
-          "learner.teammates": "true", "train.noisy_share": 0.5}
+FAULTS = {
+    **ROLLOUT,
+    "train.faults": '"benchmarks/faults_teams.toml"',
+    "learner.fault_features": "true",
+    "learner.teammates": "true",
+    "train.noisy_share": 0.5,
+}
 """Training under failures and absent drones, with noise injection (the fault state is in the checkpoint)."""
 
 
-@pytest.mark.parametrize("sets", [{}, BEYOND_PAPER, ROLLOUT, FAULTS],
-                         ids=["paper-options", "beyond-paper-options", "rollout", "faults"])
+@pytest.mark.parametrize(
+    "sets", [{}, BEYOND_PAPER, ROLLOUT, FAULTS], ids=["paper-options", "beyond-paper-options", "rollout", "faults"]
+)
 def test_resume_continues_as_uninterrupted(tmp_path, tiny_maps, sets):
     full = train(_config(tiny_maps, **sets), tmp_path / "full", progress=False)
     part = train(_config(tiny_maps, **sets), tmp_path / "part", progress=False, stop_after_updates=full.updates // 2)
@@ -62,19 +89,40 @@ def test_resume_continues_as_uninterrupted(tmp_path, tiny_maps, sets):
 def test_run_folder_contents(tmp_path, tiny_maps):
     out = tmp_path / "run"
     train(_config(tiny_maps), out, progress=False)
-    for name in ("config.toml", "metrics.csv", "checkpoint.pt", "best.pt", "final.pt", "learning_curve.png",
-                 "summary.json"):
+    for name in (
+        "config.toml",
+        "metrics.csv",
+        "checkpoint.pt",
+        "best.pt",
+        "final.pt",
+        "learning_curve.png",
+        "summary.json",
+    ):
         assert (out / name).is_file(), name
     assert list(out.glob("events.out.tfevents.*"))
     header = (out / "metrics.csv").read_text().splitlines()[0].split(",")
-    for key in ("train/episode_return", "train/steps", "train/success", "train/epsilon", "train/loss",
-                "train/env_steps_per_s", "val/success_rate"):
+    for key in (
+        "train/episode_return",
+        "train/steps",
+        "train/success",
+        "train/epsilon",
+        "train/loss",
+        "train/env_steps_per_s",
+        "val/success_rate",
+    ):
         assert key in header
 
 
-@pytest.mark.parametrize("item,fragment", [("learner.nope=1", "unknown config key"),
-                                           ("lr=-1", "lr"), ("train.n_envs=abc", "integer"),
-                                           ("noequals", "key=value"), ('train.device="tpu"', "device")])
+@pytest.mark.parametrize(
+    "item,fragment",
+    [
+        ("learner.nope=1", "unknown config key"),
+        ("lr=-1", "lr"),
+        ("train.n_envs=abc", "integer"),
+        ("noequals", "key=value"),
+        ('train.device="tpu"', "device"),
+    ],
+)
 def test_bad_overrides_are_one_line_errors(item, fragment):
     with pytest.raises(PlumetraceError, match=fragment):
         run_config("addrqn", "tiny", overrides=[item])
@@ -91,18 +139,49 @@ def test_paper_preset_is_table_1():
     c = run_config("addrqn", "paper")
     lc, tc = c.learner, c.train
     assert (lc.lr, lc.tau, lc.batch_size, lc.seq_len, lc.hidden, lc.gamma) == (0.001, 0.01, 768, 75, 1024, 0.999)
-    assert (tc.max_steps, tc.eps_max, tc.eps_min, tc.eps_decay, tc.explore_episodes, tc.episodes) == \
-        (5000, 1.0, 0.05, 100.0, 22000, 23000)
-    flags = {a: (run_config(a, "paper").learner.recurrent, run_config(a, "paper").learner.double,
-                 run_config(a, "paper").learner.action_input) for a in ("dqn", "drqn", "ddrqn", "adrqn", "addrqn")}
-    assert flags == {"dqn": (False, False, False), "drqn": (True, False, False), "ddrqn": (True, True, False),
-                     "adrqn": (True, False, True), "addrqn": (True, True, True)}
+    assert (tc.max_steps, tc.eps_max, tc.eps_min, tc.eps_decay, tc.explore_episodes, tc.episodes) == (
+        5000,
+        1.0,
+        0.05,
+        100.0,
+        22000,
+        23000,
+    )
+    flags = {
+        a: (
+            run_config(a, "paper").learner.recurrent,
+            run_config(a, "paper").learner.double,
+            run_config(a, "paper").learner.action_input,
+        )
+        for a in ("dqn", "drqn", "ddrqn", "adrqn", "addrqn")
+    }
+    assert flags == {
+        "dqn": (False, False, False),
+        "drqn": (True, False, False),
+        "ddrqn": (True, True, False),
+        "adrqn": (True, False, True),
+        "addrqn": (True, True, True),
+    }
 
 
 def test_cli_train_resume_and_errors(tmp_path, tiny_maps, capsys):
     out = tmp_path / "cli"
-    args = ["train", "--algo", "adrqn", "--preset", "tiny", "--agents", "1", "--quiet", "--out", str(out),
-            "--set", f'train.dataset="{tiny_maps}"', "--set", "train.episodes=20"]
+    args = [
+        "train",
+        "--algo",
+        "adrqn",
+        "--preset",
+        "tiny",
+        "--agents",
+        "1",
+        "--quiet",
+        "--out",
+        str(out),
+        "--set",
+        f'train.dataset="{tiny_maps}"',
+        "--set",
+        "train.episodes=20",
+    ]
     assert main(args) == 0
     assert "train: " in capsys.readouterr().out
     assert main(["train", "--resume", "--quiet", "--out", str(out), "--set", "train.episodes=30"]) == 0
@@ -113,16 +192,78 @@ def test_cli_train_resume_and_errors(tmp_path, tiny_maps, capsys):
 
 def test_cli_evaluate_checkpoint(tmp_path, tiny_maps, capsys):
     out = tmp_path / "run"
-    assert main(["train", "--preset", "tiny", "--agents", "1", "--quiet", "--out", str(out),
-                 "--set", f'train.dataset="{tiny_maps}"', "--set", "episodes=20"]) == 0
+    assert (
+        main(
+            [
+                "train",
+                "--preset",
+                "tiny",
+                "--agents",
+                "1",
+                "--quiet",
+                "--out",
+                str(out),
+                "--set",
+                f'train.dataset="{tiny_maps}"',
+                "--set",
+                "episodes=20",
+            ]
+        )
+        == 0
+    )
     suite = tmp_path / "suite.json"
-    assert main(["suite", "make", "--dataset", tiny_maps, "--episodes", "8", "--agents", "1",
-                 "--max-steps", "30", "--out", str(suite)]) == 0
-    assert main(["evaluate", "--checkpoint", str(out / "best.pt"), "--suite", str(suite), "--dataset", tiny_maps,
-                 "--out", str(tmp_path / "eval"), "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "suite",
+                "make",
+                "--dataset",
+                tiny_maps,
+                "--episodes",
+                "8",
+                "--agents",
+                "1",
+                "--max-steps",
+                "30",
+                "--out",
+                str(suite),
+            ]
+        )
+        == 0
+    )
+    assert (
+        main(
+            [
+                "evaluate",
+                "--checkpoint",
+                str(out / "best.pt"),
+                "--suite",
+                str(suite),
+                "--dataset",
+                tiny_maps,
+                "--out",
+                str(tmp_path / "eval"),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     assert "Success Rate" in capsys.readouterr().out
-    assert main(["evaluate", "--checkpoint", str(out / "checkpoint.pt"), "--suite", str(suite),
-                 "--dataset", tiny_maps, "--quiet"]) == 2
+    assert (
+        main(
+            [
+                "evaluate",
+                "--checkpoint",
+                str(out / "checkpoint.pt"),
+                "--suite",
+                str(suite),
+                "--dataset",
+                tiny_maps,
+                "--quiet",
+            ]
+        )
+        == 2
+    )
     assert "not a plumetrace model file" in capsys.readouterr().err  # a run checkpoint is no model
 
 
@@ -132,9 +273,19 @@ def test_trains_for_any_swarm_and_source_count(tmp_path, n_agents, n_sources):
 
     ds = generate(GeneratorConfig(grid=GridConfig(4, 4, 2), n_sources=n_sources, n_maps=2, n_train=1, seed=1))
     path = save(ds, tmp_path / "maps.npz")
-    config = run_config("addrqn", "tiny", n_agents=n_agents, overrides=[
-        f'train.dataset="{path}"', "train.episodes=20", "train.val_every=10", "train.val_episodes=4",
-        "train.observe_found_count=true", "learner.delta_features=true"])
+    config = run_config(
+        "addrqn",
+        "tiny",
+        n_agents=n_agents,
+        overrides=[
+            f'train.dataset="{path}"',
+            "train.episodes=20",
+            "train.val_every=10",
+            "train.val_episodes=4",
+            "train.observe_found_count=true",
+            "learner.delta_features=true",
+        ],
+    )
     result = train(config, tmp_path / "run", progress=False)
     assert result.episodes >= 20 and result.updates > 0 and result.best["success_rate"] is not None
 
@@ -171,8 +322,9 @@ def test_init_from_starts_from_a_models_weights_and_refuses_another_shape(tmp_pa
     weights = load_model(model)["state_dict"]
     assert all(torch.equal(tuned.learner.online.state_dict()[k], v) for k, v in weights.items())
     with pytest.raises(PlumetraceError, match="init_from=.*does not fit") as caught:
-        Trainer(_config(tiny_maps, **{"train.init_from": f'"{model}"', "learner.hidden": 8}), tmp_path / "x",
-                progress=False)
+        Trainer(
+            _config(tiny_maps, **{"train.init_from": f'"{model}"', "learner.hidden": 8}), tmp_path / "x", progress=False
+        )
     assert "\n" not in str(caught.value)
 
 
@@ -181,8 +333,9 @@ def test_feature_names_follow_the_features_for_every_option():
 
     from plumetrace.envs.features import FeatureSpec
 
-    for found, delta, visits, reach, faults in itertools.product([False, True], [False, True], [False, True],
-                                                                 [1, 4], [False, True]):
+    for found, delta, visits, reach, faults in itertools.product(
+        [False, True], [False, True], [False, True], [1, 4], [False, True]
+    ):
         spec = FeatureSpec(found_count=found, delta=delta, visits=visits, visit_reach=reach, faults=faults)
         names = spec.names(3)
         assert len(names) == len(set(names)) == spec.size(3)
@@ -196,8 +349,12 @@ def test_init_from_a_model_without_fault_features_acts_as_it_did(tmp_path, tiny_
     from plumetrace.training.loop import Trainer
 
     first = train(_config(tiny_maps, **ROLLOUT), tmp_path / "first", progress=False)
-    sets = {**ROLLOUT, "train.init_from": f'"{first.out / "best.pt"}"', "learner.fault_features": "true",
-            "train.faults": '"failures"'}
+    sets = {
+        **ROLLOUT,
+        "train.init_from": f'"{first.out / "best.pt"}"',
+        "learner.fault_features": "true",
+        "train.faults": '"failures"',
+    }
     wider = Trainer(_config(tiny_maps, **sets), tmp_path / "wider", progress=False)
     old = load_policy(first.out / "best.pt", wider.task)
     obs = wider.episodes.core.observation(wider.state.env)  # the faulty task's layout; every drone alive
@@ -220,8 +377,9 @@ def test_noise_injection_reads_the_injected_episodes_through_the_realistic_floor
 
     from plumetrace.training.loop import Trainer
 
-    trainer = Trainer(_config(tiny_maps, **{"train.noisy_share": 0.5, "train.n_envs": 64}), tmp_path / "run",
-                      progress=False)
+    trainer = Trainer(
+        _config(tiny_maps, **{"train.noisy_share": 0.5, "train.n_envs": 64}), tmp_path / "run", progress=False
+    )
     run, episodes = trainer.state, trainer.episodes
     assert 0 < run.noisy.sum() < 64  # drawn per episode
     state, core = run.env, episodes.core

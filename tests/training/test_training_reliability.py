@@ -4,11 +4,10 @@ settings its checkpoint cannot take."""
 import fcntl
 
 import pytest
+from tests.training.test_training_loop import _config
 
 from plumetrace.errors import PlumetraceError
 from plumetrace.training import resume, train
-
-from tests.training.test_training_loop import _config
 
 
 def test_a_failed_train_leaves_the_existing_run_alone(tmp_path, tiny_maps):
@@ -33,8 +32,9 @@ def test_a_second_process_cannot_train_into_a_locked_folder(tmp_path, tiny_maps)
     assert (out / "metrics.csv").exists()
 
 
-@pytest.mark.parametrize("item", ["learner.hidden=64", "train.n_agents=3", "train.n_envs=4",
-                                  "train.dataset=\"other.npz\""])
+@pytest.mark.parametrize(
+    "item", ["learner.hidden=64", "train.n_agents=3", "train.n_envs=4", 'train.dataset="other.npz"']
+)
 def test_resume_refuses_settings_the_checkpoint_cannot_take(tmp_path, tiny_maps, item):
     out = tmp_path / "run"
     train(_config(tiny_maps), out, progress=False, stop_after_updates=5)

@@ -3,13 +3,12 @@ map, training under faults, and a small learning test."""
 
 import numpy as np
 import pytest
+from tests.training.test_training_loop import ROLLOUT, _config, _rows
 
 from plumetrace.scenarios import GeneratorConfig, GridConfig, generate, load
 from plumetrace.training import train
 from plumetrace.training.data import fresh_maps
 from plumetrace.training.loop import Trainer
-
-from tests.training.test_training_loop import ROLLOUT, _config, _rows
 
 
 def test_fresh_maps_never_hold_a_test_split_map():
@@ -19,9 +18,12 @@ def test_fresh_maps_never_hold_a_test_split_map():
     test = ds.split_ids("test")[0]
     for seed in range(20):
         pool = fresh_maps(ds, 50, seed)
-        clash = (pool.cells == ds.cells[test]).all(axis=(1, 2)) & (pool.stabilities == ds.stabilities[test]).all(1) \
-            & (pool.emission_rates == ds.emission_rates[test]).all(1) \
+        clash = (
+            (pool.cells == ds.cells[test]).all(axis=(1, 2))
+            & (pool.stabilities == ds.stabilities[test]).all(1)
+            & (pool.emission_rates == ds.emission_rates[test]).all(1)
             & (pool.wind_speeds == ds.wind_speeds[test]).all(1)
+        )
         assert not clash.any()
 
 
@@ -43,22 +45,38 @@ def test_fresh_map_training_never_plays_a_test_map(tmp_path, tiny_maps):
             episodes.new_map_pool(state)
         pool, rows = episodes.core.dataset, state.env.map_index
         played = pool.cells[episodes.core.map_ids[rows]]  # (E, M, 3)
-        assert not ((played == ds.cells[test]).all(axis=(1, 2))
-                    & (pool.stabilities[rows] == ds.stabilities[test]).all(1)
-                    & (pool.emission_rates[rows] == ds.emission_rates[test]).all(1)).any()
+        assert not (
+            (played == ds.cells[test]).all(axis=(1, 2))
+            & (pool.stabilities[rows] == ds.stabilities[test]).all(1)
+            & (pool.emission_rates[rows] == ds.emission_rates[test]).all(1)
+        ).any()
     assert state.map_seed is not None
 
 
-@pytest.mark.parametrize("algo", ["addrqn", pytest.param("dqn", marks=pytest.mark.slow),
-                                  pytest.param("drqn", marks=pytest.mark.slow),
-                                  pytest.param("ddrqn", marks=pytest.mark.slow),
-                                  pytest.param("adrqn", marks=pytest.mark.slow)])
+@pytest.mark.parametrize(
+    "algo",
+    [
+        "addrqn",
+        pytest.param("dqn", marks=pytest.mark.slow),
+        pytest.param("drqn", marks=pytest.mark.slow),
+        pytest.param("ddrqn", marks=pytest.mark.slow),
+        pytest.param("adrqn", marks=pytest.mark.slow),
+    ],
+)
 def test_rollout_path_solves_the_tiny_grid(tmp_path, tiny_maps, algo):
     from tests.training.test_training_solves import _solve
 
-    sets = ["train.experience=\"rollout\"", "train.rollout_len=8", "train.minibatches=2", "learner.shared=true",
-            "learner.layer_norm=true", "learner.reward_scale=0.1", "train.n_envs=64", "train.episodes=3000",
-            "train.eps_decay=200.0"]
+    sets = [
+        'train.experience="rollout"',
+        "train.rollout_len=8",
+        "train.minibatches=2",
+        "learner.shared=true",
+        "learner.layer_norm=true",
+        "learner.reward_scale=0.1",
+        "train.n_envs=64",
+        "train.episodes=3000",
+        "train.eps_decay=200.0",
+    ]
     _, success, steps = _solve(tmp_path, tiny_maps, algo, 3000, extra=sets)
     assert success >= 0.95 and steps <= 6.0
 
@@ -75,7 +93,7 @@ def test_training_under_failures_with_fault_features(tmp_path, tiny_maps):
     state = run.env
     feats, _ = actor.inputs(trainer.episodes.core.observation(state), run.memory, run.episode_start, state)
     n_feats = feats.shape[1]
-    alive = feats[:, n_feats - 1 - 4: n_feats - 1 - 2]  # the alive flags sit before the ages and the found count
+    alive = feats[:, n_feats - 1 - 4 : n_feats - 1 - 2]  # the alive flags sit before the ages and the found count
     assert np.array_equal(alive, state.alive.astype(np.float32))
     result = train(_config(tiny_maps, **sets), tmp_path / "full", progress=False)
     policy = load_policy(result.out / "best.pt", trainer.task)

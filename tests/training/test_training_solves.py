@@ -14,13 +14,24 @@ from plumetrace.training.config import run_config
 
 
 def _solve(tmp_path, tiny_maps, algo, episodes, extra=()):
-    config = run_config(algo, "tiny", n_agents=1, seed=0, overrides=[
-        f'train.dataset="{tiny_maps}"', f"train.episodes={episodes}", "train.val_every=50",
-        "train.val_episodes=32", "train.eps_decay=40.0", "train.n_envs=16", *extra])
+    config = run_config(
+        algo,
+        "tiny",
+        n_agents=1,
+        seed=0,
+        overrides=[
+            f'train.dataset="{tiny_maps}"',
+            f"train.episodes={episodes}",
+            "train.val_every=50",
+            "train.val_episodes=32",
+            "train.eps_decay=40.0",
+            "train.n_envs=16",
+            *extra,
+        ],
+    )
     result = train(config, tmp_path / algo, progress=False)
     ds = load(tiny_maps)
-    suite = make_suite(ds, n_episodes=64, n_agents=1, max_steps=30, split="train", seed=5,
-                       dataset_label=tiny_maps)
+    suite = make_suite(ds, n_episodes=64, n_agents=1, max_steps=30, split="train", seed=5, dataset_label=tiny_maps)
     task = TaskInfo.from_core(PlumeCore(ds, EnvConfig(n_agents=1, max_steps=30)))
     policy = load_policy(tmp_path / algo / "best.pt", task, np.random.default_rng(0))
     res = run_suite(policy, suite, ds, progress=False)

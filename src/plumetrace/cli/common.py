@@ -69,15 +69,20 @@ def checkpoint_file(value: str) -> Path:
     if path.is_file():
         return path
     models = packaged_models()
-    check(value in models, f"--checkpoint {value!r} is neither a model file nor a packaged model "
-                           f"({', '.join(models) or 'none installed'}; see `plumetrace models list`)")
+    check(
+        value in models,
+        f"--checkpoint {value!r} is neither a model file nor a packaged model "
+        f"({', '.join(models) or 'none installed'}; see `plumetrace models list`)",
+    )
     return models[value]
 
 
 def split_callable(spec: str) -> tuple[str, str]:
     """The module and the (dotted) attribute name of a --callable MODULE:NAME."""
-    check(isinstance(spec, str) and spec.count(":") == 1 and all(spec.split(":")),
-          f"--callable {spec!r} must be MODULE:NAME, e.g. mypolicies:act")
+    check(
+        isinstance(spec, str) and spec.count(":") == 1 and all(spec.split(":")),
+        f"--callable {spec!r} must be MODULE:NAME, e.g. mypolicies:act",
+    )
     module_name, attr = spec.split(":")
     return module_name, attr
 
@@ -98,8 +103,10 @@ def load_callable(spec: str):
     for part in attr.split("."):
         check(hasattr(obj, part), f"--callable {spec!r}: {module_name!r} has no attribute {attr!r}")
         obj = getattr(obj, part)
-    check(callable(obj) or callable(getattr(obj, "predict", None)),
-          f"--callable {spec!r} is a {type(obj).__name__}, neither callable nor with a .predict method")
+    check(
+        callable(obj) or callable(getattr(obj, "predict", None)),
+        f"--callable {spec!r} is a {type(obj).__name__}, neither callable nor with a .predict method",
+    )
     return obj
 
 
@@ -108,15 +115,27 @@ def add_policy_arguments(parser: argparse.ArgumentParser, exclusive: bool) -> No
     exactly one of the three; without it the command checks that itself (check_one_policy)."""
     who = parser.add_mutually_exclusive_group(required=True) if exclusive else parser
     who.add_argument("--policy", choices=POLICY_CHOICES, metavar="NAME", help="registered policy: %(choices)s")
-    who.add_argument("--checkpoint", metavar="FILE_OR_NAME",
-                     help="a trained model file (best.pt, final.pt, models/.../model.pt) or the name of a "
-                          "packaged model (e.g. addrqn-fast-n2; `plumetrace models list`)")
-    who.add_argument("--callable", dest="callable_", metavar="MODULE:NAME",
-                     help="any policy: a function obs -> action (or an object with .predict, e.g. an SB3 model) "
-                          "importable as MODULE:NAME (the current folder is on the path)")
-    parser.add_argument("--observation", default="auto", choices=LazyChoices(_observations), metavar="KIND",
-                        help="what a --callable policy sees: %(choices)s; the raw observation or the wrappers' "
-                             "features (default auto: raw for a function, an SB3 model's own space)")
+    who.add_argument(
+        "--checkpoint",
+        metavar="FILE_OR_NAME",
+        help="a trained model file (best.pt, final.pt, models/.../model.pt) or the name of a "
+        "packaged model (e.g. addrqn-fast-n2; `plumetrace models list`)",
+    )
+    who.add_argument(
+        "--callable",
+        dest="callable_",
+        metavar="MODULE:NAME",
+        help="any policy: a function obs -> action (or an object with .predict, e.g. an SB3 model) "
+        "importable as MODULE:NAME (the current folder is on the path)",
+    )
+    parser.add_argument(
+        "--observation",
+        default="auto",
+        choices=LazyChoices(_observations),
+        metavar="KIND",
+        help="what a --callable policy sees: %(choices)s; the raw observation or the wrappers' "
+        "features (default auto: raw for a function, an SB3 model's own space)",
+    )
 
 
 def _observations() -> tuple[str, ...]:
@@ -127,8 +146,15 @@ def _observations() -> tuple[str, ...]:
 
 def check_one_policy(args) -> None:
     """Exactly one of --policy, --checkpoint and --callable."""
-    given = [flag for flag, value in (("--policy", args.policy), ("--checkpoint", args.checkpoint),
-                                      ("--callable", args.callable_)) if value]
+    given = [
+        flag
+        for flag, value in (
+            ("--policy", args.policy),
+            ("--checkpoint", args.checkpoint),
+            ("--callable", args.callable_),
+        )
+        if value
+    ]
     check(len(given) <= 1, f"give one of --policy, --checkpoint and --callable, not {' and '.join(given)}")
     check(given, "give --policy NAME, --checkpoint FILE_OR_NAME or --callable MODULE:NAME")
 
@@ -138,8 +164,11 @@ def policy_name(args, epsilon: float = 0.0, novelty: float = 0.0) -> str:
     if args.checkpoint:
         from plumetrace.evaluation.records import model_result_name
 
-        return model_result_name(checkpoint_file(args.checkpoint)) + (f"-eps{epsilon:g}" if epsilon > 0 else "") \
+        return (
+            model_result_name(checkpoint_file(args.checkpoint))
+            + (f"-eps{epsilon:g}" if epsilon > 0 else "")
             + (f"-nov{novelty:g}" if novelty > 0 else "")
+        )
     if args.callable_:
         return split_callable(args.callable_)[1].split(".")[-1]
     return args.policy
@@ -154,8 +183,13 @@ def build_policy(args, suite, dataset, epsilon: float = 0.0, novelty: float = 0.
         from plumetrace.learning.policy import load_policy
         from plumetrace.seeding import Streams
 
-        return load_policy(checkpoint_file(args.checkpoint), suite_task(suite, dataset),
-                           Streams(args.seed).generator("policy"), epsilon=epsilon, novelty=novelty)
+        return load_policy(
+            checkpoint_file(args.checkpoint),
+            suite_task(suite, dataset),
+            Streams(args.seed).generator("policy"),
+            epsilon=epsilon,
+            novelty=novelty,
+        )
     if args.callable_:
         from plumetrace.evaluation.external import ExternalPolicy
 
@@ -168,5 +202,7 @@ def check_writable_folder(command: str, out: str) -> None:
     path = Path(out)
     check(not path.is_file(), f"{command} --out {out!r} is a file; it must be a folder")
     existing = next((p for p in (path, *path.parents) if p.exists()), None)
-    check(existing is None or os.access(existing, os.W_OK | os.X_OK),
-          f"{command} --out {out!r}: {str(existing)!r} is not writable")
+    check(
+        existing is None or os.access(existing, os.W_OK | os.X_OK),
+        f"{command} --out {out!r}: {str(existing)!r} is not writable",
+    )

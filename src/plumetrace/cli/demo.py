@@ -18,19 +18,31 @@ DEMO_SEARCHERS = ("random", "lawnmower", "greedy", "cast_surge", "spiral_surge",
 def register(sub) -> None:
     p = sub.add_parser("demo", help="run the main job end to end into an output folder")
     p.add_argument("--out", default="out/demo", metavar="FOLDER", help="output FOLDER (default: out/demo)")
-    p.add_argument("--pretrained", action="store_true",
-                   help="skip training; evaluate only the committed ADDRQN model (models/addrqn-fast-n2)")
-    p.add_argument("--with-bayes", action="store_true",
-                   help="also evaluate the Bayesian planner (about 1-1.5 h on 2 cores for 10,000 episodes)")
-    p.add_argument("--train-minutes", type=float, default=10.0,
-                   help="wall-time budget in minutes of the demo's fast ADDRQN training, > 0 (default: 10)")
+    p.add_argument(
+        "--pretrained",
+        action="store_true",
+        help="skip training; evaluate only the committed ADDRQN model (models/addrqn-fast-n2)",
+    )
+    p.add_argument(
+        "--with-bayes",
+        action="store_true",
+        help="also evaluate the Bayesian planner (about 1-1.5 h on 2 cores for 10,000 episodes)",
+    )
+    p.add_argument(
+        "--train-minutes",
+        type=float,
+        default=10.0,
+        help="wall-time budget in minutes of the demo's fast ADDRQN training, > 0 (default: 10)",
+    )
     p.set_defaults(run=run)
 
 
 def run(args) -> int:
     minutes = args.train_minutes
-    check(isinstance(minutes, (int, float)) and math.isfinite(minutes) and minutes > 0,
-          f"--train-minutes {minutes!r} must be a number of minutes > 0")
+    check(
+        isinstance(minutes, (int, float)) and math.isfinite(minutes) and minutes > 0,
+        f"--train-minutes {minutes!r} must be a number of minutes > 0",
+    )
     check(not Path(args.out).is_file(), f"--out {args.out!r} is a file; the demo writes into a folder")
     out = Path(args.out)
     dataset = maps_step(out)
@@ -91,8 +103,7 @@ def evaluate_step(out: Path, dataset, suite, searchers=DEMO_SEARCHERS) -> list[d
     -> OUT/eval/<policy>.json/.csv/.md."""
     from plumetrace.evaluation.runner import make_suite_policy
 
-    return [_write_evaluation(out, dataset, suite, name, make_suite_policy(name, suite, dataset))
-            for name in searchers]
+    return [_write_evaluation(out, dataset, suite, name, make_suite_policy(name, suite, dataset)) for name in searchers]
 
 
 def learner_step(out: Path, dataset, suite, pretrained: bool, minutes: float) -> list[dict]:
@@ -106,8 +117,9 @@ def learner_step(out: Path, dataset, suite, pretrained: bool, minutes: float) ->
         from plumetrace.training import train
         from plumetrace.training.config import run_config
 
-        config = run_config("addrqn", "fast", n_agents=suite.n_agents, seed=0,
-                            overrides=[f"train.time_limit_s={minutes * 60.0}"])
+        config = run_config(
+            "addrqn", "fast", n_agents=suite.n_agents, seed=0, overrides=[f"train.time_limit_s={minutes * 60.0}"]
+        )
         result = train(config, out / "train" / "addrqn")
         models[f"addrqn ({minutes:g} min here)"] = result.out / "best.pt"
         print(f"train: {result.episodes} episodes in {result.wall_s:.0f} s -> {result.out / 'best.pt'}")

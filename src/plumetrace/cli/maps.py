@@ -22,37 +22,57 @@ DEFAULT_OUT = "maps/paper.npz"
 
 
 def register(sub) -> None:
-    p = sub.add_parser("maps", help="generate and inspect map datasets",
-                       description="Generate and inspect map datasets (the paper's Experimental Design).")
+    p = sub.add_parser(
+        "maps",
+        help="generate and inspect map datasets",
+        description="Generate and inspect map datasets (the paper's Experimental Design).",
+    )
     maps_sub = p.add_subparsers(dest="maps_command", required=True, parser_class=Parser)
     _register_generate(maps_sub)
-    s = maps_sub.add_parser("show", help="render the paper's Fig. 1 for one map to PNG",
-                            description="Render Fig. 1 of the paper for one map: (a) a 3-D scatter of the "
-                                        "plume coloured by log10 concentration, (b) a contour plot at a height.")
+    s = maps_sub.add_parser(
+        "show",
+        help="render the paper's Fig. 1 for one map to PNG",
+        description="Render Fig. 1 of the paper for one map: (a) a 3-D scatter of the "
+        "plume coloured by log10 concentration, (b) a contour plot at a height.",
+    )
     s.add_argument("--dataset", required=True, metavar="FILE", help="dataset file (.npz)")
     s.add_argument("--map", type=int, required=True, dest="map_id", help="map id (0..n_maps-1)")
-    s.add_argument("--height", type=float, help="height of the contour plot in metres "
-                                                "(nearest grid layer; default: the first source's height)")
-    s.add_argument("--decades", type=float, default=8.0,
-                   help="decades of concentration below the peak to show (default 8)")
+    s.add_argument(
+        "--height",
+        type=float,
+        help="height of the contour plot in metres (nearest grid layer; default: the first source's height)",
+    )
+    s.add_argument(
+        "--decades", type=float, default=8.0, help="decades of concentration below the peak to show (default 8)"
+    )
     s.add_argument("--out", metavar="FILE", help="PNG FILE to write (default: map<ID>.png)")
     s.set_defaults(run=run_show)
-    i = maps_sub.add_parser("info", help="print a table of a dataset's maps and their sources",
-                            description="Print the generator settings and a table of every map's sources.")
+    i = maps_sub.add_parser(
+        "info",
+        help="print a table of a dataset's maps and their sources",
+        description="Print the generator settings and a table of every map's sources.",
+    )
     i.add_argument("--dataset", required=True, metavar="FILE", help="dataset file (.npz)")
     i.set_defaults(run=run_info)
 
 
 def _register_generate(maps_sub) -> None:
-    g = maps_sub.add_parser("generate", help="generate a seeded map dataset (default: the paper's 40 maps)",
-                            description="Generate a map dataset. Defaults reproduce the paper's 40 maps "
-                                        "(20 train / 20 test) on a 16x16x16 grid with 2 sources each.")
-    g.add_argument("--out", metavar="FILE",
-                   help=f"dataset FILE to write (default: {DEFAULT_OUT} for the paper's settings, "
-                        "maps/<config name>.npz with --config, else maps/custom.npz: other settings never "
-                        f"overwrite {DEFAULT_OUT})")
-    g.add_argument("--config", help="TOML file or preset name whose [maps] table sets the defaults "
-                                    "(e.g. maps_paper, maps_small)")
+    g = maps_sub.add_parser(
+        "generate",
+        help="generate a seeded map dataset (default: the paper's 40 maps)",
+        description="Generate a map dataset. Defaults reproduce the paper's 40 maps "
+        "(20 train / 20 test) on a 16x16x16 grid with 2 sources each.",
+    )
+    g.add_argument(
+        "--out",
+        metavar="FILE",
+        help=f"dataset FILE to write (default: {DEFAULT_OUT} for the paper's settings, "
+        "maps/<config name>.npz with --config, else maps/custom.npz: other settings never "
+        f"overwrite {DEFAULT_OUT})",
+    )
+    g.add_argument(
+        "--config", help="TOML file or preset name whose [maps] table sets the defaults (e.g. maps_paper, maps_small)"
+    )
     g.add_argument("--seed", type=int, help="root seed (default 0): the same seed gives the same maps")
     g.add_argument("--n-maps", type=int, help="number of maps (default 40)")
     g.add_argument("--n-train", type=int, help="maps in the train split (default: half of --n-maps)")
@@ -71,8 +91,14 @@ def config_from_args(args: argparse.Namespace):
     from plumetrace.scenarios.generate import generator_config_from_dict
 
     data = section(load_preset(args.config), "maps") if args.config else {}
-    flags = {"seed": args.seed, "n_maps": args.n_maps, "n_train": args.n_train, "n_sources": args.sources,
-             "scheme": args.scheme, "wind_direction": args.wind_direction}
+    flags = {
+        "seed": args.seed,
+        "n_maps": args.n_maps,
+        "n_train": args.n_train,
+        "n_sources": args.sources,
+        "scheme": args.scheme,
+        "wind_direction": args.wind_direction,
+    }
     if args.n_maps is not None and args.n_train is None:
         data.pop("n_train", None)  # a new map count gets the paper's 50/50 split unless told
     data.update({k: v for k, v in flags.items() if v is not None})
@@ -106,9 +132,11 @@ def run_generate(args: argparse.Namespace) -> int:
     with progress_bar(config.n_maps, desc="maps", unit="map", enabled=not args.quiet) as bar:
         dataset = generate(config, progress=bar.update)
     path = save(dataset, args.out or default_out(args, config))
-    print(f"wrote {dataset.n_maps} maps ({len(dataset.split_ids('train'))} train / "
-          f"{len(dataset.split_ids('test'))} test, {config.grid.nx}x{config.grid.ny}x{config.grid.nz} grid, "
-          f"{config.n_sources} sources each, seed {config.seed}) -> {path}")
+    print(
+        f"wrote {dataset.n_maps} maps ({len(dataset.split_ids('train'))} train / "
+        f"{len(dataset.split_ids('test'))} test, {config.grid.nx}x{config.grid.ny}x{config.grid.nz} grid, "
+        f"{config.n_sources} sources each, seed {config.seed}) -> {path}"
+    )
     return 0
 
 

@@ -16,18 +16,26 @@ def register(sub) -> None:
     add_policy_arguments(p, exclusive=True)
     where = p.add_mutually_exclusive_group(required=True)
     where.add_argument("--map", type=int, help="map id in the dataset")
-    where.add_argument("--scenario", metavar="FILE",
-                       help="scenario file (TOML with [[sources]]) or a map dataset file (.npz)")
+    where.add_argument(
+        "--scenario", metavar="FILE", help="scenario file (TOML with [[sources]]) or a map dataset file (.npz)"
+    )
     p.add_argument("--dataset", metavar="FILE", help="map dataset file for --map (default: the paper dataset)")
     p.add_argument("--agents", type=int, default=2, help="drones N (default: 2)")
     p.add_argument("--max-steps", type=int, default=1000, help="step cap (default: 1000)")
     p.add_argument("--seed", type=int, default=0, help="seed of the start cells and noise (default: 0)")
     p.add_argument("--sensor", default="paper", choices=SENSOR_MODELS, help="sensor model (default: paper)")
-    p.add_argument("--faults", default="none", metavar="PROFILE",
-                   help="UAV faults: none (default), failures, blackouts, battery, harsh or a TOML file "
-                        "(docs/faults.md)")
-    p.add_argument("--out", default="out/simulate", metavar="FOLDER",
-                   help="FOLDER for trajectory.png, trajectory.gif, episode.json (default: out/simulate)")
+    p.add_argument(
+        "--faults",
+        default="none",
+        metavar="PROFILE",
+        help="UAV faults: none (default), failures, blackouts, battery, harsh or a TOML file (docs/faults.md)",
+    )
+    p.add_argument(
+        "--out",
+        default="out/simulate",
+        metavar="FOLDER",
+        help="FOLDER for trajectory.png, trajectory.gif, episode.json (default: out/simulate)",
+    )
     p.set_defaults(run=run)
 
 
@@ -54,18 +62,21 @@ def simulate(args) -> dict[str, Path]:
     from plumetrace.reports.trajectory import trajectory_animation, trajectory_figure
 
     dataset, map_id, label = scenario_from(args)
-    suite = one_episode_suite(dataset, map_id, args.agents, args.max_steps, args.seed, args.sensor, label,
-                              args.faults)
+    suite = one_episode_suite(dataset, map_id, args.agents, args.max_steps, args.seed, args.sensor, label, args.faults)
     policy, name = build_policy(args, suite, dataset), policy_name(args)
     if hasattr(policy, "record_belief"):  # the Bayesian planner: also draw its belief
         policy.record_belief = True
     episode = simulate_episode(policy, suite, dataset, name)
     results, path, found = episode.results, episode.path, episode.found
     out = Path(args.out)
-    title = (f"{name} on map {map_id}: {'all found' if results.success[0] else 'not all found'} "
-             f"in {int(results.steps[0])} steps (oracle {int(results.oracle_steps[0])})")
-    paths = {"figure": trajectory_figure(dataset, map_id, path, found, out=out / "trajectory.png", title=title),
-             "animation": trajectory_animation(dataset, map_id, path, found, out=out / "trajectory.gif")}
+    title = (
+        f"{name} on map {map_id}: {'all found' if results.success[0] else 'not all found'} "
+        f"in {int(results.steps[0])} steps (oracle {int(results.oracle_steps[0])})"
+    )
+    paths = {
+        "figure": trajectory_figure(dataset, map_id, path, found, out=out / "trajectory.png", title=title),
+        "animation": trajectory_animation(dataset, map_id, path, found, out=out / "trajectory.gif"),
+    }
     if getattr(policy, "belief_history", None):
         from plumetrace.reports.belief import belief_figure
 

@@ -19,9 +19,13 @@ def register(sub) -> None:
     make.add_argument("--seed", type=int, default=0, help="root seed (default: 0)")
     make.add_argument("--split", default="test", choices=SPLITS, help="dataset split to draw maps from (default: test)")
     make.add_argument("--sensor", default="paper", choices=SENSOR_MODELS, help="sensor model (default: paper)")
-    make.add_argument("--faults", default="none", metavar="PROFILE",
-                      help="UAV faults every episode runs under: none (default), failures, blackouts, battery, "
-                           "harsh, or a TOML file of fault options (docs/faults.md)")
+    make.add_argument(
+        "--faults",
+        default="none",
+        metavar="PROFILE",
+        help="UAV faults every episode runs under: none (default), failures, blackouts, battery, "
+        "harsh, or a TOML file of fault options (docs/faults.md)",
+    )
     make.add_argument("--out", required=True, metavar="FILE", help="suite FILE to write (.json)")
     make.set_defaults(run=run_make)
 
@@ -30,9 +34,20 @@ def run_make(args) -> int:
     from plumetrace.evaluation.suite import make_suite, save_suite
 
     dataset, label = dataset_from(args.dataset)
-    suite = make_suite(dataset, n_episodes=args.episodes, n_agents=args.agents, max_steps=args.max_steps,
-                       seed=args.seed, split=args.split, sensor=args.sensor, dataset_label=label, faults=args.faults)
+    suite = make_suite(
+        dataset,
+        n_episodes=args.episodes,
+        n_agents=args.agents,
+        max_steps=args.max_steps,
+        seed=args.seed,
+        split=args.split,
+        sensor=args.sensor,
+        dataset_label=label,
+        faults=args.faults,
+    )
     path = save_suite(suite, args.out)
-    print(f"suite {suite.fingerprint()}: {suite.n_episodes} episodes on {len(set(suite.map_ids.tolist()))} "
-          f"{args.split} maps, N={suite.n_agents}, cap {suite.max_steps}, faults {suite.fault_profile} -> {path}")
+    print(
+        f"suite {suite.fingerprint()}: {suite.n_episodes} episodes on {len(set(suite.map_ids.tolist()))} "
+        f"{args.split} maps, N={suite.n_agents}, cap {suite.max_steps}, faults {suite.fault_profile} -> {path}"
+    )
     return 0

@@ -27,13 +27,23 @@ def _presets():
 def register(sub) -> None:
     p = sub.add_parser("train", help="train a Q-learner (dqn, drqn, ddrqn, adrqn, addrqn) into a run folder")
     p.add_argument("--algo", choices=LazyChoices(_algos), metavar="ALGO", help="learner: %(choices)s (default addrqn)")
-    p.add_argument("--preset", choices=LazyChoices(_presets), metavar="PRESET",
-                   help="hyper-parameters: fast (the best on 2 CPU cores), paper (Table 1), replay (the replay "
-                        "learner), tiny (seconds; default fast)")
+    p.add_argument(
+        "--preset",
+        choices=LazyChoices(_presets),
+        metavar="PRESET",
+        help="hyper-parameters: fast (the best on 2 CPU cores), paper (Table 1), replay (the replay "
+        "learner), tiny (seconds; default fast)",
+    )
     p.add_argument("--agents", type=int, default=None, help="drones N (default: the preset's, 2)")
     p.add_argument("--seed", type=int, default=None, help="root seed (default 0)")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a setting, e.g. learner.lr=3e-4 or train.episodes=500 (repeatable)")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a setting, e.g. learner.lr=3e-4 or train.episodes=500 (repeatable)",
+    )
     p.add_argument("--out", default=None, metavar="FOLDER", help="run folder (default runs/ALGO-PRESET-nN-sSEED)")
     p.add_argument("--resume", action="store_true", help="continue the stopped run in --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -44,10 +54,21 @@ def check_arguments(args) -> None:
     """Checks made before any work: --resume refuses the flags it would ignore, and --out must be
     a folder this process can write (or a path it can create)."""
     if args.resume:
-        given = [flag for flag, value in (("--algo", args.algo), ("--preset", args.preset), ("--agents", args.agents),
-                                          ("--seed", args.seed)) if value is not None]
-        check(not given, f"train --resume continues the run as it was set up; {', '.join(given)} cannot change "
-                         "it (drop them, or start a new run in another --out)")
+        given = [
+            flag
+            for flag, value in (
+                ("--algo", args.algo),
+                ("--preset", args.preset),
+                ("--agents", args.agents),
+                ("--seed", args.seed),
+            )
+            if value is not None
+        ]
+        check(
+            not given,
+            f"train --resume continues the run as it was set up; {', '.join(given)} cannot change "
+            "it (drop them, or start a new run in another --out)",
+        )
         check(args.out is not None, "--resume needs the run folder: --out runs/NAME")
     check(args.agents is None or 1 <= args.agents <= 5, f"--agents {args.agents!r} must be 1..5")
     if args.out:
@@ -72,8 +93,13 @@ def run(args) -> int:
     check_arguments(args)
     result = start(args)
     best = result.best
-    val = "" if best.get("success_rate") is None else (
-        f"; best validation success {best['success_rate']:.3f}, mean steps {best['steps_mean']:.1f}")
-    print(f"train: {result.episodes} episodes, {result.updates} updates in {result.wall_s:.0f} s "
-          f"(stopped: {result.stopped}){val} -> {Path(result.out)}")
+    val = (
+        ""
+        if best.get("success_rate") is None
+        else (f"; best validation success {best['success_rate']:.3f}, mean steps {best['steps_mean']:.1f}")
+    )
+    print(
+        f"train: {result.episodes} episodes, {result.updates} updates in {result.wall_s:.0f} s "
+        f"(stopped: {result.stopped}){val} -> {Path(result.out)}"
+    )
     return 130 if result.stopped == "interrupted" else 0

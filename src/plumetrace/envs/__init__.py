@@ -9,12 +9,23 @@ from plumetrace.envs.core import ACTION_NAMES, MOVES, N_ACTIONS, CoreState, EnvC
 from plumetrace.envs.sensors import SensorConfig
 from plumetrace.envs.single import SingleEpisode
 
-_SHELLS = {"PlumeTraceEnv": "plumetrace.envs.gym_env",
-           "PlumeTraceParallelEnv": "plumetrace.envs.parallel_env",
-           "PlumeTraceVectorEnv": "plumetrace.envs.vector_env"}
+_SHELLS = {
+    "PlumeTraceEnv": "plumetrace.envs.gym_env",
+    "PlumeTraceParallelEnv": "plumetrace.envs.parallel_env",
+    "PlumeTraceVectorEnv": "plumetrace.envs.vector_env",
+}
 
-__all__ = ["ACTION_NAMES", "MOVES", "N_ACTIONS", "CoreState", "EnvConfig", "PlumeCore", "SensorConfig",
-           "SingleEpisode", *_SHELLS]
+__all__ = [
+    "ACTION_NAMES",
+    "MOVES",
+    "N_ACTIONS",
+    "CoreState",
+    "EnvConfig",
+    "PlumeCore",
+    "SensorConfig",
+    "SingleEpisode",
+    *_SHELLS,
+]
 
 
 def __getattr__(name: str):

@@ -47,8 +47,10 @@ def resolve_sensor(sensor) -> SensorConfig:
     """A SensorConfig from a model name or a SensorConfig."""
     if isinstance(sensor, SensorConfig):
         return sensor
-    check(isinstance(sensor, str) and sensor in SENSOR_MODELS,
-          f"sensor {sensor!r} is not one of {', '.join(SENSOR_MODELS)} or a SensorConfig")
+    check(
+        isinstance(sensor, str) and sensor in SENSOR_MODELS,
+        f"sensor {sensor!r} is not one of {', '.join(SENSOR_MODELS)} or a SensorConfig",
+    )
     return SensorConfig.named(sensor)
 
 
@@ -85,15 +87,24 @@ def resolve_map_ids(dataset: MapDataset, split, map_ids) -> np.ndarray:
 
 def build_core(settings: EnvSettings, track_visits: bool = False) -> PlumeCore:
     """The core for a shell's settings; bad values raise PlumetraceError naming the value."""
-    check(isinstance(settings.n_agents, (int, np.integer)) and not isinstance(settings.n_agents, bool)
-          and settings.n_agents >= 1, f"n_agents {settings.n_agents!r} must be an integer >= 1")
-    config = EnvConfig(n_agents=int(settings.n_agents), max_steps=settings.max_steps,
-                       reward_rule=settings.reward_rule, sensor=resolve_sensor(settings.sensor),
-                       observe_found_count=bool(settings.observe_found_count),
-                       faults=FaultConfig() if settings.faults is None else resolve_profile(settings.faults)[1])
+    check(
+        isinstance(settings.n_agents, (int, np.integer))
+        and not isinstance(settings.n_agents, bool)
+        and settings.n_agents >= 1,
+        f"n_agents {settings.n_agents!r} must be an integer >= 1",
+    )
+    config = EnvConfig(
+        n_agents=int(settings.n_agents),
+        max_steps=settings.max_steps,
+        reward_rule=settings.reward_rule,
+        sensor=resolve_sensor(settings.sensor),
+        observe_found_count=bool(settings.observe_found_count),
+        faults=FaultConfig() if settings.faults is None else resolve_profile(settings.faults)[1],
+    )
     dataset = resolve_dataset(settings.dataset, settings.scenario)
-    return PlumeCore(dataset, config, resolve_map_ids(dataset, settings.split, settings.map_ids),
-                     track_visits=track_visits)
+    return PlumeCore(
+        dataset, config, resolve_map_ids(dataset, settings.split, settings.map_ids), track_visits=track_visits
+    )
 
 
 RESET_OPTIONS = ("map_index", "starts", "noise_k", "fail_steps")
@@ -113,13 +124,16 @@ def episode_options(options, extra: tuple[str, ...] = ()) -> dict:
     known = RESET_OPTIONS + tuple(extra)
     unknown = sorted(str(k) for k in options if k not in known)
     if unknown:
-        warnings.warn(f"reset options {unknown} are not known and are ignored (known: {', '.join(known)})",
-                      stacklevel=3)
+        warnings.warn(
+            f"reset options {unknown} are not known and are ignored (known: {', '.join(known)})", stacklevel=3
+        )
     return {key: options.get(key) for key in RESET_OPTIONS}
 
 
 def shell_core(render_mode, render_modes, **settings) -> PlumeCore:
     """The core behind a shell: checks its render mode, then builds from EnvSettings(**settings)."""
-    check(render_mode is None or render_mode in render_modes,
-          f"render_mode {render_mode!r} is not one of None, {', '.join(render_modes)}")
+    check(
+        render_mode is None or render_mode in render_modes,
+        f"render_mode {render_mode!r} is not one of None, {', '.join(render_modes)}",
+    )
     return build_core(EnvSettings(**settings))

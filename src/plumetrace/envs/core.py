@@ -28,8 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from plumetrace.envs.faults import FAILED_READING, FaultConfig, collision_pairs, draw_failure_steps, \
-    undo_shared_moves
+from plumetrace.envs.faults import FAILED_READING, FaultConfig, collision_pairs, draw_failure_steps, undo_shared_moves
 from plumetrace.envs.sensors import SensorConfig
 from plumetrace.errors import check
 from plumetrace.scenarios.dataset import MapDataset
@@ -61,12 +60,18 @@ class EnvConfig:
     """UAV faults (drone failure, dropouts, battery, collisions); all off by default."""
 
     def __post_init__(self) -> None:
-        check(isinstance(self.n_agents, (int, np.integer)) and self.n_agents >= 1,
-              f"n_agents {self.n_agents!r} must be an integer >= 1")
-        check(isinstance(self.max_steps, (int, np.integer)) and self.max_steps >= 1,
-              f"max_steps {self.max_steps!r} must be an integer >= 1")
-        check(self.reward_rule in REWARD_RULES,
-              f"reward rule {self.reward_rule!r} is not one of {', '.join(REWARD_RULES)}")
+        check(
+            isinstance(self.n_agents, (int, np.integer)) and self.n_agents >= 1,
+            f"n_agents {self.n_agents!r} must be an integer >= 1",
+        )
+        check(
+            isinstance(self.max_steps, (int, np.integer)) and self.max_steps >= 1,
+            f"max_steps {self.max_steps!r} must be an integer >= 1",
+        )
+        check(
+            self.reward_rule in REWARD_RULES,
+            f"reward rule {self.reward_rule!r} is not one of {', '.join(REWARD_RULES)}",
+        )
         check(isinstance(self.sensor, SensorConfig), f"sensor {self.sensor!r} must be a SensorConfig")
         check(isinstance(self.faults, FaultConfig), f"faults {self.faults!r} must be a FaultConfig")
 
@@ -112,8 +117,7 @@ class PlumeCore:
     on the rows where some agent stands on a source cell.
     """
 
-    def __init__(self, dataset: MapDataset, config: EnvConfig | None = None, map_ids=None,
-                 track_visits: bool = False):
+    def __init__(self, dataset: MapDataset, config: EnvConfig | None = None, map_ids=None, track_visits: bool = False):
         self.config = config or EnvConfig()
         check(isinstance(self.config, EnvConfig), f"config {self.config!r} must be an EnvConfig")
         self.dataset = dataset
@@ -132,13 +136,16 @@ class PlumeCore:
         self.track_visits = track_visits
         self.n_cells = int(self.fields.shape[1])
         blocked = getattr(dataset, "blocked", None)
-        self.blocked = None if blocked is None else np.ascontiguousarray(
-            blocked[self.map_ids].reshape(len(self.map_ids), -1))  # (n_maps, cells) no-fly cells
+        self.blocked = (
+            None if blocked is None else np.ascontiguousarray(blocked[self.map_ids].reshape(len(self.map_ids), -1))
+        )  # (n_maps, cells) no-fly cells
         self.faults = self.config.faults
         self.faulty = self.faults.enabled or self.blocked is not None
         """Whether steps take the fault path (faults on, or no-fly cells in the maps)."""
-        check(self.faults.failures <= self.config.n_agents,
-              f"faults failures={self.faults.failures} exceed the swarm's {self.config.n_agents} drones")
+        check(
+            self.faults.failures <= self.config.n_agents,
+            f"faults failures={self.faults.failures} exceed the swarm's {self.config.n_agents} drones",
+        )
         self._build_tables()
 
     def _build_tables(self) -> None:
@@ -179,8 +186,16 @@ class PlumeCore:
         out += positions[..., 2]
         return out
 
-    def reset(self, n_envs: int, rng: np.random.Generator, map_index=None, starts=None,
-              noise_k=None, fail_steps=None, sense=None) -> CoreState:
+    def reset(
+        self,
+        n_envs: int,
+        rng: np.random.Generator,
+        map_index=None,
+        starts=None,
+        noise_k=None,
+        fail_steps=None,
+        sense=None,
+    ) -> CoreState:
         """A fresh batch; map_index, starts (E, N, 3), noise_k (E,) and, with faults, fail_steps
         (E, N) are drawn when not given. ``sense(state)`` -> (E, N) readings replaces the core's
         sensor draws (the evaluation runner keys its noise per episode)."""
@@ -205,8 +220,17 @@ class PlumeCore:
         self.reset_where(state, np.ones(n_envs, dtype=bool), rng, map_index, starts, noise_k, fail_steps, sense)
         return state
 
-    def reset_where(self, state: CoreState, mask: np.ndarray, rng: np.random.Generator,
-                    map_index=None, starts=None, noise_k=None, fail_steps=None, sense=None) -> None:
+    def reset_where(
+        self,
+        state: CoreState,
+        mask: np.ndarray,
+        rng: np.random.Generator,
+        map_index=None,
+        starts=None,
+        noise_k=None,
+        fail_steps=None,
+        sense=None,
+    ) -> None:
         """Start new episodes in the rows where mask is True (for autoreset).
 
         Draw order (for reproducibility): map indices, start cells, noise levels, the first
@@ -220,11 +244,15 @@ class PlumeCore:
             map_index = rng.integers(len(self.map_ids), size=n)
         else:
             raw = np.asarray(map_index)
-            check(raw.dtype.kind in "iu" and raw.shape in ((), (1,), (n,)),
-                  f"map_index {raw.tolist()!r} must be an integer or {n} integers")
+            check(
+                raw.dtype.kind in "iu" and raw.shape in ((), (1,), (n,)),
+                f"map_index {raw.tolist()!r} must be an integer or {n} integers",
+            )
             map_index = np.broadcast_to(raw.astype(np.int64), (n,))
-            check(bool(np.all((map_index >= 0) & (map_index < len(self.map_ids)))),
-                  f"map_index {map_index.tolist()!r} must index the core's {len(self.map_ids)} maps")
+            check(
+                bool(np.all((map_index >= 0) & (map_index < len(self.map_ids)))),
+                f"map_index {map_index.tolist()!r} must index the core's {len(self.map_ids)} maps",
+            )
         if starts is None and self.blocked is not None:  # uniform over each map's free cells
             pick = rng.integers(self._n_free[map_index][:, None], size=(n, n_agents))
             starts = self._coords[self._free_cells[map_index[:, None], pick]]
@@ -233,21 +261,29 @@ class PlumeCore:
             starts = np.stack(np.unravel_index(flat, tuple(self.grid_shape)), axis=-1)
         else:
             raw = np.asarray(starts)
-            check(raw.shape in ((n_agents, 3), (n, n_agents, 3)),
-                  f"start cells of shape {raw.shape} must be ({n_agents}, 3) or ({n}, {n_agents}, 3)")
+            check(
+                raw.shape in ((n_agents, 3), (n, n_agents, 3)),
+                f"start cells of shape {raw.shape} must be ({n_agents}, 3) or ({n}, {n_agents}, 3)",
+            )
             check(raw.dtype.kind in "iu", f"start cells {raw.tolist()!r} must be integers")
             starts = np.broadcast_to(raw.astype(np.int64), (n, n_agents, 3))
-            check(bool(np.all((starts >= 0) & (starts < self.grid_shape))),
-                  f"start cells must lie on the grid {tuple(int(g) for g in self.grid_shape)}")
+            check(
+                bool(np.all((starts >= 0) & (starts < self.grid_shape))),
+                f"start cells must lie on the grid {tuple(int(g) for g in self.grid_shape)}",
+            )
             if self.blocked is not None:
-                check(not bool(self.blocked[map_index[:, None], self.flat(starts)].any()),
-                      "start cells must not be blocked (no-fly) cells")
+                check(
+                    not bool(self.blocked[map_index[:, None], self.flat(starts)].any()),
+                    "start cells must not be blocked (no-fly) cells",
+                )
         if noise_k is None:
             noise_k = self.config.sensor.draw_noise_level(n, rng)
         else:
             raw = np.asarray(noise_k)
-            check(raw.dtype.kind in "iuf" and raw.shape in ((), (1,), (n,)),
-                  f"noise_k {raw.tolist()!r} must be a number or {n} numbers")
+            check(
+                raw.dtype.kind in "iuf" and raw.shape in ((), (1,), (n,)),
+                f"noise_k {raw.tolist()!r} must be a number or {n} numbers",
+            )
             check(bool(np.all(np.isfinite(raw) & (raw >= 0))), f"noise_k {raw.tolist()!r} must be finite and >= 0")
             noise_k = np.broadcast_to(raw.astype(np.float64), (n,))
         state.map_index[rows] = map_index
@@ -272,9 +308,10 @@ class PlumeCore:
             fail_steps = draw_failure_steps(self.faults, n, n_agents, rng)
         else:
             raw = np.asarray(fail_steps)
-            check(raw.dtype.kind in "iu" and raw.shape in ((n_agents,), (n, n_agents)) and bool(np.all(raw >= 0)),
-                  f"fail_steps of shape {raw.shape} must be ({n_agents},) or ({n}, {n_agents}) integers >= 0 "
-                  f"(0 = never)")
+            check(
+                raw.dtype.kind in "iu" and raw.shape in ((n_agents,), (n, n_agents)) and bool(np.all(raw >= 0)),
+                f"fail_steps of shape {raw.shape} must be ({n_agents},) or ({n}, {n_agents}) integers >= 0 (0 = never)",
+            )
             fail_steps = np.broadcast_to(raw.astype(np.int64), (n, n_agents))
         state.fail_steps[rows] = fail_steps
         state.alive[rows] = True
@@ -293,8 +330,9 @@ class PlumeCore:
         conc = self._fields_flat.take(cells)
         return self.sense(conc, map_index, noise_k, rng)
 
-    def sense(self, conc: np.ndarray, map_index: np.ndarray, noise_k: np.ndarray,
-              rng: np.random.Generator) -> np.ndarray:
+    def sense(
+        self, conc: np.ndarray, map_index: np.ndarray, noise_k: np.ndarray, rng: np.random.Generator
+    ) -> np.ndarray:
         """Readings (E, N) of this core's sensor for concentrations (E, N) on maps ``map_index`` (E,)."""
         sensor = self.config.sensor
         field_max = self.field_max.take(map_index) if sensor.relative_floor > 0 else None
@@ -320,8 +358,10 @@ class PlumeCore:
         positions = state.positions
         n_envs, n_agents = positions.shape[:2]
         check(actions.shape == (n_envs, n_agents), f"actions of shape {actions.shape} must be ({n_envs}, {n_agents})")
-        check(actions.dtype.kind in "iu" and (actions.size == 0 or (actions.min() >= 0 and actions.max() < N_ACTIONS)),
-              f"actions must be integers in 0..{N_ACTIONS - 1}")
+        check(
+            actions.dtype.kind in "iu" and (actions.size == 0 or (actions.min() >= 0 and actions.max() < N_ACTIONS)),
+            f"actions must be integers in 0..{N_ACTIONS - 1}",
+        )
         actions = actions.astype(np.int64, copy=False)
         if self.faulty:
             return self._step_faults(state, actions, rng, dropped, sense)
@@ -428,7 +468,7 @@ class PlumeCore:
         per_agent = obs[:, : n_agents * OBS_PER_AGENT].reshape(n_envs, n_agents, OBS_PER_AGENT)
         if self.config.faults.enabled:
             per_agent[...] = state.heard
-            fault = obs[:, n_agents * OBS_PER_AGENT: n_agents * (OBS_PER_AGENT + 2)]
+            fault = obs[:, n_agents * OBS_PER_AGENT : n_agents * (OBS_PER_AGENT + 2)]
             fault[:, :n_agents] = state.alive
             fault[:, n_agents:] = state.age
         else:
@@ -448,7 +488,7 @@ class PlumeCore:
         alive = state.alive[:, agent]
         start = agent * OBS_PER_AGENT
         view[:, start] = np.where(alive, state.readings[:, agent], FAILED_READING)
-        view[:, start + 1: start + OBS_PER_AGENT] = state.positions[:, agent]
+        view[:, start + 1 : start + OBS_PER_AGENT] = state.positions[:, agent]
         view[:, n_agents * (OBS_PER_AGENT + 1) + agent] = np.where(alive, 0, state.age[:, agent])
         return view
 

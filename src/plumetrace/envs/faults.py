@@ -59,24 +59,37 @@ class FaultConfig:
     def __post_init__(self) -> None:
         for name in ("failures", "failure_step_low", "failure_step_high", "absent", "battery_moves"):
             value = getattr(self, name)
-            check(isinstance(value, (int, np.integer)) and not isinstance(value, bool) and value >= 0,
-                  f"faults {name}={value!r} must be an integer >= 0")
-        check(1 <= self.failure_step_low <= self.failure_step_high,
-              f"faults failure_step_low={self.failure_step_low!r} and failure_step_high="
-              f"{self.failure_step_high!r} must satisfy 1 <= low <= high")
+            check(
+                isinstance(value, (int, np.integer)) and not isinstance(value, bool) and value >= 0,
+                f"faults {name}={value!r} must be an integer >= 0",
+            )
+        check(
+            1 <= self.failure_step_low <= self.failure_step_high,
+            f"faults failure_step_low={self.failure_step_low!r} and failure_step_high="
+            f"{self.failure_step_high!r} must satisfy 1 <= low <= high",
+        )
         for name in ("dropout_probability", "collision_penalty"):
             value = getattr(self, name)
-            check(isinstance(value, Real) and not isinstance(value, bool) and bool(np.isfinite(value)) and value >= 0,
-                  f"faults {name}={value!r} must be a finite number >= 0")
+            check(
+                isinstance(value, Real) and not isinstance(value, bool) and bool(np.isfinite(value)) and value >= 0,
+                f"faults {name}={value!r} must be a finite number >= 0",
+            )
         check(self.dropout_probability < 1, f"faults dropout_probability={self.dropout_probability!r} must be < 1")
-        check(self.collision_rule in COLLISION_RULES,
-              f"faults collision_rule={self.collision_rule!r} is not one of {', '.join(COLLISION_RULES)}")
+        check(
+            self.collision_rule in COLLISION_RULES,
+            f"faults collision_rule={self.collision_rule!r} is not one of {', '.join(COLLISION_RULES)}",
+        )
 
     @property
     def enabled(self) -> bool:
         """Whether any fault is on (the observation then carries the alive and age entries)."""
-        return (self.failures > 0 or self.absent > 0 or self.dropout_probability > 0 or self.battery_moves > 0
-                or self.collision_rule != "count")
+        return (
+            self.failures > 0
+            or self.absent > 0
+            or self.dropout_probability > 0
+            or self.battery_moves > 0
+            or self.collision_rule != "count"
+        )
 
     def to_dict(self) -> dict:
         data = asdict(self)
@@ -85,7 +98,7 @@ class FaultConfig:
         return data
 
     @classmethod
-    def from_dict(cls, data, where: str = "faults") -> "FaultConfig":
+    def from_dict(cls, data, where: str = "faults") -> FaultConfig:
         """A FaultConfig from a table of its fields; unknown keys are refused, naming them."""
         check(isinstance(data, dict), f"{where} must be a table of keys, not {type(data).__name__}")
         allowed = [f.name for f in fields(cls)]
@@ -100,8 +113,9 @@ PROFILES: dict[str, FaultConfig] = {
     "failures": FaultConfig(failures=1, failure_step_low=1, failure_step_high=50),
     "blackouts": FaultConfig(dropout_probability=0.25),
     "battery": FaultConfig(battery_moves=200),
-    "harsh": FaultConfig(failures=1, failure_step_low=1, failure_step_high=50, dropout_probability=0.25,
-                         battery_moves=200),
+    "harsh": FaultConfig(
+        failures=1, failure_step_low=1, failure_step_high=50, dropout_probability=0.25, battery_moves=200
+    ),
 }
 """Named fault profiles of ``plumetrace suite make --faults`` (docs/faults.md says why these values)."""
 
@@ -115,8 +129,10 @@ def resolve_profile(profile) -> tuple[str, FaultConfig]:
     if text in PROFILES:
         return text, PROFILES[text]
     path = Path(text)
-    check(path.suffix.lower() == ".toml" and path.is_file(),
-          f"fault profile {text!r} is not one of {', '.join(PROFILES)} or an existing .toml file")
+    check(
+        path.suffix.lower() == ".toml" and path.is_file(),
+        f"fault profile {text!r} is not one of {', '.join(PROFILES)} or an existing .toml file",
+    )
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
@@ -127,8 +143,7 @@ def resolve_profile(profile) -> tuple[str, FaultConfig]:
         raise PlumetraceError(f"fault profile {text!r}: {exc}") from None
 
 
-def draw_failure_steps(config: FaultConfig, n_episodes: int, n_agents: int,
-                       rng: np.random.Generator) -> np.ndarray:
+def draw_failure_steps(config: FaultConfig, n_episodes: int, n_agents: int, rng: np.random.Generator) -> np.ndarray:
     """(E, N) int64 failure step of every drone (NEVER = 0 for those that do not fail): which
     drones fail (uniformly, without replacement), then their steps (uniform, inclusive). With
     ``absent``, the absent drones are drawn first (step 1) and the failures among the rest."""

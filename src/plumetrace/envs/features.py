@@ -54,9 +54,13 @@ DELTA_SCALE = (30.0, 2.0)
 _DRONE_COLUMN = re.compile(r"a\d+\.")
 AGE_HORIZON = 16.0
 """Message ages are scaled by this many steps (and capped at 1): older news is simply old."""
-_BOUNDS = {"zero": (0.0, 1.0), "coarse": (0.0, 2.0), "fine": (-1.0, 1.0),
-           "delta_coarse": (-2 * DELTA_SCALE[0], 2 * DELTA_SCALE[0]),
-           "delta_fine": (-2 * DELTA_SCALE[1], 2 * DELTA_SCALE[1])}
+_BOUNDS = {
+    "zero": (0.0, 1.0),
+    "coarse": (0.0, 2.0),
+    "fine": (-1.0, 1.0),
+    "delta_coarse": (-2 * DELTA_SCALE[0], 2 * DELTA_SCALE[0]),
+    "delta_fine": (-2 * DELTA_SCALE[1], 2 * DELTA_SCALE[1]),
+}
 """Range of a column by its key (name after the drone prefix); every other column is in [0, 1]."""
 
 
@@ -80,8 +84,10 @@ class FeatureSpec:
     """Cells are seen, and moves taken, in the wind's frame (the wind along +x; learning/frame.py)."""
 
     def __post_init__(self) -> None:
-        check(isinstance(self.visit_reach, int) and self.visit_reach >= 1,
-              f"feature visit_reach={self.visit_reach!r} must be an integer >= 1")
+        check(
+            isinstance(self.visit_reach, int) and self.visit_reach >= 1,
+            f"feature visit_reach={self.visit_reach!r} must be an integer >= 1",
+        )
         check(self.visits or not self.visit_global, "feature visit_global=true needs visits=true")
 
     def to_dict(self) -> dict:
@@ -89,7 +95,7 @@ class FeatureSpec:
         return dataclasses.asdict(self)
 
     @classmethod
-    def from_dict(cls, data: dict) -> "FeatureSpec":
+    def from_dict(cls, data: dict) -> FeatureSpec:
         """The spec a model file stores; an unknown key is refused in one line."""
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(data) - known)
@@ -127,9 +133,17 @@ class FeatureSpec:
         low, high = np.array(ranges, dtype=np.float32).reshape(-1, 2).T
         return low.copy(), high.copy()
 
-    def scale(self, obs: np.ndarray, n_agents: int, grid_shape, n_sources: int, found: np.ndarray | None = None,
-              previous: np.ndarray | None = None, first: np.ndarray | None = None,
-              visits: np.ndarray | None = None) -> np.ndarray:
+    def scale(
+        self,
+        obs: np.ndarray,
+        n_agents: int,
+        grid_shape,
+        n_sources: int,
+        found: np.ndarray | None = None,
+        previous: np.ndarray | None = None,
+        first: np.ndarray | None = None,
+        visits: np.ndarray | None = None,
+    ) -> np.ndarray:
         """Raw joint observations (E, obs_size) -> the spec's features (E, size) float32.
 
         ``found`` (E,) sources found, given exactly with ``found_count``; ``previous`` (E,
@@ -137,8 +151,11 @@ class FeatureSpec:
         ``first`` (E,) is True get zero deltas); ``visits`` (neighbour_visits of the swarm's
         visited cells), exactly with ``visits``. Cells are taken as given: a wind-frame model's
         caller turns them first."""
-        for name, value, wanted in (("found", found, self.found_count), ("previous", previous, self.delta),
-                                    ("visits", visits, self.visits)):
+        for name, value, wanted in (
+            ("found", found, self.found_count),
+            ("previous", previous, self.delta),
+            ("visits", visits, self.visits),
+        ):
             check((value is not None) == wanted, f"features {self}: {name} must be given exactly when the spec has it")
         return scale_observation(obs, n_agents, grid_shape, n_sources, found, previous, first, visits, self.faults)
 
@@ -171,8 +188,9 @@ def team_layout(names: list[str], n_agents: int) -> TeamLayout:
         raise PlumetraceError(f"feature columns lack {missing[0]!r}: every drone needs the same block")
     blocks = np.array([[index[f"a{i}.{k}"] for k in keys] for i in range(n_agents)], dtype=np.int64)
     swarm = tuple(name for name in names if not _DRONE_COLUMN.match(name))
-    return TeamLayout(keys, blocks.reshape(n_agents, len(keys)), swarm,
-                      np.array([index[name] for name in swarm], dtype=np.int64))
+    return TeamLayout(
+        keys, blocks.reshape(n_agents, len(keys)), swarm, np.array([index[name] for name in swarm], dtype=np.int64)
+    )
 
 
 def fault_features(observation: np.ndarray, n_agents: int) -> np.ndarray:
@@ -182,8 +200,8 @@ def fault_features(observation: np.ndarray, n_agents: int) -> np.ndarray:
     E, start = observation.shape[0], n_agents * OBS_PER_AGENT
     if observation.shape[1] < start + 2 * n_agents:
         return np.concatenate([np.ones((E, n_agents)), np.zeros((E, n_agents))], axis=1).astype(np.float32)
-    alive = observation[:, start: start + n_agents] > 0.5
-    age = np.minimum(observation[:, start + n_agents: start + 2 * n_agents] / AGE_HORIZON, 1.0)
+    alive = observation[:, start : start + n_agents] > 0.5
+    age = np.minimum(observation[:, start + n_agents : start + 2 * n_agents] / AGE_HORIZON, 1.0)
     return np.concatenate([alive, age], axis=1).astype(np.float32)
 
 
@@ -196,8 +214,9 @@ def mark_visited(visited: np.ndarray, cells: np.ndarray, grid_shape, copy: bool 
     return out
 
 
-def neighbour_visits(visited: np.ndarray, cells: np.ndarray, grid_shape, move_order=None, reach: int = 1,
-                     half: bool = False) -> np.ndarray:
+def neighbour_visits(
+    visited: np.ndarray, cells: np.ndarray, grid_shape, move_order=None, reach: int = 1, half: bool = False
+) -> np.ndarray:
     """(E, N * 6) float32: 1 where an agent's move (in ``move_order``, world action indices; default
     0..5) leads to a visited cell or off the grid, else 0 (see the module docstring). With
     ``reach`` > 1, per agent 6 more values follow: the share of visited (or off-grid) cells 2..reach
@@ -206,8 +225,11 @@ def neighbour_visits(visited: np.ndarray, cells: np.ndarray, grid_shape, move_or
     order = np.arange(len(MOVES)) if move_order is None else np.asarray(move_order)
     groups = [_seen_at(visited, cells, grid_shape, order, 1)]
     if reach > 1:
-        groups.append(np.mean([_seen_at(visited, cells, grid_shape, order, d) for d in range(2, reach + 1)],
-                              axis=0).astype(np.float32))
+        groups.append(
+            np.mean([_seen_at(visited, cells, grid_shape, order, d) for d in range(2, reach + 1)], axis=0).astype(
+                np.float32
+            )
+        )
     if half:
         groups.append(_half_seen(visited, cells, grid_shape, order))
     return np.concatenate(groups, axis=-1).reshape(len(visited), -1)
@@ -244,10 +266,17 @@ def _seen_at(visited, cells, grid_shape, order, distance: int) -> np.ndarray:
     return (seen | ~inside).astype(np.float32)
 
 
-def scale_observation(obs: np.ndarray, n_agents: int, grid_shape, n_sources: int,
-                      found: np.ndarray | None = None, previous: np.ndarray | None = None,
-                      first: np.ndarray | None = None, visits: np.ndarray | None = None,
-                      faults: bool = False) -> np.ndarray:
+def scale_observation(
+    obs: np.ndarray,
+    n_agents: int,
+    grid_shape,
+    n_sources: int,
+    found: np.ndarray | None = None,
+    previous: np.ndarray | None = None,
+    first: np.ndarray | None = None,
+    visits: np.ndarray | None = None,
+    faults: bool = False,
+) -> np.ndarray:
     """Raw joint observations (E, obs_size) -> network features (E, F) float32.
 
     The kernel of FeatureSpec.scale. ``found`` (E,) is the number of sources found, appended when
@@ -296,8 +325,12 @@ def fine_readings(readings: np.ndarray) -> np.ndarray:
 
 
 def _fine(log: np.ndarray, zero: np.ndarray) -> np.ndarray:
-    return np.where(zero, -1.0, np.clip(log, FINE_LOW, FINE_HIGH) / (FINE_HIGH - FINE_LOW) * 2.0
-                    - (FINE_HIGH + FINE_LOW) / (FINE_HIGH - FINE_LOW))
+    return np.where(
+        zero,
+        -1.0,
+        np.clip(log, FINE_LOW, FINE_HIGH) / (FINE_HIGH - FINE_LOW) * 2.0
+        - (FINE_HIGH + FINE_LOW) / (FINE_HIGH - FINE_LOW),
+    )
 
 
 def action_masks(obs: np.ndarray, n_agents: int, grid_shape) -> np.ndarray:

@@ -15,7 +15,7 @@ from plumetrace.errors import PlumetraceError, check
 
 RENDER_MODES = ("rgb_array", "ansi", "human")
 ACTION_MODES = ("multi", "joint")
-MAX_JOINT_ACTIONS = 6 ** 8
+MAX_JOINT_ACTIONS = 6**8
 
 
 def reading_bound(core: PlumeCore) -> float:
@@ -28,10 +28,12 @@ def reading_bound(core: PlumeCore) -> float:
 def action_space(n_agents: int, action_mode: str) -> spaces.Space:
     """One env's action space: MultiDiscrete([6] * N) ("per_agent") or Discrete(6**N) ("joint")."""
     if action_mode == "joint":
-        check(N_ACTIONS ** n_agents <= MAX_JOINT_ACTIONS,
-              f"action_mode 'joint' with n_agents {n_agents} has 6**{n_agents} actions; "
-              f"at most {MAX_JOINT_ACTIONS} are allowed (n_agents <= 8)")
-        return spaces.Discrete(N_ACTIONS ** n_agents)
+        check(
+            N_ACTIONS**n_agents <= MAX_JOINT_ACTIONS,
+            f"action_mode 'joint' with n_agents {n_agents} has 6**{n_agents} actions; "
+            f"at most {MAX_JOINT_ACTIONS} are allowed (n_agents <= 8)",
+        )
+        return spaces.Discrete(N_ACTIONS**n_agents)
     return spaces.MultiDiscrete(np.full(n_agents, N_ACTIONS, dtype=np.int64))
 
 
@@ -45,9 +47,9 @@ def observation_space(core: PlumeCore) -> spaces.Box:
     per_agent = high[: n * OBS_PER_AGENT].reshape(n, OBS_PER_AGENT)
     per_agent[:, 1:] = core.grid_shape - 1
     if core.config.faults.enabled:
-        low[: n * OBS_PER_AGENT: OBS_PER_AGENT] = FAILED_READING
-        high[n * OBS_PER_AGENT: n * (OBS_PER_AGENT + 1)] = 1
-        high[n * (OBS_PER_AGENT + 1): n * (OBS_PER_AGENT + 2)] = core.config.max_steps
+        low[: n * OBS_PER_AGENT : OBS_PER_AGENT] = FAILED_READING
+        high[n * OBS_PER_AGENT : n * (OBS_PER_AGENT + 1)] = 1
+        high[n * (OBS_PER_AGENT + 1) : n * (OBS_PER_AGENT + 2)] = core.config.max_steps
     if core.config.observe_found_count:
         high[-1] = core.n_sources
     return spaces.Box(low=low, high=high, dtype=np.float64)
@@ -58,16 +60,23 @@ def state_space(core: PlumeCore) -> spaces.Box:
     alive flags (N)."""
     n, m = core.n_agents, core.n_sources
     alive = [np.ones(n)] if core.config.faults.enabled else []
-    high = np.concatenate([np.tile(core.grid_shape - 1, n), np.ones(m),
-                           np.full(n, reading_bound(core)), *alive]).astype(np.float64)
+    high = np.concatenate(
+        [np.tile(core.grid_shape - 1, n), np.ones(m), np.full(n, reading_bound(core)), *alive]
+    ).astype(np.float64)
     return spaces.Box(low=np.zeros_like(high), high=high, dtype=np.float64)
 
 
 def global_state(core: PlumeCore, state, row: int = 0) -> np.ndarray:
     """The global state vector of one episode row (see state_space)."""
     alive = [state.alive[row].astype(np.float64)] if core.config.faults.enabled else []
-    return np.concatenate([state.positions[row].reshape(-1).astype(np.float64),
-                           state.found[row].astype(np.float64), state.readings[row], *alive])
+    return np.concatenate(
+        [
+            state.positions[row].reshape(-1).astype(np.float64),
+            state.found[row].astype(np.float64),
+            state.readings[row],
+            *alive,
+        ]
+    )
 
 
 class PlumeTraceEnv(gym.Env):
@@ -140,14 +149,37 @@ class PlumeTraceEnv(gym.Env):
 
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": 4}
 
-    def __init__(self, n_agents: int = 2, dataset=None, split: str | None = None, map_ids=None,
-                 sensor="paper", max_steps: int = 5000, reward_rule: str = "default",
-                 observe_found_count: bool = False, action_mask_in_info: bool = False,
-                 render_mode: str | None = None, scenario=None, action_mode: str = "multi", faults=None):
+    def __init__(
+        self,
+        n_agents: int = 2,
+        dataset=None,
+        split: str | None = None,
+        map_ids=None,
+        sensor="paper",
+        max_steps: int = 5000,
+        reward_rule: str = "default",
+        observe_found_count: bool = False,
+        action_mask_in_info: bool = False,
+        render_mode: str | None = None,
+        scenario=None,
+        action_mode: str = "multi",
+        faults=None,
+    ):
         check(action_mode in ACTION_MODES, f"action_mode {action_mode!r} is not one of {', '.join(ACTION_MODES)}")
-        self.core = shell_core(render_mode, RENDER_MODES, n_agents=n_agents, dataset=dataset, split=split,
-                               map_ids=map_ids, sensor=sensor, max_steps=max_steps, reward_rule=reward_rule,
-                               observe_found_count=observe_found_count, scenario=scenario, faults=faults)
+        self.core = shell_core(
+            render_mode,
+            RENDER_MODES,
+            n_agents=n_agents,
+            dataset=dataset,
+            split=split,
+            map_ids=map_ids,
+            sensor=sensor,
+            max_steps=max_steps,
+            reward_rule=reward_rule,
+            observe_found_count=observe_found_count,
+            scenario=scenario,
+            faults=faults,
+        )
         self.action_mask_in_info = bool(action_mask_in_info)
         self.render_mode = render_mode
         self.n_agents = self.core.n_agents
@@ -241,9 +273,10 @@ def action_moves(action, n_agents: int, action_mode: str) -> list[int]:
         a = action
         if isinstance(a, np.ndarray) and a.size == 1 and a.dtype.kind in "iu":
             a = a.reshape(-1)[0]
-        if not (_is_integer(a) and 0 <= a < N_ACTIONS ** n_agents):
-            raise PlumetraceError(f"action {action!r} must be an integer in 0..{N_ACTIONS ** n_agents - 1} "
-                                  f"(joint mode, 6**{n_agents})")
+        if not (_is_integer(a) and 0 <= a < N_ACTIONS**n_agents):
+            raise PlumetraceError(
+                f"action {action!r} must be an integer in 0..{N_ACTIONS**n_agents - 1} (joint mode, 6**{n_agents})"
+            )
         return joint_to_moves(int(a), n_agents)
     if isinstance(action, np.ndarray):
         if not (action.dtype.kind in "iu" and action.size == n_agents):
@@ -282,7 +315,7 @@ def joint_to_moves(action: int, n_agents: int) -> list[int]:
 
 def moves_to_joint(moves) -> int:
     """The joint action of per-drone moves (the inverse of joint_to_moves)."""
-    return int(sum(int(m) * N_ACTIONS ** i for i, m in enumerate(moves)))
+    return int(sum(int(m) * N_ACTIONS**i for i, m in enumerate(moves)))
 
 
 def joint_mask(per_drone: np.ndarray) -> np.ndarray:

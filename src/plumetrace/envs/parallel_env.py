@@ -34,19 +34,43 @@ from plumetrace.errors import check
 class PlumeTraceParallelEnv(ParallelEnv):
     """Plume tracing for PettingZoo; takes the same keyword arguments as PlumeTraceEnv."""
 
-    metadata = {"name": "plumetrace_v0", "render_modes": list(RENDER_MODES), "render_fps": 4,
-                "is_parallelizable": True}
+    metadata = {"name": "plumetrace_v0", "render_modes": list(RENDER_MODES), "render_fps": 4, "is_parallelizable": True}
 
-    def __init__(self, n_agents: int = 2, dataset=None, split: str | None = None, map_ids=None,
-                 sensor="paper", max_steps: int | None = None, reward_rule: str = "default",
-                 observe_found_count: bool = False, action_mask_in_info: bool = False,
-                 render_mode: str | None = None, scenario=None, max_cycles: int | None = None, faults=None):
-        check(max_steps is None or max_cycles is None or max_steps == max_cycles,
-              f"max_steps {max_steps!r} and max_cycles {max_cycles!r} name the same cap; give one")
+    def __init__(
+        self,
+        n_agents: int = 2,
+        dataset=None,
+        split: str | None = None,
+        map_ids=None,
+        sensor="paper",
+        max_steps: int | None = None,
+        reward_rule: str = "default",
+        observe_found_count: bool = False,
+        action_mask_in_info: bool = False,
+        render_mode: str | None = None,
+        scenario=None,
+        max_cycles: int | None = None,
+        faults=None,
+    ):
+        check(
+            max_steps is None or max_cycles is None or max_steps == max_cycles,
+            f"max_steps {max_steps!r} and max_cycles {max_cycles!r} name the same cap; give one",
+        )
         max_steps = max_cycles if max_cycles is not None else (5000 if max_steps is None else max_steps)
-        self.core = shell_core(render_mode, RENDER_MODES, n_agents=n_agents, dataset=dataset, split=split,
-                               map_ids=map_ids, sensor=sensor, max_steps=max_steps, reward_rule=reward_rule,
-                               observe_found_count=observe_found_count, scenario=scenario, faults=faults)
+        self.core = shell_core(
+            render_mode,
+            RENDER_MODES,
+            n_agents=n_agents,
+            dataset=dataset,
+            split=split,
+            map_ids=map_ids,
+            sensor=sensor,
+            max_steps=max_steps,
+            reward_rule=reward_rule,
+            observe_found_count=observe_found_count,
+            scenario=scenario,
+            faults=faults,
+        )
         self.action_mask_in_info = bool(action_mask_in_info)
         self.render_mode = render_mode
         self.possible_agents = [f"drone_{i}" for i in range(self.core.n_agents)]
@@ -84,11 +108,17 @@ class PlumeTraceParallelEnv(ParallelEnv):
         check(not unknown, f"actions for {unknown} name no live agent (agents: {', '.join(self.agents)})")
         for agent, move in actions.items():
             move = move.reshape(-1)[0] if isinstance(move, np.ndarray) and move.size == 1 else move
-            check(isinstance(move, (int, np.integer)) and not isinstance(move, (bool, np.bool_))
-                  and 0 <= move < N_ACTIONS, f"action {move!r} of {agent} must be an integer in 0..{N_ACTIONS - 1}")
+            check(
+                isinstance(move, (int, np.integer))
+                and not isinstance(move, (bool, np.bool_))
+                and 0 <= move < N_ACTIONS,
+                f"action {move!r} of {agent} must be an integer in 0..{N_ACTIONS - 1}",
+            )
         # a failed drone's action is ignored by the core; 0 stands in for it
-        joint = np.array([[int(np.asarray(actions[a]).reshape(-1)[0]) if a in actions else 0
-                           for a in self.possible_agents]], dtype=np.int64)
+        joint = np.array(
+            [[int(np.asarray(actions[a]).reshape(-1)[0]) if a in actions else 0 for a in self.possible_agents]],
+            dtype=np.int64,
+        )
         reward, terminated, truncated = self.core.step(self.core_state, joint, self.np_random)
         if self._seen is not None:
             self._seen[np.arange(self.core.n_agents), self.core.flat(self.core_state.positions[0])] = True
@@ -120,13 +150,19 @@ class PlumeTraceParallelEnv(ParallelEnv):
         joint = self.core.observation(self.core_state)
         if not self.core.config.faults.enabled:
             return {a: joint[0].copy() for a in self.agents}
-        return {a: self.core.own_view(self.core_state, joint, i)[0]
-                for i, a in enumerate(self.possible_agents) if a in self.agents}
+        return {
+            a: self.core.own_view(self.core_state, joint, i)[0]
+            for i, a in enumerate(self.possible_agents)
+            if a in self.agents
+        }
 
     def _infos(self) -> dict:
         s = self.core_state
-        info = {"found": int(s.found[0].sum()), "steps": int(s.steps[0]),
-                "map_id": int(self.core.map_ids[s.map_index[0]])}
+        info = {
+            "found": int(s.found[0].sum()),
+            "steps": int(s.steps[0]),
+            "map_id": int(self.core.map_ids[s.map_index[0]]),
+        }
         if self.core.faulty:
             info["collisions"] = int(s.collisions[0])
         # np.int8, 1 = legal: the mask convention of Gymnasium's Discrete.sample and PettingZoo's tests

@@ -18,9 +18,12 @@ def register_envs() -> None:
 
     if ENV_ID in gymnasium.registry:
         return
-    gymnasium.register(id=ENV_ID, entry_point="plumetrace.envs.gym_env:PlumeTraceEnv",
-                       vector_entry_point="plumetrace.envs.vector_env:PlumeTraceVectorEnv",
-                       disable_env_checker=False)
+    gymnasium.register(
+        id=ENV_ID,
+        entry_point="plumetrace.envs.gym_env:PlumeTraceEnv",
+        vector_entry_point="plumetrace.envs.vector_env:PlumeTraceVectorEnv",
+        disable_env_checker=False,
+    )
 
 
 register_envs()

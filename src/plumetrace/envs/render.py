@@ -12,14 +12,25 @@ from __future__ import annotations
 import numpy as np
 
 SHADES = " .:-=+*#%@"
-AGENT_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink",
-                 "tab:olive", "tab:cyan", "tab:gray", "tab:red")
+AGENT_COLOURS = (
+    "tab:blue",
+    "tab:orange",
+    "tab:green",
+    "tab:purple",
+    "tab:brown",
+    "tab:pink",
+    "tab:olive",
+    "tab:cyan",
+    "tab:gray",
+    "tab:red",
+)
 PLUME_FLOOR = 1e-4
 """Cells below this fraction of the map's maximum are left out of the plume scatter."""
 
 
-def ansi_view(field: np.ndarray, source_cells: np.ndarray, found: np.ndarray, positions: np.ndarray,
-              header: str = "") -> str:
+def ansi_view(
+    field: np.ndarray, source_cells: np.ndarray, found: np.ndarray, positions: np.ndarray, header: str = ""
+) -> str:
     """Top-down text view (x to the right, y upwards): plume shade of the column's largest
     concentration (log scale), sources ``S`` (``*`` once found), agents by index (0-9)."""
     nx, ny, _ = field.shape
@@ -42,9 +53,21 @@ def ansi_view(field: np.ndarray, source_cells: np.ndarray, found: np.ndarray, po
     return "\n".join(([header] if header else []) + body + [agents]) + "\n"
 
 
-AGENT_RGB = np.array([(31, 119, 180), (255, 127, 14), (44, 160, 44), (148, 103, 189), (140, 86, 75),
-                      (227, 119, 194), (188, 189, 34), (23, 190, 207), (127, 127, 127), (214, 39, 40)],
-                     dtype=np.uint8)
+AGENT_RGB = np.array(
+    [
+        (31, 119, 180),
+        (255, 127, 14),
+        (44, 160, 44),
+        (148, 103, 189),
+        (140, 86, 75),
+        (227, 119, 194),
+        (188, 189, 34),
+        (23, 190, 207),
+        (127, 127, 127),
+        (214, 39, 40),
+    ],
+    dtype=np.uint8,
+)
 _RAMP = np.array([(18, 18, 36), (33, 102, 140), (94, 201, 98), (253, 231, 37)], dtype=np.float64)
 
 
@@ -61,8 +84,14 @@ def _shade(view: np.ndarray) -> np.ndarray:
     return (_RAMP[lo] * (1 - t) + _RAMP[lo + 1] * t).astype(np.uint8)
 
 
-def frame_rgb(field: np.ndarray, source_cells: np.ndarray, found, positions: np.ndarray,
-              visited: np.ndarray | None = None, cell_px: int | None = None) -> np.ndarray:
+def frame_rgb(
+    field: np.ndarray,
+    source_cells: np.ndarray,
+    found,
+    positions: np.ndarray,
+    visited: np.ndarray | None = None,
+    cell_px: int | None = None,
+) -> np.ndarray:
     """One frame (H, W, 3) uint8 drawn with NumPy: left the top view (x right, y up; the plume
     as each column's largest concentration), right the side view (x right, z up; each row's
     largest across y). ``visited`` (N, nx * ny * nz) bool, the cells each drone has been on, as
@@ -82,7 +111,7 @@ def frame_rgb(field: np.ndarray, source_cells: np.ndarray, found, positions: np.
         def box(i, j, size, colour, img=img, b=b):
             r0 = (b - 1 - j) * px + (px - size) // 2
             c0 = i * px + (px - size) // 2
-            img[r0:r0 + size, c0:c0 + size] = colour
+            img[r0 : r0 + size, c0 : c0 + size] = colour
 
         if seen is not None:
             lo = (px - dot) // 2
@@ -93,7 +122,7 @@ def frame_rgb(field: np.ndarray, source_cells: np.ndarray, found, positions: np.
                 for dr in range(dot):
                     for dc in range(dot):
                         if dr or dc:
-                            grid[lo + dr::px, lo + dc::px] |= mask
+                            grid[lo + dr :: px, lo + dc :: px] |= mask
                 img[grid] = AGENT_RGB[agent % len(AGENT_RGB)]
         for (i, j, k), f in zip(np.asarray(source_cells), np.asarray(found, dtype=bool)):
             cell = (i, j) if axis == 2 else (i, k)
@@ -132,16 +161,25 @@ def draw_plume(ax, field: np.ndarray, cell_size: float = 1.0, alpha: float = 0.1
         return
     cells = np.argwhere(field > PLUME_FLOOR * peak)
     values = np.log10(field[tuple(cells.T)])
-    ax.scatter(*(cells.T * cell_size), c=values, cmap=cmap, alpha=alpha, s=8, marker="s",
-               edgecolors="none", depthshade=False)
+    ax.scatter(
+        *(cells.T * cell_size), c=values, cmap=cmap, alpha=alpha, s=8, marker="s", edgecolors="none", depthshade=False
+    )
 
 
 def draw_sources(ax, source_cells: np.ndarray, found=None, cell_size: float = 1.0) -> None:
     """Sources as stars: red while unfound, green once found."""
     found = np.zeros(len(source_cells), dtype=bool) if found is None else np.asarray(found)
     colours = np.where(found, "tab:green", "red")
-    ax.scatter(*(np.asarray(source_cells).T * cell_size), c=list(colours), marker="*", s=260,
-               edgecolors="black", linewidths=0.8, depthshade=False, label="sources")
+    ax.scatter(
+        *(np.asarray(source_cells).T * cell_size),
+        c=list(colours),
+        marker="*",
+        s=260,
+        edgecolors="black",
+        linewidths=0.8,
+        depthshade=False,
+        label="sources",
+    )
 
 
 def draw_paths(ax, paths: np.ndarray, cell_size: float = 1.0, colour_by: str = "agent") -> None:
@@ -175,8 +213,9 @@ def figure_to_rgb(fig) -> np.ndarray:
     return np.asarray(fig.canvas.buffer_rgba())[:, :, :3].copy()
 
 
-def scene_rgb(field: np.ndarray, source_cells: np.ndarray, found, trail: np.ndarray, cell_size: float = 1.0,
-              title: str = "") -> np.ndarray:
+def scene_rgb(
+    field: np.ndarray, source_cells: np.ndarray, found, trail: np.ndarray, cell_size: float = 1.0, title: str = ""
+) -> np.ndarray:
     """One 3-D frame: plume, sources, and the agents' trails (T, N, 3)."""
     fig, ax = new_axes()
     draw_plume(ax, field, cell_size)

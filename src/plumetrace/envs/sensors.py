@@ -76,19 +76,28 @@ class SensorConfig:
     """Probability that a reading is missed (reports 0)."""
 
     def __post_init__(self) -> None:
-        for name in ("noise_low", "noise_high", "detection_floor", "relative_floor", "background_std",
-                     "miss_probability"):
+        for name in (
+            "noise_low",
+            "noise_high",
+            "detection_floor",
+            "relative_floor",
+            "background_std",
+            "miss_probability",
+        ):
             value = getattr(self, name)
-            check(isinstance(value, Real) and not isinstance(value, bool) and bool(np.isfinite(value)),
-                  f"sensor {name}={value!r} must be a finite number")
+            check(
+                isinstance(value, Real) and not isinstance(value, bool) and bool(np.isfinite(value)),
+                f"sensor {name}={value!r} must be a finite number",
+            )
             check(value >= 0, f"sensor {name}={value!r} must be >= 0")
-        check(self.noise_low <= self.noise_high,
-              f"sensor noise_low={self.noise_low!r} must not exceed noise_high={self.noise_high!r}")
-        check(self.miss_probability < 1,
-              f"sensor miss_probability={self.miss_probability!r} must be in [0, 1)")
+        check(
+            self.noise_low <= self.noise_high,
+            f"sensor noise_low={self.noise_low!r} must not exceed noise_high={self.noise_high!r}",
+        )
+        check(self.miss_probability < 1, f"sensor miss_probability={self.miss_probability!r} must be in [0, 1)")
 
     @classmethod
-    def named(cls, model: str) -> "SensorConfig":
+    def named(cls, model: str) -> SensorConfig:
         """A named model: "paper" (default), "ideal" (exact readings) or "realistic"
         (paper noise, floor 1e-3 of the map maximum, 5% missed readings)."""
         check(model in SENSOR_MODELS, f"sensor model {model!r} is not one of {', '.join(SENSOR_MODELS)}")
@@ -106,15 +115,20 @@ class SensorConfig:
     @property
     def plain(self) -> bool:
         """Whether the multiplicative noise is all there is (no floors, background or misses)."""
-        return (self.background_std == 0 and self.detection_floor == 0 and self.relative_floor == 0
-                and self.miss_probability == 0)
+        return (
+            self.background_std == 0
+            and self.detection_floor == 0
+            and self.relative_floor == 0
+            and self.miss_probability == 0
+        )
 
     def draw_noise_level(self, n: int, rng: np.random.Generator) -> np.ndarray:
         """Per-episode k, shape (n,)."""
         return rng.uniform(self.noise_low, self.noise_high, size=n)
 
-    def read(self, concentration: np.ndarray, noise_k: np.ndarray, field_max: np.ndarray | None,
-             rng: np.random.Generator) -> np.ndarray:
+    def read(
+        self, concentration: np.ndarray, noise_k: np.ndarray, field_max: np.ndarray | None, rng: np.random.Generator
+    ) -> np.ndarray:
         """Readings (E, N) float64 for true concentrations (E, N), per-episode k (E,) and map
         maxima (E,) (only used by ``relative_floor``; may be None when that is 0)."""
         if self.noisy:

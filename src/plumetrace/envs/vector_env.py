@@ -33,21 +33,46 @@ class PlumeTraceVectorEnv(VectorEnv):
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
 
-    def __init__(self, num_envs: int = 1, n_agents: int = 2, dataset=None, split: str | None = None,
-                 map_ids=None, sensor="paper", max_steps: int = 5000, reward_rule: str = "default",
-                 observe_found_count: bool = False, action_mask_in_info: bool = False,
-                 render_mode: str | None = None, scenario=None, max_episode_steps: int | None = None,
-                 action_mode: str = "multi", faults=None):
-        check(isinstance(num_envs, (int, np.integer)) and num_envs >= 1,
-              f"num_envs {num_envs!r} must be an integer >= 1")
+    def __init__(
+        self,
+        num_envs: int = 1,
+        n_agents: int = 2,
+        dataset=None,
+        split: str | None = None,
+        map_ids=None,
+        sensor="paper",
+        max_steps: int = 5000,
+        reward_rule: str = "default",
+        observe_found_count: bool = False,
+        action_mask_in_info: bool = False,
+        render_mode: str | None = None,
+        scenario=None,
+        max_episode_steps: int | None = None,
+        action_mode: str = "multi",
+        faults=None,
+    ):
+        check(
+            isinstance(num_envs, (int, np.integer)) and num_envs >= 1, f"num_envs {num_envs!r} must be an integer >= 1"
+        )
         check(action_mode in ACTION_MODES, f"action_mode {action_mode!r} is not one of {', '.join(ACTION_MODES)}")
-        check(render_mode is None, f"render_mode {render_mode!r}: the vector env does not render; "
-                                   "use PlumeTraceEnv for frames")
+        check(
+            render_mode is None,
+            f"render_mode {render_mode!r}: the vector env does not render; use PlumeTraceEnv for frames",
+        )
         if max_episode_steps is not None:  # gymnasium.make_vec passes a spec's cap this way
             max_steps = max_episode_steps
-        settings = EnvSettings(n_agents=n_agents, dataset=dataset, split=split, map_ids=map_ids,
-                               sensor=sensor, max_steps=max_steps, reward_rule=reward_rule,
-                               observe_found_count=observe_found_count, scenario=scenario, faults=faults)
+        settings = EnvSettings(
+            n_agents=n_agents,
+            dataset=dataset,
+            split=split,
+            map_ids=map_ids,
+            sensor=sensor,
+            max_steps=max_steps,
+            reward_rule=reward_rule,
+            observe_found_count=observe_found_count,
+            scenario=scenario,
+            faults=faults,
+        )
         self.core = build_core(settings)
         self.num_envs = int(num_envs)
         self.n_agents = self.core.n_agents
@@ -71,14 +96,18 @@ class PlumeTraceVectorEnv(VectorEnv):
         ``options`` also take ``map_index``, ``starts`` and ``noise_k`` as the other shells do:
         one value for every reset row, or one per reset row."""
         if isinstance(seed, (list, tuple)):
-            check(len(seed) == self.num_envs and all(isinstance(v, (int, np.integer)) and not isinstance(v, bool)
-                                                     and v >= 0 for v in seed),
-                  f"seed list {list(seed)!r} must hold {self.num_envs} integers >= 0 (one per env)")
+            check(
+                len(seed) == self.num_envs
+                and all(isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= 0 for v in seed),
+                f"seed list {list(seed)!r} must hold {self.num_envs} integers >= 0 (one per env)",
+            )
             self._np_random = np.random.Generator(np.random.PCG64(np.random.SeedSequence([int(v) for v in seed])))
             self._np_random_seed = int(seed[0])
         else:
-            check(seed is None or (isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and seed >= 0),
-                  f"seed {seed!r} must be an integer >= 0, a list of {self.num_envs} of them, or None")
+            check(
+                seed is None or (isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and seed >= 0),
+                f"seed {seed!r} must be an integer >= 0, a list of {self.num_envs} of them, or None",
+            )
             super().reset(seed=seed)
         opts = episode_options(options, extra=("reset_mask",))
         mask = (options or {}).get("reset_mask")
@@ -87,8 +116,10 @@ class PlumeTraceVectorEnv(VectorEnv):
             self._autoreset[:] = False
         else:
             mask = np.asarray(mask)
-            check(mask.dtype == bool and mask.shape == (self.num_envs,),
-                  f"reset_mask of shape {mask.shape} ({mask.dtype}) must be ({self.num_envs},) bool")
+            check(
+                mask.dtype == bool and mask.shape == (self.num_envs,),
+                f"reset_mask of shape {mask.shape} ({mask.dtype}) must be ({self.num_envs},) bool",
+            )
             self.core.reset_where(self.state, mask, self.np_random, **opts)
             self._autoreset[mask] = False
         return self.core.observation(self.state), self._infos()
@@ -97,14 +128,20 @@ class PlumeTraceVectorEnv(VectorEnv):
         check(self.state is not None, "call reset() before step()")
         actions = np.asarray(actions)
         if self.action_mode == "joint":
-            check(actions.size == self.num_envs and actions.dtype.kind in "iu",
-                  f"actions of shape {actions.shape} ({actions.dtype}) must be {self.num_envs} integer joint actions")
+            check(
+                actions.size == self.num_envs and actions.dtype.kind in "iu",
+                f"actions of shape {actions.shape} ({actions.dtype}) must be {self.num_envs} integer joint actions",
+            )
             joint = actions.astype(np.int64, copy=False).reshape(self.num_envs)
-            check(bool(np.all((joint >= 0) & (joint < N_ACTIONS ** self.n_agents))),
-                  f"joint actions must be in 0..{N_ACTIONS ** self.n_agents - 1}")
+            check(
+                bool(np.all((joint >= 0) & (joint < N_ACTIONS**self.n_agents))),
+                f"joint actions must be in 0..{N_ACTIONS**self.n_agents - 1}",
+            )
             actions = (joint[:, None] // self._digits[None, :]) % N_ACTIONS
-        check(actions.size == self.num_envs * self.n_agents,
-              f"actions of shape {actions.shape} must be ({self.num_envs}, {self.n_agents})")
+        check(
+            actions.size == self.num_envs * self.n_agents,
+            f"actions of shape {actions.shape} must be ({self.num_envs}, {self.n_agents})",
+        )
         check(actions.dtype.kind in "iu", f"actions ({actions.dtype}) must be integers in 0..{N_ACTIONS - 1}")
         actions = actions.astype(np.int64, copy=False).reshape(self.num_envs, self.n_agents)
         reward, terminated, truncated = self.core.step(self.state, actions, self.np_random)

@@ -1,9 +1,9 @@
 """Evaluation: fixed episode suites, KPIs with confidence intervals, tables.
 
-    suite = make_suite(dataset)                       # or load_suite("suite.json")
-    results = run_suite(make_suite_policy("greedy", suite, dataset), suite, dataset)
-    summarize(results)["eval/success_rate"]
-    evaluate_policy(model_or_callable, suite)         # any policy: SB3 .predict or obs -> action
+suite = make_suite(dataset)                       # or load_suite("suite.json")
+results = run_suite(make_suite_policy("greedy", suite, dataset), suite, dataset)
+summarize(results)["eval/success_rate"]
+evaluate_policy(model_or_callable, suite)         # any policy: SB3 .predict or obs -> action
 """
 
 from plumetrace.evaluation.external import ExternalPolicy, evaluate_policy
@@ -11,5 +11,18 @@ from plumetrace.evaluation.metrics import summarize, wilson_interval
 from plumetrace.evaluation.runner import EpisodeResults, make_suite_policy, run_suite, suite_core, suite_task
 from plumetrace.evaluation.suite import Suite, load_suite, make_suite, save_suite
 
-__all__ = ["EpisodeResults", "ExternalPolicy", "evaluate_policy", "Suite", "load_suite", "make_suite", "make_suite_policy", "run_suite", "save_suite",
-           "suite_core", "suite_task", "summarize", "wilson_interval"]
+__all__ = [
+    "EpisodeResults",
+    "ExternalPolicy",
+    "evaluate_policy",
+    "Suite",
+    "load_suite",
+    "make_suite",
+    "make_suite_policy",
+    "run_suite",
+    "save_suite",
+    "suite_core",
+    "suite_task",
+    "summarize",
+    "wilson_interval",
+]

@@ -40,12 +40,15 @@ OBSERVATIONS = ("auto", "raw", "features", "features+delta")
 class ExternalPolicy:
     """A callable or an SB3-style model as a batched plumetrace Policy (see the module)."""
 
-    def __init__(self, policy, task: TaskInfo, observation: str = "auto", batched: bool = False,
-                 deterministic: bool = True):
+    def __init__(
+        self, policy, task: TaskInfo, observation: str = "auto", batched: bool = False, deterministic: bool = True
+    ):
         check(observation in OBSERVATIONS, f"observation {observation!r} is not one of {', '.join(OBSERVATIONS)}")
         self.model = hasattr(policy, "predict") and callable(policy.predict)
-        check(self.model or callable(policy),
-              f"policy {policy!r} ({type(policy).__name__}) is neither callable nor has a .predict method")
+        check(
+            self.model or callable(policy),
+            f"policy {policy!r} ({type(policy).__name__}) is neither callable nor has a .predict method",
+        )
         self.policy = policy
         self.task = task
         self.batched = bool(batched) or self.model
@@ -53,8 +56,10 @@ class ExternalPolicy:
         self.n_agents = task.n_agents
         self.raw_size = task.n_agents * OBS_PER_AGENT + int(task.observe_found_count)
         found = task.observe_found_count  # the wrappers' features of each featured observation
-        self._specs = {"features": FeatureSpec(found_count=found),
-                       "features+delta": FeatureSpec(found_count=found, delta=True)}
+        self._specs = {
+            "features": FeatureSpec(found_count=found),
+            "features+delta": FeatureSpec(found_count=found, delta=True),
+        }
         if observation == "auto":
             observation = self._detect() if self.model else "raw"
         self.observation = observation
@@ -67,7 +72,7 @@ class ExternalPolicy:
             except (TypeError, ValueError):
                 pass
         space = getattr(policy, "action_space", None)
-        self._joint = getattr(space, "n", None) == N_ACTIONS ** self.n_agents and self.n_agents > 1
+        self._joint = getattr(space, "n", None) == N_ACTIONS**self.n_agents and self.n_agents > 1
 
     def _masks(self, observation) -> np.ndarray:
         """Per row the legal actions of the model's action space, flattened: (E, 6N) or (E, 6**N)."""
@@ -85,9 +90,11 @@ class ExternalPolicy:
             return "raw"
         plain, delta = (self._specs[name].size(self.n_agents) for name in ("features", "features+delta"))
         sizes = {(self.raw_size,): "raw", (plain,): "features", (delta,): "features+delta"}
-        check(tuple(shape) in sizes,
-              f"the model's observation space has shape {tuple(shape)}; this suite's raw observation has "
-              f"{self.raw_size} values and its features {plain} (or {delta} with delta)")
+        check(
+            tuple(shape) in sizes,
+            f"the model's observation space has shape {tuple(shape)}; this suite's raw observation has "
+            f"{self.raw_size} values and its features {plain} (or {delta} with delta)",
+        )
         return sizes[tuple(shape)]
 
     # ------------------------------------------------------------------ the Policy protocol
@@ -108,8 +115,13 @@ class ExternalPolicy:
             extra = {}
             if self._takes_masks:  # sb3-contrib's MaskablePPO: the moves that stay on the grid
                 extra["action_masks"] = self._masks(observation)
-            actions, state = self.policy.predict(obs, state=memory["state"], episode_start=np.asarray(episode_start),
-                                                 deterministic=self.deterministic, **extra)
+            actions, state = self.policy.predict(
+                obs,
+                state=memory["state"],
+                episode_start=np.asarray(episode_start),
+                deterministic=self.deterministic,
+                **extra,
+            )
             memory = {**memory, "state": state}
         elif self.batched:
             actions = self.policy(obs)
@@ -125,32 +137,57 @@ class ExternalPolicy:
         found = raw[:, self.n_agents * OBS_PER_AGENT] if spec.found_count else None
         previous = (raw if memory["previous"] is None else memory["previous"]) if spec.delta else None
         memory["previous"] = raw if spec.delta else None
-        return spec.scale(raw, self.n_agents, self.task.grid_shape, self.task.n_sources, found=found,
-                          previous=previous, first=np.asarray(episode_start) if spec.delta else None)
+        return spec.scale(
+            raw,
+            self.n_agents,
+            self.task.grid_shape,
+            self.task.n_sources,
+            found=found,
+            previous=previous,
+            first=np.asarray(episode_start) if spec.delta else None,
+        )
 
     def _moves(self, actions, n_rows: int) -> np.ndarray:
         """(E, N) int64 moves from (E, N) moves or (E,) joint actions."""
         n = self.n_agents
         a = np.asarray(actions)
-        check(a.dtype.kind in "iu", f"the policy returned {a.dtype} actions ({a.reshape(-1)[:4].tolist()}...); "
-                                    f"actions must be integers")
+        check(
+            a.dtype.kind in "iu",
+            f"the policy returned {a.dtype} actions ({a.reshape(-1)[:4].tolist()}...); actions must be integers",
+        )
         if a.shape == (n_rows, n):
             moves = a.reshape(n_rows, n)
-            check(bool(np.all((moves >= 0) & (moves < N_ACTIONS))),
-                  f"the policy returned moves {moves.reshape(-1)[:8].tolist()}...; each must be in 0..{N_ACTIONS - 1}")
+            check(
+                bool(np.all((moves >= 0) & (moves < N_ACTIONS))),
+                f"the policy returned moves {moves.reshape(-1)[:8].tolist()}...; each must be in 0..{N_ACTIONS - 1}",
+            )
             return moves.astype(np.int64)
-        check(a.reshape(-1).shape == (n_rows,),
-              f"the policy returned actions of shape {a.shape}; allowed: ({n_rows}, {n}) moves or ({n_rows},) "
-              f"joint actions")
+        check(
+            a.reshape(-1).shape == (n_rows,),
+            f"the policy returned actions of shape {a.shape}; allowed: ({n_rows}, {n}) moves or ({n_rows},) "
+            f"joint actions",
+        )
         joint = a.reshape(-1).astype(np.int64)
-        check(bool(np.all((joint >= 0) & (joint < N_ACTIONS ** n))),
-              f"the policy returned joint actions {joint[:4].tolist()}...; each must be in 0..{N_ACTIONS ** n - 1}")
+        check(
+            bool(np.all((joint >= 0) & (joint < N_ACTIONS**n))),
+            f"the policy returned joint actions {joint[:4].tolist()}...; each must be in 0..{N_ACTIONS**n - 1}",
+        )
         return (joint[:, None] // N_ACTIONS ** np.arange(n)[None, :]) % N_ACTIONS
 
 
-def evaluate_policy(policy, suite, dataset=None, *, observation: str = "auto", batched: bool = False,
-                    deterministic: bool = True, name: str = "policy", batch_size: int | None = None,
-                    progress: bool = False, return_results: bool = False):
+def evaluate_policy(
+    policy,
+    suite,
+    dataset=None,
+    *,
+    observation: str = "auto",
+    batched: bool = False,
+    deterministic: bool = True,
+    name: str = "policy",
+    batch_size: int | None = None,
+    progress: bool = False,
+    return_results: bool = False,
+):
     """The KPIs of ``policy`` on ``suite`` (a Suite or a suite file), as ``plumetrace evaluate``
     reports them; see the module docstring. ``dataset``: the suite's map dataset (a MapDataset or
     a file; default: the one the suite names). With ``return_results`` also the per-episode
@@ -168,9 +205,9 @@ def evaluate_policy(policy, suite, dataset=None, *, observation: str = "auto", b
     elif isinstance(dataset, (str, Path)):
         dataset = load(dataset)
     check(isinstance(dataset, MapDataset), f"dataset {dataset!r} must be a MapDataset or a dataset file")
-    adapter = ExternalPolicy(policy, suite_task(suite, dataset), observation=observation, batched=batched,
-                             deterministic=deterministic)
-    results = run_suite(adapter, suite, dataset, batch_size=batch_size or DEFAULT_BATCH, progress=progress,
-                        name=name)
+    adapter = ExternalPolicy(
+        policy, suite_task(suite, dataset), observation=observation, batched=batched, deterministic=deterministic
+    )
+    results = run_suite(adapter, suite, dataset, batch_size=batch_size or DEFAULT_BATCH, progress=progress, name=name)
     metrics = summarize(results)
     return (metrics, results) if return_results else metrics

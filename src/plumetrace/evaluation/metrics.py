@@ -22,10 +22,25 @@ import numpy as np
 
 Z95 = 1.959963984540054  # two-sided 95% normal quantile
 
-KEYS = ("eval/episodes", "eval/success_rate", "eval/success_ci_low", "eval/success_ci_high",
-        "eval/steps_mean", "eval/steps_success_mean", "eval/reward_mean", "eval/found_mean",
-        "eval/visited_share", "eval/oracle_steps_mean", "eval/oracle_ratio", "eval/oracle_ratio_success",
-        "eval/episodes_per_s", "eval/wall_s", "eval/collisions_mean", "eval/moves_mean", "eval/alive_mean")
+KEYS = (
+    "eval/episodes",
+    "eval/success_rate",
+    "eval/success_ci_low",
+    "eval/success_ci_high",
+    "eval/steps_mean",
+    "eval/steps_success_mean",
+    "eval/reward_mean",
+    "eval/found_mean",
+    "eval/visited_share",
+    "eval/oracle_steps_mean",
+    "eval/oracle_ratio",
+    "eval/oracle_ratio_success",
+    "eval/episodes_per_s",
+    "eval/wall_s",
+    "eval/collisions_mean",
+    "eval/moves_mean",
+    "eval/alive_mean",
+)
 """Every key summarize() returns, in display order."""
 
 

@@ -45,7 +45,7 @@ class EpisodeNoise:
         self.seeds = splitmix64(np.asarray(seeds).astype(np.uint64))
         self.step = 0
 
-    def at(self, step: int) -> "EpisodeNoise":
+    def at(self, step: int) -> EpisodeNoise:
         """Key the following draws to ``step`` (0 = the readings at reset)."""
         self.step = int(step)
         return self
@@ -77,8 +77,9 @@ def noise_levels(seeds: np.ndarray, low: float, high: float) -> np.ndarray:
     return low + (high - low) * u
 
 
-def episode_readings(sensor, concentration: np.ndarray, noise_k: np.ndarray, field_max: np.ndarray,
-                     noise: EpisodeNoise) -> np.ndarray:
+def episode_readings(
+    sensor, concentration: np.ndarray, noise_k: np.ndarray, field_max: np.ndarray, noise: EpisodeNoise
+) -> np.ndarray:
     """Readings (E, N) for true concentrations (E, N), as ``SensorConfig.read`` defines them,
     with ``noise`` (already keyed to the step) as the source of every draw."""
     shape = concentration.shape
@@ -123,13 +124,13 @@ class EpisodeRandom:
         self.step = 0
         self._calls = 0
 
-    def at(self, step: int) -> "EpisodeRandom":
+    def at(self, step: int) -> EpisodeRandom:
         """Key the following draws to ``step``."""
         self.step, self._calls = int(step), 0
         self._noise.at(step)
         return self
 
-    def select(self, rows: np.ndarray) -> "EpisodeRandom":
+    def select(self, rows: np.ndarray) -> EpisodeRandom:
         """The same stream for a subset of the rows, in order."""
         out = EpisodeRandom.__new__(EpisodeRandom)
         out.seeds = self.seeds[rows]

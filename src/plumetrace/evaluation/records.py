@@ -1,7 +1,7 @@
 """The result record of one evaluation: its name, its metrics and what it ran on.
 
-    record = evaluation_record(name, results, suite, dataset, label, suite_file)
-    reports.tables.write_result(out, record, episodes=results)
+record = evaluation_record(name, results, suite, dataset, label, suite_file)
+reports.tables.write_result(out, record, episodes=results)
 """
 
 from __future__ import annotations
@@ -27,9 +27,17 @@ def model_result_name(path) -> str:
 def evaluation_meta(suite, dataset, label: str, suite_file, results=None) -> dict:
     """What a result file records about the run besides its metrics (with ``results``, also the
     batch layout it ran in: see evaluation.runner)."""
-    meta = {"suite": suite.fingerprint(), "suite_file": str(suite_file), "dataset": label,
-            "episodes": suite.n_episodes, "n_agents": suite.n_agents, "n_sources": dataset.n_sources,
-            "max_steps": suite.max_steps, "sensor": suite.sensor, "machine": machine()}
+    meta = {
+        "suite": suite.fingerprint(),
+        "suite_file": str(suite_file),
+        "dataset": label,
+        "episodes": suite.n_episodes,
+        "n_agents": suite.n_agents,
+        "n_sources": dataset.n_sources,
+        "max_steps": suite.max_steps,
+        "sensor": suite.sensor,
+        "machine": machine(),
+    }
     if suite.faults.enabled:  # absent for profile "none", so those result files are as before
         meta["faults"] = suite.fault_profile
     if results is not None and getattr(results, "layout", None):

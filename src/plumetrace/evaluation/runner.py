@@ -100,8 +100,9 @@ class EpisodeResults:
 def suite_core(suite: Suite, dataset: MapDataset) -> PlumeCore:
     """The core the suite runs on (every map of the dataset; map index = dataset map id)."""
     suite.check_dataset(dataset)
-    config = EnvConfig(n_agents=suite.n_agents, max_steps=suite.max_steps, sensor=SensorConfig.named(suite.sensor),
-                       faults=suite.faults)
+    config = EnvConfig(
+        n_agents=suite.n_agents, max_steps=suite.max_steps, sensor=SensorConfig.named(suite.sensor), faults=suite.faults
+    )
     return PlumeCore(dataset, config)
 
 
@@ -120,25 +121,46 @@ def make_suite_policy(name: str, suite: Suite, dataset: MapDataset, seed: int = 
     return make_policy(name, TaskInfo.from_core(core), Streams(seed).generator("policy"), **kwargs)
 
 
-def run_suite(policy: Policy, suite: Suite, dataset: MapDataset, batch_size: int = DEFAULT_BATCH,
-              progress: bool = True, record_paths: bool = False, name: str = "policy",
-              workers: int = 1) -> EpisodeResults:
+def run_suite(
+    policy: Policy,
+    suite: Suite,
+    dataset: MapDataset,
+    batch_size: int = DEFAULT_BATCH,
+    progress: bool = True,
+    record_paths: bool = False,
+    name: str = "policy",
+    workers: int = 1,
+) -> EpisodeResults:
     """Evaluate ``policy`` on every episode of ``suite``; see the module docstring.
 
     ``workers`` > 1 runs the batches in that many forked processes (Linux/macOS), each with its
     own copy of the policy. An episode's readings do not depend on the batch it runs in, so a
     deterministic policy gives the same results with any number of workers (tested); a policy
     that draws random numbers follows the batch layout, as it already does with batch_size."""
-    check(isinstance(batch_size, (int, np.integer)) and batch_size >= 1,
-          f"batch_size {batch_size!r} must be an integer >= 1")
+    check(
+        isinstance(batch_size, (int, np.integer)) and batch_size >= 1,
+        f"batch_size {batch_size!r} must be an integer >= 1",
+    )
     check(isinstance(workers, (int, np.integer)) and workers >= 1, f"workers {workers!r} must be an integer >= 1")
     core = suite_core(suite, dataset)
-    check(tuple(core.grid_shape) == tuple(suite.grid_shape),
-          f"suite grid {suite.grid_shape} differs from the dataset grid {tuple(core.grid_shape)}")
+    check(
+        tuple(core.grid_shape) == tuple(suite.grid_shape),
+        f"suite grid {suite.grid_shape} differs from the dataset grid {tuple(core.grid_shape)}",
+    )
     n = suite.n_episodes
-    out = {k: np.zeros(n, dtype=d) for k, d in (("success", bool), ("steps", np.int64), ("reward", np.float64),
-                                                 ("found", np.int64), ("visited_share", np.float64),
-                                                 ("collisions", np.int64), ("moves", np.int64), ("alive", np.int64))}
+    out = {
+        k: np.zeros(n, dtype=d)
+        for k, d in (
+            ("success", bool),
+            ("steps", np.int64),
+            ("reward", np.float64),
+            ("found", np.int64),
+            ("visited_share", np.float64),
+            ("collisions", np.int64),
+            ("moves", np.int64),
+            ("alive", np.int64),
+        )
+    }
     paths: list | None = [None] * n if record_paths else None
     start = time.perf_counter()
     salt = keyed_salt(policy)
@@ -148,15 +170,25 @@ def run_suite(policy: Policy, suite: Suite, dataset: MapDataset, batch_size: int
             for key in out:
                 out[key][rows] = batch[key]
             if paths is not None:
-                paths[rows[0]:rows[0] + len(rows)] = batch["paths"]
+                paths[rows[0] : rows[0] + len(rows)] = batch["paths"]
             bar.update(len(rows))
     wall = time.perf_counter() - start
     bound = oracle_steps(suite.starts, dataset.cells[suite.map_ids], dataset.grid.shape, dataset.blocked, suite.map_ids)
     layout = {"batch_size": int(batch_size), "workers": int(workers), "keyed_policy_draws": salt is not None}
-    return EpisodeResults(policy=name, suite=suite.fingerprint(), n_agents=suite.n_agents,
-                          n_sources=dataset.n_sources, n_cells=dataset.grid.n_cells, max_steps=suite.max_steps,
-                          map_ids=suite.map_ids.copy(), oracle_steps=bound, wall_s=wall, paths=paths,
-                          layout=layout, **out)
+    return EpisodeResults(
+        policy=name,
+        suite=suite.fingerprint(),
+        n_agents=suite.n_agents,
+        n_sources=dataset.n_sources,
+        n_cells=dataset.grid.n_cells,
+        max_steps=suite.max_steps,
+        map_ids=suite.map_ids.copy(),
+        oracle_steps=bound,
+        wall_s=wall,
+        paths=paths,
+        layout=layout,
+        **out,
+    )
 
 
 def keyed_salt(policy) -> int | None:
@@ -193,8 +225,9 @@ def _batches(policy, core, suite, batches, record_paths, workers, salt=None):
         _FORKED = None
 
 
-def _run_batch(policy: Policy, core: PlumeCore, suite: Suite, rows: np.ndarray, record_paths: bool,
-               salt: int | None = None) -> dict:
+def _run_batch(
+    policy: Policy, core: PlumeCore, suite: Suite, rows: np.ndarray, record_paths: bool, salt: int | None = None
+) -> dict:
     """Run the episodes ``rows`` of the suite together until all have ended.
 
     Rows whose episode has ended are masked. When the policy offers ``select_rows(memory,
@@ -222,10 +255,15 @@ class _Batch:
         self.scratch = np.random.default_rng(0)  # the core draws nothing from it: readings and dropouts are keyed
         self.field_max = core.field_max[suite.map_ids[rows]]
         sensor = core.config.sensor
-        self.state = core.reset(E, self.scratch, map_index=suite.map_ids[rows], starts=suite.starts[rows],
-                                noise_k=noise_levels(self.seeds, sensor.noise_low, sensor.noise_high),
-                                fail_steps=None if suite.fail_steps is None else suite.fail_steps[rows],
-                                sense=lambda s: _readings(core, s, self.field_max, self.noise.at(0)))
+        self.state = core.reset(
+            E,
+            self.scratch,
+            map_index=suite.map_ids[rows],
+            starts=suite.starts[rows],
+            noise_k=noise_levels(self.seeds, sensor.noise_low, sensor.noise_high),
+            fail_steps=None if suite.fail_steps is None else suite.fail_steps[rows],
+            sense=lambda s: _readings(core, s, self.field_max, self.noise.at(0)),
+        )
         self.memory = policy.initial_state(E)
         self.live = np.arange(E)  # batch row of each row of the (possibly compacted) state
         self.episode_start = np.ones(E, dtype=bool)
@@ -233,10 +271,15 @@ class _Batch:
         self.flat = core.flat(self.state.positions)
         self.visited = np.zeros((E, core.n_cells), dtype=bool)
         _mark(self.visited, self.live, self.flat)
-        self.results = {"success": np.zeros(E, dtype=bool), "steps": np.full(E, suite.max_steps, dtype=np.int64),
-                        "reward": np.zeros(E), "found": np.zeros(E, dtype=np.int64),
-                        "collisions": np.zeros(E, dtype=np.int64), "moves": np.zeros(E, dtype=np.int64),
-                        "alive": np.full(E, suite.n_agents, dtype=np.int64)}
+        self.results = {
+            "success": np.zeros(E, dtype=bool),
+            "steps": np.full(E, suite.max_steps, dtype=np.int64),
+            "reward": np.zeros(E),
+            "found": np.zeros(E, dtype=np.int64),
+            "collisions": np.zeros(E, dtype=np.int64),
+            "moves": np.zeros(E, dtype=np.int64),
+            "alive": np.full(E, suite.n_agents, dtype=np.int64),
+        }
 
     def step(self, policy, t: int, dropout: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The policy's actions and the core's step ``t``; returns reward, terminated, truncated and
@@ -249,9 +292,13 @@ class _Batch:
         flying = state.alive  # before the step: a pair with a drone flying collides, two wrecks do not
         self.noise.at(t + 1)
         dropped = episode_dropouts(self.noise, self.flat.shape, dropout) if dropout > 0 else None
-        reward, terminated, truncated = core.step(state, np.asarray(actions, dtype=np.int64), self.scratch,
-                                                  dropped=dropped,
-                                                  sense=lambda s: _readings(core, s, self.field_max, self.noise))
+        reward, terminated, truncated = core.step(
+            state,
+            np.asarray(actions, dtype=np.int64),
+            self.scratch,
+            dropped=dropped,
+            sense=lambda s: _readings(core, s, self.field_max, self.noise),
+        )
         return reward, terminated, truncated, flying
 
     def record(self, t: int, reward, terminated, truncated, flying) -> None:

@@ -15,25 +15,48 @@ from plumetrace.scenarios.dataset import MapDataset
 from plumetrace.seeding import Streams
 
 
-def one_episode_suite(dataset: MapDataset, map_id: int, n_agents: int, max_steps: int, seed: int,
-                      sensor: str = "paper", label: str = "scenario", faults="none") -> Suite:
+def one_episode_suite(
+    dataset: MapDataset,
+    map_id: int,
+    n_agents: int,
+    max_steps: int,
+    seed: int,
+    sensor: str = "paper",
+    label: str = "scenario",
+    faults="none",
+) -> Suite:
     """A one-episode suite on ``map_id``: start cells (off the no-fly cells), noise seed and the
     failure steps of ``faults`` (a profile name, TOML file or FaultConfig) from ``seed``."""
     dataset.check_map_id(map_id)
     check(isinstance(n_agents, int) and n_agents >= 1, f"agents {n_agents!r} must be an integer >= 1")
     check(isinstance(max_steps, int) and max_steps >= 1, f"max_steps {max_steps!r} must be an integer >= 1")
     profile, fault_config = resolve_profile(faults)
-    check(fault_config.failures <= n_agents,
-          f"fault profile {profile!r} fails {fault_config.failures} drones; the swarm has only {n_agents}")
+    check(
+        fault_config.failures <= n_agents,
+        f"fault profile {profile!r} fails {fault_config.failures} drones; the swarm has only {n_agents}",
+    )
     streams = Streams(seed)
     starts = draw_starts(dataset, np.array([map_id]), n_agents, streams.generator("starts"))
     noise_seed = streams.generator("noise").integers(0, 2**63 - 1, size=1, dtype=np.int64)
-    fail_steps = (draw_failure_steps(fault_config, 1, n_agents, streams.generator("eval"))
-                  if fault_config.enabled else None)
-    return Suite(dataset_checksum=dataset.checksum(), dataset_label=label, map_ids=np.array([map_id]),
-                 starts=starts, noise_seeds=noise_seed, max_steps=max_steps, n_agents=n_agents, sensor=sensor,
-                 split="all", seed=seed, grid_shape=tuple(dataset.grid.shape), faults=fault_config,
-                 fault_profile=profile if fault_config.enabled else "none", fail_steps=fail_steps)
+    fail_steps = (
+        draw_failure_steps(fault_config, 1, n_agents, streams.generator("eval")) if fault_config.enabled else None
+    )
+    return Suite(
+        dataset_checksum=dataset.checksum(),
+        dataset_label=label,
+        map_ids=np.array([map_id]),
+        starts=starts,
+        noise_seeds=noise_seed,
+        max_steps=max_steps,
+        n_agents=n_agents,
+        sensor=sensor,
+        split="all",
+        seed=seed,
+        grid_shape=tuple(dataset.grid.shape),
+        faults=fault_config,
+        fault_profile=profile if fault_config.enabled else "none",
+        fail_steps=fail_steps,
+    )
 
 
 def found_steps(path: np.ndarray, cells: np.ndarray) -> np.ndarray:
@@ -58,10 +81,23 @@ def simulate_episode(policy, suite: Suite, dataset: MapDataset, name: str) -> Ep
     results = run_suite(policy, suite, dataset, progress=False, record_paths=True, name=name)
     path = results.paths[0]
     found = found_steps(path, dataset.cells[map_id])
-    record = {"policy": name, "map_id": map_id, "dataset": suite.dataset_label, "success": bool(results.success[0]),
-              "steps": int(results.steps[0]), "oracle_steps": int(results.oracle_steps[0]),
-              "reward": float(results.reward[0]), "found_steps": found.tolist(), "path": path.tolist()}
+    record = {
+        "policy": name,
+        "map_id": map_id,
+        "dataset": suite.dataset_label,
+        "success": bool(results.success[0]),
+        "steps": int(results.steps[0]),
+        "oracle_steps": int(results.oracle_steps[0]),
+        "reward": float(results.reward[0]),
+        "found_steps": found.tolist(),
+        "path": path.tolist(),
+    }
     if suite.faults.enabled:
-        record.update(faults=suite.fault_profile, fail_steps=suite.fail_steps[0].tolist(),
-                      alive=int(results.alive[0]), collisions=int(results.collisions[0]), moves=int(results.moves[0]))
+        record.update(
+            faults=suite.fault_profile,
+            fail_steps=suite.fail_steps[0].tolist(),
+            alive=int(results.alive[0]),
+            collisions=int(results.collisions[0]),
+            moves=int(results.moves[0]),
+        )
     return EpisodeRun(results, path, found, record)

@@ -79,11 +79,16 @@ class Suite:
     def n_episodes(self) -> int:
         return int(self.map_ids.shape[0])
 
-    def select(self, keep: slice | np.ndarray) -> "Suite":
+    def select(self, keep: slice | np.ndarray) -> Suite:
         """The suite of the episodes ``keep`` (a slice or an index array), in order: a suite
         file's first episodes are ``suite.select(slice(0, n))``."""
-        return replace(self, map_ids=self.map_ids[keep], starts=self.starts[keep], noise_seeds=self.noise_seeds[keep],
-                       fail_steps=None if self.fail_steps is None else self.fail_steps[keep])
+        return replace(
+            self,
+            map_ids=self.map_ids[keep],
+            starts=self.starts[keep],
+            noise_seeds=self.noise_seeds[keep],
+            fail_steps=None if self.fail_steps is None else self.fail_steps[keep],
+        )
 
     def fingerprint(self) -> str:
         """Short content hash naming this suite in results: the episodes, the protocol and the
@@ -93,39 +98,71 @@ class Suite:
         return _checksum(body)[:12]
 
     def _body(self) -> dict:
-        body = {"format": FORMAT_NAME, "version": FORMAT_VERSION,
-                "dataset": {"checksum": self.dataset_checksum, "label": self.dataset_label},
-                "n_agents": int(self.n_agents), "max_steps": int(self.max_steps), "sensor": self.sensor,
-                "split": self.split, "seed": int(self.seed), "grid_shape": [int(n) for n in self.grid_shape],
-                "episodes": {"map_ids": self.map_ids.tolist(), "starts": self.starts.tolist(),
-                             "noise_seeds": self.noise_seeds.tolist()}}
+        body = {
+            "format": FORMAT_NAME,
+            "version": FORMAT_VERSION,
+            "dataset": {"checksum": self.dataset_checksum, "label": self.dataset_label},
+            "n_agents": int(self.n_agents),
+            "max_steps": int(self.max_steps),
+            "sensor": self.sensor,
+            "split": self.split,
+            "seed": int(self.seed),
+            "grid_shape": [int(n) for n in self.grid_shape],
+            "episodes": {
+                "map_ids": self.map_ids.tolist(),
+                "starts": self.starts.tolist(),
+                "noise_seeds": self.noise_seeds.tolist(),
+            },
+        }
         if self.faults.enabled:
-            body["faults"] = {"profile": self.fault_profile, "config": self.faults.to_dict(),
-                              "fail_steps": self.fail_steps.tolist()}
+            body["faults"] = {
+                "profile": self.fault_profile,
+                "config": self.faults.to_dict(),
+                "fail_steps": self.fail_steps.tolist(),
+            }
         return body
 
     def check_dataset(self, dataset: MapDataset) -> None:
         """Refuse a dataset other than the one the suite was made from."""
-        check(dataset.checksum() == self.dataset_checksum,
-              f"suite was made for dataset {self.dataset_label!r} (checksum {self.dataset_checksum[:12]}), "
-              f"not for the given dataset (checksum {dataset.checksum()[:12]}); pass the suite's --dataset")
+        check(
+            dataset.checksum() == self.dataset_checksum,
+            f"suite was made for dataset {self.dataset_label!r} (checksum {self.dataset_checksum[:12]}), "
+            f"not for the given dataset (checksum {dataset.checksum()[:12]}); pass the suite's --dataset",
+        )
         allowed = set(dataset.split_ids(self.split).tolist()) if self.split in ("train", "test", "all") else set()
         stray = sorted(set(self.map_ids.tolist()) - allowed)
-        check(not stray, f"suite says its maps are from the {self.split!r} split, but map ids {stray[:5]} are not "
-                         f"in that split of the dataset")
-        check(tuple(self.grid_shape) == tuple(dataset.grid.shape),
-              f"suite grid {tuple(self.grid_shape)} differs from the dataset grid {tuple(dataset.grid.shape)}")
-        check(bool(np.all((self.starts >= 0) & (self.starts < np.asarray(dataset.grid.shape)))),
-              "suite start cells lie off the dataset's grid")
+        check(
+            not stray,
+            f"suite says its maps are from the {self.split!r} split, but map ids {stray[:5]} are not "
+            f"in that split of the dataset",
+        )
+        check(
+            tuple(self.grid_shape) == tuple(dataset.grid.shape),
+            f"suite grid {tuple(self.grid_shape)} differs from the dataset grid {tuple(dataset.grid.shape)}",
+        )
+        check(
+            bool(np.all((self.starts >= 0) & (self.starts < np.asarray(dataset.grid.shape)))),
+            "suite start cells lie off the dataset's grid",
+        )
         if dataset.blocked is not None:
             flat = self.starts @ np.array([dataset.grid.shape[1] * dataset.grid.shape[2], dataset.grid.shape[2], 1])
-            check(not bool(dataset.blocked.reshape(dataset.n_maps, -1)[self.map_ids[:, None], flat].any()),
-                  "suite start cells lie in the dataset's blocked (no-fly) cells")
+            check(
+                not bool(dataset.blocked.reshape(dataset.n_maps, -1)[self.map_ids[:, None], flat].any()),
+                "suite start cells lie in the dataset's blocked (no-fly) cells",
+            )
 
 
-def make_suite(dataset: MapDataset, n_episodes: int = 10000, n_agents: int = 2, max_steps: int = 1000,
-               seed: int = 0, split: str = "test", sensor: str = "paper",
-               dataset_label: str = "default", faults="none") -> Suite:
+def make_suite(
+    dataset: MapDataset,
+    n_episodes: int = 10000,
+    n_agents: int = 2,
+    max_steps: int = 1000,
+    seed: int = 0,
+    split: str = "test",
+    sensor: str = "paper",
+    dataset_label: str = "default",
+    faults="none",
+) -> Suite:
     """Draw a suite: maps of ``split`` in equal shares (shuffled), uniform start cells (off the
     no-fly cells), noise seeds, then the failure steps of ``faults`` (a profile name, a TOML
     file or a FaultConfig).
@@ -138,12 +175,16 @@ def make_suite(dataset: MapDataset, n_episodes: int = 10000, n_agents: int = 2, 
         check(isinstance(value, (int, np.integer)) and value >= low, f"{name} {value!r} must be an integer >= {low}")
     check(sensor in SENSOR_MODELS, f"sensor {sensor!r} is not one of {', '.join(SENSOR_MODELS)}")
     check(n_agents <= dataset.grid.n_cells, f"agents {n_agents} exceed the grid's {dataset.grid.n_cells} cells")
-    check(fault_config.failures <= n_agents,
-          f"fault profile {profile!r} fails {fault_config.failures} drones; the suite has only {n_agents}")
+    check(
+        fault_config.failures <= n_agents,
+        f"fault profile {profile!r} fails {fault_config.failures} drones; the suite has only {n_agents}",
+    )
     # starts (int64) and the JSON text of the file: about 48 bytes per coordinate while writing
     check_memory(float(n_episodes) * (n_agents * 3 * 48 + 64), f"a suite of {n_episodes} episodes x {n_agents} agents")
-    check_memory(float(min(n_episodes, 2000)) * (n_agents * 3 * 8 * 24 + dataset.grid.n_cells),
-                 f"evaluating {n_agents} agents (a batch of {min(n_episodes, 2000)} episodes)")
+    check_memory(
+        float(min(n_episodes, 2000)) * (n_agents * 3 * 8 * 24 + dataset.grid.n_cells),
+        f"evaluating {n_agents} agents (a batch of {min(n_episodes, 2000)} episodes)",
+    )
     ids = dataset.split_ids(split)
     check(len(ids) > 0, f"split {split!r} of the dataset has no maps")
     rng = Streams(seed).generator("eval")
@@ -151,11 +192,22 @@ def make_suite(dataset: MapDataset, n_episodes: int = 10000, n_agents: int = 2, 
     starts = draw_starts(dataset, map_ids, n_agents, rng)
     noise_seeds = rng.integers(0, 2**63 - 1, size=n_episodes, dtype=np.int64)
     fail_steps = draw_failure_steps(fault_config, n_episodes, n_agents, rng) if fault_config.enabled else None
-    return Suite(dataset_checksum=dataset.checksum(), dataset_label=str(dataset_label), map_ids=map_ids,
-                 starts=starts, noise_seeds=noise_seeds, max_steps=int(max_steps), n_agents=int(n_agents),
-                 sensor=sensor, split=split, seed=int(seed), grid_shape=tuple(int(n) for n in dataset.grid.shape),
-                 faults=fault_config, fault_profile=profile if fault_config.enabled else "none",
-                 fail_steps=fail_steps)
+    return Suite(
+        dataset_checksum=dataset.checksum(),
+        dataset_label=str(dataset_label),
+        map_ids=map_ids,
+        starts=starts,
+        noise_seeds=noise_seeds,
+        max_steps=int(max_steps),
+        n_agents=int(n_agents),
+        sensor=sensor,
+        split=split,
+        seed=int(seed),
+        grid_shape=tuple(int(n) for n in dataset.grid.shape),
+        faults=fault_config,
+        fault_profile=profile if fault_config.enabled else "none",
+        fail_steps=fail_steps,
+    )
 
 
 def draw_starts(dataset: MapDataset, map_ids: np.ndarray, n_agents: int, rng: np.random.Generator) -> np.ndarray:
@@ -185,38 +237,54 @@ def load_suite(path: str | Path) -> Suite:
     """Read a suite file, refusing other formats, other versions and damaged files."""
     path = Path(path)
     data = read_json(path, "suite file")
-    check(isinstance(data, dict) and data.get("format") == FORMAT_NAME,
-          f"file {str(path)!r} is not a plumetrace suite")
-    check(data.get("version") == FORMAT_VERSION,
-          f"suite file {str(path)!r} has format version {data.get('version')!r}; "
-          f"this plumetrace reads version {FORMAT_VERSION}")
+    check(isinstance(data, dict) and data.get("format") == FORMAT_NAME, f"file {str(path)!r} is not a plumetrace suite")
+    check(
+        data.get("version") == FORMAT_VERSION,
+        f"suite file {str(path)!r} has format version {data.get('version')!r}; "
+        f"this plumetrace reads version {FORMAT_VERSION}",
+    )
     stored = data.pop("checksum", None)
     check(stored == _checksum(data), f"suite file {str(path)!r} is damaged (checksum mismatch)")
     try:
         episodes = data["episodes"]
-        suite = Suite(dataset_checksum=str(data["dataset"]["checksum"]), dataset_label=str(data["dataset"]["label"]),
-                      map_ids=np.asarray(episodes["map_ids"], dtype=np.int64),
-                      starts=np.asarray(episodes["starts"], dtype=np.int64).reshape(-1, int(data["n_agents"]), 3),
-                      noise_seeds=np.asarray(episodes["noise_seeds"], dtype=np.int64),
-                      max_steps=int(data["max_steps"]), n_agents=int(data["n_agents"]), sensor=str(data["sensor"]),
-                      split=str(data["split"]), seed=int(data["seed"]),
-                      grid_shape=tuple(int(n) for n in data["grid_shape"]), **_faults(data, path))
+        suite = Suite(
+            dataset_checksum=str(data["dataset"]["checksum"]),
+            dataset_label=str(data["dataset"]["label"]),
+            map_ids=np.asarray(episodes["map_ids"], dtype=np.int64),
+            starts=np.asarray(episodes["starts"], dtype=np.int64).reshape(-1, int(data["n_agents"]), 3),
+            noise_seeds=np.asarray(episodes["noise_seeds"], dtype=np.int64),
+            max_steps=int(data["max_steps"]),
+            n_agents=int(data["n_agents"]),
+            sensor=str(data["sensor"]),
+            split=str(data["split"]),
+            seed=int(data["seed"]),
+            grid_shape=tuple(int(n) for n in data["grid_shape"]),
+            **_faults(data, path),
+        )
     except PlumetraceError:
         raise
     except (KeyError, TypeError, ValueError) as exc:
         raise PlumetraceError(f"suite file {str(path)!r} is damaged ({type(exc).__name__}: {exc})") from None
-    check(suite.map_ids.shape[0] == suite.starts.shape[0] == suite.noise_seeds.shape[0],
-          f"suite file {str(path)!r} is damaged (episode arrays differ in length)")
+    check(
+        suite.map_ids.shape[0] == suite.starts.shape[0] == suite.noise_seeds.shape[0],
+        f"suite file {str(path)!r} is damaged (episode arrays differ in length)",
+    )
     check(suite.n_episodes >= 1, f"suite file {str(path)!r} holds no episodes")
-    check(suite.n_agents >= 1 and suite.max_steps >= 1,
-          f"suite file {str(path)!r} has n_agents {suite.n_agents} and max_steps {suite.max_steps}; both must be >= 1")
-    check(suite.sensor in SENSOR_MODELS, f"suite file {str(path)!r} names sensor {suite.sensor!r}, "
-                                         f"not one of {', '.join(SENSOR_MODELS)}")
+    check(
+        suite.n_agents >= 1 and suite.max_steps >= 1,
+        f"suite file {str(path)!r} has n_agents {suite.n_agents} and max_steps {suite.max_steps}; both must be >= 1",
+    )
+    check(
+        suite.sensor in SENSOR_MODELS,
+        f"suite file {str(path)!r} names sensor {suite.sensor!r}, not one of {', '.join(SENSOR_MODELS)}",
+    )
     check(bool(np.all(suite.noise_seeds >= 0)), f"suite file {str(path)!r} has negative noise seeds")
     if suite.fail_steps is not None:
-        check(suite.fail_steps.shape == (suite.n_episodes, suite.n_agents) and bool(np.all(suite.fail_steps >= 0)),
-              f"suite file {str(path)!r} is damaged (fail_steps of shape {suite.fail_steps.shape}, "
-              f"expected ({suite.n_episodes}, {suite.n_agents}) integers >= 0)")
+        check(
+            suite.fail_steps.shape == (suite.n_episodes, suite.n_agents) and bool(np.all(suite.fail_steps >= 0)),
+            f"suite file {str(path)!r} is damaged (fail_steps of shape {suite.fail_steps.shape}, "
+            f"expected ({suite.n_episodes}, {suite.n_agents}) integers >= 0)",
+        )
     return suite
 
 
@@ -227,8 +295,11 @@ def _faults(data: dict, path: Path) -> dict:
         return {}
     config = FaultConfig.from_dict(raw["config"], where=f"suite file {str(path)!r} faults")
     check(config.enabled, f"suite file {str(path)!r} has a faults entry with every fault off")
-    return {"faults": config, "fault_profile": str(raw["profile"]),
-            "fail_steps": np.asarray(raw["fail_steps"], dtype=np.int64).reshape(-1, int(data["n_agents"]))}
+    return {
+        "faults": config,
+        "fault_profile": str(raw["profile"]),
+        "fail_steps": np.asarray(raw["fail_steps"], dtype=np.int64).reshape(-1, int(data["n_agents"])),
+    }
 
 
 def _checksum(body: dict) -> str:

@@ -102,32 +102,47 @@ def check_settings(s: Settings) -> None:
     check(s.table in TABLES, f"table {s.table!r} is not one of {', '.join(TABLES)}")
     check(s.preset in preset_names(), f"--preset {s.preset!r} is not one of {', '.join(preset_names())}")
     check(isinstance(s.seeds, int) and 1 <= s.seeds <= 100, f"--seeds {s.seeds!r} must be an integer 1..100")
-    check(len(s.agents) >= 1 and all(isinstance(n, int) and 1 <= n <= 5 for n in s.agents),
-          f"--agents {','.join(map(str, s.agents))!r} must be swarm sizes 1..5")
+    check(
+        len(s.agents) >= 1 and all(isinstance(n, int) and 1 <= n <= 5 for n in s.agents),
+        f"--agents {','.join(map(str, s.agents))!r} must be swarm sizes 1..5",
+    )
     check(len(set(s.agents)) == len(s.agents), f"--agents {','.join(map(str, s.agents))!r} repeats a size")
     check(s.table == "table3" or len(s.agents) == 1, "table2 takes one swarm size: --agents N (table3 takes a list)")
     check(s.budget_s is None or s.budget_s > 0, f"--budget-s {s.budget_s!r} must be > 0 seconds")
-    check(s.budget_updates is None or (isinstance(s.budget_updates, int) and s.budget_updates >= 1),
-          f"--budget-updates {s.budget_updates!r} must be an integer >= 1")
-    check(isinstance(s.test_episodes, int) and s.test_episodes >= 1,
-          f"--test-episodes {s.test_episodes!r} must be an integer >= 1")
+    check(
+        s.budget_updates is None or (isinstance(s.budget_updates, int) and s.budget_updates >= 1),
+        f"--budget-updates {s.budget_updates!r} must be an integer >= 1",
+    )
+    check(
+        isinstance(s.test_episodes, int) and s.test_episodes >= 1,
+        f"--test-episodes {s.test_episodes!r} must be an integer >= 1",
+    )
 
 
 def plan(s: Settings) -> list[Trial]:
     """Every trial of the sweep, in table order (column, then seed)."""
-    common = {"preset": s.preset, "budget_s": s.budget_s, "budget_updates": s.budget_updates,
-              "test_episodes": s.test_episodes,
-              "overrides": list(s.overrides)}
-    return [Trial(f"{algo}-n{n}-s{seed}", algo, seed, n, {"algo": algo, "seed": seed, "agents": n, **common})
-            for algo in s.algos() for n in s.agents for seed in range(s.seeds)]
+    common = {
+        "preset": s.preset,
+        "budget_s": s.budget_s,
+        "budget_updates": s.budget_updates,
+        "test_episodes": s.test_episodes,
+        "overrides": list(s.overrides),
+    }
+    return [
+        Trial(f"{algo}-n{n}-s{seed}", algo, seed, n, {"algo": algo, "seed": seed, "agents": n, **common})
+        for algo in s.algos()
+        for n in s.agents
+        for seed in range(s.seeds)
+    ]
 
 
 def run_config_of(trial: Trial):
     """The RunConfig of a trial (as ``plumetrace train --algo A --preset P --agents N --seed S``)."""
     from plumetrace.training.config import run_config
 
-    return run_config(trial.algo, trial.settings["preset"], n_agents=trial.agents, seed=trial.seed,
-                      overrides=trial.run_overrides())
+    return run_config(
+        trial.algo, trial.settings["preset"], n_agents=trial.agents, seed=trial.seed, overrides=trial.run_overrides()
+    )
 
 
 def eval_dataset(config):
@@ -141,11 +156,13 @@ def test_suite(dataset, n_agents: int, n_episodes: int, label: str = "default"):
     """The default test suite for N agents (``plumetrace suite make`` with these sizes)."""
     from plumetrace.evaluation.suite import make_suite
 
-    return make_suite(dataset, n_episodes=n_episodes, n_agents=n_agents, max_steps=EVAL_MAX_STEPS,
-                      seed=EVAL_SEED, dataset_label=label)
+    return make_suite(
+        dataset, n_episodes=n_episodes, n_agents=n_agents, max_steps=EVAL_MAX_STEPS, seed=EVAL_SEED, dataset_label=label
+    )
 
 
 # ----------------------------------------------------------------------------- one trial
+
 
 def run_trial(spec: dict) -> dict:
     """Train (or continue) one run folder, evaluate its best.pt, write trial.json; returns the
@@ -156,8 +173,8 @@ def run_trial(spec: dict) -> dict:
     from plumetrace.evaluation.runner import run_suite, suite_task
     from plumetrace.files import write_text
     from plumetrace.learning.policy import load_policy
-    from plumetrace.training.loop import PAUSES, load_run_config, resume, train
     from plumetrace.reports.tables import machine
+    from plumetrace.training.loop import PAUSES, load_run_config, resume, train
 
     trial = Trial(**spec["trial"])
     folder = Path(spec["folder"])
@@ -181,15 +198,27 @@ def run_trial(spec: dict) -> dict:
     suite = test_suite(dataset, trial.agents, trial.settings["test_episodes"], config.train.dataset)
     policy = load_policy(folder / "best.pt", suite_task(suite, dataset), np.random.default_rng(0))
     results = run_suite(policy, suite, dataset, progress=False, name=trial.name)
-    record = {"name": trial.name, "algo": trial.algo, "seed": trial.seed, "agents": trial.agents,
-              "preset": trial.settings["preset"], "updates": summary.get("updates"),
-              "env_steps": summary.get("env_steps"), "episodes": summary.get("episodes"),
-              "wall_s": summary.get("wall_s"), "stopped": summary.get("stopped"),
-              "val/best_success_rate": (summary.get("best") or {}).get("success_rate"),
-              "val/best_steps_mean": (summary.get("best") or {}).get("steps_mean"),
-              "suite": suite.fingerprint(), "dataset": config.train.dataset,
-              "machine": machine(), "how": how,
-              "trial_wall_s": time.perf_counter() - start, "settings": trial.settings, **summarize(results)}
+    record = {
+        "name": trial.name,
+        "algo": trial.algo,
+        "seed": trial.seed,
+        "agents": trial.agents,
+        "preset": trial.settings["preset"],
+        "updates": summary.get("updates"),
+        "env_steps": summary.get("env_steps"),
+        "episodes": summary.get("episodes"),
+        "wall_s": summary.get("wall_s"),
+        "stopped": summary.get("stopped"),
+        "val/best_success_rate": (summary.get("best") or {}).get("success_rate"),
+        "val/best_steps_mean": (summary.get("best") or {}).get("steps_mean"),
+        "suite": suite.fingerprint(),
+        "dataset": config.train.dataset,
+        "machine": machine(),
+        "how": how,
+        "trial_wall_s": time.perf_counter() - start,
+        "settings": trial.settings,
+        **summarize(results),
+    }
     write_text(folder / TRIAL_FILE, json.dumps(record, indent=2) + "\n")
     return record
 
@@ -213,15 +242,18 @@ def _read(path: Path):
 
 # ----------------------------------------------------------------------------- the sweep
 
+
 def finished(trial: Trial, folder: Path) -> dict | None:
     """The trial's record when its folder holds a finished trial made with its settings; a
     finished trial made with other settings is a one-line error (never silently mixed)."""
     record = _read(folder / TRIAL_FILE)
     if record is None:
         return None
-    check(record.get("settings") == trial.settings,
-          f"trial {trial.name} in {str(folder)!r} was made with other settings ({_diff(record.get('settings'), trial.settings)}); "
-          "use the same settings to resume, or another --out")
+    check(
+        record.get("settings") == trial.settings,
+        f"trial {trial.name} in {str(folder)!r} was made with other settings ({_diff(record.get('settings'), trial.settings)}); "
+        "use the same settings to resume, or another --out",
+    )
     return record
 
 
@@ -231,8 +263,9 @@ def _diff(old, new) -> str:
     return ", ".join(f"{k} {old.get(k)!r} -> {new.get(k)!r}" for k in new if old.get(k) != new.get(k)) or "?"
 
 
-def reproduce(s: Settings, out: str | Path, address: str | None = None, resume: bool = False,
-              log=print) -> tuple[list[dict], list[str]]:
+def reproduce(
+    s: Settings, out: str | Path, address: str | None = None, resume: bool = False, log=print
+) -> tuple[list[dict], list[str]]:
     """Run the sweep into ``out`` (see the module docstring); returns (records in table order,
     one line per failed trial). Nothing runs for trials that are already finished."""
     check_settings(s)
@@ -244,8 +277,10 @@ def reproduce(s: Settings, out: str | Path, address: str | None = None, resume: 
     folders = {t.name: out / "trials" / t.name for t in trials}
     done = {t.name: r for t in trials if (r := finished(t, folders[t.name])) is not None}
     if not resume:
-        check(not done and not any(f.exists() for f in folders.values()),
-              f"{str(out)!r} already holds trials of a sweep; --resume keeps the finished ones, or use another --out")
+        check(
+            not done and not any(f.exists() for f in folders.values()),
+            f"{str(out)!r} already holds trials of a sweep; --resume keeps the finished ones, or use another --out",
+        )
     todo = [t for t in trials if t.name not in done]
     log(f"reproduce {s.table}: {len(trials)} trials, {len(done)} finished, {len(todo)} to run")
     failures: list[str] = []
@@ -271,25 +306,42 @@ def _run_on_ray(todo: list[Trial], folders: dict, out: Path, address: str | None
                 ray.init(address=address, log_to_driver=False, logging_level=logging.WARNING)
             else:
                 temp = tempfile.mkdtemp(prefix="plumetrace-ray-")
-                ray.init(num_cpus=os.cpu_count() or 1, include_dashboard=False, log_to_driver=False,
-                         logging_level=logging.WARNING, _temp_dir=temp)
+                ray.init(
+                    num_cpus=os.cpu_count() or 1,
+                    include_dashboard=False,
+                    log_to_driver=False,
+                    logging_level=logging.WARNING,
+                    _temp_dir=temp,
+                )
         except (ConnectionError, RuntimeError, ValueError) as exc:
             where = f"the Ray cluster at {address!r}" if address else "a local Ray"
             raise PlumetraceError(f"could not start or join {where}: {str(exc).splitlines()[0]}") from None
         finally:
             _restore_signals(saved, only=("SIGTERM",))
         started = True
-    log(f"ray: {ray.cluster_resources().get('CPU', 0):.0f} CPUs ({'cluster ' + address if address else 'local'}), "
-        f"ready in {time.perf_counter() - t0:.1f} s")
-    specs = {t.name: {"trial": {"name": t.name, "algo": t.algo, "seed": t.seed, "agents": t.agents,
-                                "settings": t.settings}, "folder": str(folders[t.name])} for t in todo}
+    log(
+        f"ray: {ray.cluster_resources().get('CPU', 0):.0f} CPUs ({'cluster ' + address if address else 'local'}), "
+        f"ready in {time.perf_counter() - t0:.1f} s"
+    )
+    specs = {
+        t.name: {
+            "trial": {"name": t.name, "algo": t.algo, "seed": t.seed, "agents": t.agents, "settings": t.settings},
+            "folder": str(folders[t.name]),
+        }
+        for t in todo
+    }
     try:
         tuner = tune.Tuner(
             tune.with_resources(tune.with_parameters(_trainable, specs=specs), {"cpu": 1}),
             param_space={"trial": tune.grid_search(list(specs))},
             tune_config=tune.TuneConfig(num_samples=1, reuse_actors=True),
-            run_config=tune.RunConfig(name=f"sweep-{int(time.time())}", storage_path=str(out / "ray"), verbose=0,
-                                      failure_config=tune.FailureConfig(max_failures=0)))
+            run_config=tune.RunConfig(
+                name=f"sweep-{int(time.time())}",
+                storage_path=str(out / "ray"),
+                verbose=0,
+                failure_config=tune.FailureConfig(max_failures=0),
+            ),
+        )
         grid = tuner.fit()
     finally:
         if started:
@@ -303,8 +355,10 @@ def _run_on_ray(todo: list[Trial], folders: dict, out: Path, address: str | None
             name = (result.config or {}).get("trial", "?")
             failures.append(f"trial {name} failed: {_last_line(result.error)}")
     now = sum((folders[t.name] / TRIAL_FILE).is_file() for t in todo)
-    log(f"ray: sweep ended after {time.perf_counter() - t0:.1f} s: {now} of {len(todo)} trials finished, "
-        f"{len(failures)} failed")
+    log(
+        f"ray: sweep ended after {time.perf_counter() - t0:.1f} s: {now} of {len(todo)} trials finished, "
+        f"{len(failures)} failed"
+    )
     return failures
 
 
@@ -343,8 +397,10 @@ def _check_reachable(address: str) -> None:
     try:
         socket.create_connection((m.group(1), int(m.group(2))), timeout=5).close()
     except OSError as exc:
-        raise PlumetraceError(f"--address {address!r}: no Ray cluster answers there ({exc.strerror or exc}); "
-                              "start one with `ray start --head`, or leave --address out for a local Ray") from None
+        raise PlumetraceError(
+            f"--address {address!r}: no Ray cluster answers there ({exc.strerror or exc}); "
+            "start one with `ray start --head`, or leave --address out for a local Ray"
+        ) from None
 
 
 def _trainable(config: dict, specs: dict) -> dict:

@@ -51,16 +51,18 @@ def columns(table: str, records: list[dict]) -> list[tuple[str, list[dict]]]:
     Table 2; N = 1..5 for Table 3."""
     if table == "table2":
         order = ("addrqn", "adrqn", "ddrqn", "drqn", "dqn")
-        return [(a.upper(), [r for r in records if r["algo"] == a]) for a in order
-                if any(r["algo"] == a for r in records)]
+        return [
+            (a.upper(), [r for r in records if r["algo"] == a]) for a in order if any(r["algo"] == a for r in records)
+        ]
     sizes = sorted({r["agents"] for r in records})
     return [(f"N = {n}", [r for r in records if r["agents"] == n]) for n in sizes]
 
 
 def best_trial(trials: list[dict]) -> dict:
     """The best seed: highest test success rate, then fewest mean steps (all episodes)."""
-    return min(trials, key=lambda r: (-(r.get("eval/success_rate") or 0.0), r.get("eval/steps_mean") or math.inf,
-                                      r["seed"]))
+    return min(
+        trials, key=lambda r: (-(r.get("eval/success_rate") or 0.0), r.get("eval/steps_mean") or math.inf, r["seed"])
+    )
 
 
 def _number(value, fmt: str) -> str:
@@ -91,10 +93,17 @@ def _paper(value, fmt: str) -> str:
     return f"{100 * value:.2f}%" if fmt == "pct" else f"{value:.2f}"
 
 
-BOUNDS = {"eval/success_rate": (0.0, 1.0), "eval/visited_share": (0.0, 1.0), "eval/found_mean": (0.0, math.inf),
-          "eval/steps_success_mean": (0.0, math.inf), "eval/steps_mean": (0.0, math.inf),
-          "eval/oracle_ratio": (0.0, math.inf), "wall_s": (0.0, math.inf), "updates": (0.0, math.inf),
-          "env_steps": (0.0, math.inf)}
+BOUNDS = {
+    "eval/success_rate": (0.0, 1.0),
+    "eval/visited_share": (0.0, 1.0),
+    "eval/found_mean": (0.0, math.inf),
+    "eval/steps_success_mean": (0.0, math.inf),
+    "eval/steps_mean": (0.0, math.inf),
+    "eval/oracle_ratio": (0.0, math.inf),
+    "wall_s": (0.0, math.inf),
+    "updates": (0.0, math.inf),
+    "env_steps": (0.0, math.inf),
+}
 """The range a metric can take: its t interval is clipped to it in the table (said in the note)."""
 
 
@@ -148,17 +157,27 @@ def table_markdown(settings: dict, records: list[dict], searchers: list[dict] = 
     table = settings["table"]
     cols = columns(table, records)
     header = ["Metric"] + [label for label, _ in cols] + [r["policy"] for r in searchers]
-    lines = [f"# {'Table 2: the learners' if table == 'table2' else 'Table 3: ADDRQN by swarm size'} "
-             f"(preset {settings['preset']}, {settings['seeds']} seeds)", "",
-             "| " + " | ".join(header) + " |", "|" + "|".join(["---"] + ["---:"] * (len(header) - 1)) + "|"]
-    paper_of = (lambda label, trials: PAPER_TABLE2.get(trials[0]["algo"])) if table == "table2" else \
-        (lambda label, trials: PAPER_TABLE3.get(trials[0]["agents"]))
+    lines = [
+        f"# {'Table 2: the learners' if table == 'table2' else 'Table 3: ADDRQN by swarm size'} "
+        f"(preset {settings['preset']}, {settings['seeds']} seeds)",
+        "",
+        "| " + " | ".join(header) + " |",
+        "|" + "|".join(["---"] + ["---:"] * (len(header) - 1)) + "|",
+    ]
+    paper_of = (
+        (lambda label, trials: PAPER_TABLE2.get(trials[0]["algo"]))
+        if table == "table2"
+        else (lambda label, trials: PAPER_TABLE3.get(trials[0]["agents"]))
+    )
     for key, label, fmt, paper_key in ROWS:
         cells = [learner_cell(trials, key, fmt, paper_of(lab, trials), paper_key) for lab, trials in cols]
         cells += [searcher_cell(r, key, fmt, PAPER_TABLE2.get(r["policy"]), paper_key) for r in searchers]
         lines.append("| " + " | ".join([label] + cells) + " |")
-    lines.append("| Seeds (best) | " + " | ".join(
-        [f"{len(trials)} (s{best_trial(trials)['seed']})" for _, trials in cols] + ["-"] * len(searchers)) + " |")
+    lines.append(
+        "| Seeds (best) | "
+        + " | ".join([f"{len(trials)} (s{best_trial(trials)['seed']})" for _, trials in cols] + ["-"] * len(searchers))
+        + " |"
+    )
     lines += ["", note(settings, records, searchers)]
     return "\n".join(lines) + "\n"
 
@@ -168,35 +187,47 @@ def note(settings: dict, records: list[dict], searchers) -> str:
     first = records[0] if records else {}
     budget = settings.get("budget_s")
     updates = settings.get("budget_updates")
-    budgets = ([] if budget is None and updates is not None else
-               ["the preset's wall-time budget" if budget is None else f"{budget:g} s"])
+    budgets = (
+        []
+        if budget is None and updates is not None
+        else ["the preset's wall-time budget" if budget is None else f"{budget:g} s"]
+    )
     budgets += [] if updates is None else [f"{updates:,} updates"]
     demos = sorted({r.get("demo_episodes", 0) for r in records})
-    text = (f"Each learner cell: the mean over seeds with its 95 % Student t interval over seeds "
-            f"(mean ± t(0.975, n-1) · s/√n, clipped to the metric's possible range, e.g. 0-100 % for success; none with one seed) · best = the value of the best seed (highest test "
-            f"success, then fewest mean steps; the paper reports its best model) · paper = the paper's "
-            f"Table {2 if settings['table'] == 'table2' else 3} (its own 10,000-episode suite and machine; its "
-            f"'Avg Epochs' is our reading over successful episodes, docs/evaluation.md; its training time is in "
-            f"days). Test suite{'s' if len(suites) > 1 else ''} {', '.join(suites)}: "
-            f"{settings['test_episodes']} episodes from the test split, seed {0}, cap 1000 steps; dataset "
-            f"{first.get('dataset', '?')}. Training: preset {settings['preset']}, "
-            f"{' or '.join(budgets)} per trial"
-            f"{', settings ' + ' '.join(settings['overrides']) if settings.get('overrides') else ''}; "
-            f"machine {first.get('machine', '?')}.")
+    text = (
+        f"Each learner cell: the mean over seeds with its 95 % Student t interval over seeds "
+        f"(mean ± t(0.975, n-1) · s/√n, clipped to the metric's possible range, e.g. 0-100 % for success; none with one seed) · best = the value of the best seed (highest test "
+        f"success, then fewest mean steps; the paper reports its best model) · paper = the paper's "
+        f"Table {2 if settings['table'] == 'table2' else 3} (its own 10,000-episode suite and machine; its "
+        f"'Avg Epochs' is our reading over successful episodes, docs/evaluation.md; its training time is in "
+        f"days). Test suite{'s' if len(suites) > 1 else ''} {', '.join(suites)}: "
+        f"{settings['test_episodes']} episodes from the test split, seed {0}, cap 1000 steps; dataset "
+        f"{first.get('dataset', '?')}. Training: preset {settings['preset']}, "
+        f"{' or '.join(budgets)} per trial"
+        f"{', settings ' + ' '.join(settings['overrides']) if settings.get('overrides') else ''}; "
+        f"machine {first.get('machine', '?')}."
+    )
     if demos == [0]:
-        text += (" Teacher: none (train.demo_episodes = 0): pure Q-learning, the paper's model-free setting, "
-                 "so this table is given once.")
+        text += (
+            " Teacher: none (train.demo_episodes = 0): pure Q-learning, the paper's model-free setting, "
+            "so this table is given once."
+        )
     else:
-        text += (f" Teacher: this preset learns from a searcher's demonstrations (train.demo_episodes = "
-                 f"{', '.join(map(str, demos))}); the paper's claim is about model-free learning: rerun with "
-                 "--set train.demo_episodes=0 into another --out for the table without the teacher.")
+        text += (
+            f" Teacher: this preset learns from a searcher's demonstrations (train.demo_episodes = "
+            f"{', '.join(map(str, demos))}); the paper's claim is about model-free learning: rerun with "
+            "--set train.demo_episodes=0 into another --out for the table without the teacher."
+        )
     if searchers:
-        text += (" Searcher columns: one run each on the same suite (stored in benchmarks/results; their success "
-                 "interval is Wilson's over episodes).")
+        text += (
+            " Searcher columns: one run each on the same suite (stored in benchmarks/results; their success "
+            "interval is Wilson's over episodes)."
+        )
     return text
 
 
 # ----------------------------------------------------------------------------- the figure
+
 
 def read_metrics(path: Path) -> dict[str, list]:
     """Columns of a run's metrics.csv as float lists (empty cells are NaN)."""
@@ -231,8 +262,9 @@ def learning_curves(table: str, records: list[dict], trials_dir: Path, path: Pat
         curves[label] = runs
     if not any(curves.values()):
         return None
-    if not any(any(not math.isnan(v) for v in run.get("val/success_rate", [])) for runs in curves.values()
-               for run in runs):
+    if not any(
+        any(not math.isnan(v) for v in run.get("val/success_rate", [])) for runs in curves.values() for run in runs
+    ):
         use_val = False
     ykey = "val/success_rate" if use_val else "train/success"
     fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)

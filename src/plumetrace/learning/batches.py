@@ -34,7 +34,7 @@ class SequenceBatch:
     next_mask: torch.Tensor
     """(N, B, L, 6) bool: legal moves in the state after each transition."""
 
-    def to(self, device) -> "SequenceBatch":
+    def to(self, device) -> SequenceBatch:
         """The same batch on ``device``."""
         return SequenceBatch(**{f.name: getattr(self, f.name).to(device, non_blocking=True) for f in fields(self)})
 
@@ -73,11 +73,15 @@ class RolloutBatch:
         """(E, T, N, 6) legal moves at the input after each step."""
         return self.mask[:, 1:]
 
-    def rows(self, idx: torch.Tensor) -> "RolloutBatch":
+    def rows(self, idx: torch.Tensor) -> RolloutBatch:
         """The env rows ``idx`` (a minibatch); the recurrent states hold the rows on axis 1."""
-        return RolloutBatch(**{f.name: getattr(self, f.name)[:, idx] if f.name in ("h0", "c0")
-                               else getattr(self, f.name)[idx] for f in fields(self)})
+        return RolloutBatch(
+            **{
+                f.name: getattr(self, f.name)[:, idx] if f.name in ("h0", "c0") else getattr(self, f.name)[idx]
+                for f in fields(self)
+            }
+        )
 
-    def to(self, device) -> "RolloutBatch":
+    def to(self, device) -> RolloutBatch:
         """The same batch on ``device``."""
         return RolloutBatch(**{f.name: getattr(self, f.name).to(device) for f in fields(self)})

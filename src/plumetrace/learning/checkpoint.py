@@ -27,14 +27,29 @@ def _save(obj, path: Path) -> Path:
     return Path(path)
 
 
-def save_model(path, state_dict: dict, learner: dict, n_agents: int, n_features: int, found_count: bool,
-               grid_shape, features: FeatureSpec | None = None, extra: dict | None = None) -> Path:
+def save_model(
+    path,
+    state_dict: dict,
+    learner: dict,
+    n_agents: int,
+    n_features: int,
+    found_count: bool,
+    grid_shape,
+    features: FeatureSpec | None = None,
+    extra: dict | None = None,
+) -> Path:
     """Write a model file (see the module docstring)."""
-    obj = {"format": MODEL_FORMAT, "version": VERSION,
-           "state_dict": {k: v.detach().clone() for k, v in state_dict.items()},
-           "learner": dict(learner), "n_agents": int(n_agents), "n_features": int(n_features),
-           "found_count": bool(found_count), "grid_shape": [int(g) for g in grid_shape],
-           "extra": extra or {}}
+    obj = {
+        "format": MODEL_FORMAT,
+        "version": VERSION,
+        "state_dict": {k: v.detach().clone() for k, v in state_dict.items()},
+        "learner": dict(learner),
+        "n_agents": int(n_agents),
+        "n_features": int(n_features),
+        "found_count": bool(found_count),
+        "grid_shape": [int(g) for g in grid_shape],
+        "extra": extra or {},
+    }
     if features is not None:
         obj["features"] = features.to_dict()
     return _save(obj, path)
@@ -47,10 +62,16 @@ def load_model(path) -> dict:
     try:
         obj = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # noqa: BLE001 - any unreadable file gets the same one-line answer
-        raise PlumetraceError(f"file {str(path)!r} is not a plumetrace model file or is damaged "
-                              f"({type(exc).__name__}; a run's model files are best.pt and final.pt)") from None
-    check(isinstance(obj, dict) and obj.get("format") == MODEL_FORMAT,
-          f"file {str(path)!r} is not a plumetrace model file (a run checkpoint? use best.pt or final.pt)")
-    check(obj.get("version") == VERSION,
-          f"model file {str(path)!r} has version {obj.get('version')!r}; this plumetrace reads {VERSION}")
+        raise PlumetraceError(
+            f"file {str(path)!r} is not a plumetrace model file or is damaged "
+            f"({type(exc).__name__}; a run's model files are best.pt and final.pt)"
+        ) from None
+    check(
+        isinstance(obj, dict) and obj.get("format") == MODEL_FORMAT,
+        f"file {str(path)!r} is not a plumetrace model file (a run checkpoint? use best.pt or final.pt)",
+    )
+    check(
+        obj.get("version") == VERSION,
+        f"model file {str(path)!r} has version {obj.get('version')!r}; this plumetrace reads {VERSION}",
+    )
     return obj

@@ -82,15 +82,19 @@ class LearnerConfig:
         for name in ("hidden", "embed", "action_embed", "batch_size", "seq_len", "n_step", "visit_reach"):
             value = getattr(self, name)
             check(isinstance(value, int) and value >= 1, f"learner {name}={value!r} must be an integer >= 1")
-        check(isinstance(self.burn_in, int) and self.burn_in >= 0,
-              f"learner burn_in={self.burn_in!r} must be an integer >= 0")
+        check(
+            isinstance(self.burn_in, int) and self.burn_in >= 0,
+            f"learner burn_in={self.burn_in!r} must be an integer >= 0",
+        )
         check(math.isfinite(self.lr) and self.lr > 0, f"learner lr={self.lr!r} must be > 0")
         check(0 <= self.gamma <= 1, f"learner gamma={self.gamma!r} must be in [0, 1]")
         check(0 < self.tau <= 1, f"learner tau={self.tau!r} must be in (0, 1]")
         check(self.loss in LOSSES, f"learner loss={self.loss!r} is not one of {', '.join(LOSSES)}")
         check(self.grad_clip >= 0, f"learner grad_clip={self.grad_clip!r} must be >= 0")
         check(0 <= self.lam <= 1, f"learner lam={self.lam!r} must be in [0, 1]")
-        check(math.isfinite(self.reward_scale) and self.reward_scale > 0,
-              f"learner reward_scale={self.reward_scale!r} must be > 0")
+        check(
+            math.isfinite(self.reward_scale) and self.reward_scale > 0,
+            f"learner reward_scale={self.reward_scale!r} must be > 0",
+        )
         check(self.visit_features or not self.visit_global, "learner visit_global=true needs visit_features=true")
         check(self.shared or not self.teammates, "learner teammates=true needs shared=true (one network for all)")

@@ -30,8 +30,9 @@ class WindFrame:
         self.grid_shape = (ny, nx, nz) if self.turns % 2 else (nx, ny, nz)
         # frame move m' -> world move R(+theta) m'; world cell -> frame cell by R(-theta)
         world_moves = _turn(MOVES, self.turns)
-        self.world_action = np.array([int(np.flatnonzero((MOVES == m).all(axis=1))[0]) for m in world_moves],
-                                     dtype=np.int64)
+        self.world_action = np.array(
+            [int(np.flatnonzero((MOVES == m).all(axis=1))[0]) for m in world_moves], dtype=np.int64
+        )
         """(6,) the world action of each frame action."""
 
     @property
@@ -77,4 +78,3 @@ def _turn(xy: np.ndarray, turns: int) -> np.ndarray:
     out = np.array(xy, copy=True)
     out[..., 0], out[..., 1] = x, y
     return out
-

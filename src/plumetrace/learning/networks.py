@@ -80,9 +80,20 @@ def _layer_norm(x: torch.Tensor, gain: torch.Tensor, bias: torch.Tensor) -> torc
 class QNetwork(nn.Module):
     """N stacked (or shared) per-agent Q-networks over the joint observation (module docstring)."""
 
-    def __init__(self, n_agents: int, n_features: int, hidden: int, embed: int, action_embed: int,
-                 recurrent: bool, action_input: bool, seed: int = 0, shared: bool = False,
-                 layer_norm: bool = False, teammates=None):
+    def __init__(
+        self,
+        n_agents: int,
+        n_features: int,
+        hidden: int,
+        embed: int,
+        action_embed: int,
+        recurrent: bool,
+        action_input: bool,
+        seed: int = 0,
+        shared: bool = False,
+        layer_norm: bool = False,
+        teammates=None,
+    ):
         super().__init__()
         self.n_agents, self.hidden = n_agents, hidden
         self.recurrent, self.action_input = recurrent, action_input
@@ -90,8 +101,10 @@ class QNetwork(nn.Module):
         self.teammates = teammates
         if teammates is not None:
             check(shared, "the teammate encoder needs shared weights (learner shared=true)")
-            check(teammates.blocks.shape[0] == n_agents,
-                  f"the team layout has {teammates.blocks.shape[0]} drones, the network {n_agents}")
+            check(
+                teammates.blocks.shape[0] == n_agents,
+                f"the team layout has {teammates.blocks.shape[0]} drones, the network {n_agents}",
+            )
             # not saved: the weights are the same for every team size, the columns are not
             self.register_buffer("blocks", torch.from_numpy(teammates.blocks), persistent=False)
             self.register_buffer("swarm_columns", torch.from_numpy(teammates.swarm_columns), persistent=False)
@@ -116,10 +129,12 @@ class QNetwork(nn.Module):
                 self.act_emb = nn.Parameter(torch.randn(k, N_ACTIONS + 1, action_embed) * 0.5)
                 width += action_embed
             if layer_norm:
-                self.ln_in = nn.ParameterList([nn.Parameter(torch.ones(k, 1, embed)),
-                                               nn.Parameter(torch.zeros(k, 1, embed))])
-                self.ln_out = nn.ParameterList([nn.Parameter(torch.ones(k, 1, hidden)),
-                                                nn.Parameter(torch.zeros(k, 1, hidden))])
+                self.ln_in = nn.ParameterList(
+                    [nn.Parameter(torch.ones(k, 1, embed)), nn.Parameter(torch.zeros(k, 1, embed))]
+                )
+                self.ln_out = nn.ParameterList(
+                    [nn.Parameter(torch.ones(k, 1, hidden)), nn.Parameter(torch.zeros(k, 1, hidden))]
+                )
             if recurrent:
                 self.lstms = nn.ModuleList(nn.LSTM(width, hidden, batch_first=True) for _ in range(k))
             else:
@@ -158,8 +173,13 @@ class QNetwork(nn.Module):
         weight = mate.to(x.dtype).unsqueeze(-1)  # (N, ..., N, 1)
         count = weight.sum(dim=-2)  # (N, ..., 1) live teammates
         per = 1.0 / count.clamp(min=1.0)
-        pair = torch.relu(_dense(torch.cat([blocks, own.unsqueeze(-2).expand_as(blocks)], dim=-1),
-                                 self._w(self.pair_w), self._w(self.pair_b)))
+        pair = torch.relu(
+            _dense(
+                torch.cat([blocks, own.unsqueeze(-2).expand_as(blocks)], dim=-1),
+                self._w(self.pair_w),
+                self._w(self.pair_b),
+            )
+        )
         z = _dense(torch.cat([own, x[..., self.swarm_columns]], dim=-1), self._w(self.obs_w), self._w(self.obs_b))
         z = z + _linear((blocks * weight).sum(dim=-2) * per, self._w(self.mate_w))
         z = z + _linear((pair * weight).sum(dim=-2) * per, self._w(self.mix_w))
@@ -188,12 +208,13 @@ class QNetwork(nn.Module):
             state = self.initial_state(x.shape[1])
         if self.shared:  # every agent's rows through the one LSTM in one call
             N, B, T, W = z.shape
-            y, (h, c) = self.lstms[0](z.reshape(N * B, T, W), (state[0].reshape(1, N * B, -1),
-                                                                 state[1].reshape(1, N * B, -1)))
+            y, (h, c) = self.lstms[0](
+                z.reshape(N * B, T, W), (state[0].reshape(1, N * B, -1), state[1].reshape(1, N * B, -1))
+            )
             return self.head(y.reshape(N, B, T, -1)), (h.reshape(N, B, -1), c.reshape(N, B, -1))
         outs, hs, cs = [], [], []
         for i, lstm in enumerate(self.lstms):
-            y, (h, c) = lstm(z[i], (state[0][i: i + 1], state[1][i: i + 1]))
+            y, (h, c) = lstm(z[i], (state[0][i : i + 1], state[1][i : i + 1]))
             outs.append(y)
             hs.append(h)
             cs.append(c)
@@ -232,8 +253,9 @@ class QNetwork(nn.Module):
         """One LSTM step of every agent: z (N, B, W) -> (h, c), each (N, B, H)."""
         if self.shared:
             N, B, W = z.shape
-            h, c = self._cell(self.lstms[0], z.reshape(N * B, W), state[0].reshape(N * B, -1),
-                              state[1].reshape(N * B, -1))
+            h, c = self._cell(
+                self.lstms[0], z.reshape(N * B, W), state[0].reshape(N * B, -1), state[1].reshape(N * B, -1)
+            )
             return h.reshape(N, B, -1), c.reshape(N, B, -1)
         hs, cs = zip(*(self._cell(lstm, z[i], state[0][i], state[1][i]) for i, lstm in enumerate(self.lstms)))
         return torch.stack(hs), torch.stack(cs)

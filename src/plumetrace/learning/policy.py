@@ -60,19 +60,27 @@ class QMemory:
 class QPolicy:
     """Epsilon-greedy joint action from N stacked per-agent Q-networks."""
 
-    def __init__(self, network: QNetwork, task: TaskInfo, features: FeatureSpec, mask_invalid: bool = False,
-                 epsilon: float = 0.0, rng: np.random.Generator | None = None, explore_repeat: int = 1,
-                 novelty: float = 0.0):
-        check(network.n_agents == task.n_agents,
-              f"the model has {network.n_agents} agents, the task {task.n_agents}")
+    def __init__(
+        self,
+        network: QNetwork,
+        task: TaskInfo,
+        features: FeatureSpec,
+        mask_invalid: bool = False,
+        epsilon: float = 0.0,
+        rng: np.random.Generator | None = None,
+        explore_repeat: int = 1,
+        novelty: float = 0.0,
+    ):
+        check(network.n_agents == task.n_agents, f"the model has {network.n_agents} agents, the task {task.n_agents}")
         self.network, self.task = network, task
         self.features, self.mask_invalid = features, bool(mask_invalid)
         self.epsilon = float(epsilon)
         self.explore_repeat = int(explore_repeat)
         self.novelty = float(novelty)
         check(self.novelty >= 0 and np.isfinite(self.novelty), f"novelty {novelty!r} must be a number >= 0")
-        check(self.novelty == 0 or features.visits,
-              "novelty needs a model with visit features (learner.visit_features)")
+        check(
+            self.novelty == 0 or features.visits, "novelty needs a model with visit features (learner.visit_features)"
+        )
         self._near = []  # with novelty: the visit_near columns of the features, drone by drone
         if self.novelty:
             names = features.names(task.n_agents)
@@ -95,9 +103,15 @@ class QPolicy:
     def select_rows(self, state: QMemory, keep: np.ndarray) -> QMemory:
         """The memory of the rows ``keep`` only, in order (the runner drops finished episodes)."""
         idx = torch.from_numpy(np.asarray(keep, dtype=np.int64)).to(state.h.device)
-        pick = (lambda a: None if a is None else a[keep])
-        return QMemory(state.h[:, idx], state.c[:, idx], state.prev_action[keep], pick(state.hold),
-                       pick(state.prev_obs), pick(state.visited))
+        pick = lambda a: None if a is None else a[keep]
+        return QMemory(
+            state.h[:, idx],
+            state.c[:, idx],
+            state.prev_action[keep],
+            pick(state.hold),
+            pick(state.prev_obs),
+            pick(state.visited),
+        )
 
     def inputs(self, observation: np.ndarray, memory: QMemory, episode_start: np.ndarray, env_state=None):
         """Network input and legal-move masks, both in the learner's frame: features (E, F)
@@ -120,8 +134,14 @@ class QPolicy:
         visits = None
         if spec.visits:
             _, cells = split_observation(observation, n)
-            visits = neighbour_visits(self._visited(memory, first, cells), cells, self.task.grid_shape,
-                                      self.frame.world_action, spec.visit_reach, spec.visit_global)
+            visits = neighbour_visits(
+                self._visited(memory, first, cells),
+                cells,
+                self.task.grid_shape,
+                self.frame.world_action,
+                spec.visit_reach,
+                spec.visit_global,
+            )
         framed = self.frame.observation(observation, n)
         features = spec.scale(framed, n, self.frame.grid_shape, self.task.n_sources, found, previous, first, visits)
         return features, action_masks(framed, n, self.frame.grid_shape)
@@ -139,8 +159,9 @@ class QPolicy:
         """The memory's observation history moved on past ``observation`` (no network call)."""
         visited = None
         if self.features.visits:
-            visited = self._visited(memory, np.asarray(episode_start, dtype=bool),
-                                    split_observation(observation, self.task.n_agents)[1])
+            visited = self._visited(
+                memory, np.asarray(episode_start, dtype=bool), split_observation(observation, self.task.n_agents)[1]
+            )
         return QMemory(memory.h, memory.c, memory.prev_action, memory.hold, observation, visited)
 
     def act(self, observation: np.ndarray, state: QMemory, episode_start: np.ndarray, env_state=None):
@@ -149,27 +170,41 @@ class QPolicy:
         return self.frame.to_world(actions), state
 
     @torch.no_grad()
-    def act_features(self, features: np.ndarray, masks: np.ndarray, state: QMemory, episode_start: np.ndarray,
-                     observation: np.ndarray | None = None, with_q: bool = False):
+    def act_features(
+        self,
+        features: np.ndarray,
+        masks: np.ndarray,
+        state: QMemory,
+        episode_start: np.ndarray,
+        observation: np.ndarray | None = None,
+        with_q: bool = False,
+    ):
         """Frame actions (E, N) for already prepared ``inputs`` and the new memory; the raw
         ``observation`` is kept as the next step's previous one (delta features). With
         ``with_q`` also the greedy Q-values (E, N, 6) float32, illegal moves at NEG when masked."""
         start = np.asarray(episode_start, dtype=bool)
         state = _restarted(state, start)
         q, (h, c) = self._q(features, masks, state)
-        actions = q.argmax(axis=-1) if not self.novelty else novel_greedy(
-            q, features[:, self._near].reshape(q.shape) > 0.5, masks, self.novelty)
+        actions = (
+            q.argmax(axis=-1)
+            if not self.novelty
+            else novel_greedy(q, features[:, self._near].reshape(q.shape) > 0.5, masks, self.novelty)
+        )
         hold = np.zeros_like(actions) if state.hold is None else np.where(start[:, None], 0, state.hold)
         if self.epsilon > 0:
             actions, hold = self._explore(actions, masks, state.prev_action, hold)
         actions = actions.astype(np.int64)
-        memory = self.advance(QMemory(h, c, actions.copy(), hold, state.prev_obs, state.visited), observation, start) \
-            if observation is not None else QMemory(h, c, actions.copy(), hold)
+        memory = (
+            self.advance(QMemory(h, c, actions.copy(), hold, state.prev_obs, state.visited), observation, start)
+            if observation is not None
+            else QMemory(h, c, actions.copy(), hold)
+        )
         return (actions, q, memory) if with_q else (actions, memory)
 
     @torch.no_grad()
-    def q_values(self, features: np.ndarray, masks: np.ndarray, state: QMemory,
-                 episode_start: np.ndarray | None = None) -> np.ndarray:
+    def q_values(
+        self, features: np.ndarray, masks: np.ndarray, state: QMemory, episode_start: np.ndarray | None = None
+    ) -> np.ndarray:
         """Greedy Q-values (E, N, 6) of prepared inputs, the memory left as it was: the bootstrap
         values of a state no action is taken in yet (a truncated episode's last state, the state
         a rollout stops in)."""
@@ -224,12 +259,24 @@ def _restarted(state: QMemory, start: np.ndarray) -> QMemory:
     if not start.any():
         return state
     keep = torch.from_numpy(~start).float().view(1, -1, 1).to(state.h.device)
-    return QMemory(state.h * keep, state.c * keep, np.where(start[:, None], NO_ACTION, state.prev_action),
-                   state.hold, state.prev_obs, state.visited)
+    return QMemory(
+        state.h * keep,
+        state.c * keep,
+        np.where(start[:, None], NO_ACTION, state.prev_action),
+        state.hold,
+        state.prev_obs,
+        state.visited,
+    )
 
 
-def load_policy(path, task: TaskInfo, rng: np.random.Generator | None = None, epsilon: float = 0.0,
-                threads: int | None = 1, novelty: float = 0.0) -> QPolicy:
+def load_policy(
+    path,
+    task: TaskInfo,
+    rng: np.random.Generator | None = None,
+    epsilon: float = 0.0,
+    threads: int | None = 1,
+    novelty: float = 0.0,
+) -> QPolicy:
     """The greedy (or epsilon-greedy) Policy of a model file written by the trainer; with
     ``novelty`` > 0, greedy with the loop-breaking rule of ``novel_greedy``.
 
@@ -243,11 +290,15 @@ def load_policy(path, task: TaskInfo, rng: np.random.Generator | None = None, ep
 
     model = load_model(path)
     learner, features = saved_learner(model), saved_features(model)
-    check(int(model["n_agents"]) == task.n_agents or learner.teammates,
-          f"model {str(path)!r} was trained for {model['n_agents']} agents; the task has {task.n_agents} "
-          f"(only a model with the teammate encoder acts for another team size)")
-    check(tuple(model["grid_shape"]) == tuple(task.grid_shape),
-          f"model {str(path)!r} was trained on grid {tuple(model['grid_shape'])}; the task's is {task.grid_shape}")
+    check(
+        int(model["n_agents"]) == task.n_agents or learner.teammates,
+        f"model {str(path)!r} was trained for {model['n_agents']} agents; the task has {task.n_agents} "
+        f"(only a model with the teammate encoder acts for another team size)",
+    )
+    check(
+        tuple(model["grid_shape"]) == tuple(task.grid_shape),
+        f"model {str(path)!r} was trained on grid {tuple(model['grid_shape'])}; the task's is {task.grid_shape}",
+    )
     columns = features.names(task.n_agents)
     network = make_network(learner, task.n_agents, len(columns), columns=columns)
     network.load_state_dict(model["state_dict"])

@@ -35,8 +35,11 @@ def packaged_models() -> dict[str, Path]:
 def pretrained_model(name: str = DEFAULT_MODEL) -> Path:
     """The model file of the packaged model ``name``; unknown names list the installed ones."""
     models = packaged_models()
-    check(name in models, f"pretrained model {name!r} is not installed (installed: "
-                          f"{', '.join(models) or 'none'}; looked in {str(models_folder())!r})")
+    check(
+        name in models,
+        f"pretrained model {name!r} is not installed (installed: "
+        f"{', '.join(models) or 'none'}; looked in {str(models_folder())!r})",
+    )
     return models[name]
 
 

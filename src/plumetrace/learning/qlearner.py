@@ -41,8 +41,15 @@ def epsilon_at(episode: float, explore_episodes: int, eps_max: float, eps_min: f
 class QLearner:
     """Online and target networks of every agent, and their optimiser."""
 
-    def __init__(self, config: LearnerConfig, n_agents: int, n_features: int, seed: int = 0,
-                 device: str = "cpu", columns: list[str] | None = None):
+    def __init__(
+        self,
+        config: LearnerConfig,
+        n_agents: int,
+        n_features: int,
+        seed: int = 0,
+        device: str = "cpu",
+        columns: list[str] | None = None,
+    ):
         self.config = config
         self.device = torch.device(device)
         self.online = make_network(config, n_agents, n_features, seed, columns).to(self.device)
@@ -68,8 +75,11 @@ class QLearner:
             state = self._widened_team_state(state, theirs, path)
         elif theirs != columns and int(model["n_agents"]) == self.online.n_agents:
             missing = [name for name in theirs if name not in columns]
-            check(not missing, f"train init_from={str(path)!r}: the model reads inputs this run does not have "
-                               f"({', '.join(missing[:4])}{', ...' if len(missing) > 4 else ''})")
+            check(
+                not missing,
+                f"train init_from={str(path)!r}: the model reads inputs this run does not have "
+                f"({', '.join(missing[:4])}{', ...' if len(missing) > 4 else ''})",
+            )
             old = state["obs_w"]  # (k, F_theirs, embed)
             wide = old.new_zeros(old.shape[0], len(columns), old.shape[2])
             wide[:, [columns.index(name) for name in theirs]] = old
@@ -78,8 +88,10 @@ class QLearner:
             self.online.load_state_dict(state)
         except RuntimeError as exc:
             first = str(exc).splitlines()[0].rstrip(":. ")
-            raise PlumetraceError(f"train init_from={str(path)!r}: its network does not fit this run's "
-                                  f"({first}; the agents, features and learner sizes must match)") from None
+            raise PlumetraceError(
+                f"train init_from={str(path)!r}: its network does not fit this run's "
+                f"({first}; the agents, features and learner sizes must match)"
+            ) from None
         self.target.load_state_dict(state)
 
     def _widened_team_state(self, state: dict, theirs: list[str], path) -> dict:
@@ -87,8 +99,10 @@ class QLearner:
         was trained with keep their rows, new ones (e.g. visit_global) start at zero."""
         ours, old = self.online.teammates, team_layout(theirs, 1)
         missing = [k for k in old.keys + old.swarm if k not in ours.keys + ours.swarm]
-        check(not missing, f"train init_from={str(path)!r}: the model reads inputs this run does not have "
-                           f"({', '.join(missing[:4])})")
+        check(
+            not missing,
+            f"train init_from={str(path)!r}: the model reads inputs this run does not have ({', '.join(missing[:4])})",
+        )
         if (old.keys, old.swarm) == (ours.keys, ours.swarm):
             return state
 
@@ -100,16 +114,19 @@ class QLearner:
         state["obs_w"] = widen(state["obs_w"], old.keys + old.swarm, ours.keys + ours.swarm)
         state["mate_w"] = widen(state["mate_w"], old.keys, ours.keys)
         pair = tuple(f"mate.{k}" for k in old.keys) + tuple(f"own.{k}" for k in old.keys)
-        state["pair_w"] = widen(state["pair_w"], pair, tuple(f"mate.{k}" for k in ours.keys)
-                                + tuple(f"own.{k}" for k in ours.keys))
+        state["pair_w"] = widen(
+            state["pair_w"], pair, tuple(f"mate.{k}" for k in ours.keys) + tuple(f"own.{k}" for k in ours.keys)
+        )
         return state
 
     def _team_state(self, state: dict, theirs: list[str], path) -> dict:
         """A teammate encoder's weights that act as agent 0 of a shared joint-input model did: its
         own block and swarm columns from agent 0's, the teammates' mean from the sum of the others'
         (exact for two drones), the agent index folded into the bias, the new terms at zero."""
-        check(state["obs_w"].shape[0] == 1 and "agent_emb" in state,
-              f"train init_from={str(path)!r}: a teammate encoder starts only from a shared network")
+        check(
+            state["obs_w"].shape[0] == 1 and "agent_emb" in state,
+            f"train init_from={str(path)!r}: a teammate encoder starts only from a shared network",
+        )
         team, old = self.online.teammates, state.pop("obs_w")[0]  # (F_theirs, embed)
         source = team_layout(theirs, len(state["agent_emb"]))
         zero = old.new_zeros(old.shape[1])
@@ -120,8 +137,9 @@ class QLearner:
         swarm = {name: old[i] for name, i in zip(source.swarm, source.swarm_columns)}
         own = [row(0, k) for k in team.keys] + [swarm.get(name, zero) for name in team.swarm]
         state["obs_w"] = torch.stack(own)[None]
-        state["mate_w"] = torch.stack([sum((row(j, k) for j in range(1, len(source.blocks))), zero)
-                                       for k in team.keys])[None]
+        state["mate_w"] = torch.stack(
+            [sum((row(j, k) for j in range(1, len(source.blocks))), zero) for k in team.keys]
+        )[None]
         state["obs_b"] = state["obs_b"] + state.pop("agent_emb")[0]
         fresh = self.online.state_dict()
         for name in ("pair_w", "pair_b"):
@@ -140,12 +158,12 @@ class QLearner:
             q_tgt, _ = self.target(batch.obs, batch.prev_action)
             mask = batch.next_mask if cfg.mask_invalid else None
             values = bootstrap_values(q_all[:, :, 1:].detach(), q_tgt[:, :, 1:], cfg.double, mask)
-            y = n_step_targets(batch.reward * cfg.reward_scale, batch.terminated, batch.end, batch.valid, values,
-                               cfg.gamma, cfg.n_step)
+            y = n_step_targets(
+                batch.reward * cfg.reward_scale, batch.terminated, batch.end, batch.valid, values, cfg.gamma, cfg.n_step
+            )
         m = batch.loss_mask.float()
         err = q_sa - y
-        per = err.pow(2) if cfg.loss == "mse" else torch.nn.functional.huber_loss(
-            q_sa, y, reduction="none", delta=1.0)
+        per = err.pow(2) if cfg.loss == "mse" else torch.nn.functional.huber_loss(q_sa, y, reduction="none", delta=1.0)
         per_agent = (per * m).sum(dim=(1, 2)) / m.sum(dim=(1, 2)).clamp(min=1.0)
         loss = per_agent.sum()
         self.optimizer.zero_grad(set_to_none=True)
@@ -156,8 +174,11 @@ class QLearner:
         self.soft_update()
         self.n_updates += 1
         count = m.sum().clamp(min=1.0)
-        return {"loss": float(per_agent.detach().mean()), "q_mean": float((q_sa.detach() * m).sum() / count),
-                "td_abs": float((err.detach().abs() * m).sum() / count)}
+        return {
+            "loss": float(per_agent.detach().mean()),
+            "q_mean": float((q_sa.detach() * m).sum() / count),
+            "td_abs": float((err.detach().abs() * m).sum() / count),
+        }
 
     def update_rollout(self, batch: RolloutBatch) -> dict:
         """One gradient step on (a minibatch of) a rollout with Q(lambda) targets (learning/batches.py)."""
@@ -181,12 +202,17 @@ class QLearner:
                 values = next_q.max(dim=-1).values
             cut = batch.end & ~batch.terminated  # truncated: the real last state's value
             values = torch.where(cut.unsqueeze(0), batch.end_q.permute(2, 0, 1, 3).max(dim=-1).values, values)
-            per_agent = (lambda a: a.unsqueeze(0).expand(N, *a.shape))  # the global reward is every agent's
-            y = lambda_returns(per_agent(batch.reward * cfg.reward_scale), per_agent(batch.terminated),
-                               per_agent(batch.end), values, cfg.gamma, cfg.lam)  # (N, B, T)
+            per_agent = lambda a: a.unsqueeze(0).expand(N, *a.shape)  # the global reward is every agent's
+            y = lambda_returns(
+                per_agent(batch.reward * cfg.reward_scale),
+                per_agent(batch.terminated),
+                per_agent(batch.end),
+                values,
+                cfg.gamma,
+                cfg.lam,
+            )  # (N, B, T)
         err = q_sa - y
-        per = err.pow(2) if cfg.loss == "mse" else torch.nn.functional.huber_loss(
-            q_sa, y, reduction="none", delta=1.0)
+        per = err.pow(2) if cfg.loss == "mse" else torch.nn.functional.huber_loss(q_sa, y, reduction="none", delta=1.0)
         loss = per.mean(dim=(1, 2)).sum()  # per agent, summed (shared weights get every agent's gradient)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
@@ -196,8 +222,11 @@ class QLearner:
         if cfg.average_policy:
             self.soft_update()
         self.n_updates += 1
-        return {"loss": float(per.detach().mean()), "q_mean": float(q_sa.detach().mean()),
-                "td_abs": float(err.detach().abs().mean())}
+        return {
+            "loss": float(per.detach().mean()),
+            "q_mean": float(q_sa.detach().mean()),
+            "td_abs": float(err.detach().abs().mean()),
+        }
 
     @property
     def policy_network(self) -> QNetwork:
@@ -210,8 +239,12 @@ class QLearner:
         torch._foreach_lerp_(list(self.target.parameters()), list(self.online.parameters()), self.config.tau)
 
     def state_dict(self) -> dict:
-        return {"online": self.online.state_dict(), "target": self.target.state_dict(),
-                "optimizer": self.optimizer.state_dict(), "n_updates": self.n_updates}
+        return {
+            "online": self.online.state_dict(),
+            "target": self.target.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "n_updates": self.n_updates,
+        }
 
     def load_state_dict(self, data: dict) -> None:
         self.online.load_state_dict(data["online"])
@@ -220,26 +253,44 @@ class QLearner:
         self.n_updates = int(data["n_updates"])
 
 
-def make_network(config: LearnerConfig, n_agents: int, n_features: int, seed: int = 0,
-                 columns: list[str] | None = None) -> QNetwork:
+def make_network(
+    config: LearnerConfig, n_agents: int, n_features: int, seed: int = 0, columns: list[str] | None = None
+) -> QNetwork:
     """The stacked per-agent Q-network a LearnerConfig describes; the teammate encoder reads its
     drones' blocks from the feature ``columns`` (FeatureSpec.names)."""
     teammates = None
     if config.teammates:
-        check(columns is not None and len(columns) == n_features,
-              "the teammate encoder needs the names of the input columns")
+        check(
+            columns is not None and len(columns) == n_features,
+            "the teammate encoder needs the names of the input columns",
+        )
         teammates = team_layout(columns, n_agents)
-    return QNetwork(n_agents, n_features, hidden=config.hidden, embed=config.embed,
-                    action_embed=config.action_embed, recurrent=config.recurrent,
-                    action_input=config.action_input, seed=seed, shared=config.shared,
-                    layer_norm=config.layer_norm, teammates=teammates)
+    return QNetwork(
+        n_agents,
+        n_features,
+        hidden=config.hidden,
+        embed=config.embed,
+        action_embed=config.action_embed,
+        recurrent=config.recurrent,
+        action_input=config.action_input,
+        seed=seed,
+        shared=config.shared,
+        layer_norm=config.layer_norm,
+        teammates=teammates,
+    )
 
 
 def learner_features(config: LearnerConfig, found_count: bool) -> FeatureSpec:
     """The inputs a learner with ``config`` reads; ``found_count``: the task tells the found count."""
-    return FeatureSpec(found_count=bool(found_count), delta=config.delta_features, visits=config.visit_features,
-                       visit_reach=config.visit_reach, visit_global=config.visit_global,
-                       faults=config.fault_features, wind_frame=config.wind_frame)
+    return FeatureSpec(
+        found_count=bool(found_count),
+        delta=config.delta_features,
+        visits=config.visit_features,
+        visit_reach=config.visit_reach,
+        visit_global=config.visit_global,
+        faults=config.fault_features,
+        wind_frame=config.wind_frame,
+    )
 
 
 def saved_learner(model: dict) -> LearnerConfig:

@@ -22,8 +22,9 @@ import torch
 NEG = -1e9
 
 
-def bootstrap_values(q_next_online: torch.Tensor, q_next_target: torch.Tensor, double: bool,
-                     mask: torch.Tensor | None = None) -> torch.Tensor:
+def bootstrap_values(
+    q_next_online: torch.Tensor, q_next_target: torch.Tensor, double: bool, mask: torch.Tensor | None = None
+) -> torch.Tensor:
     """V(o') from Q-values (..., A): the target net's value of the online net's argmax (double,
     Eq. ddrqn-loss) or the target net's max (plain DRQN). ``mask`` (..., A) bool marks allowed actions."""
     if mask is not None:
@@ -43,8 +44,15 @@ def _shift(x: torch.Tensor, j: int, fill) -> torch.Tensor:
     return torch.cat([x[..., j:], pad], dim=-1)
 
 
-def n_step_targets(reward: torch.Tensor, terminated: torch.Tensor, end: torch.Tensor, valid: torch.Tensor,
-                   values: torch.Tensor, gamma: float, n: int = 1) -> torch.Tensor:
+def n_step_targets(
+    reward: torch.Tensor,
+    terminated: torch.Tensor,
+    end: torch.Tensor,
+    valid: torch.Tensor,
+    values: torch.Tensor,
+    gamma: float,
+    n: int = 1,
+) -> torch.Tensor:
     """Targets y (..., T) for every position; positions with valid False get 0 (mask them)."""
     reward, values = reward.float(), values.float()
     terminated, end, valid = terminated.bool(), end.bool(), valid.bool()
@@ -63,9 +71,9 @@ def n_step_targets(reward: torch.Tensor, terminated: torch.Tensor, end: torch.Te
     return y
 
 
-
-def lambda_returns(reward: torch.Tensor, terminated: torch.Tensor, end: torch.Tensor, values: torch.Tensor,
-                   gamma: float, lam: float) -> torch.Tensor:
+def lambda_returns(
+    reward: torch.Tensor, terminated: torch.Tensor, end: torch.Tensor, values: torch.Tensor, gamma: float, lam: float
+) -> torch.Tensor:
     """Peng's Q(lambda) targets over a rollout (the rollout path, in the manner of PQN), time last.
 
     reward, terminated, end (..., T) as above; ``values`` (..., T) V_k of the state after step k

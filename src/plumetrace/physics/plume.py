@@ -7,14 +7,13 @@ paper's case). Each source has its own wind speed and stability class, as in the
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Iterable
 
 import numpy as np
 
 from plumetrace.errors import PlumetraceError, check
 from plumetrace.physics.dispersion import check_scheme, check_stability, sigmas
-
 
 MIN_DOWNWIND = 1e-6
 """Downwind distance (m) below which a point reads 0, as if upwind (see single_plume)."""
@@ -39,20 +38,22 @@ class Source:
 
     def __post_init__(self) -> None:
         check_stability(self.stability)
-        check(_finite(self.wind_speed) and self.wind_speed > 0,
-              f"wind speed {self.wind_speed!r} m/s must be > 0")
-        check(_finite(self.emission_rate) and self.emission_rate >= 0,
-              f"emission rate {self.emission_rate!r} g/s must be >= 0")
-        check(_finite(self.height) and self.height >= 0,
-              f"source height {self.height!r} m must be >= 0")
-        check(_finite(self.x) and _finite(self.y),
-              f"source position ({self.x!r}, {self.y!r}) must be finite")
+        check(_finite(self.wind_speed) and self.wind_speed > 0, f"wind speed {self.wind_speed!r} m/s must be > 0")
+        check(
+            _finite(self.emission_rate) and self.emission_rate >= 0,
+            f"emission rate {self.emission_rate!r} g/s must be >= 0",
+        )
+        check(_finite(self.height) and self.height >= 0, f"source height {self.height!r} m must be >= 0")
+        check(_finite(self.x) and _finite(self.y), f"source position ({self.x!r}, {self.y!r}) must be finite")
 
 
 def _finite(value) -> bool:
     """A real, finite number (not a bool, not a string)."""
-    return (isinstance(value, (int, float, np.integer, np.floating))
-            and not isinstance(value, (bool, np.bool_)) and bool(np.isfinite(value)))
+    return (
+        isinstance(value, (int, float, np.integer, np.floating))
+        and not isinstance(value, (bool, np.bool_))
+        and bool(np.isfinite(value))
+    )
 
 
 def wind_axes(wind_direction: float) -> tuple[float, float]:
@@ -78,8 +79,7 @@ def plume_frame(x, y, source_x: float, source_y: float, wind_direction: float):
     return downwind, crosswind
 
 
-def single_plume(source: Source, x, y, z, scheme: str = "briggs_rural",
-                 wind_direction: float = 0.0) -> np.ndarray:
+def single_plume(source: Source, x, y, z, scheme: str = "briggs_rural", wind_direction: float = 0.0) -> np.ndarray:
     """Concentration (g/m^3) of one source at points (x, y, z); zero where downwind <= 0.
 
     Points less than MIN_DOWNWIND (a micrometre) downwind also read 0: there the plume is
@@ -93,14 +93,15 @@ def single_plume(source: Source, x, y, z, scheme: str = "briggs_rural",
     safe_x = np.where(inside, downwind, 1.0)
     sigma_y, sigma_z = sigmas(safe_x, source.stability, scheme)
     H = source.height
-    lateral = np.exp(-crosswind**2 / (2 * sigma_y**2))
-    vertical = np.exp(-(z - H) ** 2 / (2 * sigma_z**2)) + np.exp(-(z + H) ** 2 / (2 * sigma_z**2))
+    lateral = np.exp(-(crosswind**2) / (2 * sigma_y**2))
+    vertical = np.exp(-((z - H) ** 2) / (2 * sigma_z**2)) + np.exp(-((z + H) ** 2) / (2 * sigma_z**2))
     c = source.emission_rate / (2 * np.pi * source.wind_speed * sigma_y * sigma_z) * lateral * vertical
     return np.where(inside, c, 0.0)
 
 
-def concentration(sources: Source | Iterable[Source], x, y, z, scheme: str = "briggs_rural",
-                  wind_direction: float = 0.0) -> np.ndarray:
+def concentration(
+    sources: Source | Iterable[Source], x, y, z, scheme: str = "briggs_rural", wind_direction: float = 0.0
+) -> np.ndarray:
     """Total concentration (g/m^3) of several sources at points (x, y, z), by superposition.
 
     x, y, z broadcast against each other. ``wind_direction`` is the heading the wind blows
@@ -118,13 +119,16 @@ def concentration(sources: Source | Iterable[Source], x, y, z, scheme: str = "br
         check(arr.dtype.kind in "iuf", f"concentration {name}={value!r} must be numbers")
         bad = ~np.isfinite(arr)
         if bad.any():
-            raise PlumetraceError(f"concentration {name}={float(arr[bad].reshape(-1)[0])!r} must be finite "
-                                  f"({int(bad.sum())} of {arr.size} points are not)")
+            raise PlumetraceError(
+                f"concentration {name}={float(arr[bad].reshape(-1)[0])!r} must be finite "
+                f"({int(bad.sum())} of {arr.size} points are not)"
+            )
     try:
         shape = np.broadcast_shapes(np.shape(x), np.shape(y), np.shape(z))
     except ValueError:
-        raise PlumetraceError(f"concentration points of shapes {np.shape(x)}, {np.shape(y)}, {np.shape(z)} "
-                              "do not broadcast together") from None
+        raise PlumetraceError(
+            f"concentration points of shapes {np.shape(x)}, {np.shape(y)}, {np.shape(z)} do not broadcast together"
+        ) from None
     total = np.zeros(shape, dtype=np.float64)
     for source in sources:
         total = total + single_plume(source, x, y, z, scheme, wind_direction)

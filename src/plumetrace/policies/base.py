@@ -52,13 +52,20 @@ class TaskInfo:
     (docs/faults.md; read them with ``fault_view``)."""
 
     @classmethod
-    def from_core(cls, core: PlumeCore) -> "TaskInfo":
+    def from_core(cls, core: PlumeCore) -> TaskInfo:
         cfg = core.dataset.config
-        return cls(grid_shape=tuple(int(n) for n in core.grid_shape), cell_size=cfg.grid.cell_size,
-                   n_agents=core.n_agents, n_sources=core.n_sources, wind_direction=cfg.wind_direction,
-                   scheme=cfg.scheme, max_steps=core.config.max_steps,
-                   observe_found_count=core.config.observe_found_count, sensor=core.config.sensor,
-                   faults=core.config.faults.enabled)
+        return cls(
+            grid_shape=tuple(int(n) for n in core.grid_shape),
+            cell_size=cfg.grid.cell_size,
+            n_agents=core.n_agents,
+            n_sources=core.n_sources,
+            wind_direction=cfg.wind_direction,
+            scheme=cfg.scheme,
+            max_steps=core.config.max_steps,
+            observe_found_count=core.config.observe_found_count,
+            sensor=core.config.sensor,
+            faults=core.config.faults.enabled,
+        )
 
 
 def split_observation(observation: np.ndarray, n_agents: int) -> tuple[np.ndarray, np.ndarray]:
@@ -71,8 +78,8 @@ def fault_view(observation: np.ndarray, n_agents: int) -> tuple[np.ndarray, np.n
     """With faults on: which drones are alive (E, N) bool, and whose entry is current (alive
     and its message of this step arrived), from the entries after the per-agent ones."""
     start = n_agents * OBS_PER_AGENT
-    alive = observation[:, start: start + n_agents] > 0.5
-    current = alive & (observation[:, start + n_agents: start + 2 * n_agents] == 0)
+    alive = observation[:, start : start + n_agents] > 0.5
+    current = alive & (observation[:, start + n_agents : start + 2 * n_agents] == 0)
     return alive, current
 
 
@@ -96,6 +103,7 @@ class Policy(Protocol):
     def initial_state(self, n_envs: int) -> Any:
         """Memory for n_envs fresh episodes."""
 
-    def act(self, observation: np.ndarray, state: Any, episode_start: np.ndarray,
-            env_state: CoreState | None = None) -> tuple[np.ndarray, Any]:
+    def act(
+        self, observation: np.ndarray, state: Any, episode_start: np.ndarray, env_state: CoreState | None = None
+    ) -> tuple[np.ndarray, Any]:
         """Joint actions (E, N) int64 for joint observations (E, obs_size), and the new memory."""

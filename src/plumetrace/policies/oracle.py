@@ -90,7 +90,8 @@ def wall_costs(starts: np.ndarray, cells: np.ndarray, map_ids: np.ndarray, block
         dss[rows] = fields[:, cell_flat[rows]].transpose(1, 2, 0)
         # standing on a source: a move that stays put (off the grid or into a wall) makes it 1 move
         stays = (nb[start_flat[rows]] == nb.shape[0]) | np.append(blocked[map_id].reshape(-1), True)[
-            nb[start_flat[rows]]]
+            nb[start_flat[rows]]
+        ]
         d0[rows] = np.where(d0[rows] == 0, np.where(stays.any(-1), 1, 2)[:, :, None], d0[rows])
     return d0, dss
 
@@ -197,8 +198,10 @@ def oracle_steps(starts: np.ndarray, cells: np.ndarray, grid_shape, blocked=None
         d0, dss = _manhattan_costs(starts, cells, grid_shape)
     else:
         d0, dss = wall_costs(starts, cells, np.asarray(map_ids), blocked)
-    check(cells.shape[1] <= MAX_EXACT_SOURCES,
-          f"the oracle plans exactly for at most {MAX_EXACT_SOURCES} sources, not {cells.shape[1]}")
+    check(
+        cells.shape[1] <= MAX_EXACT_SOURCES,
+        f"the oracle plans exactly for at most {MAX_EXACT_SOURCES} sources, not {cells.shape[1]}",
+    )
     cost, _ = _path_costs(d0, dss)
     return _split(cost)[0]
 
@@ -226,10 +229,17 @@ class OraclePolicy:
     """Moves every agent along the optimal plan (x first, then y, then z towards each target;
     around no-fly cells, to the neighbour closest to the target by breadth-first distance)."""
 
-    def __init__(self, task: TaskInfo, rng: np.random.Generator, core: PlumeCore | None = None,
-                 source_cells: np.ndarray | None = None):
-        check(core is not None or source_cells is not None,
-              "the oracle needs the env core (core=...) or the source cells of its maps (source_cells=...)")
+    def __init__(
+        self,
+        task: TaskInfo,
+        rng: np.random.Generator,
+        core: PlumeCore | None = None,
+        source_cells: np.ndarray | None = None,
+    ):
+        check(
+            core is not None or source_cells is not None,
+            "the oracle needs the env core (core=...) or the source cells of its maps (source_cells=...)",
+        )
         self.task = task
         self.cells = np.asarray(core.source_cells if source_cells is None else source_cells, dtype=np.int64)
         self.grid = np.asarray(task.grid_shape, dtype=np.int64)
@@ -237,8 +247,9 @@ class OraclePolicy:
         self.blocked = None if blocked is None else blocked.reshape(len(blocked), *self.task.grid_shape)
         if self.blocked is not None:
             self._nb = _neighbours(self.task.grid_shape)
-            self._stuck = np.concatenate([self.blocked.reshape(len(blocked), -1),
-                                          np.ones((len(blocked), 1), dtype=bool)], axis=1)  # + off the grid
+            self._stuck = np.concatenate(
+                [self.blocked.reshape(len(blocked), -1), np.ones((len(blocked), 1), dtype=bool)], axis=1
+            )  # + off the grid
             self._fields: dict[int, np.ndarray] = {}  # map -> (M, C + 1) moves to each source
 
     def _costs(self, pos, cells, map_index):
@@ -266,10 +277,13 @@ class OraclePolicy:
 
     def initial_state(self, n_envs: int) -> dict:
         N, M = self.task.n_agents, self.task.n_sources
-        return {"targets": np.zeros((n_envs, N, M, 3), dtype=np.int64),
-                "length": np.zeros((n_envs, N), dtype=np.int64),
-                "pointer": np.zeros((n_envs, N), dtype=np.int64),
-                "moved": np.zeros((n_envs, N), dtype=bool), "team": np.full(n_envs, N, dtype=np.int64)}
+        return {
+            "targets": np.zeros((n_envs, N, M, 3), dtype=np.int64),
+            "length": np.zeros((n_envs, N), dtype=np.int64),
+            "pointer": np.zeros((n_envs, N), dtype=np.int64),
+            "moved": np.zeros((n_envs, N), dtype=bool),
+            "team": np.full(n_envs, N, dtype=np.int64),
+        }
 
     def act(self, observation, state, episode_start, env_state: CoreState | None = None):
         check(env_state is not None, "the oracle needs env_state (the core's state) to act")
@@ -318,8 +332,12 @@ class OraclePolicy:
         state["moved"][row] = False
         if len(alive) == 0 or len(cells) == 0:
             return
-        _, orders = plan(pos[alive][None], cells[None], self.grid,
-                         self._costs(pos[alive][None], cells[None], env_state.map_index[row:row + 1]))
+        _, orders = plan(
+            pos[alive][None],
+            cells[None],
+            self.grid,
+            self._costs(pos[alive][None], cells[None], env_state.map_index[row : row + 1]),
+        )
         for i, agent in enumerate(alive):
             order = orders[0, i][orders[0, i] >= 0]
             state["targets"][row, agent, : len(order)] = cells[order]

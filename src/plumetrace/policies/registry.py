@@ -2,23 +2,31 @@
 
     policy = make_policy("greedy", task, rng)
 
-A factory is ``factory(task: TaskInfo, rng: np.random.Generator, **kwargs) -> Policy``. Other
-areas add their searcher with one line (``POLICIES["bayes"] = ...``); learned policies load from a
-checkpoint instead (plumetrace.learning.policy.load_policy).
+A factory is ``factory(task: TaskInfo, rng: np.random.Generator, **kwargs) -> Policy``. The
+Bayesian planner's factory imports it on first use: its kernels are compiled with numba, which a
+command that only lists the names (``--help``) should not load. Learned policies load from a model
+file instead (plumetrace.learning.policy.load_policy).
 """
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
 from plumetrace.errors import check
 from plumetrace.policies import classical, oracle
 from plumetrace.policies.base import Policy, TaskInfo
-from plumetrace.policies.bayes import BayesPolicy
 
 Factory = Callable[..., Policy]
+
+
+def bayes_policy(task: TaskInfo, rng: np.random.Generator, **kwargs) -> Policy:
+    """The Bayesian planner (plumetrace.policies.bayes.BayesPolicy)."""
+    from plumetrace.policies.bayes import BayesPolicy
+
+    return BayesPolicy(task, rng, **kwargs)
+
 
 POLICIES: dict[str, Factory] = {
     "random": classical.RandomWalk,
@@ -27,7 +35,7 @@ POLICIES: dict[str, Factory] = {
     "cast_surge": classical.CastAndSurge,
     "spiral_surge": classical.SpiralSurge,
     "oracle": oracle.OraclePolicy,
-    "bayes": BayesPolicy,
+    "bayes": bayes_policy,
 }
 
 PRIVILEGED = frozenset({"oracle"})

@@ -26,8 +26,15 @@ def moments(n_steps: int, n_panels: int = 4) -> list[int]:
     return sorted({int(round(t)) for t in np.linspace(0, n_steps - 1, min(n_panels, n_steps))})
 
 
-def belief_figure(dataset: MapDataset, map_id: int, path: np.ndarray, history: list[np.ndarray],
-                  out: str | Path = "belief.png", n_panels: int = 4, title: str | None = None) -> Path:
+def belief_figure(
+    dataset: MapDataset,
+    map_id: int,
+    path: np.ndarray,
+    history: list[np.ndarray],
+    out: str | Path = "belief.png",
+    n_panels: int = 4,
+    title: str | None = None,
+) -> Path:
     """Write a PNG with one top-down belief panel per chosen moment; returns its path."""
     import matplotlib
 
@@ -40,8 +47,14 @@ def belief_figure(dataset: MapDataset, map_id: int, path: np.ndarray, history: l
     cells = dataset.cells[map_id]
     for ax, t in zip(axes[0], steps):
         top = np.asarray(history[t]).reshape(nx, ny, nz).sum(axis=2)
-        im = ax.imshow(top.T, origin="lower", cmap="viridis", vmin=0.0, vmax=max(float(top.max()), 1e-12),
-                       extent=(-0.5, nx - 0.5, -0.5, ny - 0.5))
+        im = ax.imshow(
+            top.T,
+            origin="lower",
+            cmap="viridis",
+            vmin=0.0,
+            vmax=max(float(top.max()), 1e-12),
+            extent=(-0.5, nx - 0.5, -0.5, ny - 0.5),
+        )
         upto = path[: min(t, len(path) - 1) + 1]
         for a in range(upto.shape[1]):
             ax.plot(upto[:, a, 0], upto[:, a, 1], "-", lw=1.2, color=f"C{a + 1}")

@@ -25,7 +25,7 @@ def learning_curve(rows: list[dict], path: str | Path, title: str = "") -> Path:
         ax.plot(ep, ret, color="tab:blue", alpha=0.3, lw=0.8, label="episode return")
         k = max(1, len(ret) // 25)
         smooth = np.convolve(ret, np.ones(k) / k, mode="valid")
-        ax.plot(ep[k - 1:], smooth, color="tab:blue", lw=2, label=f"moving mean ({k} rows)")
+        ax.plot(ep[k - 1 :], smooth, color="tab:blue", lw=2, label=f"moving mean ({k} rows)")
     ax.set_xlabel("training episodes")
     ax.set_ylabel("return per episode")
     val = [(r["episodes"], r["val/success_rate"]) for r in rows if r.get("val/success_rate") is not None]
@@ -56,8 +56,13 @@ def read_metrics(path: str | Path) -> dict[str, np.ndarray]:
     return {key: np.array(values) for key, values in columns.items()}
 
 
-def success_curves(runs: dict[str, list[dict[str, np.ndarray]]], path: str | Path, ykey: str = "val/success_rate",
-                   ylabel: str = "validation success (training maps)", title: str = "") -> Path:
+def success_curves(
+    runs: dict[str, list[dict[str, np.ndarray]]],
+    path: str | Path,
+    ykey: str = "val/success_rate",
+    ylabel: str = "validation success (training maps)",
+    title: str = "",
+) -> Path:
     """Success (``ykey``) against env-steps and against wall time, one line per label of ``runs``
     (label -> metrics columns of its runs, as read_metrics gives them): the mean over the runs,
     each interpolated onto a common axis up to the shortest, with a min-max band when there are

@@ -33,8 +33,7 @@ def layer_of(dataset: MapDataset, height: float | None, map_id: int) -> int:
     if height is None:
         return int(dataset.cells[map_id, 0, 2])
     top = (grid.nz - 1) * grid.cell_size
-    check(np.isfinite(height) and 0 <= height <= top,
-          f"height {height!r} m is outside the grid's 0..{top:g} m")
+    check(np.isfinite(height) and 0 <= height <= top, f"height {height!r} m is outside the grid's 0..{top:g} m")
     return int(np.rint(height / grid.cell_size))
 
 
@@ -50,8 +49,7 @@ def _log_range(field: np.ndarray, decades: float) -> tuple[float, float] | None:
     return float(np.floor(np.log10(peak) - decades)), top
 
 
-def fig1(dataset: MapDataset, map_id: int, height: float | None = None,
-         decades: float = DEFAULT_DECADES) -> Figure:
+def fig1(dataset: MapDataset, map_id: int, height: float | None = None, decades: float = DEFAULT_DECADES) -> Figure:
     """The paper's Fig. 1 for one map: 3-D scatter (a) and contour at a height (b)."""
     m = dataset.check_map_id(map_id)
     check(np.isfinite(decades) and decades > 0, f"decades {decades!r} must be > 0")
@@ -60,8 +58,11 @@ def fig1(dataset: MapDataset, map_id: int, height: float | None = None,
     x, y, z = grid.points()
     fig = Figure(figsize=(13, 5.5), layout="constrained")
     FigureCanvasAgg(fig)
-    fig.suptitle(f"map {m} ({dataset.config.scheme}, wind towards {dataset.config.wind_direction:g} deg)\n"
-                 + "; ".join(_source_label(n + 1, s) for n, s in enumerate(sources)), fontsize=9)
+    fig.suptitle(
+        f"map {m} ({dataset.config.scheme}, wind towards {dataset.config.wind_direction:g} deg)\n"
+        + "; ".join(_source_label(n + 1, s) for n, s in enumerate(sources)),
+        fontsize=9,
+    )
     log_range = _log_range(field, decades)
 
     ax3 = fig.add_subplot(1, 2, 1, projection="3d")
@@ -69,40 +70,68 @@ def fig1(dataset: MapDataset, map_id: int, height: float | None = None,
     if log_range is not None:
         lo, hi = log_range
         keep = field >= 10.0**lo
-        points = ax3.scatter(x[keep], y[keep], z[keep], c=np.log10(field[keep]), cmap="viridis",
-                             vmin=lo, vmax=hi, s=10, alpha=0.6, depthshade=False)
+        points = ax3.scatter(
+            x[keep],
+            y[keep],
+            z[keep],
+            c=np.log10(field[keep]),
+            cmap="viridis",
+            vmin=lo,
+            vmax=hi,
+            s=10,
+            alpha=0.6,
+            depthshade=False,
+        )
         fig.colorbar(points, ax=ax3, shrink=0.7, pad=0.1, label="log10 C (g/m^3)")
     for s in sources:
         ax3.scatter([s.x], [s.y], [s.height], **SOURCE_STYLE)
     extent = [(n - 1) * grid.cell_size for n in grid.shape]
-    ax3.set(xlim=(0, extent[0]), ylim=(0, extent[1]), zlim=(0, extent[2]),
-            xlabel="x (m)", ylabel="y (m)", zlabel="z (m)")
+    ax3.set(
+        xlim=(0, extent[0]), ylim=(0, extent[1]), zlim=(0, extent[2]), xlabel="x (m)", ylabel="y (m)", zlabel="z (m)"
+    )
 
     ax2 = fig.add_subplot(1, 2, 2)
     z_m = k * grid.cell_size
     ax2.set_title(f"(b) contour at z = {z_m:g} m")
     layer = field[:, :, k]
-    if log_range is not None and layer.max() >= 10.0**log_range[0]:
+    if log_range is not None and layer.max() >= 10.0 ** log_range[0]:
         lo, hi = log_range
         values = np.log10(np.maximum(layer, 10.0**lo))
         levels = np.arange(lo, hi + 0.25, 0.5 if hi - lo <= 12 else 1.0)
-        filled = ax2.contourf(x[:, :, k], y[:, :, k], values, levels=levels, cmap="viridis",
-                              extend="neither")
+        filled = ax2.contourf(x[:, :, k], y[:, :, k], values, levels=levels, cmap="viridis", extend="neither")
         fig.colorbar(filled, ax=ax2, label="log10 C (g/m^3)")
     else:
-        ax2.text(0.5, 0.5, f"no concentration within {decades:g} decades\nof the peak on this layer",
-                 ha="center", va="center", transform=ax2.transAxes)
+        ax2.text(
+            0.5,
+            0.5,
+            f"no concentration within {decades:g} decades\nof the peak on this layer",
+            ha="center",
+            va="center",
+            transform=ax2.transAxes,
+        )
     for n, s in enumerate(sources):
         ax2.scatter([s.x], [s.y], **SOURCE_STYLE)
         left = s.x > 0.6 * max(extent[0], grid.cell_size)
-        ax2.annotate(f"S{n + 1} (H={s.height:g} m)", (s.x, s.y), textcoords="offset points",
-                     xytext=(-6 if left else 6, 6), ha="right" if left else "left", fontsize=8)
+        ax2.annotate(
+            f"S{n + 1} (H={s.height:g} m)",
+            (s.x, s.y),
+            textcoords="offset points",
+            xytext=(-6 if left else 6, 6),
+            ha="right" if left else "left",
+            fontsize=8,
+        )
     ax2.set(xlim=(0, extent[0]), ylim=(0, extent[1]), xlabel="x (m)", ylabel="y (m)", aspect="equal")
     return fig
 
 
-def save_fig1(dataset: MapDataset, map_id: int, path: str | Path, height: float | None = None,
-              decades: float = DEFAULT_DECADES, dpi: int = 110) -> Path:
+def save_fig1(
+    dataset: MapDataset,
+    map_id: int,
+    path: str | Path,
+    height: float | None = None,
+    decades: float = DEFAULT_DECADES,
+    dpi: int = 110,
+) -> Path:
     """Render fig1 to a PNG at ``path``, atomically (no half-written file on failure)."""
     fig = fig1(dataset, map_id, height=height, decades=decades)
     path = Path(path)
@@ -113,17 +142,21 @@ def save_fig1(dataset: MapDataset, map_id: int, path: str | Path, height: float 
 def info_table(dataset: MapDataset) -> str:
     """A text table: the generator settings, then one row per source of every map."""
     c, g = dataset.config, dataset.grid
-    lines = [f"{dataset.n_maps} maps on a {g.nx}x{g.ny}x{g.nz} grid of {g.cell_size:g} m cells, "
-             f"{dataset.n_sources} sources each; scheme {c.scheme}, wind towards {c.wind_direction:g} deg, "
-             f"seed {c.seed}; train maps {c.n_train}, test maps {dataset.n_maps - c.n_train}",
-             f"{'map':>4} {'split':<5} {'src':>3} {'cell (i,j,k)':<14} {'H m':>6} {'Q g/s':>7} "
-             f"{'u m/s':>6} {'class':<5} {'peak C g/m^3':>13}"]
+    lines = [
+        f"{dataset.n_maps} maps on a {g.nx}x{g.ny}x{g.nz} grid of {g.cell_size:g} m cells, "
+        f"{dataset.n_sources} sources each; scheme {c.scheme}, wind towards {c.wind_direction:g} deg, "
+        f"seed {c.seed}; train maps {c.n_train}, test maps {dataset.n_maps - c.n_train}",
+        f"{'map':>4} {'split':<5} {'src':>3} {'cell (i,j,k)':<14} {'H m':>6} {'Q g/s':>7} "
+        f"{'u m/s':>6} {'class':<5} {'peak C g/m^3':>13}",
+    ]
     for m in range(dataset.n_maps):
         split = "train" if m < c.n_train else "test"
         peak = float(dataset.fields[m].max())
         for n, (cell, s) in enumerate(zip(dataset.cells[m], dataset.sources(m))):
             cell_txt = "(" + ",".join(str(int(v)) for v in cell) + ")"
             peak_txt = f"{peak:13.4g}" if n == 0 else ""
-            lines.append(f"{m:>4} {split:<5} {n + 1:>3} {cell_txt:<14} {s.height:>6g} {s.emission_rate:>7g} "
-                         f"{s.wind_speed:>6g} {s.stability:<5} {peak_txt}".rstrip())
+            lines.append(
+                f"{m:>4} {split:<5} {n + 1:>3} {cell_txt:<14} {s.height:>6g} {s.emission_rate:>7g} "
+                f"{s.wind_speed:>6g} {s.stability:<5} {peak_txt}".rstrip()
+            )
     return "\n".join(lines)

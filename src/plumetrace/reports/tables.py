@@ -16,7 +16,7 @@ import platform
 from pathlib import Path
 
 from plumetrace.errors import check
-from plumetrace.files import read_json, write_text
+from plumetrace.files import read_json
 
 RESULT_FORMAT = "plumetrace-result"
 RESULT_VERSION = 1
@@ -62,8 +62,11 @@ def write_result(out_dir: str | Path, record: dict, episodes=None) -> dict[str, 
     out = Path(out_dir)
     name = _safe(record["policy"])
     paths = {"json": out / f"{name}.json", "csv": out / f"{name}.csv", "md": out / f"{name}.md"}
-    texts = {paths["json"]: json.dumps(record, indent=2, sort_keys=False) + "\n",
-             paths["csv"]: summary_csv([record]), paths["md"]: compare_markdown([record])}
+    texts = {
+        paths["json"]: json.dumps(record, indent=2, sort_keys=False) + "\n",
+        paths["csv"]: summary_csv([record]),
+        paths["md"]: compare_markdown([record]),
+    }
     stale = []
     if episodes is not None:
         paths["episodes"] = out / f"{name}_episodes.csv"
@@ -78,17 +81,25 @@ def read_result(path: str | Path) -> dict:
     """Read a result file, refusing anything else with a one-line message."""
     path = Path(path)
     record = read_json(path, "result file")
-    check(isinstance(record, dict) and record.get("format") == RESULT_FORMAT and "metrics" in record,
-          f"file {str(path)!r} is not a plumetrace evaluation result")
-    check(record.get("version") == RESULT_VERSION,
-          f"result file {str(path)!r} has version {record.get('version')!r}; this plumetrace reads {RESULT_VERSION}")
+    check(
+        isinstance(record, dict) and record.get("format") == RESULT_FORMAT and "metrics" in record,
+        f"file {str(path)!r} is not a plumetrace evaluation result",
+    )
+    check(
+        record.get("version") == RESULT_VERSION,
+        f"result file {str(path)!r} has version {record.get('version')!r}; this plumetrace reads {RESULT_VERSION}",
+    )
     metrics = record["metrics"]
-    check(isinstance(metrics, dict), f"result file {str(path)!r} is damaged: its metrics are {type(metrics).__name__}, "
-                                     "not a table")
+    check(
+        isinstance(metrics, dict),
+        f"result file {str(path)!r} is damaged: its metrics are {type(metrics).__name__}, not a table",
+    )
     check(isinstance(record.get("policy"), str), f"result file {str(path)!r} is damaged: no policy name")
     for key, value in metrics.items():
-        check(value is None or (isinstance(value, (int, float)) and not isinstance(value, bool)),
-              f"result file {str(path)!r} is damaged: metric {key!r} = {value!r} is not a number or null")
+        check(
+            value is None or (isinstance(value, (int, float)) and not isinstance(value, bool)),
+            f"result file {str(path)!r} is damaged: metric {key!r} = {value!r} is not a number or null",
+        )
     return record
 
 
@@ -133,9 +144,11 @@ def _protocol(records: list[dict]) -> str:
     suites = sorted({str(r.get("suite")) for r in records})
     first = records[0] if records else {}
     faults = sorted({str(r.get("faults", "none")) for r in records})
-    text = (f"Suite {', '.join(suites)}: {first.get('episodes', '?')} episodes, N={first.get('n_agents', '?')} agents, "
-            f"M={first.get('n_sources', '?')} sources, cap {first.get('max_steps', '?')} steps, "
-            f"faults {', '.join(faults)}; machine: {first.get('machine', '?')}.")
+    text = (
+        f"Suite {', '.join(suites)}: {first.get('episodes', '?')} episodes, N={first.get('n_agents', '?')} agents, "
+        f"M={first.get('n_sources', '?')} sources, cap {first.get('max_steps', '?')} steps, "
+        f"faults {', '.join(faults)}; machine: {first.get('machine', '?')}."
+    )
     if len(suites) > 1:
         text += " WARNING: results come from different suites and are not comparable."
     return text
@@ -148,8 +161,9 @@ def summary_csv(records: list[dict]) -> str:
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(["policy", "suite"] + keys)
     for r in records:
-        writer.writerow([r["policy"], r.get("suite", "")] + ["" if r["metrics"].get(k) is None else r["metrics"][k]
-                                                               for k in keys])
+        writer.writerow(
+            [r["policy"], r.get("suite", "")] + ["" if r["metrics"].get(k) is None else r["metrics"][k] for k in keys]
+        )
     return buf.getvalue()
 
 
@@ -158,12 +172,23 @@ def episodes_csv(results) -> str:
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     faults = [k for k in ("collisions", "moves", "alive") if getattr(results, k, None) is not None]
-    writer.writerow(["episode", "map_id", "success", "steps", "reward", "found", "visited_share", "oracle_steps",
-                     *faults])
+    writer.writerow(
+        ["episode", "map_id", "success", "steps", "reward", "found", "visited_share", "oracle_steps", *faults]
+    )
     for i in range(results.n_episodes):
-        writer.writerow([i, int(results.map_ids[i]), int(results.success[i]), int(results.steps[i]),
-                         f"{results.reward[i]:g}", int(results.found[i]), f"{results.visited_share[i]:.6f}",
-                         int(results.oracle_steps[i]), *(int(getattr(results, k)[i]) for k in faults)])
+        writer.writerow(
+            [
+                i,
+                int(results.map_ids[i]),
+                int(results.success[i]),
+                int(results.steps[i]),
+                f"{results.reward[i]:g}",
+                int(results.found[i]),
+                f"{results.visited_share[i]:.6f}",
+                int(results.oracle_steps[i]),
+                *(int(getattr(results, k)[i]) for k in faults),
+            ]
+        )
     return buf.getvalue()
 
 

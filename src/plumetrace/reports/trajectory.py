@@ -14,9 +14,9 @@ as stars (green once found), paths coloured by agent (or by time, ``colour_by="t
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -46,8 +46,9 @@ class Recording:
     """Whether the step cap ended the episode."""
 
 
-def record_episode(core, actions, seed: int = 0, map_index=None, starts=None, noise_k=None,
-                   max_steps: int | None = None) -> Recording:
+def record_episode(
+    core, actions, seed: int = 0, map_index=None, starts=None, noise_k=None, max_steps: int | None = None
+) -> Recording:
     """Run one episode through ``core`` (a PlumeCore) and record it.
 
     ``actions`` is either a sequence of joint actions ((T, N) array-like; the episode stops when
@@ -56,9 +57,13 @@ def record_episode(core, actions, seed: int = 0, map_index=None, starts=None, no
     with ``seed`` (as ``PlumeTraceEnv.reset(seed=seed)`` would use).
     """
     rng = np.random.default_rng(seed)
-    state = core.reset(1, rng, map_index=None if map_index is None else [map_index],
-                       starts=None if starts is None else np.asarray(starts)[None],
-                       noise_k=None if noise_k is None else [noise_k])
+    state = core.reset(
+        1,
+        rng,
+        map_index=None if map_index is None else [map_index],
+        starts=None if starts is None else np.asarray(starts)[None],
+        noise_k=None if noise_k is None else [noise_k],
+    )
     if callable(actions):
         policy: Callable = actions
         limit = core.config.max_steps
@@ -80,18 +85,28 @@ def record_episode(core, actions, seed: int = 0, map_index=None, starts=None, no
         readings.append(state.readings[0].copy())
         rewards.append(float(reward[0]))
         terminated, truncated = bool(term[0]), bool(trunc[0])
-    return Recording(map_id=int(core.map_ids[state.map_index[0]]), paths=np.stack(paths),
-                     readings=np.stack(readings), rewards=np.asarray(rewards), found_steps=found_steps,
-                     terminated=terminated, truncated=truncated)
+    return Recording(
+        map_id=int(core.map_ids[state.map_index[0]]),
+        paths=np.stack(paths),
+        readings=np.stack(readings),
+        rewards=np.asarray(rewards),
+        found_steps=found_steps,
+        terminated=terminated,
+        truncated=truncated,
+    )
 
 
 def _check_paths(dataset: MapDataset, map_id: int, paths) -> np.ndarray:
     dataset.check_map_id(map_id)
     paths = np.asarray(paths)
-    check(paths.ndim == 3 and paths.shape[2] == 3 and paths.shape[0] >= 1,
-          f"paths of shape {paths.shape} must be (T, N, 3) cells")
-    check(bool(np.all((paths >= 0) & (paths < np.array(dataset.grid.shape)))),
-          f"paths leave the grid {dataset.grid.shape}")
+    check(
+        paths.ndim == 3 and paths.shape[2] == 3 and paths.shape[0] >= 1,
+        f"paths of shape {paths.shape} must be (T, N, 3) cells",
+    )
+    check(
+        bool(np.all((paths >= 0) & (paths < np.array(dataset.grid.shape)))),
+        f"paths leave the grid {dataset.grid.shape}",
+    )
     return paths
 
 
@@ -111,8 +126,9 @@ def _scene(dataset: MapDataset, map_id: int, figsize, dpi):
     if peak > 0:
         cells = np.argwhere(field > draw.PLUME_FLOOR * peak)
         values = np.log10(field[tuple(cells.T)])
-        sc = ax.scatter(*(cells.T * dx), c=values, cmap="viridis", alpha=0.2, s=10, marker="s",
-                        edgecolors="none", depthshade=False)
+        sc = ax.scatter(
+            *(cells.T * dx), c=values, cmap="viridis", alpha=0.2, s=10, marker="s", edgecolors="none", depthshade=False
+        )
         bar = fig.colorbar(sc, ax=ax, shrink=0.6, pad=0.1)
         if bar.solids is not None:
             bar.solids.set_alpha(1.0)  # the bar in full colour, the scatter faint
@@ -121,8 +137,16 @@ def _scene(dataset: MapDataset, map_id: int, figsize, dpi):
     return fig, ax
 
 
-def trajectory_figure(dataset: MapDataset, map_id: int, paths, found_steps=None, out=None,
-                      colour_by: str = "agent", title: str | None = None, dpi: int = 120):
+def trajectory_figure(
+    dataset: MapDataset,
+    map_id: int,
+    paths,
+    found_steps=None,
+    out=None,
+    colour_by: str = "agent",
+    title: str | None = None,
+    dpi: int = 120,
+):
     """Draw the swarm's 3-D paths (T, N, 3 cells) over map ``map_id``'s plume (paper Fig. 5).
 
     Saves a PNG to ``out`` (atomically) and returns its Path; with ``out=None`` returns the
@@ -138,8 +162,7 @@ def trajectory_figure(dataset: MapDataset, map_id: int, paths, found_steps=None,
         for cell, step in zip(dataset.cells[map_id], _steps(found_steps)):
             if step >= 0:
                 ax.text(*(cell * dx), f"  t={step}", fontsize=8)
-    ax.set_title(title if title is not None else
-                 f"map {map_id}: {paths.shape[1]} drones, {paths.shape[0] - 1} steps")
+    ax.set_title(title if title is not None else f"map {map_id}: {paths.shape[1]} drones, {paths.shape[0] - 1} steps")
     if colour_by == "agent":
         ax.legend(loc="upper left", fontsize=8)
     if out is None:
@@ -153,8 +176,16 @@ def _steps(found_steps) -> list[int]:
     return [-1 if s is None else int(s) for s in found_steps]
 
 
-def trajectory_animation(dataset: MapDataset, map_id: int, paths, found_steps=None, out="trajectory.gif",
-                         fps: int = 8, max_frames: int = 120, dpi: int = 80) -> Path:
+def trajectory_animation(
+    dataset: MapDataset,
+    map_id: int,
+    paths,
+    found_steps=None,
+    out="trajectory.gif",
+    fps: int = 8,
+    max_frames: int = 120,
+    dpi: int = 80,
+) -> Path:
     """An animated GIF of the episode (matplotlib PillowWriter): the paths grow step by step and
     sources turn green when found. Long episodes are subsampled to ``max_frames`` frames
     (the last step is always shown). Written atomically; returns the Path."""
@@ -168,13 +199,16 @@ def trajectory_animation(dataset: MapDataset, map_id: int, paths, found_steps=No
     xyz = paths.astype(np.float64) * dx
     n_steps, n_agents, _ = paths.shape
     frames = np.unique(np.linspace(0, n_steps - 1, min(n_steps, max_frames)).round().astype(np.int64))
-    lines = [ax.plot([], [], [], color=draw.AGENT_COLOURS[a % len(draw.AGENT_COLOURS)], linewidth=1.5,
-                     label=f"drone {a}")[0] for a in range(n_agents)]
-    heads = [ax.plot([], [], [], marker="^", markersize=8, color=line.get_color(), markeredgecolor="black")[0]
-             for line in lines]
+    lines = [
+        ax.plot([], [], [], color=draw.AGENT_COLOURS[a % len(draw.AGENT_COLOURS)], linewidth=1.5, label=f"drone {a}")[0]
+        for a in range(n_agents)
+    ]
+    heads = [
+        ax.plot([], [], [], marker="^", markersize=8, color=line.get_color(), markeredgecolor="black")[0]
+        for line in lines
+    ]
     cells = dataset.cells[map_id]
-    stars = ax.scatter(*(cells.T * dx), c=["red"] * len(cells), marker="*", s=260, edgecolors="black",
-                       depthshade=False)
+    stars = ax.scatter(*(cells.T * dx), c=["red"] * len(cells), marker="*", s=260, edgecolors="black", depthshade=False)
     ax.legend(loc="upper left", fontsize=7)
 
     def update(t):

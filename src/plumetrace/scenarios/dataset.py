@@ -73,32 +73,47 @@ class MapDataset:
         if split == "train":
             return ids[: self.config.n_train]
         if split == "test":
-            return ids[self.config.n_train:]
+            return ids[self.config.n_train :]
         return ids
 
     def check_map_id(self, map_id: int) -> int:
-        check(isinstance(map_id, (int, np.integer)) and 0 <= map_id < self.n_maps,
-              f"map id {map_id!r} is not in 0..{self.n_maps - 1}")
+        check(
+            isinstance(map_id, (int, np.integer)) and 0 <= map_id < self.n_maps,
+            f"map id {map_id!r} is not in 0..{self.n_maps - 1}",
+        )
         return int(map_id)
 
     def sources(self, map_id: int) -> list[Source]:
         """The Source records of one map."""
         m = self.check_map_id(map_id)
         dx = self.grid.cell_size
-        return [Source(x=float(c[0] * dx), y=float(c[1] * dx), height=float(c[2] * dx),
-                       emission_rate=float(q), wind_speed=float(u), stability=str(s))
-                for c, q, u, s in zip(self.cells[m], self.emission_rates[m], self.wind_speeds[m],
-                                      self.stabilities[m])]
+        return [
+            Source(
+                x=float(c[0] * dx),
+                y=float(c[1] * dx),
+                height=float(c[2] * dx),
+                emission_rate=float(q),
+                wind_speed=float(u),
+                stability=str(s),
+            )
+            for c, q, u, s in zip(self.cells[m], self.emission_rates[m], self.wind_speeds[m], self.stabilities[m])
+        ]
 
-    def subset(self, map_ids) -> "MapDataset":
+    def subset(self, map_ids) -> MapDataset:
         """A dataset of the given maps only (all counted as test maps)."""
         ids = np.asarray(map_ids, dtype=np.int64)
         for m in ids:
             self.check_map_id(int(m))
         config = GeneratorConfig.from_dict({**self.config.to_dict(), "n_maps": len(ids), "n_train": 0})
-        return MapDataset(config, self.fields[ids], self.cells[ids], self.emission_rates[ids],
-                          self.wind_speeds[ids], self.stabilities[ids],
-                          None if self.blocked is None else self.blocked[ids])
+        return MapDataset(
+            config,
+            self.fields[ids],
+            self.cells[ids],
+            self.emission_rates[ids],
+            self.wind_speeds[ids],
+            self.stabilities[ids],
+            None if self.blocked is None else self.blocked[ids],
+        )
 
     def checksum(self) -> str:
         h = hashlib.sha256()
@@ -106,8 +121,11 @@ class MapDataset:
             arr = np.ascontiguousarray(getattr(self, name))
             h.update(name.encode())
             h.update(str(arr.shape).encode())
-            h.update(arr.astype(arr.dtype.newbyteorder("<")).tobytes() if arr.dtype.kind != "U"
-                     else "".join(arr.ravel().tolist()).encode())
+            h.update(
+                arr.astype(arr.dtype.newbyteorder("<")).tobytes()
+                if arr.dtype.kind != "U"
+                else "".join(arr.ravel().tolist()).encode()
+            )
         return h.hexdigest()
 
 
@@ -126,13 +144,23 @@ def generate(config: GeneratorConfig | None = None, progress=None) -> MapDataset
         stabs.append([s.stability for s in sources])
         if progress is not None:
             progress(1)
-    return MapDataset(config, np.stack(fields), np.stack(cells).astype(np.int64),
-                      np.asarray(qs, dtype=np.float64), np.asarray(us, dtype=np.float64),
-                      np.asarray(stabs, dtype="<U1"))
+    return MapDataset(
+        config,
+        np.stack(fields),
+        np.stack(cells).astype(np.int64),
+        np.asarray(qs, dtype=np.float64),
+        np.asarray(us, dtype=np.float64),
+        np.asarray(stabs, dtype="<U1"),
+    )
 
 
-def from_sources(sources: list[Source], grid: GridConfig | None = None, scheme: str = "briggs_rural",
-                 wind_direction: float = 0.0, blocked: np.ndarray | None = None) -> MapDataset:
+def from_sources(
+    sources: list[Source],
+    grid: GridConfig | None = None,
+    scheme: str = "briggs_rural",
+    wind_direction: float = 0.0,
+    blocked: np.ndarray | None = None,
+) -> MapDataset:
     """A one-map dataset from a user's own sources (your own scenario).
 
     Each source is moved to its nearest grid cell (x, y, height rounded to multiples of
@@ -149,22 +177,38 @@ def from_sources(sources: list[Source], grid: GridConfig | None = None, scheme: 
     for s in sources:
         cell = np.rint(np.array([s.x, s.y, s.height]) / grid.cell_size).astype(np.int64)
         on_grid = all(0 <= c < n for c, n in zip(cell, grid.shape))
-        check(on_grid, f"source at ({s.x}, {s.y}, {s.height}) m lies outside the grid "
-                       f"0..{[(n - 1) * grid.cell_size for n in grid.shape]} m")
+        check(
+            on_grid,
+            f"source at ({s.x}, {s.y}, {s.height}) m lies outside the grid "
+            f"0..{[(n - 1) * grid.cell_size for n in grid.shape]} m",
+        )
         cells.append(cell)
     seen = set()
     for cell in cells:
-        check(tuple(cell) not in seen, f"two sources share the cell {tuple(int(c) for c in cell)}; "
-                                       f"each needs its own")
+        check(tuple(cell) not in seen, f"two sources share the cell {tuple(int(c) for c in cell)}; each needs its own")
         seen.add(tuple(cell))
-    snapped = [Source(x=float(c[0] * grid.cell_size), y=float(c[1] * grid.cell_size),
-                      height=float(c[2] * grid.cell_size), emission_rate=s.emission_rate,
-                      wind_speed=s.wind_speed, stability=s.stability) for c, s in zip(cells, sources)]
-    config = GeneratorConfig(grid=grid, n_sources=len(sources), n_maps=1, n_train=0, scheme=scheme,
-                             wind_direction=float(wind_direction),
-                             stabilities=tuple(sorted({s.stability for s in sources})),
-                             wind_speeds=tuple(sorted({float(s.wind_speed) for s in sources})),
-                             emission_rates=tuple(sorted({float(s.emission_rate) for s in sources})))
+    snapped = [
+        Source(
+            x=float(c[0] * grid.cell_size),
+            y=float(c[1] * grid.cell_size),
+            height=float(c[2] * grid.cell_size),
+            emission_rate=s.emission_rate,
+            wind_speed=s.wind_speed,
+            stability=s.stability,
+        )
+        for c, s in zip(cells, sources)
+    ]
+    config = GeneratorConfig(
+        grid=grid,
+        n_sources=len(sources),
+        n_maps=1,
+        n_train=0,
+        scheme=scheme,
+        wind_direction=float(wind_direction),
+        stabilities=tuple(sorted({s.stability for s in sources})),
+        wind_speeds=tuple(sorted({float(s.wind_speed) for s in sources})),
+        emission_rates=tuple(sorted({float(s.emission_rate) for s in sources})),
+    )
     if blocked is not None:
         blocked = np.asarray(blocked, dtype=bool)
         check(blocked.shape == tuple(grid.shape), f"blocked cells of shape {blocked.shape} must be {tuple(grid.shape)}")
@@ -172,24 +216,36 @@ def from_sources(sources: list[Source], grid: GridConfig | None = None, scheme: 
             check(not blocked[tuple(cell)], f"the source at cell {tuple(int(c) for c in cell)} lies in a blocked cell")
         check(not blocked.all(), "every cell is blocked; drones need somewhere to fly")
     field = field_of(snapped, grid, scheme, wind_direction)
-    return MapDataset(config, field[None], np.asarray(cells, dtype=np.int64)[None],
-                      np.array([[s.emission_rate for s in sources]], dtype=np.float64),
-                      np.array([[s.wind_speed for s in sources]], dtype=np.float64),
-                      np.array([[s.stability for s in sources]], dtype="<U1"),
-                      None if blocked is None or not blocked.any() else blocked[None])
+    return MapDataset(
+        config,
+        field[None],
+        np.asarray(cells, dtype=np.int64)[None],
+        np.array([[s.emission_rate for s in sources]], dtype=np.float64),
+        np.array([[s.wind_speed for s in sources]], dtype=np.float64),
+        np.array([[s.stability for s in sources]], dtype="<U1"),
+        None if blocked is None or not blocked.any() else blocked[None],
+    )
 
 
 def save(dataset: MapDataset, path: str | Path) -> Path:
     """Write the dataset to ``path`` (.npz), atomically."""
     path = Path(path)
-    metadata = {"format": FORMAT_NAME, "version": FORMAT_VERSION, "generator": dataset.config.to_dict(),
-                "checksum": dataset.checksum()}
+    metadata = {
+        "format": FORMAT_NAME,
+        "version": FORMAT_VERSION,
+        "generator": dataset.config.to_dict(),
+        "checksum": dataset.checksum(),
+    }
 
     def write(tmp):
         with open(tmp, "wb") as f:
             extra = {} if dataset.blocked is None else {"blocked": dataset.blocked}
-            np.savez_compressed(f, metadata=np.array(json.dumps(metadata)),
-                                **{name: getattr(dataset, name) for name in _ARRAYS}, **extra)
+            np.savez_compressed(
+                f,
+                metadata=np.array(json.dumps(metadata)),
+                **{name: getattr(dataset, name) for name in _ARRAYS},
+                **extra,
+            )
 
     atomic_write(path, write)
     return path
@@ -208,22 +264,25 @@ def load(path: str | Path) -> MapDataset:
     except PermissionError as exc:
         raise PlumetraceError(f"dataset file {str(path)!r} cannot be read: {exc.strerror}") from None
     except Exception as exc:  # any failure to parse the bytes means: not a readable dataset
-        raise PlumetraceError(f"dataset file {str(path)!r} is damaged or not a plumetrace dataset "
-                              f"({type(exc).__name__})") from None
-    check(isinstance(metadata, dict) and metadata.get("format") == FORMAT_NAME,
-          f"file {str(path)!r} is not a plumetrace map dataset "
-          f"(format {metadata.get('format') if isinstance(metadata, dict) else None!r})")
-    check(metadata.get("version") == FORMAT_VERSION,
-          f"dataset file {str(path)!r} has format version {metadata.get('version')!r}; "
-          f"this plumetrace reads version {FORMAT_VERSION}")
+        raise PlumetraceError(
+            f"dataset file {str(path)!r} is damaged or not a plumetrace dataset ({type(exc).__name__})"
+        ) from None
+    check(
+        isinstance(metadata, dict) and metadata.get("format") == FORMAT_NAME,
+        f"file {str(path)!r} is not a plumetrace map dataset "
+        f"(format {metadata.get('format') if isinstance(metadata, dict) else None!r})",
+    )
+    check(
+        metadata.get("version") == FORMAT_VERSION,
+        f"dataset file {str(path)!r} has format version {metadata.get('version')!r}; "
+        f"this plumetrace reads version {FORMAT_VERSION}",
+    )
     try:
         config = GeneratorConfig.from_dict(metadata["generator"])
     except (PlumetraceError, KeyError, TypeError) as exc:
-        raise PlumetraceError(f"dataset file {str(path)!r} is damaged: bad generator settings "
-                              f"({exc})") from None
+        raise PlumetraceError(f"dataset file {str(path)!r} is damaged: bad generator settings ({exc})") from None
     dataset = MapDataset(config, **arrays)
-    check(dataset.checksum() == metadata.get("checksum"),
-          f"dataset file {str(path)!r} is damaged (checksum mismatch)")
+    check(dataset.checksum() == metadata.get("checksum"), f"dataset file {str(path)!r} is damaged (checksum mismatch)")
     problem = shape_problem(dataset)
     check(problem is None, f"dataset file {str(path)!r} is inconsistent: {problem}")
     return dataset
@@ -232,9 +291,13 @@ def load(path: str | Path) -> MapDataset:
 def shape_problem(dataset: MapDataset) -> str | None:
     """What is wrong with the arrays' shapes, dtypes or cell indices, or None if nothing."""
     c, grid = dataset.config, dataset.config.grid
-    expected = {"fields": ((c.n_maps, *grid.shape), "f"), "cells": ((c.n_maps, c.n_sources, 3), "i"),
-                "emission_rates": ((c.n_maps, c.n_sources), "f"),
-                "wind_speeds": ((c.n_maps, c.n_sources), "f"), "stabilities": ((c.n_maps, c.n_sources), "U")}
+    expected = {
+        "fields": ((c.n_maps, *grid.shape), "f"),
+        "cells": ((c.n_maps, c.n_sources, 3), "i"),
+        "emission_rates": ((c.n_maps, c.n_sources), "f"),
+        "wind_speeds": ((c.n_maps, c.n_sources), "f"),
+        "stabilities": ((c.n_maps, c.n_sources), "U"),
+    }
     for name, (shape, kind) in expected.items():
         arr = getattr(dataset, name)
         if arr.shape != shape or arr.dtype.kind != kind:

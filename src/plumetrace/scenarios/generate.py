@@ -38,8 +38,10 @@ class GridConfig:
         for name in ("nx", "ny", "nz"):
             value = getattr(self, name)
             check(_is_int(value) and value >= 1, f"grid size {name}={value!r} must be an integer >= 1")
-        check(_is_number(self.cell_size) and np.isfinite(self.cell_size) and self.cell_size > 0,
-              f"cell_size {self.cell_size!r} must be a number > 0 metres")
+        check(
+            _is_number(self.cell_size) and np.isfinite(self.cell_size) and self.cell_size > 0,
+            f"cell_size {self.cell_size!r} must be a number > 0 metres",
+        )
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -87,26 +89,32 @@ class GeneratorConfig:
             check_stability(s)
         check(len(self.wind_speeds) > 0, "wind_speeds must list at least one speed (m/s, > 0)")
         for u in self.wind_speeds:
-            check(_is_number(u) and np.isfinite(u) and u > 0,
-                  f"wind speed {u!r} in wind_speeds must be a number > 0 m/s")
+            check(
+                _is_number(u) and np.isfinite(u) and u > 0, f"wind speed {u!r} in wind_speeds must be a number > 0 m/s"
+            )
         check(len(self.emission_rates) > 0, "emission_rates must list at least one rate (g/s, >= 0)")
         for q in self.emission_rates:
-            check(_is_number(q) and np.isfinite(q) and q >= 0,
-                  f"emission rate {q!r} in emission_rates must be a number >= 0 g/s")
+            check(
+                _is_number(q) and np.isfinite(q) and q >= 0,
+                f"emission rate {q!r} in emission_rates must be a number >= 0 g/s",
+            )
         check(isinstance(self.grid, GridConfig), f"grid {self.grid!r} must be a GridConfig")
-        check(_is_int(self.n_sources) and self.n_sources >= 1,
-              f"n_sources {self.n_sources!r} must be an integer >= 1")
-        check(self.n_sources <= self.grid.n_cells,
-              f"n_sources {self.n_sources} exceeds the {self.grid.n_cells} cells of the "
-              f"{self.grid.nx}x{self.grid.ny}x{self.grid.nz} grid (each source needs its own cell)")
-        check(_is_int(self.n_maps) and self.n_maps >= 1,
-              f"n_maps {self.n_maps!r} must be an integer >= 1")
-        check(_is_int(self.n_train) and 0 <= self.n_train <= self.n_maps,
-              f"n_train {self.n_train!r} must be an integer between 0 and n_maps={self.n_maps}")
-        check(_is_number(self.wind_direction) and np.isfinite(self.wind_direction),
-              f"wind_direction {self.wind_direction!r} must be a finite number of degrees")
-        check(_is_int(self.seed) and self.seed >= 0,
-              f"seed {self.seed!r} must be a non-negative integer")
+        check(_is_int(self.n_sources) and self.n_sources >= 1, f"n_sources {self.n_sources!r} must be an integer >= 1")
+        check(
+            self.n_sources <= self.grid.n_cells,
+            f"n_sources {self.n_sources} exceeds the {self.grid.n_cells} cells of the "
+            f"{self.grid.nx}x{self.grid.ny}x{self.grid.nz} grid (each source needs its own cell)",
+        )
+        check(_is_int(self.n_maps) and self.n_maps >= 1, f"n_maps {self.n_maps!r} must be an integer >= 1")
+        check(
+            _is_int(self.n_train) and 0 <= self.n_train <= self.n_maps,
+            f"n_train {self.n_train!r} must be an integer between 0 and n_maps={self.n_maps}",
+        )
+        check(
+            _is_number(self.wind_direction) and np.isfinite(self.wind_direction),
+            f"wind_direction {self.wind_direction!r} must be a finite number of degrees",
+        )
+        check(_is_int(self.seed) and self.seed >= 0, f"seed {self.seed!r} must be a non-negative integer")
 
     @property
     def n_combinations(self) -> int:
@@ -118,23 +126,26 @@ class GeneratorConfig:
         (Checked at generation, not construction: a user's own scenario may give two sources
         the same weather.)
         """
-        check(self.n_sources <= self.n_combinations,
-              f"n_sources {self.n_sources} exceeds the {self.n_combinations} parameter combinations "
-              f"(wind speeds x emission rates x stabilities) it draws from without replacement")
+        check(
+            self.n_sources <= self.n_combinations,
+            f"n_sources {self.n_sources} exceeds the {self.n_combinations} parameter combinations "
+            f"(wind speeds x emission rates x stabilities) it draws from without replacement",
+        )
         from plumetrace.errors import check_memory
 
         g = self.grid
-        check_memory(float(self.n_maps) * g.nx * g.ny * g.nz * 8 * 3,  # fields (float64) + one map's temporaries
-                     f"{self.n_maps} maps of {g.nx}x{g.ny}x{g.nz} cells")
+        check_memory(
+            float(self.n_maps) * g.nx * g.ny * g.nz * 8 * 3,  # fields (float64) + one map's temporaries
+            f"{self.n_maps} maps of {g.nx}x{g.ny}x{g.nz} cells",
+        )
 
     def to_dict(self) -> dict:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, data: dict) -> "GeneratorConfig":
+    def from_dict(cls, data: dict) -> GeneratorConfig:
         """The config of a to_dict() mapping; unknown keys and wrong types are PlumetraceErrors."""
         return build_dataclass(cls, data, where="generator")
-
 
 
 def generator_config_from_dict(data: Mapping, where: str = "maps") -> GeneratorConfig:
@@ -149,6 +160,7 @@ def generator_config_from_dict(data: Mapping, where: str = "maps") -> GeneratorC
 def generator_config_from_toml(path: str | Path, table: str = "maps") -> GeneratorConfig:
     """The GeneratorConfig in table ``[maps]`` (with ``[maps.grid]``) of a TOML file or preset."""
     return generator_config_from_dict(section(load_preset(path), table), where=table)
+
 
 def _is_int(value) -> bool:
     return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
@@ -180,6 +192,14 @@ def draw_sources(config: GeneratorConfig, rng: np.random.Generator) -> tuple[np.
     sources = []
     for (i, j, k), pick in zip(cells, picks):
         u, q, stability = combos[pick]
-        sources.append(Source(x=i * grid.cell_size, y=j * grid.cell_size, height=k * grid.cell_size,
-                              emission_rate=q, wind_speed=u, stability=stability))
+        sources.append(
+            Source(
+                x=i * grid.cell_size,
+                y=j * grid.cell_size,
+                height=k * grid.cell_size,
+                emission_rate=q,
+                wind_speed=u,
+                stability=stability,
+            )
+        )
     return cells, sources

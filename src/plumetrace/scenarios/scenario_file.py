@@ -46,14 +46,14 @@ def load_scenario(path: str | Path) -> MapDataset:
     """Read a TOML (.toml) or JSON (.json) scenario file into a one-map dataset (map id 0)."""
     path = Path(path)
     check(path.is_file(), f"scenario file {str(path)!r} does not exist")
-    check(path.suffix.lower() in (".toml", ".json"),
-          f"scenario file {str(path)!r} must end in .toml or .json")
+    check(path.suffix.lower() in (".toml", ".json"), f"scenario file {str(path)!r} must end in .toml or .json")
     try:
         text = path.read_text(encoding="utf-8")
         data = tomllib.loads(text) if path.suffix.lower() == ".toml" else json.loads(text)
     except (tomllib.TOMLDecodeError, json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise PlumetraceError(f"scenario file {str(path)!r} is not valid {path.suffix[1:].upper()}: "
-                              f"{str(exc).splitlines()[0]}") from None
+        raise PlumetraceError(
+            f"scenario file {str(path)!r} is not valid {path.suffix[1:].upper()}: {str(exc).splitlines()[0]}"
+        ) from None
     try:
         return scenario_from_dict(data)
     except PlumetraceError as exc:
@@ -93,14 +93,18 @@ def _obstacles(raw, grid: GridConfig):
         corners = []
         for key in OBSTACLE_KEYS:
             value = box.get(key)
-            check(isinstance(value, list) and len(value) == 3
-                  and all(isinstance(v, int) and not isinstance(v, bool) and 0 <= v < n
-                          for v, n in zip(value, grid.shape)),
-                  f"{where}.{key}={value!r} must be three cell indices (i, j, k) inside the grid {list(grid.shape)}")
+            check(
+                isinstance(value, list)
+                and len(value) == 3
+                and all(
+                    isinstance(v, int) and not isinstance(v, bool) and 0 <= v < n for v, n in zip(value, grid.shape)
+                ),
+                f"{where}.{key}={value!r} must be three cell indices (i, j, k) inside the grid {list(grid.shape)}",
+            )
             corners.append(value)
         low, high = corners
         check(all(a <= b for a, b in zip(low, high)), f"{where}: min {low} must not exceed max {high}")
-        blocked[low[0]:high[0] + 1, low[1]:high[1] + 1, low[2]:high[2] + 1] = True
+        blocked[low[0] : high[0] + 1, low[1] : high[1] + 1, low[2] : high[2] + 1] = True
     return blocked
 
 
@@ -116,9 +120,12 @@ def _grid(grid, cell_size) -> GridConfig:
             raise PlumetraceError(f"unknown key grid.{unknown[0]} (allowed: {', '.join(GRID_KEYS)})")
         check(all(k in grid for k in GRID_KEYS), f"grid={grid!r} needs nx, ny and nz")
         grid = [grid[k] for k in GRID_KEYS]
-    check(isinstance(grid, list) and len(grid) == 3
-          and all(isinstance(n, int) and not isinstance(n, bool) and n >= 1 for n in grid),
-          f"grid={grid!r} must be three integers >= 1 (cells along x, y, z)")
+    check(
+        isinstance(grid, list)
+        and len(grid) == 3
+        and all(isinstance(n, int) and not isinstance(n, bool) and n >= 1 for n in grid),
+        f"grid={grid!r} must be three integers >= 1 (cells along x, y, z)",
+    )
     size = _number(cell_size, "cell_size")
     check(size > 0, f"cell_size={cell_size!r} must be > 0 metres")
     return GridConfig(nx=grid[0], ny=grid[1], nz=grid[2], cell_size=size)

@@ -37,10 +37,20 @@ class ReplayCollector:
         """One joint step of every row into the replay."""
         step = self.episodes.step(state)
         actor = self.episodes.actor
-        next_feats, next_masks = actor.inputs(step.next_obs, state.memory, np.zeros(len(step.end), dtype=bool),
-                                              state.env)
-        self.replay.add(step.feats, step.prev, step.actions, step.reward, step.terminated, step.end, next_feats,
-                        next_masks, step.t_in)
+        next_feats, next_masks = actor.inputs(
+            step.next_obs, state.memory, np.zeros(len(step.end), dtype=bool), state.env
+        )
+        self.replay.add(
+            step.feats,
+            step.prev,
+            step.actions,
+            step.reward,
+            step.terminated,
+            step.end,
+            next_feats,
+            next_masks,
+            step.t_in,
+        )
         self.episodes.finish(state, step)
 
     def learn(self, state: LoopState, _experience: None = None) -> list[dict]:
@@ -79,11 +89,20 @@ class RolloutCollector:
         for _ in range(self.config.train.rollout_len):
             step = episodes.step(state)
             end_q = episodes.last_q(state, step)
-            self.buffer.add(step.feats, step.prev, step.start, step.actions, step.reward, step.terminated, step.end,
-                            step.q, step.masks, end_q)
+            self.buffer.add(
+                step.feats,
+                step.prev,
+                step.start,
+                step.actions,
+                step.reward,
+                step.terminated,
+                step.end,
+                step.q,
+                step.masks,
+                end_q,
+            )
             episodes.finish(state, step)
-        feats, masks = actor.inputs(episodes.core.observation(state.env), state.memory, state.episode_start,
-                                    state.env)
+        feats, masks = actor.inputs(episodes.core.observation(state.env), state.memory, state.episode_start, state.env)
         last_q = actor.q_values(feats, masks, state.memory, state.episode_start)
         prev = np.where(state.episode_start[:, None], NO_ACTION, state.memory.prev_action)
         return self.buffer.batch(feats, prev, state.episode_start, last_q, masks)

@@ -31,12 +31,33 @@ ALGOS = ("dqn", "drqn", "ddrqn", "adrqn", "addrqn")
 """The named learners (their three flags are in presets/learners.toml)."""
 EXPERIENCE = ("replay", "rollout")
 """How experience reaches the update (TrainConfig.experience)."""
-RESUME_CHANGES = ("episodes", "time_limit_s", "max_updates", "patience", "stop_at_target", "target_success",
-                  "target_steps", "log_every", "checkpoint_every", "threads", "device", "val_every")
+RESUME_CHANGES = (
+    "episodes",
+    "time_limit_s",
+    "max_updates",
+    "patience",
+    "stop_at_target",
+    "target_success",
+    "target_steps",
+    "log_every",
+    "checkpoint_every",
+    "threads",
+    "device",
+    "val_every",
+)
 """Train settings a resumed run may change; everything else would not fit its checkpoint."""
-REMOVED = {"train": {"overlap": False, "dagger_rows": 0, "demo_episodes": 0, "shaping": 0.0, "demo_teacher": None,
-                     "demo_batch": None, "demo_max_steps": None},
-           "learner": {"demo_weight": None, "demo_margin": None}}
+REMOVED = {
+    "train": {
+        "overlap": False,
+        "dagger_rows": 0,
+        "demo_episodes": 0,
+        "shaping": 0.0,
+        "demo_teacher": None,
+        "demo_batch": None,
+        "demo_max_steps": None,
+    },
+    "learner": {"demo_weight": None, "demo_margin": None},
+}
 """Options that older run folders may still hold, with the value that meant "off" (None: any
 value, the option did nothing on its own). A saved config with one of them off still loads."""
 REMOVED_TAG = "experiments-before-clean-house"
@@ -138,32 +159,66 @@ class TrainConfig:
     """Joint env-batch steps between run checkpoints."""
 
     def __post_init__(self) -> None:
-        at_least = {1: ("n_agents", "episodes", "max_steps", "n_envs", "replay_size", "val_episodes", "val_max_steps",
-                        "threads", "log_every", "checkpoint_every", "explore_repeat", "rollout_len", "minibatches",
-                        "epochs", "fresh_every"),
-                    0: ("explore_episodes", "start_curriculum", "val_every", "val_holdout_maps", "patience",
-                        "max_updates", "fresh_maps")}
+        at_least = {
+            1: (
+                "n_agents",
+                "episodes",
+                "max_steps",
+                "n_envs",
+                "replay_size",
+                "val_episodes",
+                "val_max_steps",
+                "threads",
+                "log_every",
+                "checkpoint_every",
+                "explore_repeat",
+                "rollout_len",
+                "minibatches",
+                "epochs",
+                "fresh_every",
+            ),
+            0: (
+                "explore_episodes",
+                "start_curriculum",
+                "val_every",
+                "val_holdout_maps",
+                "patience",
+                "max_updates",
+                "fresh_maps",
+            ),
+        }
         for low, names in at_least.items():
             for name in names:
                 value = getattr(self, name)
                 check(isinstance(value, int) and value >= low, f"train {name}={value!r} must be an integer >= {low}")
         check(0 <= self.curriculum_share <= 1, f"train curriculum_share={self.curriculum_share!r} must be in [0, 1]")
-        check(0 <= self.eps_min <= self.eps_max <= 1,
-              f"train eps_min={self.eps_min!r} and eps_max={self.eps_max!r} need 0 <= eps_min <= eps_max <= 1")
+        check(
+            0 <= self.eps_min <= self.eps_max <= 1,
+            f"train eps_min={self.eps_min!r} and eps_max={self.eps_max!r} need 0 <= eps_min <= eps_max <= 1",
+        )
         check(math.isfinite(self.eps_decay) and self.eps_decay > 0, f"train eps_decay={self.eps_decay!r} must be > 0")
-        check(math.isfinite(self.updates_per_step) and self.updates_per_step > 0,
-              f"train updates_per_step={self.updates_per_step!r} must be > 0")
+        check(
+            math.isfinite(self.updates_per_step) and self.updates_per_step > 0,
+            f"train updates_per_step={self.updates_per_step!r} must be > 0",
+        )
         resolve_profile(self.faults)  # a one-line error for an unknown profile or a bad file
         check(self.sensor in SENSOR_MODELS, f"train sensor={self.sensor!r} is not one of {', '.join(SENSOR_MODELS)}")
-        check(math.isfinite(self.noisy_share) and 0 <= self.noisy_share <= 1,
-              f"train noisy_share={self.noisy_share!r} must be in [0, 1]")
+        check(
+            math.isfinite(self.noisy_share) and 0 <= self.noisy_share <= 1,
+            f"train noisy_share={self.noisy_share!r} must be in [0, 1]",
+        )
         check(self.time_limit_s >= 0, f"train time_limit_s={self.time_limit_s!r} must be >= 0")
-        check(isinstance(self.device, str) and re.fullmatch(r"cpu|cuda(:\d+)?", self.device) is not None,
-              f"train device={self.device!r} must be cpu, cuda or cuda:N")
-        check(self.experience in EXPERIENCE,
-              f"train experience={self.experience!r} is not one of {', '.join(EXPERIENCE)}")
-        check(self.experience != "rollout" or self.minibatches <= self.n_envs,
-              f"train minibatches={self.minibatches} must be <= n_envs={self.n_envs}")
+        check(
+            isinstance(self.device, str) and re.fullmatch(r"cpu|cuda(:\d+)?", self.device) is not None,
+            f"train device={self.device!r} must be cpu, cuda or cuda:N",
+        )
+        check(
+            self.experience in EXPERIENCE, f"train experience={self.experience!r} is not one of {', '.join(EXPERIENCE)}"
+        )
+        check(
+            self.experience != "rollout" or self.minibatches <= self.n_envs,
+            f"train minibatches={self.minibatches} must be <= n_envs={self.n_envs}",
+        )
         check(self.replay_size >= self.n_envs, f"train replay_size={self.replay_size} must be >= n_envs={self.n_envs}")
 
 
@@ -187,7 +242,7 @@ class RunConfig:
         return to_plain(self)
 
     @classmethod
-    def from_dict(cls, data: dict) -> "RunConfig":
+    def from_dict(cls, data: dict) -> RunConfig:
         """The config of plain tables; unknown keys and bad values are one-line errors."""
         return build_dataclass(cls, data, where="run")
 
@@ -197,8 +252,13 @@ def preset_names() -> list[str]:
     return sorted(section(load_preset(PRESET_FILE), "presets"))
 
 
-def run_config(algo: str, preset: str = "fast", n_agents: int | None = None, seed: int = 0,
-               overrides: list[str] | tuple[str, ...] = ()) -> RunConfig:
+def run_config(
+    algo: str,
+    preset: str = "fast",
+    n_agents: int | None = None,
+    seed: int = 0,
+    overrides: list[str] | tuple[str, ...] = (),
+) -> RunConfig:
     """The resolved config of a run (see the module docstring)."""
     data = load_preset(PRESET_FILE)
     algos, presets = section(data, "algos"), section(data, "presets")
@@ -211,9 +271,13 @@ def run_config(algo: str, preset: str = "fast", n_agents: int | None = None, see
     tables = {"learner": learner, "train": train}
     for item in overrides:
         apply_override(tables, item)
-    return RunConfig(algo=algo, preset=preset, seed=seed,
-                     learner=build_dataclass(LearnerConfig, tables["learner"], where="learner"),
-                     train=build_dataclass(TrainConfig, tables["train"], where="train"))
+    return RunConfig(
+        algo=algo,
+        preset=preset,
+        seed=seed,
+        learner=build_dataclass(LearnerConfig, tables["learner"], where="learner"),
+        train=build_dataclass(TrainConfig, tables["train"], where="train"),
+    )
 
 
 def apply_override(tables: dict, item: str) -> None:
@@ -226,11 +290,17 @@ def apply_override(tables: dict, item: str) -> None:
         check(table in owners, f"unknown config key {key!r} (tables: learner, train)")
     else:
         hits = [t for t, cls in owners.items() if name_in(cls, key)]
-        check(len(hits) == 1, f"unknown config key {key!r}" if not hits else
-              f"config key {key!r} is ambiguous; write {' or '.join(h + '.' + key for h in hits)}")
+        check(
+            len(hits) == 1,
+            f"unknown config key {key!r}"
+            if not hits
+            else f"config key {key!r} is ambiguous; write {' or '.join(h + '.' + key for h in hits)}",
+        )
         table, name = hits[0], key
-    check(name_in(owners[table], name), f"unknown config key {table}.{name} (allowed: "
-                                       f"{', '.join(f.name for f in dataclasses.fields(owners[table]))})")
+    check(
+        name_in(owners[table], name),
+        f"unknown config key {table}.{name} (allowed: {', '.join(f.name for f in dataclasses.fields(owners[table]))})",
+    )
     tables[table][name] = parse_value(text)
 
 
@@ -258,9 +328,11 @@ def from_file_dict(data: dict) -> RunConfig:
         for name, off in removed.items():
             if name in kept:
                 value = kept.pop(name)
-                check(off is None or value == off,
-                      f"saved run config sets {table}.{name}={value!r}, an option this plumetrace no longer has "
-                      f"(git tag {REMOVED_TAG} has it)")
+                check(
+                    off is None or value == off,
+                    f"saved run config sets {table}.{name}={value!r}, an option this plumetrace no longer has "
+                    f"(git tag {REMOVED_TAG} has it)",
+                )
         data[table] = kept
     try:
         return RunConfig.from_dict(data)

@@ -34,9 +34,11 @@ def training_data(config: RunConfig) -> TrainingData:
     tc = config.train
     dataset = default_dataset() if tc.dataset == "default" else load(tc.dataset)
     train_ids = dataset.split_ids("train")
-    check(len(train_ids) > tc.val_holdout_maps,
-          f"train val_holdout_maps={tc.val_holdout_maps} leaves no training map of {len(train_ids)}")
-    val_ids = train_ids[len(train_ids) - tc.val_holdout_maps:] if tc.val_holdout_maps else train_ids
+    check(
+        len(train_ids) > tc.val_holdout_maps,
+        f"train val_holdout_maps={tc.val_holdout_maps} leaves no training map of {len(train_ids)}",
+    )
+    val_ids = train_ids[len(train_ids) - tc.val_holdout_maps :] if tc.val_holdout_maps else train_ids
     used = train_ids[: len(train_ids) - tc.val_holdout_maps]
     train = dataset.subset(used)
     return TrainingData(dataset, with_mirrors(train) if tc.mirror_maps else train, used, val_ids)
@@ -49,22 +51,32 @@ def with_mirrors(ds: MapDataset) -> MapDataset:
     config = GeneratorConfig.from_dict({**ds.config.to_dict(), "n_maps": 2 * ds.n_maps, "n_train": 0})
     cat = np.concatenate
     blocked = None if ds.blocked is None else cat([ds.blocked, ds.blocked[:, :, ::-1, :]])
-    return MapDataset(config, cat([ds.fields, ds.fields[:, :, ::-1, :]]), cat([ds.cells, cells]),
-                      cat([ds.emission_rates] * 2), cat([ds.wind_speeds] * 2), cat([ds.stabilities] * 2), blocked)
+    return MapDataset(
+        config,
+        cat([ds.fields, ds.fields[:, :, ::-1, :]]),
+        cat([ds.cells, cells]),
+        cat([ds.emission_rates] * 2),
+        cat([ds.wind_speeds] * 2),
+        cat([ds.stabilities] * 2),
+        blocked,
+    )
 
 
 def fresh_maps(dataset: MapDataset, n_maps: int, seed: int) -> MapDataset:
     """``n_maps`` maps drawn from ``dataset``'s generator (grid, parameter grid, heading) with
     another seed, without any map equal to one of its test-split maps (cells and parameters)."""
-    config = GeneratorConfig.from_dict({**dataset.config.to_dict(), "n_maps": n_maps, "n_train": n_maps,
-                                        "seed": int(seed)})
+    config = GeneratorConfig.from_dict(
+        {**dataset.config.to_dict(), "n_maps": n_maps, "n_train": n_maps, "seed": int(seed)}
+    )
     pool = generate(config)
     keep = np.ones(pool.n_maps, dtype=bool)
     for m in dataset.split_ids("test"):  # a clash is astronomically rare, but the test split is never trained on
-        keep &= ~((pool.cells == dataset.cells[m]).all(axis=(1, 2))
-                  & (pool.emission_rates == dataset.emission_rates[m]).all(1)
-                  & (pool.wind_speeds == dataset.wind_speeds[m]).all(1)
-                  & (pool.stabilities == dataset.stabilities[m]).all(1))
+        keep &= ~(
+            (pool.cells == dataset.cells[m]).all(axis=(1, 2))
+            & (pool.emission_rates == dataset.emission_rates[m]).all(1)
+            & (pool.wind_speeds == dataset.wind_speeds[m]).all(1)
+            & (pool.stabilities == dataset.stabilities[m]).all(1)
+        )
     return pool if keep.all() else pool.subset(np.flatnonzero(keep))
 
 
@@ -76,7 +88,20 @@ def validation_suite(data: TrainingData, config: RunConfig) -> Suite:
     map ids are then taken back to the full dataset's (the draws do not depend on the ids)."""
     tc = config.train
     maps = data.dataset.subset(data.val_ids)  # every map of a subset counts as a test map
-    suite = make_suite(maps, n_episodes=tc.val_episodes, n_agents=tc.n_agents, max_steps=tc.val_max_steps,
-                       seed=config.seed, split="test", sensor=tc.sensor, dataset_label=tc.dataset, faults=tc.faults)
-    return replace(suite, map_ids=data.val_ids[suite.map_ids].astype(np.int64), split="train",
-                   dataset_checksum=data.dataset.checksum())
+    suite = make_suite(
+        maps,
+        n_episodes=tc.val_episodes,
+        n_agents=tc.n_agents,
+        max_steps=tc.val_max_steps,
+        seed=config.seed,
+        split="test",
+        sensor=tc.sensor,
+        dataset_label=tc.dataset,
+        faults=tc.faults,
+    )
+    return replace(
+        suite,
+        map_ids=data.val_ids[suite.map_ids].astype(np.int64),
+        split="train",
+        dataset_checksum=data.dataset.checksum(),
+    )

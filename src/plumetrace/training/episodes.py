@@ -63,17 +63,24 @@ class EpisodeBatch:
     def __init__(self, config: RunConfig, data: TrainingData, actor: QPolicy):
         tc = config.train
         self.config, self.data, self.actor = config, data, actor
-        self.env_config = EnvConfig(n_agents=tc.n_agents, max_steps=tc.max_steps,
-                                    sensor=SensorConfig.named(tc.sensor), observe_found_count=tc.observe_found_count,
-                                    faults=resolve_profile(tc.faults)[1])
+        self.env_config = EnvConfig(
+            n_agents=tc.n_agents,
+            max_steps=tc.max_steps,
+            sensor=SensorConfig.named(tc.sensor),
+            observe_found_count=tc.observe_found_count,
+            faults=resolve_profile(tc.faults)[1],
+        )
         # the realistic sensor's floor and misses only: the run's own sensor has drawn the noise
         self.injected = replace(SensorConfig.named("realistic"), noise_low=0.0, noise_high=0.0)
         self.core: PlumeCore | None = None
 
     def use_maps(self, map_seed: int | None) -> PlumeCore:
         """Run on the training maps (None) or on the fresh pool drawn with ``map_seed``."""
-        maps = self.data.train if map_seed is None else fresh_maps(self.data.dataset, self.config.train.fresh_maps,
-                                                                  map_seed)
+        maps = (
+            self.data.train
+            if map_seed is None
+            else fresh_maps(self.data.dataset, self.config.train.fresh_maps, map_seed)
+        )
         self.core = PlumeCore(maps, self.env_config)
         return self.core
 
@@ -90,12 +97,22 @@ class EpisodeBatch:
         prev = np.where(state.episode_start[:, None], NO_ACTION, state.memory.prev_action)
         t_in = env.steps.copy()
         actor.epsilon = self.epsilon(state)
-        actions, q, state.memory = actor.act_features(feats, masks, state.memory, state.episode_start, obs,
-                                                      with_q=True)
+        actions, q, state.memory = actor.act_features(feats, masks, state.memory, state.episode_start, obs, with_q=True)
         sense = (lambda s: self.sensed(state, s)) if self.config.train.noisy_share else None
         reward, terminated, truncated = core.step(env, actor.frame.to_world(actions), state.rng["noise"], sense=sense)
-        return Step(feats, masks, prev, state.episode_start, t_in, actions, q, reward, terminated, truncated,
-                    core.observation(env))
+        return Step(
+            feats,
+            masks,
+            prev,
+            state.episode_start,
+            t_in,
+            actions,
+            q,
+            reward,
+            terminated,
+            truncated,
+            core.observation(env),
+        )
 
     def last_q(self, state: LoopState, step: Step) -> np.ndarray:
         """(E, N, 6) Q-values of the state each truncated episode ended in (zero elsewhere): its
@@ -104,8 +121,12 @@ class EpisodeBatch:
         if step.truncated.any():
             rows = np.flatnonzero(step.truncated)
             memory = self.actor.select_rows(state.memory, rows)
-            feats, masks = self.actor.inputs(step.next_obs[rows], memory, np.zeros(len(rows), dtype=bool),
-                                             SimpleNamespace(found=state.env.found[rows]))
+            feats, masks = self.actor.inputs(
+                step.next_obs[rows],
+                memory,
+                np.zeros(len(rows), dtype=bool),
+                SimpleNamespace(found=state.env.found[rows]),
+            )
             end_q[rows] = self.actor.q_values(feats, masks, memory)
         return end_q
 
@@ -141,7 +162,7 @@ class EpisodeBatch:
         sense = None
         if tc.noisy_share and n:
             state.noisy[rows] = state.rng["injection"].random(n) < tc.noisy_share
-            sense = (lambda env: self.sensed(state, env, rows))
+            sense = lambda env: self.sensed(state, env, rows)
         if not tc.start_curriculum or n == 0:
             core.reset_where(state.env, rows, rng, sense=sense)
             return
@@ -167,7 +188,8 @@ class EpisodeBatch:
         noisy = state.noisy[rows]
         if noisy.any():  # the shared sensor code: floor (relative to each map's maximum), then misses
             hit = rows[noisy]
-            fresh[noisy] = self.injected.read(fresh[noisy], env.noise_k[hit], core.field_max[env.map_index[hit]],
-                                              state.rng["injection"])
+            fresh[noisy] = self.injected.read(
+                fresh[noisy], env.noise_k[hit], core.field_max[env.map_index[hit]], state.rng["injection"]
+            )
         out[rows] = fresh
         return out

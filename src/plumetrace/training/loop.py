@@ -82,8 +82,10 @@ class Trainer:
         tc, lc = config.train, config.learner
         self.config, self.folder, self.progress = config, RunFolder(out), progress
         torch.set_num_threads(tc.threads)
-        check(not tc.device.startswith("cuda") or torch.cuda.is_available(),
-              f"train device={tc.device!r}: this torch build sees no CUDA GPU (use device=cpu)")
+        check(
+            not tc.device.startswith("cuda") or torch.cuda.is_available(),
+            f"train device={tc.device!r}: this torch build sees no CUDA GPU (use device=cpu)",
+        )
         self.data = training_data(config)
         streams = Streams(config.seed)
         rng = {name: streams.generator(name) for name in STREAMS}
@@ -97,14 +99,29 @@ class Trainer:
         self.episodes = EpisodeBatch(config, self.data, actor=None)
         core = self.episodes.use_maps(map_seed)
         self.task = TaskInfo.from_core(core)
-        self.episodes.actor = QPolicy(self.learner.online, self.task, self.features, lc.mask_invalid, epsilon=1.0,
-                                      rng=rng["exploration"], explore_repeat=tc.explore_repeat)
+        self.episodes.actor = QPolicy(
+            self.learner.online,
+            self.task,
+            self.features,
+            lc.mask_invalid,
+            epsilon=1.0,
+            rng=rng["exploration"],
+            explore_repeat=tc.explore_repeat,
+        )
         self.collector = COLLECTORS[tc.experience](config, self.episodes, self.learner, self.n_features)
         self.val_suite = validation_suite(self.data, config) if tc.val_every else None
         env = core.reset(tc.n_envs, rng["starts"])
         everything = np.ones(tc.n_envs, dtype=bool)
-        self.state = LoopState(env=env, memory=None, rng=rng, episode_start=everything, ep_return=np.zeros(tc.n_envs),
-                               noisy=np.zeros(tc.n_envs, dtype=bool), map_seed=map_seed, next_val=tc.val_every)
+        self.state = LoopState(
+            env=env,
+            memory=None,
+            rng=rng,
+            episode_start=everything,
+            ep_return=np.zeros(tc.n_envs),
+            noisy=np.zeros(tc.n_envs, dtype=bool),
+            map_seed=map_seed,
+            next_val=tc.val_every,
+        )
         self.episodes.restart(self.state, everything)
         self.state.memory = self.episodes.actor.initial_state(tc.n_envs)
 
@@ -113,8 +130,12 @@ class Trainer:
     def checkpoint(self, wall: float) -> dict:
         """The run as checkpoint data: config, learner, replay buffer and the loop state, whose
         wall time so far counts, on resume, as the earlier sessions'."""
-        return {"config": self.config.to_dict(), "learner": to_data(self.learner.state_dict()),
-                "replay": self.collector.state_dict(), "loop": to_data(replace(self.state, wall=wall))}
+        return {
+            "config": self.config.to_dict(),
+            "learner": to_data(self.learner.state_dict()),
+            "replay": self.collector.state_dict(),
+            "loop": to_data(replace(self.state, wall=wall)),
+        }
 
     def load_checkpoint(self, data: dict) -> None:
         """Continue from ``checkpoint()``'s data (of a run with this config)."""
@@ -142,8 +163,16 @@ class Trainer:
         start, interrupted = time.perf_counter(), _InterruptFlag()
         speed = _Speed(start, state.env_steps, self.learner.n_updates)
         bar_total, bar_done = self._budget(start)
-        with interrupted, progress_bar(bar_total, desc=f"train {self.config.algo}", unit="s" if tc.time_limit_s
-                                       else "ep", enabled=self.progress, initial=bar_done()) as bar:
+        with (
+            interrupted,
+            progress_bar(
+                bar_total,
+                desc=f"train {self.config.algo}",
+                unit="s" if tc.time_limit_s else "ep",
+                enabled=self.progress,
+                initial=bar_done(),
+            ) as bar,
+        ):
             while True:
                 before = bar_done()
                 experience = self.collector.collect(state)
@@ -153,21 +182,25 @@ class Trainer:
                 state.iterations += 1
                 bar.update(bar_done() - before)
                 wall = state.wall + time.perf_counter() - start
-                val = self.validate() if self.val_suite is not None and self.learner.n_updates >= state.next_val \
-                    else {}
+                val = self.validate() if self.val_suite is not None and self.learner.n_updates >= state.next_val else {}
                 stopped = self._stop_reason(wall, val, stop_after_updates, interrupted.hit)
                 if state.iterations % tc.log_every == 0 or val or (stopped and stopped not in PAUSES):
                     row = self.row(wall, {**val, **speed.since(state.env_steps, self.learner.n_updates)})
-                    bar.set_postfix(ep=state.episodes, eps=f"{self.episodes.epsilon(state):.3f}",
-                                    succ=f"{_recent_success(state):.2f}", val=_fmt(state.best["success_rate"]),
-                                    sps=f"{row['train/env_steps_per_s']:.0f}")
+                    bar.set_postfix(
+                        ep=state.episodes,
+                        eps=f"{self.episodes.epsilon(state):.3f}",
+                        succ=f"{_recent_success(state):.2f}",
+                        val=_fmt(state.best["success_rate"]),
+                        sps=f"{row['train/env_steps_per_s']:.0f}",
+                    )
                 if stopped or state.iterations % tc.checkpoint_every == 0:
                     folder.save_checkpoint(self.checkpoint(wall))
                 if stopped:
                     break
         self.finish(stopped, wall)
-        return TrainResult(folder.out, state.episodes, state.env_steps, self.learner.n_updates, wall, stopped,
-                           state.best, state.rows)
+        return TrainResult(
+            folder.out, state.episodes, state.env_steps, self.learner.n_updates, wall, stopped, state.best, state.rows
+        )
 
     def _budget(self, start: float):
         """The progress bar's total and a function of what is done: seconds with a time limit, else episodes."""
@@ -178,14 +211,21 @@ class Trainer:
 
     def _stop_reason(self, wall: float, val: dict, stop_after_updates: int | None, interrupted: bool) -> str:
         tc, updates = self.config.train, self.learner.n_updates
-        reasons = (("interrupted", interrupted),
-                   ("stop_after_updates", stop_after_updates is not None and updates >= stop_after_updates),
-                   ("episodes", self.state.episodes >= tc.episodes),
-                   ("time_limit", bool(tc.time_limit_s) and wall >= tc.time_limit_s),
-                   ("max_updates", bool(tc.max_updates) and updates >= tc.max_updates),
-                   ("target", bool(val) and tc.stop_at_target and val["val/success_rate"] >= tc.target_success
-                    and val["val/steps_mean"] <= tc.target_steps),
-                   ("patience", bool(val) and bool(tc.patience) and self.state.bad_vals >= tc.patience))
+        reasons = (
+            ("interrupted", interrupted),
+            ("stop_after_updates", stop_after_updates is not None and updates >= stop_after_updates),
+            ("episodes", self.state.episodes >= tc.episodes),
+            ("time_limit", bool(tc.time_limit_s) and wall >= tc.time_limit_s),
+            ("max_updates", bool(tc.max_updates) and updates >= tc.max_updates),
+            (
+                "target",
+                bool(val)
+                and tc.stop_at_target
+                and val["val/success_rate"] >= tc.target_success
+                and val["val/steps_mean"] <= tc.target_steps,
+            ),
+            ("patience", bool(val) and bool(tc.patience) and self.state.bad_vals >= tc.patience),
+        )
         return next((name for name, hit in reasons if hit), "")
 
     # ---------------------------------------------------------------- validation and logging
@@ -195,15 +235,24 @@ class Trainer:
         state = self.state
         state.next_val += self.config.train.val_every
         policy = QPolicy(self.learner.policy_network, self.task, self.features, self.config.learner.mask_invalid)
-        res = run_suite(policy, self.val_suite, self.data.dataset, batch_size=self.val_suite.n_episodes,
-                        progress=False, name="val")
-        val = {"val/success_rate": float(res.success.mean()), "val/steps_mean": float(res.steps.mean()),
-               "val/reward_mean": float(res.reward.mean()), "val/found_mean": float(res.found.mean())}
+        res = run_suite(
+            policy, self.val_suite, self.data.dataset, batch_size=self.val_suite.n_episodes, progress=False, name="val"
+        )
+        val = {
+            "val/success_rate": float(res.success.mean()),
+            "val/steps_mean": float(res.steps.mean()),
+            "val/reward_mean": float(res.reward.mean()),
+            "val/found_mean": float(res.found.mean()),
+        }
         score = (val["val/success_rate"], -val["val/steps_mean"])
         if state.best["score"] is None or score > tuple(state.best["score"]):
-            state.best = {"score": list(score), "success_rate": val["val/success_rate"],
-                          "steps_mean": val["val/steps_mean"], "updates": self.learner.n_updates,
-                          "episodes": state.episodes}
+            state.best = {
+                "score": list(score),
+                "success_rate": val["val/success_rate"],
+                "steps_mean": val["val/steps_mean"],
+                "updates": self.learner.n_updates,
+                "episodes": state.episodes,
+            }
             self.save_model("best.pt", val)
             state.bad_vals = 0
         else:
@@ -215,12 +264,22 @@ class Trainer:
     def row(self, wall: float, extra: dict) -> dict:
         """The metrics row of the episodes and updates since the last one; written out."""
         state = self.state
-        row = {"episodes": state.episodes, "env_steps": state.env_steps, "updates": self.learner.n_updates,
-               "wall_s": round(wall, 3), "train/epsilon": self.episodes.epsilon(state)}
+        row = {
+            "episodes": state.episodes,
+            "env_steps": state.env_steps,
+            "updates": self.learner.n_updates,
+            "wall_s": round(wall, 3),
+            "train/epsilon": self.episodes.epsilon(state),
+        }
         if state.window:
             arr = np.array(state.window, dtype=np.float64)
-            row.update({"train/episode_return": float(arr[:, 0].mean()), "train/steps": float(arr[:, 1].mean()),
-                        "train/success": float(arr[:, 2].mean())})
+            row.update(
+                {
+                    "train/episode_return": float(arr[:, 0].mean()),
+                    "train/steps": float(arr[:, 1].mean()),
+                    "train/success": float(arr[:, 2].mean()),
+                }
+            )
         for key in ("loss", "q_mean", "td_abs"):
             if state.losses:
                 row[f"train/{key}"] = float(np.mean([m[key] for m in state.losses]))
@@ -232,11 +291,22 @@ class Trainer:
 
     def save_model(self, name: str, val: dict | None = None) -> None:
         cfg = self.config
-        save_model(self.folder.out / name, self.learner.policy_network.state_dict(), cfg.learner.__dict__,
-                   cfg.train.n_agents, self.n_features, cfg.train.observe_found_count, self.task.grid_shape,
-                   features=self.features, extra={"config": json.dumps(cfg.to_dict()),
-                                                  "updates": self.learner.n_updates,
-                                                  "episodes": self.state.episodes, "val": json.dumps(val or {})})
+        save_model(
+            self.folder.out / name,
+            self.learner.policy_network.state_dict(),
+            cfg.learner.__dict__,
+            cfg.train.n_agents,
+            self.n_features,
+            cfg.train.observe_found_count,
+            self.task.grid_shape,
+            features=self.features,
+            extra={
+                "config": json.dumps(cfg.to_dict()),
+                "updates": self.learner.n_updates,
+                "episodes": self.state.episodes,
+                "val": json.dumps(val or {}),
+            },
+        )
 
     def finish(self, stopped: str, wall: float) -> None:
         """final.pt (and best.pt without a validation), summary.json and the learning curve."""
@@ -244,10 +314,20 @@ class Trainer:
         self.save_model("final.pt")
         if self.val_suite is None or state.best["updates"] is None:
             self.save_model("best.pt")
-        self.folder.write_summary({"algo": cfg.algo, "preset": cfg.preset, "seed": cfg.seed, "stopped": stopped,
-                                   "episodes": state.episodes, "env_steps": state.env_steps,
-                                   "updates": self.learner.n_updates, "wall_s": wall, "best": state.best,
-                                   "threads": cfg.train.threads})
+        self.folder.write_summary(
+            {
+                "algo": cfg.algo,
+                "preset": cfg.preset,
+                "seed": cfg.seed,
+                "stopped": stopped,
+                "episodes": state.episodes,
+                "env_steps": state.env_steps,
+                "updates": self.learner.n_updates,
+                "wall_s": wall,
+                "best": state.best,
+                "threads": cfg.train.threads,
+            }
+        )
         self.folder.draw_learning_curve(state.rows, f"{cfg.algo} ({cfg.preset})")
 
 
@@ -268,10 +348,17 @@ def resume(out, progress: bool = True, overrides=(), stop_after_updates: int | N
         tables = {"learner": config.learner.__dict__.copy(), "train": config.train.__dict__.copy()}
         for item in overrides:
             apply_override(tables, item)
-        changed = [f"{t}.{k}" for t in tables for k, v in tables[t].items()
-                   if v != getattr(getattr(config, t), k) and not (t == "train" and k in RESUME_CHANGES)]
-        check(not changed, f"train --resume cannot change {', '.join(changed)} (the checkpoint was made with "
-                           f"other values); a resumed run may change train.{', train.'.join(RESUME_CHANGES)}")
+        changed = [
+            f"{t}.{k}"
+            for t in tables
+            for k, v in tables[t].items()
+            if v != getattr(getattr(config, t), k) and not (t == "train" and k in RESUME_CHANGES)
+        ]
+        check(
+            not changed,
+            f"train --resume cannot change {', '.join(changed)} (the checkpoint was made with "
+            f"other values); a resumed run may change train.{', train.'.join(RESUME_CHANGES)}",
+        )
         config = from_file_dict({**config.to_dict(), **tables})
     trainer = Trainer(config, out, progress)
     with trainer.folder:
@@ -281,6 +368,7 @@ def resume(out, progress: bool = True, overrides=(), stop_after_updates: int | N
 
 
 # ----------------------------------------------------------------------------- helpers
+
 
 def _recent_success(state: LoopState) -> float:
     return float(np.mean([r[2] for r in state.recent])) if state.recent else 0.0
@@ -295,8 +383,10 @@ class _Speed:
     def since(self, env_steps: int, updates: int) -> dict:
         now = time.perf_counter()
         dt = max(now - self.last[0], 1e-9)
-        speeds = {"train/env_steps_per_s": (env_steps - self.last[1]) * 1.0 / dt,
-                  "train/updates_per_s": (updates - self.last[2]) / dt}
+        speeds = {
+            "train/env_steps_per_s": (env_steps - self.last[1]) * 1.0 / dt,
+            "train/updates_per_s": (updates - self.last[2]) / dt,
+        }
         self.last = (now, env_steps, updates)
         return speeds
 

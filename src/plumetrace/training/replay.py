@@ -87,8 +87,7 @@ class SequenceReplay:
         loss_mask = valid & ((np.arange(L) >= burn_in) | from_start[..., None])
         agent = np.arange(N)[:, None, None]
         obs = np.concatenate([self.obs[r, pos], self.next_obs[r, pos[..., -1:]]], axis=2)
-        prev = np.concatenate([self.prev_action[r, pos[..., :1], agent],
-                               self.action[r, pos, agent]], axis=2)
+        prev = np.concatenate([self.prev_action[r, pos[..., :1], agent], self.action[r, pos, agent]], axis=2)
         action = self.action[r, pos, agent]
         # inputs past the end of the episode belong to another one: keep them but they are masked;
         # at the end itself, input k + 1 must be the stored next observation of transition k
@@ -112,8 +111,10 @@ class SequenceReplay:
 
     def state_dict(self) -> dict:
         """The stored transitions as tensors (checkpoint data, no pickled objects)."""
-        return {name: torch.from_numpy(getattr(self, name)) for name in _ARRAYS} | {"head": self.head,
-                                                                                   "filled": self.filled}
+        return {name: torch.from_numpy(getattr(self, name)) for name in _ARRAYS} | {
+            "head": self.head,
+            "filled": self.filled,
+        }
 
     def load_state_dict(self, data: dict) -> None:
         """Refill the buffer from ``state_dict``'s data; a missing or misshapen part is a one-line error."""
@@ -122,11 +123,12 @@ class SequenceReplay:
         for name in _ARRAYS:
             array = getattr(self, name)
             value = data[name]
-            check(isinstance(value, torch.Tensor) and tuple(value.shape) == array.shape,
-                  f"the checkpoint's replay {name} does not fit this run's buffer {array.shape}")
+            check(
+                isinstance(value, torch.Tensor) and tuple(value.shape) == array.shape,
+                f"the checkpoint's replay {name} does not fit this run's buffer {array.shape}",
+            )
             array[...] = value.numpy()
         self.head, self.filled = int(data["head"]), int(data["filled"])
 
 
-_ARRAYS = ("obs", "next_obs", "prev_action", "action", "reward", "terminated", "end", "next_mask",
-           "t_in_episode")
+_ARRAYS = ("obs", "next_obs", "prev_action", "action", "reward", "terminated", "end", "next_mask", "t_in_episode")

@@ -43,18 +43,40 @@ class RolloutBuffer:
         """One joint step of every row: input, previous actions (E, N), starts (E,), actions
         (E, N), reward/terminated/end (E,), the acting Q-values (E, N, 6) and legal masks of the
         input, and the Q-values of truncated rows' last states (E, N, 6; anything elsewhere)."""
-        self.steps.append(dict(obs=obs, prev_action=prev_action, start=start, action=action, reward=reward,
-                               terminated=terminated, end=end, q=q, mask=mask, end_q=end_q))
+        self.steps.append(
+            dict(
+                obs=obs,
+                prev_action=prev_action,
+                start=start,
+                action=action,
+                reward=reward,
+                terminated=terminated,
+                end=end,
+                q=q,
+                mask=mask,
+                end_q=end_q,
+            )
+        )
 
     def batch(self, last_obs, last_prev_action, last_start, last_q, last_mask) -> RolloutBatch:
         """The finished rollout, given the input of the state it stopped in and its Q-values."""
+
         def stack(key, last=None):
             items = [s[key] for s in self.steps] + ([] if last is None else [last])
             return torch.from_numpy(np.ascontiguousarray(np.stack(items, axis=1)))
 
         q = stack("q", last_q)
-        return RolloutBatch(obs=stack("obs", last_obs), prev_action=stack("prev_action", last_prev_action),
-                            start=stack("start", last_start), action=stack("action"),
-                            reward=stack("reward").float(), terminated=stack("terminated"), end=stack("end"),
-                            next_q=q[:, 1:], mask=stack("mask", last_mask), end_q=stack("end_q"),
-                            h0=self.h0, c0=self.c0)
+        return RolloutBatch(
+            obs=stack("obs", last_obs),
+            prev_action=stack("prev_action", last_prev_action),
+            start=stack("start", last_start),
+            action=stack("action"),
+            reward=stack("reward").float(),
+            terminated=stack("terminated"),
+            end=stack("end"),
+            next_q=q[:, 1:],
+            mask=stack("mask", last_mask),
+            end_q=stack("end_q"),
+            h0=self.h0,
+            c0=self.c0,
+        )

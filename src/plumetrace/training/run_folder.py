@@ -23,10 +23,27 @@ from plumetrace.config import dumps_toml
 from plumetrace.errors import PlumetraceError, check
 from plumetrace.files import atomic_write, write_text
 
-COLUMNS = ("episodes", "env_steps", "updates", "wall_s", "train/episode_return", "train/steps",
-           "train/success", "train/epsilon", "train/loss", "train/q_mean", "train/td_abs",
-           "train/env_steps_per_s", "train/updates_per_s", "val/success_rate", "val/steps_mean",
-           "val/reward_mean", "val/found_mean", "val/best_success_rate", "val/best_steps_mean")
+COLUMNS = (
+    "episodes",
+    "env_steps",
+    "updates",
+    "wall_s",
+    "train/episode_return",
+    "train/steps",
+    "train/success",
+    "train/epsilon",
+    "train/loss",
+    "train/q_mean",
+    "train/td_abs",
+    "train/env_steps_per_s",
+    "train/updates_per_s",
+    "val/success_rate",
+    "val/steps_mean",
+    "val/reward_mean",
+    "val/found_mean",
+    "val/best_success_rate",
+    "val/best_steps_mean",
+)
 """metrics.csv columns, in order; empty where a row has no value (e.g. no validation)."""
 TIMING_COLUMNS = ("wall_s", "train/env_steps_per_s", "train/updates_per_s")
 """Columns that depend on the machine's speed, not on the seed."""
@@ -47,7 +64,7 @@ class RunFolder:
 
     # ---------------------------------------------------------------- the lock
 
-    def __enter__(self) -> "RunFolder":
+    def __enter__(self) -> RunFolder:
         """Lock the folder (``.lock``, flock'ed): a second process that trains into it stops at once
         with a one-line error. The OS drops the lock when a process dies, so none goes stale."""
         import fcntl
@@ -59,8 +76,10 @@ class RunFolder:
             fcntl.flock(self.handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             self.handle.close()
-            raise PlumetraceError(f"run folder {str(self.out)!r} is in use by another training process "
-                                  "(wait for it, or train into another --out)") from None
+            raise PlumetraceError(
+                f"run folder {str(self.out)!r} is in use by another training process "
+                "(wait for it, or train into another --out)"
+            ) from None
         return self
 
     def __exit__(self, *exc) -> bool:
@@ -109,12 +128,14 @@ class RunFolder:
 
     def rewrite_metrics(self, rows: list[dict]) -> None:
         """metrics.csv exactly as ``rows`` (on resume, after a crash left rows past the checkpoint)."""
+
         def write(tmp):
             with open(tmp, "w", newline="") as f:
                 writer = csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore")
                 writer.writeheader()
                 for row in rows:
                     writer.writerow({k: _csv(row.get(k)) for k in COLUMNS})
+
         atomic_write(self.out / "metrics.csv", write)
 
     def write_summary(self, summary: dict) -> None:
@@ -124,6 +145,7 @@ class RunFolder:
         """learning_curve.png; a failure is reported, never raised (it must not lose a finished run)."""
         try:
             from plumetrace.reports.curves import learning_curve
+
             learning_curve(rows, self.out / "learning_curve.png", title=title)
         except Exception as exc:  # noqa: BLE001
             print(f"plumetrace: learning curve not written ({type(exc).__name__}: {exc})")
@@ -144,13 +166,19 @@ class RunFolder:
             obj = torch.load(path, map_location="cpu", weights_only=True)
         except Exception as exc:  # noqa: BLE001 - any unreadable file gets the same one-line answer
             reason = str(exc).strip().splitlines()[0][:160] if str(exc).strip() else type(exc).__name__
-            raise PlumetraceError(f"checkpoint {str(path)!r} is damaged or not plain data ({reason}); "
-                                  "a checkpoint of an older plumetrace cannot be resumed") from None
-        check(isinstance(obj, dict) and obj.get("format") == CHECKPOINT_FORMAT,
-              f"file {str(path)!r} is not a plumetrace run checkpoint")
-        check(obj.get("version") == CHECKPOINT_VERSION,
-              f"checkpoint {str(path)!r} has version {obj.get('version')!r}; this plumetrace resumes "
-              f"version {CHECKPOINT_VERSION}")
+            raise PlumetraceError(
+                f"checkpoint {str(path)!r} is damaged or not plain data ({reason}); "
+                "a checkpoint of an older plumetrace cannot be resumed"
+            ) from None
+        check(
+            isinstance(obj, dict) and obj.get("format") == CHECKPOINT_FORMAT,
+            f"file {str(path)!r} is not a plumetrace run checkpoint",
+        )
+        check(
+            obj.get("version") == CHECKPOINT_VERSION,
+            f"checkpoint {str(path)!r} has version {obj.get('version')!r}; this plumetrace resumes "
+            f"version {CHECKPOINT_VERSION}",
+        )
         return obj
 
 

@@ -102,8 +102,12 @@ def restore(template, data, where: str):
         check(isinstance(data, dict), f"{where} is not a table")
         for f in dataclasses.fields(template):
             check(f.name in data, f"{where} has no {f.name!r}")
-        return type(template)(**{f.name: restore(getattr(template, f.name), data[f.name], f"{where}.{f.name}")
-                                 for f in dataclasses.fields(template)})
+        return type(template)(
+            **{
+                f.name: restore(getattr(template, f.name), data[f.name], f"{where}.{f.name}")
+                for f in dataclasses.fields(template)
+            }
+        )
     if isinstance(template, np.random.Generator):
         try:
             template.bit_generator.state = data
@@ -111,8 +115,10 @@ def restore(template, data, where: str):
             raise PlumetraceError(f"{where} is not a random generator's state") from None
         return template
     if isinstance(template, (np.ndarray, torch.Tensor)):
-        check(isinstance(data, torch.Tensor) and tuple(data.shape) == tuple(template.shape),
-              f"{where} does not fit this run (shape {tuple(template.shape)})")
+        check(
+            isinstance(data, torch.Tensor) and tuple(data.shape) == tuple(template.shape),
+            f"{where} does not fit this run (shape {tuple(template.shape)})",
+        )
         return data.numpy() if isinstance(template, np.ndarray) else data.to(template.device)
     if isinstance(template, deque):
         check(isinstance(data, list), f"{where} is not a list")

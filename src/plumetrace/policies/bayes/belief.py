@@ -30,13 +30,32 @@ import numpy as np
 from plumetrace.physics import STABILITY_CLASSES, sigmas
 from plumetrace.physics.plume import plume_frame
 from plumetrace.policies.bayes.config import DELTA, MIN_POS_LOG, NEG, Q_SLACK, ZERO_LOG, BeliefConfig
-from plumetrace.policies.bayes.kernels import (cell_log_marginal_kernel, fold_bound_kernel, fold_positive_kernel,
-                                              peak_kernel, scores_kernel)
+from plumetrace.policies.bayes.kernels import (
+    cell_log_marginal_kernel,
+    fold_bound_kernel,
+    fold_positive_kernel,
+    peak_kernel,
+    scores_kernel,
+)
 from plumetrace.policies.bayes.state import Stats
 
-__all__ = ["DELTA", "MIN_POS_LOG", "NEG", "Q_SLACK", "ZERO_LOG", "BeliefConfig", "PlumeLattice", "Stats",
-           "build_stats", "cell_log_marginal", "explains", "fold_bound", "fold_positive", "scores",
-           "unit_plume_table"]
+__all__ = [
+    "DELTA",
+    "MIN_POS_LOG",
+    "NEG",
+    "Q_SLACK",
+    "ZERO_LOG",
+    "BeliefConfig",
+    "PlumeLattice",
+    "Stats",
+    "build_stats",
+    "cell_log_marginal",
+    "explains",
+    "fold_bound",
+    "fold_positive",
+    "scores",
+    "unit_plume_table",
+]
 
 
 def unit_plume_table(grid_shape, cell_size: float, scheme: str, wind_direction: float) -> np.ndarray:
@@ -56,7 +75,7 @@ def unit_plume_table(grid_shape, cell_size: float, scheme: str, wind_direction: 
         lateral = -np.log(2 * np.pi * sy * sz) - cross**2 / (2 * sy**2)  # (A, B)
         zz, hh = z[:, None], z[None, :]
         sz3 = sz[:, :, None, None]
-        vert = np.logaddexp(-(zz - hh) ** 2 / (2 * sz3**2), -(zz + hh) ** 2 / (2 * sz3**2))  # (A, B, z, H)
+        vert = np.logaddexp(-((zz - hh) ** 2) / (2 * sz3**2), -((zz + hh) ** 2) / (2 * sz3**2))  # (A, B, z, H)
         val = lateral[:, :, None, None] + vert
         out[s] = np.where(inside[:, :, None, None], val, -np.inf)
     return out.astype(np.float32)
@@ -73,8 +92,9 @@ class PlumeLattice:
         self.n_hyp = self.n_classes * self.n_cells
         self.table = unit_plume_table(self.grid_shape, cell_size, scheme, wind_direction).reshape(-1)
         A, B, Z = 2 * nx - 1, 2 * ny - 1, nz
-        s, ci, cj, ck = np.meshgrid(np.arange(self.n_classes), np.arange(nx), np.arange(ny), np.arange(nz),
-                                    indexing="ij")
+        s, ci, cj, ck = np.meshgrid(
+            np.arange(self.n_classes), np.arange(nx), np.arange(ny), np.arange(nz), indexing="ij"
+        )
         # int32 indices: take() on the large table runs faster than with int64
         self.offsets = (s * A * B * Z * Z - ci * B * Z * Z - cj * Z * Z + ck).reshape(-1).astype(np.int32)
         self._b = np.array([B * Z * Z, Z * Z, Z], dtype=np.int64)
@@ -111,27 +131,58 @@ class PlumeLattice:
 _NO_GATE = (np.zeros(0, np.float32), np.zeros(0, np.float32))
 
 
-def fold_positive(lattice: PlumeLattice, st: Stats, rows: np.ndarray, cells: np.ndarray, logy: np.ndarray,
-                  reach: np.ndarray | None = None) -> None:
+def fold_positive(
+    lattice: PlumeLattice,
+    st: Stats,
+    rows: np.ndarray,
+    cells: np.ndarray,
+    logy: np.ndarray,
+    reach: np.ndarray | None = None,
+) -> None:
     """Fold one positive reading per entry (log reading logy at cell cells[i], episode rows[i];
     repeated rows fold in order) into the residual clusters of every hypothesis. With ``reach``
     (per entry), a hypothesis whose log g at the cell lies more than reach[i] below its own peak
     (``PlumeLattice.peak``; reach <= 0) cannot explain that reading: it counts as not reaching
     the cell."""
     gate = _NO_GATE if reach is None else (lattice.peak(), np.asarray(reach, np.float32))
-    fold_positive_kernel(st.lo, st.n, st.a1, st.a2, np.asarray(rows, np.int64), lattice.base(cells),
-                         np.asarray(logy, np.float32), lattice.table, lattice.offsets, *gate)
+    fold_positive_kernel(
+        st.lo,
+        st.n,
+        st.a1,
+        st.a2,
+        np.asarray(rows, np.int64),
+        lattice.base(cells),
+        np.asarray(logy, np.float32),
+        lattice.table,
+        lattice.offsets,
+        *gate,
+    )
 
 
 def fold_bound(lattice: PlumeLattice, st: Stats, rows: np.ndarray, cells: np.ndarray, logb: np.ndarray) -> None:
     """Fold one upper bound per entry (log bound logb at cell cells[i], episode rows[i]): the
     two tightest bounds on log q per hypothesis."""
-    fold_bound_kernel(st.zb1, st.zb2, np.asarray(rows, np.int64), lattice.base(cells), np.asarray(logb, np.float32),
-                      lattice.table, lattice.offsets)
+    fold_bound_kernel(
+        st.zb1,
+        st.zb2,
+        np.asarray(rows, np.int64),
+        lattice.base(cells),
+        np.asarray(logb, np.float32),
+        lattice.table,
+        lattice.offsets,
+    )
 
 
-def build_stats(lattice: PlumeLattice, st: Stats, row: int, pos_cells, pos_logy, bnd_cells, bnd_logb,
-                reach: np.ndarray | None = None) -> None:
+def build_stats(
+    lattice: PlumeLattice,
+    st: Stats,
+    row: int,
+    pos_cells,
+    pos_logy,
+    bnd_cells,
+    bnd_logb,
+    reach: np.ndarray | None = None,
+) -> None:
     """Recompute one row's stats from scratch (after the confirmed sources changed): the same
     folds, in the history's order (the positive readings gated by ``reach``, as in
     ``fold_positive``)."""
@@ -149,8 +200,15 @@ def explains(n: np.ndarray, lq: np.ndarray, cfg: BeliefConfig) -> np.ndarray:
         return (n > 0) & (lq <= cfg.log_q_range[1] + Q_SLACK)
 
 
-def scores(st: Stats, rows: np.ndarray, n_pos: np.ndarray, log_else: np.ndarray, cfg: BeliefConfig,
-           log_violation: float, miss: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+def scores(
+    st: Stats,
+    rows: np.ndarray,
+    n_pos: np.ndarray,
+    log_else: np.ndarray,
+    cfg: BeliefConfig,
+    log_violation: float,
+    miss: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray]:
     """Log posterior score (len(rows), n_hyp) float32 of each hypothesis being a (next) source,
     and its profiled log q. n_pos (len(rows),) counts the positive readings, log_else per row.
 
@@ -165,9 +223,25 @@ def scores(st: Stats, rows: np.ndarray, n_pos: np.ndarray, log_else: np.ndarray,
     q_lo, q_hi = cfg.log_q_range
     ll = np.empty((len(rows), st.lo.shape[1]), np.float32)
     lq = np.empty_like(ll)
-    scores_kernel(st.lo, st.n, st.a1, st.a2, st.zb1, st.zb2, rows, np.asarray(n_pos, np.float64),
-                  np.asarray(log_else, np.float64), q_lo, q_hi, q_hi + Q_SLACK, cfg.sigma, log_violation,
-                  float(miss), ll, lq)
+    scores_kernel(
+        st.lo,
+        st.n,
+        st.a1,
+        st.a2,
+        st.zb1,
+        st.zb2,
+        rows,
+        np.asarray(n_pos, np.float64),
+        np.asarray(log_else, np.float64),
+        q_lo,
+        q_hi,
+        q_hi + Q_SLACK,
+        cfg.sigma,
+        log_violation,
+        float(miss),
+        ll,
+        lq,
+    )
     return ll, lq
 
 
@@ -179,5 +253,3 @@ def cell_log_marginal(score: np.ndarray, n_classes: int) -> tuple[np.ndarray, np
     best = np.empty((R, s3.shape[2]), np.int64)
     cell_log_marginal_kernel(s3, cell, best)
     return cell, best
-
-

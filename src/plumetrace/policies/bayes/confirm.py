@@ -87,8 +87,11 @@ def confirm_untold(m: Model, st: BayesState, rows: np.ndarray):
     for _ in range(m.n_src + 1):
         top = cell_logp.argmax(axis=1)
         rr = np.arange(len(rows))
-        ok = ((cell_logp[rr, top] >= np.log(m.config.confirm_prob)) & hist.visited[rows, top]
-              & ~st.finds.banned[rows, top])
+        ok = (
+            (cell_logp[rr, top] >= np.log(m.config.confirm_prob))
+            & hist.visited[rows, top]
+            & ~st.finds.banned[rows, top]
+        )
         exhausted = evidence.remaining(m, bel, rows) <= 0
         if not (ok.any() or exhausted.any()):
             break

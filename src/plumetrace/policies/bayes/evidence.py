@@ -15,8 +15,9 @@ from plumetrace.policies.bayes.model import Model
 from plumetrace.policies.bayes.state import Belief, History
 
 
-def observe(m: Model, bel: Belief, hist: History, rows: np.ndarray, y: np.ndarray, cells: np.ndarray,
-            record: bool = True) -> None:
+def observe(
+    m: Model, bel: Belief, hist: History, rows: np.ndarray, y: np.ndarray, cells: np.ndarray, record: bool = True
+) -> None:
     """Update the rows' belief with readings y (R, N) at cells (R, N, 3). ``record``: also append
     them to the history and lower the floor estimate (the main belief; the next-source belief
     reads the same history)."""
@@ -34,7 +35,7 @@ def observe(m: Model, bel: Belief, hist: History, rows: np.ndarray, y: np.ndarra
         drop_contradicted(bel, rows, bad)
     inc = np.flatnonzero(~rebuild)
     for lo in range(0, len(inc), m.config.chunk):  # bounded temporary memory
-        part = inc[lo:lo + m.config.chunk]
+        part = inc[lo : lo + m.config.chunk]
         for a in range(y.shape[1]):
             fold(m, bel, hist, rows[part], kinds[part, a], values[part, a], cells[part, a])
     for r in rows[rebuild]:
@@ -96,15 +97,17 @@ def set_source_floor(m: Model, bel: Belief, rows) -> None:
     never below the sensor's absolute floor, the larger of the two applies)."""
     bel.source_floor[rows] = np.inf
     if m.sensor.relative_floor > 0 and m.config.floor_from_sources:
-        implied = confirmed_floor(m.lattice, bel.conf_hyp[rows], bel.conf_lq[rows], m.sensor.relative_floor,
-                                  m.config.belief.log_q_range[0])
+        implied = confirmed_floor(
+            m.lattice, bel.conf_hyp[rows], bel.conf_lq[rows], m.sensor.relative_floor, m.config.belief.log_q_range[0]
+        )
         if m.sensor.detection_floor > 0:
             implied = np.maximum(implied, np.log(m.sensor.detection_floor))
         bel.source_floor[rows] = implied
 
 
-def confirmed_floor(lattice: B.PlumeLattice, hyp: np.ndarray, lq: np.ndarray, relative_floor: float,
-                    q_min: float) -> np.ndarray:
+def confirmed_floor(
+    lattice: B.PlumeLattice, hyp: np.ndarray, lq: np.ndarray, relative_floor: float, q_min: float
+) -> np.ndarray:
     """(R,) log of the relative floor that confirmed sources imply: ``relative_floor`` times the
     largest concentration of their summed predicted field over the grid (hypotheses hyp (R, M),
     -1 empty, log q lq (R, M)). +inf where none is confirmed, or where one's q is not pinned by
@@ -172,8 +175,16 @@ def rebuild_row(m: Model, bel: Belief, hist: History, row: int) -> None:
     kinds, values, cells = kinds[0], values[0], cells[0]
     p, b = kinds == 1, kinds == 2
     k = int(p.sum())
-    B.build_stats(m.lattice, bel.stats, row, cells[p], values[p], cells[b], values[b],
-                  footprint_reach(m, hist, np.full(k, row), values[p]))
+    B.build_stats(
+        m.lattice,
+        bel.stats,
+        row,
+        cells[p],
+        values[p],
+        cells[b],
+        values[b],
+        footprint_reach(m, hist, np.full(k, row), values[p]),
+    )
     bel.n_pos[row] = k
     if k:
         bel.set_positives(np.full(k, row), cells[p], values[p], np.arange(k))
@@ -190,8 +201,15 @@ def score(m: Model, bel: Belief, hist: History, rows, mask_visited: bool = True)
     told, a visited cell holds no unfound source, so its hypotheses are out (``mask_visited``)."""
     cfg = m.config.belief
     log_else = np.where(remaining(m, bel, rows) <= 1, cfg.log_else_one, cfg.log_else_many)
-    score_, lq = B.scores(bel.stats, rows, bel.n_pos[rows], log_else, cfg, m.log_violation,
-                          miss=m.sensor.miss_probability if m.soft_zeros else 0.0)
+    score_, lq = B.scores(
+        bel.stats,
+        rows,
+        bel.n_pos[rows],
+        log_else,
+        cfg,
+        m.log_violation,
+        miss=m.sensor.miss_probability if m.soft_zeros else 0.0,
+    )
     if mask_visited:
         out = hist.visited[rows] & (hist.n_found[rows] >= 0)[:, None]
         if out.any():

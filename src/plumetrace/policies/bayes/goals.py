@@ -21,8 +21,9 @@ AXES = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0,
 """The six axis directions, in the order of the actions."""
 
 
-def plan_goals(m: Model, bel: Belief, hist: History, probe_goal, rows, pos, score, cell_logp, best, avail,
-               probe: bool = True):
+def plan_goals(
+    m: Model, bel: Belief, hist: History, probe_goal, rows, pos, score, cell_logp, best, avail, probe: bool = True
+):
     """Goals (R, N, 3) of the agents ``avail`` (R, N) at pos (R, N, 3), which of them probe
     (R, N) (their goals are set by ``probe_goals`` only if ``probe``; ``probe_goal`` (E, N, 3)
     holds the previous ones) and the candidate targets (R, K)."""
@@ -42,8 +43,19 @@ def plan_goals(m: Model, bel: Belief, hist: History, probe_goal, rows, pos, scor
     goal, free = nearest_free(pos, L.coords[targets], sure, avail)
     if probe and free.any():
         rows_f = np.flatnonzero(free.any(axis=1))
-        goal[rows_f] = probe_goals(m, bel, hist, probe_goal, rows[rows_f], pos[rows_f], free[rows_f], goal[rows_f],
-                                   score[rows_f], cand[rows_f], cell_logp[rows_f])
+        goal[rows_f] = probe_goals(
+            m,
+            bel,
+            hist,
+            probe_goal,
+            rows[rows_f],
+            pos[rows_f],
+            free[rows_f],
+            goal[rows_f],
+            score[rows_f],
+            cand[rows_f],
+            cell_logp[rows_f],
+        )
     return goal, free, cand
 
 
@@ -71,8 +83,9 @@ def pick_targets(m: Model, bel: Belief, rows, cand, ckey, cell_logp, best, n_tar
     return targets, sure
 
 
-def probe_goals(m: Model, bel: Belief, hist: History, probe_goal, rows, pos, free, goal, score, cand,
-                cell_logp) -> np.ndarray:
+def probe_goals(
+    m: Model, bel: Belief, hist: History, probe_goal, rows, pos, free, goal, score, cand, cell_logp
+) -> np.ndarray:
     """Goals for the free agents: the cell (nearby probes along the axes, the candidate targets,
     or the agent's previous probe goal) that resolves the most belief mass per move: the
     probability that its reading reveals a source the belief still hides (over hypotheses drawn
@@ -103,8 +116,9 @@ def probe_goals(m: Model, bel: Belief, hist: History, probe_goal, rows, pos, fre
         flat_a = L.flat(probes[:, a])
         unseen = (1 - seen)[:, None, :]
         m_own, m_shared = (det_own[:, a] * unseen).mean(-1), (det_shared * unseen).mean(-1)
-        mass = (np.concatenate([m_own[:, :D0], m_shared, m_own[:, D0:]], axis=1)
-                + np.where(taken[rr[:, None], flat_a], 0.0, on_cell[:, a]))
+        mass = np.concatenate([m_own[:, :D0], m_shared, m_own[:, D0:]], axis=1) + np.where(
+            taken[rr[:, None], flat_a], 0.0, on_cell[:, a]
+        )
         val = mass / np.maximum(dist[:, a], 1)  # the mass resolved per move
         val[:, -1] *= cfg.probe_commitment  # hysteresis: no flip-flopping between near-equal goals
         fresh = ~hist.visited[rows[:, None], flat_a]
@@ -113,8 +127,11 @@ def probe_goals(m: Model, bel: Belief, hist: History, probe_goal, rows, pos, fre
         use = free[:, a]
         out[use, a] = probes[rr, a, pick][use]
         in_shared = (pick >= D0) & (pick < D0 + K)
-        det_pick = np.where(in_shared[:, None], det_shared[rr, np.clip(pick - D0, 0, K - 1)],
-                            det_own[rr, a, np.where(pick < D0, pick, D0)])
+        det_pick = np.where(
+            in_shared[:, None],
+            det_shared[rr, np.clip(pick - D0, 0, K - 1)],
+            det_own[rr, a, np.where(pick < D0, pick, D0)],
+        )
         seen = np.where(use[:, None], np.maximum(seen, det_pick), seen)
         taken[rr[use], flat_a[rr, pick][use]] = True
     return out
@@ -144,8 +161,9 @@ def detect(m: Model, bel: Belief, hist: History, rows, cells, hyp) -> np.ndarray
     known = B.explains(n, lq, cfg.belief)
     lq = np.where(known, lq, 0).astype(f32)
     with np.errstate(invalid="ignore"):
-        upper = np.minimum(np.minimum(np.where(np.isfinite(lo), lo - B.DELTA, q_hi),
-                                      -st.zb1[rows[:, None], hyp]), q_hi).astype(f32)
+        upper = np.minimum(
+            np.minimum(np.where(np.isfinite(lo), lo - B.DELTA, q_hi), -st.zb1[rows[:, None], hyp]), q_hi
+        ).astype(f32)
     inv_width = (1.0 / np.maximum(upper - f32(q_lo), f32(1e-3))).astype(f32)
     logc = confirmed_log_c(m, bel, rows, cells)  # (R, C, M)
     tot = np.logaddexp.reduce(logc, axis=2) if logc.shape[2] > 1 else logc[:, :, 0]
@@ -179,7 +197,7 @@ def nearest_free(pos: np.ndarray, targets: np.ndarray, sure: np.ndarray, avail: 
     goal = targets.copy()
     rr = np.arange(R)
     for j in range(N):
-        d = np.abs(pos - targets[:, j:j + 1, :]).sum(-1)
+        d = np.abs(pos - targets[:, j : j + 1, :]).sum(-1)
         d = np.where(free, d, np.iinfo(np.int64).max)
         agent = d.argmin(axis=1)
         s = sure[:, j] & free.any(axis=1)

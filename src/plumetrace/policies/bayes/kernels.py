@@ -63,8 +63,9 @@ def fold_bound_kernel(zb1, zb2, rows, base, logb, table, offsets):
 
 
 @numba.njit(cache=True, nogil=True)
-def scores_kernel(lo, n, a1, a2, zb1, zb2, rows, n_pos, log_else, q_lo, q_hi, q_max, sigma, log_violation,
-                  miss, ll, lq_out):
+def scores_kernel(
+    lo, n, a1, a2, zb1, zb2, rows, n_pos, log_else, q_lo, q_hi, q_max, sigma, log_violation, miss, ll, lq_out
+):
     """Log score and profiled log q of every hypothesis (``belief.scores``)."""
     log_norm = np.log(sigma * np.sqrt(2 * np.pi))
     inv_2s2 = 1.0 / (2 * sigma * sigma)

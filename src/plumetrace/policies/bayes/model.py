@@ -35,14 +35,21 @@ class Model:
     """Whether the observation carries fault entries (alive flags, message ages)."""
 
     @classmethod
-    def from_task(cls, task: TaskInfo, config: BayesConfig, sensor: str | SensorConfig | None) -> "Model":
+    def from_task(cls, task: TaskInfo, config: BayesConfig, sensor: str | SensorConfig | None) -> Model:
         if sensor is None:
             sensor = getattr(task, "sensor", "paper")
         named = SensorConfig.named(sensor) if isinstance(sensor, str) else sensor
         check(isinstance(named, SensorConfig), f"sensor {sensor!r} must be a model name or a SensorConfig")
         lattice = PlumeLattice(task.grid_shape, task.cell_size, task.scheme, task.wind_direction)
-        return cls(config=config, lattice=lattice, sensor=named, n_src=task.n_sources, n_agents=task.n_agents,
-                   grid=np.asarray(task.grid_shape), faults=bool(getattr(task, "faults", False)))
+        return cls(
+            config=config,
+            lattice=lattice,
+            sensor=named,
+            n_src=task.n_sources,
+            n_agents=task.n_agents,
+            grid=np.asarray(task.grid_shape),
+            faults=bool(getattr(task, "faults", False)),
+        )
 
     @property
     def soft_zeros(self) -> bool:

@@ -42,8 +42,13 @@ from plumetrace.policies.classical import reckon
 class BayesPolicy:
     """See the module docstring."""
 
-    def __init__(self, task: TaskInfo, rng: np.random.Generator | None = None,
-                 config: BayesConfig | None = None, sensor: str | SensorConfig | None = None):
+    def __init__(
+        self,
+        task: TaskInfo,
+        rng: np.random.Generator | None = None,
+        config: BayesConfig | None = None,
+        sensor: str | SensorConfig | None = None,
+    ):
         self.task = task
         self.config = config or BayesConfig()
         self.model = Model.from_task(task, self.config, sensor)
@@ -66,9 +71,13 @@ class BayesPolicy:
         L = self.lattice
         sizes = {"n_hyp": L.n_hyp, "n_cells": L.n_cells, "n_src": self.n_src, "n_agents": self.n_agents}
         next_source = self.config.condition_prob <= 1 and self.n_src >= 2 and self.n_agents >= 2
-        return BayesState(history=History.empty(n_envs, **sizes), belief=Belief.empty(n_envs, **sizes),
-                          finds=Finds.empty(n_envs, **sizes), swarm=Swarm.empty(n_envs, **sizes),
-                          shadow=Belief.empty(n_envs, **sizes) if next_source else None)
+        return BayesState(
+            history=History.empty(n_envs, **sizes),
+            belief=Belief.empty(n_envs, **sizes),
+            finds=Finds.empty(n_envs, **sizes),
+            swarm=Swarm.empty(n_envs, **sizes),
+            shadow=Belief.empty(n_envs, **sizes) if next_source else None,
+        )
 
     def select_rows(self, state: BayesState, keep: np.ndarray) -> BayesState:
         """The memory of a subset of rows, in order (the runner drops ended episodes)."""
@@ -82,8 +91,14 @@ class BayesPolicy:
         return np.exp(evidence.score(self.model, bel, state.history, rows)[2].astype(np.float64))
 
     # ---- the protocol -----------------------------------------------------------------------
-    def act(self, observation: np.ndarray, state: BayesState, episode_start: np.ndarray,
-            env_state: CoreState | None = None, reward: np.ndarray | None = None):
+    def act(
+        self,
+        observation: np.ndarray,
+        state: BayesState,
+        episode_start: np.ndarray,
+        env_state: CoreState | None = None,
+        reward: np.ndarray | None = None,
+    ):
         """Joint actions (E, N) and the new memory. The planner is told how many sources each
         step found either by ``env_state`` (of which it reads the found set only: the evaluation
         runner passes it) or, in a plain Gymnasium / PettingZoo loop, by ``reward``: the global
@@ -104,7 +119,7 @@ class BayesPolicy:
             return actions, state
         self._observe(state, rows, readings[rows], cells[rows])
         for lo in range(0, len(rows), self.config.chunk):
-            part = rows[lo:lo + self.config.chunk]
+            part = rows[lo : lo + self.config.chunk]
             actions[part] = self._plan(state, part, pos[part], None if alive is None else alive[part])
         if self.model.faults:
             state.swarm.guess = pos.copy()
@@ -159,15 +174,27 @@ class BayesPolicy:
             self.belief_history.append(np.exp(cell_logp[0].astype(np.float64)))
         avail = np.ones(pos.shape[:2], bool) if alive is None else alive
         probe_goal = st.swarm.probe_goal
-        goal, free, cand = goals.plan_goals(m, st.belief, st.history, probe_goal, rows, pos, score, cell_logp,
-                                            best, avail, probe=False)
+        goal, free, cand = goals.plan_goals(
+            m, st.belief, st.history, probe_goal, rows, pos, score, cell_logp, best, avail, probe=False
+        )
         planned = np.zeros(len(rows), bool)
         if st.shadow is not None:
             planned = self._plan_next_source(st, rows, pos, lq, cell_logp, best, goal, free, alive)
         rest = np.flatnonzero(~planned & free.any(axis=1))  # the other rows' free agents probe here
         if len(rest):
-            goal[rest] = goals.probe_goals(m, st.belief, st.history, probe_goal, rows[rest], pos[rest], free[rest],
-                                           goal[rest], score[rest], cand[rest], cell_logp[rest])
+            goal[rest] = goals.probe_goals(
+                m,
+                st.belief,
+                st.history,
+                probe_goal,
+                rows[rest],
+                pos[rest],
+                free[rest],
+                goal[rest],
+                score[rest],
+                cand[rest],
+                cell_logp[rest],
+            )
         probe_goal[rows[~planned]] = np.where(free[:, :, None], goal, -1)[~planned]
         return goals.move_towards(pos, goal, m.grid)
 
@@ -185,8 +212,12 @@ class BayesPolicy:
         if alive is not None:  # faults: the chaser and the others must be alive
             chaser &= alive
             others = alive & ~chaser
-        use = ((evidence.remaining(m, st.belief, rows) >= 2) & (cell_logp[rr, top] >= np.log(m.config.condition_prob))
-               & chaser.any(axis=1) & others.any(axis=1))
+        use = (
+            (evidence.remaining(m, st.belief, rows) >= 2)
+            & (cell_logp[rr, top] >= np.log(m.config.condition_prob))
+            & chaser.any(axis=1)
+            & others.any(axis=1)
+        )
         sh.conf_hyp[rows[~use]] = STALE
         if not use.any():
             return use
@@ -199,8 +230,9 @@ class BayesPolicy:
         s3[np.arange(len(r_use)), :, top[i_use]] = NEG
         cell_logp_s[np.arange(len(r_use)), top[i_use]] = -np.inf
         avail = others[i_use]
-        goal_s, free_s, _ = goals.plan_goals(m, sh, st.history, st.swarm.probe_goal, r_use, pos[i_use], score_s,
-                                             cell_logp_s, best_s, avail)
+        goal_s, free_s, _ = goals.plan_goals(
+            m, sh, st.history, st.swarm.probe_goal, r_use, pos[i_use], score_s, cell_logp_s, best_s, avail
+        )
         goal[i_use] = np.where(avail[:, :, None], goal_s, goal[i_use])
         st.swarm.probe_goal[r_use] = np.where((avail & free_s)[:, :, None], goal_s, -1)
         return use

@@ -54,8 +54,12 @@ class RowTable:
     def select_rows(self, keep: np.ndarray):
         """A copy holding the rows ``keep``, in order."""
         values = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
-        return type(self)(**{k: None if v is None else v[keep] if isinstance(v, np.ndarray) else v.select_rows(keep)
-                             for k, v in values.items()})
+        return type(self)(
+            **{
+                k: None if v is None else v[keep] if isinstance(v, np.ndarray) else v.select_rows(keep)
+                for k, v in values.items()
+            }
+        )
 
 
 def table(cls):

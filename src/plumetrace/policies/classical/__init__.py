@@ -21,5 +21,4 @@ from plumetrace.policies.classical.lawnmower import Lawnmower
 from plumetrace.policies.classical.random_walk import RandomWalk
 from plumetrace.policies.classical.surge import CastAndSurge, SpiralSurge
 
-__all__ = ["CastAndSurge", "GreedyClimber", "Lawnmower", "RandomWalk", "SpiralSurge", "reckon", "select_rows",
-           "toward"]
+__all__ = ["CastAndSurge", "GreedyClimber", "Lawnmower", "RandomWalk", "SpiralSurge", "reckon", "select_rows", "toward"]

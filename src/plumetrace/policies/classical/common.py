@@ -69,7 +69,7 @@ class Frame:
         if key not in self._cones:
             table = np.zeros((self.n_cells, self.n_cells), dtype=bool)
             for lo in range(0, self.n_cells, 256):
-                table[lo:lo + 256] = self._cone_rows(self.coords[lo:lo + 256], key)
+                table[lo : lo + 256] = self._cone_rows(self.coords[lo : lo + 256], key)
             self._cones[key] = table
         return self._cones[key][self.flat(apex)]
 
@@ -92,8 +92,7 @@ class Frame:
         return self.flat(np.array(cells, dtype=np.int64))
 
 
-def reckon(pos: np.ndarray, reported: np.ndarray, guess: np.ndarray, last: np.ndarray,
-           shape: np.ndarray) -> np.ndarray:
+def reckon(pos: np.ndarray, reported: np.ndarray, guess: np.ndarray, last: np.ndarray, shape: np.ndarray) -> np.ndarray:
     """Cells (E, N, 3) to plan from under dropouts: the reported cell where ``reported`` (a current
     message, a failed drone, a new episode), else the last planned cell moved by the last command
     (``guess``, ``last``), kept on the grid. The caller stores both after acting."""

@@ -25,8 +25,7 @@ class GreedyClimber(Selectable):
     Options: ``forget_on_find`` (default True), ``cone_slope`` (half-width of the written-off
     cone per metre downwind, default 0.5)."""
 
-    def __init__(self, task: TaskInfo, rng: np.random.Generator, forget_on_find: bool = True,
-                 cone_slope: float = 0.5):
+    def __init__(self, task: TaskInfo, rng: np.random.Generator, forget_on_find: bool = True, cone_slope: float = 0.5):
         self.task = task
         self.frame = Frame(task)
         self.paths = explore_paths(self.frame, task.n_agents)
@@ -95,8 +94,9 @@ class GreedyClimber(Selectable):
                 memory.forget(rows[ok])
 
 
-def assign_targets(pos: np.ndarray, probes: np.ndarray, explore: np.ndarray, frame: Frame,
-            alive: np.ndarray | None = None) -> np.ndarray:
+def assign_targets(
+    pos: np.ndarray, probes: np.ndarray, explore: np.ndarray, frame: Frame, alive: np.ndarray | None = None
+) -> np.ndarray:
     """Targets (E, N): probe k goes to the nearest agent still free (and alive); the rest explore."""
     E, N = explore.shape
     targets = explore.copy()

@@ -27,8 +27,12 @@ class Lawnmower(Selectable):
     def initial_state(self, n_envs: int):
         if self.task.faults:
             n = self.task.n_agents
-            return {"pointer": np.zeros((n_envs, n), dtype=np.int64), "team": np.full(n_envs, n, dtype=np.int64),
-                    "guess": np.zeros((n_envs, n, 3), dtype=np.int64), "last": np.zeros((n_envs, n), dtype=np.int64)}
+            return {
+                "pointer": np.zeros((n_envs, n), dtype=np.int64),
+                "team": np.full(n_envs, n, dtype=np.int64),
+                "guess": np.zeros((n_envs, n, 3), dtype=np.int64),
+                "last": np.zeros((n_envs, n), dtype=np.int64),
+            }
         return np.zeros((n_envs, self.task.n_agents), dtype=np.int64)
 
     def act(self, observation, state, episode_start, env_state=None):

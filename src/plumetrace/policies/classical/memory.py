@@ -31,10 +31,21 @@ class SwarmMemory:
         self.peak = np.full(n_envs, -np.inf, dtype=np.float32)  # highest log reading seen
         self.floor = np.full(n_envs, -np.inf, dtype=np.float32)  # log readings below it stay closed
 
-    _ARRAYS = ("visited", "zero", "suppressed", "value", "block_max", "explore_ptr", "peak", "floor", "level",
-               "guess", "last")
+    _ARRAYS = (
+        "visited",
+        "zero",
+        "suppressed",
+        "value",
+        "block_max",
+        "explore_ptr",
+        "peak",
+        "floor",
+        "level",
+        "guess",
+        "last",
+    )
 
-    def subset(self, rows: np.ndarray) -> "SwarmMemory":
+    def subset(self, rows: np.ndarray) -> SwarmMemory:
         new = object.__new__(SwarmMemory)
         new.frame, new.blocks = self.frame, self.blocks
         for name in self._ARRAYS:
@@ -42,9 +53,17 @@ class SwarmMemory:
         return new
 
     def reset(self, rows: np.ndarray) -> None:
-        for arr, fill in ((self.visited, False), (self.zero, False), (self.suppressed, False),
-                          (self.value, -np.inf), (self.block_max, -np.inf), (self.explore_ptr, 0),
-                          (self.peak, -np.inf), (self.floor, -np.inf), (self.level, -np.inf)):
+        for arr, fill in (
+            (self.visited, False),
+            (self.zero, False),
+            (self.suppressed, False),
+            (self.value, -np.inf),
+            (self.block_max, -np.inf),
+            (self.explore_ptr, 0),
+            (self.peak, -np.inf),
+            (self.floor, -np.inf),
+            (self.level, -np.inf),
+        ):
             arr[rows] = fill
 
     def observe(self, flat: np.ndarray, readings: np.ndarray, current: np.ndarray | None = None) -> None:

@@ -51,12 +51,19 @@ class SurgeSearcher(Selectable):
 
     def initial_state(self, n_envs: int) -> dict:
         N = self.task.n_agents
-        return {"memory": SwarmMemory(self.frame, n_envs, N),
-                "mode": np.zeros((n_envs, N), dtype=np.int64), "ref": np.zeros((n_envs, N)),
-                "anchor": np.zeros((n_envs, N, 3), dtype=np.int64), "index": np.zeros((n_envs, N), dtype=np.int64),
-                "acc": np.zeros((n_envs, N, 2)), "busy": np.zeros((n_envs, N), dtype=np.int64),
-                "last": np.zeros((n_envs, N, 3), dtype=np.int64), "prev": np.full((n_envs, N, 3), -1, dtype=np.int64),
-                "guess": np.zeros((n_envs, N, 3), dtype=np.int64), "command": np.zeros((n_envs, N), dtype=np.int64)}
+        return {
+            "memory": SwarmMemory(self.frame, n_envs, N),
+            "mode": np.zeros((n_envs, N), dtype=np.int64),
+            "ref": np.zeros((n_envs, N)),
+            "anchor": np.zeros((n_envs, N, 3), dtype=np.int64),
+            "index": np.zeros((n_envs, N), dtype=np.int64),
+            "acc": np.zeros((n_envs, N, 2)),
+            "busy": np.zeros((n_envs, N), dtype=np.int64),
+            "last": np.zeros((n_envs, N, 3), dtype=np.int64),
+            "prev": np.full((n_envs, N, 3), -1, dtype=np.int64),
+            "guess": np.zeros((n_envs, N, 3), dtype=np.int64),
+            "command": np.zeros((n_envs, N), dtype=np.int64),
+        }
 
     def act(self, observation, state: dict, episode_start, env_state=None):
         readings, pos = split_observation(observation, self.task.n_agents)
@@ -71,8 +78,9 @@ class SurgeSearcher(Selectable):
         alive = current = None
         if self.task.faults:
             alive, current = fault_view(observation, self.task.n_agents)
-            pos = reckon(pos, current | ~alive | episode_start[:, None], state["guess"], state["command"],
-                         self.frame.shape)
+            pos = reckon(
+                pos, current | ~alive | episode_start[:, None], state["guess"], state["command"], self.frame.shape
+            )
         flat = self.frame.flat(pos)
         memory.observe(flat, readings, current)
         self._update_modes(state, memory, pos, flat, readings, current)
@@ -221,8 +229,9 @@ class SpiralSurge(SurgeSearcher):
                 self._ready[start] = True
             state.setdefault("origin", np.zeros(state["mode"].shape, dtype=np.int64))[rows] = flat
         else:
-            order = state.setdefault("order", np.zeros(state["mode"].shape + (self.frame.n_cells,),
-                                                       dtype=self._spirals.dtype))
+            order = state.setdefault(
+                "order", np.zeros(state["mode"].shape + (self.frame.n_cells,), dtype=self._spirals.dtype)
+            )
             for r, row in enumerate(rows):
                 for a, start in enumerate(flat[r]):
                     order[row, a] = self._order(start)
