@@ -20,6 +20,8 @@ demo: $(STAMP)
 	$(VENV)/bin/plumetrace demo
 
 test: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
 	$(PY) -m pytest -q -n 2 -m "not slow"
 
 test-full: $(STAMP)

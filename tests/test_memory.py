@@ -17,7 +17,7 @@ def test_tuning_turns_off_numpy_hugepage_advice_and_reports_both_changes():
     try:
         import ctypes
 
-        ctypes.CDLL("libc.so.6").mallopt
+        assert callable(ctypes.CDLL("libc.so.6").mallopt)
     except (OSError, AttributeError):
         return  # not glibc
     assert "glibc mmap/trim thresholds 1 GiB" in changed

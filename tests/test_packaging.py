@@ -1,4 +1,4 @@
-"""Packaging (issue 14): top-level exports, py.typed, declared dependencies, the TOML writer."""
+"""Packaging: top-level exports, py.typed, declared dependencies, the TOML writer."""
 
 import tomllib
 from pathlib import Path

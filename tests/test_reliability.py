@@ -1,5 +1,5 @@
-"""Reliability defects of issue 14 outside the trainer: each reproduced input now gets a one-line
-error (exit 2) before anything is allocated or written."""
+"""Bad input outside the trainer: each such input gets a one-line error (exit 2) before anything
+is allocated or written."""
 
 import json
 

@@ -13,7 +13,7 @@ joint step. Two defaults make that slow on Linux:
 With both off (NumPy's huge-page advice, glibc's mmap and trim thresholds raised to 1 GiB),
 freed arrays are reused inside the process. Measured on the 2-core sandbox, N = 2 planner, 1,000
 suite episodes on two workers: 68.3 s -> 44.6 s wall, system time 34.4 s -> 0.8 s
-(benchmarks/README.md, "issue 11, seventh session"). The cost: the process keeps its peak
+(benchmarks/README.md, "bayes_eval.py: the Bayesian planner"). The cost: the process keeps its peak
 memory until it exits. Only allocation changes, never a result.
 """
 

@@ -1,4 +1,4 @@
-"""What Gymnasium, PettingZoo and SB3 users expect (issue 14): joint-Discrete actions, action
+"""What Gymnasium, PettingZoo and SB3 users expect: joint-Discrete actions, action
 masks, the PettingZoo module convention, render modes, vector seeding and reset options, and
 clear errors for silently accepted input."""
 

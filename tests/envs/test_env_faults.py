@@ -1,4 +1,4 @@
-"""The fault model of the batched core (issue 13): failures, dropouts, battery, no-fly cells,
+"""The fault model of the batched core: failures, dropouts, battery, no-fly cells,
 collisions, on hand-built moves and over random play."""
 
 import dataclasses

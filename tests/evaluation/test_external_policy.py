@@ -40,6 +40,9 @@ class SweepPolicy:
     def act(self, observation, state, episode_start, env_state=None):
         return np.array([sweep(row) for row in observation], dtype=np.int64), state
 
+    def select_rows(self, state, rows):
+        return state
+
 
 def same_results(a, b):
     for key in ("success", "steps", "reward", "found", "visited_share"):

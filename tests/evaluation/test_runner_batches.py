@@ -80,32 +80,19 @@ def test_episode_readings_follow_the_sensor_model():
     assert (r[:, 0] == 0).all() and abs((r[:, 1] == 0).mean() - 0.25) < 0.02
 
 
-class _NoSelect:
-    """The same policy without select_rows: the runner keeps finished rows, masked."""
-
-    def __init__(self, policy):
-        self.policy = policy
-
-    def initial_state(self, n):
-        return self.policy.initial_state(n)
-
-    def act(self, *args):
-        return self.policy.act(*args)
-
-
 def test_dropping_finished_rows_changes_nothing(setup):
     dataset, suite = setup
     for name in ("greedy", "spiral_surge"):
         policy = make_suite_policy(name, suite, dataset)
         a = run_suite(policy, suite, dataset, progress=False)
-        b = run_suite(_NoSelect(policy), suite, dataset, progress=False)
+        b = run_suite(policy, suite, dataset, progress=False, record_paths=True)  # keeps every row, masked
         for key in ("success", "steps", "reward", "found", "visited_share"):
             assert np.array_equal(getattr(a, key), getattr(b, key)), (name, key)
 
 
 @pytest.mark.parametrize("kwargs", [{}, {"valid_only": True}])
 def test_random_walk_does_not_depend_on_the_batch_layout(setup, kwargs):
-    """Issue 14 defect 7: the random policy gave 5.60 % with one layout and 6.50 % with another."""
+    """The random policy's results are the same in any batch layout (its draws are keyed per episode)."""
     dataset, suite = setup
     runs = [
         run_suite(

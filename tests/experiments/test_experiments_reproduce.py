@@ -68,7 +68,7 @@ def test_a_tiny_table2_runs_through_ray_and_has_the_papers_shape(tiny_table2):
     assert all(row.count(" | ") == 5 for row in rows)
     success = next(r for r in rows if r.startswith("| Success Rate"))
     assert "· best " in success and "· paper 95.97%" in success and "· paper 98.66%" in success
-    assert "95 % Student t interval" in lines[-1] and "Teacher: none" in lines[-1]
+    assert "95 % Student t interval" in lines[-1] and "Teacher" not in lines[-1]
     assert (tiny_table2 / "learning_curves.png").stat().st_size > 1000
 
 
@@ -122,7 +122,6 @@ def test_table3_plans_addrqn_at_each_swarm_size_and_lays_them_out():
             "eval/success_rate": 0.5 + 0.1 * t.seed,
             "eval/steps_mean": 10.0,
             "wall_s": 1.0,
-            "demo_episodes": 0,
         }
         for t in trials
     ]

@@ -155,7 +155,7 @@ def test_row_tables_reset_and_select_every_field():
     fresh = _arrays(policy.initial_state(3))
     state = policy.initial_state(3)
     assert state.shadow is not None and "shadow.stats.lo" in fresh
-    for name, arr in _arrays(state).items():  # every entry changed
+    for arr in _arrays(state).values():  # every entry changed
         arr[...] = 7 if arr.dtype != bool else ~arr
     sub = state.select_rows(np.array([2, 0]))
     for name, arr in _arrays(sub).items():

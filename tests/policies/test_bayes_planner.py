@@ -45,7 +45,7 @@ def test_planner_finds_both_sources_on_fixed_maps(sources, starts):
     state = core.reset(1, rng, starts=np.array([starts]))
     memory = policy.initial_state(1)
     start = np.ones(1, bool)
-    for t in range(80):
+    for _ in range(80):
         # told the found set, as the evaluation runner tells it (what the reward says)
         actions, memory = policy.act(core.observation(state), memory, start, state)
         start[:] = False

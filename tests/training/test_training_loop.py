@@ -25,7 +25,7 @@ def _rows(out):
 def test_same_seed_same_metrics(tmp_path, tiny_maps):
     a = train(_config(tiny_maps), tmp_path / "a", progress=False)
     b = train(_config(tiny_maps), tmp_path / "b", progress=False)
-    assert a.updates > 20
+    assert a.updates > 20 and b.updates == a.updates
     assert _rows(tmp_path / "a") == _rows(tmp_path / "b")
     other = run_config(
         "addrqn",
@@ -190,80 +190,28 @@ def test_cli_train_resume_and_errors(tmp_path, tiny_maps, capsys):
     assert main(["train", "--resume", "--quiet", "--out", str(tmp_path / "none")]) == 2
 
 
+def _cli_train_one_agent(out, tiny_maps) -> int:
+    args = ["train", "--preset", "tiny", "--agents", "1", "--quiet", "--out", str(out)]
+    return main(args + ["--set", f'train.dataset="{tiny_maps}"', "--set", "episodes=20"])
+
+
+def _cli_make_suite(suite, tiny_maps) -> int:
+    args = ["suite", "make", "--dataset", tiny_maps, "--episodes", "8", "--agents", "1", "--max-steps", "30"]
+    return main(args + ["--out", str(suite)])
+
+
+def _cli_evaluate(checkpoint, suite, tiny_maps, *extra) -> int:
+    args = ["evaluate", "--checkpoint", str(checkpoint), "--suite", str(suite), "--dataset", tiny_maps, "--quiet"]
+    return main(args + list(extra))
+
+
 def test_cli_evaluate_checkpoint(tmp_path, tiny_maps, capsys):
-    out = tmp_path / "run"
-    assert (
-        main(
-            [
-                "train",
-                "--preset",
-                "tiny",
-                "--agents",
-                "1",
-                "--quiet",
-                "--out",
-                str(out),
-                "--set",
-                f'train.dataset="{tiny_maps}"',
-                "--set",
-                "episodes=20",
-            ]
-        )
-        == 0
-    )
-    suite = tmp_path / "suite.json"
-    assert (
-        main(
-            [
-                "suite",
-                "make",
-                "--dataset",
-                tiny_maps,
-                "--episodes",
-                "8",
-                "--agents",
-                "1",
-                "--max-steps",
-                "30",
-                "--out",
-                str(suite),
-            ]
-        )
-        == 0
-    )
-    assert (
-        main(
-            [
-                "evaluate",
-                "--checkpoint",
-                str(out / "best.pt"),
-                "--suite",
-                str(suite),
-                "--dataset",
-                tiny_maps,
-                "--out",
-                str(tmp_path / "eval"),
-                "--quiet",
-            ]
-        )
-        == 0
-    )
+    out, suite = tmp_path / "run", tmp_path / "suite.json"
+    assert _cli_train_one_agent(out, tiny_maps) == 0
+    assert _cli_make_suite(suite, tiny_maps) == 0
+    assert _cli_evaluate(out / "best.pt", suite, tiny_maps, "--out", str(tmp_path / "eval")) == 0
     assert "Success Rate" in capsys.readouterr().out
-    assert (
-        main(
-            [
-                "evaluate",
-                "--checkpoint",
-                str(out / "checkpoint.pt"),
-                "--suite",
-                str(suite),
-                "--dataset",
-                tiny_maps,
-                "--quiet",
-            ]
-        )
-        == 2
-    )
+    assert _cli_evaluate(out / "checkpoint.pt", suite, tiny_maps) == 2
     assert "not a plumetrace model file" in capsys.readouterr().err  # a run checkpoint is no model
 
 

@@ -31,7 +31,8 @@ def test_rollout_path_is_deterministic(tmp_path, tiny_maps):
     # resume on the rollout path: test_training_loop.test_resume_continues_as_uninterrupted[rollout]
     full = train(_config(tiny_maps, **ROLLOUT), tmp_path / "full", progress=False)
     again = train(_config(tiny_maps, **ROLLOUT), tmp_path / "again", progress=False)
-    assert full.updates > 20 and _rows(tmp_path / "full") == _rows(tmp_path / "again")
+    assert full.updates > 20 and again.updates == full.updates
+    assert _rows(tmp_path / "full") == _rows(tmp_path / "again")
 
 
 def test_fresh_map_training_never_plays_a_test_map(tmp_path, tiny_maps):

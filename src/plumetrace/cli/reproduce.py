@@ -21,6 +21,14 @@ def register(sub) -> None:
         help="reproduce the paper's Table 2 (learners) or Table 3 (swarm sizes) with "
         "seeds and 95%% intervals, as Ray Tune trials",
     )
+    _add_table_arguments(p)
+    _add_budget_arguments(p)
+    _add_run_arguments(p)
+    p.set_defaults(run=run)
+
+
+def _add_table_arguments(p) -> None:
+    """What to reproduce: the table, the learner preset, the seeds and the swarm sizes."""
     p.add_argument(
         "table",
         choices=("table2", "table3"),
@@ -40,6 +48,10 @@ def register(sub) -> None:
         metavar="N[,N...]",
         help="table2: the swarm size (default 2); table3: the sizes (default 1,2,3,4,5)",
     )
+
+
+def _add_budget_arguments(p) -> None:
+    """How much each trial trains and tests."""
     p.add_argument(
         "--budget-s",
         type=float,
@@ -62,6 +74,10 @@ def register(sub) -> None:
         metavar="E",
         help="episodes of the test suite per trial (default 10000, as the paper)",
     )
+
+
+def _add_run_arguments(p) -> None:
+    """Where and how the sweep runs: settings for every trial, the Ray cluster, resuming and outputs."""
     p.add_argument(
         "--set",
         dest="overrides",
@@ -85,7 +101,6 @@ def register(sub) -> None:
         "(default benchmarks/results/*.json; '' for none)",
     )
     p.add_argument("--out", required=True, metavar="FOLDER", help="sweep folder: trials/, results.json, table.md")
-    p.set_defaults(run=run)
 
 
 def parse_agents(table: str, text: str | None) -> tuple[int, ...]:

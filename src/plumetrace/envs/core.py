@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from plumetrace.envs.faults import FAILED_READING, FaultConfig, collision_pairs, draw_failure_steps, undo_shared_moves
+from plumetrace.envs.reset_inputs import given_fail_steps, given_map_index, given_noise_k, given_starts
 from plumetrace.envs.sensors import SensorConfig
 from plumetrace.errors import check
 from plumetrace.scenarios.dataset import MapDataset
@@ -239,53 +240,15 @@ class PlumeCore:
         n = len(rows)
         if n == 0:
             return
-        n_agents = self.config.n_agents
         if map_index is None:
             map_index = rng.integers(len(self.map_ids), size=n)
         else:
-            raw = np.asarray(map_index)
-            check(
-                raw.dtype.kind in "iu" and raw.shape in ((), (1,), (n,)),
-                f"map_index {raw.tolist()!r} must be an integer or {n} integers",
-            )
-            map_index = np.broadcast_to(raw.astype(np.int64), (n,))
-            check(
-                bool(np.all((map_index >= 0) & (map_index < len(self.map_ids)))),
-                f"map_index {map_index.tolist()!r} must index the core's {len(self.map_ids)} maps",
-            )
-        if starts is None and self.blocked is not None:  # uniform over each map's free cells
-            pick = rng.integers(self._n_free[map_index][:, None], size=(n, n_agents))
-            starts = self._coords[self._free_cells[map_index[:, None], pick]]
-        elif starts is None:
-            flat = rng.integers(self.n_cells, size=(n, n_agents))
-            starts = np.stack(np.unravel_index(flat, tuple(self.grid_shape)), axis=-1)
-        else:
-            raw = np.asarray(starts)
-            check(
-                raw.shape in ((n_agents, 3), (n, n_agents, 3)),
-                f"start cells of shape {raw.shape} must be ({n_agents}, 3) or ({n}, {n_agents}, 3)",
-            )
-            check(raw.dtype.kind in "iu", f"start cells {raw.tolist()!r} must be integers")
-            starts = np.broadcast_to(raw.astype(np.int64), (n, n_agents, 3))
-            check(
-                bool(np.all((starts >= 0) & (starts < self.grid_shape))),
-                f"start cells must lie on the grid {tuple(int(g) for g in self.grid_shape)}",
-            )
-            if self.blocked is not None:
-                check(
-                    not bool(self.blocked[map_index[:, None], self.flat(starts)].any()),
-                    "start cells must not be blocked (no-fly) cells",
-                )
+            map_index = given_map_index(map_index, n, len(self.map_ids))
+        starts = self._draw_starts(map_index, rng) if starts is None else self._given_starts(starts, map_index)
         if noise_k is None:
             noise_k = self.config.sensor.draw_noise_level(n, rng)
         else:
-            raw = np.asarray(noise_k)
-            check(
-                raw.dtype.kind in "iuf" and raw.shape in ((), (1,), (n,)),
-                f"noise_k {raw.tolist()!r} must be a number or {n} numbers",
-            )
-            check(bool(np.all(np.isfinite(raw) & (raw >= 0))), f"noise_k {raw.tolist()!r} must be finite and >= 0")
-            noise_k = np.broadcast_to(raw.astype(np.float64), (n,))
+            noise_k = given_noise_k(noise_k, n)
         state.map_index[rows] = map_index
         state.positions[rows] = starts
         state.found[rows] = False
@@ -302,17 +265,31 @@ class PlumeCore:
         if self.faulty:
             self._reset_faults(state, rows, rng, fail_steps)
 
+    def _draw_starts(self, map_index: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """(n, N, 3) start cells drawn uniformly over each map's cells (its free cells, with no-fly cells)."""
+        shape = (len(map_index), self.config.n_agents)
+        if self.blocked is not None:
+            pick = rng.integers(self._n_free[map_index][:, None], size=shape)
+            return self._coords[self._free_cells[map_index[:, None], pick]]
+        flat = rng.integers(self.n_cells, size=shape)
+        return np.stack(np.unravel_index(flat, tuple(self.grid_shape)), axis=-1)
+
+    def _given_starts(self, starts, map_index: np.ndarray) -> np.ndarray:
+        """A caller's start cells, checked against the grid and the maps' no-fly cells."""
+        starts = given_starts(starts, len(map_index), self.config.n_agents, self.grid_shape)
+        if self.blocked is not None:
+            check(
+                not bool(self.blocked[map_index[:, None], self.flat(starts)].any()),
+                "start cells must not be blocked (no-fly) cells",
+            )
+        return starts
+
     def _reset_faults(self, state: CoreState, rows: np.ndarray, rng, fail_steps) -> None:
         n, n_agents = len(rows), self.config.n_agents
         if fail_steps is None:
             fail_steps = draw_failure_steps(self.faults, n, n_agents, rng)
         else:
-            raw = np.asarray(fail_steps)
-            check(
-                raw.dtype.kind in "iu" and raw.shape in ((n_agents,), (n, n_agents)) and bool(np.all(raw >= 0)),
-                f"fail_steps of shape {raw.shape} must be ({n_agents},) or ({n}, {n_agents}) integers >= 0 (0 = never)",
-            )
-            fail_steps = np.broadcast_to(raw.astype(np.int64), (n, n_agents))
+            fail_steps = given_fail_steps(fail_steps, n, n_agents)
         state.fail_steps[rows] = fail_steps
         state.alive[rows] = True
         state.moves[rows] = 0

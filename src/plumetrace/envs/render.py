@@ -200,7 +200,7 @@ def draw_paths(ax, paths: np.ndarray, cell_size: float = 1.0, colour_by: str = "
 
 
 def set_limits(ax, grid_shape, cell_size: float = 1.0) -> None:
-    for setter, n, name in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), grid_shape, "xyz"):
+    for setter, n in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), grid_shape):
         setter(0, (n - 1) * cell_size)
     ax.set_xlabel("x (m, downwind)")
     ax.set_ylabel("y (m)")

@@ -9,7 +9,7 @@ Episodes are run in batches of ``batch_size`` through one core holding every map
 dataset (so the core's map index is the dataset map id). All episodes of a batch start
 together; the policy acts for every row each step and rows whose episode has ended are masked
 (their results are frozen at the step they ended; the batch stops when all have ended or at
-the suite's cap; a policy offering ``select_rows`` lets the runner drop ended rows). The runner
+the suite's cap; the policy's ``select_rows`` lets the runner drop ended rows). The runner
 replaces the core's readings with ``episode_readings``, whose noise is keyed by each episode's
 suite seed, so an episode's readings do not depend on the batch it ran in (see
 evaluation.noise); the core's own draws come from a throwaway Generator. With faults, the suite's
@@ -46,6 +46,17 @@ from plumetrace.scenarios.dataset import MapDataset
 from plumetrace.seeding import Streams
 
 DEFAULT_BATCH = 2000
+OUTCOMES = (
+    ("success", bool),
+    ("steps", np.int64),
+    ("reward", np.float64),
+    ("found", np.int64),
+    ("visited_share", np.float64),
+    ("collisions", np.int64),
+    ("moves", np.int64),
+    ("alive", np.int64),
+)
+"""The per-episode outcome arrays of EpisodeResults that the batches fill, with their dtypes."""
 
 
 @dataclass
@@ -148,30 +159,11 @@ def run_suite(
         f"suite grid {suite.grid_shape} differs from the dataset grid {tuple(core.grid_shape)}",
     )
     n = suite.n_episodes
-    out = {
-        k: np.zeros(n, dtype=d)
-        for k, d in (
-            ("success", bool),
-            ("steps", np.int64),
-            ("reward", np.float64),
-            ("found", np.int64),
-            ("visited_share", np.float64),
-            ("collisions", np.int64),
-            ("moves", np.int64),
-            ("alive", np.int64),
-        )
-    }
-    paths: list | None = [None] * n if record_paths else None
     start = time.perf_counter()
     salt = keyed_salt(policy)
     batches = [np.arange(lo, min(lo + batch_size, n)) for lo in range(0, n, batch_size)]
     with progress_bar(n, desc=f"evaluate {name}", unit="ep", enabled=progress) as bar:
-        for rows, batch in _batches(policy, core, suite, batches, record_paths, workers, salt):
-            for key in out:
-                out[key][rows] = batch[key]
-            if paths is not None:
-                paths[rows[0] : rows[0] + len(rows)] = batch["paths"]
-            bar.update(len(rows))
+        out, paths = _gather(_batches(policy, core, suite, batches, record_paths, workers, salt), n, record_paths, bar)
     wall = time.perf_counter() - start
     bound = oracle_steps(suite.starts, dataset.cells[suite.map_ids], dataset.grid.shape, dataset.blocked, suite.map_ids)
     layout = {"batch_size": int(batch_size), "workers": int(workers), "keyed_policy_draws": salt is not None}
@@ -189,6 +181,20 @@ def run_suite(
         layout=layout,
         **out,
     )
+
+
+def _gather(batch_results, n: int, record_paths: bool, bar) -> tuple[dict, list | None]:
+    """The n episodes' outcome arrays (and paths, when recorded) from ``(rows, results)`` batches
+    arriving in any order; ``bar`` counts the episodes in."""
+    out = {key: np.zeros(n, dtype=dtype) for key, dtype in OUTCOMES}
+    paths: list | None = [None] * n if record_paths else None
+    for rows, batch in batch_results:
+        for key in out:
+            out[key][rows] = batch[key]
+        if paths is not None:
+            paths[rows[0] : rows[0] + len(rows)] = batch["paths"]
+        bar.update(len(rows))
+    return out, paths
 
 
 def keyed_salt(policy) -> int | None:
@@ -230,9 +236,9 @@ def _run_batch(
 ) -> dict:
     """Run the episodes ``rows`` of the suite together until all have ended.
 
-    Rows whose episode has ended are masked. When the policy offers ``select_rows(memory,
-    keep)`` (its memory for a subset of rows, in order), ended rows are dropped from the batch
-    once they are a quarter of it, so the work follows the episodes still running. With a
+    Rows whose episode has ended are masked; with the policy's ``select_rows(memory, keep)``
+    (its memory for a subset of rows, in order) they are dropped from the batch once they are a
+    quarter of it, so the work follows the episodes still running. With a
     ``salt``, the policy's ``rng`` is per-episode keyed draws for the batch (see the module)."""
     if salt is None:
         return _play(policy, core, suite, rows, record_paths, None)
@@ -334,7 +340,7 @@ class _Batch:
 def _play(policy, core, suite, rows, record_paths, keyed) -> dict:
     """The batch's episodes from reset to the last one's end (or the suite's cap)."""
     batch = _Batch(policy, core, suite, rows, keyed)
-    select = None if record_paths else getattr(policy, "select_rows", None)
+    select = None if record_paths else policy.select_rows
     dropout = suite.faults.dropout_probability
     trail = [batch.state.positions.copy()] if record_paths else None
     for t in range(suite.max_steps):

@@ -251,7 +251,8 @@ def finished(trial: Trial, folder: Path) -> dict | None:
         return None
     check(
         record.get("settings") == trial.settings,
-        f"trial {trial.name} in {str(folder)!r} was made with other settings ({_diff(record.get('settings'), trial.settings)}); "
+        f"trial {trial.name} in {str(folder)!r} was made with other settings "
+        f"({_diff(record.get('settings'), trial.settings)}); "
         "use the same settings to resume, or another --out",
     )
     return record
@@ -291,74 +292,101 @@ def reproduce(
 
 
 def _run_on_ray(todo: list[Trial], folders: dict, out: Path, address: str | None, log) -> list[str]:
+    """Run the trials ``todo`` as Ray Tune trials; returns one line per failed trial."""
     os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")
     import ray
-    from ray import tune
 
     started, temp = False, None
     saved = _signal_handlers()  # ray.init and Tune install their own and leave them behind
     t0 = time.perf_counter()
     if not ray.is_initialized():
-        if address:
-            _check_reachable(address)
-        try:
-            if address:
-                ray.init(address=address, log_to_driver=False, logging_level=logging.WARNING)
-            else:
-                temp = tempfile.mkdtemp(prefix="plumetrace-ray-")
-                ray.init(
-                    num_cpus=os.cpu_count() or 1,
-                    include_dashboard=False,
-                    log_to_driver=False,
-                    logging_level=logging.WARNING,
-                    _temp_dir=temp,
-                )
-        except (ConnectionError, RuntimeError, ValueError) as exc:
-            where = f"the Ray cluster at {address!r}" if address else "a local Ray"
-            raise PlumetraceError(f"could not start or join {where}: {str(exc).splitlines()[0]}") from None
-        finally:
-            _restore_signals(saved, only=("SIGTERM",))
+        temp = _start_ray(address, saved)
         started = True
     log(
         f"ray: {ray.cluster_resources().get('CPU', 0):.0f} CPUs ({'cluster ' + address if address else 'local'}), "
         f"ready in {time.perf_counter() - t0:.1f} s"
     )
-    specs = {
-        t.name: {
-            "trial": {"name": t.name, "algo": t.algo, "seed": t.seed, "agents": t.agents, "settings": t.settings},
-            "folder": str(folders[t.name]),
-        }
-        for t in todo
-    }
     try:
-        tuner = tune.Tuner(
-            tune.with_resources(tune.with_parameters(_trainable, specs=specs), {"cpu": 1}),
-            param_space={"trial": tune.grid_search(list(specs))},
-            tune_config=tune.TuneConfig(num_samples=1, reuse_actors=True),
-            run_config=tune.RunConfig(
-                name=f"sweep-{int(time.time())}",
-                storage_path=str(out / "ray"),
-                verbose=0,
-                failure_config=tune.FailureConfig(max_failures=0),
-            ),
-        )
-        grid = tuner.fit()
+        grid = _fit(_trial_specs(todo, folders), out)
     finally:
         if started:
             ray.shutdown()
         if temp is not None:  # the local Ray's sockets and session logs
             shutil.rmtree(temp, ignore_errors=True)
         _restore_signals(saved)
-    failures = []
-    for result in grid:
-        if result.error is not None:
-            name = (result.config or {}).get("trial", "?")
-            failures.append(f"trial {name} failed: {_last_line(result.error)}")
+    failures = _failures(grid)
     now = sum((folders[t.name] / TRIAL_FILE).is_file() for t in todo)
     log(
         f"ray: sweep ended after {time.perf_counter() - t0:.1f} s: {now} of {len(todo)} trials finished, "
         f"{len(failures)} failed"
     )
+    return failures
+
+
+def _start_ray(address: str | None, saved: dict) -> str | None:
+    """Join the cluster at ``address``, or start a local Ray on this machine's cores; returns the
+    local Ray's temporary folder (None on a cluster). A failure is a one-line error."""
+    import ray
+
+    if address:
+        _check_reachable(address)
+    temp = None
+    try:
+        if address:
+            ray.init(address=address, log_to_driver=False, logging_level=logging.WARNING)
+        else:
+            temp = tempfile.mkdtemp(prefix="plumetrace-ray-")
+            ray.init(
+                num_cpus=os.cpu_count() or 1,
+                include_dashboard=False,
+                log_to_driver=False,
+                logging_level=logging.WARNING,
+                _temp_dir=temp,
+            )
+    except (ConnectionError, RuntimeError, ValueError) as exc:
+        where = f"the Ray cluster at {address!r}" if address else "a local Ray"
+        raise PlumetraceError(f"could not start or join {where}: {str(exc).splitlines()[0]}") from None
+    finally:
+        _restore_signals(saved, only=("SIGTERM",))
+    return temp
+
+
+def _trial_specs(todo: list[Trial], folders: dict) -> dict:
+    """What each Tune trial needs to run, by trial name (plain data, sent to the workers)."""
+    return {
+        t.name: {
+            "trial": {"name": t.name, "algo": t.algo, "seed": t.seed, "agents": t.agents, "settings": t.settings},
+            "folder": str(folders[t.name]),
+        }
+        for t in todo
+    }
+
+
+def _fit(specs: dict, out: Path):
+    """One Tune grid over the trial names, one CPU per trial; returns Tune's result grid."""
+    from ray import tune
+
+    tuner = tune.Tuner(
+        tune.with_resources(tune.with_parameters(_trainable, specs=specs), {"cpu": 1}),
+        param_space={"trial": tune.grid_search(list(specs))},
+        tune_config=tune.TuneConfig(num_samples=1, reuse_actors=True),
+        run_config=tune.RunConfig(
+            name=f"sweep-{int(time.time())}",
+            storage_path=str(out / "ray"),
+            verbose=0,
+            failure_config=tune.FailureConfig(max_failures=0),
+        ),
+    )
+    return tuner.fit()
+
+
+def _failures(grid) -> list[str]:
+    """One line per trial of ``grid`` that raised."""
+    failures = []
+    for result in grid:
+        if result.error is not None:
+            name = (result.config or {}).get("trial", "?")
+            failures.append(f"trial {name} failed: {_last_line(result.error)}")
     return failures
 
 

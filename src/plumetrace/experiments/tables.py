@@ -8,7 +8,6 @@ steps: the paper's "best model") and the paper's number beside it.
 
 from __future__ import annotations
 
-import csv
 import glob
 import math
 from pathlib import Path
@@ -193,10 +192,10 @@ def note(settings: dict, records: list[dict], searchers) -> str:
         else ["the preset's wall-time budget" if budget is None else f"{budget:g} s"]
     )
     budgets += [] if updates is None else [f"{updates:,} updates"]
-    demos = sorted({r.get("demo_episodes", 0) for r in records})
     text = (
         f"Each learner cell: the mean over seeds with its 95 % Student t interval over seeds "
-        f"(mean ± t(0.975, n-1) · s/√n, clipped to the metric's possible range, e.g. 0-100 % for success; none with one seed) · best = the value of the best seed (highest test "
+        f"(mean ± t(0.975, n-1) · s/√n, clipped to the metric's possible range, e.g. 0-100 % for success; "
+        f"none with one seed) · best = the value of the best seed (highest test "
         f"success, then fewest mean steps; the paper reports its best model) · paper = the paper's "
         f"Table {2 if settings['table'] == 'table2' else 3} (its own 10,000-episode suite and machine; its "
         f"'Avg Epochs' is our reading over successful episodes, docs/evaluation.md; its training time is in "
@@ -207,17 +206,6 @@ def note(settings: dict, records: list[dict], searchers) -> str:
         f"{', settings ' + ' '.join(settings['overrides']) if settings.get('overrides') else ''}; "
         f"machine {first.get('machine', '?')}."
     )
-    if demos == [0]:
-        text += (
-            " Teacher: none (train.demo_episodes = 0): pure Q-learning, the paper's model-free setting, "
-            "so this table is given once."
-        )
-    else:
-        text += (
-            f" Teacher: this preset learns from a searcher's demonstrations (train.demo_episodes = "
-            f"{', '.join(map(str, demos))}); the paper's claim is about model-free learning: rerun with "
-            "--set train.demo_episodes=0 into another --out for the table without the teacher."
-        )
     if searchers:
         text += (
             " Searcher columns: one run each on the same suite (stored in benchmarks/results; their success "
@@ -227,16 +215,6 @@ def note(settings: dict, records: list[dict], searchers) -> str:
 
 
 # ----------------------------------------------------------------------------- the figure
-
-
-def read_metrics(path: Path) -> dict[str, list]:
-    """Columns of a run's metrics.csv as float lists (empty cells are NaN)."""
-    cols: dict[str, list] = {}
-    with open(path, newline="", encoding="utf-8") as f:
-        for row in csv.DictReader(f):
-            for k, v in row.items():
-                cols.setdefault(k, []).append(float(v) if v not in ("", None) else math.nan)
-    return cols
 
 
 def learning_curves(table: str, records: list[dict], trials_dir: Path, path: Path) -> Path | None:
@@ -250,6 +228,7 @@ def learning_curves(table: str, records: list[dict], trials_dir: Path, path: Pat
     import numpy as np
 
     from plumetrace.files import atomic_write
+    from plumetrace.reports.curves import read_metrics
 
     curves = {}
     use_val = True

@@ -103,7 +103,10 @@ class QPolicy:
     def select_rows(self, state: QMemory, keep: np.ndarray) -> QMemory:
         """The memory of the rows ``keep`` only, in order (the runner drops finished episodes)."""
         idx = torch.from_numpy(np.asarray(keep, dtype=np.int64)).to(state.h.device)
-        pick = lambda a: None if a is None else a[keep]
+
+        def pick(a):
+            return None if a is None else a[keep]
+
         return QMemory(
             state.h[:, idx],
             state.c[:, idx],

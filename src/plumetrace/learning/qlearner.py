@@ -202,7 +202,10 @@ class QLearner:
                 values = next_q.max(dim=-1).values
             cut = batch.end & ~batch.terminated  # truncated: the real last state's value
             values = torch.where(cut.unsqueeze(0), batch.end_q.permute(2, 0, 1, 3).max(dim=-1).values, values)
-            per_agent = lambda a: a.unsqueeze(0).expand(N, *a.shape)  # the global reward is every agent's
+
+            def per_agent(a):  # the global reward is every agent's
+                return a.unsqueeze(0).expand(N, *a.shape)
+
             y = lambda_returns(
                 per_agent(batch.reward * cfg.reward_scale),
                 per_agent(batch.terminated),

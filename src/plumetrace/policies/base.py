@@ -9,9 +9,9 @@ only privileged policies (the oracle) may read it; a fair searcher must not.
     state = policy.initial_state(n_envs)
     actions, state = policy.act(observation, state, episode_start, env_state)
 
-A policy may also offer ``select_rows(state, rows)``, its memory for a subset of the rows in
-order (``select_rows`` below does it for the common memory types); the evaluation runner then
-drops finished episodes from a batch.
+Every policy also gives ``select_rows(state, rows)``, its memory for a subset of the rows in
+order (``select_rows`` below does it for the common memory types): the evaluation runner drops
+finished episodes from a batch with it.
 """
 
 from __future__ import annotations
@@ -107,3 +107,6 @@ class Policy(Protocol):
         self, observation: np.ndarray, state: Any, episode_start: np.ndarray, env_state: CoreState | None = None
     ) -> tuple[np.ndarray, Any]:
         """Joint actions (E, N) int64 for joint observations (E, obs_size), and the new memory."""
+
+    def select_rows(self, state: Any, rows: np.ndarray) -> Any:
+        """The memory of the rows ``rows`` only, in order."""

@@ -26,6 +26,7 @@ def learning_curve(rows: list[dict], path: str | Path, title: str = "") -> Path:
         k = max(1, len(ret) // 25)
         smooth = np.convolve(ret, np.ones(k) / k, mode="valid")
         ax.plot(ep[k - 1 :], smooth, color="tab:blue", lw=2, label=f"moving mean ({k} rows)")
+        ax.legend(loc="upper left")  # no episode has ended yet in a very short run: no legend then
     ax.set_xlabel("training episodes")
     ax.set_ylabel("return per episode")
     val = [(r["episodes"], r["val/success_rate"]) for r in rows if r.get("val/success_rate") is not None]
@@ -36,7 +37,6 @@ def learning_curve(rows: list[dict], path: str | Path, title: str = "") -> Path:
         ax2.set_ylim(0, 1.02)
         ax2.set_ylabel("validation success rate (training maps)")
         ax2.legend(loc="lower right")
-    ax.legend(loc="upper left")
     ax.set_title(title or "learning curve")
     fig.tight_layout()
     atomic_write(Path(path), lambda tmp: fig.savefig(tmp, format="png", dpi=110))

@@ -22,6 +22,7 @@ from mpl_toolkits.mplot3d import Axes3D  # noqa: F401  (registers the "3d" proje
 from plumetrace.errors import check
 from plumetrace.files import atomic_write
 from plumetrace.scenarios.dataset import MapDataset
+from plumetrace.scenarios.generate import GridConfig
 
 DEFAULT_DECADES = 8.0
 SOURCE_STYLE = dict(marker="*", s=220, c="red", edgecolors="black", linewidths=0.8, zorder=5)
@@ -54,8 +55,7 @@ def fig1(dataset: MapDataset, map_id: int, height: float | None = None, decades:
     m = dataset.check_map_id(map_id)
     check(np.isfinite(decades) and decades > 0, f"decades {decades!r} must be > 0")
     k = layer_of(dataset, height, m)
-    grid, field, sources = dataset.grid, dataset.fields[m], dataset.sources(m)
-    x, y, z = grid.points()
+    field, sources = dataset.fields[m], dataset.sources(m)
     fig = Figure(figsize=(13, 5.5), layout="constrained")
     FigureCanvasAgg(fig)
     fig.suptitle(
@@ -64,7 +64,19 @@ def fig1(dataset: MapDataset, map_id: int, height: float | None = None, decades:
         fontsize=9,
     )
     log_range = _log_range(field, decades)
+    _scatter_panel(fig, dataset.grid, field, sources, log_range)
+    _contour_panel(fig, dataset.grid, field, sources, log_range, k, decades)
+    return fig
 
+
+def _extent(grid: GridConfig) -> list[float]:
+    """The grid's far edge along x, y, z in metres (the last cell's coordinates)."""
+    return [(n - 1) * grid.cell_size for n in grid.shape]
+
+
+def _scatter_panel(fig: Figure, grid: GridConfig, field: np.ndarray, sources, log_range) -> None:
+    """Panel (a): every cell within ``log_range`` coloured by log10 C, and the sources."""
+    x, y, z = grid.points()
     ax3 = fig.add_subplot(1, 2, 1, projection="3d")
     ax3.set_title("(a) 3-D scatter of the plume")
     if log_range is not None:
@@ -85,11 +97,19 @@ def fig1(dataset: MapDataset, map_id: int, height: float | None = None, decades:
         fig.colorbar(points, ax=ax3, shrink=0.7, pad=0.1, label="log10 C (g/m^3)")
     for s in sources:
         ax3.scatter([s.x], [s.y], [s.height], **SOURCE_STYLE)
-    extent = [(n - 1) * grid.cell_size for n in grid.shape]
+    extent = _extent(grid)
     ax3.set(
         xlim=(0, extent[0]), ylim=(0, extent[1]), zlim=(0, extent[2]), xlabel="x (m)", ylabel="y (m)", zlabel="z (m)"
     )
 
+
+def _contour_panel(
+    fig: Figure, grid: GridConfig, field: np.ndarray, sources, log_range, k: int, decades: float
+) -> None:
+    """Panel (b): filled contours of log10 C on layer ``k`` (or a note when it is all below the
+    range), and the sources, labelled."""
+    x, y, _ = grid.points()
+    extent = _extent(grid)
     ax2 = fig.add_subplot(1, 2, 2)
     z_m = k * grid.cell_size
     ax2.set_title(f"(b) contour at z = {z_m:g} m")
@@ -111,7 +131,7 @@ def fig1(dataset: MapDataset, map_id: int, height: float | None = None, decades:
         )
     for n, s in enumerate(sources):
         ax2.scatter([s.x], [s.y], **SOURCE_STYLE)
-        left = s.x > 0.6 * max(extent[0], grid.cell_size)
+        left = s.x > 0.6 * max(extent[0], grid.cell_size)  # labels near the right edge go left
         ax2.annotate(
             f"S{n + 1} (H={s.height:g} m)",
             (s.x, s.y),
@@ -121,7 +141,6 @@ def fig1(dataset: MapDataset, map_id: int, height: float | None = None, decades:
             fontsize=8,
         )
     ax2.set(xlim=(0, extent[0]), ylim=(0, extent[1]), xlabel="x (m)", ylabel="y (m)", aspect="equal")
-    return fig
 
 
 def save_fig1(

@@ -173,6 +173,35 @@ def from_sources(
     check(len(sources) >= 1, "a scenario needs at least one source")
     for s in sources:
         check(isinstance(s, Source), f"source {s!r} is not a plumetrace.physics.Source")
+    cells = _source_cells(sources, grid)
+    snapped = [_moved_to(cell, s, grid) for cell, s in zip(cells, sources)]
+    config = GeneratorConfig(
+        grid=grid,
+        n_sources=len(sources),
+        n_maps=1,
+        n_train=0,
+        scheme=scheme,
+        wind_direction=float(wind_direction),
+        stabilities=tuple(sorted({s.stability for s in sources})),
+        wind_speeds=tuple(sorted({float(s.wind_speed) for s in sources})),
+        emission_rates=tuple(sorted({float(s.emission_rate) for s in sources})),
+    )
+    if blocked is not None:
+        blocked = _checked_blocked(blocked, grid, cells)
+    field = field_of(snapped, grid, scheme, wind_direction)
+    return MapDataset(
+        config,
+        field[None],
+        np.asarray(cells, dtype=np.int64)[None],
+        np.array([[s.emission_rate for s in sources]], dtype=np.float64),
+        np.array([[s.wind_speed for s in sources]], dtype=np.float64),
+        np.array([[s.stability for s in sources]], dtype="<U1"),
+        None if blocked is None or not blocked.any() else blocked[None],
+    )
+
+
+def _source_cells(sources: list[Source], grid: GridConfig) -> list[np.ndarray]:
+    """The nearest grid cell of each source; each must lie on the grid, in a cell of its own."""
     cells = []
     for s in sources:
         cell = np.rint(np.array([s.x, s.y, s.height]) / grid.cell_size).astype(np.int64)
@@ -187,44 +216,29 @@ def from_sources(
     for cell in cells:
         check(tuple(cell) not in seen, f"two sources share the cell {tuple(int(c) for c in cell)}; each needs its own")
         seen.add(tuple(cell))
-    snapped = [
-        Source(
-            x=float(c[0] * grid.cell_size),
-            y=float(c[1] * grid.cell_size),
-            height=float(c[2] * grid.cell_size),
-            emission_rate=s.emission_rate,
-            wind_speed=s.wind_speed,
-            stability=s.stability,
-        )
-        for c, s in zip(cells, sources)
-    ]
-    config = GeneratorConfig(
-        grid=grid,
-        n_sources=len(sources),
-        n_maps=1,
-        n_train=0,
-        scheme=scheme,
-        wind_direction=float(wind_direction),
-        stabilities=tuple(sorted({s.stability for s in sources})),
-        wind_speeds=tuple(sorted({float(s.wind_speed) for s in sources})),
-        emission_rates=tuple(sorted({float(s.emission_rate) for s in sources})),
+    return cells
+
+
+def _moved_to(cell: np.ndarray, source: Source, grid: GridConfig) -> Source:
+    """``source`` moved onto the grid point of ``cell`` (its coordinates times cell_size)."""
+    return Source(
+        x=float(cell[0] * grid.cell_size),
+        y=float(cell[1] * grid.cell_size),
+        height=float(cell[2] * grid.cell_size),
+        emission_rate=source.emission_rate,
+        wind_speed=source.wind_speed,
+        stability=source.stability,
     )
-    if blocked is not None:
-        blocked = np.asarray(blocked, dtype=bool)
-        check(blocked.shape == tuple(grid.shape), f"blocked cells of shape {blocked.shape} must be {tuple(grid.shape)}")
-        for cell in cells:
-            check(not blocked[tuple(cell)], f"the source at cell {tuple(int(c) for c in cell)} lies in a blocked cell")
-        check(not blocked.all(), "every cell is blocked; drones need somewhere to fly")
-    field = field_of(snapped, grid, scheme, wind_direction)
-    return MapDataset(
-        config,
-        field[None],
-        np.asarray(cells, dtype=np.int64)[None],
-        np.array([[s.emission_rate for s in sources]], dtype=np.float64),
-        np.array([[s.wind_speed for s in sources]], dtype=np.float64),
-        np.array([[s.stability for s in sources]], dtype="<U1"),
-        None if blocked is None or not blocked.any() else blocked[None],
-    )
+
+
+def _checked_blocked(blocked, grid: GridConfig, cells: list[np.ndarray]) -> np.ndarray:
+    """The no-fly mask as bool (nx, ny, nz), checked: no source in it, and not every cell."""
+    blocked = np.asarray(blocked, dtype=bool)
+    check(blocked.shape == tuple(grid.shape), f"blocked cells of shape {blocked.shape} must be {tuple(grid.shape)}")
+    for cell in cells:
+        check(not blocked[tuple(cell)], f"the source at cell {tuple(int(c) for c in cell)} lies in a blocked cell")
+    check(not blocked.all(), "every cell is blocked; drones need somewhere to fly")
+    return blocked
 
 
 def save(dataset: MapDataset, path: str | Path) -> Path:
@@ -306,7 +320,10 @@ def shape_problem(dataset: MapDataset) -> str | None:
         return "a source cell lies outside the grid"
     if dataset.blocked is not None:
         if dataset.blocked.shape != (c.n_maps, *grid.shape) or dataset.blocked.dtype != bool:
-            return f"blocked has shape {dataset.blocked.shape} dtype {dataset.blocked.dtype}, expected bool {(c.n_maps, *grid.shape)}"
+            return (
+                f"blocked has shape {dataset.blocked.shape} dtype {dataset.blocked.dtype}, "
+                f"expected bool {(c.n_maps, *grid.shape)}"
+            )
         flat = dataset.blocked.reshape(c.n_maps, -1)
         index = dataset.cells @ np.array([grid.shape[1] * grid.shape[2], grid.shape[2], 1])
         if np.take_along_axis(flat, index, axis=1).any():

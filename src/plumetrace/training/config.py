@@ -159,6 +159,13 @@ class TrainConfig:
     """Joint env-batch steps between run checkpoints."""
 
     def __post_init__(self) -> None:
+        self._check_counts()
+        self._check_exploration()
+        self._check_observations()
+        self._check_resources()
+
+    def _check_counts(self) -> None:
+        """The integer settings: counts, sizes and intervals, at least 1 or at least 0."""
         at_least = {
             1: (
                 "n_agents",
@@ -191,6 +198,9 @@ class TrainConfig:
             for name in names:
                 value = getattr(self, name)
                 check(isinstance(value, int) and value >= low, f"train {name}={value!r} must be an integer >= {low}")
+
+    def _check_exploration(self) -> None:
+        """The curriculum, the epsilon schedule and the update rate."""
         check(0 <= self.curriculum_share <= 1, f"train curriculum_share={self.curriculum_share!r} must be in [0, 1]")
         check(
             0 <= self.eps_min <= self.eps_max <= 1,
@@ -201,12 +211,18 @@ class TrainConfig:
             math.isfinite(self.updates_per_step) and self.updates_per_step > 0,
             f"train updates_per_step={self.updates_per_step!r} must be > 0",
         )
+
+    def _check_observations(self) -> None:
+        """The fault profile and the sensor model the agents observe through."""
         resolve_profile(self.faults)  # a one-line error for an unknown profile or a bad file
         check(self.sensor in SENSOR_MODELS, f"train sensor={self.sensor!r} is not one of {', '.join(SENSOR_MODELS)}")
         check(
             math.isfinite(self.noisy_share) and 0 <= self.noisy_share <= 1,
             f"train noisy_share={self.noisy_share!r} must be in [0, 1]",
         )
+
+    def _check_resources(self) -> None:
+        """The time limit, the device and how experience is stored and split."""
         check(self.time_limit_s >= 0, f"train time_limit_s={self.time_limit_s!r} must be >= 0")
         check(
             isinstance(self.device, str) and re.fullmatch(r"cpu|cuda(:\d+)?", self.device) is not None,

@@ -8,6 +8,7 @@ finished episodes and restarts their rows.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, replace
 from types import SimpleNamespace
 
@@ -162,7 +163,7 @@ class EpisodeBatch:
         sense = None
         if tc.noisy_share and n:
             state.noisy[rows] = state.rng["injection"].random(n) < tc.noisy_share
-            sense = lambda env: self.sensed(state, env, rows)
+            sense = functools.partial(self.sensed, state, rows=rows)
         if not tc.start_curriculum or n == 0:
             core.reset_where(state.env, rows, rng, sense=sense)
             return
