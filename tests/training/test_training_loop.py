@@ -121,6 +121,8 @@ def test_run_folder_contents(tmp_path, tiny_maps):
         ("train.n_envs=abc", "integer"),
         ("noequals", "key=value"),
         ('train.device="tpu"', "device"),
+        ("train.target_success=nan", "target_success=nan must be a finite number"),
+        ("train.eps_decay=inf", "eps_decay=inf must be a finite number"),
     ],
 )
 def test_bad_overrides_are_one_line_errors(item, fragment):

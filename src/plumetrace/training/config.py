@@ -159,10 +159,18 @@ class TrainConfig:
     """Joint env-batch steps between run checkpoints."""
 
     def __post_init__(self) -> None:
+        self._check_finite()
         self._check_counts()
         self._check_exploration()
         self._check_observations()
         self._check_resources()
+
+    def _check_finite(self) -> None:
+        """Every float setting is a finite number (nan or inf would pass the range checks below)."""
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if f.type == "float" and isinstance(value, float):
+                check(math.isfinite(value), f"train {f.name}={value!r} must be a finite number")
 
     def _check_counts(self) -> None:
         """The integer settings: counts, sizes and intervals, at least 1 or at least 0."""
