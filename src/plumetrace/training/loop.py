@@ -66,7 +66,7 @@ class TrainResult:
     updates: int
     """Gradient updates made."""
     wall_s: float
-    """Wall seconds of training, all sessions together."""
+    """Wall seconds of training, summed over the run's resumes."""
     stopped: str
     """Why it stopped: episodes, time_limit, max_updates, target, patience, or a pause (PAUSES)."""
     best: dict
@@ -129,7 +129,7 @@ class Trainer:
 
     def checkpoint(self, wall: float) -> dict:
         """The run as checkpoint data: config, learner, replay buffer and the loop state, whose
-        wall time so far counts, on resume, as the earlier sessions'."""
+        wall time so far is carried into the resumed run."""
         return {
             "config": self.config.to_dict(),
             "learner": to_data(self.learner.state_dict()),

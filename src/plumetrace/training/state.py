@@ -70,7 +70,7 @@ class LoopState:
     rows: list = field(default_factory=list)
     """Every metrics row written so far."""
     wall: float = 0.0
-    """Wall seconds of the run's earlier sessions."""
+    """Wall seconds the run trained before it was last resumed."""
 
 
 def to_data(value):
