@@ -22,7 +22,6 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import VectorWrapper
 
-from plumetrace.envs.core import OBS_PER_AGENT
 from plumetrace.envs.features import FeatureSpec
 from plumetrace.errors import check
 
@@ -53,7 +52,7 @@ def features(core, obs: np.ndarray, previous: np.ndarray | None = None, first=No
     ``previous`` given means the delta features)."""
     obs = np.asarray(obs, dtype=np.float64)
     spec = wrapper_spec(core, delta=previous is not None)
-    found = obs[:, core.n_agents * OBS_PER_AGENT] if spec.found_count else None
+    found = obs[:, -1] if spec.found_count else None
     return spec.scale(
         obs, core.n_agents, tuple(core.grid_shape), core.n_sources, found=found, previous=previous, first=first
     )

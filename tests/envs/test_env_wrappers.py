@@ -84,3 +84,22 @@ def test_the_spec_scales_exactly_what_it_names():
         spec.scale(obs, 2, (4, 4, 4), 2, found=obs[:, -1])
     with pytest.raises(PlumetraceError, match="found must be given"):
         FeatureSpec().scale(obs, 2, (4, 4, 4), 2, found=obs[:, -1])
+
+
+def test_the_found_feature_is_the_found_count_with_faults_on(tiny_dataset):
+    """With faults on, the found count is the raw observation's last entry (after the alive
+    flags and message ages): the feature is 0 before any find and 1/M after one."""
+    env = FeatureObservation(
+        gym.make("plumetrace/PlumeTrace-v0", dataset=tiny_dataset, observe_found_count=True, faults="failures")
+    )
+    assert env.feature_spec.found_count and env.feature_spec.names(2)[-1] == "found"
+    rng = np.random.default_rng(0)
+    obs, info = env.reset(seed=0)
+    assert info["found"] == 0 and obs[-1] == 0.0
+    while info["found"] == 0:
+        obs, _, terminated, truncated, info = env.step(rng.integers(6, size=2))
+        if info["found"] == 0:
+            assert obs[-1] == 0.0
+        assert not truncated
+    assert info["found"] == 1, "one source found at that step (seed chosen so)"
+    assert obs[-1] == np.float32(1 / 2)

@@ -13,6 +13,8 @@ from plumetrace.cli import main
 from plumetrace.envs.features import scale_observation
 from plumetrace.errors import PlumetraceError
 from plumetrace.evaluation import evaluate_policy, make_suite, run_suite
+from plumetrace.evaluation.external import ExternalPolicy
+from plumetrace.policies.base import TaskInfo
 from plumetrace.scenarios import GeneratorConfig, GridConfig, generate, save
 from plumetrace.wrappers import FeatureObservation
 
@@ -101,6 +103,30 @@ def test_sb3_style_model_gets_the_features_its_space_asks_for(setup):
     np.testing.assert_array_equal(first, scale_observation(raw_model.seen[0], 2, (8, 8, 8), 2))
     with pytest.raises(PlumetraceError, match="shape \\(5,\\)"):
         evaluate_policy(FakeModel(5), suite, dataset)
+
+
+def test_features_with_faults_read_the_found_count_last():
+    """With faults on the raw observation is 6N + 1 long and ends with the found count: an
+    external policy's "features" give 0 before any find and 1/M after one."""
+    tiny = generate(GeneratorConfig(grid=GridConfig(3, 3, 2), n_maps=4, n_train=2, seed=5))
+    env = gym.make("plumetrace/PlumeTrace-v0", dataset=tiny, observe_found_count=True, faults="failures")
+    task = TaskInfo.from_core(env.unwrapped.core)
+    assert task.faults and ExternalPolicy(lambda obs: [0, 0], task).raw_size == 6 * 2 + 1
+    with pytest.raises(PlumetraceError, match="raw observation has 13 values"):
+        ExternalPolicy(FakeModel(5), task)
+    seen = []
+    adapter = ExternalPolicy(lambda obs: seen.append(obs) or [0, 0], task, observation="features")
+    memory, rng = adapter.initial_state(1), np.random.default_rng(0)
+    obs, info = env.reset(seed=0)
+    found = [info["found"]]
+    while info["found"] == 0:
+        adapter.act(obs[None], memory, np.array([not seen]))
+        obs, _, _, truncated, info = env.step(rng.integers(6, size=2))
+        found.append(info["found"])
+        assert not truncated
+    adapter.act(obs[None], memory, np.array([False]))
+    assert found[-1] == 1 and set(found[:-1]) == {0}
+    np.testing.assert_array_equal([row[-1] for row in seen], [0.0] * (len(found) - 1) + [np.float32(1 / 2)])
 
 
 @pytest.mark.parametrize(

@@ -54,7 +54,8 @@ class ExternalPolicy:
         self.batched = bool(batched) or self.model
         self.deterministic = bool(deterministic)
         self.n_agents = task.n_agents
-        self.raw_size = task.n_agents * OBS_PER_AGENT + int(task.observe_found_count)
+        extra = 2 * task.n_agents if task.faults else 0  # alive flags and message ages
+        self.raw_size = task.n_agents * OBS_PER_AGENT + extra + int(task.observe_found_count)
         found = task.observe_found_count  # the wrappers' features of each featured observation
         self._specs = {
             "features": FeatureSpec(found_count=found),
@@ -134,7 +135,7 @@ class ExternalPolicy:
             return observation
         spec = self._specs[self.observation]
         raw = np.asarray(observation, dtype=np.float64)
-        found = raw[:, self.n_agents * OBS_PER_AGENT] if spec.found_count else None
+        found = raw[:, -1] if spec.found_count else None  # the raw observation's last entry
         previous = (raw if memory["previous"] is None else memory["previous"]) if spec.delta else None
         memory["previous"] = raw if spec.delta else None
         return spec.scale(
