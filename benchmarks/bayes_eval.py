@@ -16,8 +16,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import time
 
 import numpy as np
@@ -65,18 +63,20 @@ def suite_and_dataset(suite_path: str | None, dataset_path: str | None, n_episod
     """(suite, dataset): a suite file's first ``n_episodes`` and its map dataset
     (``dataset_path``, else the one the suite names), or without a file the default suite of
     that many episodes (``make_suite`` on the default dataset with ``defaults``)."""
+    from plumetrace.cli.common import dataset_from
     from plumetrace.evaluation.suite import load_suite, make_suite
-    from plumetrace.scenarios import default_dataset, load
 
     if suite_path is None:
-        dataset = default_dataset()
+        dataset = dataset_from(None)[0]
         return make_suite(dataset, n_episodes=n_episodes, **defaults), dataset
     suite = load_suite(suite_path).select(slice(0, n_episodes))
     label = dataset_path or (None if suite.dataset_label == "default" else suite.dataset_label)
-    return suite, load(label) if label else default_dataset()
+    return suite, dataset_from(label)[0]
 
 
 def parse_args() -> argparse.Namespace:
+    from plumetrace.cli.common import add_set_argument
+
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--agents", type=int, default=2)
     p.add_argument("--episodes", type=int, default=10000)
@@ -90,12 +90,8 @@ def parse_args() -> argparse.Namespace:
     p.add_argument("--max-steps", type=int, default=1000)
     p.add_argument("--batch-size", type=int, default=500)
     p.add_argument("--workers", type=int, default=1, help="processes running batches in parallel (default 1)")
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
+    add_set_argument(
+        p,
         help="a BayesConfig field (a TOML value), e.g. probe_samples=2048 or "
         "belief.log_q_range=[-6.9,6.9] (repeatable)",
     )
@@ -155,8 +151,12 @@ def timed_policy(policy, told: str) -> dict:
 
 
 def summary(args, res, counter, wall: float, cpu: dict, vis: np.ndarray) -> dict:
-    """The run's numbers (``--json``)."""
-    ci = 1.96 * np.sqrt(res.success.mean() * (1 - res.success.mean()) / res.n_episodes)
+    """The run's numbers (``--json``); the success interval is the 95% Wilson interval of
+    ``evaluation.metrics.wilson_interval``."""
+    from plumetrace.evaluation.metrics import wilson_interval
+    from plumetrace.reports.tables import machine
+
+    low, high = wilson_interval(int(res.success.sum()), res.n_episodes)
     one = args.workers == 1
     return {
         "agents": args.agents,
@@ -164,7 +164,8 @@ def summary(args, res, counter, wall: float, cpu: dict, vis: np.ndarray) -> dict
         "episodes": res.n_episodes,
         "told": args.told,
         "success": float(res.success.mean()),
-        "success_ci95": float(ci),
+        "success_ci_low": low,
+        "success_ci_high": high,
         "mean_steps": float(res.steps.mean()),
         "oracle_steps": float(res.oracle_steps.mean()),
         "steps_by_visibility": {
@@ -186,7 +187,7 @@ def summary(args, res, counter, wall: float, cpu: dict, vis: np.ndarray) -> dict
             "success": res.success.tolist(),
             "visibility": vis.tolist(),
         },
-        "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
+        "machine": machine(),
     }
 
 
@@ -220,8 +221,9 @@ def write_outputs(args, out: dict, res, suite, dataset) -> None:
     print(json.dumps({k: v for k, v in out.items() if k != "per_episode"}, indent=1))
     sv = out["steps_by_visibility"]
     print(
-        f"| {args.agents} | {args.sensor} | {res.n_episodes} | {100 * out['success']:.1f} ± "
-        f"{100 * out['success_ci95']:.1f} | {out['mean_steps']:.1f} | {out['oracle_steps']:.1f} | "
+        f"| {args.agents} | {args.sensor} | {res.n_episodes} | {100 * out['success']:.1f} "
+        f"[{100 * out['success_ci_low']:.1f}, {100 * out['success_ci_high']:.1f}] | {out['mean_steps']:.1f} | "
+        f"{out['oracle_steps']:.1f} | "
         + " | ".join(f"{v[0]:.1f} ({v[1]})" if v[0] is not None else "-" for v in sv.values())
         + f" | {out['ms_per_episode_step']:.2f} | {out['wall_s']:.0f} |"
     )

@@ -53,10 +53,8 @@ def run_model(
 ):
     """The episode results of a trained model file on ``suite``; the policy's own random stream
     (used only with ``epsilon`` > 0) is ``default_rng(0)``."""
-    from plumetrace.evaluation.runner import run_suite, suite_task
-    from plumetrace.learning.policy import load_policy
+    from plumetrace.evaluation.runner import run_suite
+    from plumetrace.learning.pretrained import load_suite_policy
 
-    policy = load_policy(
-        Path(model), suite_task(suite, dataset), np.random.default_rng(0), epsilon=epsilon, novelty=novelty
-    )
+    policy = load_suite_policy(model, suite, dataset, np.random.default_rng(0), epsilon, novelty)
     return run_suite(policy, suite, dataset, progress=progress, name=name or Path(model).stem, workers=workers)

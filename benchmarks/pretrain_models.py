@@ -19,8 +19,9 @@ import json
 import shutil
 from pathlib import Path
 
+from plumetrace.cli.common import add_set_argument
 from plumetrace.evaluation.records import evaluation_record
-from plumetrace.evaluation.suite import make_suite
+from plumetrace.experiments.reproduce import test_suite
 from plumetrace.files import write_text
 from plumetrace.reports.tables import compare_markdown
 from plumetrace.scenarios import default_dataset
@@ -37,7 +38,7 @@ def main(argv=None) -> int:
     ap.add_argument("--agents", default="2", help="comma-separated swarm sizes (default 2)")
     ap.add_argument("--budget-s", type=float, default=600.0, help="training wall time per model (default 600)")
     ap.add_argument("--test-episodes", type=int, default=10000)
-    ap.add_argument("--set", dest="overrides", action="append", default=[])
+    add_set_argument(ap, help="a training setting, as plumetrace train --set (repeatable)")
     ap.add_argument("--runs", default="runs/pretrain", help="folder of the run folders")
     ap.add_argument("--resume", action="store_true", help="continue the stopped runs with the new budget")
     ap.add_argument("--no-package", action="store_true", help="train and evaluate only")
@@ -57,7 +58,7 @@ def main(argv=None) -> int:
             result = resume(run, overrides=budget + args.overrides)
         else:
             result = train(run_config("addrqn", "fast", n_agents=n, seed=0, overrides=budget + args.overrides), run)
-        suite = make_suite(dataset, n_episodes=args.test_episodes, n_agents=n, max_steps=1000, seed=0)
+        suite = test_suite(dataset, n, args.test_episodes)
         results = run_model(run / "best.pt", suite, dataset, name, progress=True)
         record = evaluation_record(name, results, suite, dataset, "default", "(in memory)")
         m = record["metrics"]

@@ -15,8 +15,8 @@ import argparse
 import json
 from pathlib import Path
 
-from plumetrace.evaluation.suite import make_suite
-from plumetrace.scenarios import default_dataset, load
+from plumetrace.cli.common import add_set_argument, dataset_from
+from plumetrace.experiments.reproduce import test_suite
 from plumetrace.training import train
 from plumetrace.training.config import run_config
 
@@ -31,20 +31,13 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--budget-s", type=float, default=600.0)
     ap.add_argument("--test-episodes", type=int, default=10000)
-    ap.add_argument("--set", dest="overrides", action="append", default=[])
+    add_set_argument(ap, help="a training setting for every algo, as plumetrace train --set (repeatable)")
     ap.add_argument("--dataset", default=None, help="map dataset file (default: the paper's 40 maps)")
     ap.add_argument("--eval-cap", type=int, default=1000, help="test-suite step cap (default 1000)")
     ap.add_argument("--out", default="runs/presets")
     args = ap.parse_args(argv)
-    dataset = load(args.dataset) if args.dataset else default_dataset()
-    suite = make_suite(
-        dataset,
-        n_episodes=args.test_episodes,
-        n_agents=args.agents,
-        max_steps=args.eval_cap,
-        seed=0,
-        dataset_label=args.dataset or "default",
-    )
+    dataset, label = dataset_from(args.dataset)
+    suite = test_suite(dataset, args.agents, args.test_episodes, label, max_steps=args.eval_cap)
     if args.dataset:
         args.overrides.insert(0, f'train.dataset="{args.dataset}"')
     rows = []

@@ -20,7 +20,8 @@ from pathlib import Path
 
 import torch
 
-from plumetrace.evaluation.suite import make_suite
+from plumetrace.cli.common import add_set_argument
+from plumetrace.experiments.reproduce import test_suite
 from plumetrace.reports.tables import machine
 from plumetrace.scenarios import default_dataset
 from plumetrace.training import resume, train
@@ -35,7 +36,7 @@ TARGET_SUCCESS, TARGET_STEPS = 0.9597, 52.07
 def numbers_on_test_suite(model: Path, n_agents: int, episodes: int = 10000) -> dict:
     """The model's success, mean steps and reward on the default test suite."""
     dataset = default_dataset()
-    suite = make_suite(dataset, n_episodes=episodes, n_agents=n_agents, max_steps=1000, seed=0)
+    suite = test_suite(dataset, n_agents, episodes)
     res = run_model(model, suite, dataset)
     return {
         "success_rate": float(res.success.mean()),
@@ -51,7 +52,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--budget-s", type=float, default=600.0, help="training wall-time budget (default 600)")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--set", dest="overrides", action="append", default=[])
+    add_set_argument(ap, help="a training setting, as plumetrace train --set (repeatable)")
     ap.add_argument("--out", default="runs/train_to_target")
     ap.add_argument("--test-episodes", type=int, default=10000)
     args = ap.parse_args(argv)

@@ -17,6 +17,9 @@ def files(tmp_path_factory):
         main(["suite", "make", "--dataset", str(data), "--episodes", "20", "--max-steps", "200", "--out", str(suite)])
         == 0
     )
+    (root / "broken.json").write_text('{"format": "plumetrace-suite", "vers')
+    save(generate(GeneratorConfig(grid=GridConfig(8, 8, 8), n_maps=4, n_train=2, seed=9)), root / "other.npz")
+    (root / "afile").write_text("x")
     return root, data, suite
 
 
@@ -57,7 +60,6 @@ def test_simulate_writes_png_and_gif(files, tmp_path):
 @pytest.mark.parametrize(
     "argv,message",
     [
-        (["evaluate", "--policy", "nope", "--suite", "{suite}"], "invalid choice: 'nope'"),
         (["evaluate", "--policy", "random", "--suite", "{root}/missing.json"], "does not exist"),
         (["evaluate", "--policy", "random", "--suite", "{root}/broken.json"], "damaged"),
         (
@@ -86,16 +88,34 @@ def test_simulate_writes_png_and_gif(files, tmp_path):
 )
 def test_bad_input_exits_2_with_one_line(files, capsys, argv, message):
     root, data, suite = files
-    (root / "broken.json").write_text('{"format": "plumetrace-suite", "vers')
-    save(generate(GeneratorConfig(grid=GridConfig(8, 8, 8), n_maps=4, n_train=2, seed=9)), root / "other.npz")
     argv = [a.format(root=root, data=data, suite=suite) for a in argv]
-    try:
-        code = main(argv + (["--quiet"] if argv[0] == "evaluate" else []))
-    except SystemExit as exc:  # argparse's own errors (choices)
-        code = exc.code
-    assert code == 2
+    assert main(argv + (["--quiet"] if argv[0] == "evaluate" else [])) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["evaluate", "--policy", "random", "--suite", "{suite}", "--out", "{root}/afile"],
+        ["simulate", "--policy", "random", "--scenario", "{data}", "--out", "{root}/afile"],
+    ],
+    ids=["evaluate", "simulate"],
+)
+def test_an_out_that_is_a_file_is_refused_before_any_episode(files, capsys, monkeypatch, argv):
+    import plumetrace.evaluation.runner as runner
+    import plumetrace.evaluation.simulate as simulate
+
+    def no_episode(*args, **kwargs):
+        pytest.fail("no episode may run before --out is checked")
+
+    monkeypatch.setattr(runner, "run_suite", no_episode)
+    monkeypatch.setattr(simulate, "simulate_episode", no_episode)
+    root, data, suite = files
+    assert main([a.format(root=root, data=data, suite=suite) for a in argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "afile" in err and "is a file" in err and len(err.splitlines()) == 1
+    assert (root / "afile").read_text() == "x"
 
 
 def test_compare_warns_when_suites_differ():

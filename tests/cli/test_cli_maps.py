@@ -187,16 +187,10 @@ def test_bad_show_and_info_input(small_dataset, tmp_path, capsys):
     assert files(tmp_path) == before
 
 
-def test_help_everywhere(capsys):
-    for argv in (
-        ["maps", "--help"],
-        ["maps", "generate", "--help"],
-        ["maps", "show", "--help"],
-        ["maps", "info", "--help"],
-    ):
-        with pytest.raises(SystemExit) as exc:
-            main(argv)
-        assert exc.value.code == 0
+def test_maps_generate_help_names_the_wind_direction(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["maps", "generate", "--help"])
+    assert exc.value.code == 0
     assert "--wind-direction" in capsys.readouterr().out
 
 

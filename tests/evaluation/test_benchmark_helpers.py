@@ -1,6 +1,8 @@
 """benchmarks/common.py and benchmarks/compare_curves.py, with the metrics reader and the
 comparison figure they share (reports.curves)."""
 
+import time
+
 import numpy as np
 
 from plumetrace.reports.curves import read_metrics, success_curves
@@ -18,9 +20,27 @@ def test_timed_counts_its_calls_in_chunks_after_the_warmup(benchmark_script):
     common = benchmark_script("common")
     calls = []
     n, wall, cpu = common.timed(lambda: calls.append(1), seconds=0.01, warmup=5, chunk=7)
-    assert len(calls) == n + 5 and n % 7 == 0 and wall >= 0.01 and cpu > 0
-    per_wall, per_cpu = common.rates(lambda: None, seconds=0.01, per_call=3)
-    assert per_wall > 0 and per_cpu > 0
+    assert len(calls) == n + 5 and n % 7 == 0 and wall >= 0.01
+
+
+def test_timed_leaves_out_the_warmup_and_counts_cpu_not_sleep(benchmark_script):
+    common = benchmark_script("common")
+    start = time.perf_counter()
+    n, wall, cpu = common.timed(lambda: time.sleep(0.01), seconds=0.02, warmup=3)
+    outer = time.perf_counter() - start
+    assert n >= 2 and wall >= 0.02
+    assert wall <= outer - 0.03  # the three warm-up sleeps are not timed
+    assert cpu < wall / 2  # sleeping costs the process no CPU time
+
+
+def test_rates_are_the_timed_calls_times_the_work_per_call(benchmark_script):
+    common = benchmark_script("common")
+    calls = []
+    start = time.perf_counter()
+    per_wall, _ = common.rates(lambda: calls.append(1), seconds=0.01, per_call=3, warmup=2)
+    outer = time.perf_counter() - start
+    timed_calls = len(calls) - 2
+    assert 3 * timed_calls / outer <= per_wall <= 3 * timed_calls / 0.01
 
 
 def test_metrics_columns_read_empty_cells_as_nan(tmp_path):

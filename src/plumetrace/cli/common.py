@@ -1,5 +1,6 @@
-"""What several subcommands share: the parser class, lazily known choices, the dataset and policy
-named by the arguments, and the output-folder check.
+"""What several subcommands (and the benchmark scripts) share: the parser class, lazily known
+choices, the dataset and policy named by the arguments, the --set argument and the output-folder
+check.
 
 Heavy modules (torch, numba, matplotlib, ray) are imported inside the functions that need them,
 so building the parser and printing help stay fast.
@@ -180,21 +181,21 @@ def build_policy(args, suite, dataset, epsilon: float = 0.0, novelty: float = 0.
     from plumetrace.evaluation.runner import make_suite_policy, suite_task
 
     if args.checkpoint:
-        from plumetrace.learning.policy import load_policy
+        from plumetrace.learning.pretrained import load_suite_policy
         from plumetrace.seeding import Streams
 
-        return load_policy(
-            checkpoint_file(args.checkpoint),
-            suite_task(suite, dataset),
-            Streams(args.seed).generator("policy"),
-            epsilon=epsilon,
-            novelty=novelty,
-        )
+        rng = Streams(args.seed).generator("policy")
+        return load_suite_policy(checkpoint_file(args.checkpoint), suite, dataset, rng, epsilon, novelty)
     if args.callable_:
         from plumetrace.evaluation.external import ExternalPolicy
 
         return ExternalPolicy(load_callable(args.callable_), suite_task(suite, dataset), observation=args.observation)
     return make_suite_policy(args.policy, suite, dataset, seed=args.seed)
+
+
+def add_set_argument(parser: argparse.ArgumentParser, help: str) -> None:
+    """A repeatable ``--set KEY=VALUE`` into ``args.overrides`` (a list, empty when not given)."""
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE", help=help)
 
 
 def check_writable_folder(command: str, out: str) -> None:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+from plumetrace.cli.common import check_writable_folder
 from plumetrace.errors import check
 
 DEMO_FIGURE_MAPS = (0, 1)
@@ -43,7 +44,7 @@ def run(args) -> int:
         isinstance(minutes, (int, float)) and math.isfinite(minutes) and minutes > 0,
         f"--train-minutes {minutes!r} must be a number of minutes > 0",
     )
-    check(not Path(args.out).is_file(), f"--out {args.out!r} is a file; the demo writes into a folder")
+    check_writable_folder("demo", args.out)
     out = Path(args.out)
     dataset = maps_step(out)
     map_figures_step(out, dataset)
@@ -129,11 +130,10 @@ def learner_step(out: Path, dataset, suite, pretrained: bool, minutes: float) ->
 
 def evaluate_model(out: Path, dataset, suite, name: str, model: Path) -> dict:
     """One learned checkpoint on the suite -> OUT/eval/<name>.json/.csv/.md."""
-    from plumetrace.evaluation.runner import suite_task
-    from plumetrace.learning.policy import load_policy
+    from plumetrace.learning.pretrained import load_suite_policy
     from plumetrace.seeding import Streams
 
-    policy = load_policy(model, suite_task(suite, dataset), Streams(0).generator("policy"))
+    policy = load_suite_policy(model, suite, dataset, Streams(0).generator("policy"))
     return _write_evaluation(out, dataset, suite, name, policy)
 
 

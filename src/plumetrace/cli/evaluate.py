@@ -2,7 +2,14 @@
 
 from __future__ import annotations
 
-from plumetrace.cli.common import add_policy_arguments, build_policy, check_one_policy, dataset_from, policy_name
+from plumetrace.cli.common import (
+    add_policy_arguments,
+    build_policy,
+    check_one_policy,
+    check_writable_folder,
+    dataset_from,
+    policy_name,
+)
 from plumetrace.errors import check
 
 
@@ -83,6 +90,7 @@ def run(args) -> int:
     dataset, label = dataset_from(args.dataset or (None if suite.dataset_label == "default" else suite.dataset_label))
     suite.check_dataset(dataset)
     name = args.name or policy_name(args, args.epsilon, args.novelty)
+    check_writable_folder("evaluate", args.out)
     check_no_result_there(args.out, name, args.force)
     policy = build_policy(args, suite, dataset, args.epsilon, args.novelty)
     # the batch size does not follow --workers: the layout stays the same for any number of workers

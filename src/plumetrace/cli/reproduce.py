@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from plumetrace.cli.common import LazyChoices, check_writable_folder
+from plumetrace.cli.common import LazyChoices, add_set_argument, check_writable_folder
 from plumetrace.errors import check
 
 
@@ -78,14 +78,7 @@ def _add_budget_arguments(p) -> None:
 
 def _add_run_arguments(p) -> None:
     """Where and how the sweep runs: settings for every trial, the Ray cluster, resuming and outputs."""
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="a setting for every trial, as train --set (e.g. train.dataset=maps.npz; repeatable)",
-    )
+    add_set_argument(p, help="a setting for every trial, as train --set (e.g. train.dataset=maps.npz; repeatable)")
     p.add_argument(
         "--address",
         default=None,

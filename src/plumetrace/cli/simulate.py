@@ -7,7 +7,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from plumetrace.cli.common import add_policy_arguments, build_policy, policy_name
+from plumetrace.cli.common import add_policy_arguments, build_policy, check_writable_folder, dataset_from, policy_name
 from plumetrace.envs.sensors import SENSOR_MODELS
 
 
@@ -42,17 +42,15 @@ def register(sub) -> None:
 def scenario_from(args):
     """The dataset, map id and label the arguments name: a scenario file, a dataset file's first
     map, or --map in --dataset (default: the paper dataset)."""
-    from plumetrace.scenarios import default_dataset, load
-
     if args.scenario:
         path = Path(args.scenario)
         if path.suffix == ".npz":
-            return load(path), 0, str(path)
+            return dataset_from(path)[0], 0, str(path)
         from plumetrace.scenarios.scenario_file import load_scenario
 
         return load_scenario(path), 0, str(path)
-    dataset = load(args.dataset) if args.dataset else default_dataset()
-    return dataset, int(args.map), args.dataset or "default"
+    dataset, label = dataset_from(args.dataset)
+    return dataset, int(args.map), label
 
 
 def simulate(args) -> dict[str, Path]:
@@ -61,6 +59,7 @@ def simulate(args) -> dict[str, Path]:
     from plumetrace.files import write_text
     from plumetrace.reports.trajectory import trajectory_animation, trajectory_figure
 
+    check_writable_folder("simulate", args.out)
     dataset, map_id, label = scenario_from(args)
     suite = one_episode_suite(dataset, map_id, args.agents, args.max_steps, args.seed, args.sensor, label, args.faults)
     policy, name = build_policy(args, suite, dataset), policy_name(args)

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from plumetrace.cli.common import LazyChoices, check_writable_folder
+from plumetrace.cli.common import LazyChoices, add_set_argument, check_writable_folder
 from plumetrace.errors import check
 
 # --algo, --preset and --seed default to None (not given), so that --resume can refuse them.
@@ -36,14 +36,7 @@ def register(sub) -> None:
     )
     p.add_argument("--agents", type=int, default=None, help="drones N (default: the preset's, 2)")
     p.add_argument("--seed", type=int, default=None, help="root seed (default 0)")
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a setting, e.g. learner.lr=3e-4 or train.episodes=500 (repeatable)",
-    )
+    add_set_argument(p, help="override a setting, e.g. learner.lr=3e-4 or train.episodes=500 (repeatable)")
     p.add_argument("--out", default=None, metavar="FOLDER", help="run folder (default runs/ALGO-PRESET-nN-sSEED)")
     p.add_argument("--resume", action="store_true", help="continue the stopped run in --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

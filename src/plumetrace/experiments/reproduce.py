@@ -152,12 +152,12 @@ def eval_dataset(config):
     return default_dataset() if config.train.dataset == "default" else load(config.train.dataset)
 
 
-def test_suite(dataset, n_agents: int, n_episodes: int, label: str = "default"):
+def test_suite(dataset, n_agents: int, n_episodes: int, label: str = "default", max_steps: int = EVAL_MAX_STEPS):
     """The default test suite for N agents (``plumetrace suite make`` with these sizes)."""
     from plumetrace.evaluation.suite import make_suite
 
     return make_suite(
-        dataset, n_episodes=n_episodes, n_agents=n_agents, max_steps=EVAL_MAX_STEPS, seed=EVAL_SEED, dataset_label=label
+        dataset, n_episodes=n_episodes, n_agents=n_agents, max_steps=max_steps, seed=EVAL_SEED, dataset_label=label
     )
 
 
@@ -170,9 +170,9 @@ def run_trial(spec: dict) -> dict:
     import numpy as np
 
     from plumetrace.evaluation.metrics import summarize
-    from plumetrace.evaluation.runner import run_suite, suite_task
+    from plumetrace.evaluation.runner import run_suite
     from plumetrace.files import write_text
-    from plumetrace.learning.policy import load_policy
+    from plumetrace.learning.pretrained import load_suite_policy
     from plumetrace.reports.tables import machine
     from plumetrace.training.loop import PAUSES, load_run_config, resume, train
 
@@ -183,7 +183,8 @@ def run_trial(spec: dict) -> dict:
     summary = _read(summary_path)
     same = _same_config(folder, config, load_run_config)
     start = time.perf_counter()
-    if same and summary is not None and summary.get("stopped") not in PAUSES:
+    trained_before = same and summary is not None and summary.get("stopped") not in PAUSES
+    if trained_before:
         how = "evaluated only (training had finished)"
     elif same and (folder / "checkpoint.pt").is_file():
         how = "continued from its checkpoint"
@@ -191,12 +192,12 @@ def run_trial(spec: dict) -> dict:
     else:
         how = "trained"
         result = train(config, folder, progress=False)
-    if how != "evaluated only (training had finished)" and result.stopped == "interrupted":
+    if not trained_before and result.stopped == "interrupted":
         raise KeyboardInterrupt(f"trial {trial.name} interrupted")
     summary = _read(summary_path) or {}
     dataset = eval_dataset(config)
     suite = test_suite(dataset, trial.agents, trial.settings["test_episodes"], config.train.dataset)
-    policy = load_policy(folder / "best.pt", suite_task(suite, dataset), np.random.default_rng(0))
+    policy = load_suite_policy(folder / "best.pt", suite, dataset, np.random.default_rng(0))
     results = run_suite(policy, suite, dataset, progress=False, name=trial.name)
     record = {
         "name": trial.name,

@@ -52,3 +52,13 @@ def model_summary(path: Path) -> str:
         if line.startswith("#"):
             return line.lstrip("#").strip()
     return ""
+
+
+def load_suite_policy(model_path, suite, dataset, rng, epsilon: float = 0.0, novelty: float = 0.0):
+    """The policy of the model file ``model_path`` built for ``suite`` on ``dataset``, with ``rng``
+    as its own random stream (drawn from only with ``epsilon`` > 0) and ``epsilon``/``novelty``
+    as ``learning.policy.load_policy`` takes them."""
+    from plumetrace.evaluation.runner import suite_task
+    from plumetrace.learning.policy import load_policy
+
+    return load_policy(Path(model_path), suite_task(suite, dataset), rng, epsilon=epsilon, novelty=novelty)

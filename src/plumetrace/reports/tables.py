@@ -59,20 +59,21 @@ def write_result(out_dir: str | Path, record: dict, episodes=None) -> dict[str, 
     ``_episodes.csv`` is removed when this one has none)."""
     from plumetrace.files import write_text_set
 
-    out = Path(out_dir)
-    name = _safe(record["policy"])
-    paths = {"json": out / f"{name}.json", "csv": out / f"{name}.csv", "md": out / f"{name}.md"}
+    json_path = result_file(out_dir, record["policy"])
+    stem = json_path.name.removesuffix(".json")
+    paths = {"json": json_path, "csv": json_path.with_name(f"{stem}.csv"), "md": json_path.with_name(f"{stem}.md")}
     texts = {
         paths["json"]: json.dumps(record, indent=2, sort_keys=False) + "\n",
         paths["csv"]: summary_csv([record]),
         paths["md"]: compare_markdown([record]),
     }
     stale = []
+    episodes_path = json_path.with_name(f"{stem}_episodes.csv")
     if episodes is not None:
-        paths["episodes"] = out / f"{name}_episodes.csv"
-        texts[paths["episodes"]] = episodes_csv(episodes)
+        paths["episodes"] = episodes_path
+        texts[episodes_path] = episodes_csv(episodes)
     else:
-        stale.append(out / f"{name}_episodes.csv")
+        stale.append(episodes_path)
     write_text_set(texts, remove=stale)
     return paths
 
