@@ -42,19 +42,21 @@ def wrapper_spec(core, delta: bool = False) -> FeatureSpec:
 
 def feature_space(core, delta: bool = False) -> spaces.Box:
     """The Box of the features of a core's observations."""
-    low, high = wrapper_spec(core, delta).bounds(core.n_agents)
+    return _box(wrapper_spec(core, delta), core.n_agents)
+
+
+def _box(spec: FeatureSpec, n_agents: int) -> spaces.Box:
+    low, high = spec.bounds(n_agents)
     return spaces.Box(low=low, high=high, dtype=np.float32)
 
 
 def features(core, obs: np.ndarray, previous: np.ndarray | None = None, first=None) -> np.ndarray:
     """Raw joint observations (E, obs_size) of ``core`` -> features (E, size) float32, through
-    FeatureSpec.scale (the found count, when observed, is the raw observation's last entry;
+    FeatureSpec.scale_raw (the found count, when observed, is the raw observation's last entry;
     ``previous`` given means the delta features)."""
-    obs = np.asarray(obs, dtype=np.float64)
     spec = wrapper_spec(core, delta=previous is not None)
-    found = obs[:, -1] if spec.found_count else None
-    return spec.scale(
-        obs, core.n_agents, tuple(core.grid_shape), core.n_sources, found=found, previous=previous, first=first
+    return spec.scale_raw(
+        np.asarray(obs, dtype=np.float64), core.n_agents, tuple(core.grid_shape), core.n_sources, previous, first
     )
 
 
@@ -67,7 +69,8 @@ class FeatureObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs
         self.core = _task(env)
         self.delta = bool(delta)
         self.feature_spec = wrapper_spec(self.core, self.delta)
-        self.observation_space = feature_space(self.core, self.delta)
+        self.observation_space = _box(self.feature_spec, self.core.n_agents)
+        self._task = (self.core.n_agents, tuple(self.core.grid_shape), self.core.n_sources)
         self._previous = None
 
     def reset(self, *, seed=None, options=None):
@@ -78,9 +81,9 @@ class FeatureObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs
     def observation(self, observation):
         raw = np.asarray(observation, dtype=np.float64)[None]
         if not self.delta:
-            return features(self.core, raw)[0]
-        first = self._previous is None
-        out = features(self.core, raw, previous=raw if first else self._previous, first=np.array([first]))[0]
+            return self.feature_spec.scale_raw(raw, *self._task)[0]
+        first = np.array([self._previous is None])
+        out = self.feature_spec.scale_raw(raw, *self._task, previous=self._previous, first=first)[0]
         self._previous = raw
         return out
 
@@ -95,7 +98,8 @@ class FeatureObservationVector(VectorWrapper):
         self.core = _task(env)
         self.delta = bool(delta)
         self.feature_spec = wrapper_spec(self.core, self.delta)
-        self.single_observation_space = feature_space(self.core, self.delta)
+        self.single_observation_space = _box(self.feature_spec, self.core.n_agents)
+        self._task = (self.core.n_agents, tuple(self.core.grid_shape), self.core.n_sources)
         self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, env.num_envs)
         self._previous = None
 
@@ -110,9 +114,8 @@ class FeatureObservationVector(VectorWrapper):
     def _features(self, obs, info):
         raw = np.asarray(obs, dtype=np.float64)
         if not self.delta:
-            return features(self.core, raw)
+            return self.feature_spec.scale_raw(raw, *self._task)
         first = np.asarray(info["steps"]) == 0
-        previous = raw if self._previous is None else self._previous
-        out = features(self.core, raw, previous=previous, first=first)
+        out = self.feature_spec.scale_raw(raw, *self._task, previous=self._previous, first=first)
         self._previous = raw
         return out

@@ -58,6 +58,8 @@ def test_the_feature_spec_names_sizes_bounds_and_round_trips_every_column():
     assert (low[names.index("a1.fine")], high[names.index("a1.coarse")]) == (-1.0, 2.0)
     assert (low[names.index("a0.delta_coarse")], high[names.index("a0.delta_fine")]) == (-60.0, 4.0)
     assert FeatureSpec.from_dict(spec.to_dict()) == spec
+    with pytest.raises(PlumetraceError, match=r"features FeatureSpec\(.*\): previous must be given exactly when"):
+        FeatureSpec(delta=True).scale(np.zeros((1, 8)), 2, (3, 3, 3), 2)
     assert FeatureSpec().size(3) == 18 and FeatureSpec().names(1) == [
         "a0.zero",
         "a0.coarse",

@@ -151,13 +151,28 @@ class FeatureSpec:
         ``first`` (E,) is True get zero deltas); ``visits`` (neighbour_visits of the swarm's
         visited cells), exactly with ``visits``. Cells are taken as given: a wind-frame model's
         caller turns them first."""
-        for name, value, wanted in (
-            ("found", found, self.found_count),
-            ("previous", previous, self.delta),
-            ("visits", visits, self.visits),
-        ):
-            check((value is not None) == wanted, f"features {self}: {name} must be given exactly when the spec has it")
+        wanted = (self.found_count, self.delta, self.visits)
+        for name, value, want in zip(("found", "previous", "visits"), (found, previous, visits), wanted):
+            if (value is not None) != want:
+                raise PlumetraceError(f"features {self}: {name} must be given exactly when the spec has it")
         return scale_observation(obs, n_agents, grid_shape, n_sources, found, previous, first, visits, self.faults)
+
+    def scale_raw(
+        self,
+        raw: np.ndarray,
+        n_agents: int,
+        grid_shape,
+        n_sources: int,
+        previous: np.ndarray | None = None,
+        first: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """``scale`` with what the raw observations (E, obs_size) themselves tell: the found count
+        is their last entry (with ``found_count``), and with ``delta`` a missing ``previous`` means
+        every row's first step (``raw`` itself, zero deltas); ``first`` (E,) marks the rows that
+        start an episode. For the specs of the Gymnasium wrappers and external policies (no visits)."""
+        found = raw[:, -1] if self.found_count else None
+        before = (raw if previous is None else previous) if self.delta else None
+        return self.scale(raw, n_agents, grid_shape, n_sources, found=found, previous=before, first=first)
 
 
 @dataclass(frozen=True)

@@ -135,18 +135,9 @@ class ExternalPolicy:
             return observation
         spec = self._specs[self.observation]
         raw = np.asarray(observation, dtype=np.float64)
-        found = raw[:, -1] if spec.found_count else None  # the raw observation's last entry
-        previous = (raw if memory["previous"] is None else memory["previous"]) if spec.delta else None
-        memory["previous"] = raw if spec.delta else None
-        return spec.scale(
-            raw,
-            self.n_agents,
-            self.task.grid_shape,
-            self.task.n_sources,
-            found=found,
-            previous=previous,
-            first=np.asarray(episode_start) if spec.delta else None,
-        )
+        previous, memory["previous"] = memory["previous"], (raw if spec.delta else None)
+        first = np.asarray(episode_start) if spec.delta else None
+        return spec.scale_raw(raw, self.n_agents, self.task.grid_shape, self.task.n_sources, previous, first)
 
     def _moves(self, actions, n_rows: int) -> np.ndarray:
         """(E, N) int64 moves from (E, N) moves or (E,) joint actions."""
