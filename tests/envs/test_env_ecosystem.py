@@ -102,6 +102,16 @@ def test_vector_and_parallel_refuse_float_actions(small_dataset):
         par.step({"drone_0": 0.7, "drone_1": 1})
     with pytest.raises(PlumetraceError, match="drone_7"):
         par.step({"drone_0": 0, "drone_1": 1, "drone_7": 2})
+    for bad, message in (
+        ([0, 1], "actions [0, 1] must be a dict of agent -> move"),
+        ({"drone_0": 0}, "no action given for ['drone_1']"),
+        ({"drone_0": 0, "drone_9": 1}, "no action given for ['drone_1']"),
+        ({"drone_0": 0, "drone_1": True}, "action True of drone_1 must be an integer in 0..5"),
+        ({"drone_0": 6, "drone_1": 0}, "action 6 of drone_0 must be an integer in 0..5"),
+    ):
+        with pytest.raises(PlumetraceError) as refused:
+            par.step(bad)
+        assert str(refused.value) == message
     par.step({"drone_0": np.int64(0), "drone_1": np.array(1)})
 
 

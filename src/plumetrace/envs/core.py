@@ -19,7 +19,7 @@ episode terminates when all sources are found and is truncated at ``max_steps``.
 
 Faults (``EnvConfig.faults``, envs/faults.py, docs/faults.md) and no-fly cells (the maps'
 ``blocked`` cells) are off by default; the core branches once per step on ``self.faulty``, so
-the fault-free step stays the plain one above.
+the fault-free step is the plain one above.
 """
 
 from __future__ import annotations

@@ -133,7 +133,7 @@ class PlumeTraceEnv(gym.Env):
     ("paper", "ideal", "realistic" or a SensorConfig), ``max_steps``, ``reward_rule``,
     ``observe_found_count``, ``action_mask_in_info``, ``action_mode`` ("multi" or "joint"),
     ``faults`` (a FaultConfig, a profile name or a TOML file: docs/faults.md),
-    ``render_mode`` ("rgb_array": a top and a side view drawn with NumPy, about a millisecond;
+    ``render_mode`` ("rgb_array": a top and a side view drawn with NumPy;
     "ansi": a text grid; "human": the text grid printed to stdout).
 
     ## Speed

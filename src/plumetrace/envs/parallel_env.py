@@ -27,8 +27,8 @@ from pettingzoo import ParallelEnv
 from plumetrace.envs import render as draw
 from plumetrace.envs.build import episode_options, shell_core
 from plumetrace.envs.core import N_ACTIONS
-from plumetrace.envs.gym_env import RENDER_MODES, global_state, observation_space, state_space
-from plumetrace.errors import check
+from plumetrace.envs.gym_env import RENDER_MODES, _is_integer, global_state, observation_space, state_space
+from plumetrace.errors import PlumetraceError, check
 
 
 class PlumeTraceParallelEnv(ParallelEnv):
@@ -99,26 +99,28 @@ class PlumeTraceParallelEnv(ParallelEnv):
             self._seen[np.arange(self.core.n_agents), self.core.flat(self.core_state.positions[0])] = True
         return self._observations(), self._infos()
 
-    def step(self, actions: dict):
-        check(self.agents, "the episode is over (or reset() was never called); call reset()")
-        check(isinstance(actions, dict), f"actions {actions!r} must be a dict of agent -> move")
-        missing = [a for a in self.agents if a not in actions]
-        check(not missing, f"no action given for {missing}")
-        unknown = sorted(str(a) for a in actions if a not in self.agents)
-        check(not unknown, f"actions for {unknown} name no live agent (agents: {', '.join(self.agents)})")
+    def _joint_action(self, actions) -> np.ndarray:
+        """(1, N) int64 moves of a dict of live agent -> move; anything else is refused (the
+        messages are built only then: this runs every step). A failed drone's action is ignored
+        by the core; 0 stands in for it."""
+        if not isinstance(actions, dict):
+            raise PlumetraceError(f"actions {actions!r} must be a dict of agent -> move")
+        if len(actions) != len(self.agents) or any(a not in actions for a in self.agents):
+            missing = [a for a in self.agents if a not in actions]
+            check(not missing, f"no action given for {missing}")
+            unknown = sorted(str(a) for a in actions if a not in self.agents)
+            check(not unknown, f"actions for {unknown} name no live agent (agents: {', '.join(self.agents)})")
+        moves = {}
         for agent, move in actions.items():
             move = move.reshape(-1)[0] if isinstance(move, np.ndarray) and move.size == 1 else move
-            check(
-                isinstance(move, (int, np.integer))
-                and not isinstance(move, (bool, np.bool_))
-                and 0 <= move < N_ACTIONS,
-                f"action {move!r} of {agent} must be an integer in 0..{N_ACTIONS - 1}",
-            )
-        # a failed drone's action is ignored by the core; 0 stands in for it
-        joint = np.array(
-            [[int(np.asarray(actions[a]).reshape(-1)[0]) if a in actions else 0 for a in self.possible_agents]],
-            dtype=np.int64,
-        )
+            if not (_is_integer(move) and 0 <= move < N_ACTIONS):
+                raise PlumetraceError(f"action {move!r} of {agent} must be an integer in 0..{N_ACTIONS - 1}")
+            moves[agent] = int(move)
+        return np.array([[moves.get(a, 0) for a in self.possible_agents]], dtype=np.int64)
+
+    def step(self, actions: dict):
+        check(self.agents, "the episode is over (or reset() was never called); call reset()")
+        joint = self._joint_action(actions)
         reward, terminated, truncated = self.core.step(self.core_state, joint, self.np_random)
         if self._seen is not None:
             self._seen[np.arange(self.core.n_agents), self.core.flat(self.core_state.positions[0])] = True

@@ -150,10 +150,16 @@ class SensorConfig:
             reading[rng.random(concentration.shape) < self.miss_probability] = 0.0
         return reading
 
+    def reads_plain(self, n_agents: int) -> bool:
+        """Whether ``read_plain`` gives ``read``'s readings, draw for draw, for one episode of
+        ``n_agents`` drones (a ``plain`` sensor and fewer than SMALL_DRAW drones)."""
+        return self.plain and n_agents < SMALL_DRAW
+
     def read_plain(self, concentration: list[float], noise_k: float, rng: np.random.Generator) -> list[float]:
-        """One episode's readings, for a ``plain`` sensor and fewer than SMALL_DRAW drones, in plain
-        Python: the same arithmetic and draws as ``read`` (float32 normals from ``rng``, clipped to
-        Z_BOUND; reading = max((z * k + 1) * C, 0)), without NumPy's per-call overhead."""
+        """One episode's readings, where ``reads_plain`` holds (a ``plain`` sensor and fewer than
+        SMALL_DRAW drones), in plain Python: the same arithmetic and draws as ``read`` (float32
+        normals from ``rng``, clipped to Z_BOUND; reading = max((z * k + 1) * C, 0)), without
+        NumPy's per-call overhead."""
         if not self.noisy:
             return [c if c > 0.0 else 0.0 for c in concentration]
         z = rng.standard_normal(len(concentration), dtype=np.float32).tolist()

@@ -18,7 +18,6 @@ from __future__ import annotations
 import numpy as np
 
 from plumetrace.envs.core import FIND_REWARD, N_ACTIONS, STEP_PENALTY, CoreState, PlumeCore
-from plumetrace.envs.sensors import SMALL_DRAW
 
 _TABLE_AS_LIST = 6_000_000  # step tables up to this size are kept as a Python list (faster to index)
 
@@ -36,7 +35,7 @@ class SingleEpisode:
         self._count_found = core.config.observe_found_count
         self._n_sources = core.n_sources
         self._sensor = core.config.sensor
-        self._plain_sensor = self._sensor.plain and core.n_agents < SMALL_DRAW
+        self._plain_sensor = self._sensor.reads_plain(core.n_agents)
         self.through_core = core.faulty
         """Whether steps go through ``PlumeCore.step`` (faults or no-fly cells)."""
         self.map_index = 0
