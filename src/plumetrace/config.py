@@ -17,6 +17,7 @@ exact settings.
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
@@ -137,6 +138,23 @@ def build_dataclass(cls, data: Mapping, where: str = ""):
         return cls(**kwargs)
     except TypeError as exc:  # a required field without default is missing
         raise PlumetraceError(f"{where or cls.__name__}: {exc}") from None
+
+
+def check_finite(obj, where: str) -> None:
+    """Every float field of dataclass ``obj`` is a finite number (nan and inf pass range checks);
+    ``where`` names the table in the one-line error (e.g. "train")."""
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if f.type == "float" and isinstance(value, float):
+            check(math.isfinite(value), f"{where} {f.name}={value!r} must be a finite number")
+
+
+def check_at_least(obj, where: str, at_least: Mapping[int, tuple[str, ...]]) -> None:
+    """The integer fields of dataclass ``obj`` named in ``at_least[low]`` are integers >= ``low``."""
+    for low, names in at_least.items():
+        for name in names:
+            value = getattr(obj, name)
+            check(isinstance(value, int) and value >= low, f"{where} {name}={value!r} must be an integer >= {low}")
 
 
 def to_plain(obj: Any) -> Any:

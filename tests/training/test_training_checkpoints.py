@@ -70,3 +70,57 @@ def test_a_checkpoint_missing_a_part_names_it(tmp_path, tiny_maps, drop):
     with pytest.raises(PlumetraceError, match=repr(drop[-1])) as caught:
         resume(out, progress=False)
     assert "\n" not in str(caught.value)
+
+
+@pytest.fixture(scope="module")
+def checkpoints(tmp_path_factory, tiny_maps):
+    """A run folder stopped after 5 updates on each path (replay; rollout with fresh maps)."""
+    outs = {}
+    for name, sets in (("replay", {}), ("rollout", ROLLOUT)):
+        outs[name] = tmp_path_factory.mktemp(name) / "run"
+        train(_config(tiny_maps, **sets), outs[name], progress=False, stop_after_updates=5)
+    return outs
+
+
+WRONG_TYPES = [
+    ("replay", ("loop", "episodes"), lambda v: "x", "episodes"),
+    ("replay", ("loop", "episodes"), lambda v: True, "episodes"),
+    ("replay", ("loop", "ep_return"), lambda v: v.to(torch.int64), "ep_return"),
+    ("replay", ("loop", "window"), lambda v: 5, "window"),
+    ("replay", ("loop", "memory", "h"), lambda v: v.double(), "memory.h"),
+    ("replay", ("loop", "rng", "starts"), lambda v: "x", "rng.starts"),
+    ("rollout", ("loop", "map_seed"), lambda v: "abc", "map_seed"),
+    ("replay", ("replay", "head"), lambda v: "x", "head"),
+    ("replay", ("replay", "head"), lambda v: 10**9, "head"),
+    ("replay", ("replay", "filled"), lambda v: -1, "filled"),
+    ("replay", ("replay", "obs"), lambda v: v.double(), "obs"),
+    ("replay", ("config",), lambda v: "x", "config"),
+    ("replay", ("loop",), lambda v: [1], "loop state is not a table"),
+]
+
+
+@pytest.mark.parametrize(
+    "path,keys,change,named", WRONG_TYPES, ids=[f"{'.'.join(k)}-{i}" for i, (_, k, _, _) in enumerate(WRONG_TYPES)]
+)
+def test_a_checkpoint_part_of_the_wrong_type_names_it(tmp_path, checkpoints, path, keys, change, named):
+    data = RunFolder(checkpoints[path]).load_checkpoint()
+    table = data
+    for key in keys[:-1]:
+        table = table[key]
+    table[keys[-1]] = change(table[keys[-1]])
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "config.toml").write_text((checkpoints[path] / "config.toml").read_text())
+    RunFolder(out).save_checkpoint({k: v for k, v in data.items() if k not in ("format", "version")})
+    with pytest.raises(PlumetraceError, match=named) as caught:
+        resume(out, progress=False)
+    assert "\n" not in str(caught.value)
+
+
+def test_an_integer_where_the_checkpoint_had_a_float_resumes(tmp_path, checkpoints):
+    data = RunFolder(checkpoints["replay"]).load_checkpoint()
+    data["loop"]["wall"] = int(data["loop"]["wall"])
+    out = tmp_path / "run"
+    out.mkdir()
+    RunFolder(out).save_checkpoint({k: v for k, v in data.items() if k not in ("format", "version")})
+    assert resume(out, progress=False, stop_after_updates=6).updates >= 6

@@ -123,6 +123,8 @@ def test_run_folder_contents(tmp_path, tiny_maps):
         ('train.device="tpu"', "device"),
         ("train.target_success=nan", "target_success=nan must be a finite number"),
         ("train.eps_decay=inf", "eps_decay=inf must be a finite number"),
+        ("learner.grad_clip=inf", "learner grad_clip=inf must be a finite number"),
+        ("learner.lr=nan", "learner lr=nan must be a finite number"),
     ],
 )
 def test_bad_overrides_are_one_line_errors(item, fragment):

@@ -40,10 +40,9 @@ def test_fresh_map_training_never_plays_a_test_map(tmp_path, tiny_maps):
     test = ds.split_ids("test")[0]
     trainer = Trainer(_config(tiny_maps, **ROLLOUT), tmp_path / "run", progress=False)
     state, episodes = trainer.state, trainer.episodes
-    for i in range(12):  # through several pool renewals (fresh_every = 5)
-        trainer.collector.collect(state)
-        if (i + 1) % 5 == 0:
-            episodes.new_map_pool(state)
+    seeds, step = [state.map_seed], episodes.step
+
+    def checked_step(state):  # every joint step the loop takes, on the pool in use then
         pool, rows = episodes.core.dataset, state.env.map_index
         played = pool.cells[episodes.core.map_ids[rows]]  # (E, M, 3)
         assert not (
@@ -51,7 +50,16 @@ def test_fresh_map_training_never_plays_a_test_map(tmp_path, tiny_maps):
             & (pool.stabilities[rows] == ds.stabilities[test]).all(1)
             & (pool.emission_rates[rows] == ds.emission_rates[test]).all(1)
         ).any()
-    assert state.map_seed is not None
+        if state.map_seed != seeds[-1]:
+            seeds.append(state.map_seed)
+        return step(state)
+
+    episodes.step = checked_step
+    trainer.run(stop_after_updates=48)  # through several pool renewals (fresh_every = 5 rollouts)
+    if state.map_seed != seeds[-1]:  # a renewal after the last rollout
+        seeds.append(state.map_seed)
+    assert state.iterations >= 11 and None not in seeds
+    assert len(seeds) - 1 == state.iterations // 5  # a fresh pool after every 5th rollout
 
 
 @pytest.mark.parametrize(

@@ -22,7 +22,8 @@ MODEL_FORMAT = "plumetrace-qmodel"
 VERSION = 1
 
 
-def _save(obj, path: Path) -> Path:
+def save_data(obj, path: Path) -> Path:
+    """Write ``obj`` (plain data) to ``path`` with torch.save, atomically."""
     atomic_write(Path(path), lambda tmp: torch.save(obj, tmp))
     return Path(path)
 
@@ -52,26 +53,30 @@ def save_model(
     }
     if features is not None:
         obj["features"] = features.to_dict()
-    return _save(obj, path)
+    return save_data(obj, path)
 
 
 def load_model(path) -> dict:
     """Read a model file, refusing other files with a one-line message."""
+    return load_data(path, MODEL_FORMAT, VERSION, "model file", hint="a run's model files are best.pt and final.pt")
+
+
+def load_data(path, fmt: str, version: int, what: str, hint: str = "") -> dict:
+    """The table that ``save_data`` wrote to ``path`` with ``"format": fmt`` and ``"version": version``,
+    read with ``torch.load(weights_only=True)`` (nothing in the file is run). A missing, damaged
+    or foreign file, or another version, is a one-line PlumetraceError naming ``what`` the file
+    should be; ``hint`` ends the refusals of a file that exists."""
     path = Path(path)
-    check(path.is_file(), f"model file {str(path)!r} does not exist")
+    check(path.is_file(), f"{what} {str(path)!r} does not exist")
+    tail = f"; {hint}" if hint else ""
     try:
         obj = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # noqa: BLE001 - any unreadable file gets the same one-line answer
-        raise PlumetraceError(
-            f"file {str(path)!r} is not a plumetrace model file or is damaged "
-            f"({type(exc).__name__}; a run's model files are best.pt and final.pt)"
-        ) from None
+        reason = str(exc).strip().splitlines()[0][:160] if str(exc).strip() else type(exc).__name__
+        raise PlumetraceError(f"{what} {str(path)!r} is damaged or not plain data ({reason}){tail}") from None
+    check(isinstance(obj, dict) and obj.get("format") == fmt, f"file {str(path)!r} is not a plumetrace {what}{tail}")
     check(
-        isinstance(obj, dict) and obj.get("format") == MODEL_FORMAT,
-        f"file {str(path)!r} is not a plumetrace model file (a run checkpoint? use best.pt or final.pt)",
-    )
-    check(
-        obj.get("version") == VERSION,
-        f"model file {str(path)!r} has version {obj.get('version')!r}; this plumetrace reads {VERSION}",
+        obj.get("version") == version,
+        f"{what} {str(path)!r} has version {obj.get('version')!r}; this plumetrace reads version {version}{tail}",
     )
     return obj

@@ -6,9 +6,9 @@ loading the networks. The learner that uses them is learning/qlearner.py.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
+from plumetrace.config import check_at_least, check_finite
 from plumetrace.errors import check
 
 LOSSES = ("mse", "huber")
@@ -53,11 +53,11 @@ class LearnerConfig:
     mask_invalid: bool = False
     """Leave moves off the grid out of greedy choices, exploration and targets (beyond the paper)."""
     visit_features: bool = False
-    """Tell each agent which of its moves lead to cells the swarm has visited (features.py; beyond the paper)."""
+    """Tell each agent which of its moves lead to cells the swarm has visited (envs/features.py; beyond the paper)."""
     visit_reach: int = 1
     """With visit_features: also the visited share of the cells 2..visit_reach moves away per direction."""
     visit_global: bool = False
-    """With visit_features: also the visited share of the half-grid beyond each move (features.py)."""
+    """With visit_features: also the visited share of the half-grid beyond each move (envs/features.py)."""
     fault_features: bool = False
     """Tell each agent every drone's alive flag and message age (docs/faults.md; all alive and
     current when the task has no faults), so a model can work on after a teammate fails."""
@@ -79,22 +79,18 @@ class LearnerConfig:
     instead of the latest weights: a steadier greedy policy (beyond the paper)."""
 
     def __post_init__(self) -> None:
-        for name in ("hidden", "embed", "action_embed", "batch_size", "seq_len", "n_step", "visit_reach"):
-            value = getattr(self, name)
-            check(isinstance(value, int) and value >= 1, f"learner {name}={value!r} must be an integer >= 1")
-        check(
-            isinstance(self.burn_in, int) and self.burn_in >= 0,
-            f"learner burn_in={self.burn_in!r} must be an integer >= 0",
+        check_finite(self, "learner")
+        check_at_least(
+            self,
+            "learner",
+            {1: ("hidden", "embed", "action_embed", "batch_size", "seq_len", "n_step", "visit_reach"), 0: ("burn_in",)},
         )
-        check(math.isfinite(self.lr) and self.lr > 0, f"learner lr={self.lr!r} must be > 0")
+        check(self.lr > 0, f"learner lr={self.lr!r} must be > 0")
         check(0 <= self.gamma <= 1, f"learner gamma={self.gamma!r} must be in [0, 1]")
         check(0 < self.tau <= 1, f"learner tau={self.tau!r} must be in (0, 1]")
         check(self.loss in LOSSES, f"learner loss={self.loss!r} is not one of {', '.join(LOSSES)}")
         check(self.grad_clip >= 0, f"learner grad_clip={self.grad_clip!r} must be >= 0")
         check(0 <= self.lam <= 1, f"learner lam={self.lam!r} must be in [0, 1]")
-        check(
-            math.isfinite(self.reward_scale) and self.reward_scale > 0,
-            f"learner reward_scale={self.reward_scale!r} must be > 0",
-        )
+        check(self.reward_scale > 0, f"learner reward_scale={self.reward_scale!r} must be > 0")
         check(self.visit_features or not self.visit_global, "learner visit_global=true needs visit_features=true")
         check(self.shared or not self.teammates, "learner teammates=true needs shared=true (one network for all)")

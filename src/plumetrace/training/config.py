@@ -20,7 +20,7 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from plumetrace.config import build_dataclass, load_preset, load_toml, section, to_plain
+from plumetrace.config import build_dataclass, check_at_least, check_finite, load_preset, load_toml, section, to_plain
 from plumetrace.envs.faults import resolve_profile
 from plumetrace.envs.sensors import SENSOR_MODELS
 from plumetrace.errors import PlumetraceError, check
@@ -159,18 +159,11 @@ class TrainConfig:
     """Joint env-batch steps between run checkpoints."""
 
     def __post_init__(self) -> None:
-        self._check_finite()
+        check_finite(self, "train")
         self._check_counts()
         self._check_exploration()
         self._check_observations()
         self._check_resources()
-
-    def _check_finite(self) -> None:
-        """Every float setting is a finite number (nan or inf would pass the range checks below)."""
-        for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            if f.type == "float" and isinstance(value, float):
-                check(math.isfinite(value), f"train {f.name}={value!r} must be a finite number")
 
     def _check_counts(self) -> None:
         """The integer settings: counts, sizes and intervals, at least 1 or at least 0."""
@@ -202,10 +195,7 @@ class TrainConfig:
                 "fresh_maps",
             ),
         }
-        for low, names in at_least.items():
-            for name in names:
-                value = getattr(self, name)
-                check(isinstance(value, int) and value >= low, f"train {name}={value!r} must be an integer >= {low}")
+        check_at_least(self, "train", at_least)
 
     def _check_exploration(self) -> None:
         """The curriculum, the epsilon schedule and the update rate."""
@@ -344,6 +334,7 @@ def parse_value(text: str):
 def from_file_dict(data: dict) -> RunConfig:
     """A RunConfig from a saved config table (config.toml of a run, a checkpoint's config).
     Removed options at their "off" value are dropped; on, they are refused in one line."""
+    check(isinstance(data, dict), f"saved run config is not a table ({type(data).__name__})")
     data = dict(data)
     for table, removed in REMOVED.items():
         if not isinstance(data.get(table), dict):

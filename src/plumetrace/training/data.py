@@ -22,8 +22,6 @@ class TrainingData:
     """The full dataset (its test split is only ever excluded)."""
     train: MapDataset
     """The maps training episodes run on (the training split minus the held-out maps, plus mirrors)."""
-    train_ids: np.ndarray
-    """Ids in ``dataset`` of the training maps used."""
     val_ids: np.ndarray
     """Ids in ``dataset`` of the validation maps (training-split maps)."""
 
@@ -39,9 +37,8 @@ def training_data(config: RunConfig) -> TrainingData:
         f"train val_holdout_maps={tc.val_holdout_maps} leaves no training map of {len(train_ids)}",
     )
     val_ids = train_ids[len(train_ids) - tc.val_holdout_maps :] if tc.val_holdout_maps else train_ids
-    used = train_ids[: len(train_ids) - tc.val_holdout_maps]
-    train = dataset.subset(used)
-    return TrainingData(dataset, with_mirrors(train) if tc.mirror_maps else train, used, val_ids)
+    train = dataset.subset(train_ids[: len(train_ids) - tc.val_holdout_maps])
+    return TrainingData(dataset, with_mirrors(train) if tc.mirror_maps else train, val_ids)
 
 
 def with_mirrors(ds: MapDataset) -> MapDataset:

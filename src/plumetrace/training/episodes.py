@@ -16,10 +16,12 @@ import numpy as np
 
 from plumetrace.envs.core import EnvConfig, PlumeCore
 from plumetrace.envs.faults import resolve_profile
+from plumetrace.envs.features import FeatureSpec
 from plumetrace.envs.sensors import SensorConfig
-from plumetrace.learning.networks import NO_ACTION
+from plumetrace.learning.networks import NO_ACTION, QNetwork
 from plumetrace.learning.policy import QPolicy
 from plumetrace.learning.qlearner import epsilon_at
+from plumetrace.policies.base import TaskInfo
 from plumetrace.training.config import RunConfig
 from plumetrace.training.data import TrainingData, fresh_maps
 from plumetrace.training.state import LoopState
@@ -61,9 +63,19 @@ class Step:
 class EpisodeBatch:
     """The env rows and the actor of a run (see the module docstring)."""
 
-    def __init__(self, config: RunConfig, data: TrainingData, actor: QPolicy):
+    def __init__(
+        self,
+        config: RunConfig,
+        data: TrainingData,
+        network: QNetwork,
+        features: FeatureSpec,
+        rng: np.random.Generator,
+        map_seed: int | None,
+    ):
+        """The rows run on the maps of ``map_seed`` (``use_maps``); the actor plays ``network``
+        epsilon-greedily on ``features``, exploring with ``rng``."""
         tc = config.train
-        self.config, self.data, self.actor = config, data, actor
+        self.config, self.data = config, data
         self.env_config = EnvConfig(
             n_agents=tc.n_agents,
             max_steps=tc.max_steps,
@@ -73,7 +85,18 @@ class EpisodeBatch:
         )
         # the realistic sensor's floor and misses only: the run's own sensor has drawn the noise
         self.injected = replace(SensorConfig.named("realistic"), noise_low=0.0, noise_high=0.0)
-        self.core: PlumeCore | None = None
+        self.core = self.use_maps(map_seed)
+        self.task = TaskInfo.from_core(self.core)
+        """The task the actor is built for (every map pool of a run has the same grid and team)."""
+        self.actor = QPolicy(
+            network,
+            self.task,
+            features,
+            config.learner.mask_invalid,
+            epsilon=1.0,
+            rng=rng,
+            explore_repeat=tc.explore_repeat,
+        )
 
     def use_maps(self, map_seed: int | None) -> PlumeCore:
         """Run on the training maps (None) or on the fresh pool drawn with ``map_seed``."""

@@ -35,7 +35,6 @@ from plumetrace.evaluation.runner import run_suite
 from plumetrace.learning.checkpoint import save_model
 from plumetrace.learning.policy import QPolicy
 from plumetrace.learning.qlearner import QLearner, learner_features
-from plumetrace.policies.base import TaskInfo
 from plumetrace.progress import progress_bar
 from plumetrace.seeding import Streams
 from plumetrace.training.collectors import COLLECTORS
@@ -96,25 +95,17 @@ class Trainer:
         self.learner = QLearner(lc, tc.n_agents, self.n_features, seed=config.seed, device=tc.device, columns=columns)
         if tc.init_from:
             self.learner.start_from(tc.init_from, columns)
-        self.episodes = EpisodeBatch(config, self.data, actor=None)
-        core = self.episodes.use_maps(map_seed)
-        self.task = TaskInfo.from_core(core)
-        self.episodes.actor = QPolicy(
-            self.learner.online,
-            self.task,
-            self.features,
-            lc.mask_invalid,
-            epsilon=1.0,
-            rng=rng["exploration"],
-            explore_repeat=tc.explore_repeat,
+        self.episodes = EpisodeBatch(
+            config, self.data, self.learner.online, self.features, rng["exploration"], map_seed
         )
+        core, self.task = self.episodes.core, self.episodes.task
         self.collector = COLLECTORS[tc.experience](config, self.episodes, self.learner, self.n_features)
         self.val_suite = validation_suite(self.data, config) if tc.val_every else None
         env = core.reset(tc.n_envs, rng["starts"])
         everything = np.ones(tc.n_envs, dtype=bool)
         self.state = LoopState(
             env=env,
-            memory=None,
+            memory=self.episodes.actor.initial_state(tc.n_envs),
             rng=rng,
             episode_start=everything,
             ep_return=np.zeros(tc.n_envs),
@@ -123,7 +114,6 @@ class Trainer:
             next_val=tc.val_every,
         )
         self.episodes.restart(self.state, everything)
-        self.state.memory = self.episodes.actor.initial_state(tc.n_envs)
 
     # ---------------------------------------------------------------- checkpoints
 
@@ -141,11 +131,14 @@ class Trainer:
         """Continue from ``checkpoint()``'s data (of a run with this config)."""
         for key in ("learner", "replay", "loop"):
             check(key in data, f"the checkpoint has no {key!r}")
-        loop = data["loop"]
-        check(isinstance(loop, dict) and "map_seed" in loop, "the checkpoint's loop state has no 'map_seed'")
-        if loop["map_seed"] is not None:  # the fresh pool it ran on, drawn again
-            self.episodes.use_maps(int(loop["map_seed"]))
-        self.state = restore(self.state, loop, "the checkpoint's loop state")
+        state = restore(self.state, data["loop"], "the checkpoint's loop state")
+        check(
+            state.map_seed is None or (type(state.map_seed) is int and state.map_seed >= 0),
+            "the checkpoint's loop state.map_seed must be an integer >= 0 or None",
+        )
+        if state.map_seed is not None:  # the fresh pool it ran on, drawn again
+            self.episodes.use_maps(state.map_seed)
+        self.state = state
         self.collector.load_state_dict(data["replay"])
         try:
             self.learner.load_state_dict(data["learner"])
@@ -280,8 +273,8 @@ class Trainer:
                     "train/success": float(arr[:, 2].mean()),
                 }
             )
-        for key in ("loss", "q_mean", "td_abs"):
-            if state.losses:
+        if state.losses:
+            for key in ("loss", "q_mean", "td_abs"):
                 row[f"train/{key}"] = float(np.mean([m[key] for m in state.losses]))
         row.update(extra)
         state.window, state.losses = [], []
@@ -384,7 +377,7 @@ class _Speed:
         now = time.perf_counter()
         dt = max(now - self.last[0], 1e-9)
         speeds = {
-            "train/env_steps_per_s": (env_steps - self.last[1]) * 1.0 / dt,
+            "train/env_steps_per_s": (env_steps - self.last[1]) / dt,
             "train/updates_per_s": (updates - self.last[2]) / dt,
         }
         self.last = (now, env_steps, updates)

@@ -32,6 +32,7 @@ import torch
 from plumetrace.envs.core import N_ACTIONS
 from plumetrace.errors import check
 from plumetrace.learning.batches import SequenceBatch
+from plumetrace.training.state import restore
 
 
 class SequenceReplay:
@@ -109,26 +110,27 @@ class SequenceReplay:
             next_mask=torch.from_numpy(self.next_mask[r, pos, agent]),
         )
 
+    def _parts(self) -> dict:
+        return {name: getattr(self, name) for name in _ARRAYS} | {"head": self.head, "filled": self.filled}
+
     def state_dict(self) -> dict:
-        """The stored transitions as tensors (checkpoint data, no pickled objects)."""
-        return {name: torch.from_numpy(getattr(self, name)) for name in _ARRAYS} | {
-            "head": self.head,
-            "filled": self.filled,
-        }
+        """The stored transitions as tensors (checkpoint data, no pickled objects); the tensors share
+        the buffer's memory, so a checkpoint does not hold the buffer twice."""
+        return {k: torch.from_numpy(v) if isinstance(v, np.ndarray) else v for k, v in self._parts().items()}
 
     def load_state_dict(self, data: dict) -> None:
-        """Refill the buffer from ``state_dict``'s data; a missing or misshapen part is a one-line error."""
-        for name in _ARRAYS + ("head", "filled"):
-            check(name in data, f"the checkpoint's replay buffer has no {name!r}")
+        """Refill the buffer from ``state_dict``'s data; a missing part, or one of another type,
+        shape or dtype, is a one-line error (training/state.py ``restore``)."""
+        parts = restore(self._parts(), data, "the checkpoint's replay buffer")
+        head, filled = parts["head"], parts["filled"]
+        check(
+            0 <= head < self.capacity and 0 <= filled <= self.capacity,
+            f"the checkpoint's replay buffer has head={head}, filled={filled}, outside this run's "
+            f"capacity {self.capacity}",
+        )
         for name in _ARRAYS:
-            array = getattr(self, name)
-            value = data[name]
-            check(
-                isinstance(value, torch.Tensor) and tuple(value.shape) == array.shape,
-                f"the checkpoint's replay {name} does not fit this run's buffer {array.shape}",
-            )
-            array[...] = value.numpy()
-        self.head, self.filled = int(data["head"]), int(data["filled"])
+            getattr(self, name)[...] = parts[name]
+        self.head, self.filled = head, filled
 
 
 _ARRAYS = ("obs", "next_obs", "prev_action", "action", "reward", "terminated", "end", "next_mask", "t_in_episode")

@@ -17,11 +17,10 @@ import json
 import math
 from pathlib import Path
 
-import torch
-
 from plumetrace.config import dumps_toml
 from plumetrace.errors import PlumetraceError, check
 from plumetrace.files import atomic_write, write_text
+from plumetrace.learning.checkpoint import load_data, save_data
 
 COLUMNS = (
     "episodes",
@@ -49,7 +48,7 @@ TIMING_COLUMNS = ("wall_s", "train/env_steps_per_s", "train/updates_per_s")
 """Columns that depend on the machine's speed, not on the seed."""
 CHECKPOINT_FORMAT = "plumetrace-run-checkpoint"
 CHECKPOINT_VERSION = 2
-"""Version 2: data only (version 1 pickled NumPy objects and cannot be read safely)."""
+"""The version of the checkpoint's layout this plumetrace writes and resumes (tensors and plain values only)."""
 RUN_FILES = ("metrics.csv", "checkpoint.pt", "best.pt", "final.pt")
 """What a fresh run into an existing folder removes (with the TensorBoard event files)."""
 
@@ -154,32 +153,18 @@ class RunFolder:
 
     def save_checkpoint(self, data: dict) -> None:
         """Write checkpoint.pt from checkpoint data (training.state.to_data)."""
-        obj = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, **data}
-        atomic_write(self.out / "checkpoint.pt", lambda tmp: torch.save(obj, tmp))
+        save_data({"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, **data}, self.out / "checkpoint.pt")
 
     def load_checkpoint(self) -> dict:
         """Read checkpoint.pt as data; anything else (an older format, a crafted pickle, a damaged
         file) is a one-line PlumetraceError, and nothing in the file is run."""
-        path = self.out / "checkpoint.pt"
-        check(path.is_file(), f"checkpoint {str(path)!r} does not exist (nothing to resume)")
-        try:
-            obj = torch.load(path, map_location="cpu", weights_only=True)
-        except Exception as exc:  # noqa: BLE001 - any unreadable file gets the same one-line answer
-            reason = str(exc).strip().splitlines()[0][:160] if str(exc).strip() else type(exc).__name__
-            raise PlumetraceError(
-                f"checkpoint {str(path)!r} is damaged or not plain data ({reason}); "
-                "a checkpoint of an older plumetrace cannot be resumed"
-            ) from None
-        check(
-            isinstance(obj, dict) and obj.get("format") == CHECKPOINT_FORMAT,
-            f"file {str(path)!r} is not a plumetrace run checkpoint",
+        return load_data(
+            self.out / "checkpoint.pt",
+            CHECKPOINT_FORMAT,
+            CHECKPOINT_VERSION,
+            "run checkpoint",
+            hint="a checkpoint of an older plumetrace cannot be resumed",
         )
-        check(
-            obj.get("version") == CHECKPOINT_VERSION,
-            f"checkpoint {str(path)!r} has version {obj.get('version')!r}; this plumetrace resumes "
-            f"version {CHECKPOINT_VERSION}",
-        )
-        return obj
 
 
 def _csv(value):

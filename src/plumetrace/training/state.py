@@ -26,7 +26,7 @@ RECENT = 100
 
 
 def _no_best() -> dict:
-    return {"score": None, "success_rate": None, "steps_mean": None, "updates": None}
+    return {"score": None, "success_rate": None, "steps_mean": None, "updates": None, "episodes": None}
 
 
 @dataclass
@@ -97,7 +97,8 @@ def to_data(value):
 def restore(template, data, where: str):
     """``data`` (from ``to_data``) read back into the types of ``template``, a freshly built value
     of the same run; ``where`` names the value in errors. A missing key or a value that does not
-    fit is a one-line PlumetraceError."""
+    fit (another type, shape or dtype) is a one-line PlumetraceError. A scalar must have the
+    template's type (an int fits a float; a bool is no int); a None template takes any data."""
     if dataclasses.is_dataclass(template):
         check(isinstance(data, dict), f"{where} is not a table")
         for f in dataclasses.fields(template):
@@ -115,19 +116,45 @@ def restore(template, data, where: str):
             raise PlumetraceError(f"{where} is not a random generator's state") from None
         return template
     if isinstance(template, (np.ndarray, torch.Tensor)):
-        check(
-            isinstance(data, torch.Tensor) and tuple(data.shape) == tuple(template.shape),
-            f"{where} does not fit this run (shape {tuple(template.shape)})",
-        )
-        return data.numpy() if isinstance(template, np.ndarray) else data.to(template.device)
-    if isinstance(template, deque):
+        return _restore_array(template, data, where)
+    if isinstance(template, (deque, list)):
         check(isinstance(data, list), f"{where} is not a list")
-        return deque(data, maxlen=template.maxlen)
+        return deque(data, maxlen=template.maxlen) if isinstance(template, deque) else data
     if isinstance(template, dict) and template:
         check(isinstance(data, dict), f"{where} is not a table")
         for key in template:
             check(key in data, f"{where} has no {key!r}")
         return {k: restore(template[k], v, f"{where}.{k}") if k in template else v for k, v in data.items()}
+    if isinstance(template, np.generic):
+        template = template.item()
+    if isinstance(template, (bool, int, float, str)):
+        return _restore_scalar(template, data, where)
     if template is None and isinstance(data, torch.Tensor):  # an optional array the fresh state has not made yet
         return data.numpy()
     return data
+
+
+def _restore_array(template, data, where: str):
+    """A tensor of the template's shape and dtype, as the template's kind (array or tensor)."""
+    dtype = (
+        template.dtype if isinstance(template, torch.Tensor) else torch.from_numpy(np.empty(0, template.dtype)).dtype
+    )
+    check(
+        isinstance(data, torch.Tensor) and tuple(data.shape) == tuple(template.shape) and data.dtype == dtype,
+        f"{where} does not fit this run (shape {tuple(template.shape)}, dtype {dtype})",
+    )
+    return data.detach().numpy() if isinstance(template, np.ndarray) else data.detach().to(template.device)
+
+
+def _restore_scalar(template, data, where: str):
+    """``data`` if it is a scalar of the template's type (an int for a float becomes a float)."""
+    if isinstance(template, bool):
+        fits, kind = isinstance(data, bool), "true or false"
+    elif isinstance(template, float):
+        fits, kind = isinstance(data, (int, float)) and not isinstance(data, bool), "a number"
+    elif isinstance(template, int):
+        fits, kind = isinstance(data, int) and not isinstance(data, bool), "an integer"
+    else:
+        fits, kind = isinstance(data, str), "a string"
+    check(fits, f"{where} must be {kind}, not {type(data).__name__}")
+    return float(data) if isinstance(template, float) else data
