@@ -129,3 +129,21 @@ def test_episode_random_rows_are_independent():
     assert not np.array_equal(
         EpisodeRandom(seeds, salt=10).at(3).random((4, 2)), EpisodeRandom(seeds, salt=9).at(3).random((4, 2))
     )
+
+
+def test_a_policy_without_select_rows_is_refused_in_one_line(setup):
+    """select_rows is part of the policy protocol: the runner refuses a policy without it before
+    running anything, with a PlumetraceError that names the policy's class."""
+    from plumetrace.errors import PlumetraceError
+
+    dataset, suite = setup
+
+    class NoSelect:
+        def initial_state(self, n_envs):
+            return None
+
+        def act(self, observation, state, episode_start, env_state=None):
+            return np.zeros((observation.shape[0], suite.n_agents), dtype=np.int64), state
+
+    with pytest.raises(PlumetraceError, match="policy NoSelect has no select_rows"):
+        run_suite(NoSelect(), suite, dataset, progress=False)

@@ -38,7 +38,7 @@ def evaluation_meta(suite, dataset, label: str, suite_file, results=None) -> dic
         "sensor": suite.sensor,
         "machine": machine(),
     }
-    if suite.faults.enabled:  # absent for profile "none", so those result files are as before
+    if suite.faults.enabled:  # a run without faults (profile "none") records no fault profile
         meta["faults"] = suite.fault_profile
     if results is not None and getattr(results, "layout", None):
         meta["layout"] = dict(results.layout)

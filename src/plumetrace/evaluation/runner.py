@@ -47,16 +47,17 @@ from plumetrace.seeding import Streams
 
 DEFAULT_BATCH = 2000
 OUTCOMES = (
-    ("success", bool),
-    ("steps", np.int64),
-    ("reward", np.float64),
-    ("found", np.int64),
-    ("visited_share", np.float64),
-    ("collisions", np.int64),
-    ("moves", np.int64),
-    ("alive", np.int64),
+    ("success", bool, False),
+    ("steps", np.int64, "max_steps"),
+    ("reward", np.float64, 0.0),
+    ("found", np.int64, 0),
+    ("visited_share", np.float64, 0.0),
+    ("collisions", np.int64, 0),
+    ("moves", np.int64, 0),
+    ("alive", np.int64, "n_agents"),
 )
-"""The per-episode outcome arrays of EpisodeResults that the batches fill, with their dtypes."""
+"""The per-episode outcome arrays of EpisodeResults that the batches fill: name, dtype and the
+value a batch starts each episode from (a name: that setting of the suite)."""
 
 
 @dataclass
@@ -149,6 +150,11 @@ def run_suite(
     deterministic policy gives the same results with any number of workers (tested); a policy
     that draws random numbers follows the batch layout, as it already does with batch_size."""
     check(
+        callable(getattr(policy, "select_rows", None)),
+        f"policy {type(policy).__name__} has no select_rows(state, rows): every policy gives its memory for a "
+        "subset of rows (plumetrace.policies.base)",
+    )
+    check(
         isinstance(batch_size, (int, np.integer)) and batch_size >= 1,
         f"batch_size {batch_size!r} must be an integer >= 1",
     )
@@ -186,7 +192,7 @@ def run_suite(
 def _gather(batch_results, n: int, record_paths: bool, bar) -> tuple[dict, list | None]:
     """The n episodes' outcome arrays (and paths, when recorded) from ``(rows, results)`` batches
     arriving in any order; ``bar`` counts the episodes in."""
-    out = {key: np.zeros(n, dtype=dtype) for key, dtype in OUTCOMES}
+    out = {key: np.zeros(n, dtype=dtype) for key, dtype, _ in OUTCOMES}
     paths: list | None = [None] * n if record_paths else None
     for rows, batch in batch_results:
         for key in out:
@@ -278,13 +284,8 @@ class _Batch:
         self.visited = np.zeros((E, core.n_cells), dtype=bool)
         _mark(self.visited, self.live, self.flat)
         self.results = {
-            "success": np.zeros(E, dtype=bool),
-            "steps": np.full(E, suite.max_steps, dtype=np.int64),
-            "reward": np.zeros(E),
-            "found": np.zeros(E, dtype=np.int64),
-            "collisions": np.zeros(E, dtype=np.int64),
-            "moves": np.zeros(E, dtype=np.int64),
-            "alive": np.full(E, suite.n_agents, dtype=np.int64),
+            key: np.full(E, getattr(suite, start) if isinstance(start, str) else start, dtype=dtype)
+            for key, dtype, start in OUTCOMES
         }
 
     def step(self, policy, t: int, dropout: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
