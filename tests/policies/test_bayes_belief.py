@@ -14,7 +14,8 @@ from plumetrace.physics import Source, sigmas
 from plumetrace.policies.base import TaskInfo
 from plumetrace.policies.bayes import BayesConfig, BayesPolicy
 from plumetrace.policies.bayes import belief as B
-from plumetrace.policies.bayes.config import with_overrides
+from plumetrace.policies.bayes.config import NEG, BeliefConfig, with_overrides
+from plumetrace.policies.bayes.state import Stats
 from plumetrace.scenarios import from_sources
 
 SHAPE = (16, 16, 16)
@@ -80,12 +81,12 @@ def test_a_zero_that_a_miss_explains_costs_a_hypothesis_the_miss_probability():
     """Soft zeros with misses (``belief.scores(miss=...)``): a hypothesis that explains no reading
     and would read far above a zero keeps the miss probability of its q range (two tracked
     bounds), not 1e-3 of the range; without misses it keeps the 1e-3."""
-    cfg = B.BeliefConfig()
+    cfg = BeliefConfig()
     q_lo, q_hi = cfg.log_q_range
     inside = q_lo + 2.0  # a bound on log q inside the prior's range
-    st = B.Stats.empty(1, n_hyp=4)
-    st.zb1[0] = [B.NEG, -inside, 100.0, 100.0]  # no bound; one inside; one far below the prior; two far below
-    st.zb2[0] = [B.NEG, B.NEG, B.NEG, 90.0]
+    st = Stats.empty(1, n_hyp=4)
+    st.zb1[0] = [NEG, -inside, 100.0, 100.0]  # no bound; one inside; one far below the prior; two far below
+    st.zb2[0] = [NEG, NEG, NEG, 90.0]
     args = (st, np.array([0]), np.zeros(1), np.zeros(1), cfg, np.log(0.05))
     with_miss, _ = B.scores(*args, miss=0.05)
     without, _ = B.scores(*args)
@@ -121,7 +122,7 @@ def test_a_positive_reading_outside_a_hypothesis_own_footprint_is_not_explained_
     assert drop > 2.0 and lattice.peak()[h] - lattice.log_g_at(near[0], np.array(h)) < 1.0
     reach = -np.array([float(drop) - 1.0], np.float32)  # excludes the far cell, keeps the near one
     for cell, explained in ((near, True), (far, False)):
-        gated, plain = B.Stats.empty(1, n_hyp=lattice.n_hyp), B.Stats.empty(1, n_hyp=lattice.n_hyp)
+        gated, plain = Stats.empty(1, n_hyp=lattice.n_hyp), Stats.empty(1, n_hyp=lattice.n_hyp)
         B.fold_positive(lattice, gated, np.array([0]), cell, np.array([0.0], np.float32), reach=reach)
         B.fold_positive(lattice, plain, np.array([0]), cell, np.array([0.0], np.float32))
         assert np.isfinite(plain.lo[0, h])
@@ -144,7 +145,7 @@ def _arrays(table, prefix=""):
 
 def test_row_tables_reset_and_select_every_field():
     """``RowTable``: reset_rows restores every array of every nested table to its start value in
-    the given rows only, and select_rows takes the given rows of every array (the next-source
+    the given rows only, and subset takes the given rows of every array (the next-source
     belief too), so no field can be left out of either."""
     srcs = [
         Source(x=3, y=5, height=2, emission_rate=10, wind_speed=4, stability="C"),
@@ -157,7 +158,7 @@ def test_row_tables_reset_and_select_every_field():
     assert state.shadow is not None and "shadow.stats.lo" in fresh
     for arr in _arrays(state).values():  # every entry changed
         arr[...] = 7 if arr.dtype != bool else ~arr
-    sub = state.select_rows(np.array([2, 0]))
+    sub = state.subset(np.array([2, 0]))
     for name, arr in _arrays(sub).items():
         np.testing.assert_array_equal(arr, _arrays(state)[name][[2, 0]], err_msg=name)
     state.reset_rows(np.array([1]))

@@ -11,7 +11,7 @@ from plumetrace.envs.core import EnvConfig, PlumeCore
 from plumetrace.physics import Source
 from plumetrace.policies.base import TaskInfo
 from plumetrace.policies.bayes import BayesPolicy, evidence
-from plumetrace.policies.bayes import belief as B
+from plumetrace.policies.bayes.config import DELTA, NEG
 from plumetrace.policies.bayes.confirm import finds_in_reward
 from plumetrace.policies.bayes.goals import move_towards
 from plumetrace.policies.registry import make_policy
@@ -284,7 +284,7 @@ def test_realistic_sensor_finds_sources_and_the_batch_layout_is_irrelevant():
     def planner():
         return BayesPolicy(suite_task(suite, dataset))
 
-    assert planner().soft_zeros
+    assert planner().model.soft_zeros
     runs = [
         run_suite(planner(), suite, dataset, batch_size=b, workers=w, progress=False)
         for b, w in ((10, 1), (4, 1), (4, 2))
@@ -328,7 +328,7 @@ def test_confirmed_sources_give_the_relative_floor_and_zeros_are_bounded_by_it()
     floor = np.log(1e-3 * dataset.fields[0].max()) + SOURCE_FLOOR_MARGIN
     assert bounds[0][weak_hyp] == pytest.approx(log_g - floor, abs=1e-3)
     assert floor - log_g < policy.config.belief.log_q_range[1]  # it rules out part of the prior's q range
-    assert (bounds[1] == B.NEG).all()  # off: a zero before any positive reading is unused
+    assert (bounds[1] == NEG).all()  # off: a zero before any positive reading is unused
     # a source confirmed without a reading that pins its q (the prior's lower end) leaves the floor unknown
     policy = BayesPolicy(task, sensor="realistic")
     state = policy.initial_state(1)
@@ -366,7 +366,7 @@ def test_the_own_footprint_gate_keeps_every_reading_a_true_source_explains_on_th
     state.history.floor_log[0] = 0.0
     # a reading at the smallest positive one
     reach = evidence.footprint_reach(policy.model, state.history, np.array([0]), np.array([0.0]))[0]
-    assert reach == pytest.approx(np.log(1e-3) - np.log1p(float(Z_BOUND) * 0.10) - B.DELTA)
+    assert reach == pytest.approx(np.log(1e-3) - np.log1p(float(Z_BOUND) * 0.10) - DELTA)
     x, y, z = dataset.grid.points()
     checked, tightest = 0, np.inf
     for m in dataset.split_ids("test"):
@@ -378,7 +378,7 @@ def test_the_own_footprint_gate_keeps_every_reading_a_true_source_explains_on_th
         readable = total * (1 + float(Z_BOUND) * sensor.noise_high) >= sensor.relative_floor * total.max()
         for s, field in zip(sources, fields):
             h = STABILITY_CLASSES.index(s.stability) * nc + _flat((int(s.x), int(s.y), int(s.height)))
-            cells = np.flatnonzero(readable & (field >= np.exp(-B.DELTA) * total))
+            cells = np.flatnonzero(readable & (field >= np.exp(-DELTA) * total))
             log_g = lattice.log_g_at(lattice.coords[cells], np.full(len(cells), h))
             margin = log_g - (lattice.peak()[h] + reach)
             assert (margin >= -1e-4).all(), f"map {m}"

@@ -62,7 +62,7 @@ def _counting(monkeypatch):
         return rebuild(*args)
 
     def check_act(self, observation, state, episode_start, env_state=None, reward=None):
-        alive_now[0] = fault_view(observation, self.n_agents)[0] if self.task.faults else None
+        alive_now[0] = fault_view(observation, self.model.n_agents)[0] if self.task.faults else None
         out = act(self, observation, state, episode_start, env_state, reward)
         calls["nan"] += int(any(np.isnan(v).any() for v in _stats(state).values()))
         return out

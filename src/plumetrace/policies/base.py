@@ -10,8 +10,9 @@ only privileged policies (the oracle) may read it; a fair searcher must not.
     actions, state = policy.act(observation, state, episode_start, env_state)
 
 Every policy also gives ``select_rows(state, rows)``, its memory for a subset of the rows in
-order (``select_rows`` below does it for the common memory types): the evaluation runner drops
-finished episodes from a batch with it.
+order (``select_rows`` below does it for the common memory types, and a policy deriving from
+``Selectable`` gets it as its method): the evaluation runner drops finished episodes from a batch
+with it.
 """
 
 from __future__ import annotations
@@ -94,6 +95,14 @@ def select_rows(memory, rows: np.ndarray):
     if isinstance(memory, dict):
         return {k: select_rows(v, rows) for k, v in memory.items()}
     return memory.subset(rows)
+
+
+class Selectable:
+    """A policy's ``select_rows`` for memory that ``select_rows`` above handles."""
+
+    def select_rows(self, memory, rows: np.ndarray):
+        """The memory of the rows ``rows`` only, in order (the runner drops ended episodes)."""
+        return select_rows(memory, rows)
 
 
 @runtime_checkable

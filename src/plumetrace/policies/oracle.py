@@ -28,7 +28,7 @@ import numpy as np
 
 from plumetrace.envs.core import MOVES, CoreState, PlumeCore
 from plumetrace.errors import check
-from plumetrace.policies.base import TaskInfo, select_rows, split_observation
+from plumetrace.policies.base import Selectable, TaskInfo, split_observation
 
 MAX_EXACT_SOURCES = 10
 _INF = np.iinfo(np.int64).max // 4
@@ -225,7 +225,7 @@ def brute_force_steps(start: np.ndarray, cells: np.ndarray, grid_shape) -> int:
     return int(best)
 
 
-class OraclePolicy:
+class OraclePolicy(Selectable):
     """Moves every agent along the optimal plan (x first, then y, then z towards each target;
     around no-fly cells, to the neighbour closest to the target by breadth-first distance)."""
 
@@ -270,10 +270,6 @@ class OraclePolicy:
         moves = np.argmin(np.take_along_axis(ahead, nb, 2), axis=-1)
         stuck = self._stuck[map_index[:, None, None], nb]
         return moves, np.where(stuck.any(-1), np.argmax(stuck, -1), -1)
-
-    def select_rows(self, state: dict, rows: np.ndarray) -> dict:
-        """Memory of a subset of rows (lets the runner drop finished episodes)."""
-        return select_rows(state, rows)
 
     def initial_state(self, n_envs: int) -> dict:
         N, M = self.task.n_agents, self.task.n_sources

@@ -29,7 +29,7 @@ import numpy as np
 
 from plumetrace.physics import STABILITY_CLASSES, sigmas
 from plumetrace.physics.plume import plume_frame
-from plumetrace.policies.bayes.config import DELTA, MIN_POS_LOG, NEG, Q_SLACK, ZERO_LOG, BeliefConfig
+from plumetrace.policies.bayes.config import Q_SLACK, BeliefConfig
 from plumetrace.policies.bayes.kernels import (
     cell_log_marginal_kernel,
     fold_bound_kernel,
@@ -40,14 +40,7 @@ from plumetrace.policies.bayes.kernels import (
 from plumetrace.policies.bayes.state import Stats
 
 __all__ = [
-    "DELTA",
-    "MIN_POS_LOG",
-    "NEG",
-    "Q_SLACK",
-    "ZERO_LOG",
-    "BeliefConfig",
     "PlumeLattice",
-    "Stats",
     "build_stats",
     "cell_log_marginal",
     "explains",

@@ -10,7 +10,7 @@ import numpy as np
 
 from plumetrace.envs.sensors import Z_BOUND
 from plumetrace.policies.bayes import belief as B
-from plumetrace.policies.bayes.config import SOURCE_FLOOR_MARGIN
+from plumetrace.policies.bayes.config import DELTA, MIN_POS_LOG, NEG, SOURCE_FLOOR_MARGIN, ZERO_LOG
 from plumetrace.policies.bayes.model import Model
 from plumetrace.policies.bayes.state import Belief, History
 
@@ -68,9 +68,9 @@ def classify(m: Model, bel: Belief, hist: History, rows, y, cells):
         bad_zero = np.zeros(logc.shape, bool)
     else:
         kinds[zero] = 2
-        values[zero] = B.ZERO_LOG
-        bad_zero = zero[:, :, None] & (logc > B.ZERO_LOG + 50)
-    pos = ~zero & (logy >= B.MIN_POS_LOG)
+        values[zero] = ZERO_LOG
+        bad_zero = zero[:, :, None] & (logc > ZERO_LOG + 50)
+    pos = ~zero & (logy >= MIN_POS_LOG)
     with np.errstate(invalid="ignore", over="ignore"):
         rho = np.exp(np.minimum(tot - logy, 50.0))
     bad_pos = pos[:, :, None] & (logc > logy[:, :, None] + 1.0)
@@ -157,7 +157,7 @@ def footprint_reach(m: Model, hist: History, rows, logy) -> np.ndarray | None:
     if share <= 0 or not m.config.own_footprint:
         return None
     noise = np.log1p(float(Z_BOUND) * m.sensor.noise_high)
-    return np.log(share) - noise - B.DELTA + np.minimum(0.0, logy - hist.floor_log[rows])
+    return np.log(share) - noise - DELTA + np.minimum(0.0, logy - hist.floor_log[rows])
 
 
 def rebuild_row(m: Model, bel: Belief, hist: History, row: int) -> None:
@@ -214,6 +214,6 @@ def score(m: Model, bel: Belief, hist: History, rows, mask_visited: bool = True)
         out = hist.visited[rows] & (hist.n_found[rows] >= 0)[:, None]
         if out.any():
             s3 = score_.reshape(len(rows), m.lattice.n_classes, -1)
-            np.copyto(s3, B.NEG, where=out[:, None, :])
+            np.copyto(s3, NEG, where=out[:, None, :])
     cell_logp, best = B.cell_log_marginal(score_, m.lattice.n_classes)
     return score_, lq, cell_logp, best

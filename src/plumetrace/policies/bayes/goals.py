@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from plumetrace.policies.bayes import belief as B
+from plumetrace.policies.bayes.config import DELTA, ZERO_LOG
 from plumetrace.policies.bayes.evidence import confirmed_log_c
 from plumetrace.policies.bayes.kernels import detect_kernel, systematic_draw_kernel
 from plumetrace.policies.bayes.model import Model
@@ -162,12 +163,12 @@ def detect(m: Model, bel: Belief, hist: History, rows, cells, hyp) -> np.ndarray
     lq = np.where(known, lq, 0).astype(f32)
     with np.errstate(invalid="ignore"):
         upper = np.minimum(
-            np.minimum(np.where(np.isfinite(lo), lo - B.DELTA, q_hi), -st.zb1[rows[:, None], hyp]), q_hi
+            np.minimum(np.where(np.isfinite(lo), lo - DELTA, q_hi), -st.zb1[rows[:, None], hyp]), q_hi
         ).astype(f32)
     inv_width = (1.0 / np.maximum(upper - f32(q_lo), f32(1e-3))).astype(f32)
     logc = confirmed_log_c(m, bel, rows, cells)  # (R, C, M)
     tot = np.logaddexp.reduce(logc, axis=2) if logc.shape[2] > 1 else logc[:, :, 0]
-    thr = np.maximum(tot + np.log(cfg.reveal_share), B.ZERO_LOG)
+    thr = np.maximum(tot + np.log(cfg.reveal_share), ZERO_LOG)
     if m.soft_zeros:
         floor = np.minimum(hist.floor_log[rows], bel.source_floor[rows])
         thr = np.maximum(thr, np.where(np.isfinite(floor), floor, -50.0)[:, None])
@@ -185,7 +186,7 @@ def explained_readings(m: Model, bel: Belief, rows, hyp) -> np.ndarray:
     lo = bel.stats.lo[rows[:, None], hyp]  # (R, K)
     valid = np.arange(P)[None, :] < bel.n_pos[rows][:, None]
     with np.errstate(invalid="ignore"):
-        return (logy[:, None, :] - g <= lo[:, :, None] + B.DELTA) & valid[:, None, :]
+        return (logy[:, None, :] - g <= lo[:, :, None] + DELTA) & valid[:, None, :]
 
 
 def nearest_free(pos: np.ndarray, targets: np.ndarray, sure: np.ndarray, avail: np.ndarray):

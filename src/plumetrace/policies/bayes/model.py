@@ -33,6 +33,10 @@ class Model:
     """(3,) cells along x, y, z."""
     faults: bool
     """Whether the observation carries fault entries (alive flags, message ages)."""
+    soft_zeros: bool
+    """Whether a zero reading may come from a floor or a miss (not only from underflow)."""
+    log_violation: float
+    """Log-probability of a reading below what a hypothesis predicts (a miss, with soft zeros)."""
 
     @classmethod
     def from_task(cls, task: TaskInfo, config: BayesConfig, sensor: str | SensorConfig | None) -> Model:
@@ -41,6 +45,11 @@ class Model:
         named = SensorConfig.named(sensor) if isinstance(sensor, str) else sensor
         check(isinstance(named, SensorConfig), f"sensor {sensor!r} must be a model name or a SensorConfig")
         lattice = PlumeLattice(task.grid_shape, task.cell_size, task.scheme, task.wind_direction)
+        soft_zeros = named.relative_floor > 0 or named.detection_floor > 0 or named.miss_probability > 0
+        if soft_zeros:
+            log_violation = float(np.log(max(named.miss_probability, 1e-3)))
+        else:
+            log_violation = config.belief.log_violation
         return cls(
             config=config,
             lattice=lattice,
@@ -49,17 +58,6 @@ class Model:
             n_agents=task.n_agents,
             grid=np.asarray(task.grid_shape),
             faults=bool(getattr(task, "faults", False)),
+            soft_zeros=soft_zeros,
+            log_violation=log_violation,
         )
-
-    @property
-    def soft_zeros(self) -> bool:
-        """Whether a zero reading may come from a floor or a miss (not only from underflow)."""
-        s = self.sensor
-        return s.relative_floor > 0 or s.detection_floor > 0 or s.miss_probability > 0
-
-    @property
-    def log_violation(self) -> float:
-        """Log-probability of a reading below what a hypothesis predicts (a miss, with soft zeros)."""
-        if self.soft_zeros:
-            return float(np.log(max(self.sensor.miss_probability, 1e-3)))
-        return self.config.belief.log_violation

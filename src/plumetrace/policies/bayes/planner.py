@@ -31,7 +31,7 @@ import numpy as np
 
 from plumetrace.envs.core import CoreState
 from plumetrace.envs.sensors import SensorConfig
-from plumetrace.policies.base import TaskInfo, fault_view, split_observation
+from plumetrace.policies.base import Selectable, TaskInfo, fault_view, split_observation
 from plumetrace.policies.bayes import confirm, evidence, goals
 from plumetrace.policies.bayes.config import NEG, STALE, BayesConfig
 from plumetrace.policies.bayes.model import Model
@@ -39,7 +39,7 @@ from plumetrace.policies.bayes.state import BayesState, Belief, Finds, History, 
 from plumetrace.policies.classical import reckon
 
 
-class BayesPolicy:
+class BayesPolicy(Selectable):
     """See the module docstring."""
 
     def __init__(
@@ -53,24 +53,18 @@ class BayesPolicy:
         self.config = config or BayesConfig()
         self.model = Model.from_task(task, self.config, sensor)
         self.sensor = self.model.sensor
+        """The model's sensor and lattice, at hand for the tools that inspect a planner."""
         self.lattice = self.model.lattice
-        self.n_src = task.n_sources
-        self.n_agents = task.n_agents
         self.record_belief = False
         """When True, episode row 0's belief (P(source at cell), (n_cells,)) is kept every step
         in ``belief_history`` (for `plumetrace simulate`, which draws it)."""
         self.belief_history: list[np.ndarray] = []
 
-    @property
-    def soft_zeros(self) -> bool:
-        """Whether a zero reading may come from the sensor's floor or a miss."""
-        return self.model.soft_zeros
-
     # ---- memory -----------------------------------------------------------------------------
     def initial_state(self, n_envs: int) -> BayesState:
-        L = self.lattice
-        sizes = {"n_hyp": L.n_hyp, "n_cells": L.n_cells, "n_src": self.n_src, "n_agents": self.n_agents}
-        next_source = self.config.condition_prob <= 1 and self.n_src >= 2 and self.n_agents >= 2
+        m, L = self.model, self.model.lattice
+        sizes = {"n_hyp": L.n_hyp, "n_cells": L.n_cells, "n_src": m.n_src, "n_agents": m.n_agents}
+        next_source = self.config.condition_prob <= 1 and m.n_src >= 2 and m.n_agents >= 2
         return BayesState(
             history=History.empty(n_envs, **sizes),
             belief=Belief.empty(n_envs, **sizes),
@@ -78,10 +72,6 @@ class BayesPolicy:
             swarm=Swarm.empty(n_envs, **sizes),
             shadow=Belief.empty(n_envs, **sizes) if next_source else None,
         )
-
-    def select_rows(self, state: BayesState, keep: np.ndarray) -> BayesState:
-        """The memory of a subset of rows, in order (the runner drops ended episodes)."""
-        return state.select_rows(np.asarray(keep))
 
     def cell_posterior(self, state: BayesState, rows=None, belief: Belief | None = None) -> np.ndarray:
         """P(an unconfirmed source sits at cell) (len(rows), n_cells), from the current belief
@@ -105,16 +95,17 @@ class BayesPolicy:
         reward (E,) of the step that led to ``observation`` (ignored where ``episode_start``).
         Both carry the same information and give the same decisions (tested); with neither it
         guesses finds from its belief (weaker)."""
-        readings, cells = split_observation(observation, self.n_agents)
+        n_agents = self.model.n_agents
+        readings, cells = split_observation(observation, n_agents)
         start = np.asarray(episode_start, dtype=bool)
         if start.any():
             state.reset_rows(np.flatnonzero(start))
         readings, pos, alive, current = self._fault_view(observation, state, readings, cells, start)
         self._mark_visited(state, cells, start, current)
-        confirm.take_found_count(state, self.n_src, start, env_state, reward)
+        confirm.take_found_count(state, self.model.n_src, start, env_state, reward)
         planning = ~state.ended if alive is None else ~state.ended & alive.any(axis=1)
         rows = np.flatnonzero(planning)
-        actions = np.zeros((observation.shape[0], self.n_agents), dtype=np.int64)
+        actions = np.zeros((observation.shape[0], n_agents), dtype=np.int64)
         if len(rows) == 0:
             return actions, state
         self._observe(state, rows, readings[rows], cells[rows])
@@ -134,7 +125,7 @@ class BayesPolicy:
         if not self.model.faults:
             return readings, cells, None, None
         swarm = state.swarm
-        alive, current = fault_view(observation, self.n_agents)
+        alive, current = fault_view(observation, self.model.n_agents)
         pos = reckon(cells, current | ~alive | start[:, None], swarm.guess, swarm.last_act, self.model.grid)
         swarm.finder = np.where(start[:, None], True, alive & swarm.was_alive)
         swarm.was_alive = alive.copy()
@@ -145,8 +136,8 @@ class BayesPolicy:
         moved = np.flatnonzero(~start)
         if len(moved) == 0:
             return
-        agent_rows = np.repeat(moved, self.n_agents)
-        flat = self.lattice.flat(cells[moved]).ravel()
+        agent_rows = np.repeat(moved, self.model.n_agents)
+        flat = self.model.lattice.flat(cells[moved]).ravel()
         if current is not None:
             ok = current[moved].ravel()
             agent_rows, flat = agent_rows[ok], flat[ok]
@@ -204,7 +195,8 @@ class BayesPolicy:
         over the next source given that cell's best hypothesis (``st.shadow``: the readings it
         explains become bounds). Updates goal (R, N, 3) in place; returns the rows (R,) it
         planned."""
-        m, L, sh = self.model, self.lattice, st.shadow
+        m, sh = self.model, st.shadow
+        L = m.lattice
         rr = np.arange(len(rows))
         top = cell_logp.argmax(axis=1)
         chaser = (~free) & (L.flat(goal) == top[:, None])  # (R, N): the agents sent to the best cell

@@ -15,10 +15,12 @@ and selects rows over all of them, so a new field is one line in its table and n
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from plumetrace.policies.base import select_rows
 from plumetrace.policies.bayes.config import NEG
 
 
@@ -28,38 +30,45 @@ def column(fill, dtype, *dims):
     return field(metadata={"fill": fill, "dtype": dtype, "dims": dims})
 
 
+@functools.cache
+def _layout(cls) -> tuple[tuple, tuple, tuple]:
+    """A table class's fields, read once: its columns (name, fill, dtype, dims), its nested tables
+    (name, class) and every field's name."""
+    fs = dataclasses.fields(cls)
+    columns = tuple(
+        (f.name, f.metadata["fill"], f.metadata["dtype"], f.metadata["dims"]) for f in fs if "fill" in f.metadata
+    )
+    tables = tuple((f.name, f.metadata["table"]) for f in fs if "fill" not in f.metadata)
+    return columns, tables, tuple(f.name for f in fs)
+
+
 class RowTable:
     """Row-wise creation, reset and selection over a dataclass's ``column`` fields and nested
     tables (a nested table may be None)."""
 
     @classmethod
     def empty(cls, n_rows: int, **sizes):
+        columns, tables, _ = _layout(cls)
         values = {}
-        for f in dataclasses.fields(cls):
-            if "fill" in f.metadata:
-                shape = (n_rows,) + tuple(sizes[d] if isinstance(d, str) else d for d in f.metadata["dims"])
-                values[f.name] = np.full(shape, f.metadata["fill"], f.metadata["dtype"])
-            else:
-                values[f.name] = f.metadata["table"].empty(n_rows, **sizes)
+        for name, fill, dtype, dims in columns:
+            shape = (n_rows,) + tuple(sizes[d] if isinstance(d, str) else d for d in dims)
+            values[name] = np.full(shape, fill, dtype)
+        for name, sub in tables:
+            values[name] = sub.empty(n_rows, **sizes)
         return cls(**values)
 
     def reset_rows(self, rows: np.ndarray) -> None:
-        for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            if "fill" in f.metadata:
-                value[rows] = f.metadata["fill"]
-            elif value is not None:
+        columns, tables, _ = _layout(type(self))
+        for name, fill, _, _ in columns:
+            getattr(self, name)[rows] = fill
+        for name, _ in tables:
+            value = getattr(self, name)
+            if value is not None:
                 value.reset_rows(rows)
 
-    def select_rows(self, keep: np.ndarray):
+    def subset(self, keep: np.ndarray):
         """A copy holding the rows ``keep``, in order."""
-        values = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
-        return type(self)(
-            **{
-                k: None if v is None else v[keep] if isinstance(v, np.ndarray) else v.select_rows(keep)
-                for k, v in values.items()
-            }
-        )
+        return type(self)(**{name: select_rows(getattr(self, name), keep) for name in _layout(type(self))[2]})
 
 
 def table(cls):

@@ -14,11 +14,10 @@ log-reading carries the gradient far into the plume's tails. What they share (th
 the swarm's memory, the exploration paths) lives in ``common`` and ``memory``.
 """
 
-from plumetrace.policies.base import select_rows
 from plumetrace.policies.classical.common import reckon, toward
 from plumetrace.policies.classical.greedy import GreedyClimber
 from plumetrace.policies.classical.lawnmower import Lawnmower
 from plumetrace.policies.classical.random_walk import RandomWalk
 from plumetrace.policies.classical.surge import CastAndSurge, SpiralSurge
 
-__all__ = ["CastAndSurge", "GreedyClimber", "Lawnmower", "RandomWalk", "SpiralSurge", "reckon", "select_rows", "toward"]
+__all__ = ["CastAndSurge", "GreedyClimber", "Lawnmower", "RandomWalk", "SpiralSurge", "reckon", "toward"]

@@ -1,22 +1,18 @@
-"""What the classical searchers share: row selection for the runner (``Selectable``), the grid and
-wind frame they plan in, dead reckoning under dropouts and the move towards a target cell."""
+"""What the classical searchers share: row selection for the runner (``Selectable``, from
+``policies.base``), the grid and wind frame they plan in, dead reckoning under dropouts and the
+move towards a target cell."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from plumetrace.envs.core import MOVES
-from plumetrace.policies.base import TaskInfo, select_rows
+from plumetrace.policies.base import Selectable, TaskInfo
+
+__all__ = ["CONE_TABLE_CELLS", "Frame", "Selectable", "reckon", "stretches", "toward"]
 
 CONE_TABLE_CELLS = 8192
 """Grids up to this many cells look plume cones up in a (C, C) table; larger ones compute them."""
-
-
-class Selectable:
-    """Lets the runner drop finished rows (see evaluation.runner)."""
-
-    def select_rows(self, memory, rows: np.ndarray):
-        return select_rows(memory, rows)
 
 
 class Frame:
