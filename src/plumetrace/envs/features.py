@@ -81,7 +81,7 @@ class FeatureSpec:
     faults: bool = False
     """Every drone's alive flag and message age (all alive and current on a task without faults)."""
     wind_frame: bool = False
-    """Cells are seen, and moves taken, in the wind's frame (the wind along +x; learning/frame.py)."""
+    """Cells are seen, and moves taken, in the wind's frame (the wind along +x; envs/frame.py)."""
 
     def __post_init__(self) -> None:
         check(
