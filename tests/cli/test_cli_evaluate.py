@@ -129,6 +129,33 @@ def test_compare_warns_when_suites_differ():
     assert "| Success Rate | 50.00% | 50.00% |" in compare_markdown([a, b])
 
 
+def test_compare_states_each_suite_with_its_sensor(files, capsys):
+    root, data, suite = files
+    other = root / "suite_ideal.json"
+    argv = ["suite", "make", "--dataset", str(data), "--episodes", "7", "--max-steps", "60", "--sensor", "ideal"]
+    assert main(argv + ["--out", str(other)]) == 0
+    for name, where in (("random", suite), ("oracle", suite), ("greedy", other)):
+        assert main(["evaluate", "--policy", name, "--suite", str(where), "--out", str(root / "mixed"), "--quiet"]) == 0
+    results = [str(root / "mixed" / f"{name}.json") for name in ("random", "greedy", "oracle")]
+    capsys.readouterr()
+    assert main(["compare", *results, "--out", str(root / "mixed.md")]) == 0
+    out = capsys.readouterr().out
+    lines = [line for line in out.splitlines() if "Suite " in line]
+    assert len(lines) == 2, out
+    assert lines[0].startswith("random, oracle: Suite ") and "20 episodes" in lines[0] and "cap 200 steps" in lines[0]
+    assert "sensor paper" in lines[0] and "faults none" in lines[0]
+    assert lines[1].startswith("greedy: Suite ") and "7 episodes" in lines[1] and "cap 60 steps" in lines[1]
+    assert "sensor ideal" in lines[1]
+    assert "not comparable" in out
+    table = (root / "mixed.md").read_text()
+    assert "- random, oracle: Suite " in table and "- greedy: Suite " in table and "\n\nWARNING" in table
+    assert main(["compare", results[0], results[2]]) == 0
+    out = capsys.readouterr().out
+    (line,) = [line for line in out.splitlines() if "Suite " in line]
+    assert line.startswith("Suite ") and "20 episodes" in line and "sensor paper" in line
+    assert "not comparable" not in out
+
+
 def test_an_existing_result_is_kept_unless_forced(files, capsys):
     root, _, suite = files
     out = root / "kept"

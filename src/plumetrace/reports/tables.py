@@ -125,7 +125,7 @@ def compare_markdown(records: list[dict]) -> str:
     header, rows = _grid(records)
     lines = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] + ["---:"] * len(records)) + "|"]
     lines += ["| " + " | ".join(row) + " |" for row in rows]
-    return "\n".join(lines) + "\n\n" + _protocol(records) + "\n"
+    return "\n".join(lines) + "\n\n" + _protocol(records, bullet="- ") + "\n"
 
 
 def screen_table(records: list[dict]) -> str:
@@ -141,18 +141,44 @@ def screen_table(records: list[dict]) -> str:
     return "\n".join(lines) + "\n" + _protocol(records)
 
 
-def _protocol(records: list[dict]) -> str:
-    suites = sorted({str(r.get("suite")) for r in records})
-    first = records[0] if records else {}
-    faults = sorted({str(r.get("faults", "none")) for r in records})
-    text = (
-        f"Suite {', '.join(suites)}: {first.get('episodes', '?')} episodes, N={first.get('n_agents', '?')} agents, "
-        f"M={first.get('n_sources', '?')} sources, cap {first.get('max_steps', '?')} steps, "
-        f"faults {', '.join(faults)}; machine: {first.get('machine', '?')}."
+PROTOCOL_KEYS = ("suite", "episodes", "n_agents", "n_sources", "max_steps", "sensor", "faults", "machine")
+"""What a protocol line states about the run behind a result; results that agree on all of them share a line."""
+
+
+def _protocol_fields(record: dict) -> tuple[str, ...]:
+    defaults = {"faults": "none"}  # a run without faults records no fault profile (evaluation.records)
+    return tuple(str(record.get(key, defaults.get(key, "?"))) for key in PROTOCOL_KEYS)
+
+
+def _protocol_text(fields: tuple[str, ...]) -> str:
+    suite, episodes, agents, sources, cap, sensor, faults, where = fields
+    return (
+        f"Suite {suite}: {episodes} episodes, N={agents} agents, M={sources} sources, cap {cap} steps, "
+        f"sensor {sensor}, faults {faults}; machine: {where}."
     )
-    if len(suites) > 1:
-        text += " WARNING: results come from different suites and are not comparable."
-    return text
+
+
+def _protocol_groups(records: list[dict]) -> list[tuple[tuple[str, ...], list[str]]]:
+    """The distinct protocols of ``records`` in first-seen order, each with the policies that ran it."""
+    groups: dict[tuple[str, ...], list[str]] = {}
+    for r in records:
+        groups.setdefault(_protocol_fields(r), []).append(str(r.get("policy", "?")))
+    return list(groups.items())
+
+
+def _protocol(records: list[dict], bullet: str = "") -> str:
+    """One protocol line when every result shares its protocol; otherwise one line per distinct
+    protocol naming its policies, and a warning when the suites themselves differ (the machine
+    alone only changes Episodes / s)."""
+    groups = _protocol_groups(records)
+    if len(groups) <= 1:
+        return _protocol_text(groups[0][0]) if groups else "Suite ?: no results."
+    lines = [f"{bullet}{', '.join(names)}: {_protocol_text(fields)}" for fields, names in groups]
+    if len({fields[:-1] for fields, _ in groups}) > 1:
+        note = "WARNING: results come from different suites and are not comparable."
+    else:
+        note = "Note: the results ran on different machines; Episodes / s is not comparable."
+    return "\n".join(lines) + ("\n\n" if bullet else "\n") + note  # Markdown: the note is no list item
 
 
 def summary_csv(records: list[dict]) -> str:
