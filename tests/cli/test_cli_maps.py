@@ -1,6 +1,7 @@
 """``plumetrace maps generate|show|info`` and the demo's maps step, through plumetrace.cli.main."""
 
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -181,6 +182,56 @@ def test_bad_show_and_info_input(small_dataset, tmp_path, capsys):
         (["maps", "info", "--dataset", "cut.npz"], ["cut.npz", "damaged"]),
         (["maps", "show", "--dataset", str(small_dataset), "--map", "0", "--out", "."], ["directory"]),
     ]
+    for argv, named in cases:
+        assert main(argv) == 2, argv
+        one_line_error(capsys, *named)
+    assert files(tmp_path) == before
+
+
+NORTH = """grid = [10, 9, 5]
+wind_direction = 90.0
+
+[[sources]]
+x = 4.0
+y = 1.0
+height = 2.0
+emission_rate = 10.0
+wind_speed = 4.0
+stability = "C"
+"""
+
+
+def test_show_and_info_read_scenario_files(tmp_path, capsys):
+    (tmp_path / "north.toml").write_text(NORTH)
+    assert main(["maps", "show", "--dataset", "north.toml", "--out", "north.png"]) == 0
+    assert (tmp_path / "north.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "map 0 -> north.png" in capsys.readouterr().out
+    assert main(["maps", "info", "--dataset", "north.toml"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].startswith("scenario: 1 map on a 10x9x5 grid") and "wind towards 90 deg" in out[0]
+    assert out[2].split()[:4] == ["0", "test", "1", "(4,1,2)"]
+    (tmp_path / "north.json").write_text(
+        '{"grid": [10, 9, 5], "sources": [{"x": 4, "y": 1, "height": 2, '
+        '"emission_rate": 10, "wind_speed": 4, "stability": "C"}]}'
+    )
+    assert main(["maps", "info", "--dataset", "north.json"]) == 0
+    assert "(4,1,2)" in capsys.readouterr().out
+    leak = Path(__file__).resolve().parents[2] / "examples" / "leak.toml"  # the docs' example (docs/physics.md)
+    assert main(["maps", "show", "--dataset", str(leak), "--out", "leak_map.png"]) == 0
+    assert (tmp_path / "leak_map.png").is_file()
+
+
+def test_damaged_scenario_files_get_one_line(tmp_path, capsys):
+    (tmp_path / "cut.toml").write_text(NORTH[:12])  # "grid = [10, "
+    (tmp_path / "typo.toml").write_text(NORTH.replace("stability", "stabilty"))
+    cases = [
+        (["maps", "show", "--dataset", "cut.toml"], ["cut.toml", "not valid TOML"]),
+        (["maps", "info", "--dataset", "typo.toml"], ["typo.toml", "sources[0].stabilty"]),
+        (["maps", "info", "--dataset", "gone.toml"], ["gone.toml", "does not exist"]),
+        (["maps", "show", "--dataset", "north.toml", "--map", "1"], ["map id 1", "0..0"]),
+    ]
+    (tmp_path / "north.toml").write_text(NORTH)
+    before = files(tmp_path)
     for argv, named in cases:
         assert main(argv) == 2, argv
         one_line_error(capsys, *named)

@@ -6,6 +6,9 @@
     plumetrace maps show --dataset FILE --map ID [--height Z] [--out PNG]
     plumetrace maps info --dataset FILE
 
+FILE is a map dataset (.npz) or a scenario file (.toml or .json, read as `simulate --scenario`
+reads it: one map, id 0).
+
 Settings come from the defaults (the paper's 40-map, 20/20 dataset), then the ``[maps]`` table
 of --config, then the flags.
 """
@@ -19,6 +22,8 @@ from plumetrace.cli.common import Parser
 from plumetrace.physics.dispersion import SCHEMES
 
 DEFAULT_OUT = "maps/paper.npz"
+SCENARIO_SUFFIXES = (".toml", ".json")
+DATASET_HELP = "map dataset file (.npz) or scenario file (.toml/.json, as simulate --scenario reads)"
 
 
 def register(sub) -> None:
@@ -35,8 +40,8 @@ def register(sub) -> None:
         description="Render Fig. 1 of the paper for one map: (a) a 3-D scatter of the "
         "plume coloured by log10 concentration, (b) a contour plot at a height.",
     )
-    s.add_argument("--dataset", required=True, metavar="FILE", help="dataset file (.npz)")
-    s.add_argument("--map", type=int, required=True, dest="map_id", help="map id (0..n_maps-1)")
+    s.add_argument("--dataset", required=True, metavar="FILE", help=DATASET_HELP)
+    s.add_argument("--map", type=int, default=0, dest="map_id", help="map id (0..n_maps-1; default 0)")
     s.add_argument(
         "--height",
         type=float,
@@ -52,7 +57,7 @@ def register(sub) -> None:
         help="print a table of a dataset's maps and their sources",
         description="Print the generator settings and a table of every map's sources.",
     )
-    i.add_argument("--dataset", required=True, metavar="FILE", help="dataset file (.npz)")
+    i.add_argument("--dataset", required=True, metavar="FILE", help=DATASET_HELP)
     i.set_defaults(run=run_info)
 
 
@@ -140,11 +145,22 @@ def run_generate(args: argparse.Namespace) -> int:
     return 0
 
 
-def run_show(args: argparse.Namespace) -> int:
-    from plumetrace.reports.maps import save_fig1
+def read_maps(path: str):
+    """The maps of a --dataset FILE: a scenario file (by its suffix) through the reader
+    ``simulate --scenario`` uses, anything else as a dataset file (so a damaged one is named so)."""
+    if Path(path).suffix.lower() in SCENARIO_SUFFIXES:
+        from plumetrace.scenarios.scenario_file import load_scenario
+
+        return load_scenario(path)
     from plumetrace.scenarios.dataset import load
 
-    dataset = load(args.dataset)
+    return load(path)
+
+
+def run_show(args: argparse.Namespace) -> int:
+    from plumetrace.reports.maps import save_fig1
+
+    dataset = read_maps(args.dataset)
     map_id = dataset.check_map_id(args.map_id)
     out = Path(args.out) if args.out else Path(f"map{map_id}.png")
     path = save_fig1(dataset, map_id, out, height=args.height, decades=args.decades)
@@ -154,7 +170,7 @@ def run_show(args: argparse.Namespace) -> int:
 
 def run_info(args: argparse.Namespace) -> int:
     from plumetrace.reports.maps import info_table
-    from plumetrace.scenarios.dataset import load
 
-    print(info_table(load(args.dataset)))
+    scenario = Path(args.dataset).suffix.lower() in SCENARIO_SUFFIXES
+    print(info_table(read_maps(args.dataset), scenario=scenario))
     return 0

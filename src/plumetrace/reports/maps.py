@@ -158,13 +158,20 @@ def save_fig1(
     return path
 
 
-def info_table(dataset: MapDataset) -> str:
-    """A text table: the generator settings, then one row per source of every map."""
+def info_table(dataset: MapDataset, scenario: bool = False) -> str:
+    """A text table: the generator settings, then one row per source of every map. A scenario
+    file's one map was not drawn, so its header names no seed and no split sizes."""
     c, g = dataset.config, dataset.grid
+    where = f"on a {g.nx}x{g.ny}x{g.nz} grid of {g.cell_size:g} m cells"
+    wind = f"scheme {c.scheme}, wind towards {c.wind_direction:g} deg"
+    header = (
+        f"scenario: 1 map {where}, {dataset.n_sources} sources; {wind}"
+        if scenario
+        else f"{dataset.n_maps} maps {where}, {dataset.n_sources} sources each; {wind}, "
+        f"seed {c.seed}; train maps {c.n_train}, test maps {dataset.n_maps - c.n_train}"
+    )
     lines = [
-        f"{dataset.n_maps} maps on a {g.nx}x{g.ny}x{g.nz} grid of {g.cell_size:g} m cells, "
-        f"{dataset.n_sources} sources each; scheme {c.scheme}, wind towards {c.wind_direction:g} deg, "
-        f"seed {c.seed}; train maps {c.n_train}, test maps {dataset.n_maps - c.n_train}",
+        header,
         f"{'map':>4} {'split':<5} {'src':>3} {'cell (i,j,k)':<14} {'H m':>6} {'Q g/s':>7} "
         f"{'u m/s':>6} {'class':<5} {'peak C g/m^3':>13}",
     ]
