@@ -1,31 +1,54 @@
-"""Gymnasium wrappers for users of off-the-shelf learners (SB3, CleanRL, RLlib).
+"""Gymnasium and PettingZoo wrappers for users of off-the-shelf learners (SB3, CleanRL, RLlib).
 
 Raw readings run from about 1e-300 to 1e3 g/m^3, which an ``MlpPolicy`` cannot use.
 ``FeatureObservation`` hands the policy the learner's own features instead, computed by
 ``plumetrace.envs.features.FeatureSpec`` (the one place where they are defined): per drone
 ``zero``, ``coarse``, ``fine`` (the reading on three scales) and its cell scaled to [0, 1], and
-the found count / M when the env observes it; float32. The wrapper's ``feature_spec`` says which.
+the found count / M when the env observes it; float32. The wrapper's ``feature_spec`` says which,
+and ``feature_names`` names every column.
 
     env = FeatureObservation(gym.make("plumetrace/PlumeTrace-v0", action_mode="joint"))
     envs = FeatureObservationVector(gym.make_vec("plumetrace/PlumeTrace-v0", num_envs=64,
                                                  vectorization_mode="vector_entry_point"))
 
-``delta=True`` adds the learner's delta features (the change of coarse and fine since the last
-step, 0 at an episode's first step). Joint-Discrete actions are the env's own option
-(``gym.make(..., action_mode="joint")``), and ``action_masks()`` is a method of the env.
+Options, each off by default (the inputs of the project's own learner, built the same way as
+``learning.policy.QPolicy.inputs`` builds them, by ``LearnerFeatures``):
+
+- ``delta``: the change of coarse and fine since the last step, 0 at an episode's first step;
+- ``visits`` (with ``visit_reach``, ``visit_global``): per drone and move, whether the move leads
+  to a cell the swarm has stood on this episode (FeatureSpec.visits);
+- ``wind_frame``: cells seen, and moves taken, in the wind's frame (``envs.frame.WindFrame``):
+  the wrapper turns the policy's actions back into the world's before the env gets them, and
+  ``action_masks()`` and ``info["action_mask"]`` are in the frame too;
+- ``previous_action``: per drone a one-hot of the move the policy gave at the step before (in
+  the policy's frame), all zero at an episode's first step (``a{i}.prev_action{m}``, last).
+
+Joint-Discrete actions are the env's own option (``gym.make(..., action_mode="joint")``).
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import VectorWrapper
 
-from plumetrace.envs.features import FeatureSpec
+from plumetrace.envs.core import N_ACTIONS, OBS_PER_AGENT
+from plumetrace.envs.features import FeatureSpec, mark_visited, neighbour_visits
+from plumetrace.envs.frame import WindFrame
 from plumetrace.errors import check
 
-__all__ = ["FeatureObservation", "FeatureObservationVector", "feature_space", "features", "wrapper_spec"]
+__all__ = [
+    "FeatureMemory",
+    "FeatureObservation",
+    "FeatureObservationVector",
+    "LearnerFeatures",
+    "feature_space",
+    "features",
+    "wrapper_spec",
+]
 
 
 def _task(env):
@@ -60,62 +83,276 @@ def features(core, obs: np.ndarray, previous: np.ndarray | None = None, first=No
     )
 
 
+@dataclass(frozen=True)
+class FeatureMemory:
+    """What LearnerFeatures carries from one step to the next, per env row."""
+
+    previous: np.ndarray | None = None
+    """(E, obs_size) the raw observations of the step before (delta features)."""
+    visited: np.ndarray | None = None
+    """(E, n_cells) bool cells the swarm has stood on this episode (visit features)."""
+
+    def rows(self, keep) -> FeatureMemory:
+        """The memory of the rows ``keep`` only, in order."""
+        return FeatureMemory(*(None if a is None else a[keep] for a in (self.previous, self.visited)))
+
+
+class LearnerFeatures:
+    """The learner's inputs of raw joint observations, batched over env rows, step by step.
+
+    The same construction as ``QPolicy.inputs`` (learning/policy.py): the visited cells and the
+    previous observation kept per row and started afresh where ``first``; visit features of the
+    world cells with the moves in the frame's order; cells turned into the wind frame; then
+    ``FeatureSpec.scale``. ``previous_action`` appends each drone's one-hot previous move."""
+
+    def __init__(
+        self,
+        n_agents: int,
+        grid_shape,
+        n_sources: int,
+        wind_direction: float = 0.0,
+        *,
+        found_count: bool = False,
+        delta: bool = False,
+        visits: bool = False,
+        visit_reach: int = 1,
+        visit_global: bool = False,
+        wind_frame: bool = False,
+        previous_action: bool = False,
+    ):
+        self.spec = FeatureSpec(
+            found_count=bool(found_count),
+            delta=bool(delta),
+            visits=bool(visits),
+            visit_reach=visit_reach,
+            visit_global=bool(visit_global),
+            wind_frame=bool(wind_frame),
+        )
+        self.n_agents, self.n_sources = int(n_agents), int(n_sources)
+        self.grid_shape = tuple(int(g) for g in grid_shape)
+        self.frame = WindFrame(wind_direction, self.grid_shape, enabled=self.spec.wind_frame)
+        self.previous_action = bool(previous_action)
+
+    @classmethod
+    def from_core(cls, core, **options) -> LearnerFeatures:
+        """The features of a core's observations (its found count when it observes it)."""
+        return cls(
+            core.n_agents,
+            core.grid_shape,
+            core.n_sources,
+            core.dataset.config.wind_direction,
+            found_count=bool(core.config.observe_found_count),
+            **options,
+        )
+
+    @property
+    def names(self) -> list[str]:
+        """Every column's name, in order (FeatureSpec.names, then the previous actions)."""
+        names = self.spec.names(self.n_agents)
+        if self.previous_action:
+            names += [f"a{i}.prev_action{m}" for i in range(self.n_agents) for m in range(N_ACTIONS)]
+        return names
+
+    def space(self) -> spaces.Box:
+        """The Box of one row's features (float32)."""
+        low, high = self.spec.bounds(self.n_agents)
+        if self.previous_action:
+            extra = self.n_agents * N_ACTIONS
+            low, high = (
+                np.concatenate([low, np.zeros(extra, np.float32)]),
+                np.concatenate([high, np.ones(extra, np.float32)]),
+            )
+        return spaces.Box(low=low, high=high, dtype=np.float32)
+
+    def __call__(
+        self, raw: np.ndarray, first: np.ndarray, memory: FeatureMemory | None = None, actions: np.ndarray | None = None
+    ) -> tuple[np.ndarray, FeatureMemory]:
+        """Raw joint observations (E, obs_size) -> features (E, size) float32 and the memory for
+        the next step. ``first`` (E,) bool marks the rows that start an episode (and all rows do
+        without a memory); ``actions`` (E, N) are the frame moves that led to ``raw`` (None: no
+        previous move, as at a first step)."""
+        raw = np.asarray(raw, dtype=np.float64)
+        n, spec, memory = self.n_agents, self.spec, memory or FeatureMemory()
+        first = np.asarray(first, dtype=bool).reshape(len(raw))
+        found = raw[:, -1] if spec.found_count else None
+        previous = None
+        if spec.delta:
+            previous = raw if memory.previous is None else memory.previous
+            first = first | (memory.previous is None)
+        visits = visited = None
+        if spec.visits:
+            cells = np.rint(raw[:, : n * OBS_PER_AGENT].reshape(len(raw), n, OBS_PER_AGENT)[:, :, 1:]).astype(np.int64)
+            if memory.visited is None:
+                visited = np.zeros((len(raw), int(np.prod(self.grid_shape))), dtype=bool)
+            else:
+                visited = memory.visited.copy()
+                visited[first] = False
+            mark_visited(visited, cells, self.grid_shape, copy=False)
+            visits = neighbour_visits(
+                visited, cells, self.grid_shape, self.frame.world_action, spec.visit_reach, spec.visit_global
+            )
+        framed = self.frame.observation(raw, n)
+        out = spec.scale(framed, n, self.frame.grid_shape, self.n_sources, found, previous, first, visits)
+        if self.previous_action:
+            onehot = np.zeros((len(raw), n, N_ACTIONS), np.float32)
+            if actions is not None:
+                moves = np.asarray(actions, dtype=np.int64).reshape(len(raw), n)
+                rows, agents = np.nonzero(~first[:, None] & np.ones((1, n), bool))
+                onehot[rows, agents, moves[rows, agents]] = 1.0
+            out = np.concatenate([out, onehot.reshape(len(raw), -1)], axis=1)
+        return out, FeatureMemory(raw if spec.delta else None, visited)
+
+    def frame_masks(self, masks: np.ndarray) -> np.ndarray:
+        """World per-drone move masks (..., 6) -> the same masks over the frame's moves."""
+        return masks if self.frame.identity else masks[..., self.frame.world_action]
+
+
+_OPTIONS = ("delta", "visits", "visit_reach", "visit_global", "wind_frame", "previous_action")
+
+
 class FeatureObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
     """A plumetrace Gymnasium env whose observations are the learner's features (see module)."""
 
-    def __init__(self, env: gym.Env, delta: bool = False):
-        gym.utils.RecordConstructorArgs.__init__(self, delta=delta)
+    def __init__(
+        self,
+        env: gym.Env,
+        delta: bool = False,
+        visits: bool = False,
+        visit_reach: int = 1,
+        visit_global: bool = False,
+        wind_frame: bool = False,
+        previous_action: bool = False,
+    ):
+        options = dict(zip(_OPTIONS, (delta, visits, visit_reach, visit_global, wind_frame, previous_action)))
+        gym.utils.RecordConstructorArgs.__init__(self, **options)
         gym.ObservationWrapper.__init__(self, env)
         self.core = _task(env)
         self.delta = bool(delta)
-        self.feature_spec = wrapper_spec(self.core, self.delta)
-        self.observation_space = _box(self.feature_spec, self.core.n_agents)
-        self._task = (self.core.n_agents, tuple(self.core.grid_shape), self.core.n_sources)
-        self._previous = None
+        self.learner_features = LearnerFeatures.from_core(self.core, **options)
+        self.feature_spec = self.learner_features.spec
+        self.feature_names = self.learner_features.names
+        self.observation_space = self.learner_features.space()
+        self._memory = None
+        self._moves = None
 
     def reset(self, *, seed=None, options=None):
         obs, info = self.env.reset(seed=seed, options=options)
-        self._previous = None
-        return self.observation(obs), info
+        self._memory, self._moves = None, None
+        return self.observation(obs), self._info(info)
+
+    def step(self, action):
+        frame = self.learner_features.frame
+        if frame.identity and not self.learner_features.previous_action:
+            self._moves = None
+            obs, reward, terminated, truncated, info = self.env.step(action)
+        else:
+            from plumetrace.envs.gym_env import action_moves, moves_to_joint
+
+            moves = np.array(action_moves(action, self.core.n_agents, self.env.unwrapped.action_mode))
+            world = frame.to_world(moves)
+            if not frame.identity:  # the env's own form of the world moves
+                action = moves_to_joint(world) if isinstance(self.action_space, spaces.Discrete) else world
+            self._moves = moves[None]
+            obs, reward, terminated, truncated, info = self.env.step(action)
+        return self.observation(obs), reward, terminated, truncated, self._info(info)
 
     def observation(self, observation):
         raw = np.asarray(observation, dtype=np.float64)[None]
-        if not self.delta:
-            return self.feature_spec.scale_raw(raw, *self._task)[0]
-        first = np.array([self._previous is None])
-        out = self.feature_spec.scale_raw(raw, *self._task, previous=self._previous, first=first)[0]
-        self._previous = raw
-        return out
+        out, self._memory = self.learner_features(raw, np.array([self._memory is None]), self._memory, self._moves)
+        return out[0]
+
+    def _info(self, info):
+        if "action_mask" in info and not self.learner_features.frame.identity:
+            info = dict(info, action_mask=self.learner_features.frame_masks(info["action_mask"]))
+        return info
+
+    def action_masks(self) -> np.ndarray:
+        """The env's action masks over the policy's actions (in the wind frame with that option)."""
+        from plumetrace.envs.gym_env import joint_mask
+
+        if self.learner_features.frame.identity:
+            return self.env.get_wrapper_attr("action_masks")()
+        base = self.env.unwrapped
+        base.action_masks()  # refused before reset()
+        per_drone = self.learner_features.frame_masks(base.episode.action_mask())
+        return joint_mask(per_drone) if base.action_mode == "joint" else per_drone
 
 
 class FeatureObservationVector(VectorWrapper):
-    """The vector version: (num_envs, feature_spec.size) float32 features of a plumetrace vector env.
-    With ``delta``, a row's first step (info ``steps`` == 0, after a reset or an autoreset) has
-    zero deltas."""
+    """The vector version: (num_envs, size) float32 features of a plumetrace vector env, with the
+    same options. A row's first step (info ``steps`` == 0, after a reset or an autoreset) has zero
+    deltas and no previous action."""
 
-    def __init__(self, env, delta: bool = False):
+    def __init__(
+        self,
+        env,
+        delta: bool = False,
+        visits: bool = False,
+        visit_reach: int = 1,
+        visit_global: bool = False,
+        wind_frame: bool = False,
+        previous_action: bool = False,
+    ):
         super().__init__(env)
         self.core = _task(env)
         self.delta = bool(delta)
-        self.feature_spec = wrapper_spec(self.core, self.delta)
-        self.single_observation_space = _box(self.feature_spec, self.core.n_agents)
-        self._task = (self.core.n_agents, tuple(self.core.grid_shape), self.core.n_sources)
+        options = dict(zip(_OPTIONS, (delta, visits, visit_reach, visit_global, wind_frame, previous_action)))
+        self.learner_features = LearnerFeatures.from_core(self.core, **options)
+        self.feature_spec = self.learner_features.spec
+        self.feature_names = self.learner_features.names
+        self.single_observation_space = self.learner_features.space()
         self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, env.num_envs)
-        self._previous = None
+        self._memory = None
 
     def reset(self, *, seed=None, options=None):
         obs, info = self.env.reset(seed=seed, options=options)
-        return self._features(obs, info), info
+        return self._features(obs, info, None), self._info(info)
 
     def step(self, actions):
-        obs, reward, terminated, truncated, info = self.env.step(actions)
-        return self._features(obs, info), reward, terminated, truncated, info
+        moves, world = None, actions
+        frame, base = self.learner_features.frame, self.env.unwrapped
+        if not frame.identity or self.learner_features.previous_action:
+            moves = self._frame_moves(np.asarray(actions), base)
+            if moves is not None and not frame.identity:
+                world = frame.to_world(moves)
+                if base.action_mode == "joint":
+                    world = world @ (N_ACTIONS ** np.arange(base.n_agents, dtype=np.int64))
+        obs, reward, terminated, truncated, info = self.env.step(world)
+        return self._features(obs, info, moves), reward, terminated, truncated, self._info(info)
 
-    def _features(self, obs, info):
-        raw = np.asarray(obs, dtype=np.float64)
-        if not self.delta:
-            return self.feature_spec.scale_raw(raw, *self._task)
+    @staticmethod
+    def _frame_moves(actions: np.ndarray, base) -> np.ndarray | None:
+        """(num_envs, N) moves of the policy's actions; None where they are malformed (the env
+        itself then refuses them, in its own words)."""
+        E, n = base.num_envs, base.n_agents
+        if actions.dtype.kind not in "iu":
+            return None
+        if base.action_mode == "joint":
+            if actions.size != E or not np.all((actions >= 0) & (actions < N_ACTIONS**n)):
+                return None
+            joint = actions.astype(np.int64).reshape(E, 1)
+            return (joint // (N_ACTIONS ** np.arange(n, dtype=np.int64))) % N_ACTIONS
+        if actions.size != E * n or not np.all((actions >= 0) & (actions < N_ACTIONS)):
+            return None
+        return actions.astype(np.int64).reshape(E, n)
+
+    def _features(self, obs, info, moves):
         first = np.asarray(info["steps"]) == 0
-        out = self.feature_spec.scale_raw(raw, *self._task, previous=self._previous, first=first)
-        self._previous = raw
+        out, self._memory = self.learner_features(obs, first, self._memory, moves)
         return out
+
+    def _info(self, info):
+        if "action_mask" in info and not self.learner_features.frame.identity:
+            info = dict(info, action_mask=self.learner_features.frame_masks(info["action_mask"]))
+        return info
+
+    def action_masks(self) -> np.ndarray:
+        """The vector env's action masks over the policy's actions (in the wind frame with that option)."""
+        from plumetrace.envs.gym_env import joint_mask
+
+        base = self.env.unwrapped
+        if self.learner_features.frame.identity:
+            return base.action_masks()
+        base.action_masks()  # refused before reset()
+        per_drone = self.learner_features.frame_masks(base.core.action_mask(base.state))
+        return np.stack([joint_mask(m) for m in per_drone]) if base.action_mode == "joint" else per_drone
