@@ -15,7 +15,7 @@ import pytest
 PACKAGE = Path(__file__).resolve().parents[1] / "src" / "plumetrace"
 
 LAYERS = (
-    ("errors", "seeding", "files", "progress", "memory", "config"),
+    ("errors", "extras", "seeding", "files", "progress", "memory", "config"),
     ("physics",),
     ("scenarios",),
     ("envs", "wrappers"),

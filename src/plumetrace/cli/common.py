@@ -14,6 +14,7 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 
 from plumetrace.errors import PlumetraceError, check
+from plumetrace.extras import require
 
 
 class Parser(argparse.ArgumentParser):
@@ -181,6 +182,7 @@ def build_policy(args, suite, dataset, epsilon: float = 0.0, novelty: float = 0.
     from plumetrace.evaluation.runner import make_suite_policy, suite_task
 
     if args.checkpoint:
+        require("torch", extra="learn", needed_by="--checkpoint")
         from plumetrace.learning.pretrained import load_suite_policy
         from plumetrace.seeding import Streams
 

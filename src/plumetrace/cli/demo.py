@@ -8,6 +8,7 @@ from pathlib import Path
 
 from plumetrace.cli.common import check_writable_folder
 from plumetrace.errors import check
+from plumetrace.extras import require
 
 DEMO_FIGURE_MAPS = (0, 1)
 """Maps whose Fig. 1 the demo renders (map 0 and one more)."""
@@ -45,6 +46,10 @@ def run(args) -> int:
         f"--train-minutes {minutes!r} must be a number of minutes > 0",
     )
     check_writable_folder("demo", args.out)
+    # checked before the first step: the learner step comes last, after minutes of searchers
+    require("torch", extra="learn", needed_by="demo (its ADDRQN step)")
+    if args.with_bayes:
+        require("numba", extra="bayes", needed_by="demo --with-bayes")
     out = Path(args.out)
     dataset = maps_step(out)
     map_figures_step(out, dataset)

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from plumetrace.cli.common import LazyChoices, add_set_argument, check_writable_folder
 from plumetrace.errors import check
+from plumetrace.extras import require
 
 
 def _presets():
@@ -112,6 +113,9 @@ def run(args) -> int:
     from plumetrace.experiments.reproduce import Settings, plan, reproduce
 
     check_writable_folder("reproduce", args.out)
+    # the [ray] extra brings the learner too (plumetrace[learn])
+    require("ray.tune", extra="ray", needed_by="reproduce", package="ray[tune]")
+    require("torch", extra="ray", needed_by="reproduce")
     out = Path(args.out)
     settings = Settings(
         table=args.table,

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from plumetrace.cli.common import LazyChoices, add_set_argument, check_writable_folder
 from plumetrace.errors import check
+from plumetrace.extras import require
 
 # --algo, --preset and --seed default to None (not given), so that --resume can refuse them.
 DEFAULT_ALGO, DEFAULT_PRESET, DEFAULT_SEED = "addrqn", "fast", 0
@@ -84,6 +85,7 @@ def start(args):
 
 def run(args) -> int:
     check_arguments(args)
+    require("torch", extra="learn", needed_by="train")
     result = start(args)
     best = result.best
     val = (

@@ -4,10 +4,14 @@ Arithmetic inside is float64; the wrappers in ``belief`` and ``goals`` document 
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
+from plumetrace.extras import require
 from plumetrace.policies.bayes.config import DELTA, NEG
+
+# numba is the [bayes] extra: without it the planner ends in one line naming it. No NumPy twin:
+# NumPy's SIMD exp/log and pairwise sums round differently from these scalar loops.
+numba = require("numba", extra="bayes", needed_by="the Bayesian planner (--policy bayes)")
 
 
 @numba.njit(cache=True, nogil=True)
