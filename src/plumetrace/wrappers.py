@@ -24,6 +24,8 @@ Options, each off by default (the inputs of the project's own learner, built the
   the policy's frame), all zero at an episode's first step (``a{i}.prev_action{m}``, last).
 
 Joint-Discrete actions are the env's own option (``gym.make(..., action_mode="joint")``).
+``FeatureParallel`` gives each PettingZoo drone the features of its observation plus a one-hot
+of its own index (``agent{i}``, last), so one shared policy can tell the drones apart.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import VectorWrapper
+from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 from plumetrace.envs.core import N_ACTIONS, OBS_PER_AGENT
 from plumetrace.envs.features import FeatureSpec, mark_visited, neighbour_visits
@@ -44,6 +47,7 @@ __all__ = [
     "FeatureMemory",
     "FeatureObservation",
     "FeatureObservationVector",
+    "FeatureParallel",
     "LearnerFeatures",
     "feature_space",
     "features",
@@ -170,7 +174,7 @@ class LearnerFeatures:
         """Raw joint observations (E, obs_size) -> features (E, size) float32 and the memory for
         the next step. ``first`` (E,) bool marks the rows that start an episode (and all rows do
         without a memory); ``actions`` (E, N) are the frame moves that led to ``raw`` (None: no
-        previous move, as at a first step)."""
+        previous move, as at a first step; -1: none for that drone)."""
         raw = np.asarray(raw, dtype=np.float64)
         n, spec, memory = self.n_agents, self.spec, memory or FeatureMemory()
         first = np.asarray(first, dtype=bool).reshape(len(raw))
@@ -197,7 +201,7 @@ class LearnerFeatures:
             onehot = np.zeros((len(raw), n, N_ACTIONS), np.float32)
             if actions is not None:
                 moves = np.asarray(actions, dtype=np.int64).reshape(len(raw), n)
-                rows, agents = np.nonzero(~first[:, None] & np.ones((1, n), bool))
+                rows, agents = np.nonzero(~first[:, None] & (moves >= 0))  # -1: that drone gave no move
                 onehot[rows, agents, moves[rows, agents]] = 1.0
             out = np.concatenate([out, onehot.reshape(len(raw), -1)], axis=1)
         return out, FeatureMemory(raw if spec.delta else None, visited)
@@ -356,3 +360,79 @@ class FeatureObservationVector(VectorWrapper):
         base.action_masks()  # refused before reset()
         per_drone = self.learner_features.frame_masks(base.core.action_mask(base.state))
         return np.stack([joint_mask(m) for m in per_drone]) if base.action_mode == "joint" else per_drone
+
+
+class FeatureParallel(BaseParallelWrapper):
+    """A plumetrace PettingZoo ParallelEnv whose drones observe the learner's features of their
+    observation (FeatureObservation's options) followed by a one-hot of their own index, for a
+    policy shared by every drone. Moves stay ``Discrete(6)`` per drone (in the wind frame with
+    that option); ``previous_action`` is every drone's last move, 0 for a drone that gave none."""
+
+    def __init__(
+        self,
+        env,
+        delta: bool = False,
+        visits: bool = False,
+        visit_reach: int = 1,
+        visit_global: bool = False,
+        wind_frame: bool = False,
+        previous_action: bool = False,
+    ):
+        super().__init__(env)
+        self.core = _task(env)
+        options = dict(zip(_OPTIONS, (delta, visits, visit_reach, visit_global, wind_frame, previous_action)))
+        self.learner_features = LearnerFeatures.from_core(self.core, **options)
+        self.feature_spec = self.learner_features.spec
+        n = self.core.n_agents
+        self.feature_names = self.learner_features.names + [f"agent{i}" for i in range(n)]
+        box = self.learner_features.space()
+        low, high = (
+            np.concatenate([box.low, np.zeros(n, np.float32)]),
+            np.concatenate([box.high, np.ones(n, np.float32)]),
+        )
+        self._index = {a: np.eye(n, dtype=np.float32)[i] for i, a in enumerate(env.possible_agents)}
+        self._spaces = {a: spaces.Box(low=low, high=high, dtype=np.float32) for a in env.possible_agents}
+        self._memory: dict = {}
+
+    def observation_space(self, agent):
+        if agent not in self._spaces:
+            return self.env.observation_space(agent)  # the env's own refusal
+        return self._spaces[agent]
+
+    def reset(self, seed=None, options=None):
+        obs, infos = self.env.reset(seed=seed, options=options)
+        self._memory = {}
+        return self._features(obs, None), self._infos(infos)
+
+    def step(self, actions):
+        moves, world = None, actions
+        frame = self.learner_features.frame
+        if isinstance(actions, dict) and (not frame.identity or self.learner_features.previous_action):
+            from plumetrace.envs.gym_env import _is_integer
+
+            given = {
+                a: (m.reshape(-1)[0] if isinstance(m, np.ndarray) and m.size == 1 else m) for a, m in actions.items()
+            }
+            legal = {a: int(m) for a, m in given.items() if _is_integer(m) and 0 <= m < N_ACTIONS}
+            moves = np.array([[legal.get(a, -1) for a in self.env.possible_agents]], dtype=np.int64)
+            if not frame.identity:  # a malformed move goes on as given: the env refuses it in its own words
+                world = {a: (int(frame.world_action[legal[a]]) if a in legal else m) for a, m in actions.items()}
+        obs, rewards, terminations, truncations, infos = self.env.step(world)
+        return self._features(obs, moves), rewards, terminations, truncations, self._infos(infos)
+
+    def _features(self, obs: dict, moves) -> dict:
+        out = {}
+        for agent, o in obs.items():
+            memory = self._memory.get(agent)
+            f, self._memory[agent] = self.learner_features(o[None], np.array([memory is None]), memory, moves)
+            out[agent] = np.concatenate([f[0], self._index[agent]])
+        return out
+
+    def _infos(self, infos: dict) -> dict:
+        if self.learner_features.frame.identity:
+            return infos
+        frame_masks = self.learner_features.frame_masks
+        return {
+            a: (dict(i, action_mask=frame_masks(i["action_mask"])) if "action_mask" in i else i)
+            for a, i in infos.items()
+        }

@@ -112,3 +112,37 @@ def test_the_vector_wrapper_matches_the_learner_across_autoresets(windy):
         want = np.clip(before + MOVES[frame.world_action[actions]], 0, np.asarray(base.core.grid_shape) - 1)
         assert np.array_equal(base.state.positions[moved], want[moved])
     assert envs.single_observation_space.contains(obs[0])
+
+
+def test_the_pettingzoo_features_wrapper_is_the_gymnasium_ones_plus_the_drones_index(windy):
+    from pettingzoo.test import parallel_api_test, parallel_seed_test
+
+    from plumetrace.envs.parallel_env import PlumeTraceParallelEnv
+    from plumetrace.wrappers import FeatureParallel
+
+    def make():
+        env = PlumeTraceParallelEnv(dataset=windy, max_steps=30, action_mask_in_info=True)
+        return FeatureParallel(env, previous_action=True, **OPTIONS)
+
+    parallel_api_test(make(), num_cycles=60)
+    parallel_seed_test(make)
+    par = make()
+    gym_env = FeatureObservation(
+        gym.make("plumetrace/PlumeTrace-v0", dataset=windy, max_steps=30, action_mask_in_info=True),
+        previous_action=True,
+        **OPTIONS,
+    )
+    assert par.feature_names == gym_env.feature_names + ["agent0", "agent1"]
+    obs, infos = par.reset(seed=5)
+    ref, ref_info = gym_env.reset(seed=5)
+    rng = np.random.default_rng(2)
+    while par.agents:
+        for i, agent in enumerate(["drone_0", "drone_1"]):
+            assert par.observation_space(agent).contains(obs[agent])
+            np.testing.assert_array_equal(obs[agent][:-2], ref)  # the same features, in the same frame
+            assert obs[agent][-2:].tolist() == [float(i == 0), float(i == 1)]
+            np.testing.assert_array_equal(infos[agent]["action_mask"], ref_info["action_mask"][i])
+        action = rng.integers(6, size=2)
+        obs, _, _, _, infos = par.step({"drone_0": action[0], "drone_1": int(action[1])})
+        ref, _, terminated, truncated, ref_info = gym_env.step(action)
+    assert terminated or truncated
