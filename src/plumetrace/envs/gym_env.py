@@ -263,7 +263,18 @@ class PlumeTraceEnv(gym.Env):
                 return text
             print(text, end="")
             return None
-        return draw.frame_rgb(field, cells, found, state.positions[0], self._seen)
+        return draw.frame_rgb(
+            field,
+            cells,
+            found,
+            state.positions[0],
+            self._seen,
+            wind_direction=self.core.dataset.config.wind_direction,
+            readings=state.readings[0],
+            alive=None if state.alive is None else state.alive[0],
+            step=self.episode.steps,
+            label=f"MAP {self.map_id}",
+        )
 
 
 def action_moves(action, n_agents: int, action_mode: str) -> list[int]:

@@ -191,7 +191,18 @@ class PlumeTraceParallelEnv(ParallelEnv):
                 return text
             print(text, end="")
             return None
-        return draw.frame_rgb(field, cells, s.found[0], s.positions[0], self._seen)
+        return draw.frame_rgb(
+            field,
+            cells,
+            s.found[0],
+            s.positions[0],
+            self._seen,
+            wind_direction=self.core.dataset.config.wind_direction,
+            readings=s.readings[0],
+            alive=None if s.alive is None else s.alive[0],
+            step=int(s.steps[0]),
+            label=f"MAP {int(self.core.map_ids[s.map_index[0]])}",
+        )
 
     def close(self) -> None:
         pass

@@ -1,10 +1,12 @@
 """Drawing the task: a text grid ("ansi", "human"), a fast NumPy frame ("rgb_array") and a 3-D
 matplotlib view (``scene_rgb``, for figures).
 
-The shells' ``render()`` use ``ansi_view`` and ``frame_rgb`` (a top and a side view drawn with
-NumPy alone, about a millisecond a frame, so RecordVideo keeps up with long episodes);
-``plumetrace.reports.trajectory`` uses the matplotlib helpers. Matplotlib is used through its
-object API with the Agg canvas only (no pyplot, no global state, no display).
+The shells' ``render()`` use ``ansi_view`` and ``frame_rgb`` (a top view above a side view and a
+panel with the step, the sources found, a wind compass and each drone's reading, drawn with NumPy
+alone, so RecordVideo keeps up with long episodes); ``plumetrace.reports`` uses the matplotlib
+helpers, and every figure and frame takes drone i's colour from ``agent_rgb``/``agent_colour``.
+Matplotlib is used through its object API with the Agg canvas only (no pyplot, no global state,
+no display).
 """
 
 from __future__ import annotations
@@ -12,20 +14,39 @@ from __future__ import annotations
 import numpy as np
 
 SHADES = " .:-=+*#%@"
-AGENT_COLOURS = (
-    "tab:blue",
-    "tab:orange",
-    "tab:green",
-    "tab:purple",
-    "tab:brown",
-    "tab:pink",
-    "tab:olive",
-    "tab:cyan",
-    "tab:gray",
-    "tab:red",
+AGENT_RGB = np.array(  # matplotlib's tab10 with red last: red marks the sources
+    [
+        (31, 119, 180),
+        (255, 127, 14),
+        (44, 160, 44),
+        (148, 103, 189),
+        (140, 86, 75),
+        (227, 119, 194),
+        (188, 189, 34),
+        (23, 190, 207),
+        (127, 127, 127),
+        (214, 39, 40),
+    ],
+    dtype=np.uint8,
 )
+"""The one drone palette: drone i has colour i (mod 10) in every figure and frame."""
 PLUME_FLOOR = 1e-4
 """Cells below this fraction of the map's maximum are left out of the plume scatter."""
+
+
+def agent_rgb(agent: int) -> np.ndarray:
+    """Drone ``agent``'s colour as (3,) uint8, for NumPy frames."""
+    return AGENT_RGB[int(agent) % len(AGENT_RGB)]
+
+
+def agent_colour(agent: int) -> str:
+    """Drone ``agent``'s colour as a matplotlib colour ("#rrggbb"), the same as agent_rgb."""
+    return "#" + "".join(f"{int(v):02x}" for v in agent_rgb(agent))
+
+
+def wind_label(wind_direction: float) -> str:
+    """How figures name the wind: the heading it blows towards, degrees counter-clockwise from +x."""
+    return f"wind towards {float(wind_direction) % 360:g}\N{DEGREE SIGN}"
 
 
 def ansi_view(
@@ -53,35 +74,158 @@ def ansi_view(
     return "\n".join(([header] if header else []) + body + [agents]) + "\n"
 
 
-AGENT_RGB = np.array(
-    [
-        (31, 119, 180),
-        (255, 127, 14),
-        (44, 160, 44),
-        (148, 103, 189),
-        (140, 86, 75),
-        (227, 119, 194),
-        (188, 189, 34),
-        (23, 190, 207),
-        (127, 127, 127),
-        (214, 39, 40),
-    ],
-    dtype=np.uint8,
-)
 _RAMP = np.array([(18, 18, 36), (33, 102, 140), (94, 201, 98), (253, 231, 37)], dtype=np.float64)
+DECADES = 6
+"""The frame's plume shading spans this many decades below the map's peak."""
+PANEL_RGB = (18, 18, 36)  # the ramp's low end, so the info panel reads as part of the map
+TEXT_RGB = (235, 235, 235)
+DIM_RGB = (150, 150, 175)
+FOUND_RGB = (40, 200, 60)
+UNFOUND_RGB = (230, 30, 30)
+PANEL_WIDTH = 216
+"""Pixels of the info panel beside the views (24 characters of the frame's font)."""
+_FONT_ROWS = {  # 3 x 5 pixel glyphs, row by row: enough for the panel's upper-case text and numbers
+    "0": "111 101 101 101 111", "1": "010 110 010 010 111", "2": "111 001 111 100 111",
+    "3": "111 001 111 001 111", "4": "101 101 111 001 001", "5": "111 100 111 001 111",
+    "6": "111 100 111 101 111", "7": "111 001 001 010 010", "8": "111 101 111 101 111",
+    "9": "111 101 111 001 111", "A": "010 101 111 101 101", "B": "110 101 110 101 110",
+    "C": "011 100 100 100 011", "D": "110 101 101 101 110", "E": "111 100 110 100 111",
+    "F": "111 100 110 100 100", "G": "011 100 101 101 011", "H": "101 101 111 101 101",
+    "I": "111 010 010 010 111", "J": "001 001 001 101 010", "K": "101 101 110 101 101",
+    "L": "100 100 100 100 111", "M": "101 111 111 101 101", "N": "110 101 101 101 101",
+    "O": "010 101 101 101 010", "P": "110 101 110 100 100", "Q": "010 101 101 110 011",
+    "R": "110 101 110 101 101", "S": "011 100 010 001 110", "T": "111 010 010 010 010",
+    "U": "101 101 101 101 111", "V": "101 101 101 101 010", "W": "101 101 111 111 101",
+    "X": "101 101 010 101 101", "Y": "101 101 010 010 010", "Z": "111 001 010 100 111",
+    ".": "000 000 000 000 010", "-": "000 000 111 000 000", "+": "000 010 111 010 000",
+    "/": "001 001 010 100 100", ":": "000 010 000 010 000", "=": "000 111 000 111 000",
+    "(": "010 100 100 100 010", ")": "010 001 001 001 010", " ": "000 000 000 000 000",
+}  # fmt: skip
+_FONT = {ch: np.array([[c == "1" for c in row] for row in rows.split()]) for ch, rows in _FONT_ROWS.items()}
+_SCALE = 2  # font pixels per glyph pixel
+_LINE = 7 * _SCALE  # a text line's height, spacing included
+COMPASS_TOP, COMPASS_SIZE = 8 + 3 * _LINE + 2, 120
+"""Where the wind compass sits in the panel: its top row and its side in pixels (left edge at 8)."""
 
 
 def _shade(view: np.ndarray) -> np.ndarray:
-    """(a, b) concentrations -> (a, b, 3) uint8 on a log scale over six decades below the peak."""
+    """(a, b) concentrations -> (a, b, 3) uint8 on a log scale over DECADES decades below the peak."""
     peak = view.max()
     level = np.zeros(view.shape)
     if peak > 0:
         with np.errstate(divide="ignore"):
-            level = np.clip((np.log10(np.where(view > 0, view / peak, 1e-300)) + 6.0) / 6.0, 0.0, 1.0)
+            level = np.clip((np.log10(np.where(view > 0, view / peak, 1e-300)) + DECADES) / DECADES, 0.0, 1.0)
+    return _ramp(level)
+
+
+def _ramp(level: np.ndarray) -> np.ndarray:
+    """Levels in 0..1 -> uint8 colours of the plume ramp."""
     pos = level * (len(_RAMP) - 1)
     lo = np.minimum(pos.astype(np.int64), len(_RAMP) - 2)
     t = (pos - lo)[..., None]
     return (_RAMP[lo] * (1 - t) + _RAMP[lo + 1] * t).astype(np.uint8)
+
+
+def _text(img: np.ndarray, row: int, col: int, text: str, colour=TEXT_RGB) -> None:
+    """Write ``text`` (upper-cased; unknown characters as blanks) with its top-left at (row, col), clipped."""
+    glyphs = [_FONT.get(ch, _FONT[" "]) for ch in text.upper()]
+    if not glyphs:
+        return
+    spacer = np.zeros((5, 1), dtype=bool)
+    bits = np.hstack([part for g in glyphs for part in (g, spacer)]).repeat(_SCALE, 0).repeat(_SCALE, 1)
+    h, w = min(bits.shape[0], img.shape[0] - row), min(bits.shape[1], img.shape[1] - col)
+    if h > 0 and w > 0:
+        img[row : row + h, col : col + w][bits[:h, :w]] = colour
+
+
+def _line(img: np.ndarray, start, end, colour, width: int = 2) -> None:
+    """A straight line of ``width`` pixels between two (row, col) points, clipped to the image."""
+    n = int(max(abs(end[0] - start[0]), abs(end[1] - start[1]))) * 2 + 2
+    _dots(img, np.linspace(start[0], end[0], n), np.linspace(start[1], end[1], n), colour, width)
+
+
+def _dots(img: np.ndarray, rows, cols, colour, width: int) -> None:
+    """Squares of ``width`` pixels centred on the points (rows, cols), clipped to the image."""
+    rows, cols = np.rint(rows).astype(np.int64), np.rint(cols).astype(np.int64)
+    for dr in range(-(width // 2), width - width // 2):
+        for dc in range(-(width // 2), width - width // 2):
+            r, c = rows + dr, cols + dc
+            keep = (r >= 0) & (r < img.shape[0]) & (c >= 0) & (c < img.shape[1])
+            img[r[keep], c[keep]] = colour
+
+
+def _compass(img: np.ndarray, top: int, left: int, size: int, wind_direction: float) -> None:
+    """A ring with a tick and "+X" at heading 0 and an arrow along the wind heading, drawn in the
+    views' orientation (x right, y up): ``size`` pixels square, its top-left at (top, left)."""
+    radius = size / 2 - 2
+    centre = (top + size / 2, left + size / 2)
+    angles = np.linspace(0, 2 * np.pi, int(8 * radius) + 8)
+    _dots(img, centre[0] - radius * np.sin(angles), centre[1] + radius * np.cos(angles), DIM_RGB, 1)
+    _line(img, (centre[0], centre[1] + radius - 6), (centre[0], centre[1] + radius + 1), DIM_RGB)
+    _text(img, int(centre[0]) - 5 * _SCALE // 2, int(centre[1] + radius) + 6, "+X", DIM_RGB)
+    theta = np.deg2rad(wind_direction)
+    ahead = np.array([-np.sin(theta), np.cos(theta)])  # rows grow downwards: y up is -row
+    tip = np.array(centre) + 0.75 * radius * ahead
+    _line(img, np.array(centre) - 0.75 * radius * ahead, tip, TEXT_RGB, width=3)
+    for side in (-1, 1):
+        back = theta + np.pi + side * np.deg2rad(28)
+        _line(img, tip, tip + 0.4 * radius * np.array([-np.sin(back), np.cos(back)]), TEXT_RGB, width=3)
+
+
+def _info_panel(height: int, n_agents: int, found, wind_direction: float, readings, alive, step, label) -> np.ndarray:
+    """The panel beside the views: what the frame is (label, step, sources found), the wind as a
+    compass, each drone's colour, reading and state, and the plume colour scale filling the rest."""
+    img = np.empty((height, PANEL_WIDTH, 3), dtype=np.uint8)
+    img[:] = PANEL_RGB
+    pad = 8
+    found = np.asarray(found, dtype=bool)
+    row = pad
+    _text(img, row, pad, (f"{label}  " if label else "") + f"STEP {'-' if step is None else int(step)}")
+    row += _LINE
+    _text(img, row, pad, f"SOURCES FOUND {int(found.sum())}/{len(found)}")
+    for n, f in enumerate(found):  # one square per source, in the crosses' colours
+        c = pad + n * 14
+        img[row + _LINE : row + _LINE + 10, c : c + 10] = FOUND_RGB if f else UNFOUND_RGB
+    row = COMPASS_TOP
+    _compass(img, row, pad, COMPASS_SIZE, wind_direction)
+    row += COMPASS_SIZE + 4
+    _text(img, row, pad, f"WIND TO {float(wind_direction) % 360:g} DEG FROM +X")
+    row += _LINE + 6
+    _text(img, row, pad, "DRONE  READING", DIM_RGB)
+    row += _LINE
+    for agent in range(n_agents):
+        img[row - 1 : row + 11, pad : pad + 12] = (255, 255, 255)
+        img[row : row + 10, pad + 1 : pad + 11] = agent_rgb(agent)
+        value = "-" if readings is None else f"{float(np.asarray(readings)[agent]):.2E}"
+        state = "" if alive is None or bool(np.asarray(alive)[agent]) else "  DOWN"
+        _text(img, row, pad + 18, f"{agent} {value}{state}")
+        row += _LINE
+    row += 4
+    _text(img, row, pad, "TOP X-Y  SIDE X-Z", DIM_RGB)
+    row += _LINE + 4
+    _text(img, row, pad, f"LOG C  PEAK TO -{DECADES}", DIM_RGB)
+    row += _LINE
+    bar = height - pad - row  # the colour scale takes what is left, so the panel has no blank end
+    if bar >= 2:
+        img[row : row + bar, pad : pad + 40] = _ramp(np.linspace(1.0, 0.0, bar))[:, None]
+        for decade in range(DECADES + 1):
+            r = row + int(round(decade / DECADES * (bar - 1)))
+            _line(img, (r, pad + 40), (r, pad + 48), DIM_RGB, width=1)
+            _text(img, min(max(r - 5, row), row + bar - 10), pad + 52, "PEAK" if decade == 0 else f"-{decade}")
+    return img
+
+
+def frame_size(grid_shape, n_agents: int, cell_px: int | None = None) -> tuple[int, int, int]:
+    """(cell pixels, frame height, frame width) of frame_rgb for a grid and swarm: fixed for an env."""
+    nx, ny, nz = (int(n) for n in grid_shape)
+    px = cell_px or int(max(4, min(24, 384 // max(nx, ny, nz))))
+    gap = max(2, px // 2)
+    # the panel's text and a colour scale of at least 40 pixels need this height; small grids grow
+    need = COMPASS_TOP + COMPASS_SIZE + 4 + 2 * _LINE + 6 + n_agents * _LINE + 4 + 2 * _LINE + 4 + 40 + 8
+    if cell_px is None and (ny + nz) * px + gap < need:
+        px = -(-(need - gap) // (ny + nz))
+        gap = max(2, px // 2)
+    return px, (ny + nz) * px + gap, nx * px + gap + PANEL_WIDTH
 
 
 def frame_rgb(
@@ -91,18 +235,28 @@ def frame_rgb(
     positions: np.ndarray,
     visited: np.ndarray | None = None,
     cell_px: int | None = None,
+    *,
+    wind_direction: float = 0.0,
+    readings=None,
+    alive=None,
+    step: int | None = None,
+    label: str = "",
 ) -> np.ndarray:
-    """One frame (H, W, 3) uint8 drawn with NumPy: left the top view (x right, y up; the plume
-    as each column's largest concentration), right the side view (x right, z up; each row's
-    largest across y). ``visited`` (N, nx * ny * nz) bool, the cells each drone has been on, as
-    small dots in its colour; drones (``positions``, (N, 3)) as squares with a white rim; sources
-    as crosses (red until found, then green). The cost does not grow with the episode's length."""
+    """One frame (H, W, 3) uint8 drawn with NumPy: left the top view (x right, y up; the plume as
+    each column's largest concentration) above the side view (x right, z up; each row's largest
+    across y), sharing their x columns; right a panel with ``label``, the ``step``, the sources
+    found, a wind compass (``wind_direction``, degrees from +x), each drone's colour, reading
+    (``readings``, (N,)) and whether it is down (``alive``, (N,) bool), and the colour scale.
+    ``visited`` (N, nx * ny * nz) bool, the cells each drone has been on, as small dots in its
+    colour; drones (``positions``, (N, 3)) as squares with a white rim; sources as crosses (red
+    until found, then green). The shape depends on the grid and the swarm's size only (frame_size),
+    and the cost does not grow with the episode's length."""
     nx, ny, nz = field.shape
     positions = np.asarray(positions).reshape(-1, 3)
-    px = cell_px or int(max(4, min(24, 384 // max(nx, ny, nz))))
+    px, height, _ = frame_size(field.shape, len(positions), cell_px)
     dot = max(1, px // 4)
     seen = None if visited is None else np.asarray(visited, dtype=bool).reshape(-1, nx, ny, nz)
-    panels = []
+    views = []
     for axis, b in ((2, ny), (1, nz)):
         view = _shade(field.max(axis=axis))  # (nx, ny|nz, 3)
         img = np.repeat(np.repeat(view.transpose(1, 0, 2)[::-1], px, axis=0), px, axis=1).copy()
@@ -123,23 +277,23 @@ def frame_rgb(
                     for dc in range(dot):
                         if dr or dc:
                             grid[lo + dr :: px, lo + dc :: px] |= mask
-                img[grid] = AGENT_RGB[agent % len(AGENT_RGB)]
+                img[grid] = agent_rgb(agent)
         for (i, j, k), f in zip(np.asarray(source_cells), np.asarray(found, dtype=bool)):
             cell = (i, j) if axis == 2 else (i, k)
             r0, c0 = (b - 1 - cell[1]) * px, cell[0] * px
-            colour = (40, 200, 60) if f else (230, 30, 30)
+            colour = FOUND_RGB if f else UNFOUND_RGB
             idx = np.arange(px)
             img[r0 + idx, c0 + idx] = colour
             img[r0 + idx, c0 + px - 1 - idx] = colour
         for agent, cell in enumerate(positions):
             i, j = int(cell[cols[0]]), int(cell[cols[1]])
             box(i, j, max(2, px - 2), (255, 255, 255))
-            box(i, j, max(1, px - 4), AGENT_RGB[agent % len(AGENT_RGB)])
-        panels.append(img)
-    height = max(p.shape[0] for p in panels)
-    gap = np.full((height, max(2, px // 2), 3), 255, dtype=np.uint8)
-    padded = [np.vstack([p, np.full((height - p.shape[0], p.shape[1], 3), 255, dtype=np.uint8)]) for p in panels]
-    return np.ascontiguousarray(np.hstack([padded[0], gap, padded[1]]))
+            box(i, j, max(1, px - 4), agent_rgb(agent))
+        views.append(img)
+    gap = height - views[0].shape[0] - views[1].shape[0]
+    left = np.vstack([views[0], np.full((gap, nx * px, 3), 255, dtype=np.uint8), views[1]])
+    panel = _info_panel(height, len(positions), found, wind_direction, readings, alive, step, label)
+    return np.ascontiguousarray(np.hstack([left, np.full((height, gap, 3), 255, dtype=np.uint8), panel]))
 
 
 def new_axes(figsize=(6.4, 4.8), dpi=100):
@@ -189,7 +343,7 @@ def draw_paths(ax, paths: np.ndarray, cell_size: float = 1.0, colour_by: str = "
     n_steps, n_agents, _ = paths.shape
     for a in range(n_agents):
         p = paths[:, a]
-        colour = AGENT_COLOURS[a % len(AGENT_COLOURS)]
+        colour = agent_colour(a)
         if colour_by == "time" and n_steps > 1:
             ax.scatter(*p.T, c=np.arange(n_steps), cmap="plasma", s=10, depthshade=False)
             ax.plot(*p.T, color="gray", linewidth=0.6, alpha=0.6)

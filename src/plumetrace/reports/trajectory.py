@@ -200,8 +200,7 @@ def trajectory_animation(
     n_steps, n_agents, _ = paths.shape
     frames = np.unique(np.linspace(0, n_steps - 1, min(n_steps, max_frames)).round().astype(np.int64))
     lines = [
-        ax.plot([], [], [], color=draw.AGENT_COLOURS[a % len(draw.AGENT_COLOURS)], linewidth=1.5, label=f"drone {a}")[0]
-        for a in range(n_agents)
+        ax.plot([], [], [], color=draw.agent_colour(a), linewidth=1.5, label=f"drone {a}")[0] for a in range(n_agents)
     ]
     heads = [
         ax.plot([], [], [], marker="^", markersize=8, color=line.get_color(), markeredgecolor="black")[0]
