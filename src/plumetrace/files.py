@@ -6,9 +6,26 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+from contextlib import contextmanager
 from pathlib import Path
 
 from plumetrace.errors import PlumetraceError, check
+
+STOP_SIGNALS = ("SIGINT", "SIGTERM")
+
+
+@contextmanager
+def held_signals():
+    """Hold SIGINT and SIGTERM back while the block runs (they are delivered when it ends): for the
+    steps that must not be cut in two, such as renaming a set of files or stopping workers."""
+    import signal
+
+    stop = {getattr(signal, name) for name in STOP_SIGNALS}
+    before = signal.pthread_sigmask(signal.SIG_BLOCK, stop)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, before)
 
 
 def _umask() -> int:
@@ -86,33 +103,48 @@ def atomic_write(path: str | Path, write, suffix: str = ".tmp") -> None:
             os.remove(tmp)
 
 
-def write_text_set(files: dict, remove=()) -> None:
-    """Write several text files as one set: every file goes to a temporary name first (a failure
-    there leaves the old set untouched), then all are renamed, the first key of ``files`` last, and
-    the paths in ``remove`` (files of an older set that this one lacks) are deleted before that
-    last rename. So the first file (a result's JSON) is new only once all the others are."""
-    items = [(Path(p), text) for p, text in files.items()]
+def write_set(files: dict, remove=()) -> None:
+    """Write several files as one set: ``files`` maps each path to ``write(tmp_path)``, and every
+    file goes to a temporary name first (a failure or an interrupt there leaves the old set
+    untouched), then all are renamed, the first key of ``files`` last, and the paths in ``remove``
+    (files of an older set that this one lacks) are deleted before that last rename. So the first
+    file (a result's JSON, an episode's record) is new only once all the others are. A temporary
+    name ends in its file's own extension (for writers that pick a format by it)."""
+    items = [(Path(p), write) for p, write in files.items()]
     temps: list[tuple[str, Path]] = []
     try:
-        for path, text in items:
+        for path, write in items:
             check(not path.is_dir(), f"cannot write {str(path)!r}: it is a directory")
             path.parent.mkdir(parents=True, exist_ok=True)
-            remove_orphans(path)
-            tmp = _temporary(path, ".tmp")
+            suffix = path.suffix or ".tmp"
+            remove_orphans(path, suffix)
+            remove_orphans(path)  # the earlier naming, which ended in .tmp
+            tmp = _temporary(path, suffix)
             temps.append((tmp, path))
-            Path(tmp).write_text(text, encoding="utf-8")
+            write(tmp)
             os.chmod(tmp, 0o666 & ~_umask())
-        for tmp, path in temps[1:]:
-            os.replace(tmp, path)
-        for stale in remove:
-            Path(stale).unlink(missing_ok=True)
-        os.replace(*temps[0])
+        with held_signals():  # an interrupt lands before or after the renames, never between them
+            for tmp, path in temps[1:]:
+                os.replace(tmp, path)
+            for stale in remove:
+                Path(stale).unlink(missing_ok=True)
+            os.replace(*temps[0])
     except OSError as exc:
-        raise PlumetraceError(f"cannot write {str(exc.filename or items[0][0])!r}: {exc.strerror or exc}") from None
+        named = dict(temps).get(exc.filename, exc.filename) or (temps[-1][1] if temps else items[0][0])
+        raise PlumetraceError(f"cannot write {str(named)!r}: {exc.strerror or exc}") from None
     finally:
         for tmp, _ in temps:
             if os.path.exists(tmp):
                 os.remove(tmp)
+
+
+def write_text_set(files: dict, remove=()) -> None:
+    """Write several UTF-8 text files (path -> text) as one set (``write_set``)."""
+    write_set({path: _text_writer(text) for path, text in files.items()}, remove=remove)
+
+
+def _text_writer(text: str):
+    return lambda tmp: Path(tmp).write_text(text, encoding="utf-8")
 
 
 def write_text(path: str | Path, text: str) -> Path:

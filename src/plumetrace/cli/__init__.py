@@ -57,13 +57,23 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _sigterm_as_sigint():
-    """SIGTERM (a job scheduler's stop, `kill`) is handled as SIGINT (Ctrl-C) is: the signal is
-    passed on as SIGINT, so whatever handles Ctrl-C at that moment (a trainer's checkpoint on
-    interrupt, or Python's KeyboardInterrupt) handles it. Returns the previous handler (None when
-    signals cannot be handled here, e.g. off the main thread)."""
+    """SIGTERM (a job scheduler's stop, `kill`) is handled as SIGINT (Ctrl-C) is: whatever handles
+    Ctrl-C at that moment (a trainer's checkpoint on interrupt, Tune's stop, or Python's
+    KeyboardInterrupt) handles it. The handler is called here, not sent as SIGINT: a command
+    started in the background by a script inherits SIGINT ignored, and would drop it. Returns the
+    previous handler (None when signals cannot be handled here, e.g. off the main thread)."""
     import signal
     import threading
 
     if threading.current_thread() is not threading.main_thread():
         return None
-    return signal.signal(signal.SIGTERM, lambda signum, frame: os.kill(os.getpid(), signal.SIGINT))
+    return signal.signal(signal.SIGTERM, _on_sigterm)
+
+
+def _on_sigterm(signum, frame):
+    import signal
+
+    handler = signal.getsignal(signal.SIGINT)
+    if callable(handler):
+        return handler(signal.SIGINT, frame)
+    raise KeyboardInterrupt  # SIGINT ignored or default: stop as Ctrl-C would in a foreground run

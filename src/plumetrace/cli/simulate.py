@@ -54,9 +54,11 @@ def scenario_from(args):
 
 
 def simulate(args) -> dict[str, Path]:
-    """Run the episode and write trajectory.png, trajectory.gif (belief.png) and episode.json to args.out."""
+    """Run the episode and write trajectory.png, trajectory.gif (belief.png) and episode.json to
+    args.out, as one set (files.write_set): an interrupted or failed write leaves the previous
+    run's set as it was, and episode.json is new only once the figures are."""
     from plumetrace.evaluation.simulate import one_episode_suite, simulate_episode
-    from plumetrace.files import write_text
+    from plumetrace.files import write_set
     from plumetrace.reports.trajectory import trajectory_animation, trajectory_figure
 
     check_writable_folder("simulate", args.out)
@@ -73,16 +75,23 @@ def simulate(args) -> dict[str, Path]:
         f"in {int(results.steps[0])} steps (oracle {int(results.oracle_steps[0])})"
     )
     paths = {
-        "figure": trajectory_figure(dataset, map_id, path, found, out=out / "trajectory.png", title=title),
-        "animation": trajectory_animation(dataset, map_id, path, found, out=out / "trajectory.gif"),
+        "episode": out / "episode.json",
+        "figure": out / "trajectory.png",
+        "animation": out / "trajectory.gif",
+        "belief": out / "belief.png",
+    }
+    writers = {
+        paths["episode"]: lambda tmp: Path(tmp).write_text(json.dumps(episode.record) + "\n", encoding="utf-8"),
+        paths["figure"]: lambda tmp: trajectory_figure(dataset, map_id, path, found, out=tmp, title=title),
+        paths["animation"]: lambda tmp: trajectory_animation(dataset, map_id, path, found, out=tmp),
     }
     if getattr(policy, "belief_history", None):
         from plumetrace.reports.belief import belief_figure
 
-        paths["belief"] = belief_figure(dataset, map_id, path, policy.belief_history, out=out / "belief.png")
-    paths["episode"] = out / "episode.json"
-    write_text(paths["episode"], json.dumps(episode.record) + "\n")
-    return paths
+        writers[paths["belief"]] = lambda tmp: belief_figure(dataset, map_id, path, policy.belief_history, out=tmp)
+    stale = [] if paths["belief"] in writers else [paths.pop("belief")]  # an earlier planner run's belief
+    write_set(writers, remove=stale)
+    return {kind: paths[kind] for kind in ("figure", "animation", "belief", "episode") if kind in paths}
 
 
 def run(args) -> int:

@@ -228,13 +228,31 @@ def _batches(policy, core, suite, batches, record_paths, workers, salt=None):
         return
     import multiprocessing
 
+    from plumetrace.files import held_signals
+
     global _FORKED
     _FORKED = (policy, core, suite, record_paths, salt)
+    pool = None
     try:
-        with multiprocessing.get_context("fork").Pool(min(workers, len(batches))) as pool:
-            yield from pool.imap_unordered(_forked_batch, batches)
+        with held_signals():  # a worker forked now gets the stop signals only once its handlers are reset
+            pool = multiprocessing.get_context("fork").Pool(min(workers, len(batches)), initializer=_quiet_worker)
+        yield from pool.imap_unordered(_forked_batch, batches)
     finally:
+        if pool is not None:
+            with held_signals():  # a second signal must not cut the clean-up short and leave workers
+                pool.terminate()  # SIGTERM ends each worker at once (its default action)
         _FORKED = None
+
+
+def _quiet_worker() -> None:
+    """A forked worker drops the parent's handlers: SIGTERM (the pool's terminate) ends it at once,
+    and SIGINT (Ctrl-C reaches the whole process group) is left to the parent, which stops the
+    workers; so a worker never prints a KeyboardInterrupt traceback nor blocks the pool's stop."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})
 
 
 def _run_batch(

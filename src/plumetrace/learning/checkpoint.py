@@ -24,7 +24,19 @@ VERSION = 1
 
 def save_data(obj, path: Path) -> Path:
     """Write ``obj`` (plain data) to ``path`` with torch.save, atomically."""
-    atomic_write(Path(path), lambda tmp: torch.save(obj, tmp))
+
+    def write(tmp: str) -> None:
+        # through a Python file: a failed write (a full disk) is then an OSError with its errno,
+        # which atomic_write reports in one line; given a path, torch raises an opaque RuntimeError
+        with open(tmp, "wb") as f:
+            try:
+                torch.save(obj, f)
+            except RuntimeError as exc:  # torch's archive closing over a failed write: the write's error
+                if isinstance(exc.__context__, OSError):
+                    raise exc.__context__ from None
+                raise
+
+    atomic_write(Path(path), write)
     return Path(path)
 
 

@@ -117,9 +117,12 @@ class RunFolder:
         if new:
             writer.writeheader()
         writer.writerow({k: _csv(row.get(k)) for k in COLUMNS})
-        with open(path, "w" if new else "a", newline="") as f:
-            f.write(buffer.getvalue())
-            f.flush()
+        try:
+            with open(path, "w" if new else "a", newline="") as f:
+                f.write(buffer.getvalue())
+                f.flush()
+        except OSError as exc:  # a full disk: one line (a resume rewrites the rows from the checkpoint)
+            raise PlumetraceError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from None
         if self.writer is not None:
             for k, v in row.items():
                 if "/" in k and v is not None and not (isinstance(v, float) and math.isnan(v)):
