@@ -21,17 +21,24 @@ gets the whole (E, obs_size) batch and returns (E, N) or (E,). An SB3 model alwa
 with its recurrent state and ``episode_start`` (so RecurrentPPO works), ``deterministic`` as given,
 and, when its ``predict`` takes ``action_masks`` (sb3-contrib's MaskablePPO), the moves that stay
 on the grid.
+
+A model trained behind other wrappers (``FrameStackObservation``, ``TimeAwareObservation``,
+SB3's ``VecNormalize``, ...) scores through the same wrappers with ``env_fn``: ``env_fn(env)``
+gets a ``SuiteReplayEnv`` (evaluation.replay: the suite's exact episodes, in order) and returns
+the env the policy is to see — a Gymnasium wrapper stack around it, or an SB3 VecEnv of one env
+built on it (``VecNormalize.load(stats, DummyVecEnv([lambda: FeatureObservation(env)]))``). The
+scores are the replay env's own record of each episode, so they equal the runner's for the same
+policy. Without ``env_fn``, a model whose env carries a wrapper this module cannot apply is
+refused in one line naming it, rather than scored on the wrong observations.
 """
 
 from __future__ import annotations
-
-from pathlib import Path
 
 import numpy as np
 
 from plumetrace.envs.core import N_ACTIONS, OBS_PER_AGENT
 from plumetrace.envs.features import FeatureSpec, action_masks
-from plumetrace.errors import check
+from plumetrace.errors import PlumetraceError, check
 from plumetrace.policies.base import TaskInfo
 
 OBSERVATIONS = ("auto", "raw", "features", "features+delta")
@@ -61,6 +68,13 @@ class ExternalPolicy:
             "features": FeatureSpec(found_count=found),
             "features+delta": FeatureSpec(found_count=found, delta=True),
         }
+        if self.model:
+            unapplied = unapplied_wrappers(policy)
+            check(
+                not unapplied,
+                f"the model was trained behind {', '.join(unapplied)}, which evaluate_policy does not apply to the "
+                "suite's observations; score it through the same wrappers with env_fn= (plumetrace.evaluation.replay)",
+            )
         if observation == "auto":
             observation = self._detect() if self.model else "raw"
         self.observation = observation
@@ -94,7 +108,8 @@ class ExternalPolicy:
         check(
             tuple(shape) in sizes,
             f"the model's observation space has shape {tuple(shape)}; this suite's raw observation has "
-            f"{self.raw_size} values and its features {plain} (or {delta} with delta)",
+            f"{self.raw_size} values and its features {plain} (or {delta} with delta); a model trained behind "
+            "other wrappers (FrameStackObservation, TimeAwareObservation, ...) scores through them with env_fn=",
         )
         return sizes[tuple(shape)]
 
@@ -127,7 +142,7 @@ class ExternalPolicy:
         elif self.batched:
             actions = self.policy(obs)
         else:
-            actions = [self.policy(row) for row in obs]
+            actions = one_shape([self.policy(row) for row in obs], self.n_agents)
         return self._moves(actions, len(obs)), memory
 
     def _observe(self, observation, memory, episode_start):
@@ -142,7 +157,7 @@ class ExternalPolicy:
     def _moves(self, actions, n_rows: int) -> np.ndarray:
         """(E, N) int64 moves from (E, N) moves or (E,) joint actions."""
         n = self.n_agents
-        a = np.asarray(actions)
+        a = batch_array(actions, n_rows, n)
         check(
             a.dtype.kind in "iu",
             f"the policy returned {a.dtype} actions ({a.reshape(-1)[:4].tolist()}...); actions must be integers",
@@ -167,6 +182,74 @@ class ExternalPolicy:
         return (joint[:, None] // N_ACTIONS ** np.arange(n)[None, :]) % N_ACTIONS
 
 
+def one_shape(actions: list, n_agents: int) -> np.ndarray:
+    """The per-observation answers of a callable as one array; answers of different shapes are
+    refused with the first odd one (NumPy would only say 'inhomogeneous')."""
+    shapes = []
+    for i, action in enumerate(actions):
+        try:
+            shapes.append(np.shape(action))
+        except ValueError:
+            raise PlumetraceError(
+                f"the policy returned a ragged action {action!r} for observation {i}; expected shape ({n_agents},) "
+                "(moves) or () (a joint action)"
+            ) from None
+        if shapes[-1] != shapes[0]:
+            raise PlumetraceError(
+                f"the policy returned an action of shape {shapes[-1]} for observation {i} but {shapes[0]} for "
+                f"observation 0; every action must have the same shape: ({n_agents},) moves or () a joint action"
+            )
+    return np.asarray(actions)
+
+
+def batch_array(actions, n_rows: int, n_agents: int) -> np.ndarray:
+    """A batched answer as an array; a ragged one is refused naming the shapes seen."""
+    try:
+        return np.asarray(actions)
+    except ValueError:
+        shapes = [np.shape(a) if not isinstance(a, (list, tuple)) else (len(a),) for a in actions]
+        odd = next(s for s in shapes if s != shapes[0])
+        raise PlumetraceError(
+            f"the policy returned a batch of actions of different shapes ({shapes[0]} and {odd}); expected "
+            f"({n_rows}, {n_agents}) moves or ({n_rows},) joint actions"
+        ) from None
+
+
+_PASSIVE_VEC = ("VecMonitor",)  # SB3 VecEnv wrappers that leave observations and actions alone
+
+
+def unapplied_wrappers(model) -> list[str]:
+    """Names of the wrappers between an SB3-style model and its env that change what the model
+    sees or does and that evaluate_policy (without env_fn) cannot apply: any VecEnv wrapper but
+    VecMonitor (VecNormalize only when it normalises observations), and any Gymnasium
+    observation or action wrapper, or wrapper that changes a space, but FeatureObservation.
+    A model without an env (loaded from a file) shows none: nothing can be told."""
+    from plumetrace.wrappers import FeatureObservation
+
+    get_env = getattr(model, "get_env", None)
+    venv = get_env() if callable(get_env) else None
+    names = []
+    while venv is not None and hasattr(venv, "venv"):
+        name = type(venv).__name__
+        if name not in _PASSIVE_VEC and not (hasattr(venv, "obs_rms") and not getattr(venv, "norm_obs", True)):
+            names.append(name)
+        venv = venv.venv
+    envs = getattr(venv, "envs", None) or []
+    env = envs[0] if envs else None
+    import gymnasium as gym
+
+    while isinstance(env, gym.Wrapper):
+        inner = env.env
+        if not isinstance(env, FeatureObservation) and (
+            isinstance(env, (gym.ObservationWrapper, gym.ActionWrapper))
+            or env.observation_space != inner.observation_space
+            or env.action_space != inner.action_space
+        ):
+            names.append(type(env).__name__)
+        env = inner
+    return names
+
+
 def evaluate_policy(
     policy,
     suite,
@@ -179,27 +262,161 @@ def evaluate_policy(
     batch_size: int | None = None,
     progress: bool = False,
     return_results: bool = False,
+    env_fn=None,
+    action_mode: str | None = None,
 ):
     """The KPIs of ``policy`` on ``suite`` (a Suite or a suite file), as ``plumetrace evaluate``
     reports them; see the module docstring. ``dataset``: the suite's map dataset (a MapDataset or
-    a file; default: the one the suite names). With ``return_results`` also the per-episode
-    EpisodeResults: ``(metrics, results)``."""
-    from plumetrace.evaluation.metrics import summarize
-    from plumetrace.evaluation.runner import DEFAULT_BATCH, run_suite, suite_task
-    from plumetrace.evaluation.suite import Suite, load_suite
-    from plumetrace.scenarios.dataset import MapDataset, default_dataset, load
+    a file; default: the one the suite names). ``batch_size``: episodes per batch (an integer
+    >= 1; None: the runner's default). With ``return_results`` also the per-episode
+    EpisodeResults: ``(metrics, results)``.
 
-    if isinstance(suite, (str, Path)):
-        suite = load_suite(suite)
-    check(isinstance(suite, Suite), f"suite {suite!r} must be a Suite or a suite file")
-    if dataset is None:
-        dataset = default_dataset() if suite.dataset_label == "default" else load(suite.dataset_label)
-    elif isinstance(dataset, (str, Path)):
-        dataset = load(dataset)
-    check(isinstance(dataset, MapDataset), f"dataset {dataset!r} must be a MapDataset or a dataset file")
-    adapter = ExternalPolicy(
-        policy, suite_task(suite, dataset), observation=observation, batched=batched, deterministic=deterministic
+    ``env_fn(env)``: score through your own wrappers around the suite's replay env (see the
+    module); the policy then sees what the wrapped env gives, and ``action_mode`` ("multi" or
+    "joint"; default: "joint" for a model whose action space is Discrete(6**N)) is the replay
+    env's."""
+    from plumetrace.evaluation.metrics import summarize
+    from plumetrace.evaluation.replay import resolve_suite
+    from plumetrace.evaluation.runner import DEFAULT_BATCH, run_suite, suite_task
+
+    check(
+        batch_size is None or (isinstance(batch_size, (int, np.integer)) and batch_size >= 1),
+        f"batch_size {batch_size!r} must be an integer >= 1 (or None for the default {DEFAULT_BATCH})",
     )
-    results = run_suite(adapter, suite, dataset, batch_size=batch_size or DEFAULT_BATCH, progress=progress, name=name)
+    suite, dataset = resolve_suite(suite, dataset)
+    if env_fn is not None:
+        check(callable(env_fn), f"env_fn {env_fn!r} must be a callable env -> wrapped env")
+        check(
+            observation in ("auto", "raw"),
+            f"observation {observation!r} does not apply with env_fn: the wrapped env gives the policy what it sees",
+        )
+        check(batch_size is None, "batch_size does not apply with env_fn: the replay env plays one episode at a time")
+        results = _replay_score(policy, suite, dataset, env_fn, action_mode, batched, deterministic, name)
+    else:
+        check(
+            action_mode is None, "action_mode applies only with env_fn; evaluate_policy tells moves from joint actions"
+        )
+        adapter = ExternalPolicy(
+            policy, suite_task(suite, dataset), observation=observation, batched=batched, deterministic=deterministic
+        )
+        results = run_suite(
+            adapter, suite, dataset, batch_size=batch_size or DEFAULT_BATCH, progress=progress, name=name
+        )
     metrics = summarize(results)
     return (metrics, results) if return_results else metrics
+
+
+def _replay_score(policy, suite, dataset, env_fn, action_mode, batched, deterministic, name):
+    """Play every episode of the suite through ``env_fn(SuiteReplayEnv)`` and return the replay
+    env's record of them."""
+    import time
+
+    from plumetrace.evaluation.replay import SuiteReplayEnv
+
+    model = hasattr(policy, "predict") and callable(policy.predict)
+    check(
+        model or callable(policy), f"policy {policy!r} ({type(policy).__name__}) is neither callable nor has .predict"
+    )
+    n_agents = suite.n_agents
+    if action_mode is None:
+        joint = getattr(getattr(policy, "action_space", None), "n", None) == N_ACTIONS**n_agents
+        action_mode = "joint" if joint and n_agents > 1 else "multi"
+    replay = SuiteReplayEnv(suite, dataset, action_mode=action_mode)
+    env = env_fn(replay)
+    actor = _Actor(policy, replay, model, batched, deterministic)
+    start = time.perf_counter()
+    if hasattr(env, "step_async") and hasattr(env, "num_envs"):  # an SB3 VecEnv
+        _play_vec(env, replay, actor)
+    else:
+        import gymnasium as gym
+
+        check(
+            isinstance(env, gym.Env) and env.unwrapped is replay,
+            f"env_fn returned {type(env).__name__}; it must return the replay env it was given, wrapped "
+            "(a gymnasium.Env) or inside an SB3 VecEnv of one env",
+        )
+        _play_env(env, replay, actor)
+    results = replay.episode_results(name)
+    results.wall_s = time.perf_counter() - start
+    return results
+
+
+class _Actor:
+    """The policy's action for one observation (a Gymnasium env) or a batch of one (a VecEnv)."""
+
+    def __init__(self, policy, replay, model: bool, batched: bool, deterministic: bool):
+        self.policy, self.replay, self.model = policy, replay, model
+        self.batched, self.deterministic = batched, deterministic
+        self.masks = False
+        if model:
+            import inspect
+
+            try:
+                self.masks = "action_masks" in inspect.signature(policy.predict).parameters
+            except (TypeError, ValueError):
+                pass
+
+    def __call__(self, obs, state, episode_start, vec: bool):
+        if self.model:
+            extra = {}
+            if self.masks:
+                mask = self.replay.action_masks().reshape(-1)
+                extra["action_masks"] = mask[None] if vec else mask
+            return self.policy.predict(
+                obs, state=state, episode_start=episode_start, deterministic=self.deterministic, **extra
+            )
+        if self.batched:
+            out = self.policy(obs if vec else np.asarray(obs)[None])
+            return (out if vec else np.asarray(out)[0]), state
+        if vec:
+            return np.asarray([self.policy(obs[0])]), state
+        return self.policy(obs), state
+
+
+def _play_env(env, replay, actor) -> None:
+    for i in range(replay.n_episodes):
+        obs, _ = env.reset()
+        check(
+            replay.episode is not None and replay.episode.index == i and replay.record.next == i + 1,
+            f"the wrapped env reset the replay env {replay.record.next - i} times for episode {i}; "
+            "each env.reset() must start exactly one episode",
+        )
+        state, start, done = None, np.ones(1, dtype=bool), False
+        while not done:
+            action, state = actor(obs, state, start, vec=False)
+            obs, _, terminated, truncated, _ = env.step(action)
+            start = np.zeros(1, dtype=bool)
+            done = terminated or truncated
+        _check_ended(replay, i)
+
+
+def _play_vec(venv, replay, actor) -> None:
+    check(venv.num_envs == 1, f"the VecEnv env_fn returned has {venv.num_envs} envs; it must hold the replay env alone")
+    normaliser = venv
+    while normaliser is not None:
+        check(
+            not (hasattr(normaliser, "obs_rms") and getattr(normaliser, "training", False)),
+            f"{type(normaliser).__name__} is in training mode, so its statistics would change while scoring; "
+            "set its .training = False (and .norm_reward = False)",
+        )
+        normaliser = getattr(normaliser, "venv", None)
+    obs = venv.reset()
+    state, start = None, np.ones(1, dtype=bool)
+    while not replay.complete:
+        index = replay.episode.index
+        action, state = actor(obs, state, start, vec=True)
+        obs, _, dones, _ = venv.step(action)
+        start = np.asarray(dones, dtype=bool)
+        if start[0]:  # the VecEnv has already reset the replay env: the episode must be on record
+            _check_ended(replay, index, bool(replay.record.recorded[index]))
+
+
+def _check_ended(replay, index: int, ended: bool | None = None) -> None:
+    """A wrapper must not end a suite episode before the replay env does (a shorter TimeLimit)."""
+    if ended is None:
+        ended = replay.episode.done
+    check(
+        ended,
+        f"the wrapped env ended suite episode {index} before the replay env did (a TimeLimit shorter than the "
+        f"suite's cap {replay.suite.max_steps}?); each episode must run to its own end",
+    )

@@ -1,0 +1,258 @@
+"""The suite replay env (evaluation.replay) and evaluate_policy(env_fn=...): a user's own wrapper
+stack around the suite's exact episodes scores as the runner does; wrappers evaluate_policy cannot
+apply are refused in one line; issue 30's shape and batch_size refusals."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.wrappers import FrameStackObservation, TimeAwareObservation, TimeLimit
+
+from plumetrace.errors import PlumetraceError
+from plumetrace.evaluation import evaluate_policy, make_suite, make_suite_policy, run_suite
+from plumetrace.evaluation.replay import SuiteReplayEnv, SuiteReplayVectorEnv
+from plumetrace.scenarios import GeneratorConfig, GridConfig, generate
+from plumetrace.wrappers import FeatureObservation
+
+pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
+KEYS = ("success", "steps", "reward", "found", "visited_share", "moves", "collisions", "alive")
+
+
+@pytest.fixture(scope="module")
+def setup():
+    dataset = generate(GeneratorConfig(grid=GridConfig(8, 8, 8), n_maps=6, n_train=2))
+    suite = make_suite(dataset, n_episodes=30, max_steps=120, seed=1)
+    return dataset, suite, reference(suite, dataset)
+
+
+def reference(suite, dataset, name="greedy"):
+    results = run_suite(make_suite_policy(name, suite, dataset), suite, dataset, progress=False)
+    assert 0 < results.success.sum() < suite.n_episodes, "some episodes succeed: the comparison means something"
+    return results
+
+
+def assert_same(a, b):
+    for key in KEYS:
+        np.testing.assert_array_equal(getattr(a, key), getattr(b, key), err_msg=key)
+
+
+def sweep(obs):
+    """A memoryless deterministic searcher on the raw observation (drone 0: +x then +y; drone 1
+    the opposite way)."""
+    return [0 if obs[1] < 7 else 2, 1 if obs[5] > 0 else 3]
+
+
+class SearcherModel:
+    """A classical searcher (greedy reads the noisy readings) as an SB3-style model: predict with a
+    recurrent state and episode_start, for one observation or a batch of one. ``view`` takes the
+    raw observation out of what the wrapped env gives."""
+
+    def __init__(self, suite, dataset, name="greedy", view=None):
+        self.searcher = make_suite_policy(name, suite, dataset)
+        self.view = view or (lambda obs: obs)
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        obs = np.asarray(self.view(np.asarray(observation)), dtype=np.float64)
+        single = obs.ndim == 1
+        start = np.asarray(episode_start, dtype=bool).reshape(1)
+        if state is None or start[0]:
+            state = self.searcher.initial_state(1)
+        actions, state = self.searcher.act(obs.reshape(1, -1), state, start)
+        return (actions[0] if single else actions), state
+
+
+@pytest.mark.parametrize("sensor, faults, name", [("paper", "none", "greedy"), ("realistic", "harsh", "cast_surge")])
+def test_replay_env_plays_the_runners_episodes(setup, sensor, faults, name):
+    dataset = setup[0]
+    suite = make_suite(dataset, n_episodes=30, max_steps=120, seed=1, sensor=sensor, faults=faults)
+    expected = reference(suite, dataset, name)
+    searcher = make_suite_policy(name, suite, dataset)
+    env = SuiteReplayEnv(suite, dataset)
+    for i in range(suite.n_episodes):
+        obs, info = env.reset(seed=123)  # a seed changes nothing: the suite fixes every draw
+        assert info["episode"] == i and info["map_id"] == suite.map_ids[i]
+        np.testing.assert_array_equal(obs[1:4], suite.starts[i][0])
+        memory, start, done = searcher.initial_state(1), np.ones(1, dtype=bool), False
+        while not done:
+            actions, memory = searcher.act(obs[None], memory, start)
+            obs, _, terminated, truncated, info = env.step(actions[0])
+            start, done = np.zeros(1, dtype=bool), terminated or truncated
+        with pytest.raises(PlumetraceError, match="call reset"):
+            env.step([0, 0])
+    results = env.episode_results()
+    assert_same(results, expected)
+    np.testing.assert_array_equal(results.oracle_steps, expected.oracle_steps)
+    assert env.reset()[1]["episode"] == 0, "after the last episode the suite starts over"
+
+
+def test_replay_vector_env_rows_take_the_episodes_in_turn(setup):
+    dataset, suite, expected = setup
+    envs = SuiteReplayVectorEnv(suite, num_envs=4, dataset=dataset)
+    obs, info = envs.reset()
+    assert obs.shape == (4, 8) and info["episode"].tolist() == [0, 1, 2, 3]
+    searcher = make_suite_policy("greedy", suite, dataset)
+    memory = [searcher.initial_state(1) for _ in range(4)]
+    start = np.ones(4, dtype=bool)
+    while not envs.complete:
+        actions = []
+        for r in range(4):
+            a, memory[r] = searcher.act(
+                obs[r : r + 1], memory[r] if not start[r] else searcher.initial_state(1), start[r : r + 1]
+            )
+            actions.append(a[0])
+        obs, _, terminated, truncated, info = envs.step(np.array(actions))
+        start = np.asarray(info["steps"]) == 0  # the row's next episode has begun
+    assert_same(envs.episode_results(), expected)
+
+
+def test_unplayed_episodes_are_refused(setup):
+    dataset, suite, _ = setup
+    env = SuiteReplayEnv(suite, dataset)
+    env.reset()
+    with pytest.raises(PlumetraceError, match="30 of the suite's 30 episodes were not played"):
+        env.episode_results()
+    with pytest.raises(PlumetraceError, match="episode 99 must be an integer in 0..29"):
+        env.reset(options={"episode": 99})
+
+
+@pytest.mark.parametrize(
+    "env_fn, view",
+    [
+        (lambda env: env, None),
+        (lambda env: FrameStackObservation(env, 3), lambda obs: obs[-1]),
+        (TimeAwareObservation, lambda obs: obs[:-1]),
+        (lambda env: TimeAwareObservation(FrameStackObservation(env, 2)), lambda obs: obs[-9:-1]),
+    ],
+    ids=["plain", "frame-stack", "time-aware", "both"],
+)
+def test_env_fn_scores_through_the_users_wrappers_as_the_runner(setup, env_fn, view):
+    dataset, suite, expected = setup
+    model = SearcherModel(suite, dataset, view=view)
+    metrics, results = evaluate_policy(model, suite, dataset, env_fn=env_fn, return_results=True)
+    assert_same(results, expected)
+    assert metrics["eval/success_rate"] == expected.success.mean()
+
+
+def test_env_fn_takes_callables_too(setup):
+    dataset, suite, _ = setup
+    plain = evaluate_policy(sweep, suite, dataset, return_results=True)[1]
+    assert plain.found.sum() > 0
+    stacked = evaluate_policy(
+        lambda obs: sweep(obs[-1]),
+        suite,
+        dataset,
+        env_fn=lambda env: FrameStackObservation(env, 2),
+        return_results=True,
+    )[1]
+    assert_same(stacked, plain)
+
+
+def test_env_fn_with_an_sb3_vecnormalize(setup):
+    """The observations go through VecNormalize (the model undoes its known statistics, so the
+    scores equal the runner's only if they did), in an SB3 VecEnv of one replay env."""
+    pytest.importorskip("stable_baselines3")
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    dataset, suite, _ = setup
+    # readings pass unchanged (mean 0, var 1, no epsilon, no clip), cells are shifted and scaled
+    mean, var = np.tile([0.0, 3.5, 3.5, 3.5], 2), np.tile([1.0, 4.0, 4.0, 4.0], 2)
+
+    def env_fn(env):
+        venv = VecNormalize(DummyVecEnv([lambda: env]), False, norm_reward=False, clip_obs=np.inf, epsilon=0.0)
+        venv.obs_rms.mean, venv.obs_rms.var = mean, var
+        return venv
+
+    def undo(obs):
+        raw = obs * np.sqrt(var) + mean
+        cells = np.arange(8) % 4 != 0
+        raw[..., cells] = np.clip(np.rint(raw[..., cells]), 0, 7)  # on the grid even when not normalised
+        return raw
+
+    class Float32Greedy:  # VecNormalize hands out float32: the reference sees float32 readings too
+        searcher = make_suite_policy("greedy", suite, dataset)
+        initial_state, select_rows = searcher.initial_state, searcher.select_rows
+
+        def act(self, observation, state, episode_start, env_state=None):
+            rounded = observation.astype(np.float32).astype(np.float64)
+            return self.searcher.act(rounded, state, episode_start)
+
+    expected = run_suite(Float32Greedy(), suite, dataset, progress=False)
+    model = SearcherModel(suite, dataset, view=undo)
+    assert_same(evaluate_policy(model, suite, dataset, env_fn=env_fn, return_results=True)[1], expected)
+    ignored = evaluate_policy(SearcherModel(suite, dataset, view=undo), suite, dataset, env_fn=lambda env: env)
+    assert ignored["eval/success_rate"] != expected.success.mean(), "without it the model sees other values"
+    with pytest.raises(PlumetraceError, match="VecNormalize is in training mode"):
+        evaluate_policy(model, suite, dataset, env_fn=lambda env: VecNormalize(DummyVecEnv([lambda: env])))
+
+
+@pytest.mark.parametrize("wrapper", ["FrameStackObservation", "TimeAwareObservation", "VecNormalize"])
+def test_models_trained_behind_wrappers_are_refused_without_env_fn_and_score_with_it(setup, wrapper):
+    pytest.importorskip("stable_baselines3")
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    torch.set_num_threads(1)
+    dataset, suite, _ = setup
+    stack = {
+        "FrameStackObservation": lambda env: FrameStackObservation(FeatureObservation(env), 2),
+        "TimeAwareObservation": lambda env: TimeAwareObservation(FeatureObservation(env)),
+        "VecNormalize": FeatureObservation,
+    }[wrapper]
+    train = DummyVecEnv(
+        [lambda: stack(gym.make("plumetrace/PlumeTrace-v0", dataset=dataset, max_steps=120, max_episode_steps=120))]
+    )
+    if wrapper == "VecNormalize":
+        train = VecNormalize(train)
+    model = PPO("MlpPolicy", train, n_steps=16, batch_size=16, device="cpu", seed=0)
+    with pytest.raises(PlumetraceError, match=f"trained behind {wrapper}") as refused:
+        evaluate_policy(model, suite, dataset)
+    assert len(str(refused.value).splitlines()) == 1
+
+    def env_fn(env):
+        if wrapper != "VecNormalize":
+            return stack(env)
+        venv = VecNormalize(DummyVecEnv([lambda: FeatureObservation(env)]), training=False, norm_reward=False)
+        venv.obs_rms = train.obs_rms
+        return venv
+
+    first = evaluate_policy(model, suite, dataset, env_fn=env_fn, return_results=True)[1]
+    assert first.n_episodes == 30 and first.layout["replay"]
+    assert_same(first, evaluate_policy(model, suite, dataset, env_fn=env_fn, return_results=True)[1])
+
+
+def test_env_fn_refusals(setup):
+    dataset, suite, _ = setup
+    with pytest.raises(PlumetraceError, match="TimeLimit shorter than the suite's cap 120"):
+        evaluate_policy(sweep, suite, dataset, env_fn=lambda env: TimeLimit(env, 5))
+    other = gym.make("plumetrace/PlumeTrace-v0", dataset=dataset)
+    with pytest.raises(PlumetraceError, match="must return the replay env it was given"):
+        evaluate_policy(sweep, suite, dataset, env_fn=lambda env: other)
+    with pytest.raises(PlumetraceError, match="observation 'features' does not apply with env_fn"):
+        evaluate_policy(sweep, suite, dataset, env_fn=lambda env: env, observation="features")
+    with pytest.raises(PlumetraceError, match="batch_size does not apply with env_fn"):
+        evaluate_policy(sweep, suite, dataset, env_fn=lambda env: env, batch_size=10)
+
+
+@pytest.mark.parametrize("batch_size", [0, -1, 2.5, "10"])
+def test_batch_size_below_one_is_refused(setup, batch_size):
+    dataset, suite, _ = setup
+    with pytest.raises(PlumetraceError, match=f"batch_size {batch_size!r} must be an integer >= 1") as refused:
+        evaluate_policy(sweep, suite, dataset, batch_size=batch_size)
+    assert len(str(refused.value).splitlines()) == 1
+
+
+def test_actions_that_change_shape_are_refused_naming_both_shapes(setup):
+    dataset, suite, _ = setup
+
+    def changing(obs):  # (2,) moves for most starts, (3,) for some
+        return [0, 2, 1] if obs[1] > 3 else [0, 2]
+
+    first = [0, 2, 1] if suite.starts[0][0][0] > 3 else [0, 2]
+    assert any((s[0][0] > 3) != (first == [0, 2, 1]) for s in suite.starts), "both shapes occur"
+    with pytest.raises(PlumetraceError, match=r"shape \((2|3),\) for observation \d+ but \((2|3),\) for observation 0"):
+        evaluate_policy(changing, suite, dataset)
+    with pytest.raises(PlumetraceError, match="every action must have the same shape: \\(2,\\) moves") as refused:
+        evaluate_policy(changing, suite, dataset)
+    assert len(str(refused.value).splitlines()) == 1
+    with pytest.raises(PlumetraceError, match=r"different shapes \(\((2|3),\) and \((2|3),\)\); expected \(30, 2\)"):
+        evaluate_policy(lambda obs: [changing(row) for row in obs], suite, dataset, batched=True)
