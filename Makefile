@@ -3,8 +3,11 @@ PYTHON ?= python3.11
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
+# gymnasium 1.2 (pyproject's floor; the venv has the newest) beside the venv, for `make test-gym12`
+GYM12     := 1.2.3
+GYM12_DIR := .gym12
 
-.PHONY: demo test test-full bench clean
+.PHONY: demo test test-full test-gym12 bench clean
 
 $(STAMP): pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "error: $(PYTHON) not found (Python 3.11 is required)"; exit 2; }
@@ -27,5 +30,14 @@ test: $(STAMP)
 test-full: $(STAMP)
 	$(PY) -m pytest -q -n 2
 
+$(GYM12_DIR)/gymnasium-$(GYM12).dist-info: | $(STAMP)
+	rm -rf $(GYM12_DIR)
+	$(PY) -m pip install --quiet --no-deps --target $(GYM12_DIR) gymnasium==$(GYM12)
+
+# the env tests (check_env, the PettingZoo API tests) against gymnasium 1.2, which PYTHONPATH puts first
+test-gym12: $(GYM12_DIR)/gymnasium-$(GYM12).dist-info
+	PYTHONPATH=$(GYM12_DIR) PLUMETRACE_GYMNASIUM=1.2 $(PY) -m pytest -q -n 2 -m "not slow" \
+		tests/envs tests/test_packaging.py::test_gymnasium_is_the_version_asked_for
+
 clean:
-	rm -rf $(VENV) runs out
+	rm -rf $(VENV) $(GYM12_DIR) runs out
