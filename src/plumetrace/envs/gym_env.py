@@ -26,7 +26,9 @@ def reading_bound(core: PlumeCore) -> float:
 
 
 def action_space(n_agents: int, action_mode: str) -> spaces.Space:
-    """One env's action space: MultiDiscrete([6] * N) ("per_agent") or Discrete(6**N) ("joint")."""
+    """One env's action space: MultiDiscrete([6] * N) ("multi") or Discrete(6**N) ("joint"); one
+    drone acts with Discrete(6) in either mode (what single-agent learners take; both forms of
+    its move, 3 and [3], are accepted)."""
     if action_mode == "joint":
         check(
             N_ACTIONS**n_agents <= MAX_JOINT_ACTIONS,
@@ -34,6 +36,8 @@ def action_space(n_agents: int, action_mode: str) -> spaces.Space:
             f"at most {MAX_JOINT_ACTIONS} are allowed (n_agents <= 8)",
         )
         return spaces.Discrete(N_ACTIONS**n_agents)
+    if n_agents == 1:
+        return spaces.Discrete(N_ACTIONS)
     return spaces.MultiDiscrete(np.full(n_agents, N_ACTIONS, dtype=np.int64))
 
 
@@ -90,14 +94,15 @@ class PlumeTraceEnv(gym.Env):
     ## Action Space
     ``MultiDiscrete([6] * N)``: one move per drone, 0 Forward (+x), 1 Backward (-x), 2 Left (+y),
     3 Right (-y), 4 Up (+z), 5 Down (-z). A move that would leave the grid keeps the drone where
-    it is. With ``action_mode="joint"`` the space is ``Discrete(6**N)`` instead (for SB3 DQN,
-    CleanRL): joint action a holds drone i's move as digit i of a in base 6
-    (``a = sum(move_i * 6**i)``, see :func:`joint_to_moves`). ``action_masks()`` gives the
-    moves that stay on the grid as bool, (N, 6) or, joint, (6**N,) (sb3-contrib's MaskablePPO
-    calls it); with ``action_mask_in_info=True`` the same per-drone mask is in
-    ``info["action_mask"]`` ((N, 6) np.int8, 1 = legal: Gymnasium's mask convention, so a row
-    can go to ``Discrete(6).sample(mask=...)``). Actions must be integers (a float action is
-    refused, not truncated).
+    it is. One drone (N = 1) acts with ``Discrete(6)`` (a move, or the one-element list). With
+    ``action_mode="joint"`` the space is ``Discrete(6**N)`` instead (for SB3 DQN, CleanRL):
+    joint action a holds drone i's move as digit i of a in base 6 (``a = sum(move_i * 6**i)``,
+    see :func:`joint_to_moves`). ``action_masks()`` gives the moves that stay on the grid as
+    bool, (N, 6) or, joint, (6**N,) (sb3-contrib's MaskablePPO calls it); with
+    ``action_mask_in_info=True`` the same per-drone mask is in ``info["action_mask"]`` ((N, 6)
+    np.int8, 1 = legal: Gymnasium's mask convention, so a row can go to
+    ``Discrete(6).sample(mask=...)``). Actions must be integers (a float action is refused, not
+    truncated).
 
     ## Observation Space
     ``Box`` float64 of length 4N (+1): per drone its sensor reading (g/m^3, >= 0) and its cell
@@ -134,7 +139,9 @@ class PlumeTraceEnv(gym.Env):
     ``observe_found_count``, ``action_mask_in_info``, ``action_mode`` ("multi" or "joint"),
     ``faults`` (a FaultConfig, a profile name or a TOML file: docs/faults.md),
     ``render_mode`` ("rgb_array": a top and a side view drawn with NumPy;
-    "ansi": a text grid; "human": the text grid printed to stdout).
+    "ansi": a text grid; "human": the text grid printed to stdout at every reset and step, as
+    Gymnasium's human mode does). ``render(mode)`` takes an optional mode (RLlib's PettingZoo
+    wrappers pass one): None or the env's own mode renders as usual.
 
     ## Speed
     One env steps through the core's one-episode path (:class:`SingleEpisode`: the core's rules
@@ -143,7 +150,8 @@ class PlumeTraceEnv(gym.Env):
 
     ## Info
     ``found`` (sources found so far), ``steps`` (joint steps taken), ``map_id`` (dataset id),
-    ``action_mask`` when asked for, and with faults ``alive`` ((N,) bool), ``moves`` ((N,)
+    ``is_success`` (every source found: True at a terminating step, which SB3 reads at an
+    episode's end), ``action_mask`` when asked for, and with faults ``alive`` ((N,) bool), ``moves`` ((N,)
     moves made) and ``collisions`` (colliding pairs so far).
     """
 
@@ -214,6 +222,8 @@ class PlumeTraceEnv(gym.Env):
         if self.render_mode == "rgb_array":  # the cells each drone has been on, for the frame
             self._seen = np.zeros((self.n_agents, self.core.n_cells), dtype=bool)
             self._mark_seen()
+        if self.render_mode == "human":
+            self.render()
         return self.episode.observation(), self._info()
 
     def step(self, action):
@@ -224,6 +234,8 @@ class PlumeTraceEnv(gym.Env):
         self._done = terminated or truncated
         if self._seen is not None:
             self._mark_seen()
+        if self.render_mode == "human":
+            self.render()
         return self.episode.observation(), reward, terminated, truncated, self._info()
 
     def _mark_seen(self) -> None:
@@ -234,6 +246,7 @@ class PlumeTraceEnv(gym.Env):
     def _info(self) -> dict:
         episode = self.episode
         info = {"found": episode.n_found, "steps": episode.steps, "map_id": self.map_id}
+        info["is_success"] = episode.n_found == self.core.n_sources
         if self.action_mask_in_info:
             info["action_mask"] = episode.action_mask().astype(np.int8)
         if self.core.faulty:
@@ -249,7 +262,8 @@ class PlumeTraceEnv(gym.Env):
         per_drone = self.episode.action_mask()
         return joint_mask(per_drone) if self.action_mode == "joint" else per_drone
 
-    def render(self):
+    def render(self, mode: str | None = None):
+        check_render_mode(mode, self.render_mode)
         if self.render_mode is None or not self._ready:
             return None
         state, index = self.state, self.episode.map_index
@@ -275,6 +289,15 @@ class PlumeTraceEnv(gym.Env):
             step=self.episode.steps,
             label=f"MAP {self.map_id}",
         )
+
+
+def check_render_mode(mode, render_mode) -> None:
+    """``render(mode)``'s optional mode (RLlib's PettingZoo wrappers pass their own render_mode):
+    None or the env's render_mode; frames of another mode are not kept, so it is refused."""
+    check(
+        mode is None or mode == render_mode,
+        f"render mode {mode!r}: this env renders in its render_mode {render_mode!r} (give None or that)",
+    )
 
 
 def action_moves(action, n_agents: int, action_mode: str) -> list[int]:

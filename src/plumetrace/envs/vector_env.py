@@ -8,30 +8,45 @@ over episodes.
 
     envs = gymnasium.make_vec("plumetrace/PlumeTrace-v0", num_envs=1024,
                               vectorization_mode="vector_entry_point")
+
+The step cap is ``max_steps``; ``max_episode_steps`` (what ``gymnasium.make_vec`` passes from the
+registration, 5000) stands in for it only when ``max_steps`` is not given, and ``spec`` reports
+the cap the env really has.
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from plumetrace.envs.build import EnvSettings, build_core, episode_options
-from plumetrace.envs.core import N_ACTIONS, found_count
+from plumetrace.envs.core import N_ACTIONS, EnvConfig, found_count
 from plumetrace.envs.gym_env import ACTION_MODES, action_space, joint_mask, observation_space
-from plumetrace.errors import check
+from plumetrace.errors import PlumetraceError, available_memory, check, check_memory
+
+STEP_COPIES = 4
+"""Arrays of a row's size a step holds at once besides the state (observation, infos, masks,
+the core's temporaries): the memory per env is the state's bytes plus this many observations."""
 
 
 class PlumeTraceVectorEnv(VectorEnv):
     """num_envs parallel plume-tracing episodes; the other keyword arguments are PlumeTraceEnv's.
 
-    Observations (num_envs, obs_size) float64; actions (num_envs, N) in 0..5 (with
-    ``action_mode="joint"``: (num_envs,) in 0..6**N-1, as PlumeTraceEnv's); infos are dicts of
-    arrays with ``found``, ``steps``, ``map_id`` (and ``action_mask``; with faults ``alive``,
-    ``moves`` and ``collisions``), each with its ``_key`` mask, as Gymnasium's vector envs do.
+    Observations (num_envs, obs_size) float64; actions (num_envs, N) in 0..5 (with one drone
+    also (num_envs,), the shape of its Discrete(6) batch; with ``action_mode="joint"``:
+    (num_envs,) in 0..6**N-1, as PlumeTraceEnv's), any other shape refused; infos are dicts of
+    arrays with ``found``, ``steps``, ``map_id``, ``is_success`` (and ``action_mask``; with faults
+    ``alive``, ``moves`` and ``collisions``), each with its ``_key`` mask, as Gymnasium's vector
+    envs do. ``num_envs`` is refused before anything is allocated when its arrays would not fit
+    in the memory this machine has.
     """
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+    autoreset_mode = AutoresetMode.NEXT_STEP
+    """What Gymnasium's vector wrappers read (as SyncVectorEnv's attribute); the env only has this mode."""
 
     def __init__(
         self,
@@ -41,7 +56,7 @@ class PlumeTraceVectorEnv(VectorEnv):
         split: str | None = None,
         map_ids=None,
         sensor="paper",
-        max_steps: int = 5000,
+        max_steps: int | None = None,
         reward_rule: str = "default",
         observe_found_count: bool = False,
         action_mask_in_info: bool = False,
@@ -59,8 +74,8 @@ class PlumeTraceVectorEnv(VectorEnv):
             render_mode is None,
             f"render_mode {render_mode!r}: the vector env does not render; use PlumeTraceEnv for frames",
         )
-        if max_episode_steps is not None:  # gymnasium.make_vec passes a spec's cap this way
-            max_steps = max_episode_steps
+        if max_steps is None:  # gymnasium.make_vec passes the registration's cap this way
+            max_steps = EnvConfig.max_steps if max_episode_steps is None else max_episode_steps
         settings = EnvSettings(
             n_agents=n_agents,
             dataset=dataset,
@@ -74,6 +89,7 @@ class PlumeTraceVectorEnv(VectorEnv):
             faults=faults,
         )
         self.core = build_core(settings)
+        check_num_envs(self.core, int(num_envs))
         self.num_envs = int(num_envs)
         self.n_agents = self.core.n_agents
         self.action_mask_in_info = bool(action_mask_in_info)
@@ -86,6 +102,17 @@ class PlumeTraceVectorEnv(VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.state = None
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
+
+    _spec = None
+
+    @property
+    def spec(self):
+        """The EnvSpec gymnasium.make_vec records, with the env's own step cap as its max_episode_steps."""
+        return self._spec
+
+    @spec.setter
+    def spec(self, value) -> None:
+        self._spec = None if value is None else dataclasses.replace(value, max_episode_steps=self.core.config.max_steps)
 
     def reset(self, *, seed=None, options: dict | None = None):
         """Reset every row (or, with ``options={"reset_mask": mask}``, only the masked rows).
@@ -127,23 +154,23 @@ class PlumeTraceVectorEnv(VectorEnv):
     def step(self, actions):
         check(self.state is not None, "call reset() before step()")
         actions = np.asarray(actions)
+        E, n = self.num_envs, self.n_agents
         if self.action_mode == "joint":
             check(
-                actions.size == self.num_envs and actions.dtype.kind in "iu",
-                f"actions of shape {actions.shape} ({actions.dtype}) must be {self.num_envs} integer joint actions",
+                actions.shape == (E,) and actions.dtype.kind in "iu",
+                f"actions of shape {actions.shape} ({actions.dtype}) must be ({E},) integer joint actions",
             )
-            joint = actions.astype(np.int64, copy=False).reshape(self.num_envs)
+            joint = actions.astype(np.int64, copy=False)
             check(
-                bool(np.all((joint >= 0) & (joint < N_ACTIONS**self.n_agents))),
-                f"joint actions must be in 0..{N_ACTIONS**self.n_agents - 1}",
+                bool(np.all((joint >= 0) & (joint < N_ACTIONS**n))),
+                f"joint actions must be in 0..{N_ACTIONS**n - 1}",
             )
             actions = (joint[:, None] // self._digits[None, :]) % N_ACTIONS
-        check(
-            actions.size == self.num_envs * self.n_agents,
-            f"actions of shape {actions.shape} must be ({self.num_envs}, {self.n_agents})",
-        )
+        if actions.shape != (E, n) and not (n == 1 and actions.shape == (E,)):
+            allowed = f"({E}, {n})" + (f" or ({E},)" if n == 1 else "")
+            raise PlumetraceError(f"actions of shape {actions.shape} must be {allowed} (num_envs, n_agents)")
         check(actions.dtype.kind in "iu", f"actions ({actions.dtype}) must be integers in 0..{N_ACTIONS - 1}")
-        actions = actions.astype(np.int64, copy=False).reshape(self.num_envs, self.n_agents)
+        actions = actions.astype(np.int64, copy=False).reshape(E, n)
         reward, terminated, truncated = self.core.step(self.state, actions, self.np_random)
         restart = self._autoreset
         if restart.any():
@@ -163,10 +190,27 @@ class PlumeTraceVectorEnv(VectorEnv):
 
     def _infos(self) -> dict:
         s = self.state
-        info = {"found": found_count(s.found), "steps": s.steps.copy(), "map_id": self.core.map_ids[s.map_index]}
+        found = found_count(s.found)
+        info = {"found": found, "steps": s.steps.copy(), "map_id": self.core.map_ids[s.map_index]}
+        info["is_success"] = found == self.core.n_sources  # every source found (SB3 reads it at the end)
         if self.action_mask_in_info:
             info["action_mask"] = self.core.action_mask(s).astype(np.int8)  # 1 = legal
         if self.core.faulty:
             info.update(alive=s.alive.copy(), moves=s.moves.copy(), collisions=s.collisions.copy())
         ones = np.ones(self.num_envs, dtype=bool)
         return {**info, **{f"_{key}": ones for key in info}}
+
+
+def bytes_per_env(core) -> int:
+    """Memory one env row holds: a one-row state's arrays plus STEP_COPIES observations."""
+    state = core.reset(1, np.random.default_rng(0))  # a throwaway row: only its size is read
+    held = sum(v.nbytes for v in vars(state).values() if isinstance(v, np.ndarray))
+    return int(held + STEP_COPIES * 8 * core.config.obs_size)
+
+
+def check_num_envs(core, num_envs: int) -> None:
+    """Refuse a num_envs whose arrays would not fit in this machine's memory, before allocating
+    (errors.check_memory, as the suites and map generation do)."""
+    per_env = bytes_per_env(core)
+    limit = int(0.8 * available_memory()) // per_env
+    check_memory(float(num_envs) * per_env, f"num_envs {num_envs} (at most {limit} fit, {per_env} bytes each)")
