@@ -2,6 +2,7 @@
 step cap, is_success, one drone's Discrete action, human rendering during steps, render(mode),
 the vector env's autoreset mode and its refusals."""
 
+import re
 import subprocess
 import sys
 
@@ -103,11 +104,12 @@ def test_the_vector_env_refuses_actions_of_the_wrong_shape(small_dataset, kwargs
 
 def test_a_num_envs_beyond_memory_is_refused_before_allocating(small_dataset):
     per_env = bytes_per_env(PlumeTraceVectorEnv(num_envs=1, dataset=small_dataset).core)
-    limit = int(0.8 * available_memory()) // per_env
     with pytest.raises(PlumetraceError) as e:
         PlumeTraceVectorEnv(num_envs=10**12, dataset=small_dataset)
     message = str(e.value)
-    assert "num_envs 1000000000000" in message and f"at most {limit}" in message and "\n" not in message
+    assert message.startswith("num_envs 1000000000000 (at most ") and "\n" not in message
+    limit = int(re.search(r"at most (\d+) fit", message).group(1))
+    assert limit == pytest.approx(0.8 * available_memory() / per_env, rel=0.2)  # free memory moves a little
     assert 100 <= per_env <= 10_000  # state arrays plus a few observations, in bytes
 
 
@@ -127,3 +129,53 @@ def test_the_module_prefixed_id_works_in_a_fresh_process(tmp_path, tiny_dataset)
     )
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True).stdout
     assert "bare id: NamespaceNotFound" in out and "prefixed id: (8,)" in out
+
+
+def test_human_mode_prints_at_every_reset_and_step(tiny_dataset, capsys):
+    from plumetrace.envs.parallel_env import PlumeTraceParallelEnv
+
+    env = gym.make(ENV_ID, dataset=tiny_dataset, render_mode="human", max_steps=3)
+    env.reset(seed=0)
+    assert capsys.readouterr().out.count("step 0") == 1
+    for _ in range(2):
+        env.step(env.action_space.sample())
+    out = capsys.readouterr().out
+    assert "step 1" in out and "step 2" in out
+    par = PlumeTraceParallelEnv(dataset=tiny_dataset, render_mode="human", max_steps=3)
+    par.reset(seed=0)
+    par.step({a: 0 for a in par.agents})
+    out = capsys.readouterr().out
+    assert "step 0" in out and "step 1" in out
+
+
+def test_render_takes_the_optional_mode_rllibs_pettingzoo_wrappers_pass(tiny_dataset):
+    # ray/rllib/env/wrappers/pettingzoo_env.py: render() returns self.par_env.render(self.render_mode)
+    # (and self.env.render(...) for the AEC env), where RLlib's own render_mode is None
+    from plumetrace.envs import plumetrace_v0
+    from plumetrace.envs.gym_env import PlumeTraceEnv
+    from plumetrace.envs.parallel_env import PlumeTraceParallelEnv
+
+    par = PlumeTraceParallelEnv(dataset=tiny_dataset, render_mode="ansi")
+    par.reset(seed=0)
+    assert par.render(None) == par.render("ansi") == par.render() and "step 0" in par.render()
+    with pytest.raises(PlumetraceError, match="render mode 'rgb_array'.*'ansi'"):
+        par.render("rgb_array")
+    aec = plumetrace_v0.env(dataset=tiny_dataset, render_mode="ansi")
+    aec.reset(seed=0)
+    assert "step 0" in aec.render(None)
+    single = PlumeTraceEnv(dataset=tiny_dataset, render_mode="rgb_array")
+    single.reset(seed=0)
+    assert single.render(None).shape == single.render().shape
+
+
+def test_unknown_agents_are_refused_by_both_space_methods(small_dataset):
+    from plumetrace.envs.parallel_env import PlumeTraceParallelEnv, UnknownAgentError
+    from plumetrace.wrappers import FeatureParallel
+
+    env = PlumeTraceParallelEnv(n_agents=3, dataset=small_dataset)
+    for space in (env.action_space, env.observation_space, FeatureParallel(env).observation_space):
+        with pytest.raises(KeyError) as e:  # PettingZoo's envs raise KeyError from their dict of spaces
+            space("drone_9")
+        assert isinstance(e.value, (UnknownAgentError, PlumetraceError))
+        assert str(e.value) == "agent 'drone_9' is not one of drone_0, drone_1, drone_2"
+    assert env.observation_space("drone_2").shape == (12,) and env.action_space("drone_0").n == 6

@@ -12,7 +12,11 @@ drone's observation is the swarm's joint picture with its own entry current (a d
 own cell and reading; only teammates' messages drop out).
 
 ``max_cycles`` is PettingZoo's name for the step cap and an alias of ``max_steps``. Render modes
-as PlumeTraceEnv: "rgb_array", "ansi" and "human" (the text grid printed to stdout). The
+as PlumeTraceEnv: "rgb_array", "ansi" and "human" (the text grid printed to stdout at every
+reset and step); ``render(mode)`` takes the optional mode RLlib's PettingZoo wrappers pass.
+``observation_space`` and ``action_space`` of a name that is not one of ``possible_agents``
+raise UnknownAgentError: a KeyError, as PettingZoo's own envs raise from their dict of spaces,
+whose one-line message names the agent and the allowed ones. The
 PettingZoo-style module with ``env()``, ``raw_env()`` and ``parallel_env()`` is
 ``plumetrace.envs.plumetrace_v0``.
 """
@@ -27,8 +31,22 @@ from pettingzoo import ParallelEnv
 from plumetrace.envs import render as draw
 from plumetrace.envs.build import episode_options, shell_core
 from plumetrace.envs.core import N_ACTIONS
-from plumetrace.envs.gym_env import RENDER_MODES, _is_integer, global_state, observation_space, state_space
+from plumetrace.envs.gym_env import (
+    RENDER_MODES,
+    _is_integer,
+    check_render_mode,
+    global_state,
+    observation_space,
+    state_space,
+)
 from plumetrace.errors import PlumetraceError, check
+
+
+class UnknownAgentError(PlumetraceError, KeyError):
+    """An agent name the env does not have: a KeyError (PettingZoo's envs look spaces up in a
+    dict of agents) that reads as one line (a PlumetraceError)."""
+
+    __str__ = BaseException.__str__  # KeyError's own would quote the message
 
 
 class PlumeTraceParallelEnv(ParallelEnv):
@@ -83,10 +101,16 @@ class PlumeTraceParallelEnv(ParallelEnv):
         self._seen = None
 
     def observation_space(self, agent: str) -> spaces.Box:
+        self._check_agent(agent)
         return self._observation_space
 
     def action_space(self, agent: str) -> spaces.Discrete:
+        self._check_agent(agent)
         return self._action_spaces[agent]
+
+    def _check_agent(self, agent) -> None:
+        if agent not in self._action_spaces:
+            raise UnknownAgentError(f"agent {agent!r} is not one of {', '.join(self.possible_agents)}")
 
     def reset(self, seed: int | None = None, options: dict | None = None):
         """Start an episode; ``options`` as for PlumeTraceEnv.reset (map_index, starts, noise_k)."""
@@ -97,6 +121,8 @@ class PlumeTraceParallelEnv(ParallelEnv):
         if self.render_mode == "rgb_array":  # the cells each drone has been on, for the frame
             self._seen = np.zeros((self.core.n_agents, self.core.n_cells), dtype=bool)
             self._seen[np.arange(self.core.n_agents), self.core.flat(self.core_state.positions[0])] = True
+        if self.render_mode == "human":
+            self.render()
         return self._observations(), self._infos()
 
     def _joint_action(self, actions) -> np.ndarray:
@@ -134,6 +160,8 @@ class PlumeTraceParallelEnv(ParallelEnv):
             self.agents = []
         else:
             self.agents = [a for a in agents if a not in failed]
+        if self.render_mode == "human":
+            self.render()
         return obs, rewards, terminations, truncations, infos
 
     def _failed(self) -> set[str]:
@@ -178,7 +206,8 @@ class PlumeTraceParallelEnv(ParallelEnv):
                 per_agent[a] = dict(info, **extra)
         return per_agent
 
-    def render(self):
+    def render(self, mode: str | None = None):
+        check_render_mode(mode, self.render_mode)
         if self.render_mode is None or self.core_state is None:
             return None
         s = self.core_state

@@ -14,7 +14,17 @@ from __future__ import annotations
 from pettingzoo.utils import wrappers
 from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 
+from plumetrace.envs.gym_env import check_render_mode
 from plumetrace.envs.parallel_env import PlumeTraceParallelEnv
+
+
+class OrderEnforcing(wrappers.OrderEnforcingWrapper):
+    """PettingZoo's OrderEnforcingWrapper whose ``render`` also takes the optional mode that
+    RLlib's PettingZooEnv passes (``env.render(self.render_mode)``)."""
+
+    def render(self, mode: str | None = None):
+        check_render_mode(mode, self.render_mode)
+        return super().render()
 
 
 def parallel_env(**kwargs) -> PlumeTraceParallelEnv:
@@ -29,4 +39,4 @@ def raw_env(**kwargs):
 
 def env(**kwargs):
     """The AEC env with PettingZoo's usual wrappers (out-of-bounds actions, call order)."""
-    return wrappers.OrderEnforcingWrapper(wrappers.AssertOutOfBoundsWrapper(raw_env(**kwargs)))
+    return OrderEnforcing(wrappers.AssertOutOfBoundsWrapper(raw_env(**kwargs)))
