@@ -18,6 +18,12 @@ KEYS = ("success", "steps", "reward", "found", "visited_share", "moves", "collis
 
 
 @pytest.fixture(scope="module")
+def small(setup):
+    """A short suite for the tests that run torch models (a predict call per step)."""
+    return setup[0], make_suite(setup[0], n_episodes=8, max_steps=40, seed=2)
+
+
+@pytest.fixture(scope="module")
 def setup():
     dataset = generate(GeneratorConfig(grid=GridConfig(8, 8, 8), n_maps=6, n_train=2))
     suite = make_suite(dataset, n_episodes=30, max_steps=120, seed=1)
@@ -185,14 +191,14 @@ def test_env_fn_with_an_sb3_vecnormalize(setup):
 
 
 @pytest.mark.parametrize("wrapper", ["FrameStackObservation", "TimeAwareObservation", "VecNormalize"])
-def test_models_trained_behind_wrappers_are_refused_without_env_fn_and_score_with_it(setup, wrapper):
+def test_models_trained_behind_wrappers_are_refused_without_env_fn_and_score_with_it(small, wrapper):
     pytest.importorskip("stable_baselines3")
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
     torch.set_num_threads(1)
-    dataset, suite, _ = setup
+    dataset, suite = small
     stack = {
         "FrameStackObservation": lambda env: FrameStackObservation(FeatureObservation(env), 2),
         "TimeAwareObservation": lambda env: TimeAwareObservation(FeatureObservation(env)),
@@ -216,7 +222,7 @@ def test_models_trained_behind_wrappers_are_refused_without_env_fn_and_score_wit
         return venv
 
     first = evaluate_policy(model, suite, dataset, env_fn=env_fn, return_results=True)[1]
-    assert first.n_episodes == 30 and first.layout["replay"]
+    assert first.n_episodes == 8 and first.layout["replay"]
     assert_same(first, evaluate_policy(model, suite, dataset, env_fn=env_fn, return_results=True)[1])
 
 
@@ -256,3 +262,41 @@ def test_actions_that_change_shape_are_refused_naming_both_shapes(setup):
     assert len(str(refused.value).splitlines()) == 1
     with pytest.raises(PlumetraceError, match=r"different shapes \(\((2|3),\) and \((2|3),\)\); expected \(30, 2\)"):
         evaluate_policy(lambda obs: [changing(row) for row in obs], suite, dataset, batched=True)
+
+
+def test_learner_feature_options_score_through_env_fn_with_masks(small):
+    """FeatureObservation's learner options (visits, wind frame, previous action) are not
+    evaluate_policy's own features: refused without env_fn, scored with it, MaskablePPO getting
+    the wrapper's masks (in the wind frame)."""
+    pytest.importorskip("stable_baselines3")
+    contrib = pytest.importorskip("sb3_contrib")
+    import torch
+
+    torch.set_num_threads(1)
+    dataset, suite = small
+    options = {"visits": True, "wind_frame": True, "previous_action": True}
+    env = FeatureObservation(
+        gym.make("plumetrace/PlumeTrace-v0", dataset=dataset, action_mode="joint", max_steps=40), **options
+    )
+    model = contrib.MaskablePPO("MlpPolicy", env, n_steps=16, batch_size=16, device="cpu", seed=0)
+    with pytest.raises(PlumetraceError, match=r"FeatureObservation\(visits=True, wind_frame=True, previous_action"):
+        evaluate_policy(model, suite, dataset)
+    seen = []
+    predict = model.predict
+
+    def spy(observation, state=None, episode_start=None, deterministic=False, action_masks=None):
+        seen.append((action_masks, wrapped["env"].action_masks()))
+        return predict(observation, state, episode_start, deterministic, action_masks=action_masks)
+
+    model.predict = spy
+    wrapped = {}
+
+    def env_fn(replay):
+        wrapped["env"] = FeatureObservation(replay, **options)
+        return wrapped["env"]
+
+    first = evaluate_policy(model, suite, dataset, env_fn=env_fn, return_results=True)[1]
+    assert seen[0][0].shape == (36,) and seen[0][0].dtype == bool and not all(m.all() for m, _ in seen)
+    for given, wrapper in seen:
+        np.testing.assert_array_equal(given, wrapper)
+    assert_same(first, evaluate_policy(model, suite, dataset, env_fn=env_fn, return_results=True)[1])

@@ -215,7 +215,13 @@ def batch_array(actions, n_rows: int, n_agents: int) -> np.ndarray:
         ) from None
 
 
-_PASSIVE_VEC = ("VecMonitor",)  # SB3 VecEnv wrappers that leave observations and actions alone
+_PASSIVE_VEC = ("VecMonitor",)
+_LEARNER_OPTIONS = (
+    "visits",
+    "visit_global",
+    "wind_frame",
+    "previous_action",
+)  # FeatureObservation's, beyond delta  # SB3 VecEnv wrappers that leave observations and actions alone
 
 
 def unapplied_wrappers(model) -> list[str]:
@@ -240,7 +246,13 @@ def unapplied_wrappers(model) -> list[str]:
 
     while isinstance(env, gym.Wrapper):
         inner = env.env
-        if not isinstance(env, FeatureObservation) and (
+        if isinstance(env, FeatureObservation):
+            # evaluate_policy builds the plain and delta features itself, not the learner's options
+            kwargs = getattr(env, "_saved_kwargs", {})
+            options = [f"{k}={v!r}" for k, v in kwargs.items() if k in _LEARNER_OPTIONS and v]
+            if options:
+                names.append(f"FeatureObservation({', '.join(options)})")
+        elif (
             isinstance(env, (gym.ObservationWrapper, gym.ActionWrapper))
             or env.observation_space != inner.observation_space
             or env.action_space != inner.action_space
@@ -323,7 +335,7 @@ def _replay_score(policy, suite, dataset, env_fn, action_mode, batched, determin
         action_mode = "joint" if joint and n_agents > 1 else "multi"
     replay = SuiteReplayEnv(suite, dataset, action_mode=action_mode)
     env = env_fn(replay)
-    actor = _Actor(policy, replay, model, batched, deterministic)
+    actor = _Actor(policy, replay, env, model, batched, deterministic)
     start = time.perf_counter()
     if hasattr(env, "step_async") and hasattr(env, "num_envs"):  # an SB3 VecEnv
         _play_vec(env, replay, actor)
@@ -344,8 +356,8 @@ def _replay_score(policy, suite, dataset, env_fn, action_mode, batched, determin
 class _Actor:
     """The policy's action for one observation (a Gymnasium env) or a batch of one (a VecEnv)."""
 
-    def __init__(self, policy, replay, model: bool, batched: bool, deterministic: bool):
-        self.policy, self.replay, self.model = policy, replay, model
+    def __init__(self, policy, replay, env, model: bool, batched: bool, deterministic: bool):
+        self.policy, self.replay, self.env, self.model = policy, replay, env, model
         self.batched, self.deterministic = batched, deterministic
         self.masks = False
         if model:
@@ -356,12 +368,20 @@ class _Actor:
             except (TypeError, ValueError):
                 pass
 
+    def action_masks(self, vec: bool) -> np.ndarray:
+        env = self.env
+        try:
+            mask = env.env_method("action_masks")[0] if vec else env.get_wrapper_attr("action_masks")()
+        except AttributeError:
+            mask = self.replay.action_masks()
+        mask = np.asarray(mask).reshape(-1)
+        return mask[None] if vec else mask
+
     def __call__(self, obs, state, episode_start, vec: bool):
         if self.model:
             extra = {}
-            if self.masks:
-                mask = self.replay.action_masks().reshape(-1)
-                extra["action_masks"] = mask[None] if vec else mask
+            if self.masks:  # through the wrappers: FeatureObservation's wind frame turns the moves
+                extra["action_masks"] = self.action_masks(vec)
             return self.policy.predict(
                 obs, state=state, episode_start=episode_start, deterministic=self.deterministic, **extra
             )
