@@ -146,3 +146,24 @@ def test_the_pettingzoo_features_wrapper_is_the_gymnasium_ones_plus_the_drones_i
         obs, _, _, _, infos = par.step({"drone_0": action[0], "drone_1": int(action[1])})
         ref, _, terminated, truncated, ref_info = gym_env.step(action)
     assert terminated or truncated
+
+
+def test_one_drone_with_every_option_keeps_its_discrete_action(windy):
+    env = FeatureObservation(
+        gym.make("plumetrace/PlumeTrace-v0", dataset=windy, n_agents=1), previous_action=True, **OPTIONS
+    )
+    assert env.action_space == gym.spaces.Discrete(6)
+    check_env(env, skip_render_check=True)
+    env.reset(seed=0)
+    obs, *_ = env.step(4)
+    assert obs[-6:].tolist() == [0, 0, 0, 0, 1, 0]
+    envs = FeatureObservationVector(
+        gym.make_vec(
+            "plumetrace/PlumeTrace-v0", num_envs=2, dataset=windy, n_agents=1, vectorization_mode="vector_entry_point"
+        ),
+        previous_action=True,
+        **OPTIONS,
+    )
+    envs.reset(seed=0)
+    obs, *_ = envs.step(np.array([1, 5]))
+    assert obs[:, -6:].argmax(axis=1).tolist() == [1, 5] and envs.observation_space.contains(obs)
