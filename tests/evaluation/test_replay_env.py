@@ -300,3 +300,36 @@ def test_learner_feature_options_score_through_env_fn_with_masks(small):
     for given, wrapper in seen:
         np.testing.assert_array_equal(given, wrapper)
     assert_same(first, evaluate_policy(model, suite, dataset, env_fn=env_fn, return_results=True)[1])
+
+
+def featured_sweep(f):
+    """sweep() on FeatureObservation's columns (a drone's x is its 4th feature, scaled to [0, 1])."""
+    x0, x1 = np.rint(np.asarray(f)[[3, 9]] * 7)
+    return [0 if x0 < 7 else 2, 1 if x1 > 0 else 3]
+
+
+def test_env_fn_with_a_vector_replay_env(setup):
+    from plumetrace.wrappers import FeatureObservationVector
+
+    dataset, suite, _ = setup
+    plain = evaluate_policy(sweep, suite, dataset, return_results=True)[1]
+    options = {"visits": True, "previous_action": True}
+    single = evaluate_policy(
+        featured_sweep, suite, dataset, env_fn=lambda env: FeatureObservation(env, **options), return_results=True
+    )[1]
+    vector = evaluate_policy(
+        lambda f: np.array([featured_sweep(row) for row in f]),
+        suite,
+        dataset,
+        env_fn=lambda envs: FeatureObservationVector(envs, **options),
+        num_envs=4,
+        batched=True,
+        return_results=True,
+    )[1]
+    assert_same(single, plain)
+    assert_same(vector, plain)
+    assert vector.layout["batch_size"] == 4
+    with pytest.raises(PlumetraceError, match="num_envs > 1 needs batched=True"):
+        evaluate_policy(sweep, suite, dataset, env_fn=lambda envs: envs, num_envs=4)
+    with pytest.raises(PlumetraceError, match="with num_envs it must return the replay vector env"):
+        evaluate_policy(sweep, suite, dataset, env_fn=lambda envs: envs.envs[0], num_envs=2, batched=True)

@@ -276,6 +276,7 @@ def evaluate_policy(
     return_results: bool = False,
     env_fn=None,
     action_mode: str | None = None,
+    num_envs: int = 1,
 ):
     """The KPIs of ``policy`` on ``suite`` (a Suite or a suite file), as ``plumetrace evaluate``
     reports them; see the module docstring. ``dataset``: the suite's map dataset (a MapDataset or
@@ -286,7 +287,9 @@ def evaluate_policy(
     ``env_fn(env)``: score through your own wrappers around the suite's replay env (see the
     module); the policy then sees what the wrapped env gives, and ``action_mode`` ("multi" or
     "joint"; default: "joint" for a model whose action space is Discrete(6**N)) is the replay
-    env's."""
+    env's. With ``num_envs`` > 1, ``env_fn`` gets a ``SuiteReplayVectorEnv`` of that many rows
+    and returns a Gymnasium VectorEnv around it (``FeatureObservationVector``, ...): the policy
+    then gets a batch of observations a step (a callable only with ``batched=True``)."""
     from plumetrace.evaluation.metrics import summarize
     from plumetrace.evaluation.replay import resolve_suite
     from plumetrace.evaluation.runner import DEFAULT_BATCH, run_suite, suite_task
@@ -303,7 +306,11 @@ def evaluate_policy(
             f"observation {observation!r} does not apply with env_fn: the wrapped env gives the policy what it sees",
         )
         check(batch_size is None, "batch_size does not apply with env_fn: the replay env plays one episode at a time")
-        results = _replay_score(policy, suite, dataset, env_fn, action_mode, batched, deterministic, name)
+        check(
+            isinstance(num_envs, (int, np.integer)) and num_envs >= 1, f"num_envs {num_envs!r} must be an integer >= 1"
+        )
+        check(num_envs == 1 or batched or hasattr(policy, "predict"), "num_envs > 1 needs batched=True for a callable")
+        results = _replay_score(policy, suite, dataset, env_fn, action_mode, batched, deterministic, name, num_envs)
     else:
         check(
             action_mode is None, "action_mode applies only with env_fn; evaluate_policy tells moves from joint actions"
@@ -318,12 +325,14 @@ def evaluate_policy(
     return (metrics, results) if return_results else metrics
 
 
-def _replay_score(policy, suite, dataset, env_fn, action_mode, batched, deterministic, name):
+def _replay_score(policy, suite, dataset, env_fn, action_mode, batched, deterministic, name, num_envs=1):
     """Play every episode of the suite through ``env_fn(SuiteReplayEnv)`` and return the replay
     env's record of them."""
     import time
 
-    from plumetrace.evaluation.replay import SuiteReplayEnv
+    import gymnasium as gym
+
+    from plumetrace.evaluation.replay import SuiteReplayEnv, SuiteReplayVectorEnv
 
     model = hasattr(policy, "predict") and callable(policy.predict)
     check(
@@ -333,15 +342,23 @@ def _replay_score(policy, suite, dataset, env_fn, action_mode, batched, determin
     if action_mode is None:
         joint = getattr(getattr(policy, "action_space", None), "n", None) == N_ACTIONS**n_agents
         action_mode = "joint" if joint and n_agents > 1 else "multi"
-    replay = SuiteReplayEnv(suite, dataset, action_mode=action_mode)
+    if num_envs > 1:
+        replay = SuiteReplayVectorEnv(suite, num_envs, dataset, action_mode=action_mode)
+    else:
+        replay = SuiteReplayEnv(suite, dataset, action_mode=action_mode)
     env = env_fn(replay)
     actor = _Actor(policy, replay, env, model, batched, deterministic)
     start = time.perf_counter()
-    if hasattr(env, "step_async") and hasattr(env, "num_envs"):  # an SB3 VecEnv
+    if num_envs > 1:
+        check(
+            isinstance(env, gym.vector.VectorEnv) and env.unwrapped is replay,
+            f"env_fn returned {type(env).__name__}; with num_envs it must return the replay vector env it was "
+            "given, wrapped (a gymnasium VectorEnv)",
+        )
+        _play_vector(env, replay, actor)
+    elif hasattr(env, "step_async") and hasattr(env, "num_envs"):  # an SB3 VecEnv
         _play_vec(env, replay, actor)
     else:
-        import gymnasium as gym
-
         check(
             isinstance(env, gym.Env) and env.unwrapped is replay,
             f"env_fn returned {type(env).__name__}; it must return the replay env it was given, wrapped "
@@ -369,12 +386,17 @@ class _Actor:
                 pass
 
     def action_masks(self, vec: bool) -> np.ndarray:
+        import gymnasium as gym
+
         env = self.env
         try:
             mask = env.env_method("action_masks")[0] if vec else env.get_wrapper_attr("action_masks")()
         except AttributeError:
             mask = self.replay.action_masks()
-        mask = np.asarray(mask).reshape(-1)
+        mask = np.asarray(mask)
+        if isinstance(self.replay, gym.vector.VectorEnv):
+            return mask.reshape(self.replay.num_envs, -1)
+        mask = mask.reshape(-1)
         return mask[None] if vec else mask
 
     def __call__(self, obs, state, episode_start, vec: bool):
@@ -388,7 +410,7 @@ class _Actor:
         if self.batched:
             out = self.policy(obs if vec else np.asarray(obs)[None])
             return (out if vec else np.asarray(out)[0]), state
-        if vec:
+        if vec:  # an SB3 VecEnv of one env
             return np.asarray([self.policy(obs[0])]), state
         return self.policy(obs), state
 
@@ -429,6 +451,20 @@ def _play_vec(venv, replay, actor) -> None:
         start = np.asarray(dones, dtype=bool)
         if start[0]:  # the VecEnv has already reset the replay env: the episode must be on record
             _check_ended(replay, index, bool(replay.record.recorded[index]))
+
+
+def _play_vector(envs, replay, actor) -> None:
+    """A Gymnasium VectorEnv around SuiteReplayVectorEnv (next-step autoreset: the step after an
+    episode's end starts the row's next one, and the policy's action there is ignored)."""
+    obs, _ = envs.reset()
+    state, start = None, np.ones(replay.num_envs, dtype=bool)
+    while not replay.complete:
+        index = np.array([env.episode.index for env in replay.envs])
+        action, state = actor(obs, state, start, vec=True)
+        obs, _, terminated, truncated, _ = envs.step(action)
+        start = np.asarray(terminated) | np.asarray(truncated)
+        for r in np.flatnonzero(start):
+            _check_ended(replay, int(index[r]), bool(replay.envs[r].episode.done))
 
 
 def _check_ended(replay, index: int, ended: bool | None = None) -> None:

@@ -244,6 +244,7 @@ class SuiteReplayVectorEnv(gym.vector.VectorEnv):
             SuiteReplayEnv(first.suite, first.dataset, action_mode, _record=first.record) for _ in range(num_envs - 1)
         ]
         self.core = first.core
+        self.n_agents, self.action_mode, self.suite = first.n_agents, action_mode, first.suite
         self.num_envs = int(num_envs)
         self.single_observation_space = first.observation_space
         self.single_action_space = first.action_space
