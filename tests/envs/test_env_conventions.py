@@ -30,6 +30,7 @@ def test_the_registered_cap_is_the_envs_own_and_time_aware_observation_reads_it(
     assert env.max_timesteps == env.unwrapped.core.config.max_steps == 5000
     capped = gym.make(ENV_ID, dataset=tiny_dataset, max_steps=3, max_episode_steps=3)
     assert capped.spec.max_episode_steps == capped.unwrapped.core.config.max_steps == 3
+    assert gym.make(ENV_ID, dataset=tiny_dataset, max_steps=7).unwrapped.spec.max_episode_steps == 7
     assert _vec(tiny_dataset, num_envs=2).spec.max_episode_steps == 5000
     vec = _vec(tiny_dataset, num_envs=2, max_steps=4)  # the env's own cap wins over the registration's
     assert vec.unwrapped.core.config.max_steps == vec.spec.max_episode_steps == 4

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
@@ -199,6 +201,18 @@ class PlumeTraceEnv(gym.Env):
         self._ready = False
         self._done = False
         self._seen = None
+
+    _spec = None
+
+    @property
+    def spec(self):
+        """The EnvSpec gym.make gives the env (None when made directly), with the env's own step
+        cap as its max_episode_steps; the TimeLimit that gym.make adds reports its own on top."""
+        return self._spec
+
+    @spec.setter
+    def spec(self, value) -> None:
+        self._spec = None if value is None else dataclasses.replace(value, max_episode_steps=self.core.config.max_steps)
 
     @property
     def state(self):
