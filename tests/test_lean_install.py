@@ -106,7 +106,7 @@ def _lean_blocked() -> list[str]:
     )
 
 
-BLOCKED = _lean_blocked()
+BLOCKED = sorted({*_lean_blocked(), *EXTRA_ONLY})  # the extras' own names even where they are not installed
 
 
 def _lean(mode: str, payload: str, cwd) -> object:
@@ -137,7 +137,9 @@ def test_the_lean_set_is_the_extras_and_what_they_pull_in():
     core = _core_distributions()
     assert {"numpy", "matplotlib", "gymnasium", "pettingzoo", "tqdm", "tomli-w"} <= core
     assert not {"torch", "tensorboard", "numba", "ray", "scipy", "pytest"} & core
-    assert set(EXTRA_ONLY) <= set(BLOCKED)
+    assert {"torch", "numba", "ray", "llvmlite", "sympy"} & set(_lean_blocked()) == {
+        m for m in ("torch", "numba", "ray", "llvmlite", "sympy") if m in md.packages_distributions()
+    }, "an installed extra (or what it pulls in) is missing from the lean set"
     assert not {"numpy", "matplotlib", "gymnasium", "pettingzoo", "tqdm", "plumetrace"} & set(BLOCKED)
 
 
