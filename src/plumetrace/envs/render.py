@@ -332,7 +332,7 @@ def draw_sources(ax, source_cells: np.ndarray, found=None, cell_size: float = 1.
         edgecolors="black",
         linewidths=0.8,
         depthshade=False,
-        label="sources",
+        label="sources (green: found)",
     )
 
 
@@ -354,11 +354,80 @@ def draw_paths(ax, paths: np.ndarray, cell_size: float = 1.0, colour_by: str = "
 
 
 def set_limits(ax, grid_shape, cell_size: float = 1.0) -> None:
+    """The grid's extent and its axes' names: x, y, z in metres, never "downwind" (the wind is
+    along x only at heading 0; draw_wind_3d shows where it blows)."""
     for setter, n in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), grid_shape):
         setter(0, (n - 1) * cell_size)
-    ax.set_xlabel("x (m, downwind)")
+    ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_zlabel("z (m)")
+
+
+WIND_GID = "wind"
+"""The gid of every figure's wind arrow (for tests and SVG users)."""
+
+
+def _heading(wind_direction: float) -> np.ndarray:
+    theta = np.deg2rad(float(wind_direction))
+    return np.array([np.cos(theta), np.sin(theta)])
+
+
+def draw_wind_3d(ax, grid_shape, wind_direction: float, cell_size: float = 1.0) -> None:
+    """The wind as a black arrow on the ground (z = 0) through the grid's centre, along the
+    heading (foreshortened with the floor, so it reads right in any view), named with its heading
+    in the axes' upper right corner."""
+    extent = (np.asarray(grid_shape[:2], dtype=np.float64) - 1) * cell_size
+    centre, ahead = extent / 2, _heading(wind_direction) * 0.3 * max(float(extent.min()), cell_size)
+    tail = centre - ahead
+    # drawn over the plume: depth sorting would hide the arrow under ground-level plume cells
+    ax.computed_zorder = False
+    tip = centre + ahead
+    (shaft,) = ax.plot(*np.stack([tail, tip]).T, [0.0, 0.0], color="black", linewidth=2.0, zorder=8)
+    shaft.set_gid(WIND_GID)
+    # the head's barbs lie on the ground too, 26 degrees either side of the shaft
+    back = 0.35 * np.linalg.norm(ahead)
+    barbs = [tip - back * _heading(float(wind_direction) + side) for side in (-26.0, 26.0)]
+    ax.plot(*np.stack([barbs[0], tip, barbs[1]]).T, [0.0] * 3, color="black", linewidth=2.0, zorder=8)
+    label = f"{wind_label(wind_direction)}\n(black arrow on the ground)"
+    ax.text2D(0.99, 0.99, label, transform=ax.transAxes, fontsize=8, ha="right", va="top")
+
+
+def draw_wind_2d(ax, wind_direction: float, avoid=(), extent=None) -> None:
+    """A wind arrow above its heading in degrees, in a white box in a corner of a 2-D top view
+    (x right, y up, equal aspect); drawn in points, so it keeps its angle whatever the axes'
+    shape. The corner is the one farthest from the points ``avoid`` ((n, 2) data coordinates,
+    e.g. the sources and drones) within ``extent`` (x0, x1, y0, y1; default the axes' limits)."""
+    from matplotlib.offsetbox import AnchoredOffsetbox, DrawingArea, TextArea, VPacker
+    from matplotlib.patches import FancyArrowPatch
+
+    x0, x1, y0, y1 = extent if extent is not None else (*ax.get_xlim(), *ax.get_ylim())
+    corners = {"upper right": (x1, y1), "upper left": (x0, y1), "lower right": (x1, y0), "lower left": (x0, y0)}
+    points = np.asarray(avoid, dtype=np.float64).reshape(-1, 2)
+    scale = np.array([max(abs(x1 - x0), 1e-9), max(abs(y1 - y0), 1e-9)])
+
+    def clearance(corner: str) -> float:
+        return float(np.min(np.linalg.norm((points - corners[corner]) / scale, axis=1))) if len(points) else 0.0
+
+    size = 24.0  # points
+    area = DrawingArea(size, size)
+    half = _heading(wind_direction) * size * 0.42
+    centre = np.array([size / 2, size / 2])
+    area.add_artist(
+        FancyArrowPatch(
+            centre - half, centre + half, arrowstyle="-|>", mutation_scale=10, lw=1.6, color="black", gid=WIND_GID
+        )
+    )
+    label = TextArea(f"wind {float(wind_direction) % 360:g}\N{DEGREE SIGN}", textprops=dict(fontsize=7))
+    box = AnchoredOffsetbox(
+        loc=max(corners, key=clearance),
+        child=VPacker(children=[area, label], align="center", pad=0, sep=1),
+        pad=0.25,
+        borderpad=0.4,
+        frameon=True,
+    )
+    box.patch.set(facecolor="white", alpha=0.85, edgecolor="0.5", boxstyle="round,pad=0.2")
+    box.set_zorder(6)
+    ax.add_artist(box)
 
 
 def figure_to_rgb(fig) -> np.ndarray:
@@ -368,14 +437,21 @@ def figure_to_rgb(fig) -> np.ndarray:
 
 
 def scene_rgb(
-    field: np.ndarray, source_cells: np.ndarray, found, trail: np.ndarray, cell_size: float = 1.0, title: str = ""
+    field: np.ndarray,
+    source_cells: np.ndarray,
+    found,
+    trail: np.ndarray,
+    cell_size: float = 1.0,
+    title: str = "",
+    wind_direction: float = 0.0,
 ) -> np.ndarray:
-    """One 3-D frame: plume, sources, and the agents' trails (T, N, 3)."""
+    """One 3-D frame: plume, sources, the agents' trails (T, N, 3) and the wind arrow."""
     fig, ax = new_axes()
     draw_plume(ax, field, cell_size)
     draw_sources(ax, source_cells, found, cell_size)
     draw_paths(ax, trail, cell_size)
     set_limits(ax, field.shape, cell_size)
+    draw_wind_3d(ax, field.shape, wind_direction, cell_size)
     if title:
         ax.set_title(title)
     return figure_to_rgb(fig)

@@ -19,6 +19,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from mpl_toolkits.mplot3d import Axes3D  # noqa: F401  (registers the "3d" projection)
 
+from plumetrace.envs import render as draw
 from plumetrace.errors import check
 from plumetrace.files import atomic_write
 from plumetrace.scenarios.dataset import MapDataset
@@ -64,8 +65,9 @@ def fig1(dataset: MapDataset, map_id: int, height: float | None = None, decades:
         fontsize=9,
     )
     log_range = _log_range(field, decades)
-    _scatter_panel(fig, dataset.grid, field, sources, log_range)
-    _contour_panel(fig, dataset.grid, field, sources, log_range, k, decades)
+    wind = dataset.config.wind_direction
+    _scatter_panel(fig, dataset.grid, field, sources, log_range, wind)
+    _contour_panel(fig, dataset.grid, field, sources, log_range, k, decades, wind)
     return fig
 
 
@@ -74,8 +76,8 @@ def _extent(grid: GridConfig) -> list[float]:
     return [(n - 1) * grid.cell_size for n in grid.shape]
 
 
-def _scatter_panel(fig: Figure, grid: GridConfig, field: np.ndarray, sources, log_range) -> None:
-    """Panel (a): every cell within ``log_range`` coloured by log10 C, and the sources."""
+def _scatter_panel(fig: Figure, grid: GridConfig, field: np.ndarray, sources, log_range, wind: float) -> None:
+    """Panel (a): every cell within ``log_range`` coloured by log10 C, the sources and the wind."""
     x, y, z = grid.points()
     ax3 = fig.add_subplot(1, 2, 1, projection="3d")
     ax3.set_title("(a) 3-D scatter of the plume")
@@ -101,13 +103,14 @@ def _scatter_panel(fig: Figure, grid: GridConfig, field: np.ndarray, sources, lo
     ax3.set(
         xlim=(0, extent[0]), ylim=(0, extent[1]), zlim=(0, extent[2]), xlabel="x (m)", ylabel="y (m)", zlabel="z (m)"
     )
+    draw.draw_wind_3d(ax3, grid.shape, wind, grid.cell_size)
 
 
 def _contour_panel(
-    fig: Figure, grid: GridConfig, field: np.ndarray, sources, log_range, k: int, decades: float
+    fig: Figure, grid: GridConfig, field: np.ndarray, sources, log_range, k: int, decades: float, wind: float
 ) -> None:
     """Panel (b): filled contours of log10 C on layer ``k`` (or a note when it is all below the
-    range), and the sources, labelled."""
+    range), the sources, labelled, and the wind's arrow."""
     x, y, _ = grid.points()
     extent = _extent(grid)
     ax2 = fig.add_subplot(1, 2, 2)
@@ -141,6 +144,8 @@ def _contour_panel(
             fontsize=8,
         )
     ax2.set(xlim=(0, extent[0]), ylim=(0, extent[1]), xlabel="x (m)", ylabel="y (m)", aspect="equal")
+    xy = [(s.x, s.y) for s in sources]
+    draw.draw_wind_2d(ax2, wind, avoid=xy, extent=(0, extent[0], 0, extent[1]))
 
 
 def save_fig1(

@@ -9,7 +9,9 @@ Stable entry points (``plumetrace simulate`` calls them):
 ``paths`` are cell coordinates (i, j, k) per step and agent, the start included; ``found_steps``
 gives, per source of the map, the step at which it was first found (-1 or None: never). The
 plume is drawn as a faint scatter coloured by log10 concentration (with a colour bar), sources
-as stars (green once found), paths coloured by agent (or by time, ``colour_by="time"``).
+as stars (green once found), paths coloured by agent (or by time, ``colour_by="time"``) in the
+one drone palette (envs.render.agent_colour), and the wind as an arrow on the ground with its
+heading.
 """
 
 from __future__ import annotations
@@ -134,6 +136,7 @@ def _scene(dataset: MapDataset, map_id: int, figsize, dpi):
             bar.solids.set_alpha(1.0)  # the bar in full colour, the scatter faint
         bar.set_label("log10 concentration (g/m^3)")
     draw.set_limits(ax, dataset.grid.shape, dx)
+    draw.draw_wind_3d(ax, dataset.grid.shape, dataset.config.wind_direction, dx)
     return fig, ax
 
 
