@@ -333,3 +333,27 @@ def test_env_fn_with_a_vector_replay_env(setup):
         evaluate_policy(sweep, suite, dataset, env_fn=lambda envs: envs, num_envs=4)
     with pytest.raises(PlumetraceError, match="with num_envs it must return the replay vector env"):
         evaluate_policy(sweep, suite, dataset, env_fn=lambda envs: envs.envs[0], num_envs=2, batched=True)
+
+
+def test_env_fn_with_an_sb3_vecenv_of_several_replay_envs(setup):
+    pytest.importorskip("stable_baselines3")
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    dataset, suite, _ = setup
+    plain = evaluate_policy(sweep, suite, dataset, return_results=True)[1]
+
+    def env_fn(envs):
+        return DummyVecEnv([lambda e=e: FeatureObservation(e) for e in envs.envs])
+
+    batched = lambda f: np.array([featured_sweep(row) for row in f])  # noqa: E731
+    results = evaluate_policy(batched, suite, dataset, env_fn=env_fn, num_envs=3, batched=True, return_results=True)
+    assert_same(results[1], plain)
+    with pytest.raises(PlumetraceError, match="it must hold the 3 replay env"):
+        evaluate_policy(
+            batched,
+            suite,
+            dataset,
+            env_fn=lambda envs: env_fn(envs).envs[0] and DummyVecEnv([lambda: envs.envs[0]]),
+            num_envs=3,
+            batched=True,
+        )

@@ -34,6 +34,7 @@ refused in one line naming it, rather than scored on the wrong observations.
 
 from __future__ import annotations
 
+import gymnasium as gym
 import numpy as np
 
 from plumetrace.envs.core import N_ACTIONS, OBS_PER_AGENT
@@ -242,7 +243,6 @@ def unapplied_wrappers(model) -> list[str]:
         venv = venv.venv
     envs = getattr(venv, "envs", None) or []
     env = envs[0] if envs else None
-    import gymnasium as gym
 
     while isinstance(env, gym.Wrapper):
         inner = env.env
@@ -330,8 +330,6 @@ def _replay_score(policy, suite, dataset, env_fn, action_mode, batched, determin
     env's record of them."""
     import time
 
-    import gymnasium as gym
-
     from plumetrace.evaluation.replay import SuiteReplayEnv, SuiteReplayVectorEnv
 
     model = hasattr(policy, "predict") and callable(policy.predict)
@@ -349,15 +347,15 @@ def _replay_score(policy, suite, dataset, env_fn, action_mode, batched, determin
     env = env_fn(replay)
     actor = _Actor(policy, replay, env, model, batched, deterministic)
     start = time.perf_counter()
-    if num_envs > 1:
+    if hasattr(env, "step_async") and hasattr(env, "num_envs"):  # an SB3 VecEnv
+        _play_vec(env, replay, actor)
+    elif num_envs > 1:
         check(
             isinstance(env, gym.vector.VectorEnv) and env.unwrapped is replay,
             f"env_fn returned {type(env).__name__}; with num_envs it must return the replay vector env it was "
-            "given, wrapped (a gymnasium VectorEnv)",
+            "given, wrapped (a gymnasium VectorEnv), or an SB3 VecEnv of its envs",
         )
         _play_vector(env, replay, actor)
-    elif hasattr(env, "step_async") and hasattr(env, "num_envs"):  # an SB3 VecEnv
-        _play_vec(env, replay, actor)
     else:
         check(
             isinstance(env, gym.Env) and env.unwrapped is replay,
@@ -386,7 +384,6 @@ class _Actor:
                 pass
 
     def action_masks(self, vec: bool) -> np.ndarray:
-        import gymnasium as gym
 
         env = self.env
         try:
@@ -433,7 +430,13 @@ def _play_env(env, replay, actor) -> None:
 
 
 def _play_vec(venv, replay, actor) -> None:
-    check(venv.num_envs == 1, f"the VecEnv env_fn returned has {venv.num_envs} envs; it must hold the replay env alone")
+    """An SB3 VecEnv of the replay env (or of a SuiteReplayVectorEnv's envs, in order); SB3
+    resets an env in the step that ends its episode."""
+    rows = replay.envs if isinstance(replay, gym.vector.VectorEnv) else [replay]
+    check(
+        venv.num_envs == len(rows),
+        f"the VecEnv env_fn returned has {venv.num_envs} envs; it must hold the {len(rows)} replay env(s) it was given",
+    )
     normaliser = venv
     while normaliser is not None:
         check(
@@ -443,14 +446,14 @@ def _play_vec(venv, replay, actor) -> None:
         )
         normaliser = getattr(normaliser, "venv", None)
     obs = venv.reset()
-    state, start = None, np.ones(1, dtype=bool)
+    state, start = None, np.ones(len(rows), dtype=bool)
     while not replay.complete:
-        index = replay.episode.index
+        index = [row.episode.index for row in rows]
         action, state = actor(obs, state, start, vec=True)
         obs, _, dones, _ = venv.step(action)
         start = np.asarray(dones, dtype=bool)
-        if start[0]:  # the VecEnv has already reset the replay env: the episode must be on record
-            _check_ended(replay, index, bool(replay.record.recorded[index]))
+        for r in np.flatnonzero(start):  # the VecEnv has already reset it: the episode must be on record
+            _check_ended(replay, index[r], bool(rows[0].record.recorded[index[r]]))
 
 
 def _play_vector(envs, replay, actor) -> None:
