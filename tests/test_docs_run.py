@@ -17,8 +17,9 @@ by accident; an indented code block of commands is refused (fence it so it runs)
 
 **Small size, one convention.** ``SMALL`` below sets flags of long commands to a small value: the
 value a document gives is replaced, and the flag is added where a line leaves it to its default
-(``suite make`` of 10,000 episodes -> 20, ``--preset fast`` -> ``tiny``, ``reproduce --seeds 2`` -> 1,
-...). ``PY_SMALL`` does the same for Python text. Every rule must be used by some document (tested).
+(``suite make`` of 10,000 episodes -> 20, ``--preset fast`` -> ``tiny``, ``simulate --max-steps 10``,
+``reproduce --seeds 2`` -> 1, ...). ``PY_SMALL`` does the same for Python text. Every rule must
+be used by some document (tested).
 
 **Skips.** ``<!-- docs-test: skip (reason) -->`` on the line before a fence leaves that block out;
 the reason is required. Only blocks that cannot run here are skipped (``pip install`` into the
@@ -60,6 +61,7 @@ LANGUAGES = SHELL | PYTHON | {"toml", "text"}
 SMALL = {
     "suite make": {"--episodes": "20"},  # 10,000 episodes by default
     "train": {"--preset": "tiny"},  # fast trains for 10 minutes; tiny in seconds
+    "simulate": {"--max-steps": "10"},  # a GIF frame per step (up to 120): seconds per frame
     "reproduce": {  # a Ray sweep of 5 learners x seeds x 10 minutes
         "--preset": "tiny",
         "--seeds": "1",
@@ -199,12 +201,14 @@ def tail(text: str, n: int = 4000) -> str:
 
 
 PY_DRIVER = """\
-import json, sys
+import json, sys, time
 namespace = {"__name__": "__main__"}
 for path, fence_line, source in json.load(open(sys.argv[1])):
     print(f"--- {path}:{fence_line}", flush=True)
+    start = time.perf_counter()
     # pad to the fence so a traceback names the document's own line
     exec(compile("\\n" * fence_line + source, path, "exec"), namespace)
+    print(f"--- block seconds {time.perf_counter() - start:.1f}", flush=True)
 """
 
 
@@ -245,7 +249,9 @@ def run_doc(doc: Path, tmp_path: Path, with_slow: bool) -> list[tuple[str, float
             capture_output=True,
             text=True,
         )
-        timings.append((f"{doc.name}: {len(python)} python blocks", time.perf_counter() - start))
+        timings.append((f"{doc.name}: {len(python)} python blocks, one process", time.perf_counter() - start))
+        blocks_run = re.findall(r"^--- \S+?:(\d+)\n(?:.*\n)*?--- block seconds (\S+)$", proc.stdout, re.M)
+        timings += [(f"{doc.name}:{line} python", float(seconds)) for line, seconds in blocks_run]
         assert proc.returncode == 0, (
             f"{doc.relative_to(ROOT)}: a python block failed\nstdout:\n{tail(proc.stdout)}\n"
             f"stderr:\n{tail(proc.stderr)}"
