@@ -16,16 +16,35 @@ STOP_SIGNALS = ("SIGINT", "SIGTERM")
 
 @contextmanager
 def held_signals():
-    """Hold SIGINT and SIGTERM back while the block runs (they are delivered when it ends): for the
-    steps that must not be cut in two, such as renaming a set of files or stopping workers."""
+    """Hold SIGINT and SIGTERM back while the block runs, for the steps that must not be cut in two
+    (renaming a set of files, forking or stopping workers): a signal that comes meanwhile is
+    recorded and raised again once the block has ended, so its handler (KeyboardInterrupt, say)
+    runs then. Python runs handlers in the main thread whichever thread the signal reached, so
+    they are swapped there (elsewhere the block runs as it is); the stop signals are also blocked
+    in this thread, so a process forked in the block starts with them blocked."""
     import signal
+    import threading
 
-    stop = {getattr(signal, name) for name in STOP_SIGNALS}
-    before = signal.pthread_sigmask(signal.SIG_BLOCK, stop)
-    try:
+    if threading.current_thread() is not threading.main_thread():
         yield
+        return
+    came: list[int] = []
+    previous: dict = {}
+    try:
+        for name in STOP_SIGNALS:
+            number = getattr(signal, name)
+            if signal.getsignal(number) is not None:  # None: a handler not set from Python, left alone
+                previous[number] = signal.signal(number, lambda signum, frame: came.append(signum))
+        mask = signal.pthread_sigmask(signal.SIG_BLOCK, set(previous))
+        try:
+            yield
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, before)
+        for number, handler in previous.items():
+            signal.signal(number, handler)
+        if came:
+            signal.raise_signal(came[0])  # handled now as it would have been (ignored, if it was)
 
 
 def _umask() -> int:

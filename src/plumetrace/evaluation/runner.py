@@ -29,6 +29,7 @@ therefore records it (``EpisodeResults.layout``, and the result file's ``layout`
 from __future__ import annotations
 
 import time
+from contextlib import closing
 from dataclasses import dataclass, field, fields
 
 import numpy as np
@@ -168,8 +169,11 @@ def run_suite(
     start = time.perf_counter()
     salt = keyed_salt(policy)
     batches = [np.arange(lo, min(lo + batch_size, n)) for lo in range(0, n, batch_size)]
-    with progress_bar(n, desc=f"evaluate {name}", unit="ep", enabled=progress) as bar:
-        out, paths = _gather(_batches(policy, core, suite, batches, record_paths, workers, salt), n, record_paths, bar)
+    with (
+        progress_bar(n, desc=f"evaluate {name}", unit="ep", enabled=progress) as bar,
+        closing(_batches(policy, core, suite, batches, record_paths, workers, salt)) as batch_results,
+    ):  # closing: an interrupt stops the workers here, not whenever the generator is collected
+        out, paths = _gather(batch_results, n, record_paths, bar)
     wall = time.perf_counter() - start
     bound = oracle_steps(suite.starts, dataset.cells[suite.map_ids], dataset.grid.shape, dataset.blocked, suite.map_ids)
     layout = {"batch_size": int(batch_size), "workers": int(workers), "keyed_policy_draws": salt is not None}
