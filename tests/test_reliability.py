@@ -38,7 +38,7 @@ def data(tmp_path_factory):
     "argv, words",
     [
         (["maps", "generate", "--grid", "100000", "100000", "100000", "--quiet"], ["100000x100000x100000", "memory"]),
-        (["suite", "make", "--episodes", "1000000000000"], ["1000000000000 episodes", "memory"]),
+        (["suite", "make", "--episodes", "1000000000000"], ["episodes=1000000000000", "memory", "at most"]),
         (["suite", "make", "--agents", "100000"], ["agents 100000", "cells"]),
         (["demo", "--train-minutes", "-1"], ["--train-minutes -1.0"]),
         (["demo", "--train-minutes", "0"], ["--train-minutes 0.0"]),

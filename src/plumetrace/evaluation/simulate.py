@@ -8,7 +8,7 @@ from typing import NamedTuple
 import numpy as np
 
 from plumetrace.envs.faults import draw_failure_steps, resolve_profile
-from plumetrace.errors import check
+from plumetrace.errors import check, check_sizes
 from plumetrace.evaluation.runner import EpisodeResults, run_suite
 from plumetrace.evaluation.suite import Suite, draw_starts
 from plumetrace.scenarios.dataset import MapDataset
@@ -30,6 +30,12 @@ def one_episode_suite(
     dataset.check_map_id(map_id)
     check(isinstance(n_agents, int) and n_agents >= 1, f"agents {n_agents!r} must be an integer >= 1")
     check(isinstance(max_steps, int) and max_steps >= 1, f"max_steps {max_steps!r} must be an integer >= 1")
+    check(n_agents <= dataset.grid.n_cells, f"agents {n_agents} exceed the grid's {dataset.grid.n_cells} cells")
+    # the recorded path (int64 cells) and the runner's per-step arrays of the one episode
+    check_sizes(
+        {"agents": n_agents, "max_steps": max_steps},
+        lambda agents, max_steps: float(max_steps + 1) * agents * 3 * 8 * 4 + agents * dataset.grid.n_cells,
+    )
     profile, fault_config = resolve_profile(faults)
     check(
         fault_config.failures <= n_agents,

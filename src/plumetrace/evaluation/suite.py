@@ -33,7 +33,7 @@ import numpy as np
 
 from plumetrace.envs.faults import FaultConfig, draw_failure_steps, resolve_profile
 from plumetrace.envs.sensors import SENSOR_MODELS
-from plumetrace.errors import PlumetraceError, check, check_memory
+from plumetrace.errors import PlumetraceError, check, check_sizes
 from plumetrace.files import read_json, write_text
 from plumetrace.scenarios.dataset import MapDataset
 from plumetrace.seeding import Streams
@@ -179,12 +179,7 @@ def make_suite(
         fault_config.failures <= n_agents,
         f"fault profile {profile!r} fails {fault_config.failures} drones; the suite has only {n_agents}",
     )
-    # starts (int64) and the JSON text of the file: about 48 bytes per coordinate while writing
-    check_memory(float(n_episodes) * (n_agents * 3 * 48 + 64), f"a suite of {n_episodes} episodes x {n_agents} agents")
-    check_memory(
-        float(min(n_episodes, 2000)) * (n_agents * 3 * 8 * 24 + dataset.grid.n_cells),
-        f"evaluating {n_agents} agents (a batch of {min(n_episodes, 2000)} episodes)",
-    )
+    check_suite_size(n_episodes, n_agents, dataset.grid.n_cells)
     ids = dataset.split_ids(split)
     check(len(ids) > 0, f"split {split!r} of the dataset has no maps")
     rng = Streams(seed).generator("eval")
@@ -207,6 +202,19 @@ def make_suite(
         faults=fault_config,
         fault_profile=profile if fault_config.enabled else "none",
         fail_steps=fail_steps,
+    )
+
+
+def check_suite_size(n_episodes: int, n_agents: int, n_cells: int, name: str = "episodes") -> None:
+    """Refuse a suite too large for memory before drawing it (``name`` is the setting that gives
+    ``n_episodes``, e.g. reproduce's --test-episodes): its starts and the JSON text while writing
+    (about 48 bytes per coordinate), and an evaluation batch of up to 2,000 of its episodes."""
+    check_sizes(
+        {"agents": n_agents, name: n_episodes},
+        lambda **v: (
+            float(v[name.replace(".", "__")]) * (v["agents"] * 3 * 48 + 64)
+            + float(min(v[name.replace(".", "__")], 2000)) * (v["agents"] * 3 * 8 * 24 + n_cells)
+        ),
     )
 
 
@@ -234,7 +242,9 @@ def save_suite(suite: Suite, path: str | Path) -> Path:
 
 
 def load_suite(path: str | Path) -> Suite:
-    """Read a suite file, refusing other formats, other versions and damaged files."""
+    """Read a suite file, refusing other formats, other versions and damaged files; a file edited
+    by hand (checksum recomputed) is read strictly too: every value of the type and range the
+    format has (no float truncated to an integer), or a one-line error naming the key."""
     path = Path(path)
     data = read_json(path, "suite file")
     check(isinstance(data, dict) and data.get("format") == FORMAT_NAME, f"file {str(path)!r} is not a plumetrace suite")
@@ -246,59 +256,97 @@ def load_suite(path: str | Path) -> Suite:
     stored = data.pop("checksum", None)
     check(stored == _checksum(data), f"suite file {str(path)!r} is damaged (checksum mismatch)")
     try:
-        episodes = data["episodes"]
-        suite = Suite(
-            dataset_checksum=str(data["dataset"]["checksum"]),
-            dataset_label=str(data["dataset"]["label"]),
-            map_ids=np.asarray(episodes["map_ids"], dtype=np.int64),
-            starts=np.asarray(episodes["starts"], dtype=np.int64).reshape(-1, int(data["n_agents"]), 3),
-            noise_seeds=np.asarray(episodes["noise_seeds"], dtype=np.int64),
-            max_steps=int(data["max_steps"]),
-            n_agents=int(data["n_agents"]),
-            sensor=str(data["sensor"]),
-            split=str(data["split"]),
-            seed=int(data["seed"]),
-            grid_shape=tuple(int(n) for n in data["grid_shape"]),
-            **_faults(data, path),
-        )
-    except PlumetraceError:
-        raise
-    except (KeyError, TypeError, ValueError) as exc:
-        raise PlumetraceError(f"suite file {str(path)!r} is damaged ({type(exc).__name__}: {exc})") from None
+        return _suite_of(data, path)
+    except PlumetraceError as exc:
+        raise PlumetraceError(f"suite file {str(path)!r}: {exc}") from None
+
+
+_MAX_INT = 2**63 - 1
+
+
+def _int(data: dict, key: str, low: int) -> int:
+    value = data.get(key)
     check(
-        suite.map_ids.shape[0] == suite.starts.shape[0] == suite.noise_seeds.shape[0],
-        f"suite file {str(path)!r} is damaged (episode arrays differ in length)",
+        type(value) is int and low <= value <= _MAX_INT,
+        f"{key}={value!r} must be an integer in {low}..2**63-1",
     )
-    check(suite.n_episodes >= 1, f"suite file {str(path)!r} holds no episodes")
+    return value
+
+
+def _text(data: dict, key: str) -> str:
+    value = data.get(key)
+    check(isinstance(value, str), f"{key}={value!r} must be a string")
+    return value
+
+
+def _ints(value, key: str, shape: tuple, low: int = 0) -> np.ndarray:
+    """``value`` as an int64 array of ``shape`` (-1: any length) with entries >= ``low``; floats,
+    booleans, nested lists of other depths and integers beyond int64 are refused."""
+    try:
+        arr = np.array(value) if isinstance(value, list) else None
+    except (ValueError, TypeError, OverflowError):  # ragged lists
+        arr = None
+    if arr is not None and arr.size == 0:  # [] parses as float
+        arr = arr.astype(np.int64)
+    ok = (
+        arr is not None
+        and arr.dtype.kind == "i"
+        and arr.ndim == len(shape)
+        and all(n in (-1, m) for n, m in zip(shape, arr.shape))
+    )
+    ok = ok and (arr.size == 0 or int(arr.min()) >= low)
+    dims = " x ".join("n" if n == -1 else str(n) for n in shape)
+    got = f"{type(value).__name__}" if arr is None else f"{arr.dtype.kind}-kind array of shape {arr.shape}"
+    check(ok, f"{key} must be integers in {low}..2**63-1 in lists of shape ({dims}); got {got}")
+    return arr.astype(np.int64)
+
+
+def _suite_of(data: dict, path: Path) -> Suite:
+    """The Suite of a suite file's table (checksum already checked)."""
+    dataset, episodes = data.get("dataset"), data.get("episodes")
+    check(isinstance(dataset, dict), f"dataset={dataset!r} must be a table with checksum and label")
+    check(isinstance(episodes, dict), "episodes must be a table with map_ids, starts and noise_seeds")
+    n_agents = _int(data, "n_agents", 1)
+    grid = data.get("grid_shape")
     check(
-        suite.n_agents >= 1 and suite.max_steps >= 1,
-        f"suite file {str(path)!r} has n_agents {suite.n_agents} and max_steps {suite.max_steps}; both must be >= 1",
+        isinstance(grid, list) and len(grid) == 3 and all(type(n) is int and n >= 1 for n in grid),
+        f"grid_shape={grid!r} must be three integers >= 1",
     )
-    check(
-        suite.sensor in SENSOR_MODELS,
-        f"suite file {str(path)!r} names sensor {suite.sensor!r}, not one of {', '.join(SENSOR_MODELS)}",
+    map_ids = _ints(episodes.get("map_ids"), "episodes.map_ids", (-1,))
+    n = len(map_ids)
+    check(n >= 1, "it holds no episodes")
+    suite = Suite(
+        dataset_checksum=_text(dataset, "checksum"),
+        dataset_label=_text(dataset, "label"),
+        map_ids=map_ids,
+        starts=_ints(episodes.get("starts"), "episodes.starts", (n, n_agents, 3)),
+        noise_seeds=_ints(episodes.get("noise_seeds"), "episodes.noise_seeds", (n,)),
+        max_steps=_int(data, "max_steps", 1),
+        n_agents=n_agents,
+        sensor=_text(data, "sensor"),
+        split=_text(data, "split"),
+        seed=_int(data, "seed", 0),
+        grid_shape=tuple(grid),
+        **_faults(data.get("faults"), n, n_agents, path),
     )
-    check(bool(np.all(suite.noise_seeds >= 0)), f"suite file {str(path)!r} has negative noise seeds")
-    if suite.fail_steps is not None:
-        check(
-            suite.fail_steps.shape == (suite.n_episodes, suite.n_agents) and bool(np.all(suite.fail_steps >= 0)),
-            f"suite file {str(path)!r} is damaged (fail_steps of shape {suite.fail_steps.shape}, "
-            f"expected ({suite.n_episodes}, {suite.n_agents}) integers >= 0)",
-        )
+    check(suite.sensor in SENSOR_MODELS, f"sensor={suite.sensor!r} is not one of {', '.join(SENSOR_MODELS)}")
     return suite
 
 
-def _faults(data: dict, path: Path) -> dict:
+def _faults(raw, n_episodes: int, n_agents: int, path: Path) -> dict:
     """The Suite fields of a file's "faults" entry (none in files made without faults)."""
-    raw = data.get("faults")
     if raw is None:
         return {}
-    config = FaultConfig.from_dict(raw["config"], where=f"suite file {str(path)!r} faults")
-    check(config.enabled, f"suite file {str(path)!r} has a faults entry with every fault off")
+    check(
+        isinstance(raw, dict) and isinstance(raw.get("config"), dict),
+        f"faults={raw!r} must be a table with profile, config and fail_steps",
+    )
+    config = FaultConfig.from_dict(raw["config"], where="faults.config")
+    check(config.enabled, "it has a faults entry with every fault off")
     return {
         "faults": config,
-        "fault_profile": str(raw["profile"]),
-        "fail_steps": np.asarray(raw["fail_steps"], dtype=np.int64).reshape(-1, int(data["n_agents"])),
+        "fault_profile": _text(raw, "profile"),
+        "fail_steps": _ints(raw.get("fail_steps"), "faults.fail_steps", (n_episodes, n_agents)),
     }
 
 

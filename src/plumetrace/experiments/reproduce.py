@@ -275,7 +275,11 @@ def reproduce(
     trials = plan(s)
     for trial in trials:  # every config is checked (one-line errors) before Ray starts
         config = run_config_of(trial)
-    eval_dataset(config)
+    dataset = eval_dataset(config)
+    from plumetrace.evaluation.suite import check_suite_size
+
+    for n in s.agents:  # the test suites are made after training: their size is checked now
+        check_suite_size(s.test_episodes, n, dataset.grid.n_cells, name="--test-episodes")
     folders = {t.name: out / "trials" / t.name for t in trials}
     done = {t.name: r for t in trials if (r := finished(t, folders[t.name])) is not None}
     if not resume:

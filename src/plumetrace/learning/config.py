@@ -94,3 +94,15 @@ class LearnerConfig:
         check(self.reward_scale > 0, f"learner reward_scale={self.reward_scale!r} must be > 0")
         check(self.visit_features or not self.visit_global, "learner visit_global=true needs visit_features=true")
         check(self.shared or not self.teammates, "learner teammates=true needs shared=true (one network for all)")
+
+
+def network_parameters(config: LearnerConfig, n_agents: int, n_features: int, hidden: int | None = None) -> int:
+    """About how many weights the Q-network of ``config`` has (networks.QNetwork; the teammate
+    encoder counted as a joint input layer); ``hidden`` replaces config.hidden. For the size
+    checks that run before a network is built (errors.check_size), so plain arithmetic."""
+    h = config.hidden if hidden is None else hidden
+    e, k = config.embed, 1 if config.shared else n_agents
+    width = e + (config.action_embed if config.action_input else 0)
+    core = 4 * h * (width + h + 2) if config.recurrent else h * (width + 1)
+    per_agent = (n_features + 1) * e + 7 * config.action_embed + core + 7 * h + 4 * (e + h)
+    return k * per_agent + n_agents * e

@@ -23,12 +23,15 @@ from pathlib import Path
 from plumetrace.config import build_dataclass, check_at_least, check_finite, load_preset, load_toml, section, to_plain
 from plumetrace.envs.faults import resolve_profile
 from plumetrace.envs.sensors import SENSOR_MODELS
-from plumetrace.errors import PlumetraceError, check
-from plumetrace.learning.config import LearnerConfig
+from plumetrace.errors import PlumetraceError, check, check_sizes
+from plumetrace.learning.config import LearnerConfig, network_parameters
 
 PRESET_FILE = "learners"
 ALGOS = ("dqn", "drqn", "ddrqn", "adrqn", "addrqn")
 """The named learners (their three flags are in presets/learners.toml)."""
+MAX_THREADS = 256
+"""The most torch CPU threads a run may ask for (train.threads): far more than cores only slows
+a run down, and tens of thousands crash torch's thread pool."""
 EXPERIENCE = ("replay", "rollout")
 """How experience reaches the update (TrainConfig.experience)."""
 RESUME_CHANGES = (
@@ -196,6 +199,7 @@ class TrainConfig:
             ),
         }
         check_at_least(self, "train", at_least)
+        check(self.threads <= MAX_THREADS, f"train threads={self.threads} must be at most {MAX_THREADS}")
 
     def _check_exploration(self) -> None:
         """The curriculum, the epsilon schedule and the update rate."""
@@ -259,6 +263,53 @@ class RunConfig:
     def from_dict(cls, data: dict) -> RunConfig:
         """The config of plain tables; unknown keys and bad values are one-line errors."""
         return build_dataclass(cls, data, where="run")
+
+
+SIZED = (
+    "learner.hidden",
+    "learner.batch_size",
+    "train.replay_size",
+    "train.rollout_len",
+    "train.n_envs",
+    "train.val_episodes",
+)
+"""The settings the memory a run needs grows with (check_run_size)."""
+
+
+def run_bytes(config: RunConfig, n_features: int, n_cells: int, **sizes: int) -> float:
+    """About how many bytes a run's largest arrays take: the networks with their optimizer, the
+    replay buffer and its sampled windows (or a rollout and its update), the acting state and the
+    validation suite; ``sizes`` replace the settings of SIZED (keys with "." as "__")."""
+    lc, tc = config.learner, config.train
+    v = {
+        name: sizes.get(name.replace(".", "__"), getattr(config.learner if name[0] == "l" else tc, name.split(".")[1]))
+        for name in SIZED
+    }
+    h, N, F, E = v["learner.hidden"], tc.n_agents, n_features, v["train.n_envs"]
+    width = lc.embed + lc.action_embed
+    per_row = 4.0 * (6 * h + 2 * width + F)  # one input row's activations kept for the backward pass (about)
+    # online, target, gradient, Adam's two moments and a saved copy
+    total = 6 * 4.0 * network_parameters(lc, N, F, hidden=h)
+    total += E * (16.0 * N * h + 16.0 * F + n_cells)  # acting memory, inputs and visited cells per row
+    if tc.experience == "replay":
+        window = lc.burn_in + lc.seq_len + 1
+        capacity = max(window, v["train.replay_size"] // E)
+        total += float(E) * capacity * (8 * F + 8 * N + 10)  # SequenceReplay's columns
+        total += float(v["learner.batch_size"]) * N * window * (8 * F + 64 + per_row)
+    else:
+        T = v["train.rollout_len"]
+        total += 2.0 * T * E * (4 * F + 64 * N + 16)  # the steps, then their stacked batch
+        total += float(T) * -(-E // tc.minibatches) * N * per_row
+    if tc.val_every:
+        total += float(v["train.val_episodes"]) * (N * 3 * (48 + 8 * 24) + 64 + n_cells)
+    return total
+
+
+def check_run_size(config: RunConfig, n_features: int, n_cells: int) -> None:
+    """Refuse a run whose arrays would not fit in memory, before any is made (errors.check_sizes:
+    the one-line error names the setting to lower and its largest value here)."""
+    values = {name: getattr(config.learner if name[0] == "l" else config.train, name.split(".")[1]) for name in SIZED}
+    check_sizes(values, lambda **sizes: run_bytes(config, n_features, n_cells, **sizes))
 
 
 def preset_names() -> list[str]:

@@ -38,7 +38,14 @@ from plumetrace.learning.qlearner import QLearner, learner_features
 from plumetrace.progress import progress_bar
 from plumetrace.seeding import Streams
 from plumetrace.training.collectors import COLLECTORS
-from plumetrace.training.config import RESUME_CHANGES, RunConfig, apply_override, from_file_dict, load_run_config
+from plumetrace.training.config import (
+    RESUME_CHANGES,
+    RunConfig,
+    apply_override,
+    check_run_size,
+    from_file_dict,
+    load_run_config,
+)
 from plumetrace.training.data import training_data, validation_suite
 from plumetrace.training.episodes import EpisodeBatch
 from plumetrace.training.run_folder import TIMING_COLUMNS, RunFolder
@@ -92,6 +99,7 @@ class Trainer:
         self.features = learner_features(lc, tc.observe_found_count)
         columns = self.features.names(tc.n_agents)
         self.n_features = len(columns)
+        check_run_size(config, self.n_features, self.data.dataset.grid.n_cells)  # before any array is made
         self.learner = QLearner(lc, tc.n_agents, self.n_features, seed=config.seed, device=tc.device, columns=columns)
         if tc.init_from:
             self.learner.start_from(tc.init_from, columns)
