@@ -2,6 +2,8 @@
 
 from pathlib import Path
 
+import pytest
+
 from plumetrace.scenarios.scenario_file import load_scenario
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
@@ -29,3 +31,39 @@ def test_fault_profile_example_loads():
         collision_rule="penalise",
         collision_penalty=1.0,
     )
+
+
+def _example(name: str):
+    """The example script ``examples/<name>.py`` as a module (not run)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(f"example_{name}", EXAMPLES / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+EXAMPLE_NEEDS = {
+    "sb3_ppo": ("stable_baselines3",),
+    "cleanrl_dqn": ("torch",),
+    "rllib_ppo": ("ray.rllib",),  # ray[rllib]: dm-tree, lz4, ormsgpack beyond ray[tune]
+    "torchrl_dqn": ("torchrl", "tensordict"),
+}
+
+
+@pytest.mark.filterwarnings("ignore")
+@pytest.mark.parametrize("name", sorted(EXAMPLE_NEEDS))
+def test_learner_examples_train_and_score_at_the_tiny_size(name):
+    """Each learner example trains at its --tiny size and scores on a suite of 6 episodes of 40
+    steps through the suite replay env (the full size runs for a few minutes: not a test)."""
+    for module in EXAMPLE_NEEDS[name]:
+        pytest.importorskip(module, reason=f"examples/{name}.py needs {module}")
+    metrics = _example(name).main(["--tiny"])
+    assert metrics["eval/episodes"] == 6 and 0 <= metrics["eval/success_rate"] <= 1
+    assert 1 <= metrics["eval/steps_mean"] <= 40
+    assert metrics["eval/oracle_steps_mean"] > 0, "the suite's oracle bound came with the scores"
+
+
+def test_every_learner_example_is_tested():
+    scripts = {p.stem for p in EXAMPLES.glob("*.py")}
+    assert scripts == set(EXAMPLE_NEEDS), "a new example script needs its entry in EXAMPLE_NEEDS"

@@ -1,5 +1,5 @@
 """Scoring any policy: evaluate_policy for callables and SB3-style models, the
-features wrappers, `evaluate --callable`, `simulate --checkpoint/--callable`, and the SB3 example."""
+features wrappers, `evaluate --callable`, `simulate --checkpoint/--callable` (the examples: tests/test_examples.py)."""
 
 import json
 import sys
@@ -217,18 +217,6 @@ def test_simulate_takes_a_callable_or_a_checkpoint(files):
     assert main(["simulate", "--checkpoint", str(model), "--map", "25", "--max-steps", "4", "--out", "sim2"]) == 0
     record = json.loads((root / "sim2" / "episode.json").read_text())
     assert record["policy"] == "addrqn-fast-n2" and len(record["path"]) >= 2
-
-
-def test_sb3_ppo_example_trains_and_scores():
-    pytest.importorskip("stable_baselines3")
-    sys.path.insert(0, str(ROOT / "examples"))
-    try:
-        import sb3_ppo
-    finally:
-        sys.path.pop(0)
-    metrics = sb3_ppo.main(["--timesteps", "256", "--n-steps", "128", "--episodes", "30", "--max-steps", "40"])
-    assert metrics["eval/episodes"] == 30
-    assert 0 <= metrics["eval/success_rate"] <= 1 and 1 <= metrics["eval/steps_mean"] <= 40
 
 
 @pytest.mark.parametrize(
