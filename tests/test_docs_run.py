@@ -279,7 +279,7 @@ def test_every_block_names_a_runnable_language_and_skips_say_why():
             assert block.skip is None or len(block.skip) > 3, f"{block.where}: a skip needs a reason"
 
 
-def test_no_indented_command_blocks():
+def test_no_indented_command_blocks_or_fences():
     for doc in DOCS:
         in_fence = False
         for number, line in enumerate(doc.read_text().splitlines(), start=1):
@@ -287,6 +287,8 @@ def test_no_indented_command_blocks():
                 in_fence = not in_fence
             elif not in_fence and INDENTED_COMMAND.match(line):
                 raise AssertionError(f"{doc.relative_to(ROOT)}:{number}: indented commands; fence them (```bash)")
+            elif not in_fence and re.match(r"^\s+```|^~~~", line):
+                raise AssertionError(f"{doc.relative_to(ROOT)}:{number}: fence not read; put ``` at column 0")
 
 
 def test_skips_are_few_and_every_small_rule_is_used():
