@@ -29,8 +29,9 @@ import numpy as np
 from plumetrace.envs.core import MOVES, CoreState, PlumeCore
 from plumetrace.errors import check
 from plumetrace.policies.base import Selectable, TaskInfo, split_observation
+from plumetrace.scenarios.generate import MAX_SOURCES
 
-MAX_EXACT_SOURCES = 10
+MAX_EXACT_SOURCES = MAX_SOURCES  # the maps' own limit (scenarios/generate.py), so no readable map is refused here
 _INF = np.iinfo(np.int64).max // 4
 
 

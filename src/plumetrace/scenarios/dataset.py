@@ -26,8 +26,18 @@ import numpy as np
 
 from plumetrace.errors import PlumetraceError, check
 from plumetrace.files import atomic_write  # noqa: F401  (re-exported: older imports use it from here)
-from plumetrace.physics import Source
-from plumetrace.scenarios.generate import GeneratorConfig, GridConfig, draw_sources, field_of
+from plumetrace.physics import STABILITY_CLASSES, Source
+from plumetrace.scenarios.generate import (
+    MAX_EMISSION_RATE,
+    MAX_SOURCES,
+    MAX_WIND_SPEED,
+    MIN_WIND_SPEED,
+    GeneratorConfig,
+    GridConfig,
+    check_source_range,
+    draw_sources,
+    field_of,
+)
 
 FORMAT_NAME = "plumetrace-maps"
 FORMAT_VERSION = 1
@@ -171,8 +181,16 @@ def from_sources(
     grid = grid or GridConfig()
     sources = [sources] if isinstance(sources, Source) else list(sources)
     check(len(sources) >= 1, "a scenario needs at least one source")
+    check(
+        len(sources) <= MAX_SOURCES,
+        f"a scenario has {len(sources)} sources; at most {MAX_SOURCES} are allowed (the oracle's exact plan "
+        "scores every map)",
+    )
     for s in sources:
         check(isinstance(s, Source), f"source {s!r} is not a plumetrace.physics.Source")
+    for s in sources:
+        check_source_range(s.emission_rate, s.wind_speed)
+    grid.check_fits(1)
     cells = _source_cells(sources, grid)
     snapped = [_moved_to(cell, s, grid) for cell, s in zip(cells, sources)]
     config = GeneratorConfig(
@@ -189,6 +207,10 @@ def from_sources(
     if blocked is not None:
         blocked = _checked_blocked(blocked, grid, cells)
     field = field_of(snapped, grid, scheme, wind_direction)
+    check(
+        bool(np.isfinite(field).all()),
+        "the concentration of these sources is not finite on every cell (too strong or too narrow a plume)",
+    )
     return MapDataset(
         config,
         field[None],
@@ -204,14 +226,14 @@ def _source_cells(sources: list[Source], grid: GridConfig) -> list[np.ndarray]:
     """The nearest grid cell of each source; each must lie on the grid, in a cell of its own."""
     cells = []
     for s in sources:
-        cell = np.rint(np.array([s.x, s.y, s.height]) / grid.cell_size).astype(np.int64)
-        on_grid = all(0 <= c < n for c, n in zip(cell, grid.shape))
+        index = np.rint(np.array([s.x, s.y, s.height], dtype=np.float64) / grid.cell_size)
+        on_grid = all(0 <= c < n for c, n in zip(index, grid.shape))  # before the cast: 1e20 m has no int64 cell
         check(
             on_grid,
             f"source at ({s.x}, {s.y}, {s.height}) m lies outside the grid "
             f"0..{[(n - 1) * grid.cell_size for n in grid.shape]} m",
         )
-        cells.append(cell)
+        cells.append(index.astype(np.int64))
     seen = set()
     for cell in cells:
         check(tuple(cell) not in seen, f"two sources share the cell {tuple(int(c) for c in cell)}; each needs its own")
@@ -318,6 +340,9 @@ def shape_problem(dataset: MapDataset) -> str | None:
             return f"{name} has shape {arr.shape} dtype {arr.dtype}, expected {shape} of kind {kind!r}"
     if dataset.cells.size and ((dataset.cells < 0).any() or (dataset.cells >= np.array(grid.shape)).any()):
         return "a source cell lies outside the grid"
+    problem = value_problem(dataset)
+    if problem is not None:
+        return problem
     if dataset.blocked is not None:
         if dataset.blocked.shape != (c.n_maps, *grid.shape) or dataset.blocked.dtype != bool:
             return (
@@ -328,6 +353,27 @@ def shape_problem(dataset: MapDataset) -> str | None:
         index = dataset.cells @ np.array([grid.shape[1] * grid.shape[2], grid.shape[2], 1])
         if np.take_along_axis(flat, index, axis=1).any():
             return "a source cell is blocked"
+    return None
+
+
+def value_problem(dataset: MapDataset) -> str | None:
+    """What is wrong with the arrays' values (of the right shapes), or None: a NaN, infinite or
+    negative concentration, emission rates and wind speeds outside their ranges, an unknown
+    stability class. A file edited by hand has a recomputed checksum: only these catch it."""
+    fields = dataset.fields
+    if not np.isfinite(fields).all():
+        return f"fields hold {int((~np.isfinite(fields)).sum())} NaN or infinite concentrations"
+    if (fields < 0).any():
+        return f"fields hold {int((fields < 0).sum())} negative concentrations (g/m^3 is >= 0)"
+    for q in dataset.emission_rates.ravel():
+        if not (np.isfinite(q) and 0 <= q <= MAX_EMISSION_RATE):
+            return f"emission_rates hold {float(q)!r}; allowed: 0..{MAX_EMISSION_RATE:g} g/s"
+    for u in dataset.wind_speeds.ravel():
+        if not (np.isfinite(u) and MIN_WIND_SPEED <= u <= MAX_WIND_SPEED):
+            return f"wind_speeds hold {float(u)!r}; allowed: {MIN_WIND_SPEED:g}..{MAX_WIND_SPEED:g} m/s"
+    stray = sorted(set(dataset.stabilities.ravel().tolist()) - set(STABILITY_CLASSES))
+    if stray:
+        return f"stabilities hold {stray[0]!r}; allowed: {', '.join(STABILITY_CLASSES)}"
     return None
 
 

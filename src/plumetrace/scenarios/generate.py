@@ -20,6 +20,31 @@ from plumetrace.errors import check
 from plumetrace.physics import STABILITY_CLASSES, Source, concentration
 from plumetrace.physics.dispersion import check_scheme, check_stability
 
+MAX_SOURCES = 10
+"""The most sources a map may have: every evaluation scores an episode against the oracle's exact
+plan (policies/oracle.py), which covers up to this many; maps, scenario files and datasets with
+more are refused when they are read or made, not later by evaluate or simulate."""
+
+MAX_EMISSION_RATE = 1e6
+"""The largest emission rate a map may have, g/s (a tonne a second; the paper's are 5..20): far
+larger rates overflow the field to infinity near a source."""
+MIN_WIND_SPEED, MAX_WIND_SPEED = 0.01, 100.0
+"""The range of a source's wind speed, m/s (the paper's are 2..10): the concentration grows as
+1/u, and the Gaussian plume model does not hold in a near calm or a hurricane."""
+
+
+def check_source_range(emission_rate: float, wind_speed: float, where: str = "") -> None:
+    """A source's emission rate and wind speed within the maps' ranges (checked before a field is
+    computed, so no overflow warning or infinite cell comes first)."""
+    check(
+        0 <= emission_rate <= MAX_EMISSION_RATE,
+        f"{where}emission rate {emission_rate!r} g/s must be in 0..{MAX_EMISSION_RATE:g}",
+    )
+    check(
+        MIN_WIND_SPEED <= wind_speed <= MAX_WIND_SPEED,
+        f"{where}wind speed {wind_speed!r} m/s must be in {MIN_WIND_SPEED:g}..{MAX_WIND_SPEED:g}",
+    )
+
 
 @dataclass(frozen=True)
 class GridConfig:
@@ -46,6 +71,19 @@ class GridConfig:
     @property
     def shape(self) -> tuple[int, int, int]:
         return (self.nx, self.ny, self.nz)
+
+    def check_fits(self, n_maps: int = 1) -> None:
+        """Refuse ``n_maps`` fields of this grid that memory cannot hold (each map's field, the
+        points and a few temporaries of its computation: about 12 float64 per cell), before any
+        is computed."""
+        from plumetrace.errors import available_memory, check_memory
+
+        per_cell = 8 * 12
+        most = int(0.8 * available_memory() / (per_cell * n_maps))
+        check_memory(
+            float(n_maps) * self.n_cells * per_cell,
+            f"{n_maps} map(s) of {self.nx}x{self.ny}x{self.nz} cells (at most {most} cells fit)",
+        )
 
     @property
     def n_cells(self) -> int:
@@ -89,17 +127,17 @@ class GeneratorConfig:
             check_stability(s)
         check(len(self.wind_speeds) > 0, "wind_speeds must list at least one speed (m/s, > 0)")
         for u in self.wind_speeds:
-            check(
-                _is_number(u) and np.isfinite(u) and u > 0, f"wind speed {u!r} in wind_speeds must be a number > 0 m/s"
-            )
+            check(_is_number(u), f"wind speed {u!r} in wind_speeds must be a number of m/s")
+            check_source_range(0.0, u, "wind_speeds: ")
         check(len(self.emission_rates) > 0, "emission_rates must list at least one rate (g/s, >= 0)")
         for q in self.emission_rates:
-            check(
-                _is_number(q) and np.isfinite(q) and q >= 0,
-                f"emission rate {q!r} in emission_rates must be a number >= 0 g/s",
-            )
+            check(_is_number(q), f"emission rate {q!r} in emission_rates must be a number of g/s")
+            check_source_range(q, MIN_WIND_SPEED, "emission_rates: ")
         check(isinstance(self.grid, GridConfig), f"grid {self.grid!r} must be a GridConfig")
-        check(_is_int(self.n_sources) and self.n_sources >= 1, f"n_sources {self.n_sources!r} must be an integer >= 1")
+        check(
+            _is_int(self.n_sources) and 1 <= self.n_sources <= MAX_SOURCES,
+            f"n_sources {self.n_sources!r} must be an integer 1..{MAX_SOURCES}",
+        )
         check(
             self.n_sources <= self.grid.n_cells,
             f"n_sources {self.n_sources} exceeds the {self.grid.n_cells} cells of the "

@@ -34,7 +34,7 @@ import numpy as np
 from plumetrace.errors import PlumetraceError, check
 from plumetrace.physics import Source
 from plumetrace.scenarios.dataset import MapDataset, from_sources
-from plumetrace.scenarios.generate import GridConfig
+from plumetrace.scenarios.generate import GridConfig, check_source_range
 
 TOP_KEYS = ("grid", "cell_size", "scheme", "wind_direction", "sources", "obstacles")
 OBSTACLE_KEYS = ("min", "max")
@@ -128,7 +128,9 @@ def _grid(grid, cell_size) -> GridConfig:
     )
     size = _number(cell_size, "cell_size")
     check(size > 0, f"cell_size={cell_size!r} must be > 0 metres")
-    return GridConfig(nx=grid[0], ny=grid[1], nz=grid[2], cell_size=size)
+    config = GridConfig(nx=grid[0], ny=grid[1], nz=grid[2], cell_size=size)
+    config.check_fits(1)  # before the obstacles' mask or the field is made
+    return config
 
 
 def _source(entry, index: int) -> Source:
@@ -142,6 +144,7 @@ def _source(entry, index: int) -> Source:
         raise PlumetraceError(f"{where} is missing key {missing[0]!r}")
     values = {k: _number(entry[k], f"{where}.{k}") for k in SOURCE_KEYS if k != "stability"}
     check(isinstance(entry["stability"], str), f"{where}.stability={entry['stability']!r} must be a letter A-F")
+    check_source_range(values["emission_rate"], values["wind_speed"], f"{where}: ")
     try:
         return Source(stability=entry["stability"], **values)
     except PlumetraceError as exc:

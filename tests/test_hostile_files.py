@@ -1,0 +1,115 @@
+"""Damaged or hostile files (edited by hand, checksums recomputed) are refused when they are read,
+in one line naming the value and what is allowed, before any work: datasets, scenario files,
+suite files, model files, run checkpoints and fault profiles."""
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from plumetrace.cli import main
+from plumetrace.errors import PlumetraceError
+from plumetrace.scenarios.dataset import generate, load, save
+from plumetrace.scenarios.generate import MAX_SOURCES, GeneratorConfig, GridConfig
+
+
+def one_line(capsys, *words):
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err and "Warning" not in err, err
+    for word in words:
+        assert word in err, err
+    return err
+
+
+@pytest.fixture(scope="module")
+def maps(tmp_path_factory):
+    root = tmp_path_factory.mktemp("hostile")
+    dataset = generate(GeneratorConfig(grid=GridConfig(8, 8, 8), n_maps=4, n_train=2))
+    return dataset, save(dataset, root / "maps.npz")
+
+
+# ----------------------------------------------------------------------------- datasets
+
+
+def _forged(dataset, name, index, value):
+    arr = getattr(dataset, name).copy()
+    arr.reshape(-1)[index] = value
+    return replace(dataset, **{name: arr})
+
+
+@pytest.mark.parametrize(
+    "name, value, words",
+    [
+        ("fields", np.nan, ["NaN or infinite"]),
+        ("fields", np.inf, ["NaN or infinite"]),
+        ("fields", -1.0, ["negative concentrations"]),
+        ("emission_rates", -5.0, ["-5.0", "0..1e+06 g/s"]),
+        ("emission_rates", np.inf, ["inf", "0..1e+06 g/s"]),
+        ("wind_speeds", np.nan, ["nan", "0.01..100 m/s"]),
+        ("stabilities", "Z", ["'Z'", "A, B"]),
+    ],
+)
+def test_a_dataset_with_bad_values_and_a_recomputed_checksum_is_refused(maps, tmp_path, capsys, name, value, words):
+    dataset, _ = maps
+    path = save(_forged(dataset, name, 3, value), tmp_path / "forged.npz")  # save() recomputes the checksum
+    with pytest.raises(PlumetraceError, match="is inconsistent"):
+        load(path)
+    assert main(["suite", "make", "--dataset", str(path), "--episodes", "2", "--out", str(tmp_path / "s.json")]) == 2
+    one_line(capsys, "forged.npz", name, *words)
+    assert not (tmp_path / "s.json").exists()
+
+
+def test_a_dataset_with_more_sources_than_the_oracle_plans_for_is_refused_when_made(tmp_path, capsys):
+    out = tmp_path / "m.npz"
+    argv = ["maps", "generate", "--sources", str(MAX_SOURCES + 1), "--grid", "8", "8", "8", "--out", str(out)]
+    assert main([*argv, "--quiet"]) == 2
+    one_line(capsys, f"n_sources {MAX_SOURCES + 1}", f"1..{MAX_SOURCES}")
+    assert not out.exists()
+
+
+def test_the_oracle_plans_for_every_map_a_file_may_hold():
+    from plumetrace.policies.oracle import MAX_EXACT_SOURCES
+
+    assert MAX_EXACT_SOURCES == MAX_SOURCES
+
+
+# ----------------------------------------------------------------------------- scenario files
+
+SOURCE = dict(x=4.0, y=4.0, height=1.0, emission_rate=10.0, wind_speed=4.0, stability="C")
+
+
+@pytest.mark.parametrize(
+    "scenario, words",
+    [
+        ({"sources": [dict(SOURCE, emission_rate=1e308)]}, ["sources[0]", "1e+308", "0..1e+06"]),
+        ({"sources": [dict(SOURCE, wind_speed=1e-300)]}, ["sources[0]", "1e-300", "0.01..100"]),
+        ({"sources": [dict(SOURCE, height=1e20)]}, ["1e+20", "outside the grid"]),
+        ({"grid": [100000, 100000, 100000], "sources": [SOURCE]}, ["100000x100000x100000", "memory", "cells fit"]),
+        (
+            {"grid": [10**5] * 3, "sources": [SOURCE], "obstacles": [{"min": [0, 0, 0], "max": [1, 1, 1]}]},
+            ["100000x100000x100000", "memory"],
+        ),
+        (
+            {"sources": [dict(SOURCE, x=float(i)) for i in range(MAX_SOURCES + 1)]},
+            [f"{MAX_SOURCES + 1} sources", f"at most {MAX_SOURCES}"],
+        ),
+    ],
+)
+def test_a_scenario_out_of_range_is_refused_before_its_field(tmp_path, capsys, scenario, words):
+    path = tmp_path / "site.json"
+    path.write_text(json.dumps(scenario))
+    out = tmp_path / "sim"
+    assert main(["simulate", "--policy", "random", "--scenario", str(path), "--out", str(out)]) == 2
+    one_line(capsys, "site.json", *words)
+    assert not out.exists()
+
+
+def test_the_strongest_allowed_source_gives_a_finite_field():
+    """Within the ranges a field stays finite (the check after computing it is a last guard)."""
+    from plumetrace.physics import Source
+    from plumetrace.scenarios.dataset import from_sources
+
+    strongest = Source(x=0.0, y=0.0, height=0.0, emission_rate=1e6, wind_speed=0.01, stability="F")
+    dataset = from_sources([strongest], GridConfig(8, 8, 8, cell_size=1e-3))
+    assert np.isfinite(dataset.fields).all()
