@@ -113,3 +113,69 @@ def test_the_strongest_allowed_source_gives_a_finite_field():
     strongest = Source(x=0.0, y=0.0, height=0.0, emission_rate=1e6, wind_speed=0.01, stability="F")
     dataset = from_sources([strongest], GridConfig(8, 8, 8, cell_size=1e-3))
     assert np.isfinite(dataset.fields).all()
+
+
+# ----------------------------------------------------------------------------- suite files
+
+
+def _forge_suite(path, edit):
+    from plumetrace.evaluation.suite import _checksum
+
+    body = json.loads(path.read_text())
+    body.pop("checksum")
+    edit(body)
+    path.write_text(json.dumps({**body, "checksum": _checksum(body)}))
+
+
+def _set(*keys_and_value):
+    *keys, last, value = keys_and_value
+
+    def edit(body):
+        node = body
+        for key in keys:
+            node = node[key]
+        node[last] = value(node[last]) if callable(value) else value
+
+    return edit
+
+
+def _first(value):
+    return lambda items: [value, *items[1:]]
+
+
+@pytest.mark.parametrize(
+    "edit, words",
+    [
+        (_set("episodes", "starts", lambda s: [[[0.5, 1, 1]] + s[0][1:]] + s[1:]), ["episodes.starts", "got floats"]),
+        (_set("episodes", "map_ids", lambda m: [m[0] + 0.0] + m[1:]), ["episodes.map_ids", "got floats"]),
+        (_set("episodes", "map_ids", lambda m: [[m[0]]] + m[1:]), ["episodes.map_ids", "nested"]),
+        (_set("episodes", "noise_seeds", _first(2**64)), ["episodes.noise_seeds", "beyond 2**63-1"]),
+        (_set("max_steps", 20.0), ["max_steps=20.0", "integer"]),
+        (_set("n_agents", 0), ["n_agents=0", "1..2**63-1"]),
+        (_set("n_agents", True), ["n_agents=True", "integer"]),
+        (_set("faults", "failures"), ["faults='failures'", "table"]),
+        (_set("seed", -1), ["seed=-1"]),
+        (_set("grid_shape", [8, 8]), ["grid_shape=[8, 8]", "three integers"]),
+    ],
+)
+def test_a_suite_edited_by_hand_is_refused_in_one_line_naming_the_key(maps, tmp_path, capsys, edit, words):
+    from plumetrace.evaluation.suite import make_suite, save_suite
+
+    dataset, path = maps
+    suite = save_suite(make_suite(dataset, n_episodes=4, max_steps=20, dataset_label=str(path)), tmp_path / "s.json")
+    _forge_suite(suite, edit)
+    out = tmp_path / "res"
+    assert main(["evaluate", "--policy", "random", "--suite", str(suite), "--out", str(out), "--quiet"]) == 2
+    one_line(capsys, "s.json", *words)
+    assert not out.exists()
+
+
+def test_an_untouched_suite_loads_as_it_was_made(maps, tmp_path):
+    from plumetrace.evaluation.suite import load_suite, make_suite, save_suite
+
+    dataset, path = maps
+    suite = make_suite(dataset, n_episodes=5, max_steps=20, n_agents=3, faults="failures")
+    back = load_suite(save_suite(suite, tmp_path / "s.json"))
+    assert back.fingerprint() == suite.fingerprint() and back.faults == suite.faults
+    for name in ("map_ids", "starts", "noise_seeds", "fail_steps"):
+        assert getattr(back, name).dtype == np.int64 and np.array_equal(getattr(back, name), getattr(suite, name))

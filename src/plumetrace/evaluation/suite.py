@@ -296,7 +296,14 @@ def _ints(value, key: str, shape: tuple, low: int = 0) -> np.ndarray:
     )
     ok = ok and (arr.size == 0 or int(arr.min()) >= low)
     dims = " x ".join("n" if n == -1 else str(n) for n in shape)
-    got = f"{type(value).__name__}" if arr is None else f"{arr.dtype.kind}-kind array of shape {arr.shape}"
+    if arr is None or arr.ndim != len(shape):
+        got = "a value that is not a list" if not isinstance(value, list) else "lists nested to another depth"
+    else:
+        got = {"f": "floats", "b": "booleans", "u": "integers beyond 2**63-1", "O": "integers beyond 2**63-1"}.get(
+            arr.dtype.kind, f"{arr.dtype.kind}-kind values" if arr.dtype.kind != "i" else f"shape {arr.shape}"
+        )
+        if arr.dtype.kind == "i" and arr.size and int(arr.min()) < low:
+            got = f"{int(arr.min())}"
     check(ok, f"{key} must be integers in {low}..2**63-1 in lists of shape ({dims}); got {got}")
     return arr.astype(np.int64)
 
