@@ -192,7 +192,7 @@ def trajectory_animation(
     """An animated GIF of the episode (matplotlib PillowWriter): the paths grow step by step and
     sources turn green when found. Long episodes are subsampled to ``max_frames`` frames
     (the last step is always shown). Written atomically; returns the Path."""
-    from matplotlib.animation import FuncAnimation, PillowWriter
+    from matplotlib.animation import FuncAnimation
 
     paths = _check_paths(dataset, map_id, paths)
     check(isinstance(max_frames, int) and max_frames >= 2, f"max_frames {max_frames!r} must be an integer >= 2")
@@ -224,5 +224,21 @@ def trajectory_animation(
 
     anim = FuncAnimation(fig, update, frames=frames, blit=False)
     out = Path(out)
-    atomic_write(out, lambda tmp: anim.save(tmp, writer=PillowWriter(fps=fps)), suffix=".gif")
+    atomic_write(out, lambda tmp: anim.save(tmp, writer=_gif_writer(fps)), suffix=".gif")
     return out
+
+
+def _gif_writer(fps: int):
+    """A PillowWriter that writes nothing when the drawing stops on an error or an interrupt: its
+    ``finish`` runs on the way out either way, and encoding the frames drawn so far took seconds
+    (a SIGTERM waited for them) to write a file that is deleted next."""
+    import sys
+
+    from matplotlib.animation import PillowWriter
+
+    class GifWriter(PillowWriter):
+        def finish(self):
+            if sys.exc_info()[0] is None:
+                super().finish()
+
+    return GifWriter(fps=fps)
