@@ -179,3 +179,29 @@ def test_an_untouched_suite_loads_as_it_was_made(maps, tmp_path):
     assert back.fingerprint() == suite.fingerprint() and back.faults == suite.faults
     for name in ("map_ids", "starts", "noise_seeds", "fail_steps"):
         assert getattr(back, name).dtype == np.int64 and np.array_equal(getattr(back, name), getattr(suite, name))
+
+
+# ----------------------------------------------------------------------------- fault profiles
+
+
+@pytest.mark.parametrize(
+    "text, words",
+    [
+        (
+            "failures = 1\nfailure_step_high = 18446744073709551616\n",
+            ["failure_step_high=18446744073709551616", "2**62"],
+        ),
+        ("failures = 1\nfailure_step_high = 9223372036854775807\n", ["failure_step_high=9223372036854775807", "2**62"]),
+        ("failures = 1.5\n", ["failures=1.5", "integer"]),
+        ("batteries = 3\n", ["unknown key 'batteries'"]),
+    ],
+)
+def test_a_fault_profile_out_of_range_is_refused_in_one_line(maps, tmp_path, capsys, text, words):
+    _, path = maps
+    profile = tmp_path / "mine.toml"
+    profile.write_text(text)
+    out = tmp_path / "s.json"
+    argv = ["suite", "make", "--dataset", str(path), "--episodes", "2", "--faults", str(profile), "--out", str(out)]
+    assert main(argv) == 2
+    one_line(capsys, *words)
+    assert not out.exists()

@@ -32,6 +32,8 @@ FAILED_READING = -1.0
 NEVER = 0
 """A failure step of 0 means the drone does not fail in that episode."""
 COLLISION_RULES = ("count", "forbid", "penalise")
+MAX_COUNT = 2**62
+"""The largest count or step a fault setting may hold: steps are drawn and stored as int64."""
 
 
 @dataclass(frozen=True)
@@ -60,8 +62,8 @@ class FaultConfig:
         for name in ("failures", "failure_step_low", "failure_step_high", "absent", "battery_moves"):
             value = getattr(self, name)
             check(
-                isinstance(value, (int, np.integer)) and not isinstance(value, bool) and value >= 0,
-                f"faults {name}={value!r} must be an integer >= 0",
+                isinstance(value, (int, np.integer)) and not isinstance(value, bool) and 0 <= value <= MAX_COUNT,
+                f"faults {name}={value!r} must be an integer >= 0 and at most 2**62",
             )
         check(
             1 <= self.failure_step_low <= self.failure_step_high,
