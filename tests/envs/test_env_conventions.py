@@ -108,8 +108,8 @@ def test_a_num_envs_beyond_memory_is_refused_before_allocating(small_dataset):
     with pytest.raises(PlumetraceError) as e:
         PlumeTraceVectorEnv(num_envs=10**12, dataset=small_dataset)
     message = str(e.value)
-    assert message.startswith("num_envs 1000000000000 (at most ") and "\n" not in message
-    limit = int(re.search(r"at most (\d+) fit", message).group(1))
+    assert message.startswith("num_envs=1000000000000 would need about ") and "\n" not in message
+    limit = int(re.search(r"\(num_envs: at most (\d+)\)$", message).group(1))
     assert limit == pytest.approx(0.8 * available_memory() / per_env, rel=0.2)  # free memory moves a little
     assert 100 <= per_env <= 10_000  # state arrays plus a few observations, in bytes
 

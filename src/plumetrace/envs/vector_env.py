@@ -25,7 +25,7 @@ from gymnasium.vector.utils import batch_space
 from plumetrace.envs.build import EnvSettings, build_core, episode_options
 from plumetrace.envs.core import N_ACTIONS, EnvConfig, found_count
 from plumetrace.envs.gym_env import ACTION_MODES, action_space, joint_mask, observation_space
-from plumetrace.errors import PlumetraceError, available_memory, check, check_memory
+from plumetrace.errors import PlumetraceError, check, check_size
 
 STEP_COPIES = 4
 """Arrays of a row's size a step holds at once besides the state (observation, infos, masks,
@@ -209,8 +209,7 @@ def bytes_per_env(core) -> int:
 
 
 def check_num_envs(core, num_envs: int) -> None:
-    """Refuse a num_envs whose arrays would not fit in this machine's memory, before allocating
-    (errors.check_memory, as the suites and map generation do)."""
+    """Refuse a num_envs whose arrays would not fit in this machine's memory, before allocating,
+    naming the largest that fits (errors.check_size, as train and simulate check their sizes)."""
     per_env = bytes_per_env(core)
-    limit = int(0.8 * available_memory()) // per_env
-    check_memory(float(num_envs) * per_env, f"num_envs {num_envs} (at most {limit} fit, {per_env} bytes each)")
+    check_size("num_envs", num_envs, lambda n: n * per_env)
