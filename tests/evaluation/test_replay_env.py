@@ -264,10 +264,60 @@ def test_actions_that_change_shape_are_refused_naming_both_shapes(setup):
         evaluate_policy(lambda obs: [changing(row) for row in obs], suite, dataset, batched=True)
 
 
-def test_learner_feature_options_score_through_env_fn_with_masks(small):
-    """FeatureObservation's learner options (visits, wind frame, previous action) are not
-    evaluate_policy's own features: refused without env_fn, scored with it, MaskablePPO getting
-    the wrapper's masks (in the wind frame)."""
+class VisitModel:
+    """An SB3-style model with an env (DummyVecEnv of FeatureObservation with the learner's
+    options) and an exact rule over its features: per drone the first move to an unvisited cell,
+    else the move after its previous one."""
+
+    def __init__(self, dataset, options):
+        from stable_baselines3.common.vec_env import DummyVecEnv
+
+        env = FeatureObservation(gym.make("plumetrace/PlumeTrace-v0", dataset=dataset), **options)
+        self.env = DummyVecEnv([lambda: env])
+        self.observation_space, self.action_space = env.observation_space, env.action_space
+        names = env.feature_names
+        self.visit = [[names.index(f"a{i}.visit_near{m}") for m in range(6)] for i in range(2)]
+        self.prev = [[names.index(f"a{i}.prev_action{m}") for m in range(6)] for i in range(2)]
+
+    def get_env(self):
+        return self.env
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        obs = np.atleast_2d(observation)
+        moves = np.zeros((len(obs), 2), dtype=np.int64)
+        for i in range(2):
+            visited, prev = obs[:, self.visit[i]] > 0.5, obs[:, self.prev[i]]
+            fresh = np.where(visited.all(axis=1), (prev.argmax(axis=1) + 1) % 6, (~visited).argmax(axis=1))
+            moves[:, i] = fresh
+        return (moves if np.ndim(observation) == 2 else moves[0]), state
+
+
+@pytest.mark.parametrize("wind", [0.0, 90.0])
+def test_learner_feature_options_in_the_runner_equal_the_replay_through_the_wrapper(wind):
+    """FeatureObservation's learner options (visits, wind frame, previous action), read from the
+    model's env, are built batched in the runner exactly as the wrapper builds them around the
+    replay env: the same scores episode for episode (with the wind turned, the moves are in the
+    wind frame)."""
+    pytest.importorskip("stable_baselines3")
+    dataset = generate(GeneratorConfig(grid=GridConfig(8, 8, 8), n_maps=6, n_train=2, wind_direction=wind))
+    suite = make_suite(dataset, n_episodes=30, max_steps=120, seed=1)
+    options = {"visits": True, "wind_frame": True, "previous_action": True}
+    model = VisitModel(dataset, options)
+    runner = evaluate_policy(model, suite, dataset, return_results=True)[1]
+    replay = evaluate_policy(
+        model, suite, dataset, env_fn=lambda env: FeatureObservation(env, **options), return_results=True
+    )[1]
+    assert_same(runner, replay)
+    assert runner.found.sum() > 0
+    with pytest.raises(PlumetraceError, match=r"shape \(36,\); FeatureObservation\(visits=True\) gives \(24,\)"):
+        evaluate_policy(model, suite, dataset, observation={"visits": True})  # options the model was not trained on
+    given = evaluate_policy(model, suite, dataset, observation=options, return_results=True)[1]
+    assert_same(given, runner)  # the options given, as for a loaded model that carries no env
+    with pytest.raises(PlumetraceError, match=r"observation options \['visit'\] are not FeatureObservation's"):
+        evaluate_policy(model, suite, dataset, observation={"visit": True})
+
+
+def test_maskable_ppo_gets_the_wrappers_masks_through_env_fn(small):
     pytest.importorskip("stable_baselines3")
     contrib = pytest.importorskip("sb3_contrib")
     import torch
@@ -279,17 +329,16 @@ def test_learner_feature_options_score_through_env_fn_with_masks(small):
         gym.make("plumetrace/PlumeTrace-v0", dataset=dataset, action_mode="joint", max_steps=40), **options
     )
     model = contrib.MaskablePPO("MlpPolicy", env, n_steps=16, batch_size=16, device="cpu", seed=0)
-    with pytest.raises(PlumetraceError, match=r"FeatureObservation\(visits=True, wind_frame=True, previous_action"):
-        evaluate_policy(model, suite, dataset)
+    assert evaluate_policy(model, suite, dataset)["eval/episodes"] == 8, "the options come from the model's env"
     seen = []
     predict = model.predict
+    wrapped = {}
 
     def spy(observation, state=None, episode_start=None, deterministic=False, action_masks=None):
         seen.append((action_masks, wrapped["env"].action_masks()))
         return predict(observation, state, episode_start, deterministic, action_masks=action_masks)
 
     model.predict = spy
-    wrapped = {}
 
     def env_fn(replay):
         wrapped["env"] = FeatureObservation(replay, **options)

@@ -12,7 +12,11 @@ What the policy sees (``observation``): ``"raw"``, the env's joint observation (
 ``gym.make("plumetrace/PlumeTrace-v0")`` gives); ``"features"``, what
 ``plumetrace.wrappers.FeatureObservation`` gives (``"features+delta"`` with its delta option);
 ``"auto"`` (default) takes the shape of an SB3 model's ``observation_space`` to tell which, and
-``"raw"`` for a plain callable. What it returns: per-drone moves (N integers, the
+``"raw"`` for a plain callable; a dict of FeatureObservation's options (``{"visits": True,
+"wind_frame": True, "previous_action": True}``) gives what ``FeatureObservation(env, **options)``
+gives, built batched by the wrapper's own ``LearnerFeatures`` (moves in the wind frame turned
+back into the world's, masks into the frame). ``"auto"`` reads those options from the
+FeatureObservation in an SB3 model's env when it has one. What it returns: per-drone moves (N integers, the
 MultiDiscrete form) or one joint action in 0..6**N-1 (``action_mode="joint"``), told apart by
 shape. Floats and values out of range are refused.
 
@@ -43,6 +47,8 @@ from plumetrace.errors import PlumetraceError, check
 from plumetrace.policies.base import TaskInfo
 
 OBSERVATIONS = ("auto", "raw", "features", "features+delta")
+FEATURE_OPTIONS = ("delta", "visits", "visit_reach", "visit_global", "wind_frame", "previous_action")
+"""FeatureObservation's options, which ``observation`` may give as a dict (the learner's inputs)."""
 
 
 class ExternalPolicy:
@@ -51,7 +57,12 @@ class ExternalPolicy:
     def __init__(
         self, policy, task: TaskInfo, observation: str = "auto", batched: bool = False, deterministic: bool = True
     ):
-        check(observation in OBSERVATIONS, f"observation {observation!r} is not one of {', '.join(OBSERVATIONS)}")
+        options = dict(observation) if isinstance(observation, dict) else None
+        if options is None:
+            check(observation in OBSERVATIONS, f"observation {observation!r} is not one of {', '.join(OBSERVATIONS)}")
+        else:
+            odd = sorted(set(options) - set(FEATURE_OPTIONS))
+            check(not odd, f"observation options {odd} are not FeatureObservation's: {', '.join(FEATURE_OPTIONS)}")
         self.model = hasattr(policy, "predict") and callable(policy.predict)
         check(
             self.model or callable(policy),
@@ -76,7 +87,23 @@ class ExternalPolicy:
                 f"the model was trained behind {', '.join(unapplied)}, which evaluate_policy does not apply to the "
                 "suite's observations; score it through the same wrappers with env_fn= (plumetrace.evaluation.replay)",
             )
-        if observation == "auto":
+        if observation == "auto" and self.model:
+            options = trained_feature_options(policy)  # the FeatureObservation the model trained behind
+        self.learner = None
+        if options:  # the wrapper's learner options: its own LearnerFeatures, batched over the suite's rows
+            from plumetrace.wrappers import LearnerFeatures
+
+            self.learner = LearnerFeatures(
+                task.n_agents,
+                task.grid_shape,
+                task.n_sources,
+                task.wind_direction,
+                found_count=task.observe_found_count,
+                **options,
+            )
+            observation = f"FeatureObservation({', '.join(f'{k}={v!r}' for k, v in options.items())})"
+            self._check_shape(self.learner.space().shape, observation)
+        elif observation == "auto":
             observation = self._detect() if self.model else "raw"
         self.observation = observation
         self._takes_masks = False
@@ -95,9 +122,19 @@ class ExternalPolicy:
         from plumetrace.envs.gym_env import joint_mask
 
         per_drone = action_masks(np.asarray(observation), self.n_agents, self.task.grid_shape)  # (E, N, 6)
+        if self.learner is not None:  # the moves in the wind frame, as the wrapper gives them
+            per_drone = self.learner.frame_masks(per_drone)
         if self._joint:
             return np.stack([joint_mask(m) for m in per_drone])
         return per_drone.reshape(len(per_drone), -1)
+
+    def _check_shape(self, shape, what: str) -> None:
+        space = getattr(self.policy, "observation_space", None) if self.model else None
+        seen = getattr(space, "shape", None)
+        check(
+            seen is None or tuple(seen) == tuple(shape),
+            f"the model's observation space has shape {tuple(seen or ())}; {what} gives {tuple(shape)}",
+        )
 
     def _detect(self) -> str:
         space = getattr(self.policy, "observation_space", None)
@@ -117,14 +154,21 @@ class ExternalPolicy:
     # ------------------------------------------------------------------ the Policy protocol
 
     def initial_state(self, n_envs: int) -> dict:
-        return {"previous": None, "state": None}
+        # previous: raw observations (delta); features, moves: LearnerFeatures' memory and the
+        # policy's last moves in its frame (the learner options)
+        return {"previous": None, "state": None, "features": None, "moves": None}
 
     def select_rows(self, memory: dict, rows: np.ndarray) -> dict:
-        previous = None if memory["previous"] is None else memory["previous"][rows]
+        previous, moves, features = (memory[k] for k in ("previous", "moves", "features"))
         state = memory["state"]
         if state is not None:  # SB3 recurrent state: arrays (layers, E, hidden)
             state = tuple(s[:, rows] for s in state) if isinstance(state, tuple) else state[:, rows]
-        return {"previous": previous, "state": state}
+        return {
+            "previous": None if previous is None else previous[rows],
+            "state": state,
+            "features": None if features is None else features.rows(rows),
+            "moves": None if moves is None else moves[rows],
+        }
 
     def act(self, observation, memory, episode_start, env_state=None):
         obs = self._observe(observation, memory, episode_start)
@@ -144,9 +188,17 @@ class ExternalPolicy:
             actions = self.policy(obs)
         else:
             actions = one_shape([self.policy(row) for row in obs], self.n_agents)
-        return self._moves(actions, len(obs)), memory
+        moves = self._moves(actions, len(obs))
+        if self.learner is None:
+            return moves, memory
+        memory["moves"] = moves  # the policy's frame, as the wrapper's previous action
+        return self.learner.frame.to_world(moves), memory
 
     def _observe(self, observation, memory, episode_start):
+        if self.learner is not None:
+            first = np.asarray(episode_start, dtype=bool)
+            out, memory["features"] = self.learner(observation, first, memory["features"], memory["moves"])
+            return out
         if self.observation == "raw":
             return observation
         spec = self._specs[self.observation]
@@ -247,11 +299,7 @@ def unapplied_wrappers(model) -> list[str]:
     while isinstance(env, gym.Wrapper):
         inner = env.env
         if isinstance(env, FeatureObservation):
-            # evaluate_policy builds the plain and delta features itself, not the learner's options
-            kwargs = getattr(env, "_saved_kwargs", {})
-            options = [f"{k}={v!r}" for k, v in kwargs.items() if k in _LEARNER_OPTIONS and v]
-            if options:
-                names.append(f"FeatureObservation({', '.join(options)})")
+            pass  # its features, options included, are built by ExternalPolicy (trained_feature_options)
         elif (
             isinstance(env, (gym.ObservationWrapper, gym.ActionWrapper))
             or env.observation_space != inner.observation_space
@@ -260,6 +308,26 @@ def unapplied_wrappers(model) -> list[str]:
             names.append(type(env).__name__)
         env = inner
     return names
+
+
+def trained_feature_options(model) -> dict | None:
+    """The options of the FeatureObservation in an SB3-style model's env (those that differ from
+    the defaults), or None: no env, or no FeatureObservation in its first env."""
+    from plumetrace.wrappers import FeatureObservation
+
+    get_env = getattr(model, "get_env", None)
+    venv = get_env() if callable(get_env) else None
+    while venv is not None and hasattr(venv, "venv"):
+        venv = venv.venv
+    envs = getattr(venv, "envs", None) or []
+    env = envs[0] if envs else None
+    while isinstance(env, gym.Wrapper):
+        if isinstance(env, FeatureObservation):
+            defaults = {"visit_reach": 1}
+            kwargs = getattr(env, "_saved_kwargs", {})
+            return {k: v for k, v in kwargs.items() if k in FEATURE_OPTIONS and v != defaults.get(k, False)}
+        env = env.env
+    return None
 
 
 def evaluate_policy(
