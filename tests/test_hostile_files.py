@@ -205,3 +205,79 @@ def test_a_fault_profile_out_of_range_is_refused_in_one_line(maps, tmp_path, cap
     assert main(argv) == 2
     one_line(capsys, *words)
     assert not out.exists()
+
+
+# ----------------------------------------------------------------------------- model files and run checkpoints
+
+
+@pytest.fixture(scope="module")
+def run(maps, tmp_path_factory):
+    """A finished tiny run on the small maps: its best.pt and checkpoint.pt are the files edited."""
+    _, path = maps
+    out = tmp_path_factory.mktemp("run") / "run"
+    argv = ["train", "--preset", "tiny", "--quiet", "--out", str(out), "--set", "train.episodes=8"]
+    assert main([*argv, "--set", f"train.dataset={str(path)!r}"]) == 0
+    return out
+
+
+def _edited(source, target, edit):
+    import torch
+
+    data = torch.load(source, weights_only=True)
+    edit(data)
+    torch.save(data, target)
+    return target
+
+
+@pytest.mark.parametrize(
+    "edit, words",
+    [
+        (lambda m: m.pop("n_agents"), ["n_agents=None", "1..64"]),
+        (lambda m: m.__setitem__("n_agents", 10**6), ["n_agents=1000000", "1..64"]),
+        (lambda m: m.__setitem__("grid_shape", [0, 8]), ["grid_shape=[0, 8]", "three integers"]),
+        (lambda m: m.pop("state_dict"), ["no 'state_dict'"]),
+        (lambda m: m["state_dict"].pop("head_w"), ["Missing key", "head_w"]),
+        (lambda m: m["state_dict"].__setitem__("head_w", __import__("torch").zeros(2, 3)), ["size mismatch", "head_w"]),
+        (lambda m: m["state_dict"]["head_b"].fill_(float("nan")), ["head_b", "NaN"]),
+        (lambda m: m["learner"].__setitem__("hidden", 10**12), ["hidden=1000000000000", "memory", "at most"]),
+        (lambda m: m["learner"].__setitem__("gamma", 2.0), ["learner", "gamma=2.0"]),
+    ],
+)
+def test_a_damaged_model_file_is_refused_in_one_line(maps, run, tmp_path, capsys, edit, words):
+    _, path = maps
+    model = _edited(run / "best.pt", tmp_path / "model.pt", edit)
+    out = tmp_path / "sim"
+    argv = ["simulate", "--checkpoint", str(model), "--scenario", str(path), "--out", str(out)]
+    assert main(argv) == 2
+    one_line(capsys, "model.pt", *words)
+    assert not out.exists()
+    fresh = tmp_path / "fresh"  # the same file as train.init_from
+    argv = ["train", "--preset", "tiny", "--quiet", "--out", str(fresh), "--set", f"train.init_from={str(model)!r}"]
+    assert main([*argv, "--set", f"train.dataset={str(path)!r}"]) == 2
+    one_line(capsys, "model.pt", *words)
+    assert not fresh.exists()
+
+
+@pytest.mark.parametrize(
+    "edit, words",
+    [
+        (lambda c: c.pop("learner"), ["no 'learner'"]),
+        (lambda c: c["learner"].pop("optimizer"), ["learner has no 'optimizer'"]),
+        (lambda c: c["learner"].__setitem__("n_updates", -3), ["n_updates=-3"]),
+        (lambda c: c["learner"]["optimizer"].pop("state"), ["learner", "'state'"]),
+        (lambda c: c["learner"]["online"].pop("head_w"), ["learner", "head_w"]),
+        (lambda c: c["loop"].pop("rng"), ["loop state has no 'rng'"]),
+        (lambda c: c["replay"].pop("obs"), ["replay buffer has no 'obs'"]),
+        (lambda c: c["config"].pop("train"), ["config has no 'train' table"]),
+    ],
+)
+def test_a_run_checkpoint_with_a_part_missing_is_refused_and_left_as_it_was(run, tmp_path, capsys, edit, words):
+    import shutil
+
+    folder = tmp_path / "copy"
+    shutil.copytree(run, folder)
+    _edited(run / "checkpoint.pt", folder / "checkpoint.pt", edit)
+    before = {p.name: p.read_bytes() for p in folder.iterdir() if p.is_file()}
+    assert main(["train", "--resume", "--quiet", "--out", str(folder), "--set", "train.episodes=12"]) == 2
+    one_line(capsys, *words)
+    assert {p.name: p.read_bytes() for p in folder.iterdir() if p.is_file()} == before

@@ -15,7 +15,7 @@ from pathlib import Path
 import torch
 
 from plumetrace.envs.features import FeatureSpec
-from plumetrace.errors import PlumetraceError, check
+from plumetrace.errors import PlumetraceError, check, check_size
 from plumetrace.files import atomic_write
 
 MODEL_FORMAT = "plumetrace-qmodel"
@@ -69,8 +69,87 @@ def save_model(
 
 
 def load_model(path) -> dict:
-    """Read a model file, refusing other files with a one-line message."""
-    return load_data(path, MODEL_FORMAT, VERSION, "model file", hint="a run's model files are best.pt and final.pt")
+    """Read a model file, refusing other files and damaged ones (check_model) with a one-line message."""
+    model = load_data(path, MODEL_FORMAT, VERSION, "model file", hint="a run's model files are best.pt and final.pt")
+    try:
+        check_model(model)
+    except PlumetraceError as exc:
+        raise PlumetraceError(f"model file {str(path)!r} is damaged: {exc}") from None
+    return model
+
+
+MAX_AGENTS = 64
+"""The most drones a model file may say it was trained for (the CLI trains and evaluates 1..5)."""
+
+
+def check_model(model: dict) -> None:
+    """A model file's table has every part of the type and range save_model writes: the weights
+    (named float tensors of finite values), the learner settings, the agent and feature counts,
+    the grid, and a network that fits in memory (errors.check_size), so acting from it fails
+    only where the task does not fit, with that said."""
+    from plumetrace.learning.config import network_parameters
+    from plumetrace.learning.qlearner import saved_features, saved_learner
+
+    weights = model.get("state_dict")
+    check(isinstance(weights, dict) and weights, "it has no 'state_dict' of weights")
+    for name, tensor in weights.items():
+        check(
+            isinstance(name, str) and isinstance(tensor, torch.Tensor) and tensor.is_floating_point(),
+            f"state_dict entry {name!r} is not a float tensor",
+        )
+        check(bool(torch.isfinite(tensor).all()), f"state_dict entry {name!r} holds NaN or infinite weights")
+    for key, kind, what in (
+        ("learner", dict, "a table of learner settings"),
+        ("n_agents", int, f"an integer 1..{MAX_AGENTS}"),
+        ("n_features", int, "an integer >= 1"),
+        ("found_count", bool, "true or false"),
+        ("grid_shape", list, "three integers >= 1"),
+    ):
+        value = model.get(key)
+        check(
+            isinstance(value, kind) and not (kind is int and isinstance(value, bool)), f"{key}={value!r} must be {what}"
+        )
+    check(1 <= model["n_agents"] <= MAX_AGENTS, f"n_agents={model['n_agents']!r} must be an integer 1..{MAX_AGENTS}")
+    check(model["n_features"] >= 1, f"n_features={model['n_features']!r} must be an integer >= 1")
+    grid = model["grid_shape"]
+    check(
+        len(grid) == 3 and all(type(n) is int and n >= 1 for n in grid),
+        f"grid_shape={grid!r} must be three integers >= 1",
+    )
+    check(isinstance(model.get("extra", {}), dict), "extra must be a table")
+    check(isinstance(model.get("features", {}), dict), "features must be a table of feature options")
+    try:
+        learner, features = saved_learner(model), saved_features(model)
+    except (TypeError, ValueError) as exc:  # PlumetraceError included: a setting out of range
+        raise PlumetraceError(f"learner: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
+    n_agents = model["n_agents"]
+    n_features = features.size(n_agents)
+    check_size(
+        "learner hidden",
+        learner.hidden,
+        lambda h: 3 * 4.0 * network_parameters(learner, n_agents, n_features, hidden=h),  # file, network, a copy
+    )
+
+
+def load_weights(network: torch.nn.Module, state: dict, what: str) -> None:
+    """``network.load_state_dict(state)``, a missing, extra or misshapen tensor being a one-line
+    error that names ``what`` the weights are (e.g. "model file 'best.pt'")."""
+    try:
+        network.load_state_dict(state)
+    except (RuntimeError, KeyError, TypeError) as exc:
+        raise PlumetraceError(f"{what} does not fit its network ({fit_error(exc)})") from None
+
+
+def fit_error(exc: Exception) -> str:
+    """torch's load_state_dict error in one line: the missing, unexpected or misshapen tensors it
+    lists under its "Error(s) in loading state_dict" heading, not the heading."""
+    if isinstance(exc, KeyError) and exc.args:
+        return f"no {exc.args[0]!r} in it"
+    lines = [line.strip() for line in str(exc).strip().splitlines() if line.strip()]
+    if len(lines) > 1 and lines[0].startswith("Error(s) in loading state_dict"):
+        lines = lines[1:]
+    text = "; ".join(lines).rstrip(":. ") or type(exc).__name__
+    return text if len(text) <= 240 else text[:237] + "..."
 
 
 def load_data(path, fmt: str, version: int, what: str, hint: str = "") -> dict:

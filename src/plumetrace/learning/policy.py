@@ -285,7 +285,7 @@ def load_policy(
 
     Sets torch's CPU threads to ``threads`` (None: leave them): acting is many tiny matmuls, for
     which one thread beats several on a busy machine."""
-    from plumetrace.learning.checkpoint import load_model
+    from plumetrace.learning.checkpoint import load_model, load_weights
     from plumetrace.learning.qlearner import make_network, saved_features, saved_learner
 
     if threads is not None:
@@ -304,6 +304,6 @@ def load_policy(
     )
     columns = features.names(task.n_agents)
     network = make_network(learner, task.n_agents, len(columns), columns=columns)
-    network.load_state_dict(model["state_dict"])
+    load_weights(network, model["state_dict"], f"model file {str(path)!r}")
     network.eval()
     return QPolicy(network, task, features, learner.mask_invalid, epsilon=epsilon, rng=rng, novelty=novelty)

@@ -64,9 +64,27 @@ class QLearner:
         input features (FeatureSpec.names); a model trained with fewer of them (e.g. without
         fault features) starts with zero weights on the new ones, so it first acts exactly as it
         did. Any other difference of shape is refused in one line."""
-        from plumetrace.learning.checkpoint import load_model
+        from plumetrace.learning.checkpoint import fit_error, load_model
 
         model = load_model(path)
+        try:
+            state = self._start_state(model, columns, path)
+        except (KeyError, IndexError, RuntimeError) as exc:  # a weight missing or misshapen in the file
+            raise PlumetraceError(
+                f"train init_from={str(path)!r}: its weights do not fit this run's network "
+                f"({type(exc).__name__}: {str(exc).splitlines()[0][:160] if str(exc) else ''})"
+            ) from None
+        try:
+            self.online.load_state_dict(state)
+        except RuntimeError as exc:
+            raise PlumetraceError(
+                f"train init_from={str(path)!r}: its network does not fit this run's "
+                f"({fit_error(exc)}; the agents, features and learner sizes must match)"
+            ) from None
+        self.target.load_state_dict(state)
+
+    def _start_state(self, model: dict, columns: list[str], path) -> dict:
+        """The model file's weights as this run's network takes them (start_from)."""
         state = dict(model["state_dict"])
         theirs = saved_features(model).names(int(model["n_agents"]))
         if self.online.teammates is not None and not saved_learner(model).teammates:
@@ -84,15 +102,7 @@ class QLearner:
             wide = old.new_zeros(old.shape[0], len(columns), old.shape[2])
             wide[:, [columns.index(name) for name in theirs]] = old
             state["obs_w"] = wide
-        try:
-            self.online.load_state_dict(state)
-        except RuntimeError as exc:
-            first = str(exc).splitlines()[0].rstrip(":. ")
-            raise PlumetraceError(
-                f"train init_from={str(path)!r}: its network does not fit this run's "
-                f"({first}; the agents, features and learner sizes must match)"
-            ) from None
-        self.target.load_state_dict(state)
+        return state
 
     def _widened_team_state(self, state: dict, theirs: list[str], path) -> dict:
         """A teammate encoder's weights for this run's per-drone and swarm features: the ones it
@@ -250,6 +260,14 @@ class QLearner:
         }
 
     def load_state_dict(self, data: dict) -> None:
+        """Continue from ``state_dict``'s data; a missing part is a one-line error naming it."""
+        check(isinstance(data, dict), f"the checkpoint's learner is a {type(data).__name__}, not a table")
+        for key in ("online", "target", "optimizer", "n_updates"):
+            check(key in data, f"the checkpoint's learner has no {key!r}")
+        check(
+            type(data["n_updates"]) is int and data["n_updates"] >= 0,
+            f"the checkpoint's learner n_updates={data['n_updates']!r} must be an integer >= 0",
+        )
         self.online.load_state_dict(data["online"])
         self.target.load_state_dict(data["target"])
         self.optimizer.load_state_dict(data["optimizer"])

@@ -32,7 +32,7 @@ import torch
 
 from plumetrace.errors import PlumetraceError, check
 from plumetrace.evaluation.runner import run_suite
-from plumetrace.learning.checkpoint import save_model
+from plumetrace.learning.checkpoint import fit_error, save_model
 from plumetrace.learning.policy import QPolicy
 from plumetrace.learning.qlearner import QLearner, learner_features
 from plumetrace.progress import progress_bar
@@ -151,8 +151,9 @@ class Trainer:
         try:
             self.learner.load_state_dict(data["learner"])
         except (KeyError, RuntimeError, ValueError, TypeError) as exc:
-            first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-            raise PlumetraceError(f"the checkpoint's learner does not fit this run ({first})") from None
+            if isinstance(exc, PlumetraceError):
+                raise
+            raise PlumetraceError(f"the checkpoint's learner does not fit this run ({fit_error(exc)})") from None
 
     # ---------------------------------------------------------------- the loop
 
@@ -344,6 +345,11 @@ def resume(out, progress: bool = True, overrides=(), stop_after_updates: int | N
     """Continue the run in ``out`` from its checkpoint (``overrides`` of RESUME_CHANGES change its config)."""
     data = RunFolder(out).load_checkpoint()
     check("config" in data, "the checkpoint has no 'config'")
+    for table in ("learner", "train"):  # a table left out would take defaults that do not fit the rest
+        check(
+            isinstance(data["config"], dict) and isinstance(data["config"].get(table), dict),
+            f"the checkpoint's config has no {table!r} table",
+        )
     config = from_file_dict(data["config"])
     if overrides:
         tables = {"learner": config.learner.__dict__.copy(), "train": config.train.__dict__.copy()}
