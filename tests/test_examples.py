@@ -67,3 +67,64 @@ def test_learner_examples_train_and_score_at_the_tiny_size(name):
 def test_every_learner_example_is_tested():
     scripts = {p.stem for p in EXAMPLES.glob("*.py")}
     assert scripts == set(EXAMPLE_NEEDS), "a new example script needs its entry in EXAMPLE_NEEDS"
+
+
+def test_sb3_learner_benchmark_runs_at_a_tiny_size(tmp_path):
+    """benchmarks/sb3_learner.py at a tiny size: its record holds the budget, the suite (another
+    seed than training's) and the learner's and the random walk's scores on that suite."""
+    pytest.importorskip("stable_baselines3")
+    import importlib.util
+    import json
+
+    path = EXAMPLES.parent / "benchmarks" / "sb3_learner.py"
+    spec = importlib.util.spec_from_file_location("sb3_learner", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    out = tmp_path / "ppo.json"
+    argv = [
+        "--seconds",
+        "60",
+        "--timesteps",
+        "512",
+        "--envs",
+        "8",
+        "--episodes",
+        "4",
+        "--max-steps",
+        "30",
+        "--check-episodes",
+        "3",
+    ]
+    record = bench.main([*argv, "--eval-envs", "2", "--out", str(out)])
+    assert json.loads(out.read_text()) == json.loads(json.dumps(record))
+    assert record["train"]["env_steps"] >= 512 and record["suite"]["seed"] != record["train"]["seed"]
+    assert set(record["results"]) == {"ppo-deterministic", "ppo-sampled", "random"}
+    assert record["replay_check"]["episodes"] == 3 and 0 <= record["replay_check"]["identical"] <= 3
+    for scores in record["results"].values():
+        assert scores["eval/success_ci_low"] <= scores["eval/success_rate"] <= scores["eval/success_ci_high"]
+        assert 1 <= scores["eval/steps_mean"] <= 30
+
+
+def test_the_benchmarks_training_env_resets_rows_as_sb3_expects():
+    """core_vec_env: an ended row comes back reset in the same step, its last features in
+    info["terminal_observation"], truncation flagged, and the reset row's features are a first step's."""
+    pytest.importorskip("stable_baselines3")
+    import importlib.util
+
+    import numpy as np
+
+    from plumetrace.scenarios import default_dataset
+
+    spec = importlib.util.spec_from_file_location("sb3_learner", EXAMPLES.parent / "benchmarks" / "sb3_learner.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    env = bench.core_vec_env(default_dataset(), 4, 2, 3, seed=0)
+    first = env.reset()
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        obs, reward, done, infos = env.step(rng.integers(6, size=(4, 2)))
+    assert done.all() and all(info["TimeLimit.truncated"] for info in infos), "cap 3: every row truncates"
+    assert not np.array_equal(infos[0]["terminal_observation"], obs[0])
+    prev = [i for i, name in enumerate(env.features.names) if "prev_action" in name]
+    assert obs[:, prev].sum() == 0 and first[:, prev].sum() == 0, "a first step has no previous action"
+    assert env.core.observation(env.state)[:, 0].min() >= 0 and (env.state.steps == 0).all()
