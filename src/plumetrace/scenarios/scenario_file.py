@@ -10,15 +10,16 @@
     x = 4.0                      # metres; snapped to the nearest cell
     y = 10.0
     height = 2.0                 # stack height, metres
-    emission_rate = 10.0         # g/s
-    wind_speed = 4.0             # m/s
+    emission_rate = 10.0         # g/s, 0..1e6
+    wind_speed = 4.0             # m/s, 0.01..100
     stability = "C"              # Pasquill-Gifford class A-F
 
     [[obstacles]]                # optional: no-fly cells a drone cannot enter (docs/faults.md)
     min = [6, 0, 0]              # first cell (i, j, k) of a box, inclusive
     max = [6, 12, 4]             # last cell of the box, inclusive
 
-The JSON form has the same keys (``{"grid": [20, 20, 10], "sources": [{...}, ...]}``). A bad
+A scenario has 1..10 sources (scenarios.generate.MAX_SOURCES: every evaluation scores a map with
+the oracle's exact plan). The JSON form has the same keys (``{"grid": [20, 20, 10], "sources": [{...}, ...]}``). A bad
 file raises PlumetraceError naming the file, the key and the value.
 """
 

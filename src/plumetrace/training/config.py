@@ -152,7 +152,7 @@ class TrainConfig:
     """Stop after this many gradient updates (0 = no limit): a budget of experience that, unlike
     time_limit_s, does not depend on the machine's speed or load."""
     threads: int = 2
-    """Torch CPU threads (the cores to use)."""
+    """Torch CPU threads (the cores to use; at most MAX_THREADS, 256)."""
     device: str = "cpu"
     """Torch device of the networks and their updates: "cpu", "cuda" or "cuda:N" (the paper
     preset is sized for a GPU; collection and the env stay on the CPU)."""
