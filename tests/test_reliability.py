@@ -226,3 +226,103 @@ def test_a_closed_output_pipe_ends_the_cli_quietly(tmp_path):
     proc.stdout.close()  # the reader is gone before the command writes (`... | head -0`)
     _, err = proc.communicate(timeout=120)
     assert b"Traceback" not in err and proc.returncode in (0, 141)
+
+
+def test_simulate_writes_its_outputs_as_one_set(data, tmp_path, monkeypatch, capsys):
+    import plumetrace.reports.trajectory as trajectory
+
+    root, maps = data
+    out = tmp_path / "sim"
+    argv = ["simulate", "--dataset", str(maps), "--map", "2", "--max-steps", "30", "--out", str(out)]
+    assert run([*argv, "--policy", "random"]) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    assert sorted(before) == ["episode.json", "trajectory.gif", "trajectory.png"]
+    drawn = []
+    real = trajectory.trajectory_animation
+
+    def stopped(*args, **kwargs):  # the figure and the record are written; the GIF is cut short
+        drawn.append(1)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(trajectory, "trajectory_animation", stopped)
+    assert run([*argv, "--policy", "greedy"]) == 130 and drawn
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before, "the earlier set, no temporary file"
+
+    def full(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(trajectory, "trajectory_animation", full)
+    capsys.readouterr()
+    assert run([*argv, "--policy", "greedy"]) == 2
+    one_line(capsys, "No space left on device")
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    monkeypatch.setattr(trajectory, "trajectory_animation", real)
+    assert run([*argv, "--policy", "greedy"]) == 0
+    after = {p.name: p.read_bytes() for p in out.iterdir()}
+    assert sorted(after) == sorted(before) and all(after[name] != before[name] for name in after), "a whole new set"
+
+
+class _FullDisk:
+    """A file whose writes fail with ENOSPC once ``room`` bytes are written (a disk filling up)."""
+
+    def __init__(self, path, mode, room):
+        import builtins
+
+        self.file, self.room = builtins.open(path, mode), room
+
+    def write(self, data):
+        import errno
+        import os
+
+        if len(data) > self.room:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        self.room -= len(data)
+        return self.file.write(data)
+
+    def flush(self):
+        self.file.flush()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.file.close()
+
+
+@pytest.mark.parametrize("resume", [False, True], ids=["train", "train --resume"])
+def test_a_full_disk_stops_training_in_one_line_and_keeps_the_checkpoints(tmp_path, monkeypatch, capsys, resume):
+    import plumetrace.learning.checkpoint as checkpoint
+
+    maps = save(
+        generate(GeneratorConfig(grid=GridConfig(4, 4, 1), n_sources=1, n_maps=2, n_train=1)), tmp_path / "m.npz"
+    )
+    out = tmp_path / "run"
+    argv = ["train", "--preset", "tiny", "--set", f"train.dataset={maps}", "--out", str(out), "--quiet"]
+    before = {}
+    if resume:
+        assert run(argv) == 0
+        before = {p.name: p.read_bytes() for p in out.glob("*.pt")}
+        assert sorted(before) == ["best.pt", "checkpoint.pt", "final.pt"]
+        argv = ["train", "--resume", "--set", "train.episodes=200", "--out", str(out), "--quiet"]
+    monkeypatch.setattr(checkpoint, "open", lambda path, mode: _FullDisk(path, mode, room=1000), raising=False)
+    capsys.readouterr()
+    assert run(argv) == 2
+    one_line(capsys, "cannot write", ".pt'", "No space left on device")  # a model file or the checkpoint
+    assert {p.name: p.read_bytes() for p in out.glob("*.pt")} == before, "the earlier checkpoints are intact"
+    assert not [p.name for p in out.iterdir() if p.name.startswith(".") and p.name != ".lock"], "no temporary file"
+
+
+def test_a_torch_save_failure_without_an_os_error_is_one_line(tmp_path, monkeypatch):
+    import plumetrace.learning.checkpoint as checkpoint
+
+    def opaque(obj, f):  # what torch.save says when given a path on a full disk
+        raise RuntimeError("[enforce fail at inline_container.cc:672] . unexpected pos 704 vs 598")
+
+    monkeypatch.setattr(checkpoint.torch, "save", opaque)
+    (tmp_path / "model.pt").write_bytes(b"the earlier model")
+    with pytest.raises(PlumetraceError) as caught:
+        checkpoint.save_data({"x": 1}, tmp_path / "model.pt")
+    assert "\n" not in str(caught.value) and "model.pt" in str(caught.value)
+    assert [p.name for p in tmp_path.iterdir()] == ["model.pt"] and (
+        tmp_path / "model.pt"
+    ).read_bytes() == b"the earlier model"

@@ -34,7 +34,8 @@ def save_data(obj, path: Path) -> Path:
             except RuntimeError as exc:  # torch's archive closing over a failed write: the write's error
                 if isinstance(exc.__context__, OSError):
                     raise exc.__context__ from None
-                raise
+                first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+                raise OSError(f"torch.save failed ({first}); is the disk full?") from None
 
     atomic_write(Path(path), write)
     return Path(path)
