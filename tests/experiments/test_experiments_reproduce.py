@@ -209,3 +209,152 @@ def test_an_update_budget_becomes_the_trials_max_updates_and_lifts_the_wall_limi
     assert both.train.max_updates == 2000 and both.train.time_limit_s == 60.0
     text = table_markdown(Settings(seeds=1, budget_updates=2000).to_dict(), [])
     assert "2,000 updates per trial" in text
+
+
+def _trial_spec(trial, folder) -> dict:
+    fields = {"name": trial.name, "algo": trial.algo, "seed": trial.seed, "agents": trial.agents}
+    return {"trial": {**fields, "settings": trial.settings}, "folder": str(folder)}
+
+
+def test_a_crafted_trial_checkpoint_is_refused_and_runs_nothing(tmp_path, tiny_maps):
+    from tests.training.test_training_checkpoints import _crafted
+
+    from plumetrace.errors import PlumetraceError
+    from plumetrace.experiments.reproduce import run_config_of, run_trial
+    from plumetrace.training import train
+
+    s = Settings(table="table2", preset="tiny", seeds=1, test_episodes=20, overrides=(f"train.dataset={tiny_maps}",))
+    trial = next(t for t in plan(s) if t.algo == "addrqn")
+    folder = tmp_path / "sweep" / "trials" / trial.name  # a received sweep folder, continued with --resume
+    train(run_config_of(trial), folder, progress=False, stop_after_updates=5)
+    marker = tmp_path / "pwned"
+    _crafted(folder / "checkpoint.pt", marker)
+    with pytest.raises(PlumetraceError, match="not plain data") as caught:
+        run_trial(_trial_spec(trial, folder))  # the Ray trial's body, without Ray
+    assert "\n" not in str(caught.value) and not marker.exists()
+    assert not (folder / TRIAL_FILE).exists()
+
+
+class _Result:
+    """What the sweep reads of one Tune result."""
+
+    def __init__(self, error, config=None, path=""):
+        self.error, self.config, self.path = error, config, path
+
+
+def test_a_failed_trial_is_one_line_naming_it_and_its_full_error_is_saved(tmp_path):
+    from plumetrace.errors import PlumetraceError
+    from plumetrace.experiments.reproduce import ERROR_FILE, _failures
+
+    trials = plan(Settings(table="table2", preset="tiny", seeds=2))
+    folders = {t.name: tmp_path / "trials" / t.name for t in trials}
+    oom = RuntimeError(
+        "Task was killed due to the node running low on memory.\n"
+        "Memory on the node (IP: 10.0.0.1, ID: abc) where the task was running was 7.5GB / 7.7GB (0.97),\n"
+        "which exceeds the memory usage threshold of 0.95. Ray killed this worker because it was the most\n"
+        "recently scheduled task; to see more information about memory usage on this node, use `ray logs`."
+    )
+    wrapped = RuntimeError("ray::_trainable() (pid=42)\nTraceback (most recent call last):\n  ...")
+    wrapped.cause = PlumetraceError("cannot write 'checkpoint.pt': No space left on device")
+    grid = [
+        _Result(None, {"trial": "dqn-n2-s0"}),
+        _Result(oom, None, "/x/ray/sweep-1/_trainable_32b80_00001_1_trial=ddrqn-n2-s1_2026-12-25_08-35-54"),
+        _Result(wrapped, {"trial": "addrqn-n2-s0"}),
+    ]
+    lines = _failures(grid, trials, folders)
+    assert len(lines) == 2 and all("\n" not in line for line in lines)
+    assert lines[0].startswith("trial ddrqn-n2-s1 (ddrqn, N=2, seed 1) failed: RuntimeError: Task was killed")
+    assert lines[1].startswith("trial addrqn-n2-s0 (addrqn, N=2, seed 0) failed: cannot write 'checkpoint.pt'")
+    saved = folders["ddrqn-n2-s1"] / ERROR_FILE
+    assert str(saved) in lines[0] and "memory usage threshold of 0.95" in saved.read_text()
+    assert not (folders["dqn-n2-s0"] / ERROR_FILE).exists()
+
+
+def test_a_full_disk_during_the_sweep_is_one_line(tmp_path, tiny_maps, monkeypatch, capsys):
+    import errno
+    import shutil as shell
+
+    import ray
+
+    import plumetrace.experiments.reproduce as rep
+
+    monkeypatch.setattr(ray, "is_initialized", lambda: True)  # no Ray is started: the sweep itself fails
+    monkeypatch.setattr(ray, "cluster_resources", lambda: {"CPU": 2})
+    usage = shell.disk_usage(tmp_path)
+
+    def tune_fails(specs, out):
+        raise OSError(errno.ENOSPC, "Error writing bytes to file. Detail: [errno 28] No space left on device")
+
+    monkeypatch.setattr(rep, "_fit", tune_fails)
+    assert main(_args(tmp_path / "out", tiny_maps)) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "No space left on device" in err and "Traceback" not in err, err
+
+    def ray_lost(specs, out):  # how Ray fails when its own files fill the disk
+        raise EOFError("Ran out of input")
+
+    monkeypatch.setattr(rep, "_fit", ray_lost)
+    monkeypatch.setattr(rep.shutil, "disk_usage", lambda path: usage._replace(free=4096))
+    assert main(_args(tmp_path / "out2", tiny_maps)) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "EOFError" in err and "No space left on device" in err, err
+
+
+class _Server:
+    """A local TCP server that is not Ray: it answers garbage, stays silent, or hangs up."""
+
+    def __init__(self, reply: bytes | None):
+        import socket
+        import threading
+
+        self.sock = socket.create_server(("127.0.0.1", 0))
+        self.port = self.sock.getsockname()[1]
+        self.reply, self.open = reply, []
+        threading.Thread(target=self._serve, daemon=True).start()
+
+    def _serve(self):
+        while True:
+            try:
+                conn, _ = self.sock.accept()
+            except OSError:
+                return
+            if self.reply is None:
+                conn.close()
+                continue
+            conn.sendall(self.reply)
+            self.open.append(conn)  # kept open and silent after the reply
+
+    def close(self):
+        for conn in self.open:
+            conn.close()
+        self.sock.close()
+
+
+@pytest.mark.parametrize(
+    "reply, said",
+    [
+        (b"HTTP/1.0 200 OK\r\n\r\nnot ray\n", "not as Ray's gRPC server does"),
+        (b"", "no answer"),
+        (None, "closed the connection"),
+    ],
+    ids=["garbage", "silent", "hangs up"],
+)
+def test_an_address_that_answers_but_is_not_ray_is_one_line(tmp_path, tiny_maps, capsys, reply, said):
+    server = _Server(reply)
+    try:
+        assert main(_args(tmp_path / "out", tiny_maps, "--address", f"127.0.0.1:{server.port}")) == 2
+    finally:
+        server.close()
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and said in err and f"127.0.0.1:{server.port}" in err, err
+    assert not (tmp_path / "out").exists()
+
+
+def test_an_address_that_answers_as_grpc_passes_the_probe():
+    from plumetrace.experiments.reproduce import _check_reachable
+
+    server = _Server(b"\x00\x00\x00\x04\x00\x00\x00\x00\x00")  # an HTTP/2 SETTINGS frame, as Ray's GCS sends
+    try:
+        _check_reachable(f"127.0.0.1:{server.port}")
+    finally:
+        server.close()

@@ -313,13 +313,15 @@ def _run_on_ray(todo: list[Trial], folders: dict, out: Path, address: str | None
     )
     try:
         grid = _fit(_trial_specs(todo, folders), out)
+    except (OSError, EOFError, ConnectionError, ray.exceptions.RayError) as exc:  # Ray itself failed (a full disk)
+        raise PlumetraceError(f"reproduce: Ray stopped the sweep: {_error_line(exc)}{_disk_note(out, temp)}") from None
     finally:
         if started:
             ray.shutdown()
         if temp is not None:  # the local Ray's sockets and session logs
             shutil.rmtree(temp, ignore_errors=True)
         _restore_signals(saved)
-    failures = _failures(grid)
+    failures = _failures(grid, todo, folders)
     now = sum((folders[t.name] / TRIAL_FILE).is_file() for t in todo)
     log(
         f"ray: sweep ended after {time.perf_counter() - t0:.1f} s: {now} of {len(todo)} trials finished, "
@@ -348,9 +350,15 @@ def _start_ray(address: str | None, saved: dict) -> str | None:
                 logging_level=logging.WARNING,
                 _temp_dir=temp,
             )
-    except (ConnectionError, RuntimeError, ValueError) as exc:
-        where = f"the Ray cluster at {address!r}" if address else "a local Ray"
-        raise PlumetraceError(f"could not start or join {where}: {str(exc).splitlines()[0]}") from None
+    except BaseException as exc:  # an interrupt too: no Ray process or temporary folder is left behind
+        ray.shutdown()
+        if temp is not None:
+            shutil.rmtree(temp, ignore_errors=True)
+        if isinstance(exc, (ConnectionError, RuntimeError, ValueError, OSError, EOFError)):
+            where = f"the Ray cluster at {address!r}" if address else "a local Ray"
+            note = _disk_note(None, temp or tempfile.gettempdir())
+            raise PlumetraceError(f"could not start or join {where}: {_error_line(exc)}{note}") from None
+        raise
     finally:
         _restore_signals(saved, only=("SIGTERM",))
     return temp
@@ -385,14 +393,84 @@ def _fit(specs: dict, out: Path):
     return tuner.fit()
 
 
-def _failures(grid) -> list[str]:
-    """One line per trial of ``grid`` that raised."""
+ERROR_FILE = "error.txt"
+"""A failed trial's full error (Ray's whole message and traceback), in its run folder."""
+
+
+def _failures(grid, todo: list[Trial], folders: dict) -> list[str]:
+    """One line per trial of ``grid`` that raised: its name, cell and seed, the error's first line
+    and where its full text was saved (DIR/trials/NAME/error.txt)."""
+    from plumetrace.files import write_text
+
+    by_name = {t.name: t for t in todo}
     failures = []
     for result in grid:
-        if result.error is not None:
-            name = (result.config or {}).get("trial", "?")
-            failures.append(f"trial {name} failed: {_last_line(result.error)}")
+        if result.error is None:
+            continue
+        trial = by_name.get(_result_trial(result, by_name))
+        if trial is None:
+            failures.append(f"a trial failed: {_error_line(result.error)}")
+            continue
+        saved = folders[trial.name] / ERROR_FILE
+        try:
+            write_text(saved, f"trial {trial.name}\n\n{_full_text(result.error)}\n")
+            where = f"; full error in {str(saved)!r}"
+        except PlumetraceError:  # a full disk, say: the line itself still names the trial
+            where = ""
+        failures.append(
+            f"trial {trial.name} ({trial.algo}, N={trial.agents}, seed {trial.seed}) failed: "
+            f"{_error_line(result.error)}{where}"
+        )
     return failures
+
+
+def _result_trial(result, names) -> str | None:
+    """The trial name of a Tune result: its config, else its folder (Tune names it ...trial=NAME_...)."""
+    name = (result.config or {}).get("trial")
+    if name in names:
+        return name
+    folder = Path(str(getattr(result, "path", "") or "")).name
+    return next((n for n in names if f"trial={n}_" in folder or folder.endswith(f"trial={n}")), None)
+
+
+def _full_text(error) -> str:
+    import traceback
+
+    text = str(error).strip()
+    if isinstance(error, BaseException) and error.__traceback__ is not None and "Traceback" not in text:
+        text = "".join(traceback.format_exception(error)).strip()
+    return text or type(error).__name__
+
+
+def _error_line(error) -> str:
+    """One line for an error: the original exception of a Ray task error, the last line of a
+    traceback, else the message's first line (Ray's out-of-memory paragraph starts with its gist)."""
+    cause = getattr(error, "cause", None)
+    if isinstance(cause, BaseException) and cause is not error:
+        error = cause
+    lines = [ln.strip() for ln in str(error).splitlines() if ln.strip()]
+    if not lines:
+        return type(error).__name__
+    if any(ln.startswith("Traceback (most recent call last)") for ln in lines):
+        return lines[-1]
+    line = lines[0]
+    return line if isinstance(error, PlumetraceError) else f"{type(error).__name__}: {line}"
+
+
+def _disk_note(*paths) -> str:
+    """ "; No space left on device ..." when a disk the sweep writes to is full (Ray then fails in
+    ways that do not say so), else ""."""
+    for path in paths:
+        if path is None:
+            continue
+        existing = next((p for p in (Path(path), *Path(path).parents) if p.exists()), None)
+        try:
+            free = shutil.disk_usage(existing).free if existing is not None else None
+        except OSError:
+            continue
+        if free is not None and free < 16 * 2**20:
+            return f"; No space left on device: {str(existing)!r} has {free // 1024} KiB free"
+    return ""
 
 
 SIGNALS = ("SIGINT", "SIGTERM", "SIGUSR1")
@@ -418,32 +496,50 @@ def _restore_signals(saved: dict, only=SIGNALS) -> None:
             signal.signal(getattr(signal, name), saved[name])
 
 
+PROBE_S = 5.0
+"""How long --address gets to accept a connection and to answer as a Ray cluster does."""
+HTTP2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + b"\x00\x00\x00\x04\x00\x00\x00\x00\x00"
+"""A gRPC client's first bytes (the HTTP/2 preface and an empty SETTINGS frame)."""
+
+
 def _check_reachable(address: str) -> None:
-    """A HOST:PORT (or ray://HOST:PORT) address that nothing answers on is a one-line error at once
-    (Ray itself waits minutes for it); "auto" and other forms are left to Ray."""
+    """A HOST:PORT (or ray://HOST:PORT) address is a one-line error at once unless something there
+    answers as a Ray cluster does: Ray's GCS and its client server speak gRPC, so they answer an
+    HTTP/2 preface with a SETTINGS frame. Ray itself waits minutes for anything else (nothing
+    listening, a server that stays silent or answers otherwise). "auto" and other forms are left to Ray."""
     import re
     import socket
 
     m = re.fullmatch(r"(?:ray://)?\[?([\w.\-:]+?)\]?:(\d+)", address)
     if m is None:
         return
+    hint = "start one with `ray start --head` and give its address, or leave --address out for a local Ray"
     try:
-        socket.create_connection((m.group(1), int(m.group(2))), timeout=5).close()
+        with socket.create_connection((m.group(1), int(m.group(2))), timeout=PROBE_S) as conn:
+            conn.settimeout(PROBE_S)
+            conn.sendall(HTTP2_PREFACE)
+            head = _read_upto(conn, 9)
     except OSError as exc:
-        raise PlumetraceError(
-            f"--address {address!r}: no Ray cluster answers there ({exc.strerror or exc}); "
-            "start one with `ray start --head`, or leave --address out for a local Ray"
-        ) from None
+        reason = "no answer" if isinstance(exc, TimeoutError) else (exc.strerror or str(exc))
+        raise PlumetraceError(f"--address {address!r}: no Ray cluster answers there ({reason}); {hint}") from None
+    if len(head) < 9 or head[3] != 0x4:  # the frame type of SETTINGS
+        said = "closed the connection" if not head else "answered, but not as Ray's gRPC server does"
+        raise PlumetraceError(f"--address {address!r} is not a Ray cluster (it {said}); {hint}")
+
+
+def _read_upto(conn, n: int) -> bytes:
+    data = b""
+    while len(data) < n:
+        chunk = conn.recv(n - len(data))
+        if not chunk:
+            break
+        data += chunk
+    return data
 
 
 def _trainable(config: dict, specs: dict) -> dict:
     record = run_trial(specs[config["trial"]])
     return {k: v for k, v in record.items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
-
-
-def _last_line(error) -> str:
-    lines = [ln.strip() for ln in str(error).splitlines() if ln.strip()]
-    return lines[-1] if lines else type(error).__name__
 
 
 def results_document(s: Settings, records: list[dict]) -> dict:
