@@ -143,3 +143,14 @@ def test_reproduce_checks_the_test_suite_size_before_training(eight_gb, tmp_path
     assert main([*argv, "--out", str(out)]) == 2
     one_line(capsys, "--test-episodes=1000000000000", "at most")
     assert not out.exists()
+
+
+def test_reproduce_checks_every_trial_size_before_the_first_trial(eight_gb, tmp_path, capsys, monkeypatch):
+    import plumetrace.experiments.reproduce as reproduce
+
+    monkeypatch.setattr(reproduce, "_run_on_ray", lambda *a, **k: pytest.fail("trained before the size check"))
+    out = tmp_path / "sweep"
+    argv = ["reproduce", "table2", "--preset", "tiny", "--seeds", "1", "--set", "learner.hidden=1000000000"]
+    assert main([*argv, "--out", str(out)]) == 2
+    one_line(capsys, "learner.hidden=1000000000", "at most")
+    assert not out.exists()

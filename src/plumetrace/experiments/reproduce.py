@@ -273,11 +273,15 @@ def reproduce(
     check_settings(s)
     out = Path(out).resolve()
     trials = plan(s)
-    for trial in trials:  # every config is checked (one-line errors) before Ray starts
-        config = run_config_of(trial)
-    dataset = eval_dataset(config)
+    configs = [run_config_of(trial) for trial in trials]  # every config is checked (one-line errors) before Ray starts
+    dataset = eval_dataset(configs[-1])
     from plumetrace.evaluation.suite import check_suite_size
+    from plumetrace.learning.qlearner import learner_features
+    from plumetrace.training.config import check_run_size
 
+    for config in configs:  # each trial's memory, as train checks it, before any trial starts
+        features = learner_features(config.learner, config.train.observe_found_count)
+        check_run_size(config, features.size(config.train.n_agents), dataset.grid.n_cells)
     for n in s.agents:  # the test suites are made after training: their size is checked now
         check_suite_size(s.test_episodes, n, dataset.grid.n_cells, name="--test-episodes")
     folders = {t.name: out / "trials" / t.name for t in trials}
