@@ -75,7 +75,7 @@ def load_model(path) -> dict:
     try:
         check_model(model)
     except PlumetraceError as exc:
-        raise PlumetraceError(f"model file {str(path)!r} is damaged: {exc}") from None
+        raise PlumetraceError(f"model file {str(path)!r}: {exc}") from None
     return model
 
 
