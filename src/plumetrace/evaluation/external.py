@@ -57,12 +57,7 @@ class ExternalPolicy:
     def __init__(
         self, policy, task: TaskInfo, observation: str = "auto", batched: bool = False, deterministic: bool = True
     ):
-        options = dict(observation) if isinstance(observation, dict) else None
-        if options is None:
-            check(observation in OBSERVATIONS, f"observation {observation!r} is not one of {', '.join(OBSERVATIONS)}")
-        else:
-            odd = sorted(set(options) - set(FEATURE_OPTIONS))
-            check(not odd, f"observation options {odd} are not FeatureObservation's: {', '.join(FEATURE_OPTIONS)}")
+        options = observation_options(observation)
         self.model = hasattr(policy, "predict") and callable(policy.predict)
         check(
             self.model or callable(policy),
@@ -91,29 +86,11 @@ class ExternalPolicy:
             options = trained_feature_options(policy)  # the FeatureObservation the model trained behind
         self.learner = None
         if options:  # the wrapper's learner options: its own LearnerFeatures, batched over the suite's rows
-            from plumetrace.wrappers import LearnerFeatures
-
-            self.learner = LearnerFeatures(
-                task.n_agents,
-                task.grid_shape,
-                task.n_sources,
-                task.wind_direction,
-                found_count=task.observe_found_count,
-                **options,
-            )
-            observation = f"FeatureObservation({', '.join(f'{k}={v!r}' for k, v in options.items())})"
-            self._check_shape(self.learner.space().shape, observation)
+            observation = self._learner_features(options)
         elif observation == "auto":
             observation = self._detect() if self.model else "raw"
         self.observation = observation
-        self._takes_masks = False
-        if self.model:
-            import inspect
-
-            try:
-                self._takes_masks = "action_masks" in inspect.signature(policy.predict).parameters
-            except (TypeError, ValueError):
-                pass
+        self._takes_masks = self.model and takes_masks(policy)
         space = getattr(policy, "action_space", None)
         self._joint = getattr(space, "n", None) == N_ACTIONS**self.n_agents and self.n_agents > 1
 
@@ -127,6 +104,23 @@ class ExternalPolicy:
         if self._joint:
             return np.stack([joint_mask(m) for m in per_drone])
         return per_drone.reshape(len(per_drone), -1)
+
+    def _learner_features(self, options: dict) -> str:
+        """Build ``self.learner`` for FeatureObservation's ``options``; returns the observation's name."""
+        from plumetrace.wrappers import LearnerFeatures
+
+        task = self.task
+        self.learner = LearnerFeatures(
+            task.n_agents,
+            task.grid_shape,
+            task.n_sources,
+            task.wind_direction,
+            found_count=task.observe_found_count,
+            **options,
+        )
+        name = f"FeatureObservation({', '.join(f'{k}={v!r}' for k, v in options.items())})"
+        self._check_shape(self.learner.space().shape, name)
+        return name
 
     def _check_shape(self, shape, what: str) -> None:
         space = getattr(self.policy, "observation_space", None) if self.model else None
@@ -233,6 +227,27 @@ class ExternalPolicy:
             f"the policy returned joint actions {joint[:4].tolist()}...; each must be in 0..{N_ACTIONS**n - 1}",
         )
         return (joint[:, None] // N_ACTIONS ** np.arange(n)[None, :]) % N_ACTIONS
+
+
+def observation_options(observation) -> dict | None:
+    """FeatureObservation's options when ``observation`` is a dict of them (checked), else None
+    (and ``observation`` must be one of OBSERVATIONS)."""
+    if not isinstance(observation, dict):
+        check(observation in OBSERVATIONS, f"observation {observation!r} is not one of {', '.join(OBSERVATIONS)}")
+        return None
+    odd = sorted(set(observation) - set(FEATURE_OPTIONS))
+    check(not odd, f"observation options {odd} are not FeatureObservation's: {', '.join(FEATURE_OPTIONS)}")
+    return dict(observation)
+
+
+def takes_masks(policy) -> bool:
+    """Whether a model's predict takes ``action_masks`` (sb3-contrib's MaskablePPO)."""
+    import inspect
+
+    try:
+        return "action_masks" in inspect.signature(policy.predict).parameters
+    except (TypeError, ValueError):
+        return False
 
 
 def one_shape(actions: list, n_agents: int) -> np.ndarray:
@@ -368,16 +383,11 @@ def evaluate_policy(
     )
     suite, dataset = resolve_suite(suite, dataset)
     if env_fn is not None:
-        check(callable(env_fn), f"env_fn {env_fn!r} must be a callable env -> wrapped env")
         check(
             observation in ("auto", "raw"),
             f"observation {observation!r} does not apply with env_fn: the wrapped env gives the policy what it sees",
         )
         check(batch_size is None, "batch_size does not apply with env_fn: the replay env plays one episode at a time")
-        check(
-            isinstance(num_envs, (int, np.integer)) and num_envs >= 1, f"num_envs {num_envs!r} must be an integer >= 1"
-        )
-        check(num_envs == 1 or batched or hasattr(policy, "predict"), "num_envs > 1 needs batched=True for a callable")
         results = _replay_score(policy, suite, dataset, env_fn, action_mode, batched, deterministic, name, num_envs)
     else:
         check(
@@ -400,10 +410,13 @@ def _replay_score(policy, suite, dataset, env_fn, action_mode, batched, determin
 
     from plumetrace.evaluation.replay import SuiteReplayEnv, SuiteReplayVectorEnv
 
+    check(callable(env_fn), f"env_fn {env_fn!r} must be a callable env -> wrapped env")
+    check(isinstance(num_envs, (int, np.integer)) and num_envs >= 1, f"num_envs {num_envs!r} must be an integer >= 1")
     model = hasattr(policy, "predict") and callable(policy.predict)
     check(
         model or callable(policy), f"policy {policy!r} ({type(policy).__name__}) is neither callable nor has .predict"
     )
+    check(num_envs == 1 or batched or model, "num_envs > 1 needs batched=True for a callable")
     n_agents = suite.n_agents
     if action_mode is None:
         joint = getattr(getattr(policy, "action_space", None), "n", None) == N_ACTIONS**n_agents
@@ -442,14 +455,7 @@ class _Actor:
     def __init__(self, policy, replay, env, model: bool, batched: bool, deterministic: bool):
         self.policy, self.replay, self.env, self.model = policy, replay, env, model
         self.batched, self.deterministic = batched, deterministic
-        self.masks = False
-        if model:
-            import inspect
-
-            try:
-                self.masks = "action_masks" in inspect.signature(policy.predict).parameters
-            except (TypeError, ValueError):
-                pass
+        self.masks = model and takes_masks(policy)
 
     def action_masks(self, vec: bool) -> np.ndarray:
 
