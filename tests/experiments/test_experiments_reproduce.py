@@ -334,7 +334,7 @@ class _Server:
     "reply, said",
     [
         (b"HTTP/1.0 200 OK\r\n\r\nnot ray\n", "not as Ray's gRPC server does"),
-        (b"", "no answer"),
+        (b"", "no answer within"),
         (None, "closed the connection"),
     ],
     ids=["garbage", "silent", "hangs up"],

@@ -303,6 +303,8 @@ def reproduce(
 def _run_on_ray(todo: list[Trial], folders: dict, out: Path, address: str | None, log) -> list[str]:
     """Run the trials ``todo`` as Ray Tune trials; returns one line per failed trial."""
     os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")
+    # Ray's C++ crash handler also takes SIGTERM while ray.init runs (a stop then crashed with a stack dump)
+    os.environ.setdefault("RAY_DISABLE_FAILURE_SIGNAL_HANDLER", "1")
     import ray
 
     started, temp = False, None
@@ -323,7 +325,7 @@ def _run_on_ray(todo: list[Trial], folders: dict, out: Path, address: str | None
         if started:
             ray.shutdown()
         if temp is not None:  # the local Ray's sockets and session logs
-            shutil.rmtree(temp, ignore_errors=True)
+            _end_local_ray(temp)
         _restore_signals(saved)
     failures = _failures(grid, todo, folders)
     now = sum((folders[t.name] / TRIAL_FILE).is_file() for t in todo)
@@ -357,15 +359,45 @@ def _start_ray(address: str | None, saved: dict) -> str | None:
     except BaseException as exc:  # an interrupt too: no Ray process or temporary folder is left behind
         ray.shutdown()
         if temp is not None:
-            shutil.rmtree(temp, ignore_errors=True)
+            _end_local_ray(temp)
         if isinstance(exc, (ConnectionError, RuntimeError, ValueError, OSError, EOFError)):
             where = f"the Ray cluster at {address!r}" if address else "a local Ray"
             note = _disk_note(None, temp or tempfile.gettempdir())
             raise PlumetraceError(f"could not start or join {where}: {_error_line(exc)}{note}") from None
+        if isinstance(exc, SystemExit):  # ray.init's own SIGTERM handler: stop as the CLI's would
+            raise KeyboardInterrupt from None
         raise
     finally:
         _restore_signals(saved, only=("SIGTERM",))
     return temp
+
+
+def _end_local_ray(temp: str) -> None:
+    """Remove the local Ray's folder, after ending any of its processes still running: an
+    interrupted ray.init leaves the ones it had started, unknown to ray.shutdown. They are this
+    process's descendants (this sweep started no others), or name the folder on their command
+    line (those whose parent has gone)."""
+    import signal
+
+    parents, named = {}, set()
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            pid = int(stat.parent.name)
+            parents[pid] = int(stat.read_text().rsplit(")", 1)[1].split()[1])
+            if temp.encode() in (stat.parent / "cmdline").read_bytes():
+                named.add(pid)
+        except (OSError, ValueError, IndexError):
+            continue  # gone meanwhile
+    ours, frontier = set(), {os.getpid()}
+    while frontier:
+        frontier = {pid for pid, parent in parents.items() if parent in frontier} - ours
+        ours |= frontier
+    for pid in (ours | named) - {os.getpid()}:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except OSError:
+            pass  # gone already, or not ours to end
+    shutil.rmtree(temp, ignore_errors=True)
 
 
 def _trial_specs(todo: list[Trial], folders: dict) -> dict:
@@ -519,13 +551,21 @@ def _check_reachable(address: str) -> None:
         return
     hint = "start one with `ray start --head` and give its address, or leave --address out for a local Ray"
     try:
-        with socket.create_connection((m.group(1), int(m.group(2))), timeout=PROBE_S) as conn:
-            conn.settimeout(PROBE_S)
-            conn.sendall(HTTP2_PREFACE)
-            head = _read_upto(conn, 9)
+        conn = socket.create_connection((m.group(1), int(m.group(2))), timeout=PROBE_S)
     except OSError as exc:
         reason = "no answer" if isinstance(exc, TimeoutError) else (exc.strerror or str(exc))
         raise PlumetraceError(f"--address {address!r}: no Ray cluster answers there ({reason}); {hint}") from None
+    with conn:
+        try:
+            conn.settimeout(PROBE_S)
+            conn.sendall(HTTP2_PREFACE)
+            head = _read_upto(conn, 9)
+        except TimeoutError:
+            raise PlumetraceError(
+                f"--address {address!r} is not a Ray cluster (no answer within {PROBE_S:g} s); {hint}"
+            ) from None
+        except OSError:  # reset: it hung up
+            head = b""
     if len(head) < 9 or head[3] != 0x4:  # the frame type of SETTINGS
         said = "closed the connection" if not head else "answered, but not as Ray's gRPC server does"
         raise PlumetraceError(f"--address {address!r} is not a Ray cluster (it {said}); {hint}")
