@@ -221,6 +221,7 @@ def run_trial(spec: dict) -> dict:
         **summarize(results),
     }
     write_text(folder / TRIAL_FILE, json.dumps(record, indent=2) + "\n")
+    (folder / ERROR_FILE).unlink(missing_ok=True)  # an earlier failure's text, now stale
     return record
 
 
