@@ -40,9 +40,10 @@ def data(tmp_path_factory):
 
 class Command:
     """A plumetrace command started as a script starts one in the background (`cmd &`): SIGINT
-    ignored when ``ignore_sigint``, in its own session; stderr is collected as it comes."""
+    ignored when ``ignore_sigint``, in its own session; stderr (and stdout, with ``stdout``) is
+    collected as it comes."""
 
-    def __init__(self, argv, cwd, ignore_sigint: bool = True):
+    def __init__(self, argv, cwd, ignore_sigint: bool = True, stdout: bool = False):
         def child():
             if ignore_sigint:
                 signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -50,8 +51,8 @@ class Command:
         self.proc = subprocess.Popen(
             [str(SCRIPT), *map(str, argv)],
             cwd=cwd,
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.PIPE,
+            stdout=subprocess.PIPE if stdout else subprocess.DEVNULL,
+            stderr=subprocess.STDOUT if stdout else subprocess.PIPE,  # with stdout: both, in order
             preexec_fn=child,
             start_new_session=True,
         )
@@ -60,7 +61,8 @@ class Command:
         self._reader.start()
 
     def _read(self):
-        for chunk in iter(lambda: self.proc.stderr.read1(4096), b""):
+        stream = self.proc.stderr or self.proc.stdout
+        for chunk in iter(lambda: stream.read1(4096), b""):
             self.err += chunk
 
     def wait_for(self, ready) -> None:
@@ -175,3 +177,46 @@ def test_sigterm_stops_a_background_command(data, tmp_path, what):
         assert "checkpoint.pt" in files and not [name for name in files if name.startswith(".") and name != ".lock"]
     else:
         assert snapshot(out) == before, "the earlier outputs changed"
+
+
+@pytest.mark.parametrize("moment", ["while Ray starts", "during the sweep"])
+def test_sigterm_stops_a_background_reproduce_and_leaves_no_ray_behind(data, tmp_path, monkeypatch, moment):
+    pytest.importorskip("ray")
+    _, maps = data
+    import shutil
+    import tempfile
+
+    # the local Ray's folder goes here (a short path: Ray's socket paths must fit 107 bytes), and
+    # its processes carry TMPDIR=own_tmp in their environment
+    own_tmp = Path(tempfile.mkdtemp(prefix="pt-sig-", dir="/tmp"))
+    monkeypatch.setenv("TMPDIR", str(own_tmp))
+    out = tmp_path / "sweep"
+    argv = ["reproduce", "table3", "--agents", "1", "--seeds", "2", "--preset", "tiny", "--test-episodes", "5"]
+    argv += ["--set", f"train.dataset={maps}", "--set", "train.episodes=100000", "--searchers", "", "--out", out]
+    cmd = Command(argv, tmp_path, stdout=True)
+    cmd.wait_for(cmd.said("to run") if moment == "while Ray starts" else cmd.said("ready in"))
+    time.sleep(3.0 if moment == "while Ray starts" else 1.0)  # into ray.init (about 10 s here), or the trials
+    try:
+        code, said = cmd.stop()
+    finally:
+        leftover = sorted(p.name for p in own_tmp.iterdir())
+        shutil.rmtree(own_tmp, ignore_errors=True)
+    assert code == 130 and "Traceback" not in said and "interrupted" in said, said
+    deadline = time.monotonic() + HANG_S
+    while (left := _with_env(f"TMPDIR={own_tmp}")) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not left, f"Ray processes left behind: {left}"
+    assert leftover == [], "the local Ray's folder is removed"
+
+
+def _with_env(entry: str) -> list[int]:
+    """The live processes (not zombies) whose environment holds ``entry``."""
+    found = []
+    for environ in Path("/proc").glob("[0-9]*/environ"):
+        try:
+            state = (environ.parent / "stat").read_text().rsplit(")", 1)[1].split()[0]
+            if state != "Z" and entry.encode() in environ.read_bytes().split(b"\0"):
+                found.append(int(environ.parent.name))
+        except OSError:
+            continue
+    return found
