@@ -8,8 +8,9 @@ CleanRL's ``dqn.py`` on the plumetrace vector env: ``gym.make_vec(..., vectoriza
 ``FeatureObservationVector`` with the learner's options (visits, wind frame, previous action).
 The env autoresets on the next step (Gymnasium's default): the step after an episode's end
 returns the next episode's first observation and ignores the action, so that step is not a
-transition and is left out of the replay buffer. The greedy Q-network is then scored on a suite
-of another seed through the same wrapper around the suite's replay vector env
+transition and is left out of the replay buffer. The Q-network is then scored epsilon-greedy
+(--eval-epsilon 0.05, as CleanRL evaluates; its greedy moves alone can loop) on a suite of
+another seed through the same wrapper around the suite's replay vector env
 (``evaluate_policy(..., env_fn=..., num_envs=...)``), beside the random walk on that suite.
 """
 
@@ -50,6 +51,7 @@ def parse_args(argv=None):
     p.add_argument("--train-frequency", type=int, default=1, help="iterations (num_envs env steps) per update")
     p.add_argument("--train-max-steps", type=int, default=500, help="episode cap in training")
     p.add_argument("--episodes", type=int, default=500, help="suite episodes")
+    p.add_argument("--eval-epsilon", type=float, default=0.05, help="random actions when scored (0: greedy)")
     p.add_argument("--max-steps", type=int, default=1000, help="the suite's step cap")
     p.add_argument("--agents", type=int, default=2)
     p.add_argument("--threads", type=int, default=1, help="torch threads")
@@ -162,9 +164,13 @@ def main(argv=None) -> dict:
                 target.data.copy_(args.tau * online.data + (1.0 - args.tau) * target.data)
     train_s = time.time() - start_time
 
+    eval_rng = np.random.default_rng(args.seed + 1)
+
     def greedy_policy(features: np.ndarray) -> np.ndarray:  # (E, obs_size) -> (E,) joint actions
         with torch.no_grad():
-            return q_network(torch.as_tensor(np.asarray(features, dtype=np.float32))).argmax(dim=1).numpy()
+            greedy = q_network(torch.as_tensor(np.asarray(features, dtype=np.float32))).argmax(dim=-1).numpy()
+        explore = eval_rng.random(len(greedy)) < args.eval_epsilon  # CleanRL's evaluation: epsilon 0.05
+        return np.where(explore, eval_rng.integers(0, n_actions, size=len(greedy)), greedy)
 
     suite = make_suite(
         dataset, n_episodes=args.episodes, n_agents=args.agents, max_steps=args.max_steps, seed=args.seed + 1

@@ -8,9 +8,10 @@ The env is registered with Ray as a creator of ``FeatureObservation(gym.make(
 "plumetrace/PlumeTrace-v0", action_mode="joint"), visits=True, wind_frame=True,
 previous_action=True)`` (one Discrete(6**N) action; the learner's inputs). PPO trains in this
 process (no remote env runners or learners: the example runs on a laptop's cores). The trained
-RLModule's greedy action (the argmax of its action logits) is then scored on a suite of another
-seed through the same wrapper around the suite's replay vector env
-(``evaluate_policy(..., env_fn=..., num_envs=...)``), beside the random walk on that suite.
+RLModule's actions, sampled from its action logits (``--deterministic``: their argmax, which can
+loop), are then scored on a suite of another seed through the same wrapper around the suite's
+replay vector env (``evaluate_policy(..., env_fn=..., num_envs=...)``), beside the random walk on
+that suite.
 """
 
 from __future__ import annotations
@@ -49,6 +50,7 @@ def main(argv=None) -> dict:
     p.add_argument("--max-steps", type=int, default=1000, help="the suite's step cap")
     p.add_argument("--agents", type=int, default=2)
     p.add_argument("--seed", type=int, default=0, help="training seed; the suite uses seed + 1")
+    p.add_argument("--deterministic", action="store_true", help="score the most likely actions only")
     p.add_argument("--tiny", action="store_true", help="2 iterations of 256 steps, 6 episodes of 40 steps")
     args = p.parse_args(argv)
     if args.tiny:
@@ -93,10 +95,15 @@ def main(argv=None) -> dict:
         train_s = time.time() - start
         module = algo.get_module()
 
+        generator = torch.Generator().manual_seed(args.seed)
+
         def greedy_policy(features: np.ndarray) -> np.ndarray:  # (E, obs_size) -> (E,) joint actions
             with torch.no_grad():
                 out = module.forward_inference({"obs": torch.as_tensor(np.asarray(features, dtype=np.float32))})
-            return out["action_dist_inputs"].argmax(dim=-1).numpy()
+            logits = out["action_dist_inputs"]
+            if args.deterministic:
+                return logits.argmax(dim=-1).numpy()
+            return torch.multinomial(torch.softmax(logits, dim=-1), 1, generator=generator)[:, 0].numpy()
 
         dataset = default_dataset()
         suite = make_suite(

@@ -11,6 +11,11 @@ The model is then scored on a suite of fixed test-split episodes drawn with anot
 training's, through the same wrapper stack around the suite's replay env
 (``evaluate_policy(..., env_fn=...)``): the scores are those ``plumetrace evaluate`` gives every
 other searcher on that suite. The random walk on the same suite is printed beside it.
+
+The policy is scored with its actions sampled (PPO's own stochastic policy, torch seeded): its
+most likely actions alone (``--deterministic``) depend on little memory (the previous move and the
+neighbours' visits) and loop, so they rarely finish an episode
+(docs/results.md#an-off-the-shelf-learner-sb3-ppo-against-the-random-walk).
 """
 
 from __future__ import annotations
@@ -39,6 +44,7 @@ def main(argv=None) -> dict:
     parser.add_argument("--agents", type=int, default=2, help="drones N (default 2)")
     parser.add_argument("--seed", type=int, default=0, help="training seed; the suite uses seed + 1")
     parser.add_argument("--tiny", action="store_true", help="a few seconds: 512 steps, 6 episodes of 40 steps")
+    parser.add_argument("--deterministic", action="store_true", help="score the most likely actions only")
     parser.add_argument("--save", metavar="FILE", help="also save the model to this FILE (.zip)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     args = parser.parse_args(argv)
@@ -74,7 +80,10 @@ def main(argv=None) -> dict:
     def scoring_stack(envs):  # the training stack, around the suite's replay envs (one SB3 env each)
         return DummyVecEnv([lambda e=e: FeatureObservation(e, **OPTIONS) for e in envs.envs])
 
-    metrics = evaluate_policy(model, suite, dataset, env_fn=scoring_stack, num_envs=rows, name="sb3-ppo")
+    torch.manual_seed(args.seed)
+    metrics = evaluate_policy(
+        model, suite, dataset, env_fn=scoring_stack, num_envs=rows, deterministic=args.deterministic, name="sb3-ppo"
+    )
     random = summarize(run_suite(make_suite_policy("random", suite, dataset), suite, dataset, progress=False))
     print(json.dumps({"sb3-ppo": {k: metrics[k] for k in SHOWN}, "random": {k: random[k] for k in SHOWN}}, indent=1))
     return metrics

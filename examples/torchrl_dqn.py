@@ -8,10 +8,11 @@ TorchRL wraps the Gymnasium env ``FeatureObservation(gym.make("plumetrace/PlumeT
 action_mode="joint"), visits=True, wind_frame=True, previous_action=True)`` with ``GymWrapper``
 (integer actions: ``categorical_action_encoding=True``); a ``QValueActor`` over an MLP acts with
 epsilon-greedy exploration, a ``Collector`` (``SyncDataCollector`` before torchrl 0.11) gathers
-frames into a replay buffer and ``DQNLoss`` with a hard-updated target network learns from it. The
-greedy Q-network is then scored
-on a suite of another seed through the same wrapper around the suite's replay vector env
-(``evaluate_policy(..., env_fn=..., num_envs=...)``), beside the random walk on that suite.
+frames into a replay buffer and ``DQNLoss`` with a hard-updated target network learns from it.
+The Q-network is then scored epsilon-greedy (--eval-epsilon 0.05, as CleanRL evaluates; its
+greedy moves alone can loop) on a suite of another seed through the same wrapper around the
+suite's replay vector env (``evaluate_policy(..., env_fn=..., num_envs=...)``), beside the random
+walk on that suite.
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ def main(argv=None) -> dict:
     p.add_argument("--gamma", type=float, default=0.99)
     p.add_argument("--train-max-steps", type=int, default=500, help="episode cap in training")
     p.add_argument("--episodes", type=int, default=500, help="suite episodes")
+    p.add_argument("--eval-epsilon", type=float, default=0.05, help="random actions when scored (0: greedy)")
     p.add_argument("--max-steps", type=int, default=1000, help="the suite's step cap")
     p.add_argument("--agents", type=int, default=2)
     p.add_argument("--seed", type=int, default=0, help="training seed; the suite uses seed + 1")
@@ -110,9 +112,13 @@ def main(argv=None) -> dict:
     collector.shutdown()
     train_s = time.time() - start
 
+    eval_rng = np.random.default_rng(args.seed + 1)
+
     def greedy_policy(features: np.ndarray) -> np.ndarray:  # (E, obs_size) -> (E,) joint actions
         with torch.no_grad():
-            return value_net(torch.as_tensor(np.asarray(features, dtype=np.float32))).argmax(dim=-1).numpy()
+            greedy = value_net(torch.as_tensor(np.asarray(features, dtype=np.float32))).argmax(dim=-1).numpy()
+        explore = eval_rng.random(len(greedy)) < args.eval_epsilon  # CleanRL's evaluation: epsilon 0.05
+        return np.where(explore, eval_rng.integers(0, n_actions, size=len(greedy)), greedy)
 
     dataset = default_dataset()
     suite = make_suite(
