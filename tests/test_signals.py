@@ -199,7 +199,7 @@ def test_sigterm_stops_a_background_reproduce_and_leaves_no_ray_behind(data, tmp
     try:
         code, said = cmd.stop()
     finally:
-        leftover = sorted(p.name for p in own_tmp.iterdir())
+        leftover = sorted(p.name for p in own_tmp.glob("plumetrace-ray-*"))  # (torch may leave its cache)
         shutil.rmtree(own_tmp, ignore_errors=True)
     assert code == 130 and "Traceback" not in said and "interrupted" in said, said
     deadline = time.monotonic() + HANG_S

@@ -319,6 +319,7 @@ def _run_on_ray(todo: list[Trial], folders: dict, out: Path, address: str | None
         f"ready in {time.perf_counter() - t0:.1f} s"
     )
     try:
+        _sigterm_stops_at_once()
         grid = _fit(_trial_specs(todo, folders), out)
     except (OSError, EOFError, ConnectionError, ray.exceptions.RayError) as exc:  # Ray itself failed (a full disk)
         raise PlumetraceError(f"reproduce: Ray stopped the sweep: {_error_line(exc)}{_disk_note(out, temp)}") from None
@@ -371,6 +372,21 @@ def _start_ray(address: str | None, saved: dict) -> str | None:
     finally:
         _restore_signals(saved, only=("SIGTERM",))
     return temp
+
+
+def _sigterm_stops_at_once() -> None:
+    """During the sweep, SIGTERM stops it at once (KeyboardInterrupt), where Ctrl-C goes to Tune,
+    which first saves its experiment state (10 s here; nothing here reads it): a scheduler's stop
+    must be quick. Each trial has written its own record when it finished. Restored after the sweep."""
+    import signal
+    import threading
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _stop_now)
+
+
+def _stop_now(signum, frame):
+    raise KeyboardInterrupt
 
 
 def _end_local_ray(temp: str) -> None:
