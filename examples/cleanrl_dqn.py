@@ -1,6 +1,6 @@
 """A single-file DQN in the CleanRL style (torch, no RL library) on plumetrace, scored on a suite.
 
-    python examples/cleanrl_dqn.py              # full size: 200,000 env steps (a few minutes), 500 episodes
+    python examples/cleanrl_dqn.py              # full size: 1,000,000 env steps (a few minutes), 500 episodes
     python examples/cleanrl_dqn.py --tiny       # a few seconds: what tests/test_examples.py runs
 
 CleanRL's ``dqn.py`` on the plumetrace vector env: ``gym.make_vec(..., vectorization_mode=
@@ -36,7 +36,7 @@ SHOWN = ("eval/episodes", "eval/success_rate", "eval/success_ci_low", "eval/succ
 def parse_args(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seed", type=int, default=0, help="training seed; the suite uses seed + 1")
-    p.add_argument("--total-timesteps", type=int, default=200_000)
+    p.add_argument("--total-timesteps", type=int, default=1_000_000)
     p.add_argument("--num-envs", type=int, default=16)
     p.add_argument("--learning-rate", type=float, default=2.5e-4)
     p.add_argument("--buffer-size", type=int, default=100_000)
