@@ -358,3 +358,29 @@ def test_an_address_that_answers_as_grpc_passes_the_probe():
         _check_reachable(f"127.0.0.1:{server.port}")
     finally:
         server.close()
+
+
+@pytest.mark.parametrize("probe", [True, False], ids=["refused by the probe", "ray.init's time limit"])
+def test_an_address_that_speaks_grpc_but_is_not_ray_is_one_line(tmp_path, tiny_maps, monkeypatch, capsys, probe):
+    grpc = pytest.importorskip("grpc")
+    from concurrent.futures import ThreadPoolExecutor
+
+    import plumetrace.experiments.reproduce as rep
+
+    if not probe:  # as if the probe could not tell: ray.init, which would wait minutes, is cut short
+        monkeypatch.setattr(rep, "_check_gcs", lambda *args: None)
+        monkeypatch.setattr(rep, "JOIN_S", 3.0)
+    server = grpc.server(ThreadPoolExecutor(1))  # a gRPC server with no Ray service
+    port = server.add_insecure_port("0.0.0.0:0")  # Ray may dial the node's own address for 127.0.0.1
+    server.start()
+    try:
+        assert main(_args(tmp_path / "out", tiny_maps, "--address", f"127.0.0.1:{port}")) == 2
+    finally:
+        server.stop(None)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert "Traceback" not in "\n".join(err), err
+    if probe:
+        assert err == [err[-1]] and "is not a Ray cluster (its gRPC server answers UNIMPLEMENTED" in err[-1], err
+    else:  # (Ray's own C++ warnings go to the terminal, not to capsys)
+        assert err[-1].startswith("plumetrace: error: could not start or join the Ray cluster"), err
+        assert "no Ray cluster joined within 3 s" in err[-1], err

@@ -27,6 +27,7 @@ import os
 import shutil
 import tempfile
 import time
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -306,6 +307,8 @@ def _run_on_ray(todo: list[Trial], folders: dict, out: Path, address: str | None
     os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")
     # Ray's C++ crash handler also takes SIGTERM while ray.init runs (a stop then crashed with a stack dump)
     os.environ.setdefault("RAY_DISABLE_FAILURE_SIGNAL_HANDLER", "1")
+    if address:  # Ray's C++ client logs a warning a second while it cannot join; the refusal says it once
+        os.environ.setdefault("RAY_BACKEND_LOG_LEVEL", "error")
     import ray
 
     started, temp = False, None
@@ -348,7 +351,8 @@ def _start_ray(address: str | None, saved: dict) -> str | None:
     temp = None
     try:
         if address:
-            ray.init(address=address, log_to_driver=False, logging_level=logging.WARNING)
+            with _time_limit(JOIN_S, f"no Ray cluster joined within {JOIN_S:g} s"):
+                ray.init(address=address, log_to_driver=False, logging_level=logging.WARNING)
         else:
             temp = tempfile.mkdtemp(prefix="plumetrace-ray-")
             ray.init(
@@ -372,6 +376,32 @@ def _start_ray(address: str | None, saved: dict) -> str | None:
     finally:
         _restore_signals(saved, only=("SIGTERM",))
     return temp
+
+
+JOIN_S = 20.0
+"""How long ray.init may take to join --address (it waits minutes for a gRPC server that is not Ray)."""
+
+
+@contextmanager
+def _time_limit(seconds: float, message: str):
+    """TimeoutError(message) if the block runs longer than ``seconds`` (SIGALRM; main thread only)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def expired(signum, frame):
+        raise TimeoutError(message)
+
+    previous = signal.signal(signal.SIGALRM, expired)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
 
 
 def _sigterm_stops_at_once() -> None:
@@ -586,6 +616,30 @@ def _check_reachable(address: str) -> None:
     if len(head) < 9 or head[3] != 0x4:  # the frame type of SETTINGS
         said = "closed the connection" if not head else "answered, but not as Ray's gRPC server does"
         raise PlumetraceError(f"--address {address!r} is not a Ray cluster (it {said}); {hint}")
+    if not address.startswith("ray://"):
+        _check_gcs(address, f"{m.group(1)}:{m.group(2)}", hint)
+
+
+def _check_gcs(address: str, target: str, hint: str) -> None:
+    """A gRPC server at ``target`` is not Ray's GCS if it does not know the first call ray.init makes
+    (its cluster id), which ray.init would retry for minutes."""
+    try:
+        import grpc
+        from ray.core.generated import gcs_service_pb2, gcs_service_pb2_grpc
+    except ImportError:  # another Ray layout: ray.init's own time limit (JOIN_S) still applies
+        return
+    with grpc.insecure_channel(target) as channel:
+        try:
+            gcs_service_pb2_grpc.NodeInfoGcsServiceStub(channel).GetClusterId(
+                gcs_service_pb2.GetClusterIdRequest(), timeout=PROBE_S
+            )
+        except grpc.RpcError as exc:
+            if exc.code() != grpc.StatusCode.UNIMPLEMENTED:  # Ray's (it may ask for a token); else ray.init says
+                return
+            raise PlumetraceError(
+                f"--address {address!r} is not a Ray cluster (its gRPC server answers {exc.code().name} "
+                f"to Ray's first call); {hint}"
+            ) from None
 
 
 def _read_upto(conn, n: int) -> bytes:
