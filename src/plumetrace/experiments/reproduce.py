@@ -307,8 +307,6 @@ def _run_on_ray(todo: list[Trial], folders: dict, out: Path, address: str | None
     os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")
     # Ray's C++ crash handler also takes SIGTERM while ray.init runs (a stop then crashed with a stack dump)
     os.environ.setdefault("RAY_DISABLE_FAILURE_SIGNAL_HANDLER", "1")
-    if address:  # Ray's C++ client logs a warning a second while it cannot join; the refusal says it once
-        os.environ.setdefault("RAY_BACKEND_LOG_LEVEL", "error")
     import ray
 
     started, temp = False, None
