@@ -81,9 +81,9 @@ def test_sb3_learner_benchmark_runs_at_a_tiny_size(tmp_path):
     bench = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bench)
     out = tmp_path / "ppo.json"
-    argv = [
+    argv = [  # bounded by its steps: the wall-clock budget never ends it here
         "--seconds",
-        "60",
+        "100000",
         "--timesteps",
         "512",
         "--envs",
