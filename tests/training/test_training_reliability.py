@@ -43,3 +43,21 @@ def test_resume_refuses_settings_the_checkpoint_cannot_take(tmp_path, tiny_maps,
         resume(out, progress=False, overrides=[item])
     assert (out / "config.toml").read_text() == config_before
     assert resume(out, progress=False, overrides=["train.episodes=70"]).episodes >= 70
+
+
+@pytest.mark.parametrize("name", [".lock", "metrics.csv"])
+def test_a_received_run_folder_cannot_redirect_writes_through_a_link(tmp_path, tiny_maps, name):
+    out = tmp_path / "run"
+    train(_config(tiny_maps), out, progress=False, stop_after_updates=5)
+    target = tmp_path / "elsewhere" / "victim.txt"  # a link to a file that must stay as it is (or absent)
+    target.parent.mkdir()
+    if name == "metrics.csv":
+        target.write_text((out / name).read_text())
+    before = target.read_bytes() if target.exists() else None
+    (out / name).unlink()
+    (out / name).symlink_to(target)
+    try:
+        resume(out, progress=False, stop_after_updates=10)
+    except PlumetraceError as e:
+        assert "symbolic link" in str(e) and "\n" not in str(e)
+    assert (target.read_bytes() if target.exists() else None) == before

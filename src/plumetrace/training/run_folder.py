@@ -12,9 +12,11 @@ A run checkpoint is data: tensors and plain Python values only, read with
 from __future__ import annotations
 
 import csv
+import errno
 import io
 import json
 import math
+import os
 from pathlib import Path
 
 from plumetrace.config import dumps_toml
@@ -53,6 +55,20 @@ RUN_FILES = ("metrics.csv", "checkpoint.pt", "best.pt", "final.pt")
 """What a fresh run into an existing folder removes (with the TensorBoard event files)."""
 
 
+def open_plain(path: Path, flags: int, mode: str, **kw):
+    """Open a run-folder file that is written in place, refusing a symbolic link: a run folder
+    received from someone else must not make this process write to the link's target."""
+    try:
+        fd = os.open(path, flags | os.O_NOFOLLOW, 0o644)
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise PlumetraceError(
+                f"{str(path)!r} is a symbolic link; a run folder holds plain files (remove the link)"
+            ) from None
+        raise
+    return os.fdopen(fd, mode, **kw)
+
+
 class RunFolder:
     """The files of one run folder (see the module docstring)."""
 
@@ -70,7 +86,7 @@ class RunFolder:
 
         check(not self.out.exists() or self.out.is_dir(), f"run folder {str(self.out)!r} is a file")
         self.out.mkdir(parents=True, exist_ok=True)
-        self.handle = open(self.out / ".lock", "a+")
+        self.handle = open_plain(self.out / ".lock", os.O_RDWR | os.O_CREAT, "r+")
         try:
             fcntl.flock(self.handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -118,7 +134,8 @@ class RunFolder:
             writer.writeheader()
         writer.writerow({k: _csv(row.get(k)) for k in COLUMNS})
         try:
-            with open(path, "w" if new else "a", newline="") as f:
+            flags = os.O_WRONLY | os.O_CREAT | (os.O_TRUNC if new else os.O_APPEND)
+            with open_plain(path, flags, "w", newline="") as f:
                 f.write(buffer.getvalue())
                 f.flush()
         except OSError as exc:  # a full disk: one line (a resume rewrites the rows from the checkpoint)
