@@ -352,6 +352,8 @@ def _start_ray(address: str | None, saved: dict) -> str | None:
             with _time_limit(JOIN_S, f"no Ray cluster joined within {JOIN_S:g} s"):
                 ray.init(address=address, log_to_driver=False, logging_level=logging.WARNING)
         else:
+            _EARLIER_CHILDREN.clear()
+            _EARLIER_CHILDREN.update(_descendants(_processes()))
             temp = tempfile.mkdtemp(prefix="plumetrace-ray-")
             ray.init(
                 num_cpus=os.cpu_count() or 1,
@@ -417,27 +419,40 @@ def _stop_now(signum, frame):
     raise KeyboardInterrupt
 
 
+_EARLIER_CHILDREN: set[int] = set()
+"""This process's descendants from before the local Ray started (not Ray's: never ended by it)."""
+
+
+def _processes() -> dict[int, tuple[int, bytes]]:
+    """Every process's parent and command line, by process id."""
+    found = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            parent = int(stat.read_text().rsplit(")", 1)[1].split()[1])
+            found[int(stat.parent.name)] = (parent, (stat.parent / "cmdline").read_bytes())
+        except (OSError, ValueError, IndexError):
+            continue  # gone meanwhile
+    return found
+
+
+def _descendants(processes: dict) -> set[int]:
+    ours, frontier = set(), {os.getpid()}
+    while frontier:
+        frontier = {pid for pid, (parent, _) in processes.items() if parent in frontier} - ours
+        ours |= frontier
+    return ours
+
+
 def _end_local_ray(temp: str) -> None:
     """Remove the local Ray's folder, after ending any of its processes still running: an
-    interrupted ray.init leaves the ones it had started, unknown to ray.shutdown. They are this
-    process's descendants (this sweep started no others), or name the folder on their command
+    interrupted ray.init leaves the ones it had started, unknown to ray.shutdown. They are the
+    descendants this process got since the local Ray started, or name the folder on their command
     line (those whose parent has gone)."""
     import signal
 
-    parents, named = {}, set()
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            pid = int(stat.parent.name)
-            parents[pid] = int(stat.read_text().rsplit(")", 1)[1].split()[1])
-            if temp.encode() in (stat.parent / "cmdline").read_bytes():
-                named.add(pid)
-        except (OSError, ValueError, IndexError):
-            continue  # gone meanwhile
-    ours, frontier = set(), {os.getpid()}
-    while frontier:
-        frontier = {pid for pid, parent in parents.items() if parent in frontier} - ours
-        ours |= frontier
-    for pid in (ours | named) - {os.getpid()}:
+    processes = _processes()
+    named = {pid for pid, (_, cmdline) in processes.items() if temp.encode() in cmdline}
+    for pid in ((_descendants(processes) - _EARLIER_CHILDREN) | named) - {os.getpid()}:
         try:
             os.kill(pid, signal.SIGKILL)
         except OSError:
