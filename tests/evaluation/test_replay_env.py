@@ -237,9 +237,13 @@ def test_env_fn_refusals(setup):
         evaluate_policy(sweep, suite, dataset, env_fn=lambda env: env, observation="features")
     with pytest.raises(PlumetraceError, match="batch_size does not apply with env_fn"):
         evaluate_policy(sweep, suite, dataset, env_fn=lambda env: env, batch_size=10)
+    with pytest.raises(PlumetraceError, match="num_envs 4 applies only with env_fn"):
+        evaluate_policy(sweep, suite, dataset, num_envs=4)
+    with pytest.raises(PlumetraceError, match="num_envs 0 must be an integer >= 1"):
+        evaluate_policy(sweep, suite, dataset, env_fn=lambda env: env, num_envs=0)
 
 
-@pytest.mark.parametrize("batch_size", [0, -1, 2.5, "10"])
+@pytest.mark.parametrize("batch_size", [0, -1, 2.5, "10", True])
 def test_batch_size_below_one_is_refused(setup, batch_size):
     dataset, suite, _ = setup
     with pytest.raises(PlumetraceError, match=f"batch_size {batch_size!r} must be an integer >= 1") as refused:

@@ -378,7 +378,8 @@ def evaluate_policy(
     from plumetrace.evaluation.runner import DEFAULT_BATCH, run_suite, suite_task
 
     check(
-        batch_size is None or (isinstance(batch_size, (int, np.integer)) and batch_size >= 1),
+        batch_size is None
+        or (isinstance(batch_size, (int, np.integer)) and not isinstance(batch_size, bool) and batch_size >= 1),
         f"batch_size {batch_size!r} must be an integer >= 1 (or None for the default {DEFAULT_BATCH})",
     )
     suite, dataset = resolve_suite(suite, dataset)
@@ -393,6 +394,7 @@ def evaluate_policy(
         check(
             action_mode is None, "action_mode applies only with env_fn; evaluate_policy tells moves from joint actions"
         )
+        check(num_envs == 1, f"num_envs {num_envs!r} applies only with env_fn (the runner batches the episodes)")
         adapter = ExternalPolicy(
             policy, suite_task(suite, dataset), observation=observation, batched=batched, deterministic=deterministic
         )
@@ -411,7 +413,10 @@ def _replay_score(policy, suite, dataset, env_fn, action_mode, batched, determin
     from plumetrace.evaluation.replay import SuiteReplayEnv, SuiteReplayVectorEnv
 
     check(callable(env_fn), f"env_fn {env_fn!r} must be a callable env -> wrapped env")
-    check(isinstance(num_envs, (int, np.integer)) and num_envs >= 1, f"num_envs {num_envs!r} must be an integer >= 1")
+    check(
+        isinstance(num_envs, (int, np.integer)) and not isinstance(num_envs, bool) and num_envs >= 1,
+        f"num_envs {num_envs!r} must be an integer >= 1",
+    )
     model = hasattr(policy, "predict") and callable(policy.predict)
     check(
         model or callable(policy), f"policy {policy!r} ({type(policy).__name__}) is neither callable nor has .predict"
