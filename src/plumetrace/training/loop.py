@@ -330,7 +330,8 @@ class Trainer:
                 "threads": cfg.train.threads,
             }
         )
-        self.folder.draw_learning_curve(state.rows, f"{cfg.algo} ({cfg.preset})")
+        if stopped != "interrupted":  # drawing takes about a second; SIGTERM must stop within 2 s
+            self.folder.draw_learning_curve(state.rows, f"{cfg.algo} ({cfg.preset})")
 
 
 def train(config: RunConfig, out, progress: bool = True, stop_after_updates: int | None = None) -> TrainResult:
