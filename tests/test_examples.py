@@ -128,3 +128,32 @@ def test_the_benchmarks_training_env_resets_rows_as_sb3_expects():
     prev = [i for i, name in enumerate(env.features.names) if "prev_action" in name]
     assert obs[:, prev].sum() == 0 and first[:, prev].sum() == 0, "a first step has no previous action"
     assert env.core.observation(env.state)[:, 0].min() >= 0 and (env.state.steps == 0).all()
+
+
+def test_the_sb3_examples_vec_env_resets_rows_as_sb3_expects():
+    """examples/sb3_ppo.py's SB3VecEnv over the vector env: an ended row comes back reset in the
+    same step (its features a first step's: no previous action), its last features in
+    info["terminal_observation"], truncation flagged; a row that goes on keeps its previous action."""
+    pytest.importorskip("stable_baselines3")
+    import gymnasium as gym
+    import numpy as np
+
+    from plumetrace.wrappers import FeatureObservationVector
+
+    sb3_ppo = _example("sb3_ppo")
+    envs = FeatureObservationVector(
+        gym.make_vec("plumetrace/PlumeTrace-v0", num_envs=4, vectorization_mode="vector_entry_point", max_steps=3),
+        **sb3_ppo.OPTIONS,
+    )
+    venv = sb3_ppo.sb3_vec_env(envs, seed=0)
+    venv.reset()
+    prev = [i for i, name in enumerate(envs.feature_names) if "prev_action" in name]
+    obs, _, done, _ = venv.step(np.zeros((4, 2), dtype=np.int64))
+    assert not done.any() and obs[:, prev].sum() == 4 * 2, "each drone's previous move, one-hot"
+    venv.step(np.zeros((4, 2), dtype=np.int64))
+    obs, _, done, infos = venv.step(np.ones((4, 2), dtype=np.int64))
+    assert done.all() and all(info["TimeLimit.truncated"] for info in infos), "cap 3: every row truncates"
+    assert obs[:, prev].sum() == 0 and all(info["terminal_observation"][prev].sum() == 2 for info in infos)
+    assert (envs.unwrapped.state.steps == 0).all(), "reset in the same step, not at the next one"
+    obs, _, done, _ = venv.step(np.zeros((4, 2), dtype=np.int64))
+    assert not done.any() and (envs.unwrapped.state.steps == 1).all(), "the next step is a step, not an autoreset"
