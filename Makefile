@@ -15,8 +15,8 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet --upgrade pip
 	# torch first, pinned: on this machine kind the CPU wheel lies on disk; anything else downloads CUDA.
 	$(PY) -m pip install --quiet torch==2.13.0
-	# every extra (learn, bayes, ray, sb3) and torch==2.13.0 again so that pip keeps it (stable-baselines3 asks for torch too)
-	$(PY) -m pip install --quiet -e '.[all,test]' torch==2.13.0
+	# every extra (learn, bayes, ray, sb3, and the examples' RLlib and TorchRL) and torch==2.13.0 again so that pip keeps it (stable-baselines3 asks for torch too)
+	$(PY) -m pip install --quiet -e '.[all,examples,test]' torch==2.13.0
 	touch $(STAMP)
 
 demo: $(STAMP)

@@ -94,7 +94,8 @@ def test_the_core_is_lean_and_the_extras_add_the_rest():
     assert names("ray") == {"ray", "torch", "tensorboard"}
     assert any("tune" in r.extras for r in _extra_requirements(project, "ray") if r.name == "ray")
     assert names("all") == names("learn") | names("bayes") | names("ray") | names("sb3")
-    assert "'.[all,test]'" in (ROOT / "Makefile").read_text(), "make test installs every extra"
+    assert names("examples") >= names("all") | {"torchrl", "tensordict", "dm-tree"}
+    assert "'.[all,examples,test]'" in (ROOT / "Makefile").read_text(), "make test installs every extra"
 
 
 def test_every_extra_the_code_requires_is_declared():
