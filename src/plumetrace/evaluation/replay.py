@@ -35,9 +35,8 @@ import numpy as np
 
 from plumetrace.envs.gym_env import ACTION_MODES, action_moves, action_space, joint_mask, observation_space
 from plumetrace.errors import check
-from plumetrace.evaluation.runner import OUTCOMES, EpisodeResults, _Batch, suite_core
+from plumetrace.evaluation.runner import OUTCOMES, EpisodeResults, _Batch, suite_core, suite_results
 from plumetrace.evaluation.suite import Suite, load_suite
-from plumetrace.policies.oracle import oracle_steps
 
 __all__ = ["SuiteReplayEnv", "SuiteReplayVectorEnv", "resolve_suite"]
 
@@ -104,23 +103,8 @@ class _Record:
             f"{len(missing)} of the suite's {self.suite.n_episodes} episodes were not played to their end "
             f"(first: episode {missing[:1].tolist()}); play each until terminated or truncated",
         )
-        suite, dataset = self.suite, self.dataset
-        bound = oracle_steps(
-            suite.starts, dataset.cells[suite.map_ids], dataset.grid.shape, dataset.blocked, suite.map_ids
-        )
-        return EpisodeResults(
-            policy=name,
-            suite=suite.fingerprint(),
-            n_agents=suite.n_agents,
-            n_sources=dataset.n_sources,
-            n_cells=dataset.grid.n_cells,
-            max_steps=suite.max_steps,
-            map_ids=suite.map_ids.copy(),
-            oracle_steps=bound,
-            wall_s=0.0,
-            layout=layout,
-            **{key: value.copy() for key, value in self.outcomes.items()},
-        )
+        outcomes = {key: value.copy() for key, value in self.outcomes.items()}
+        return suite_results(name, self.suite, self.dataset, outcomes, 0.0, layout)
 
 
 class _Episode:

@@ -175,8 +175,14 @@ def run_suite(
     ):  # closing: an interrupt stops the workers here, not whenever the generator is collected
         out, paths = _gather(batch_results, n, record_paths, bar)
     wall = time.perf_counter() - start
-    bound = oracle_steps(suite.starts, dataset.cells[suite.map_ids], dataset.grid.shape, dataset.blocked, suite.map_ids)
     layout = {"batch_size": int(batch_size), "workers": int(workers), "keyed_policy_draws": salt is not None}
+    return suite_results(name, suite, dataset, out, wall, layout, paths)
+
+
+def suite_results(name: str, suite, dataset, outcomes: dict, wall: float, layout: dict, paths=None) -> EpisodeResults:
+    """A suite's EpisodeResults from its outcome arrays (``OUTCOMES``), with the suite's facts and
+    the oracle's bound per episode."""
+    bound = oracle_steps(suite.starts, dataset.cells[suite.map_ids], dataset.grid.shape, dataset.blocked, suite.map_ids)
     return EpisodeResults(
         policy=name,
         suite=suite.fingerprint(),
@@ -189,7 +195,7 @@ def run_suite(
         wall_s=wall,
         paths=paths,
         layout=layout,
-        **out,
+        **outcomes,
     )
 
 
