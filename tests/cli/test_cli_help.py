@@ -1,8 +1,10 @@
 """``--help`` everywhere, ``python -m plumetrace`` and a start-up that loads no heavy module."""
 
 import argparse
+import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -82,3 +84,12 @@ def test_a_bad_choice_is_one_line_naming_the_allowed_values(capsys):
     assert exc.value.code == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "invalid choice: 'nope'" in err and "'greedy'" in err
+
+
+def test_the_startup_benchmark_times_every_help(tmp_path):
+    out = tmp_path / "startup.json"
+    script = Path(__file__).resolve().parents[2] / "benchmarks" / "cli_startup.py"
+    subprocess.run([sys.executable, str(script), "--repeats", "1", "--json", str(out)], check=True, timeout=300)
+    record = json.loads(out.read_text())
+    assert "plumetrace --help" in record["median_s"] and "plumetrace train --help" in record["median_s"]
+    assert all(seconds > 0 for seconds in record["median_s"].values())
