@@ -1,0 +1,356 @@
+"""Puffs: a moving, meandering, intermittent plume (issue 26, physics layer only; no env uses it yet).
+
+Each source releases ``puffs_per_step`` puffs per time step, each carrying ``emission_rate *
+time_step / puffs_per_step`` grams. A puff is advected by the episode's wind: the mean heading
+plus a direction deviation that wanders as an Ornstein-Uhlenbeck process (stationary std
+``meander`` degrees, correlation time ``meander_time``), times an optional lognormal speed
+factor (its log an OU process, mean factor 1). A puff is a 3-D Gaussian with sigma_x = sigma_y
+= sigma_y(d) and sigma_z(d) of the steady model's dispersion scheme, d its travel distance (path
+length), reflected at the ground as in the steady model; it is culled past ``lifetime`` seconds
+or ``cull_distance`` metres from its source. With meander off and dense release the sum over
+puffs is the steady plume (paper Eq. gpm) up to along-wind diffusion (tests/physics/test_puff.py).
+
+Batch: E episodes x S sources x P slots, NumPy arrays; P = puffs_per_step * ceil(lifetime /
+time_step) slots form a ring buffer, so the slots a step writes hold puffs exactly past their
+lifetime and there is no Python loop over puffs.
+
+Randomness: one Generator per episode (children of the injected Generator's SeedSequence, via
+``SeedSequence.spawn``, or handed in one per episode), drawn in blocks of ``NOISE_BLOCK`` steps,
+so an episode's wind is the same whichever batch it sits in. (The keyed counter-based noise of
+evaluation/noise.py sits in a higher layer, which physics may not import.)
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from plumetrace.errors import PlumetraceError, check
+from plumetrace.physics.dispersion import STABILITY_CLASSES, check_scheme, sigmas
+from plumetrace.physics.plume import Source, _finite, wind_axes
+
+NOISE_BLOCK = 256
+"""Steps of wind noise an episode's Generator draws at a time (fixed: it sets the draw order)."""
+_SQRT_2PI_CUBED = (2.0 * math.pi) ** 1.5
+
+
+@dataclass(frozen=True)
+class PuffConfig:
+    """How sources release puffs and how the wind moves them (inert: validated, never acts)."""
+
+    time_step: float = 0.1
+    """Seconds of simulated time per puff_step (> 0)."""
+    puffs_per_step: int = 1
+    """Puffs each source releases per step, spread evenly in the step (>= 1)."""
+    meander: float = 0.0
+    """Stationary std of the wind heading's deviation from its mean, degrees (0 = no meander; < 90)."""
+    meander_time: float = 10.0
+    """Correlation time of the heading's OU process, seconds (> 0)."""
+    speed_meander: float = 0.0
+    """Stationary std of the log wind-speed factor's OU process (0 = steady speed; < 2)."""
+    speed_time: float = 10.0
+    """Correlation time of the speed factor's OU process, seconds (> 0)."""
+    lifetime: float = 30.0
+    """Seconds after which a puff is culled (> 0); sets the slot count with time_step."""
+    cull_distance: float = 100.0
+    """Metres from its source beyond which a puff is culled (> 0; inf keeps it to lifetime)."""
+    threshold: float = 0.0
+    """Detection threshold, g/m^3 (>= 0): readings below it are 0; pass it to puff_concentration."""
+    scheme: str = "briggs_rural"
+    """Sigma scheme of the puffs' growth, as for the steady plume."""
+
+    def __post_init__(self) -> None:
+        def positive(name: str) -> None:
+            value = getattr(self, name)
+            check(_finite(value) and value > 0, f"puff {name} {value!r} must be a finite number > 0")
+
+        for name in ("time_step", "meander_time", "speed_time", "lifetime"):
+            positive(name)
+        check(
+            isinstance(self.puffs_per_step, (int, np.integer))
+            and not isinstance(self.puffs_per_step, bool)
+            and self.puffs_per_step >= 1,
+            f"puff puffs_per_step {self.puffs_per_step!r} must be an integer >= 1",
+        )
+        check(
+            _finite(self.meander) and 0 <= self.meander < 90,
+            f"puff meander {self.meander!r} degrees must be >= 0 and < 90",
+        )
+        check(
+            _finite(self.speed_meander) and 0 <= self.speed_meander < 2,
+            f"puff speed_meander {self.speed_meander!r} must be >= 0 and < 2",
+        )
+        check(
+            isinstance(self.cull_distance, (int, float, np.integer, np.floating))
+            and not isinstance(self.cull_distance, bool)
+            and self.cull_distance > 0,
+            f"puff cull_distance {self.cull_distance!r} m must be > 0 (inf allowed)",
+        )
+        check(
+            _finite(self.threshold) and self.threshold >= 0,
+            f"puff threshold {self.threshold!r} g/m^3 must be a finite number >= 0",
+        )
+        check_scheme(self.scheme)
+        n_age = math.ceil(self.lifetime / self.time_step)
+        check(
+            n_age * self.puffs_per_step <= 1_000_000,
+            f"puff lifetime {self.lifetime!r} s / time_step {self.time_step!r} s x puffs_per_step "
+            f"{self.puffs_per_step!r} gives {n_age * self.puffs_per_step} slots per source; at most 1,000,000",
+        )
+
+    @property
+    def age_slots(self) -> int:
+        """Steps a puff can live: the ring buffer's length in steps."""
+        return math.ceil(self.lifetime / self.time_step)
+
+    @property
+    def slots(self) -> int:
+        """P, puff slots per source and episode."""
+        return self.age_slots * self.puffs_per_step
+
+    @property
+    def release_rate(self) -> float:
+        """Puffs per second and source."""
+        return self.puffs_per_step / self.time_step
+
+
+@dataclass
+class PuffState:
+    """The puffs of E episodes x S sources x P slots, and each episode's wind. Arrays are (E, S, P)
+    unless noted; dead slots keep stale values and weigh nothing."""
+
+    x: np.ndarray
+    y: np.ndarray
+    age: np.ndarray
+    """Seconds since release."""
+    travel: np.ndarray
+    """Path length since release, metres: the d of sigma(d)."""
+    mass: np.ndarray
+    """Grams carried."""
+    alive: np.ndarray
+    sigma_y: np.ndarray
+    sigma_z: np.ndarray
+    source_x: np.ndarray
+    """(E, S) source positions, heights, emission rates (g/s) and mean wind speeds (m/s)."""
+    source_y: np.ndarray
+    source_h: np.ndarray
+    source_q: np.ndarray
+    source_u: np.ndarray
+    stability: np.ndarray
+    """(E, S) Pasquill-Gifford classes ('<U1')."""
+    heading_cos: np.ndarray
+    """(E,) cos and sin of the mean wind heading (exact at multiples of 90 degrees, as the steady model)."""
+    heading_sin: np.ndarray
+    direction: np.ndarray
+    """(E,) current heading deviation from the mean, radians."""
+    log_speed: np.ndarray
+    """(E,) current OU value of the log speed factor."""
+    released: np.ndarray
+    """(E, S) grams released so far."""
+    culled: np.ndarray
+    """(E, S) grams culled so far."""
+    rngs: list
+    """One Generator per episode."""
+    noise: np.ndarray
+    """(E, NOISE_BLOCK, 2) pre-drawn standard normals (heading, speed) for the next steps."""
+    steps: int = 0
+    scheme: str = "briggs_rural"
+
+    @property
+    def n_episodes(self) -> int:
+        return self.x.shape[0]
+
+    def wind_velocity(self, speed_meander: float) -> tuple[np.ndarray, np.ndarray]:
+        """(E, S) velocity components (m/s) of the current wind at each source."""
+        c, s = np.cos(self.direction), np.sin(self.direction)
+        cos = self.heading_cos * c - self.heading_sin * s
+        sin = self.heading_sin * c + self.heading_cos * s
+        # exp(X - v/2) with X ~ N(0, v): the speed factor has mean 1, whatever its spread
+        factor = np.exp(self.log_speed - 0.5 * speed_meander**2)
+        speed = self.source_u * factor[:, None]
+        return speed * cos[:, None], speed * sin[:, None]
+
+
+def _episode_sources(sources, n_episodes: int) -> list[list[Source]]:
+    check(
+        isinstance(n_episodes, (int, np.integer)) and not isinstance(n_episodes, bool) and n_episodes >= 1,
+        f"puff episode count {n_episodes!r} must be an integer >= 1",
+    )
+    if isinstance(sources, Source):
+        sources = [sources]
+    sources = list(sources)
+    check(len(sources) > 0, "puff sources: give at least one Source")
+    if all(isinstance(s, Source) for s in sources):
+        return [sources] * n_episodes
+    rows = [[s] if isinstance(s, Source) else list(s) for s in sources]
+    check(
+        len(rows) == n_episodes,
+        f"puff sources: {len(rows)} episodes' lists given for {n_episodes} episodes (give one, or one per episode)",
+    )
+    widths = {len(r) for r in rows}
+    check(len(widths) == 1, f"puff sources: every episode needs the same source count, got {sorted(widths)}")
+    for row in rows:
+        for s in row:
+            check(isinstance(s, Source), f"puff source {s!r} is not a plumetrace.physics.Source")
+    return rows
+
+
+def _episode_rngs(rng, n_episodes: int) -> list[np.random.Generator]:
+    if isinstance(rng, np.random.Generator):
+        seed_seq = rng.bit_generator.seed_seq
+        # child i of a SeedSequence does not depend on how many are spawned: episode i is the
+        # same for E = 1 and E = 4 from the same Generator
+        return [np.random.default_rng(s) for s in seed_seq.spawn(n_episodes)]
+    if isinstance(rng, np.random.SeedSequence):
+        return [np.random.default_rng(s) for s in rng.spawn(n_episodes)]
+    if isinstance(rng, (list, tuple)):
+        check(len(rng) == n_episodes, f"puff rngs: {len(rng)} given for {n_episodes} episodes")
+        out = []
+        for r in rng:
+            check(
+                isinstance(r, (np.random.Generator, np.random.SeedSequence)),
+                f"puff rng {r!r} is not a numpy Generator or SeedSequence",
+            )
+            out.append(r if isinstance(r, np.random.Generator) else np.random.default_rng(r))
+        return out
+    raise PlumetraceError(f"puff rng {rng!r} must be a numpy Generator, a SeedSequence, or a list of one per episode")
+
+
+def _draw_block(rngs: list[np.random.Generator]) -> np.ndarray:
+    return np.stack([r.standard_normal((NOISE_BLOCK, 2)) for r in rngs])
+
+
+def puff_init(config: PuffConfig, sources, wind, n_episodes: int, rng) -> PuffState:
+    """Empty puff state for ``n_episodes`` episodes, wind stationary from the start.
+
+    ``sources``: one list of Sources for every episode, or one list per episode (same length).
+    ``wind``: mean heading in degrees from +x (as the steady model's wind_direction), a number or
+    one per episode. ``rng``: a Generator or SeedSequence (episode i gets its i-th spawned child)
+    or a list of one Generator per episode.
+    """
+    check(isinstance(config, PuffConfig), f"puff config {config!r} is not a PuffConfig")
+    rows = _episode_sources(sources, n_episodes)
+    E, S, P = int(n_episodes), len(rows[0]), config.slots
+    headings = np.broadcast_to(np.asarray(wind, dtype=np.float64), (E,)) if np.ndim(wind) <= 1 else None
+    check(
+        headings is not None and np.isfinite(headings).all(),
+        f"puff wind {wind!r} must be a finite heading in degrees, or one per episode",
+    )
+    axes = np.array([wind_axes(h) for h in headings], dtype=np.float64).reshape(E, 2)
+    rngs = _episode_rngs(rng, E)
+
+    def per_source(attr, dtype=np.float64):
+        return np.array([[getattr(s, attr) for s in row] for row in rows], dtype=dtype)
+
+    noise = _draw_block(rngs)
+    state = PuffState(
+        x=np.zeros((E, S, P)),
+        y=np.zeros((E, S, P)),
+        age=np.zeros((E, S, P)),
+        travel=np.ones((E, S, P)),  # never-used slots: a safe sigma, and alive is False
+        mass=np.zeros((E, S, P)),
+        alive=np.zeros((E, S, P), dtype=bool),
+        sigma_y=np.ones((E, S, P)),
+        sigma_z=np.ones((E, S, P)),
+        source_x=per_source("x"),
+        source_y=per_source("y"),
+        source_h=per_source("height"),
+        source_q=per_source("emission_rate"),
+        source_u=per_source("wind_speed"),
+        stability=per_source("stability", "<U1"),
+        heading_cos=axes[:, 0].copy(),
+        heading_sin=axes[:, 1].copy(),
+        # the stationary distribution: no spin-up of the wind itself
+        direction=np.deg2rad(config.meander) * noise[:, 0, 0],
+        log_speed=config.speed_meander * noise[:, 0, 1],
+        released=np.zeros((E, S)),
+        culled=np.zeros((E, S)),
+        rngs=rngs,
+        noise=noise,
+        steps=0,
+        scheme=config.scheme,
+    )
+    return state
+
+
+def _update_sigmas(state: PuffState) -> None:
+    classes = [c for c in STABILITY_CLASSES if (state.stability == c).any()]
+    if len(classes) == 1:
+        state.sigma_y, state.sigma_z = sigmas(state.travel, classes[0], state.scheme)
+        return
+    for c in classes:
+        rows = np.broadcast_to((state.stability == c)[..., None], state.travel.shape)
+        sy, sz = sigmas(state.travel[rows], c, state.scheme)
+        state.sigma_y[rows] = sy
+        state.sigma_z[rows] = sz
+
+
+def puff_step(state: PuffState, config: PuffConfig) -> PuffState:
+    """Advance every episode by one time step: advect and age the puffs, cull, release, move the wind.
+
+    The randomness is the state's own per-episode Generators (set at puff_init), so no Generator is
+    passed here: one drawn over the batch would tie an episode's wind to its batch.
+    """
+    dt, k = config.time_step, config.puffs_per_step
+    vx, vy = state.wind_velocity(config.speed_meander)
+    speed = np.hypot(vx, vy)
+    alive = state.alive
+    state.x += np.where(alive, vx[..., None] * dt, 0.0)
+    state.y += np.where(alive, vy[..., None] * dt, 0.0)
+    state.age += dt
+    state.travel += np.where(alive, speed[..., None] * dt, 0.0)
+    far = np.hypot(state.x - state.source_x[..., None], state.y - state.source_y[..., None]) > config.cull_distance
+    dying = alive & ((state.age > config.lifetime) | far)
+    if dying.any():
+        state.culled += np.where(dying, state.mass, 0.0).sum(axis=-1)
+        alive &= ~dying
+    # release k puffs into the ring's next block: those slots hold puffs older than lifetime
+    head = (state.steps % config.age_slots) * k
+    block = slice(head, head + k)
+    ages = (np.arange(k) + 0.5) * (dt / k)  # evenly spread release times within the step
+    mass = state.source_q * (dt / k)
+    state.x[:, :, block] = state.source_x[..., None] + vx[..., None] * ages
+    state.y[:, :, block] = state.source_y[..., None] + vy[..., None] * ages
+    state.age[:, :, block] = ages
+    state.travel[:, :, block] = speed[..., None] * ages
+    state.mass[:, :, block] = mass[..., None]
+    alive[:, :, block] = True
+    state.released += mass * k
+    _update_sigmas(state)
+    # the wind for the next step: exact OU updates, x' = a x + s sqrt(1 - a^2) n
+    i = state.steps % NOISE_BLOCK
+    if i == NOISE_BLOCK - 1:
+        state.noise = _draw_block(state.rngs)
+    n = state.noise[:, (i + 1) % NOISE_BLOCK]
+    a = math.exp(-dt / config.meander_time)
+    state.direction = a * state.direction + np.deg2rad(config.meander) * math.sqrt(1 - a * a) * n[:, 0]
+    b = math.exp(-dt / config.speed_time)
+    state.log_speed = b * state.log_speed + config.speed_meander * math.sqrt(1 - b * b) * n[:, 1]
+    state.steps += 1
+    return state
+
+
+def puff_concentration(state: PuffState, points, threshold: float = 0.0) -> np.ndarray:
+    """Concentration (g/m^3) at points (E, N, 3) (x, y, z per episode), summed over live puffs,
+    ground-reflected; values below ``threshold`` read 0. Returns (E, N)."""
+    points = np.asarray(points, dtype=np.float64)
+    E = state.n_episodes
+    check(
+        points.ndim == 3 and points.shape[0] == E and points.shape[2] == 3,
+        f"puff points of shape {points.shape} must be (E={E}, N, 3)",
+    )
+    check(np.isfinite(points).all(), "puff points must be finite")
+    alive = state.alive.reshape(E, 1, -1)
+    sy2 = state.sigma_y.reshape(E, 1, -1) ** 2
+    sz2 = state.sigma_z.reshape(E, 1, -1) ** 2
+    amp = np.where(alive, state.mass.reshape(E, 1, -1) / (_SQRT_2PI_CUBED * sy2 * np.sqrt(sz2)), 0.0)
+    h = np.broadcast_to(state.source_h[..., None], state.x.shape).reshape(E, 1, -1)
+    dx = points[:, :, 0:1] - state.x.reshape(E, 1, -1)
+    dy = points[:, :, 1:2] - state.y.reshape(E, 1, -1)
+    z = points[:, :, 2:3]
+    lateral = (dx * dx + dy * dy) / (2 * sy2)
+    c = amp * (np.exp(-lateral - (z - h) ** 2 / (2 * sz2)) + np.exp(-lateral - (z + h) ** 2 / (2 * sz2)))
+    total = c.sum(axis=-1)
+    return np.where(total >= threshold, total, 0.0) if threshold > 0 else total

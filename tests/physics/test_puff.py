@@ -1,0 +1,191 @@
+"""The puff model against the steady plume, the meandering-plume picture (Gifford 1959), mass
+balance, intermittency and batch-layout independence. Tolerances are stated at each test with
+the value measured when it was written."""
+
+import math
+
+import numpy as np
+import pytest
+
+from plumetrace.errors import PlumetraceError
+from plumetrace.physics import Source, concentration, sigmas
+from plumetrace.physics.puff import NOISE_BLOCK, PuffConfig, puff_concentration, puff_init, puff_step
+
+pytestmark = pytest.mark.filterwarnings("error::RuntimeWarning")  # no nan/inf on the way
+
+H = 2.0
+U = 2.0
+
+
+def _source(stability: str, x: float = 0.0, y: float = 0.0, q: float = 1.0) -> Source:
+    return Source(x=x, y=y, height=H, emission_rate=q, wind_speed=U, stability=stability)
+
+
+def _run(state, config, steps: int):
+    for _ in range(steps):
+        puff_step(state, config)
+    return state
+
+
+def _line(x: float, ys, z: float, n_episodes: int) -> np.ndarray:
+    ys = np.asarray(ys, dtype=np.float64)
+    points = np.stack([np.full_like(ys, x), ys, np.full_like(ys, z)], axis=-1)
+    return np.broadcast_to(points, (n_episodes, *points.shape))
+
+
+def _gifford_sigma(x: float, stability: str, meander_deg: float, tau: float) -> float:
+    """sqrt(sigma_y^2 + sigma_m^2): sigma_m^2 = u^2 Var(int_0^T phi dt) for an OU heading phi of
+    std theta and correlation time tau, T = x / u the travel time: 2 theta^2 tau^2 (T/tau - 1 + e^(-T/tau))."""
+    sigma_y, _ = sigmas(x, stability)
+    T, theta = x / U, math.radians(meander_deg)
+    sigma_m = U * theta * math.sqrt(2 * tau**2 * (T / tau - 1 + math.exp(-T / tau)))
+    return math.sqrt(float(sigma_y) ** 2 + sigma_m**2)
+
+
+@pytest.mark.parametrize("stability", ["D", "F"])
+def test_no_meander_dense_release_is_the_steady_plume(stability):
+    """Meander off, 8 puffs per 0.1 s (0.025 m apart at u = 2 m/s, against sigma_y = 0.32 m (D) and
+    0.16 m (F) at x = 4 m): the sum over puffs is a Riemann sum of the steady plume's along-wind
+    integral. It differs only by along-wind diffusion (sigma_x = sigma_y: puffs from nearby
+    distances with other sigmas leak in), which is second order in sigma_y'(x) and vanishes on the
+    centre line to first order. Measured: centre line |rel| <= 1.3e-7 (D), 1.2e-9 (F); at one
+    sigma_y crosswind -0.63% (D), -0.16% (F). Tolerance: 1e-5 on the centre line, 1% crosswind
+    (about 1.5x the measured along-wind-diffusion bias for D)."""
+    config = PuffConfig(time_step=0.1, puffs_per_step=8, lifetime=7.0)
+    src = _source(stability)
+    state = _run(puff_init(config, [src], 0.0, 1, np.random.default_rng(0)), config, config.age_slots + 2)
+    points = []
+    for x in (4.0, 8.0):
+        sigma_y, _ = sigmas(x, stability)
+        points += [(x, 0.0, H), (x, float(sigma_y), H)]
+    points = np.array(points)
+    # time average over 8 steps (the field is stationary here: this checks that too)
+    mean = np.mean([puff_concentration(_run(state, config, 1), points[None])[0] for _ in range(8)], axis=0)
+    steady = concentration(src, points[:, 0], points[:, 1], points[:, 2])
+    rel = mean / steady - 1
+    assert np.abs(rel[0::2]).max() < 1e-5, rel
+    assert np.abs(rel[1::2]).max() < 0.01, rel
+    assert np.abs(rel[1::2]).max() > 0, "along-wind diffusion should show off the centre line"
+
+
+@pytest.mark.parametrize("stability", ["D", "F"])
+def test_meander_widens_the_mean_plume_as_gifford(stability):
+    """Meander 10 degrees, correlation time 2 s, u = 2 m/s, x = 8 m: the time-averaged crosswind
+    spread (second moment of the mean profile at the source height over 21 points, 64 episodes x
+    600 steps of 0.1 s, about 1900 correlation times) against Gifford's sqrt(sigma_y^2 + sigma_m^2)
+    = 1.231 m (D, steady sigma_y 0.640 m) and 1.100 m (F, 0.320 m). Measured ratio - 1 at seed 1:
+    -0.09% (D), -0.38% (F) (the assert message prints it). Tolerance 6%: the sampling error of a
+    spread from ~1900 correlated looks is about 2% (a first draft at 1000 steps, lifetime 8 s, read
+    +2.0% and +1.3%), plus small biases from cos(phi) < 1 and puffs of other ages at the same x."""
+    x, tau, meander = 8.0, 2.0, 10.0
+    config = PuffConfig(time_step=0.1, puffs_per_step=2, lifetime=5.0, meander=meander, meander_time=tau)
+    E = 64
+    state = _run(puff_init(config, [_source(stability)], 0.0, E, np.random.default_rng(1)), config, config.age_slots)
+    ys = np.linspace(-5.5, 5.5, 21)
+    points = _line(x, ys, H, E)
+    total = np.zeros_like(ys)
+    for _ in range(600):
+        total += puff_concentration(_run(state, config, 1), points).sum(axis=0)
+    spread = math.sqrt((total * ys**2).sum() / total.sum())
+    steady_sigma = float(sigmas(x, stability)[0])
+    expected = _gifford_sigma(x, stability, meander, tau)
+    assert spread > 1.5 * steady_sigma
+    assert abs(spread / expected - 1) < 0.06, f"spread {spread:.3f} m vs Gifford {expected:.3f} m"
+
+
+def test_intermittency_falls_off_the_centre_line_and_with_distance():
+    """Share of steps a point reads above a threshold (10% of the steady centre-line value at 8 m),
+    meander 15 degrees: higher on the centre line than 1.5 m across, and at 4 m than at 12 m
+    downwind; the threshold gives zero readings off a puff. Ordering only, no tolerance; measured
+    shares at seed 2: 0.69 (4 m), 0.55 (12 m), 0.63 (8 m centre), 0.42 (8 m, 1.5 m across)."""
+    tau = 2.0
+    src = _source("D")
+    level = 0.1 * float(concentration(src, 8.0, 0.0, H))
+    config = PuffConfig(time_step=0.1, puffs_per_step=2, lifetime=8.0, meander=15.0, meander_time=tau, threshold=level)
+    E = 32
+    state = _run(puff_init(config, [src], 0.0, E, np.random.default_rng(2)), config, config.age_slots)
+    points = np.broadcast_to(np.array([(4.0, 0.0, H), (12.0, 0.0, H), (8.0, 0.0, H), (8.0, 1.5, H)]), (E, 4, 3))
+    hits = np.zeros(4)
+    steps = 300
+    for _ in range(steps):
+        reading = puff_concentration(_run(state, config, 1), points, config.threshold)
+        assert ((reading == 0) | (reading >= level)).all()
+        hits += (reading > 0).sum(axis=0)
+    share = hits / (steps * E)
+    near, far, centre, off = share
+    assert near > far, share
+    assert centre > off, share
+    assert 0 < off and far < 1, share  # intermittent: neither always on nor always off
+
+
+def test_mass_is_conserved():
+    """Live mass = released - culled, with culls by lifetime and by distance and a wandering speed.
+    Tolerance 1e-12 relative: float64 sums of ~1e4 terms."""
+    config = PuffConfig(
+        time_step=0.2, puffs_per_step=3, lifetime=4.0, cull_distance=5.0, meander=20.0, speed_meander=0.5
+    )
+    sources = [[_source("C", q=1.5), _source("E", x=3.0, y=-2.0, q=0.5)], [_source("A"), _source("F", q=2.0)]]
+    state = puff_init(config, sources, [0.0, 30.0], 2, np.random.default_rng(3))
+    for step in range(1, 60):
+        puff_step(state, config)
+        live = np.where(state.alive, state.mass, 0.0).sum(axis=-1)
+        np.testing.assert_allclose(live, state.released - state.culled, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(state.released, state.source_q * config.time_step * step, rtol=1e-12)
+    assert (state.culled > 0).all()
+    assert not state.alive.all()  # the distance cull ran before the lifetime one
+
+
+def test_same_seed_same_field_in_any_batch_layout():
+    """Episode 2 of a batch of 4 (own sources and heading) equals that episode run alone, bit for
+    bit, over more than one noise block; and a plain Generator gives episode 0 the same wind for
+    E = 1 and E = 4. Exact: each episode has its own Generator and every operation is per row."""
+    config = PuffConfig(time_step=0.1, puffs_per_step=2, lifetime=3.0, meander=12.0, speed_meander=0.3)
+    children = np.random.SeedSequence(7).spawn(4)
+    sources = [[_source(c, x=i, y=-i)] for i, c in enumerate("ABDF")]
+    headings = [0.0, 45.0, 90.0, 200.0]
+    many = puff_init(config, sources, headings, 4, [np.random.default_rng(s) for s in children])
+    one = puff_init(config, [sources[2]], [headings[2]], 1, [np.random.default_rng(children[2])])
+    points = np.array([[(3.0, 1.0, H), (5.0, -2.0, 0.0)]])
+    for _ in range(NOISE_BLOCK + 20):
+        puff_step(many, config)
+        puff_step(one, config)
+    np.testing.assert_array_equal(many.direction[2:3], one.direction)
+    np.testing.assert_array_equal(many.x[2:3], one.x)
+    np.testing.assert_array_equal(
+        puff_concentration(many, np.repeat(points, 4, axis=0))[2:3], puff_concentration(one, points)
+    )
+    a = _run(puff_init(config, sources[0], 0.0, 1, np.random.default_rng(11)), config, 30)
+    b = _run(puff_init(config, sources[0], 0.0, 4, np.random.default_rng(11)), config, 30)
+    np.testing.assert_array_equal(a.direction, b.direction[:1])
+    assert len(set(b.direction)) == 4  # episodes get different winds
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "fragment"),
+    [
+        ({"time_step": 0.0}, "time_step 0.0"),
+        ({"puffs_per_step": 0}, "puffs_per_step 0"),
+        ({"puffs_per_step": 1.5}, "puffs_per_step 1.5"),
+        ({"meander": 95.0}, "meander 95.0"),
+        ({"meander_time": float("nan")}, "meander_time nan"),
+        ({"cull_distance": -1.0}, "cull_distance -1.0"),
+        ({"threshold": -0.1}, "threshold -0.1"),
+        ({"scheme": "gaussian"}, "sigma scheme 'gaussian'"),
+        ({"lifetime": 1e9}, "slots per source"),
+    ],
+)
+def test_config_errors_are_one_line(kwargs, fragment):
+    with pytest.raises(PlumetraceError) as info:
+        PuffConfig(**kwargs)
+    assert fragment in str(info.value) and "\n" not in str(info.value)
+
+
+def test_init_and_points_errors():
+    config = PuffConfig()
+    with pytest.raises(PlumetraceError, match="episodes' lists given for 3"):
+        puff_init(config, [[_source("D")], [_source("D")]], 0.0, 3, np.random.default_rng(0))
+    with pytest.raises(PlumetraceError, match="must be a numpy Generator"):
+        puff_init(config, [_source("D")], 0.0, 1, 5)
+    state = puff_init(config, [_source("D")], 0.0, 2, np.random.default_rng(0))
+    with pytest.raises(PlumetraceError, match=r"must be \(E=2, N, 3\)"):
+        puff_concentration(state, np.zeros((1, 4, 3)))
