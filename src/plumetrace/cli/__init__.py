@@ -44,6 +44,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         print("plumetrace: interrupted", file=sys.stderr)
+        if argv is None:  # the console script: every output is whole by now, and the interpreter's
+            sys.stdout.flush()  # exit hooks (Ray's, torch's) took another second of a SIGTERM stop
+            sys.stderr.flush()
+            os._exit(130)
         return 130
     except BrokenPipeError:  # the reader went away (`plumetrace compare ... | head`): stop quietly
         devnull = os.open(os.devnull, os.O_WRONLY)
