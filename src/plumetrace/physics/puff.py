@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from plumetrace.errors import PlumetraceError, check
-from plumetrace.physics.dispersion import STABILITY_CLASSES, check_scheme, sigmas
+from plumetrace.physics.dispersion import check_scheme, sigmas
 from plumetrace.physics.plume import Source, _finite, wind_axes
 
 NOISE_BLOCK = 256
@@ -155,6 +155,12 @@ class PuffState:
     """One Generator per episode."""
     noise: np.ndarray
     """(E, NOISE_BLOCK, 2) pre-drawn standard normals (heading, speed) for the next steps."""
+    amplitude: np.ndarray | None = None
+    """Per-puff factors for puff_concentration, made by puff_step (amplitude 0 when dead)."""
+    inv_y: np.ndarray | None = None
+    inv_z: np.ndarray | None = None
+    height: np.ndarray | None = None
+    """(E, S, P) view of source_h."""
     steps: int = 0
     scheme: str = "briggs_rural"
 
@@ -272,19 +278,32 @@ def puff_init(config: PuffConfig, sources, wind, n_episodes: int, rng) -> PuffSt
         steps=0,
         scheme=config.scheme,
     )
+    state.height = np.broadcast_to(state.source_h[..., None], state.x.shape)
+    _update_factors(state)
     return state
 
 
 def _update_sigmas(state: PuffState) -> None:
-    classes = [c for c in STABILITY_CLASSES if (state.stability == c).any()]
+    classes = np.unique(state.stability)
     if len(classes) == 1:
-        state.sigma_y, state.sigma_z = sigmas(state.travel, classes[0], state.scheme)
+        state.sigma_y, state.sigma_z = sigmas(state.travel, str(classes[0]), state.scheme)
         return
+    # whole (episode, source) rows by class: row indexing, cheaper than a mask over every puff
+    flat = state.stability.reshape(-1)
+    travel = state.travel.reshape(flat.size, -1)
+    sigma_y = state.sigma_y.reshape(flat.size, -1)
+    sigma_z = state.sigma_z.reshape(flat.size, -1)
     for c in classes:
-        rows = np.broadcast_to((state.stability == c)[..., None], state.travel.shape)
-        sy, sz = sigmas(state.travel[rows], c, state.scheme)
-        state.sigma_y[rows] = sy
-        state.sigma_z[rows] = sz
+        rows = np.flatnonzero(flat == c)
+        sigma_y[rows], sigma_z[rows] = sigmas(travel[rows], str(c), state.scheme)
+
+
+def _update_factors(state: PuffState) -> None:
+    """Per-puff factors of puff_concentration: mass / ((2 pi)^1.5 sy^2 sz) (0 when dead), 1/(2 sy^2), 1/(2 sz^2)."""
+    sy2 = state.sigma_y * state.sigma_y
+    state.amplitude = np.where(state.alive, state.mass / (_SQRT_2PI_CUBED * sy2 * state.sigma_z), 0.0)
+    state.inv_y = 0.5 / sy2
+    state.inv_z = 0.5 / (state.sigma_z * state.sigma_z)
 
 
 def puff_step(state: PuffState, config: PuffConfig) -> PuffState:
@@ -319,6 +338,7 @@ def puff_step(state: PuffState, config: PuffConfig) -> PuffState:
     alive[:, :, block] = True
     state.released += mass * k
     _update_sigmas(state)
+    _update_factors(state)
     # the wind for the next step: exact OU updates, x' = a x + s sqrt(1 - a^2) n
     i = state.steps % NOISE_BLOCK
     if i == NOISE_BLOCK - 1:
@@ -342,15 +362,29 @@ def puff_concentration(state: PuffState, points, threshold: float = 0.0) -> np.n
         f"puff points of shape {points.shape} must be (E={E}, N, 3)",
     )
     check(np.isfinite(points).all(), "puff points must be finite")
-    alive = state.alive.reshape(E, 1, -1)
-    sy2 = state.sigma_y.reshape(E, 1, -1) ** 2
-    sz2 = state.sigma_z.reshape(E, 1, -1) ** 2
-    amp = np.where(alive, state.mass.reshape(E, 1, -1) / (_SQRT_2PI_CUBED * sy2 * np.sqrt(sz2)), 0.0)
-    h = np.broadcast_to(state.source_h[..., None], state.x.shape).reshape(E, 1, -1)
-    dx = points[:, :, 0:1] - state.x.reshape(E, 1, -1)
-    dy = points[:, :, 1:2] - state.y.reshape(E, 1, -1)
+    amp, inv_y, inv_z = (a.reshape(E, 1, -1) for a in (state.amplitude, state.inv_y, state.inv_z))
+    h = state.height.reshape(E, 1, -1)
+    # in place on (E, N, S*P) buffers: the per-puff factors were made once in puff_step
+    lateral = np.subtract(points[:, :, 0:1], state.x.reshape(E, 1, -1))
+    np.square(lateral, out=lateral)
+    dy = np.subtract(points[:, :, 1:2], state.y.reshape(E, 1, -1))
+    np.square(dy, out=dy)
+    lateral += dy
+    lateral *= inv_y
     z = points[:, :, 2:3]
-    lateral = (dx * dx + dy * dy) / (2 * sy2)
-    c = amp * (np.exp(-lateral - (z - h) ** 2 / (2 * sz2)) + np.exp(-lateral - (z + h) ** 2 / (2 * sz2)))
-    total = c.sum(axis=-1)
+    below = np.subtract(z, h, out=dy)
+    np.square(below, out=below)
+    below *= inv_z
+    below += lateral
+    np.negative(below, out=below)
+    np.exp(below, out=below)
+    above = np.add(z, h)
+    np.square(above, out=above)
+    above *= inv_z
+    above += lateral
+    np.negative(above, out=above)
+    np.exp(above, out=above)
+    above += below
+    above *= amp
+    total = above.sum(axis=-1)
     return np.where(total >= threshold, total, 0.0) if threshold > 0 else total

@@ -1,0 +1,101 @@
+"""Puff model speed: steps/s of puff_step + puff_concentration at the drones, against the steady
+core's step, in one run.
+
+    nice -n 10 .venv/bin/python benchmarks/puff_speed.py [--seconds 2] [--episodes 1024]
+
+Task: the default dataset's 16 x 16 x 16 grid (1 m cells), M = 2 sources per episode (episode i
+takes map i mod 40, so all six stability classes and winds of 2-10 m/s occur), N = 2 drones at
+cells drawn from a pre-drawn pool (drawing them is not timed). One env-step is one step of one
+episode. Puff row: ``puff_step`` (release, advect, meander, grow, cull) + ``puff_concentration``
+at the N drones; steady row: ``PlumeCore.step`` + ``reset_where`` (as benchmarks/env_throughput.py).
+The puff model is not in the core yet (issue 26), so the puff row has no sensor, reward or
+autoreset: it times the physics alone. Rates per wall second and per CPU second of this process.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from common import load_average, rates
+
+
+def bench_steady(dataset, n_envs: int, seconds: float) -> tuple[float, float]:
+    from plumetrace.envs.core import EnvConfig, PlumeCore
+
+    core = PlumeCore(dataset, EnvConfig(n_agents=2))
+    rng = np.random.default_rng(0)
+    state = core.reset(n_envs, rng)
+    pool = rng.integers(6, size=(16, n_envs, core.n_agents))
+    i = [0]
+
+    def step():
+        _, terminated, truncated = core.step(state, pool[i[0] & 15], rng)
+        core.reset_where(state, terminated | truncated, rng)
+        i[0] += 1
+
+    return rates(step, seconds, per_call=n_envs)
+
+
+def bench_puffs(dataset, config, n_envs: int, seconds: float) -> tuple[float, float]:
+    from plumetrace.physics.puff import puff_concentration, puff_init, puff_step
+
+    sources = [dataset.sources(e % len(dataset.wind_speeds)) for e in range(n_envs)]
+    state = puff_init(config, sources, 0.0, n_envs, np.random.default_rng(0))
+    for _ in range(config.age_slots):  # a developed plume: every slot in use
+        puff_step(state, config)
+    grid = dataset.grid
+    cells = np.random.default_rng(1).integers(0, (grid.nx, grid.ny, grid.nz), size=(16, n_envs, 2, 3))
+    pool = cells * grid.cell_size
+    i = [0]
+
+    def step():
+        puff_step(state, config)
+        puff_concentration(state, pool[i[0] & 15], config.threshold)
+        i[0] += 1
+
+    return rates(step, seconds, per_call=n_envs)
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=2.0, help="wall time per configuration")
+    parser.add_argument("--episodes", type=int, default=1024, help="episodes per batch (E)")
+    parser.add_argument("--time-step", type=float, default=0.25, help="puff time step, s")
+    parser.add_argument("--puffs-per-step", type=int, default=2, help="puffs per source and step")
+    parser.add_argument("--lifetime", type=float, default=12.0, help="puff lifetime, s")
+    parser.add_argument("--meander", type=float, default=10.0, help="heading meander, degrees")
+    args = parser.parse_args(argv)
+
+    from plumetrace.physics.puff import PuffConfig
+    from plumetrace.reports import tables
+    from plumetrace.scenarios import default_dataset
+
+    dataset = default_dataset()
+    config = PuffConfig(
+        time_step=args.time_step,
+        puffs_per_step=args.puffs_per_step,
+        lifetime=args.lifetime,
+        meander=args.meander,
+        meander_time=5.0,
+        cull_distance=23.0,  # the grid's horizontal diagonal
+    )
+    rows = [
+        (f"steady core n_envs={args.episodes}", bench_steady(dataset, args.episodes, args.seconds)),
+        (f"puffs n_envs={args.episodes}", bench_puffs(dataset, config, args.episodes, args.seconds)),
+    ]
+    machine = f"{tables.machine()}, NumPy {np.__version__}"
+    print(f"# puff speed ({machine}; 16^3 grid, N=2 drones, M=2 sources)")
+    print(
+        f"# puffs: time_step {config.time_step} s, {config.puffs_per_step} puffs/step, lifetime {config.lifetime} s, "
+        f"{config.slots} slots per source, meander {config.meander} deg"
+    )
+    print(f"# load average at the end: {load_average():.2f}")
+    print(f"{'configuration':<28} {'env-steps/s':>14} {'per CPU-second':>15}")
+    for name, (rate, cpu_rate) in rows:
+        print(f"{name:<28} {rate:>14,.0f} {cpu_rate:>15,.0f}")
+
+
+if __name__ == "__main__":
+    main()
