@@ -48,7 +48,7 @@ def test_no_meander_dense_release_is_the_steady_plume(stability):
     0.16 m (F) at x = 4 m): the sum over puffs is a Riemann sum of the steady plume's along-wind
     integral. It differs only by along-wind diffusion (sigma_x = sigma_y: puffs from nearby
     distances with other sigmas leak in), which is second order in sigma_y'(x) and vanishes on the
-    centre line to first order. Measured: centre line |rel| <= 1.3e-7 (D), 1.2e-9 (F); at one
+    centre line to first order. Measured: centre line |rel| <= 1.5e-7 (D), 1.2e-9 (F); at one
     sigma_y crosswind -0.63% (D), -0.16% (F). Tolerance: 1e-5 on the centre line, 1% crosswind
     (about 1.5x the measured along-wind-diffusion bias for D)."""
     config = PuffConfig(time_step=0.1, puffs_per_step=8, lifetime=7.0)
@@ -70,21 +70,21 @@ def test_no_meander_dense_release_is_the_steady_plume(stability):
 
 @pytest.mark.parametrize("stability", ["D", "F"])
 def test_meander_widens_the_mean_plume_as_gifford(stability):
-    """Meander 10 degrees, correlation time 2 s, u = 2 m/s, x = 8 m: the time-averaged crosswind
+    """Meander 10 degrees, correlation time 1 s, u = 2 m/s, x = 8 m: the time-averaged crosswind
     spread (second moment of the mean profile at the source height over 21 points, 64 episodes x
-    600 steps of 0.1 s, about 1900 correlation times) against Gifford's sqrt(sigma_y^2 + sigma_m^2)
-    = 1.231 m (D, steady sigma_y 0.640 m) and 1.100 m (F, 0.320 m). Measured ratio - 1 at seed 1:
-    -0.09% (D), -0.38% (F) (the assert message prints it). Tolerance 6%: the sampling error of a
-    spread from ~1900 correlated looks is about 2% (a first draft at 1000 steps, lifetime 8 s, read
-    +2.0% and +1.3%), plus small biases from cos(phi) < 1 and puffs of other ages at the same x."""
-    x, tau, meander = 8.0, 2.0, 10.0
+    1200 steps of 0.1 s, about 7700 correlation times) against Gifford's sqrt(sigma_y^2 + sigma_m^2)
+    = 1.070 m (D, steady sigma_y 0.640 m) and 0.915 m (F, 0.320 m). Measured ratio - 1 at
+    seed 1: +0.19% (D), -0.48% (F). Tolerance 6%: over seeds 1-6 at 600 steps the ratio - 1 ran from -2.1% to
+    +4.4% (std 1.9%, so about 1.35% at 1200 steps: 6% is over 4 std), from the sampling of a
+    slowly wandering plume, with small biases from cos(phi) < 1 and puffs of other ages at x."""
+    x, tau, meander = 8.0, 1.0, 10.0
     config = PuffConfig(time_step=0.1, puffs_per_step=2, lifetime=5.0, meander=meander, meander_time=tau)
     E = 64
     state = _run(puff_init(config, [_source(stability)], 0.0, E, np.random.default_rng(1)), config, config.age_slots)
     ys = np.linspace(-5.5, 5.5, 21)
     points = _line(x, ys, H, E)
     total = np.zeros_like(ys)
-    for _ in range(600):
+    for _ in range(1200):
         total += puff_concentration(_run(state, config, 1), points).sum(axis=0)
     spread = math.sqrt((total * ys**2).sum() / total.sum())
     steady_sigma = float(sigmas(x, stability)[0])
