@@ -34,6 +34,8 @@ from plumetrace.physics.plume import Source, _finite, wind_axes
 NOISE_BLOCK = 256
 """Steps of wind noise an episode's Generator draws at a time (fixed: it sets the draw order)."""
 _SQRT_2PI_CUBED = (2.0 * math.pi) ** 1.5
+CONCENTRATION_BLOCK = 16384
+"""Point-puff pairs puff_concentration works on at a time (about 128 KiB a buffer)."""
 
 
 @dataclass(frozen=True)
@@ -316,12 +318,20 @@ def puff_step(state: PuffState, config: PuffConfig) -> PuffState:
     vx, vy = state.wind_velocity(config.speed_meander)
     speed = np.hypot(vx, vy)
     alive = state.alive
-    state.x += np.where(alive, vx[..., None] * dt, 0.0)
-    state.y += np.where(alive, vy[..., None] * dt, 0.0)
+    # dead slots move and age too: they weigh nothing, and skipping them would cost a pass each
+    state.x += vx[..., None] * dt
+    state.y += vy[..., None] * dt
     state.age += dt
-    state.travel += np.where(alive, speed[..., None] * dt, 0.0)
-    far = np.hypot(state.x - state.source_x[..., None], state.y - state.source_y[..., None]) > config.cull_distance
-    dying = alive & ((state.age > config.lifetime) | far)
+    state.travel += speed[..., None] * dt
+    dying = state.age > config.lifetime
+    if math.isfinite(config.cull_distance):
+        ox = state.x - state.source_x[..., None]
+        oy = state.y - state.source_y[..., None]
+        ox *= ox
+        oy *= oy
+        ox += oy
+        dying |= ox > config.cull_distance**2
+    dying &= alive
     if dying.any():
         state.culled += np.where(dying, state.mass, 0.0).sum(axis=-1)
         alive &= ~dying
@@ -352,22 +362,17 @@ def puff_step(state: PuffState, config: PuffConfig) -> PuffState:
     return state
 
 
-def puff_concentration(state: PuffState, points, threshold: float = 0.0) -> np.ndarray:
-    """Concentration (g/m^3) at points (E, N, 3) (x, y, z per episode), summed over live puffs,
-    ground-reflected; values below ``threshold`` read 0. Returns (E, N)."""
-    points = np.asarray(points, dtype=np.float64)
-    E = state.n_episodes
-    check(
-        points.ndim == 3 and points.shape[0] == E and points.shape[2] == 3,
-        f"puff points of shape {points.shape} must be (E={E}, N, 3)",
-    )
-    check(np.isfinite(points).all(), "puff points must be finite")
-    amp, inv_y, inv_z = (a.reshape(E, 1, -1) for a in (state.amplitude, state.inv_y, state.inv_z))
-    h = state.height.reshape(E, 1, -1)
-    # in place on (E, N, S*P) buffers: the per-puff factors were made once in puff_step
-    lateral = np.subtract(points[:, :, 0:1], state.x.reshape(E, 1, -1))
+def _block_concentration(state: PuffState, rows: slice, points: np.ndarray) -> np.ndarray:
+    n = points.shape[0]
+
+    def flat(a):
+        return a[rows].reshape(n, 1, -1)
+
+    amp, inv_y, inv_z, h = flat(state.amplitude), flat(state.inv_y), flat(state.inv_z), flat(state.height)
+    # in place on (n, N, S*P) buffers: the per-puff factors were made once in puff_step
+    lateral = np.subtract(points[:, :, 0:1], flat(state.x))
     np.square(lateral, out=lateral)
-    dy = np.subtract(points[:, :, 1:2], state.y.reshape(E, 1, -1))
+    dy = np.subtract(points[:, :, 1:2], flat(state.y))
     np.square(dy, out=dy)
     lateral += dy
     lateral *= inv_y
@@ -386,5 +391,23 @@ def puff_concentration(state: PuffState, points, threshold: float = 0.0) -> np.n
     np.exp(above, out=above)
     above += below
     above *= amp
-    total = above.sum(axis=-1)
+    return above.sum(axis=-1)
+
+
+def puff_concentration(state: PuffState, points, threshold: float = 0.0) -> np.ndarray:
+    """Concentration (g/m^3) at points (E, N, 3) (x, y, z per episode), summed over live puffs,
+    ground-reflected; values below ``threshold`` read 0. Returns (E, N)."""
+    points = np.asarray(points, dtype=np.float64)
+    E = state.n_episodes
+    check(
+        points.ndim == 3 and points.shape[0] == E and points.shape[2] == 3,
+        f"puff points of shape {points.shape} must be (E={E}, N, 3)",
+    )
+    check(np.isfinite(points).all(), "puff points must be finite")
+    total = np.empty(points.shape[:2])
+    # blocks of episodes keep the (block, N, S*P) buffers in cache; every row is computed alone
+    block = max(1, CONCENTRATION_BLOCK // max(1, points.shape[1] * state.x[0].size))
+    for start in range(0, E, block):
+        rows = slice(start, min(E, start + block))
+        total[rows] = _block_concentration(state, rows, points[rows])
     return np.where(total >= threshold, total, 0.0) if threshold > 0 else total
