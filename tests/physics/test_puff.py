@@ -189,3 +189,16 @@ def test_init_and_points_errors():
     state = puff_init(config, [_source("D")], 0.0, 2, np.random.default_rng(0))
     with pytest.raises(PlumetraceError, match=r"must be \(E=2, N, 3\)"):
         puff_concentration(state, np.zeros((1, 4, 3)))
+
+
+def test_benchmark_script_runs_once():
+    """benchmarks/puff_speed.py at a tiny size: it runs and prints both rows (no timing asserted)."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[2] / "benchmarks" / "puff_speed.py"
+    args = ["--seconds", "0.01", "--episodes", "4", "--lifetime", "2"]
+    proc = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "steady core n_envs=4" in proc.stdout and "puffs n_envs=4" in proc.stdout
