@@ -186,9 +186,15 @@ def test_init_and_points_errors():
         puff_init(config, [[_source("D")], [_source("D")]], 0.0, 3, np.random.default_rng(0))
     with pytest.raises(PlumetraceError, match="must be a numpy Generator"):
         puff_init(config, [_source("D")], 0.0, 1, 5)
+    with pytest.raises(PlumetraceError, match="or 2 of them"):
+        puff_init(config, [_source("D")], [0.0, 1.0, 2.0], 2, np.random.default_rng(0))
+    with pytest.raises(PlumetraceError, match="finite heading"):
+        puff_init(config, [_source("D")], "east", 2, np.random.default_rng(0))
     state = puff_init(config, [_source("D")], 0.0, 2, np.random.default_rng(0))
     with pytest.raises(PlumetraceError, match=r"must be \(E=2, N, 3\)"):
         puff_concentration(state, np.zeros((1, 4, 3)))
+    with pytest.raises(PlumetraceError, match="threshold -1"):
+        puff_concentration(state, np.zeros((2, 4, 3)), -1)
 
 
 def test_benchmark_script_runs_once():

@@ -208,6 +208,8 @@ def _episode_sources(sources, n_episodes: int) -> list[list[Source]]:
 def _episode_rngs(rng, n_episodes: int) -> list[np.random.Generator]:
     if isinstance(rng, np.random.Generator):
         seed_seq = rng.bit_generator.seed_seq
+        if not isinstance(seed_seq, np.random.SeedSequence):  # a Generator built without one
+            seed_seq = np.random.SeedSequence(rng.integers(2**63, size=4))
         # child i of a SeedSequence does not depend on how many are spawned: episode i is the
         # same for E = 1 and E = 4 from the same Generator
         return [np.random.default_rng(s) for s in seed_seq.spawn(n_episodes)]
@@ -241,11 +243,12 @@ def puff_init(config: PuffConfig, sources, wind, n_episodes: int, rng) -> PuffSt
     check(isinstance(config, PuffConfig), f"puff config {config!r} is not a PuffConfig")
     rows = _episode_sources(sources, n_episodes)
     E, S, P = int(n_episodes), len(rows[0]), config.slots
-    headings = np.broadcast_to(np.asarray(wind, dtype=np.float64), (E,)) if np.ndim(wind) <= 1 else None
+    headings = np.asarray(wind, dtype=np.float64) if np.asarray(wind).dtype.kind in "iuf" else None
     check(
-        headings is not None and np.isfinite(headings).all(),
-        f"puff wind {wind!r} must be a finite heading in degrees, or one per episode",
+        headings is not None and headings.shape in ((), (E,)) and np.isfinite(headings).all(),
+        f"puff wind {wind!r} must be a finite heading in degrees, or {E} of them (one per episode)",
     )
+    headings = np.broadcast_to(headings, (E,))
     axes = np.array([wind_axes(h) for h in headings], dtype=np.float64).reshape(E, 2)
     rngs = _episode_rngs(rng, E)
 
@@ -404,6 +407,7 @@ def puff_concentration(state: PuffState, points, threshold: float = 0.0) -> np.n
         f"puff points of shape {points.shape} must be (E={E}, N, 3)",
     )
     check(np.isfinite(points).all(), "puff points must be finite")
+    check(_finite(threshold) and threshold >= 0, f"puff threshold {threshold!r} g/m^3 must be a finite number >= 0")
     total = np.empty(points.shape[:2])
     # blocks of episodes keep the (block, N, S*P) buffers in cache; every row is computed alone
     block = max(1, CONCENTRATION_BLOCK // max(1, points.shape[1] * state.x[0].size))
