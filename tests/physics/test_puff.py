@@ -208,3 +208,25 @@ def test_benchmark_script_runs_once():
     proc = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "steady core n_envs=4" in proc.stdout and "puffs n_envs=4" in proc.stdout
+
+
+@pytest.mark.parametrize("heading", [30.0, 90.0, 225.0])
+def test_a_wind_heading_rotates_the_puff_field(heading):
+    """Meander off: the field under heading h at points rotated by h about the source equals the
+    field under heading 0 (rtol 1e-9: rounding of cos/sin in the advection; measured 3e-15 to 1.4e-14),
+    and matches the steady plume on the centre line as at heading 0 (1e-5, as above)."""
+    config = PuffConfig(time_step=0.1, puffs_per_step=8, lifetime=5.0)
+    src = Source(x=1.0, y=-2.0, height=H, emission_rate=1.0, wind_speed=3.0, stability="C")
+    local = np.array([(6.0, 0.0, H), (6.0, 0.3, 1.0), (3.0, -0.5, 0.5)])
+    t = math.radians(heading)
+    rotated = local.copy()
+    rotated[:, 0] = src.x + local[:, 0] * math.cos(t) - local[:, 1] * math.sin(t)
+    rotated[:, 1] = src.y + local[:, 0] * math.sin(t) + local[:, 1] * math.cos(t)
+    base = local + (src.x, src.y, 0.0)
+    fields = []
+    for h, points in ((0.0, base), (heading, rotated)):
+        state = _run(puff_init(config, [src], h, 1, np.random.default_rng(0)), config, config.age_slots + 2)
+        fields.append(puff_concentration(state, points[None])[0])
+    np.testing.assert_allclose(fields[1], fields[0], rtol=1e-9)
+    steady = concentration(src, rotated[0, 0], rotated[0, 1], rotated[0, 2], wind_direction=heading)
+    assert abs(fields[1][0] / steady - 1) < 1e-5
