@@ -39,7 +39,7 @@ def bench_steady(dataset, n_envs: int, seconds: float) -> tuple[float, float]:
 
 
 def bench_puffs(dataset, config, n_envs: int, seconds: float) -> tuple[float, float]:
-    from plumetrace.physics.puff import puff_concentration, puff_init, puff_step
+    from plumetrace.physics.puffs import puff_concentration, puff_init, puff_step
 
     sources = [dataset.sources(e % len(dataset.wind_speeds)) for e in range(n_envs)]
     state = puff_init(config, sources, 0.0, n_envs, np.random.default_rng(0))
@@ -68,7 +68,7 @@ def main(argv=None) -> None:
     parser.add_argument("--meander", type=float, default=10.0, help="heading meander, degrees")
     args = parser.parse_args(argv)
 
-    from plumetrace.physics.puff import PuffConfig
+    from plumetrace.physics.puffs import PuffConfig
     from plumetrace.reports import tables
     from plumetrace.scenarios import default_dataset
 

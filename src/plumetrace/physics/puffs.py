@@ -8,7 +8,7 @@ factor (its log an OU process, mean factor 1). A puff is a 3-D Gaussian with sig
 = sigma_y(d) and sigma_z(d) of the steady model's dispersion scheme, d its travel distance (path
 length), reflected at the ground as in the steady model; it is culled past ``lifetime`` seconds
 or ``cull_distance`` metres from its source. With meander off and dense release the sum over
-puffs is the steady plume (paper Eq. gpm) up to along-wind diffusion (tests/physics/test_puff.py).
+puffs is the steady plume (paper Eq. gpm) up to along-wind diffusion (tests/physics/test_puffs.py).
 
 Batch: E episodes x S sources x P slots, NumPy arrays; P = puffs_per_step * ceil(lifetime /
 time_step) slots form a ring buffer, so the slots a step writes hold puffs exactly past their

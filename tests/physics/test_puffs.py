@@ -9,7 +9,7 @@ import pytest
 
 from plumetrace.errors import PlumetraceError
 from plumetrace.physics import Source, concentration, sigmas
-from plumetrace.physics.puff import NOISE_BLOCK, PuffConfig, puff_concentration, puff_init, puff_step
+from plumetrace.physics.puffs import NOISE_BLOCK, PuffConfig, puff_concentration, puff_init, puff_step
 
 pytestmark = pytest.mark.filterwarnings("error::RuntimeWarning")  # no nan/inf on the way
 
