@@ -9,9 +9,11 @@ import pytest
 
 from plumetrace.errors import PlumetraceError
 from plumetrace.physics import Source, concentration, sigmas
+from plumetrace.physics.puff_kernels import point_puff_sum
 from plumetrace.physics.puffs import NOISE_BLOCK, PuffConfig, puff_concentration, puff_init, puff_step
 
 pytestmark = pytest.mark.filterwarnings("error::RuntimeWarning")  # no nan/inf on the way
+BACKENDS = ["numpy"] + (["numba"] if point_puff_sum() is not None else [])
 
 H = 2.0
 U = 2.0
@@ -151,9 +153,11 @@ def test_same_seed_same_field_in_any_batch_layout():
         puff_step(one, config)
     np.testing.assert_array_equal(many.direction[2:3], one.direction)
     np.testing.assert_array_equal(many.x[2:3], one.x)
-    np.testing.assert_array_equal(
-        puff_concentration(many, np.repeat(points, 4, axis=0))[2:3], puff_concentration(one, points)
-    )
+    for backend in BACKENDS:
+        np.testing.assert_array_equal(
+            puff_concentration(many, np.repeat(points, 4, axis=0), backend=backend)[2:3],
+            puff_concentration(one, points, backend=backend),
+        )
     a = _run(puff_init(config, sources[0], 0.0, 1, np.random.default_rng(11)), config, 30)
     b = _run(puff_init(config, sources[0], 0.0, 4, np.random.default_rng(11)), config, 30)
     np.testing.assert_array_equal(a.direction, b.direction[:1])
@@ -195,6 +199,51 @@ def test_init_and_points_errors():
         puff_concentration(state, np.zeros((1, 4, 3)))
     with pytest.raises(PlumetraceError, match="threshold -1"):
         puff_concentration(state, np.zeros((2, 4, 3)), -1)
+    with pytest.raises(PlumetraceError, match="puff backend 'cuda' must be"):
+        puff_concentration(state, np.zeros((2, 4, 3)), backend="cuda")
+    with pytest.raises(PlumetraceError, match="cutoff_sigmas 0 must be"):
+        puff_concentration(state, np.zeros((2, 4, 3)), cutoff_sigmas=0)
+
+
+def _developed_batch():
+    """Four episodes, two sources of different classes each, meander and speed meander on, every
+    slot in use; points near and far from the plume, on the ground and aloft."""
+    config = PuffConfig(time_step=0.25, puffs_per_step=2, lifetime=6.0, meander=15.0, speed_meander=0.3)
+    sources = [
+        [_source(a, x=i, y=-i), _source(b, x=-2.0, y=3.0 + i, q=0.5)]
+        for i, (a, b) in enumerate(["AD", "BE", "CF", "DA"])
+    ]
+    state = _run(puff_init(config, sources, [0.0, 30.0, 100.0, 250.0], 4, np.random.default_rng(3)), config, 30)
+    points = np.random.default_rng(4).uniform((-20.0, -20.0, 0.0), (20.0, 20.0, 6.0), size=(4, 64, 3))
+    return state, points
+
+
+@pytest.mark.skipif(point_puff_sum() is None, reason="numba (the [bayes] extra) is not installed")
+def test_numba_and_numpy_sums_agree():
+    """The compiled loop and the NumPy path give the same readings to rtol 1e-12 (measured 1.3e-15:
+    summation order and the scalar vs SIMD exp), and "auto" is the compiled loop."""
+    state, points = _developed_batch()
+    fast = puff_concentration(state, points, backend="numba")
+    slow = puff_concentration(state, points, backend="numpy")
+    assert (slow > 0).mean() > 0.5  # most points read something: the comparison has content
+    np.testing.assert_allclose(fast, slow, rtol=1e-12, atol=0)
+    np.testing.assert_array_equal(puff_concentration(state, points), fast)
+    np.testing.assert_array_equal(puff_concentration(state, points, 1e-3, "numba"), np.where(fast >= 1e-3, fast, 0.0))
+
+
+@pytest.mark.skipif(point_puff_sum() is None, reason="numba (the [bayes] extra) is not installed")
+@pytest.mark.parametrize("k", [2.0, 4.0, 8.0])
+def test_sigma_cutoff_error_is_within_its_bound(k):
+    """Skipping puffs more than k sigmas from a point lowers its reading, by at most
+    2 exp(-k^2/2) x the episode's sum of live puff amplitudes (the docstring's bound)."""
+    state, points = _developed_batch()
+    exact = puff_concentration(state, points, backend="numpy")
+    cut = puff_concentration(state, points, cutoff_sigmas=k)
+    bound = 2 * math.exp(-0.5 * k * k) * state.amplitude.reshape(4, -1).sum(axis=1)[:, None]
+    error = exact - cut
+    assert (error >= -1e-12 * exact).all()  # only terms dropped (up to summation rounding)
+    assert (error <= bound).all()
+    assert (error > 1e-12 * exact).any()  # the cutoff did drop something
 
 
 def test_benchmark_script_runs_once():

@@ -30,6 +30,7 @@ import numpy as np
 from plumetrace.errors import PlumetraceError, check
 from plumetrace.physics.dispersion import check_scheme, sigmas
 from plumetrace.physics.plume import Source, _finite, wind_axes
+from plumetrace.physics.puff_kernels import EXACT_CUTOFF, point_puff_sum
 
 NOISE_BLOCK = 256
 """Steps of wind noise an episode's Generator draws at a time (fixed: it sets the draw order)."""
@@ -305,10 +306,17 @@ def _update_sigmas(state: PuffState) -> None:
 
 def _update_factors(state: PuffState) -> None:
     """Per-puff factors of puff_concentration: mass / ((2 pi)^1.5 sy^2 sz) (0 when dead), 1/(2 sy^2), 1/(2 sz^2)."""
-    sy2 = state.sigma_y * state.sigma_y
-    state.amplitude = np.where(state.alive, state.mass / (_SQRT_2PI_CUBED * sy2 * state.sigma_z), 0.0)
-    state.inv_y = 0.5 / sy2
-    state.inv_z = 0.5 / (state.sigma_z * state.sigma_z)
+    if state.amplitude is None or state.amplitude.shape != state.x.shape:
+        state.amplitude, state.inv_y, state.inv_z = (np.empty_like(state.x) for _ in range(3))
+    # in place into the three factor arrays, in the same operation order as the plain formulas
+    sy2 = np.multiply(state.sigma_y, state.sigma_y, out=state.inv_y)
+    amp = np.multiply(sy2, _SQRT_2PI_CUBED, out=state.amplitude)
+    amp *= state.sigma_z
+    np.divide(state.mass, amp, out=amp)
+    amp *= state.alive  # mass and sigmas are finite and >= 0, so dead slots get exactly +0
+    np.divide(0.5, sy2, out=state.inv_y)
+    sz2 = np.multiply(state.sigma_z, state.sigma_z, out=state.inv_z)
+    np.divide(0.5, sz2, out=sz2)
 
 
 def puff_step(state: PuffState, config: PuffConfig) -> PuffState:
@@ -397,9 +405,19 @@ def _block_concentration(state: PuffState, rows: slice, points: np.ndarray) -> n
     return above.sum(axis=-1)
 
 
-def puff_concentration(state: PuffState, points, threshold: float = 0.0) -> np.ndarray:
+def puff_concentration(
+    state: PuffState, points, threshold: float = 0.0, backend: str = "auto", cutoff_sigmas: float | None = None
+) -> np.ndarray:
     """Concentration (g/m^3) at points (E, N, 3) (x, y, z per episode), summed over live puffs,
-    ground-reflected; values below ``threshold`` read 0. Returns (E, N)."""
+    ground-reflected; values below ``threshold`` read 0. Returns (E, N).
+
+    ``backend``: "numba" (the compiled loop of physics/puff_kernels.py; needs numba), "numpy", or
+    "auto" (numba when installed). They agree to float rounding; each is per-episode exact, so an
+    episode reads the same in any batch under either. ``cutoff_sigmas`` k (numba only; None: none
+    beyond exp's underflow to 0): skip a puff whose point lies more than k of its sigmas away
+    (exponent > k^2 / 2), which lowers a reading by at most 2 exp(-k^2 / 2) x the episode's sum of
+    live amplitudes (amplitude = mass / ((2 pi)^1.5 sy^2 sz), the puff's peak).
+    """
     points = np.asarray(points, dtype=np.float64)
     E = state.n_episodes
     check(
@@ -408,7 +426,22 @@ def puff_concentration(state: PuffState, points, threshold: float = 0.0) -> np.n
     )
     check(np.isfinite(points).all(), "puff points must be finite")
     check(_finite(threshold) and threshold >= 0, f"puff threshold {threshold!r} g/m^3 must be a finite number >= 0")
+    check(backend in ("auto", "numba", "numpy"), f"puff backend {backend!r} must be 'auto', 'numba' or 'numpy'")
+    kernel = point_puff_sum() if backend != "numpy" else None
+    if backend == "numba" and kernel is None:
+        raise PlumetraceError(
+            "puff backend 'numba' needs numba, which is not installed: pip install 'plumetrace[bayes]'"
+        )
+    check(
+        cutoff_sigmas is None or (_finite(cutoff_sigmas) and cutoff_sigmas > 0),
+        f"puff cutoff_sigmas {cutoff_sigmas!r} must be a finite number > 0 or None",
+    )
     total = np.empty(points.shape[:2])
+    if kernel is not None:
+        arrays = (state.x, state.y, state.source_h, state.amplitude, state.inv_y, state.inv_z)
+        cutoff = EXACT_CUTOFF if cutoff_sigmas is None else min(EXACT_CUTOFF, 0.5 * cutoff_sigmas**2)
+        kernel(np.ascontiguousarray(points), *arrays, cutoff, total)
+        return np.where(total >= threshold, total, 0.0) if threshold > 0 else total
     # blocks of episodes keep the (block, N, S*P) buffers in cache; every row is computed alone
     block = max(1, CONCENTRATION_BLOCK // max(1, points.shape[1] * state.x[0].size))
     for start in range(0, E, block):

@@ -1,0 +1,53 @@
+"""The compiled point-puff sum of puff_concentration (numba, the optional [bayes] extra).
+
+``point_puff_sum()`` is the compiled function, or None when numba is not installed (puff_concentration
+then takes its NumPy path); numba is imported at the first call, not with the physics layer. The two
+agree to float rounding, not bit for bit: this loop sums puffs in slot order and calls the scalar
+exp, NumPy sums pairwise with its SIMD exp (tests/physics/test_puffs.py states the tolerance).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+EXACT_CUTOFF = 745.2
+"""exp(-t) rounds to exactly 0.0 in float64 for t > 745.14: skipping such terms changes nothing."""
+
+
+def _point_puff_sum(points, x, y, height, amp, inv_y, inv_z, cutoff, out):
+    """out[e, n]: sum over sources s and slots p of amp * (exp(-(lat + below)) + exp(-(lat + above))),
+    the ground-reflected Gaussian puff at point n of episode e. Slot arrays are (E, S, P), height
+    (E, S), points (E, N, 3). Dead slots (amp 0) are skipped, and so is a slot whose exponents both
+    exceed ``cutoff``: it would add less than 2 amp exp(-cutoff) (nothing at all past EXACT_CUTOFF)."""
+    for e in range(out.shape[0]):
+        for n in range(out.shape[1]):
+            px, py, pz = points[e, n, 0], points[e, n, 1], points[e, n, 2]
+            total = 0.0
+            for s in range(x.shape[1]):
+                below, above = pz - height[e, s], pz + height[e, s]
+                below2, above2 = below * below, above * above
+                for p in range(x.shape[2]):
+                    a = amp[e, s, p]
+                    if a == 0.0:
+                        continue
+                    dx = px - x[e, s, p]
+                    dy = py - y[e, s, p]
+                    lateral = (dx * dx + dy * dy) * inv_y[e, s, p]
+                    iz = inv_z[e, s, p]
+                    low = below2 * iz + lateral
+                    high = above2 * iz + lateral
+                    if min(low, high) > cutoff:
+                        continue
+                    total += a * (math.exp(-low) + math.exp(-high))
+            out[e, n] = total
+
+
+@functools.cache
+def point_puff_sum():
+    """The compiled ``_point_puff_sum``, or None without numba (the core install)."""
+    try:
+        import numba
+    except ImportError:
+        return None
+    return numba.njit(cache=True, nogil=True)(_point_puff_sum)
