@@ -201,6 +201,8 @@ def test_init_and_points_errors():
         puff_concentration(state, np.zeros((2, 4, 3)), -1)
     with pytest.raises(PlumetraceError, match="puff backend 'cuda' must be"):
         puff_concentration(state, np.zeros((2, 4, 3)), backend="cuda")
+    with pytest.raises(PlumetraceError, match="puff backend 'cuda' must be"):
+        puff_step(state, config, backend="cuda")
     with pytest.raises(PlumetraceError, match="cutoff_sigmas 0 must be"):
         puff_concentration(state, np.zeros((2, 4, 3)), cutoff_sigmas=0)
 
@@ -229,6 +231,24 @@ def test_numba_and_numpy_sums_agree():
     np.testing.assert_allclose(fast, slow, rtol=1e-12, atol=0)
     np.testing.assert_array_equal(puff_concentration(state, points), fast)
     np.testing.assert_array_equal(puff_concentration(state, points, 1e-3, "numba"), np.where(fast >= 1e-3, fast, 0.0))
+
+
+@pytest.mark.skipif(point_puff_sum() is None, reason="numba (the [bayes] extra) is not installed")
+@pytest.mark.parametrize("cull_distance", [6.0, math.inf])
+def test_numba_and_numpy_steps_agree_bit_for_bit(cull_distance):
+    """puff_step's compiled passes do the NumPy path's operations in its order: after 60 steps
+    (culling by distance and by age, two classes per episode) every array is equal, not close."""
+    config = PuffConfig(time_step=0.25, puffs_per_step=2, lifetime=6.0, meander=15.0, cull_distance=cull_distance)
+    sources = [[_source(a, x=i), _source(b, y=2.0, q=0.5)] for i, (a, b) in enumerate(["AD", "CF", "EB"])]
+    states = {b: puff_init(config, sources, [0.0, 30.0, 200.0], 3, np.random.default_rng(5)) for b in BACKENDS}
+    for _ in range(60):
+        for backend, state in states.items():
+            puff_step(state, config, backend=backend)
+    fast, slow = states["numba"], states["numpy"]
+    assert slow.culled.sum() > 0  # culling happened (by age, and by distance when finite)
+    assert slow.alive.all() == math.isinf(cull_distance)
+    for name in ("x", "y", "age", "travel", "alive", "mass", "amplitude", "inv_y", "inv_z", "culled", "direction"):
+        np.testing.assert_array_equal(getattr(fast, name), getattr(slow, name), err_msg=name)
 
 
 @pytest.mark.skipif(point_puff_sum() is None, reason="numba (the [bayes] extra) is not installed")

@@ -43,6 +43,57 @@ def _point_puff_sum(points, x, y, height, amp, inv_y, inv_z, cutoff, out):
             out[e, n] = total
 
 
+def _advect(x, y, age, travel, alive, vx, vy, speed, dt, lifetime, source_x, source_y, cull2, dying):
+    """puff_step's advection, ageing and culling in one pass over (E, S, P), with the NumPy path's
+    operations in its order (so the same floats): every slot moves by (vx dt, vy dt) and ages by dt;
+    a live one dies past ``lifetime`` or ``cull2`` (squared metres; inf: never) from its source.
+    Writes ``dying`` and clears ``alive`` there; returns whether any died."""
+    any_dying = False
+    for e in range(x.shape[0]):
+        for s in range(x.shape[1]):
+            step_x, step_y, step_d = vx[e, s] * dt, vy[e, s] * dt, speed[e, s] * dt
+            for p in range(x.shape[2]):
+                xp = x[e, s, p] + step_x
+                yp = y[e, s, p] + step_y
+                x[e, s, p] = xp
+                y[e, s, p] = yp
+                a = age[e, s, p] + dt
+                age[e, s, p] = a
+                travel[e, s, p] += step_d
+                ox = xp - source_x[e, s]
+                oy = yp - source_y[e, s]
+                d = alive[e, s, p] and (a > lifetime or ox * ox + oy * oy > cull2)
+                dying[e, s, p] = d
+                if d:
+                    alive[e, s, p] = False
+                    any_dying = True
+    return any_dying
+
+
+def _factors(sigma_y, sigma_z, mass, alive, c, amplitude, inv_y, inv_z):
+    """puff_concentration's per-puff factors, as _update_factors (same operations, same order; c is
+    its (2 pi)^1.5)."""
+    for e in range(mass.shape[0]):
+        for s in range(mass.shape[1]):
+            for p in range(mass.shape[2]):
+                sy, sz = sigma_y[e, s, p], sigma_z[e, s, p]
+                sy2 = sy * sy
+                amplitude[e, s, p] = mass[e, s, p] / (sy2 * c * sz) if alive[e, s, p] else 0.0
+                inv_y[e, s, p] = 0.5 / sy2
+                inv_z[e, s, p] = 0.5 / (sz * sz)
+
+
+@functools.cache
+def step_kernels():
+    """The compiled (``_advect``, ``_factors``), or None without numba."""
+    try:
+        import numba
+    except ImportError:
+        return None
+    jit = numba.njit(cache=True, nogil=True)
+    return jit(_advect), jit(_factors)
+
+
 @functools.cache
 def point_puff_sum():
     """The compiled ``_point_puff_sum``, or None without numba (the core install)."""

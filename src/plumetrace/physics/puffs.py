@@ -30,7 +30,7 @@ import numpy as np
 from plumetrace.errors import PlumetraceError, check
 from plumetrace.physics.dispersion import check_scheme, sigmas
 from plumetrace.physics.plume import Source, _finite, wind_axes
-from plumetrace.physics.puff_kernels import EXACT_CUTOFF, point_puff_sum
+from plumetrace.physics.puff_kernels import EXACT_CUTOFF, point_puff_sum, step_kernels
 
 NOISE_BLOCK = 256
 """Steps of wind noise an episode's Generator draws at a time (fixed: it sets the draw order)."""
@@ -319,15 +319,37 @@ def _update_factors(state: PuffState) -> None:
     np.divide(0.5, sz2, out=sz2)
 
 
-def puff_step(state: PuffState, config: PuffConfig) -> PuffState:
+def puff_step(state: PuffState, config: PuffConfig, backend: str = "auto") -> PuffState:
     """Advance every episode by one time step: advect and age the puffs, cull, release, move the wind.
 
     The randomness is the state's own per-episode Generators (set at puff_init), so no Generator is
-    passed here: one drawn over the batch would tie an episode's wind to its batch.
+    passed here: one drawn over the batch would tie an episode's wind to its batch. ``backend``: as
+    puff_concentration's; the compiled passes do the NumPy path's operations in its order, so the
+    state is the same bit for bit (tests/physics/test_puffs.py).
     """
-    dt, k = config.time_step, config.puffs_per_step
+    check(backend in ("auto", "numba", "numpy"), f"puff backend {backend!r} must be 'auto', 'numba' or 'numpy'")
+    kernels = step_kernels() if backend != "numpy" else None
+    if backend == "numba" and kernels is None:
+        raise PlumetraceError(
+            "puff backend 'numba' needs numba, which is not installed: pip install 'plumetrace[bayes]'"
+        )
+    dt = config.time_step
     vx, vy = state.wind_velocity(config.speed_meander)
     speed = np.hypot(vx, vy)
+    alive = state.alive
+    if kernels is not None:
+        dying = np.empty_like(alive)
+        cull2 = config.cull_distance**2 if math.isfinite(config.cull_distance) else math.inf
+        args = (state.x, state.y, state.age, state.travel, alive, vx, vy, speed, dt, config.lifetime)
+        if kernels[0](*args, state.source_x, state.source_y, cull2, dying):
+            state.culled += np.where(dying, state.mass, 0.0).sum(axis=-1)
+    else:
+        _advect_numpy(state, vx, vy, speed, dt, config)
+    _release_and_wind(state, config, vx, vy, speed, kernels)
+    return state
+
+
+def _advect_numpy(state: PuffState, vx, vy, speed, dt: float, config: PuffConfig) -> None:
     alive = state.alive
     # dead slots move and age too: they weigh nothing, and skipping them would cost a pass each
     state.x += vx[..., None] * dt
@@ -346,6 +368,11 @@ def puff_step(state: PuffState, config: PuffConfig) -> PuffState:
     if dying.any():
         state.culled += np.where(dying, state.mass, 0.0).sum(axis=-1)
         alive &= ~dying
+
+
+def _release_and_wind(state: PuffState, config: PuffConfig, vx, vy, speed, kernels) -> None:
+    dt, k = config.time_step, config.puffs_per_step
+    alive = state.alive
     # release k puffs into the ring's next block: those slots hold puffs older than lifetime
     head = (state.steps % config.age_slots) * k
     block = slice(head, head + k)
@@ -359,7 +386,11 @@ def puff_step(state: PuffState, config: PuffConfig) -> PuffState:
     alive[:, :, block] = True
     state.released += mass * k
     _update_sigmas(state)
-    _update_factors(state)
+    if kernels is None or state.amplitude is None:
+        _update_factors(state)
+    else:
+        factors = (state.amplitude, state.inv_y, state.inv_z)
+        kernels[1](state.sigma_y, state.sigma_z, state.mass, alive, _SQRT_2PI_CUBED, *factors)
     # the wind for the next step: exact OU updates, x' = a x + s sqrt(1 - a^2) n
     i = state.steps % NOISE_BLOCK
     if i == NOISE_BLOCK - 1:
@@ -370,7 +401,6 @@ def puff_step(state: PuffState, config: PuffConfig) -> PuffState:
     b = math.exp(-dt / config.speed_time)
     state.log_speed = b * state.log_speed + config.speed_meander * math.sqrt(1 - b * b) * n[:, 1]
     state.steps += 1
-    return state
 
 
 def _block_concentration(state: PuffState, rows: slice, points: np.ndarray) -> np.ndarray:
