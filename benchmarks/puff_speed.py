@@ -1,13 +1,14 @@
 """Puff model speed: steps/s of puff_step + puff_concentration at the drones, against the steady
 core's step, in one run.
 
-    nice -n 10 .venv/bin/python benchmarks/puff_speed.py [--seconds 2] [--episodes 1024]
+    nice -n 10 .venv/bin/python benchmarks/puff_speed.py [--seconds 2] [--episodes 1024] [--cutoff-sigmas 8]
 
 Task: the default dataset's 16 x 16 x 16 grid (1 m cells), M = 2 sources per episode (episode i
 takes map i mod 40, so all six stability classes and winds of 2-10 m/s occur), N = 2 drones at
 cells drawn from a pre-drawn pool (drawing them is not timed). One env-step is one step of one
 episode. Puff row: ``puff_step`` (release, advect, meander, grow, cull) + ``puff_concentration``
-at the N drones; steady row: ``PlumeCore.step`` + ``reset_where`` (as benchmarks/env_throughput.py).
+at the N drones (NumPy path; numba's, the default where it is installed; numba with puffs beyond
+k sigmas of a drone skipped); steady row: ``PlumeCore.step`` + ``reset_where`` (as benchmarks/env_throughput.py).
 The puff model is not in the core yet (issue 26), so the puff row has no sensor, reward or
 autoreset: it times the physics alone. Rates per wall second and per CPU second of this process.
 """
@@ -38,21 +39,24 @@ def bench_steady(dataset, n_envs: int, seconds: float) -> tuple[float, float]:
     return rates(step, seconds, per_call=n_envs)
 
 
-def bench_puffs(dataset, config, n_envs: int, seconds: float) -> tuple[float, float]:
+def bench_puffs(
+    dataset, config, n_envs: int, seconds: float, backend: str = "auto", cutoff=None
+) -> tuple[float, float]:
     from plumetrace.physics.puffs import puff_concentration, puff_init, puff_step
 
     sources = [dataset.sources(e % len(dataset.wind_speeds)) for e in range(n_envs)]
     state = puff_init(config, sources, 0.0, n_envs, np.random.default_rng(0))
     for _ in range(config.age_slots):  # a developed plume: every slot in use
-        puff_step(state, config)
+        puff_step(state, config, backend)
+    puff_concentration(state, np.zeros((n_envs, 2, 3)), backend=backend)  # compile (or load) numba first
     grid = dataset.grid
     cells = np.random.default_rng(1).integers(0, (grid.nx, grid.ny, grid.nz), size=(16, n_envs, 2, 3))
     pool = cells * grid.cell_size
     i = [0]
 
     def step():
-        puff_step(state, config)
-        puff_concentration(state, pool[i[0] & 15], config.threshold)
+        puff_step(state, config, backend)
+        puff_concentration(state, pool[i[0] & 15], config.threshold, backend, cutoff)
         i[0] += 1
 
     return rates(step, seconds, per_call=n_envs)
@@ -66,6 +70,9 @@ def main(argv=None) -> None:
     parser.add_argument("--puffs-per-step", type=int, default=2, help="puffs per source and step")
     parser.add_argument("--lifetime", type=float, default=12.0, help="puff lifetime, s")
     parser.add_argument("--meander", type=float, default=10.0, help="heading meander, degrees")
+    parser.add_argument(
+        "--cutoff-sigmas", type=float, nargs="*", default=[8.0], help="puff_concentration cutoffs to time (numba)"
+    )
     args = parser.parse_args(argv)
 
     from plumetrace.physics.puffs import PuffConfig
@@ -81,10 +88,16 @@ def main(argv=None) -> None:
         meander_time=5.0,
         cull_distance=23.0,  # the grid's horizontal diagonal
     )
-    rows = [
-        (f"steady core n_envs={args.episodes}", bench_steady(dataset, args.episodes, args.seconds)),
-        (f"puffs n_envs={args.episodes}", bench_puffs(dataset, config, args.episodes, args.seconds)),
-    ]
+    from plumetrace.physics.puff_kernels import point_puff_sum
+
+    E = args.episodes
+    rows = [(f"steady core n_envs={E}", bench_steady(dataset, E, args.seconds))]
+    rows.append((f"puffs n_envs={E} numpy", bench_puffs(dataset, config, E, args.seconds, "numpy")))
+    if point_puff_sum() is not None:  # numba installed: the default path, and with a cutoff
+        rows.append((f"puffs n_envs={E} numba", bench_puffs(dataset, config, E, args.seconds, "numba")))
+        for k in args.cutoff_sigmas:
+            row = bench_puffs(dataset, config, E, args.seconds, "numba", k)
+            rows.append((f"puffs n_envs={E} numba k={k:g}", row))
     machine = f"{tables.machine()}, NumPy {np.__version__}"
     print(f"# puff speed ({machine}; 16^3 grid, N=2 drones, M=2 sources)")
     print(
@@ -92,9 +105,9 @@ def main(argv=None) -> None:
         f"{config.slots} slots per source, meander {config.meander} deg"
     )
     print(f"# load average at the end: {load_average():.2f}")
-    print(f"{'configuration':<28} {'env-steps/s':>14} {'per CPU-second':>15}")
+    print(f"{'configuration':<32} {'env-steps/s':>14} {'per CPU-second':>15}")
     for name, (rate, cpu_rate) in rows:
-        print(f"{name:<28} {rate:>14,.0f} {cpu_rate:>15,.0f}")
+        print(f"{name:<32} {rate:>14,.0f} {cpu_rate:>15,.0f}")
 
 
 if __name__ == "__main__":
