@@ -18,8 +18,9 @@ EXACT_CUTOFF = 745.2
 def _point_puff_sum(points, x, y, height, amp, inv_y, inv_z, cutoff, out):
     """out[e, n]: sum over sources s and slots p of amp * (exp(-(lat + below)) + exp(-(lat + above))),
     the ground-reflected Gaussian puff at point n of episode e. Slot arrays are (E, S, P), height
-    (E, S), points (E, N, 3). Dead slots (amp 0) are skipped, and so is a slot whose exponents both
-    exceed ``cutoff``: it would add less than 2 amp exp(-cutoff) (nothing at all past EXACT_CUTOFF)."""
+    (E, S), points (E, N, 3). Dead slots (amp 0) are skipped, and so is each of a slot's two terms
+    whose exponent exceeds ``cutoff``: a slot loses less than 2 amp exp(-cutoff) (nothing at all
+    past EXACT_CUTOFF, where exp rounds to 0)."""
     for e in range(out.shape[0]):
         for n in range(out.shape[1]):
             px, py, pz = points[e, n, 0], points[e, n, 1], points[e, n, 2]
@@ -34,12 +35,16 @@ def _point_puff_sum(points, x, y, height, amp, inv_y, inv_z, cutoff, out):
                     dx = px - x[e, s, p]
                     dy = py - y[e, s, p]
                     lateral = (dx * dx + dy * dy) * inv_y[e, s, p]
+                    if lateral > cutoff:  # both exponents are at least the lateral one
+                        continue
                     iz = inv_z[e, s, p]
                     low = below2 * iz + lateral
                     high = above2 * iz + lateral
-                    if min(low, high) > cutoff:
-                        continue
-                    total += a * (math.exp(-low) + math.exp(-high))
+                    # a term past the cutoff is skipped alone: past EXACT_CUTOFF its exp is 0.0 anyway
+                    t = math.exp(-low) if low <= cutoff else 0.0
+                    if high <= cutoff:
+                        t += math.exp(-high)
+                    total += a * t
             out[e, n] = total
 
 
