@@ -1,7 +1,7 @@
 """Puff model speed: steps/s of puff_step + puff_concentration at the drones, against the steady
 core's step, in one run.
 
-    nice -n 10 .venv/bin/python benchmarks/puff_speed.py [--seconds 2] [--episodes 1024] [--cutoff-sigmas 8]
+    nice -n 10 .venv/bin/python benchmarks/puff_speed.py [--seconds 2] [--cutoff-sigmas 8] [--rounds 1]
 
 Task: the default dataset's 16 x 16 x 16 grid (1 m cells), M = 2 sources per episode (episode i
 takes map i mod 40, so all six stability classes and winds of 2-10 m/s occur), N = 2 drones at
@@ -10,7 +10,8 @@ episode. Puff row: ``puff_step`` (release, advect, meander, grow, cull) + ``puff
 at the N drones (NumPy path; numba's, the default where it is installed; numba with puffs beyond
 k sigmas of a drone skipped); steady row: ``PlumeCore.step`` + ``reset_where`` (as benchmarks/env_throughput.py).
 The puff model is not in the core yet (issue 26), so the puff row has no sensor, reward or
-autoreset: it times the physics alone. Rates per wall second and per CPU second of this process.
+autoreset: it times the physics alone. Rates per wall second and per CPU second of this process;
+with ``--rounds R`` every row runs R times in turn and reports its best.
 """
 
 from __future__ import annotations
@@ -73,6 +74,7 @@ def main(argv=None) -> None:
     parser.add_argument(
         "--cutoff-sigmas", type=float, nargs="*", default=[8.0], help="puff_concentration cutoffs to time (numba)"
     )
+    parser.add_argument("--rounds", type=int, default=1, help="passes over all rows; each row reports its best")
     args = parser.parse_args(argv)
 
     from plumetrace.physics.puffs import PuffConfig
@@ -91,13 +93,25 @@ def main(argv=None) -> None:
     from plumetrace.physics.puff_kernels import point_puff_sum
 
     E = args.episodes
-    rows = [(f"steady core n_envs={E}", bench_steady(dataset, E, args.seconds))]
-    rows.append((f"puffs n_envs={E} numpy", bench_puffs(dataset, config, E, args.seconds, "numpy")))
+    runs = [(f"steady core n_envs={E}", lambda: bench_steady(dataset, E, args.seconds))]
+    runs.append((f"puffs n_envs={E} numpy", lambda: bench_puffs(dataset, config, E, args.seconds, "numpy")))
     if point_puff_sum() is not None:  # numba installed: the default path, and with a cutoff
-        rows.append((f"puffs n_envs={E} numba", bench_puffs(dataset, config, E, args.seconds, "numba")))
+        runs.append((f"puffs n_envs={E} numba", lambda: bench_puffs(dataset, config, E, args.seconds, "numba")))
         for k in args.cutoff_sigmas:
-            row = bench_puffs(dataset, config, E, args.seconds, "numba", k)
-            rows.append((f"puffs n_envs={E} numba k={k:g}", row))
+            runs.append(
+                (
+                    f"puffs n_envs={E} numba k={k:g}",
+                    lambda k=k: bench_puffs(dataset, config, E, args.seconds, "numba", k),
+                )
+            )
+    # rounds over all rows in turn, best of each: a shared machine's drift hits every row alike
+    best = {}
+    for _ in range(args.rounds):
+        for name, run in runs:
+            rate, cpu_rate = run()
+            old_rate, old_cpu = best.get(name, (0.0, 0.0))
+            best[name] = (max(rate, old_rate), max(cpu_rate, old_cpu))
+    rows = [(name, best[name]) for name, _ in runs]
     machine = f"{tables.machine()}, NumPy {np.__version__}"
     print(f"# puff speed ({machine}; 16^3 grid, N=2 drones, M=2 sources)")
     print(
