@@ -58,3 +58,21 @@ def run_model(
 
     policy = load_suite_policy(model, suite, dataset, np.random.default_rng(0), epsilon, novelty)
     return run_suite(policy, suite, dataset, progress=progress, name=name or Path(model).stem, workers=workers)
+
+
+def bench_core(core, n_envs: int, seconds: float, with_obs: bool = False) -> tuple[float, float]:
+    """Env-steps/s of ``core`` (a PlumeCore) at ``n_envs`` rows on random moves, resetting rows that
+    end (and building the observation with ``with_obs``): per wall and per CPU second."""
+    rng = np.random.default_rng(0)
+    state = core.reset(n_envs, rng)
+    pool = rng.integers(6, size=(16, n_envs, core.n_agents))
+    i = [0]
+
+    def step():
+        _, terminated, truncated = core.step(state, pool[i[0] & 15], rng)
+        core.reset_where(state, terminated | truncated, rng)
+        if with_obs:
+            core.observation(state)
+        i[0] += 1
+
+    return rates(step, seconds, per_call=n_envs)

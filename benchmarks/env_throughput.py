@@ -26,23 +26,7 @@ import json
 
 import numpy as np
 
-from common import load_average, rates
-
-
-def bench_core(core, n_envs: int, seconds: float, with_obs: bool) -> tuple[float, float]:
-    rng = np.random.default_rng(0)
-    state = core.reset(n_envs, rng)
-    pool = rng.integers(6, size=(16, n_envs, core.n_agents))
-    i = [0]
-
-    def step():
-        _, terminated, truncated = core.step(state, pool[i[0] & 15], rng)
-        core.reset_where(state, terminated | truncated, rng)
-        if with_obs:
-            core.observation(state)
-        i[0] += 1
-
-    return rates(step, seconds, per_call=n_envs)
+from common import bench_core, load_average, rates
 
 
 def bench_vector(dataset, n_envs: int, seconds: float, **faults) -> tuple[float, float]:

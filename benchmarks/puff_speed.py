@@ -20,24 +20,13 @@ import argparse
 
 import numpy as np
 
-from common import load_average, rates
+from common import bench_core, load_average, rates
 
 
 def bench_steady(dataset, n_envs: int, seconds: float) -> tuple[float, float]:
     from plumetrace.envs.core import EnvConfig, PlumeCore
 
-    core = PlumeCore(dataset, EnvConfig(n_agents=2))
-    rng = np.random.default_rng(0)
-    state = core.reset(n_envs, rng)
-    pool = rng.integers(6, size=(16, n_envs, core.n_agents))
-    i = [0]
-
-    def step():
-        _, terminated, truncated = core.step(state, pool[i[0] & 15], rng)
-        core.reset_where(state, terminated | truncated, rng)
-        i[0] += 1
-
-    return rates(step, seconds, per_call=n_envs)
+    return bench_core(PlumeCore(dataset, EnvConfig(n_agents=2)), n_envs, seconds)
 
 
 def bench_puffs(
