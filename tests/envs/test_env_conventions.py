@@ -38,6 +38,7 @@ def test_the_registered_cap_is_the_envs_own_and_time_aware_observation_reads_it(
 
 def test_is_success_says_whether_every_source_was_found(tiny_dataset):
     env = gym.make(ENV_ID, dataset=tiny_dataset, max_steps=6)
+    env.action_space.seed(0)
     ends = []
     for seed in range(30):
         _, info = env.reset(seed=seed)
@@ -51,6 +52,7 @@ def test_is_success_says_whether_every_source_was_found(tiny_dataset):
     assert any(ends) and not all(ends), "both endings occur on these tiny maps"
     vec = _vec(tiny_dataset, num_envs=64, max_steps=6)
     vec.reset(seed=0)
+    vec.action_space.seed(0)
     for _ in range(6):
         _, _, terminated, truncated, info = vec.step(vec.action_space.sample())
         assert np.array_equal(info["is_success"], info["found"] == 2) and info["_is_success"].all()
@@ -78,13 +80,12 @@ def test_one_drone_acts_with_a_discrete_action(small_dataset):
 
 
 def test_the_vector_env_has_gymnasiums_autoreset_mode(tiny_dataset):
-    vec = _vec(tiny_dataset, num_envs=8, max_steps=2)
+    vec = _vec(tiny_dataset, num_envs=8, max_steps=1)  # cap 1: no row can end before the first step
     assert vec.autoreset_mode is AutoresetMode.NEXT_STEP is vec.metadata["autoreset_mode"]
     vec.reset(seed=0)
-    for _ in range(2):
-        *_, terminated, truncated, _ = vec.step(vec.action_space.sample())
-    ended = terminated | truncated
-    assert ended.all()  # the cap ends every row at step 2 at the latest
+    vec.action_space.seed(0)
+    *_, terminated, truncated, _ = vec.step(vec.action_space.sample())
+    assert (terminated | truncated).all()  # the cap ends every row at its first step
     obs, reward, terminated, truncated, info = vec.step(vec.action_space.sample())
     assert (info["steps"] == 0).all() and (reward == 0).all() and not (terminated | truncated).any()
 
