@@ -48,6 +48,13 @@ def parse(argv=None) -> argparse.Namespace:
     p.add_argument("--agents", type=int, default=2)
     p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     p.add_argument("--dataset", default=None, help="a dataset file (default: the paper dataset)")
+    p.add_argument(
+        "--generalise",
+        type=int,
+        default=0,
+        help="also score the sampled policy and the random walk on generalisation.py's unseen-map and "
+        "turned-wind suites, this many episodes each (default 0: none)",
+    )
     p.add_argument("--out", default="benchmarks/results/sb3/ppo.json", help="the JSON record ('-': none)")
     return p.parse_args(argv)
 
@@ -203,6 +210,7 @@ def main(argv=None) -> dict:
             model, suite, dataset, observation=OPTIONS, deterministic=deterministic
         )
     check = replay_check(model, suite, dataset, min(args.check_episodes, args.episodes), args.eval_envs)
+    unseen = generalisation_scores(model, args) if args.generalise else {}
     scores["random"] = summarize(run_suite(make_suite_policy("random", suite, dataset), suite, dataset, progress=False))
     record = {
         "benchmark": "sb3_learner",
@@ -230,6 +238,7 @@ def main(argv=None) -> dict:
         "load_average": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
         "results": {name: {k: m[k] for k in (*KEYS, "eval/wall_s")} for name, m in scores.items()},
         "replay_check": check,
+        "generalisation": unseen,
     }
     print(table(record))
     if args.out != "-":
@@ -237,6 +246,26 @@ def main(argv=None) -> dict:
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps(record, indent=2) + "\n")
     return record
+
+
+def generalisation_scores(model, args) -> dict:
+    """The sampled policy and the random walk on maps of other seeds and with the wind turned
+    (generalisation.py's suites; training saw the paper dataset's training maps, wind 0)."""
+    import torch
+    from generalisation import SUITES, dataset_of
+
+    from plumetrace.evaluation import evaluate_policy, make_suite, make_suite_policy, run_suite, summarize
+
+    scores = {}
+    for name in (s for s in SUITES if s not in ("test", "test-seed1")):
+        dataset = dataset_of(name)
+        suite = make_suite(dataset, n_episodes=args.generalise, n_agents=args.agents, max_steps=args.max_steps, seed=0)
+        torch.manual_seed(0)
+        sampled = evaluate_policy(model, suite, dataset, observation=OPTIONS, deterministic=False)
+        walk = summarize(run_suite(make_suite_policy("random", suite, dataset), suite, dataset, progress=False))
+        scores[name] = {"fingerprint": suite.fingerprint(), f"{args.algo}-sampled": sampled, "random": walk}
+        scores[name] = {k: v if k == "fingerprint" else {m: v[m] for m in KEYS} for k, v in scores[name].items()}
+    return scores
 
 
 def table(record: dict) -> str:
@@ -253,6 +282,13 @@ def table(record: dict) -> str:
         steps, found = m["eval/steps_mean"], m["eval/found_mean"]
         lines.append(f"| {name} | {rate:.1f}% [{low:.1f}, {high:.1f}] | {steps:.1f} | {found:.2f} |")
     lines.append(f"replay check: {check['identical']} of {check['episodes']} episodes identical")
+    for name, scores in record.get("generalisation", {}).items():
+        shown = ", ".join(
+            f"{policy} {100 * m[KEYS[0]]:.1f}% [{100 * m[KEYS[1]]:.1f}, {100 * m[KEYS[2]]:.1f}]"
+            for policy, m in scores.items()
+            if policy != "fingerprint"
+        )
+        lines.append(f"{name} (suite {scores['fingerprint']}): {shown}")
     return "\n".join(lines)
 
 

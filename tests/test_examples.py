@@ -69,7 +69,7 @@ def test_every_learner_example_is_tested():
     assert scripts == set(EXAMPLE_NEEDS), "a new example script needs its entry in EXAMPLE_NEEDS"
 
 
-def test_sb3_learner_benchmark_runs_at_a_tiny_size(tmp_path):
+def test_sb3_learner_benchmark_runs_at_a_tiny_size(tmp_path, monkeypatch):
     """benchmarks/sb3_learner.py at a tiny size: its record holds the budget, the suite (another
     seed than training's) and the learner's and the random walk's scores on that suite."""
     pytest.importorskip("stable_baselines3")
@@ -77,6 +77,7 @@ def test_sb3_learner_benchmark_runs_at_a_tiny_size(tmp_path):
     import json
 
     path = EXAMPLES.parent / "benchmarks" / "sb3_learner.py"
+    monkeypatch.syspath_prepend(str(path.parent))  # as `python benchmarks/sb3_learner.py` has it
     spec = importlib.util.spec_from_file_location("sb3_learner", path)
     bench = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bench)
@@ -95,8 +96,10 @@ def test_sb3_learner_benchmark_runs_at_a_tiny_size(tmp_path):
         "--check-episodes",
         "3",
     ]
-    record = bench.main([*argv, "--eval-envs", "2", "--out", str(out)])
+    record = bench.main([*argv, "--eval-envs", "2", "--generalise", "2", "--out", str(out)])
     assert json.loads(out.read_text()) == json.loads(json.dumps(record))
+    assert set(record["generalisation"]) == {"maps-seed7", "wind-90", "wind-180", "wind-270", "maps-seed8-wind-180"}
+    assert all(set(s) == {"fingerprint", "ppo-sampled", "random"} for s in record["generalisation"].values())
     assert record["train"]["env_steps"] >= 512 and record["suite"]["seed"] != record["train"]["seed"]
     assert set(record["results"]) == {"ppo-deterministic", "ppo-sampled", "random"}
     assert record["replay_check"]["episodes"] == 3 and 0 <= record["replay_check"]["identical"] <= 3
