@@ -9,7 +9,7 @@ cells drawn from a pre-drawn pool (drawing them is not timed). One env-step is o
 episode. Puff row: ``puff_step`` (release, advect, meander, grow, cull) + ``puff_concentration``
 at the N drones (NumPy path; numba's, the default where it is installed; numba with puffs beyond
 k sigmas of a drone skipped); steady row: ``PlumeCore.step`` + ``reset_where`` (as benchmarks/env_throughput.py).
-The puff model is not in the core yet (issue 26), so the puff row has no sensor, reward or
+The puff model is not in the core yet, so the puff row has no sensor, reward or
 autoreset: it times the physics alone. Rates per wall second and per CPU second of this process;
 with ``--rounds R`` every row runs R times in turn and reports its best.
 """

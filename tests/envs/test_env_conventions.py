@@ -1,4 +1,4 @@
-"""Gymnasium and PettingZoo conventions (issue 25) and API edge cases (issue 30): the registered
+"""Gymnasium and PettingZoo conventions and API edge cases: the registered
 step cap, is_success, one drone's Discrete action, human rendering during steps, render(mode),
 the vector env's autoreset mode and its refusals."""
 

@@ -1,6 +1,6 @@
 """The suite replay env (evaluation.replay) and evaluate_policy(env_fn=...): a user's own wrapper
 stack around the suite's exact episodes scores as the runner does; wrappers evaluate_policy cannot
-apply are refused in one line; issue 30's shape and batch_size refusals."""
+apply are refused in one line; actions of changing shape and batch_size < 1 are refused."""
 
 import gymnasium as gym
 import numpy as np

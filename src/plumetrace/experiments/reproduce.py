@@ -327,7 +327,7 @@ def _run_on_ray(todo: list[Trial], folders: dict, out: Path, address: str | None
     finally:
         if started:
             ray.shutdown()
-        if temp is not None:  # the local Ray's sockets and session logs
+        if temp is not None:  # the local Ray's sockets and logs
             _end_local_ray(temp)
         _restore_signals(saved)
     failures = _failures(grid, todo, folders)
