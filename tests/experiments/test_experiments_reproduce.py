@@ -276,6 +276,7 @@ def test_a_full_disk_during_the_sweep_is_one_line(tmp_path, tiny_maps, monkeypat
 
     import ray
 
+    import plumetrace.experiments.ray_runtime as runtime
     import plumetrace.experiments.reproduce as rep
 
     monkeypatch.setattr(ray, "is_initialized", lambda: True)  # no Ray is started: the sweep itself fails
@@ -294,7 +295,7 @@ def test_a_full_disk_during_the_sweep_is_one_line(tmp_path, tiny_maps, monkeypat
         raise EOFError("Ran out of input")
 
     monkeypatch.setattr(rep, "_fit", ray_lost)
-    monkeypatch.setattr(rep.shutil, "disk_usage", lambda path: usage._replace(free=4096))
+    monkeypatch.setattr(runtime.shutil, "disk_usage", lambda path: usage._replace(free=4096))
     assert main(_args(tmp_path / "out2", tiny_maps)) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "EOFError" in err and "No space left on device" in err, err
@@ -351,11 +352,11 @@ def test_an_address_that_answers_but_is_not_ray_is_one_line(tmp_path, tiny_maps,
 
 
 def test_an_address_that_answers_as_grpc_passes_the_probe():
-    from plumetrace.experiments.reproduce import _check_reachable
+    from plumetrace.experiments.ray_runtime import check_reachable
 
     server = _Server(b"\x00\x00\x00\x04\x00\x00\x00\x00\x00")  # an HTTP/2 SETTINGS frame, as Ray's GCS sends
     try:
-        _check_reachable(f"127.0.0.1:{server.port}")
+        check_reachable(f"127.0.0.1:{server.port}")
     finally:
         server.close()
 
@@ -365,11 +366,11 @@ def test_an_address_that_speaks_grpc_but_is_not_ray_is_one_line(tmp_path, tiny_m
     grpc = pytest.importorskip("grpc")
     from concurrent.futures import ThreadPoolExecutor
 
-    import plumetrace.experiments.reproduce as rep
+    import plumetrace.experiments.ray_runtime as runtime
 
     if not probe:  # as if the probe could not tell: ray.init, which would wait minutes, is cut short
-        monkeypatch.setattr(rep, "_check_gcs", lambda *args: None)
-        monkeypatch.setattr(rep, "JOIN_S", 3.0)
+        monkeypatch.setattr(runtime, "_check_gcs", lambda *args: None)
+        monkeypatch.setattr(runtime, "JOIN_S", 3.0)
     server = grpc.server(ThreadPoolExecutor(1))  # a gRPC server with no Ray service
     port = server.add_insecure_port("0.0.0.0:0")  # Ray may dial the node's own address for 127.0.0.1
     server.start()
