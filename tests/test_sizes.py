@@ -134,23 +134,19 @@ def test_simulate_sizes_are_refused_before_the_episode(eight_gb, tmp_path, capsy
     assert not out.exists()
 
 
-def test_reproduce_checks_the_test_suite_size_before_training(eight_gb, tmp_path, capsys, monkeypatch):
+@pytest.mark.parametrize(
+    ("setting", "named"),
+    [
+        (["--test-episodes", "1000000000000"], "--test-episodes=1000000000000"),  # the test suite
+        (["--set", "learner.hidden=1000000000"], "learner.hidden=1000000000"),  # every trial's run
+    ],
+)
+def test_reproduce_checks_sizes_before_the_first_trial(eight_gb, tmp_path, capsys, monkeypatch, setting, named):
     import plumetrace.experiments.reproduce as reproduce
 
     monkeypatch.setattr(reproduce, "_run_on_ray", lambda *a, **k: pytest.fail("trained before the size check"))
     out = tmp_path / "sweep"
-    argv = ["reproduce", "table2", "--preset", "tiny", "--seeds", "1", "--test-episodes", "1000000000000"]
+    argv = ["reproduce", "table2", "--preset", "tiny", "--seeds", "1", *setting]
     assert main([*argv, "--out", str(out)]) == 2
-    one_line(capsys, "--test-episodes=1000000000000", "at most")
-    assert not out.exists()
-
-
-def test_reproduce_checks_every_trial_size_before_the_first_trial(eight_gb, tmp_path, capsys, monkeypatch):
-    import plumetrace.experiments.reproduce as reproduce
-
-    monkeypatch.setattr(reproduce, "_run_on_ray", lambda *a, **k: pytest.fail("trained before the size check"))
-    out = tmp_path / "sweep"
-    argv = ["reproduce", "table2", "--preset", "tiny", "--seeds", "1", "--set", "learner.hidden=1000000000"]
-    assert main([*argv, "--out", str(out)]) == 2
-    one_line(capsys, "learner.hidden=1000000000", "at most")
+    one_line(capsys, named, "at most")
     assert not out.exists()
