@@ -1,6 +1,6 @@
 """``plumetrace maps ...``: generate a dataset, show a map (Fig. 1), list a dataset.
 
-    plumetrace maps generate [--out FILE] [--seed N] [--n-maps N] [--n-train N] [--sources M]
+    plumetrace maps generate [--out FILE] [--seed N] [--n-maps N] [--n-train N] [--sources M|LO-HI]
                              [--grid NX NY NZ] [--cell-size DX] [--scheme S]
                              [--wind-direction DEG] [--config PRESET_OR_TOML]
     plumetrace maps show --dataset FILE --map ID [--height Z] [--out PNG]
@@ -81,13 +81,31 @@ def _register_generate(maps_sub) -> None:
     g.add_argument("--seed", type=int, help="root seed (default 0): the same seed gives the same maps")
     g.add_argument("--n-maps", type=int, help="number of maps (default 40)")
     g.add_argument("--n-train", type=int, help="maps in the train split (default: half of --n-maps)")
-    g.add_argument("--sources", type=int, help="sources M per map (default 2)")
+    g.add_argument(
+        "--sources",
+        type=source_range,
+        metavar="M|LO-HI",
+        help="sources M per map (default 2), or a range LO-HI: each map draws its count uniformly from it "
+        "(docs/hidden-count.md)",
+    )
     g.add_argument("--grid", type=int, nargs=3, metavar=("NX", "NY", "NZ"), help="cells per axis (default 16 16 16)")
     g.add_argument("--cell-size", type=float, help="cell edge in metres (default 1)")
     g.add_argument("--scheme", choices=SCHEMES, help="sigma scheme (default briggs_rural)")
     g.add_argument("--wind-direction", type=float, help="heading the wind blows towards, degrees from +x (default 0)")
     g.add_argument("--quiet", action="store_true", help="no progress bar")
     g.set_defaults(run=run_generate)
+
+
+def source_range(text: str) -> tuple[int, int]:
+    """``--sources``: "M" (every map has M sources) or "LO-HI" (each map draws its count)."""
+    lo, sep, hi = text.partition("-")
+    try:
+        low, high = int(lo), int(hi if sep else lo)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a count M or a range LO-HI (e.g. 2 or 1-4)") from None
+    if low > high:
+        raise argparse.ArgumentTypeError(f"{text!r}: the range's low end {low} exceeds its high end {high}")
+    return low, high
 
 
 def config_from_args(args: argparse.Namespace):
@@ -100,13 +118,17 @@ def config_from_args(args: argparse.Namespace):
         "seed": args.seed,
         "n_maps": args.n_maps,
         "n_train": args.n_train,
-        "n_sources": args.sources,
+        "n_sources": None if args.sources is None else args.sources[0],
         "scheme": args.scheme,
         "wind_direction": args.wind_direction,
     }
     if args.n_maps is not None and args.n_train is None:
         data.pop("n_train", None)  # a new map count gets the paper's 50/50 split unless told
     data.update({k: v for k, v in flags.items() if v is not None})
+    if args.sources is not None:  # a count on the command line replaces a preset's range
+        data.pop("max_sources", None)
+        if args.sources[1] > args.sources[0]:
+            data["max_sources"] = args.sources[1]
     grid = dict(data.get("grid", {}))
     if args.grid is not None:
         grid.update(zip(("nx", "ny", "nz"), args.grid))
@@ -140,9 +162,14 @@ def run_generate(args: argparse.Namespace) -> int:
     print(
         f"wrote {dataset.n_maps} maps ({len(dataset.split_ids('train'))} train / "
         f"{len(dataset.split_ids('test'))} test, {config.grid.nx}x{config.grid.ny}x{config.grid.nz} grid, "
-        f"{config.n_sources} sources each, seed {config.seed}) -> {path}"
+        f"{count_text(config)} sources each, seed {config.seed}) -> {path}"
     )
     return 0
+
+
+def count_text(config) -> str:
+    """ "2", or "1-4" when each map draws its count."""
+    return f"{config.n_sources}-{config.max_sources}" if config.varying else str(config.n_sources)
 
 
 def read_maps(path: str):

@@ -172,7 +172,7 @@ def info_table(dataset: MapDataset, scenario: bool = False) -> str:
     header = (
         f"scenario: 1 map {where}, {dataset.n_sources} sources; {wind}"
         if scenario
-        else f"{dataset.n_maps} maps {where}, {dataset.n_sources} sources each; {wind}, "
+        else f"{dataset.n_maps} maps {where}, {_count(c)} sources each; {wind}, "
         f"seed {c.seed}; train maps {c.n_train}, test maps {dataset.n_maps - c.n_train}"
     )
     lines = [
@@ -191,3 +191,8 @@ def info_table(dataset: MapDataset, scenario: bool = False) -> str:
                 f"{s.wind_speed:>6g} {s.stability:<5} {peak_txt}".rstrip()
             )
     return "\n".join(lines)
+
+
+def _count(config) -> str:
+    """A dataset's sources per map: "2", or "1-4" when each map draws its count."""
+    return f"{config.n_sources}-{config.max_sources}" if config.varying else str(config.n_sources)

@@ -8,7 +8,12 @@ File format (version 1): one ``.npz`` holding
 - ``emission_rates``, ``wind_speeds`` float64 (n_maps, M); ``stabilities`` <U1 (n_maps, M);
 - ``metadata``    a JSON string: format name and version, generator settings, split, checksum;
 - ``blocked``     optional bool (n_maps, nx, ny, nz): no-fly cells (obstacles) a drone cannot
-  enter (docs/faults.md); absent in files without obstacles, and then not in the checksum.
+  enter (docs/faults.md); absent in files without obstacles, and then not in the checksum;
+- ``n_sources_per_map`` optional int64 (n_maps,): each map's own source count when the counts
+  vary (``GeneratorConfig.max_sources``, docs/hidden-count.md); the source arrays then have
+  M = the largest count, and a map's slots past its count (padding) repeat its first source's
+  cell and parameters, so every per-slot table stays valid; its field holds the real sources
+  only. Absent, and not in the checksum, when every map has M sources.
 
 The checksum (SHA-256 over the arrays) is verified on load, so a damaged file is refused rather
 than silently read. Writes go to a temporary file that is renamed into place.
@@ -43,6 +48,8 @@ FORMAT_NAME = "plumetrace-maps"
 FORMAT_VERSION = 1
 SPLITS = ("train", "test", "all")
 _ARRAYS = ("fields", "cells", "emission_rates", "wind_speeds", "stabilities")
+_OPTIONAL = ("blocked", "n_sources_per_map")
+"""Arrays a file holds only when they say something (no-fly cells; varying source counts)."""
 
 
 @dataclass(frozen=True)
@@ -63,6 +70,8 @@ class MapDataset:
     """Stability class of each source, (n_maps, M) str."""
     blocked: np.ndarray | None = None
     """No-fly cells (obstacles), (n_maps, nx, ny, nz) bool, or None when a map has none."""
+    n_sources_per_map: np.ndarray | None = None
+    """Each map's own source count, (n_maps,) int64, or None when every map has ``n_sources``."""
 
     @property
     def grid(self) -> GridConfig:
@@ -74,7 +83,21 @@ class MapDataset:
 
     @property
     def n_sources(self) -> int:
+        """Source slots M per map: the largest count when the counts vary."""
         return self.cells.shape[1]
+
+    @property
+    def source_counts(self) -> np.ndarray:
+        """(n_maps,) int64: each map's own source count (M everywhere unless the counts vary)."""
+        if self.n_sources_per_map is None:
+            return np.full(self.n_maps, self.n_sources, dtype=np.int64)
+        return np.asarray(self.n_sources_per_map, dtype=np.int64)
+
+    @property
+    def padding(self) -> np.ndarray:
+        """(n_maps, M) bool: the source slots past each map's own count (all False unless the
+        counts vary)."""
+        return np.arange(self.n_sources)[None, :] >= self.source_counts[:, None]
 
     def split_ids(self, split: str) -> np.ndarray:
         """Map ids of a split: "train" (the first n_train), "test" (the rest) or "all"."""
@@ -107,7 +130,7 @@ class MapDataset:
                 stability=str(s),
             )
             for c, q, u, s in zip(self.cells[m], self.emission_rates[m], self.wind_speeds[m], self.stabilities[m])
-        ]
+        ][: int(self.source_counts[m])]
 
     def subset(self, map_ids) -> MapDataset:
         """A dataset of the given maps only (all counted as test maps)."""
@@ -123,11 +146,13 @@ class MapDataset:
             self.wind_speeds[ids],
             self.stabilities[ids],
             None if self.blocked is None else self.blocked[ids],
+            None if self.n_sources_per_map is None else self.n_sources_per_map[ids],
         )
 
     def checksum(self) -> str:
         h = hashlib.sha256()
-        for name in _ARRAYS + (("blocked",) if self.blocked is not None else ()):
+        optional = tuple(name for name in _OPTIONAL if getattr(self, name) is not None)
+        for name in _ARRAYS + optional:
             arr = np.ascontiguousarray(getattr(self, name))
             h.update(name.encode())
             h.update(str(arr.shape).encode())
@@ -144,11 +169,15 @@ def generate(config: GeneratorConfig | None = None, progress=None) -> MapDataset
     config = config or GeneratorConfig()
     config.check_drawable()
     rng = np.random.default_rng(np.random.SeedSequence([config.seed, 0x6D617073]))  # "maps"
-    fields, cells, qs, us, stabs = [], [], [], [], []
+    fields, cells, qs, us, stabs, counts = [], [], [], [], [], []
+    width = config.most_sources
     for _ in range(config.n_maps):
         map_cells, sources = draw_sources(config, rng)
         fields.append(field_of(sources, config.grid, config.scheme, config.wind_direction))
-        cells.append(map_cells)
+        counts.append(len(sources))
+        pad = [0] * (width - len(sources))  # padding slots repeat the first source
+        cells.append(np.concatenate([map_cells, map_cells[pad]]) if pad else map_cells)
+        sources = sources + [sources[0]] * len(pad)
         qs.append([s.emission_rate for s in sources])
         us.append([s.wind_speed for s in sources])
         stabs.append([s.stability for s in sources])
@@ -161,6 +190,7 @@ def generate(config: GeneratorConfig | None = None, progress=None) -> MapDataset
         np.asarray(qs, dtype=np.float64),
         np.asarray(us, dtype=np.float64),
         np.asarray(stabs, dtype="<U1"),
+        n_sources_per_map=np.asarray(counts, dtype=np.int64) if config.varying else None,
     )
 
 
@@ -275,7 +305,7 @@ def save(dataset: MapDataset, path: str | Path) -> Path:
 
     def write(tmp):
         with open(tmp, "wb") as f:
-            extra = {} if dataset.blocked is None else {"blocked": dataset.blocked}
+            extra = {name: getattr(dataset, name) for name in _OPTIONAL if getattr(dataset, name) is not None}
             np.savez_compressed(
                 f,
                 metadata=np.array(json.dumps(metadata)),
@@ -295,8 +325,9 @@ def load(path: str | Path) -> MapDataset:
         with np.load(path, allow_pickle=False) as data:
             metadata = json.loads(str(data["metadata"]))
             arrays = {name: data[name] for name in _ARRAYS}
-            if "blocked" in data.files:
-                arrays["blocked"] = data["blocked"]
+            for name in _OPTIONAL:
+                if name in data.files:
+                    arrays[name] = data[name]
     except PermissionError as exc:
         raise PlumetraceError(f"dataset file {str(path)!r} cannot be read: {exc.strerror}") from None
     except Exception as exc:  # any failure to parse the bytes means: not a readable dataset
@@ -327,12 +358,13 @@ def load(path: str | Path) -> MapDataset:
 def shape_problem(dataset: MapDataset) -> str | None:
     """What is wrong with the arrays' shapes, dtypes or cell indices, or None if nothing."""
     c, grid = dataset.config, dataset.config.grid
+    width = c.most_sources
     expected = {
         "fields": ((c.n_maps, *grid.shape), "f"),
-        "cells": ((c.n_maps, c.n_sources, 3), "i"),
-        "emission_rates": ((c.n_maps, c.n_sources), "f"),
-        "wind_speeds": ((c.n_maps, c.n_sources), "f"),
-        "stabilities": ((c.n_maps, c.n_sources), "U"),
+        "cells": ((c.n_maps, width, 3), "i"),
+        "emission_rates": ((c.n_maps, width), "f"),
+        "wind_speeds": ((c.n_maps, width), "f"),
+        "stabilities": ((c.n_maps, width), "U"),
     }
     for name, (shape, kind) in expected.items():
         arr = getattr(dataset, name)
@@ -340,7 +372,7 @@ def shape_problem(dataset: MapDataset) -> str | None:
             return f"{name} has shape {arr.shape} dtype {arr.dtype}, expected {shape} of kind {kind!r}"
     if dataset.cells.size and ((dataset.cells < 0).any() or (dataset.cells >= np.array(grid.shape)).any()):
         return "a source cell lies outside the grid"
-    problem = value_problem(dataset)
+    problem = value_problem(dataset) or count_problem(dataset)
     if problem is not None:
         return problem
     if dataset.blocked is not None:
@@ -353,6 +385,28 @@ def shape_problem(dataset: MapDataset) -> str | None:
         index = dataset.cells @ np.array([grid.shape[1] * grid.shape[2], grid.shape[2], 1])
         if np.take_along_axis(flat, index, axis=1).any():
             return "a source cell is blocked"
+    return None
+
+
+def count_problem(dataset: MapDataset) -> str | None:
+    """What is wrong with the per-map source counts, or None: present exactly when the
+    generator's counts vary, each within its range, and every padding slot a copy of the map's
+    first source (its cell and parameters)."""
+    c, counts = dataset.config, dataset.n_sources_per_map
+    if counts is None:
+        return "the generator draws a source count per map, but n_sources_per_map is missing" if c.varying else None
+    if not c.varying:
+        return "n_sources_per_map is present, but the generator gives every map the same count"
+    if counts.shape != (c.n_maps,) or counts.dtype.kind != "i":
+        return f"n_sources_per_map has shape {counts.shape} dtype {counts.dtype}, expected ({c.n_maps},) integers"
+    if (counts < c.n_sources).any() or (counts > c.max_sources).any():
+        return f"n_sources_per_map holds a count outside {c.n_sources}..{c.max_sources}"
+    pad = dataset.padding
+    for name in ("cells", "emission_rates", "wind_speeds", "stabilities"):
+        arr = getattr(dataset, name)
+        first = np.broadcast_to(arr[:, :1], arr.shape)
+        if (arr != first)[pad].any():
+            return f"{name} of a padding slot (past a map's count) differs from the map's first source"
     return None
 
 

@@ -102,7 +102,7 @@ class GeneratorConfig:
     grid: GridConfig = field(default_factory=GridConfig)
     """The search volume."""
     n_sources: int = 2
-    """Sources M per map."""
+    """Sources M per map (with ``max_sources``: the fewest a map may have)."""
     n_maps: int = 40
     """Maps in the dataset."""
     n_train: int = 20
@@ -119,6 +119,9 @@ class GeneratorConfig:
     """Heading the wind blows towards, degrees from +x (the paper: 0)."""
     seed: int = 0
     """Root seed; the same seed gives the same maps bit for bit."""
+    max_sources: int | None = None
+    """The most sources a map may have: each map draws its M uniformly from n_sources..max_sources
+    (docs/hidden-count.md); None (or n_sources): every map has n_sources."""
 
     def __post_init__(self) -> None:
         check_scheme(self.scheme)
@@ -143,6 +146,16 @@ class GeneratorConfig:
             f"n_sources {self.n_sources} exceeds the {self.grid.n_cells} cells of the "
             f"{self.grid.nx}x{self.grid.ny}x{self.grid.nz} grid (each source needs its own cell)",
         )
+        check(
+            self.max_sources is None
+            or (_is_int(self.max_sources) and self.n_sources <= self.max_sources <= MAX_SOURCES),
+            f"max_sources {self.max_sources!r} must be None or an integer n_sources..{MAX_SOURCES} "
+            f"(n_sources={self.n_sources})",
+        )
+        check(
+            self.most_sources <= self.grid.n_cells,
+            f"max_sources {self.max_sources} exceeds the {self.grid.n_cells} cells of the grid",
+        )
         check(_is_int(self.n_maps) and self.n_maps >= 1, f"n_maps {self.n_maps!r} must be an integer >= 1")
         check(
             _is_int(self.n_train) and 0 <= self.n_train <= self.n_maps,
@@ -155,6 +168,16 @@ class GeneratorConfig:
         check(_is_int(self.seed) and self.seed >= 0, f"seed {self.seed!r} must be a non-negative integer")
 
     @property
+    def varying(self) -> bool:
+        """Whether each map draws its own source count (max_sources above n_sources)."""
+        return self.max_sources is not None and self.max_sources > self.n_sources
+
+    @property
+    def most_sources(self) -> int:
+        """The most sources a map of this config has (the datasets' source axis)."""
+        return self.max_sources if self.varying else self.n_sources
+
+    @property
     def n_combinations(self) -> int:
         return len(self.wind_speeds) * len(self.emission_rates) * len(self.stabilities)
 
@@ -165,8 +188,8 @@ class GeneratorConfig:
         the same weather.)
         """
         check(
-            self.n_sources <= self.n_combinations,
-            f"n_sources {self.n_sources} exceeds the {self.n_combinations} parameter combinations "
+            self.most_sources <= self.n_combinations,
+            f"n_sources {self.most_sources} exceeds the {self.n_combinations} parameter combinations "
             f"(wind speeds x emission rates x stabilities) it draws from without replacement",
         )
         from plumetrace.errors import check_memory
@@ -178,7 +201,12 @@ class GeneratorConfig:
         )
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        """The settings as a plain mapping; ``max_sources`` only when set (so a fixed-count
+        config, and its cache key and file metadata, is what it was before the field existed)."""
+        out = asdict(self)
+        if self.max_sources is None:
+            del out["max_sources"]
+        return out
 
     @classmethod
     def from_dict(cls, data: dict) -> GeneratorConfig:
@@ -220,12 +248,14 @@ def field_of(sources: list[Source], grid: GridConfig, scheme: str, wind_directio
 
 
 def draw_sources(config: GeneratorConfig, rng: np.random.Generator) -> tuple[np.ndarray, list[Source]]:
-    """One map's sources: their cells (M, 3) and Source records."""
+    """One map's sources: their cells (M, 3) and Source records. With a varying count
+    (``config.varying``) M is drawn first, uniformly from n_sources..max_sources."""
     config.check_drawable()
     grid = config.grid
     combos = parameter_grid(config)
-    picks = rng.choice(len(combos), size=config.n_sources, replace=False)
-    flat = rng.choice(grid.n_cells, size=config.n_sources, replace=False)
+    count = int(rng.integers(config.n_sources, config.max_sources + 1)) if config.varying else config.n_sources
+    picks = rng.choice(len(combos), size=count, replace=False)
+    flat = rng.choice(grid.n_cells, size=count, replace=False)
     cells = np.stack(np.unravel_index(flat, grid.shape), axis=-1).astype(np.int64)
     sources = []
     for (i, j, k), pick in zip(cells, picks):
