@@ -26,14 +26,34 @@ def register(sub) -> None:
         help="UAV faults every episode runs under: none (default), failures, blackouts, battery, "
         "harsh, or a TOML file of fault options (docs/faults.md)",
     )
+    make.add_argument(
+        "--plume",
+        default="steady",
+        choices=("steady", "puff"),
+        help="the plume the episodes run on: the maps' steady plume (default) or moving puffs (docs/physics.md)",
+    )
+    make.add_argument(
+        "--meander",
+        type=float,
+        default=None,
+        metavar="DEG",
+        help="with --plume puff: std of the wind heading's wander, degrees (default: 10)",
+    )
     make.add_argument("--out", required=True, metavar="FILE", help="suite FILE to write (.json)")
     make.set_defaults(run=run_make)
 
 
 def run_make(args) -> int:
+    from plumetrace.errors import check
     from plumetrace.evaluation.suite import make_suite, save_suite
 
+    check(args.plume == "puff" or args.meander is None, "--meander needs --plume puff")
     dataset, label = dataset_from(args.dataset)
+    puffs = None
+    if args.plume == "puff":
+        from plumetrace.envs.moving import DEFAULT_MEANDER, moving_plume
+
+        puffs = moving_plume(dataset, meander=DEFAULT_MEANDER if args.meander is None else args.meander)
     suite = make_suite(
         dataset,
         n_episodes=args.episodes,
@@ -44,10 +64,16 @@ def run_make(args) -> int:
         sensor=args.sensor,
         dataset_label=label,
         faults=args.faults,
+        puffs=puffs,
     )
     path = save_suite(suite, args.out)
     print(
         f"suite {suite.fingerprint()}: {suite.n_episodes} episodes on {len(set(suite.map_ids.tolist()))} "
-        f"{args.split} maps, N={suite.n_agents}, cap {suite.max_steps}, faults {suite.fault_profile} -> {path}"
+        f"{args.split} maps, N={suite.n_agents}, cap {suite.max_steps}, faults {suite.fault_profile}, "
+        f"plume {_plume_label(suite)} -> {path}"
     )
     return 0
+
+
+def _plume_label(suite) -> str:
+    return "steady" if suite.puffs is None else f"puff (meander {suite.puffs.meander:g} deg)"

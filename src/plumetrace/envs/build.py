@@ -11,8 +11,10 @@ import numpy as np
 
 from plumetrace.envs.core import EnvConfig, PlumeCore
 from plumetrace.envs.faults import FaultConfig, resolve_profile
+from plumetrace.envs.moving import moving_plume
 from plumetrace.envs.sensors import SENSOR_MODELS, SensorConfig
 from plumetrace.errors import check
+from plumetrace.physics.puffs import PuffConfig
 from plumetrace.scenarios.dataset import SPLITS, MapDataset, default_dataset, load
 
 
@@ -41,6 +43,23 @@ class EnvSettings:
     faults: str | Path | FaultConfig | None = None
     """UAV faults: a FaultConfig, a profile name ("none", "failures", "blackouts", "battery",
     "harsh") or a TOML file of FaultConfig fields; None = no faults (docs/faults.md)."""
+    plume: str | PuffConfig | None = None
+    """"steady" (None: the maps' own fields), "puff" (the moving plume of envs/moving.moving_plume)
+    or a PuffConfig (docs/physics.md)."""
+
+
+PLUMES = ("steady", "puff")
+
+
+def resolve_plume(plume, dataset: MapDataset) -> PuffConfig | None:
+    """The core's PuffConfig (None: steady) from a shell's ``plume`` argument."""
+    if plume is None or isinstance(plume, PuffConfig):
+        return plume
+    check(
+        isinstance(plume, str) and plume in PLUMES,
+        f"plume {plume!r} is not one of {', '.join(PLUMES)} or a PuffConfig",
+    )
+    return moving_plume(dataset) if plume == "puff" else None
 
 
 def resolve_sensor(sensor) -> SensorConfig:
@@ -93,6 +112,7 @@ def build_core(settings: EnvSettings, track_visits: bool = False) -> PlumeCore:
         and settings.n_agents >= 1,
         f"n_agents {settings.n_agents!r} must be an integer >= 1",
     )
+    dataset = resolve_dataset(settings.dataset, settings.scenario)
     config = EnvConfig(
         n_agents=int(settings.n_agents),
         max_steps=settings.max_steps,
@@ -100,8 +120,8 @@ def build_core(settings: EnvSettings, track_visits: bool = False) -> PlumeCore:
         sensor=resolve_sensor(settings.sensor),
         observe_found_count=bool(settings.observe_found_count),
         faults=FaultConfig() if settings.faults is None else resolve_profile(settings.faults)[1],
+        puffs=resolve_plume(settings.plume, dataset),
     )
-    dataset = resolve_dataset(settings.dataset, settings.scenario)
     return PlumeCore(
         dataset, config, resolve_map_ids(dataset, settings.split, settings.map_ids), track_visits=track_visits
     )

@@ -19,7 +19,9 @@ episode terminates when all sources are found and is truncated at ``max_steps``.
 
 Faults (``EnvConfig.faults``, envs/faults.py, docs/faults.md) and no-fly cells (the maps'
 ``blocked`` cells) are off by default; the core branches once per step on ``self.faulty``, so
-the fault-free step is the plain one above.
+the fault-free step is the plain one above. The plume is the maps' steady field unless
+``EnvConfig.puffs`` sets a moving one (envs/moving.py): the puffs then advance one step per
+joint step, before the readings.
 """
 
 from __future__ import annotations
@@ -28,10 +30,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from plumetrace.envs import moving
 from plumetrace.envs.faults import FAILED_READING, FaultConfig, collision_pairs, draw_failure_steps, undo_shared_moves
 from plumetrace.envs.reset_inputs import given_fail_steps, given_map_index, given_noise_k, given_starts
 from plumetrace.envs.sensors import SensorConfig
 from plumetrace.errors import check
+from plumetrace.physics.puffs import PuffConfig, PuffState, puff_step
 from plumetrace.scenarios.dataset import MapDataset
 
 ACTION_NAMES = ("Forward", "Backward", "Left", "Right", "Up", "Down")
@@ -59,6 +63,8 @@ class EnvConfig:
     """Append the number of sources found so far to the observation (beyond the paper)."""
     faults: FaultConfig = field(default_factory=FaultConfig)
     """UAV faults (drone failure, dropouts, battery, collisions); all off by default."""
+    puffs: PuffConfig | None = None
+    """The moving plume (puffs on a meandering wind, envs/moving.py); None is the maps' steady plume."""
 
     def __post_init__(self) -> None:
         check(
@@ -75,6 +81,10 @@ class EnvConfig:
         )
         check(isinstance(self.sensor, SensorConfig), f"sensor {self.sensor!r} must be a SensorConfig")
         check(isinstance(self.faults, FaultConfig), f"faults {self.faults!r} must be a FaultConfig")
+        check(
+            self.puffs is None or isinstance(self.puffs, PuffConfig),
+            f"puffs {self.puffs!r} must be a PuffConfig or None",
+        )
 
     @property
     def obs_size(self) -> int:
@@ -102,6 +112,7 @@ class CoreState:
     collisions: np.ndarray | None = None  # (E,) int64 colliding pairs summed over steps
     heard: np.ndarray | None = None  # (E, N, 4) last (reading, x, y, z) of each drone that arrived
     age: np.ndarray | None = None  # (E, N) int64 steps since that message
+    puffs: PuffState | None = None  # the moving plume's puffs and wind, with EnvConfig.puffs
 
     @property
     def n_envs(self) -> int:
@@ -147,6 +158,15 @@ class PlumeCore:
             self.faults.failures <= self.config.n_agents,
             f"faults failures={self.faults.failures} exceed the swarm's {self.config.n_agents} drones",
         )
+        self.moving = self.config.puffs is not None
+        check(
+            not self.moving or self.config.puffs.scheme == dataset.config.scheme,
+            f"puffs scheme {getattr(self.config.puffs, 'scheme', None)!r} must be the maps' sigma scheme "
+            f"{dataset.config.scheme!r}",
+        )
+        """Whether the plume is the moving one (puffs) rather than the maps' steady fields."""
+        self.map_sources = [dataset.sources(int(m)) for m in self.map_ids] if self.moving else None
+        """With puffs: each core map's Source records."""
         self._build_tables()
 
     def _build_tables(self) -> None:
@@ -196,10 +216,12 @@ class PlumeCore:
         noise_k=None,
         fail_steps=None,
         sense=None,
+        puff_rngs=None,
     ) -> CoreState:
-        """A fresh batch; map_index, starts (E, N, 3), noise_k (E,) and, with faults, fail_steps
-        (E, N) are drawn when not given. ``sense(state)`` -> (E, N) readings replaces the core's
-        sensor draws (the evaluation runner keys its noise per episode)."""
+        """A fresh batch; map_index, starts (E, N, 3), noise_k (E,), with faults fail_steps (E, N),
+        and with puffs each episode's puff Generator (``puff_rngs``, a list of E Generators or
+        SeedSequences) are drawn when not given. ``sense(state)`` -> (E, N) readings replaces the
+        core's sensor draws (the evaluation runner keys its noise per episode)."""
         check(isinstance(n_envs, (int, np.integer)) and n_envs >= 1, f"n_envs {n_envs!r} must be an integer >= 1")
         n_agents = self.config.n_agents
         state = CoreState(
@@ -218,7 +240,9 @@ class PlumeCore:
             state.collisions = np.zeros(n_envs, dtype=np.int64)
             state.heard = np.zeros((n_envs, n_agents, OBS_PER_AGENT))
             state.age = np.zeros((n_envs, n_agents), dtype=np.int64)
-        self.reset_where(state, np.ones(n_envs, dtype=bool), rng, map_index, starts, noise_k, fail_steps, sense)
+        self.reset_where(
+            state, np.ones(n_envs, dtype=bool), rng, map_index, starts, noise_k, fail_steps, sense, puff_rngs
+        )
         return state
 
     def reset_where(
@@ -231,11 +255,13 @@ class PlumeCore:
         noise_k=None,
         fail_steps=None,
         sense=None,
+        puff_rngs=None,
     ) -> None:
         """Start new episodes in the rows where mask is True (for autoreset).
 
-        Draw order (for reproducibility): map indices, start cells, noise levels, the first
-        readings, then (with faults) the failure steps; only the ones not given are drawn."""
+        Draw order (for reproducibility): map indices, start cells, noise levels, (with puffs)
+        the puff seeds, the first readings, then (with faults) the failure steps; only the ones
+        not given are drawn."""
         rows = np.flatnonzero(mask)
         n = len(rows)
         if n == 0:
@@ -258,10 +284,15 @@ class PlumeCore:
         if state.visited is not None:
             state.visited[rows] = False
             state.visited[rows[:, None], flat] = True
-        if sense is None:
-            state.readings[rows] = self._read(state.map_index[rows], flat, state.noise_k[rows], rng)
-        else:
+        if self.moving:
+            puffs = moving.reset_puffs(self, state, rows, map_index, rng, puff_rngs)
+        if sense is not None:
             state.readings = sense(state)
+        elif self.moving:
+            conc = moving.puff_readings(self, puffs, state.positions[rows], map_index)
+            state.readings[rows] = self.sense(conc, map_index, state.noise_k[rows], rng)
+        else:
+            state.readings[rows] = self._read(state.map_index[rows], flat, state.noise_k[rows], rng)
         if self.faulty:
             self._reset_faults(state, rows, rng, fail_steps)
 
@@ -300,7 +331,21 @@ class PlumeCore:
 
     def read(self, state: CoreState, rows: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """Fresh readings (len(rows), N) of this core's sensor at the positions of ``rows`` (indices)."""
+        if self.moving:
+            conc = self.concentration(state)[rows]
+            return self.sense(conc, state.map_index[rows], state.noise_k[rows], rng)
         return self._read(state.map_index[rows], self.flat(state.positions[rows]), state.noise_k[rows], rng)
+
+    def concentration(self, state: CoreState) -> np.ndarray:
+        """The true concentration (E, N) at every drone now: the steady field, or the puffs' sum."""
+        if self.moving:
+            return moving.puff_readings(self, state.puffs, state.positions, state.map_index)
+        return self._fields_flat.take(self.flat(state.positions) + (state.map_index * self.n_cells)[:, None])
+
+    def wind_heading(self, state: CoreState) -> np.ndarray:
+        """(E,) the heading an anemometer reads now, degrees from +x in [0, 360) (the mean wind's
+        when the plume is steady; with puffs it wanders)."""
+        return moving.wind_heading(self, state)
 
     def _read(self, map_index, flat, noise_k, rng) -> np.ndarray:
         cells = flat + (map_index * self.n_cells)[:, None]
@@ -368,10 +413,14 @@ class PlumeCore:
         truncated &= ~terminated
         if state.visited is not None:
             state.visited.reshape(-1)[flat + (np.arange(len(flat)) * self.n_cells)[:, None]] = True
-        if sense is None:
-            state.readings = self.sense(self._fields_flat.take(cells), state.map_index, state.noise_k, rng)
-        else:
+        if self.moving:
+            puff_step(state.puffs, self.config.puffs)
+        if sense is not None:
             state.readings = sense(state)
+        elif self.moving:
+            state.readings = self.sense(self.concentration(state), state.map_index, state.noise_k, rng)
+        else:
+            state.readings = self.sense(self._fields_flat.take(cells), state.map_index, state.noise_k, rng)
         return terminated, truncated
 
     def _step_faults(self, state: CoreState, actions, rng, dropped, sense):

@@ -139,8 +139,9 @@ class PlumeTraceEnv(gym.Env):
     ``scenario`` (TOML/JSON file of your own sources), ``split``, ``map_ids``, ``sensor``
     ("paper", "ideal", "realistic" or a SensorConfig), ``max_steps``, ``reward_rule``,
     ``observe_found_count``, ``action_mask_in_info``, ``action_mode`` ("multi" or "joint"),
-    ``faults`` (a FaultConfig, a profile name or a TOML file: docs/faults.md),
-    ``render_mode`` ("rgb_array": a top and a side view drawn with NumPy;
+    ``faults`` (a FaultConfig, a profile name or a TOML file: docs/faults.md), ``plume``
+    ("steady", the default; "puff", the moving plume of puffs on a meandering wind; or a
+    PuffConfig: docs/physics.md), ``render_mode`` ("rgb_array": a top and a side view drawn with NumPy;
     "ansi": a text grid; "human": the text grid printed to stdout at every reset and step, as
     Gymnasium's human mode does). ``render(mode)`` takes an optional mode (RLlib's PettingZoo
     wrappers pass one): None or the env's own mode renders as usual.
@@ -154,7 +155,8 @@ class PlumeTraceEnv(gym.Env):
     ``found`` (sources found so far), ``steps`` (joint steps taken), ``map_id`` (dataset id),
     ``is_success`` (every source found: True at a terminating step, which SB3 reads at an
     episode's end), ``action_mask`` when asked for, and with faults ``alive`` ((N,) bool), ``moves`` ((N,)
-    moves made) and ``collisions`` (colliding pairs so far).
+    moves made) and ``collisions`` (colliding pairs so far); with the moving plume
+    ``wind_heading`` (the anemometer: the wandering wind's heading now, degrees from +x).
     """
 
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": 4}
@@ -174,6 +176,7 @@ class PlumeTraceEnv(gym.Env):
         scenario=None,
         action_mode: str = "multi",
         faults=None,
+        plume=None,
     ):
         check(action_mode in ACTION_MODES, f"action_mode {action_mode!r} is not one of {', '.join(ACTION_MODES)}")
         self.core = shell_core(
@@ -189,6 +192,7 @@ class PlumeTraceEnv(gym.Env):
             observe_found_count=observe_found_count,
             scenario=scenario,
             faults=faults,
+            plume=plume,
         )
         self.action_mask_in_info = bool(action_mask_in_info)
         self.render_mode = render_mode
@@ -266,6 +270,8 @@ class PlumeTraceEnv(gym.Env):
         if self.core.faulty:
             state = episode.state
             info.update(alive=state.alive[0].copy(), moves=state.moves[0].copy(), collisions=int(state.collisions[0]))
+        if self.core.moving:  # the anemometer: the wandering wind's heading, degrees from +x
+            info["wind_heading"] = float(self.core.wind_heading(episode.state)[0])
         return info
 
     def action_masks(self) -> np.ndarray:

@@ -69,6 +69,7 @@ class PlumeTraceParallelEnv(ParallelEnv):
         scenario=None,
         max_cycles: int | None = None,
         faults=None,
+        plume=None,
     ):
         check(
             max_steps is None or max_cycles is None or max_steps == max_cycles,
@@ -88,6 +89,7 @@ class PlumeTraceParallelEnv(ParallelEnv):
             observe_found_count=observe_found_count,
             scenario=scenario,
             faults=faults,
+            plume=plume,
         )
         self.action_mask_in_info = bool(action_mask_in_info)
         self.render_mode = render_mode
@@ -195,6 +197,8 @@ class PlumeTraceParallelEnv(ParallelEnv):
         }
         if self.core.faulty:
             info["collisions"] = int(s.collisions[0])
+        if self.core.moving:  # the anemometer: the wandering wind's heading, degrees from +x
+            info["wind_heading"] = float(self.core.wind_heading(s)[0])
         # np.int8, 1 = legal: the mask convention of Gymnasium's Discrete.sample and PettingZoo's tests
         mask = self.core.action_mask(self.core_state)[0].astype(np.int8) if self.action_mask_in_info else None
         per_agent = {}

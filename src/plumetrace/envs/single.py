@@ -4,7 +4,7 @@ At one episode the batched NumPy step is mostly call overhead, so the core offer
 for the single-episode shells. It applies the rules of :class:`PlumeCore.step` (moves over the
 core's step table, the shared found set, both reward rules, termination and truncation, the
 sensor's draws in the same order) to Python lists, and builds the CoreState only when it is read.
-With faults or no-fly cells it steps through ``PlumeCore.step`` itself. The parity tests
+With faults, no-fly cells or the moving plume (puffs) it steps through ``PlumeCore.step`` itself. The parity tests
 (tests/envs/test_env_parity.py) check that both paths agree exactly, readings included.
 
     episode = SingleEpisode(core)
@@ -36,8 +36,8 @@ class SingleEpisode:
         self._n_sources = core.n_sources
         self._sensor = core.config.sensor
         self._plain_sensor = self._sensor.reads_plain(core.n_agents)
-        self.through_core = core.faulty
-        """Whether steps go through ``PlumeCore.step`` (faults or no-fly cells)."""
+        self.through_core = core.faulty or core.moving
+        """Whether steps go through ``PlumeCore.step`` (faults, no-fly cells or puffs)."""
         self.map_index = 0
         """The episode's map, as an index into the core's maps."""
         self.flat: list[int] = []

@@ -65,6 +65,7 @@ class PlumeTraceVectorEnv(VectorEnv):
         max_episode_steps: int | None = None,
         action_mode: str = "multi",
         faults=None,
+        plume=None,
     ):
         check(
             isinstance(num_envs, (int, np.integer)) and num_envs >= 1, f"num_envs {num_envs!r} must be an integer >= 1"
@@ -87,6 +88,7 @@ class PlumeTraceVectorEnv(VectorEnv):
             observe_found_count=observe_found_count,
             scenario=scenario,
             faults=faults,
+            plume=plume,
         )
         self.core = build_core(settings)
         check_num_envs(self.core, int(num_envs))
@@ -197,6 +199,8 @@ class PlumeTraceVectorEnv(VectorEnv):
             info["action_mask"] = self.core.action_mask(s).astype(np.int8)  # 1 = legal
         if self.core.faulty:
             info.update(alive=s.alive.copy(), moves=s.moves.copy(), collisions=s.collisions.copy())
+        if self.core.moving:  # the anemometer: the wandering wind's heading, degrees from +x
+            info["wind_heading"] = self.core.wind_heading(s)
         ones = np.ones(self.num_envs, dtype=bool)
         return {**info, **{f"_{key}": ones for key in info}}
 

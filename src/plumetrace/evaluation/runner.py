@@ -36,10 +36,12 @@ import numpy as np
 
 from plumetrace.envs.core import CoreState, EnvConfig, PlumeCore
 from plumetrace.envs.faults import collision_pairs
+from plumetrace.envs.moving import episode_puff_rngs
 from plumetrace.envs.sensors import SensorConfig
 from plumetrace.errors import check
 from plumetrace.evaluation.noise import EpisodeNoise, EpisodeRandom, episode_dropouts, episode_readings, noise_levels
 from plumetrace.evaluation.suite import Suite
+from plumetrace.physics.puffs import PuffState, puff_select
 from plumetrace.policies.base import Policy, TaskInfo
 from plumetrace.policies.oracle import oracle_steps
 from plumetrace.progress import progress_bar
@@ -114,7 +116,11 @@ def suite_core(suite: Suite, dataset: MapDataset) -> PlumeCore:
     """The core the suite runs on (every map of the dataset; map index = dataset map id)."""
     suite.check_dataset(dataset)
     config = EnvConfig(
-        n_agents=suite.n_agents, max_steps=suite.max_steps, sensor=SensorConfig.named(suite.sensor), faults=suite.faults
+        n_agents=suite.n_agents,
+        max_steps=suite.max_steps,
+        sensor=SensorConfig.named(suite.sensor),
+        faults=suite.faults,
+        puffs=suite.puffs,
     )
     return PlumeCore(dataset, config)
 
@@ -303,6 +309,7 @@ class _Batch:
             noise_k=noise_levels(self.seeds, sensor.noise_low, sensor.noise_high),
             fail_steps=None if suite.fail_steps is None else suite.fail_steps[rows],
             sense=lambda s: _readings(core, s, self.field_max, self.noise.at(0)),
+            puff_rngs=episode_puff_rngs(self.seeds) if core.moving else None,
         )
         self.memory = policy.initial_state(E)
         self.live = np.arange(E)  # batch row of each row of the (possibly compacted) state
@@ -394,12 +401,14 @@ def _select_state(state: CoreState, keep: np.ndarray) -> CoreState:
     values = {}
     for f in fields(state):
         v = getattr(state, f.name)
+        if isinstance(v, PuffState):
+            v = puff_select(v, keep)
         values[f.name] = v[keep] if isinstance(v, np.ndarray) and v.ndim >= 1 and v.shape[0] == n else v
     return type(state)(**values)
 
 
 def _readings(core: PlumeCore, state, field_max: np.ndarray, noise: EpisodeNoise) -> np.ndarray:
-    conc = core.fields[state.map_index[:, None], core.flat(state.positions)]
+    conc = core.concentration(state)
     return episode_readings(core.config.sensor, conc, state.noise_k, field_max, noise)
 
 

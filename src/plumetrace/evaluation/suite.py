@@ -16,7 +16,10 @@ File format (version 1): one JSON document
      "checksum": sha256 of the rest}
 
 ``faults`` is present only when some fault is on, so a suite of profile "none" is the same file
-(and fingerprint) as before faults existed, and older files load as profile "none".
+(and fingerprint) as before faults existed, and older files load as profile "none". Likewise
+``"plume": {"model": "puff", "config": {PuffConfig fields}}`` is present only for a moving-plume
+suite (envs/moving.py); each episode's puffs then come from its noise seed, so every policy meets
+the same puffs and wind.
 
 JSON keeps the file byte-identical for the same inputs (an .npz zip carries timestamps) and
 readable; 10,000 episodes take about 0.5 MB. A damaged or edited file fails its checksum.
@@ -26,7 +29,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +38,7 @@ from plumetrace.envs.faults import FaultConfig, draw_failure_steps, resolve_prof
 from plumetrace.envs.sensors import SENSOR_MODELS
 from plumetrace.errors import PlumetraceError, check, check_sizes
 from plumetrace.files import read_json, write_text
+from plumetrace.physics.puffs import PuffConfig
 from plumetrace.scenarios.dataset import MapDataset
 from plumetrace.seeding import Streams
 
@@ -74,6 +78,8 @@ class Suite:
     """Name of the profile the faults came from (a named profile or a TOML file's stem)."""
     fail_steps: np.ndarray | None = None
     """Failure step of every drone, (n, N) int64, 0 = never; None when faults are off."""
+    puffs: PuffConfig | None = None
+    """The moving plume every episode runs on (envs/moving.py); None: the maps' steady plume."""
 
     @property
     def n_episodes(self) -> int:
@@ -120,6 +126,8 @@ class Suite:
                 "config": self.faults.to_dict(),
                 "fail_steps": self.fail_steps.tolist(),
             }
+        if self.puffs is not None:
+            body["plume"] = {"model": "puff", "config": asdict(self.puffs)}
         return body
 
     def check_dataset(self, dataset: MapDataset) -> None:
@@ -162,10 +170,11 @@ def make_suite(
     sensor: str = "paper",
     dataset_label: str = "default",
     faults="none",
+    puffs: PuffConfig | None = None,
 ) -> Suite:
     """Draw a suite: maps of ``split`` in equal shares (shuffled), uniform start cells (off the
     no-fly cells), noise seeds, then the failure steps of ``faults`` (a profile name, a TOML
-    file or a FaultConfig).
+    file or a FaultConfig). ``puffs``: the moving plume the episodes run on (None: steady).
 
     Everything comes from the "eval" stream of ``seed``: the same inputs give the same suite, and
     the episodes (maps, starts, noise seeds) do not depend on the faults.
@@ -179,6 +188,7 @@ def make_suite(
         fault_config.failures <= n_agents,
         f"fault profile {profile!r} fails {fault_config.failures} drones; the suite has only {n_agents}",
     )
+    check(puffs is None or isinstance(puffs, PuffConfig), f"puffs {puffs!r} must be a PuffConfig or None")
     check_suite_size(n_episodes, n_agents, dataset.grid.n_cells)
     ids = dataset.split_ids(split)
     check(len(ids) > 0, f"split {split!r} of the dataset has no maps")
@@ -202,6 +212,7 @@ def make_suite(
         faults=fault_config,
         fault_profile=profile if fault_config.enabled else "none",
         fail_steps=fail_steps,
+        puffs=puffs,
     )
 
 
@@ -335,6 +346,7 @@ def _suite_of(data: dict, path: Path) -> Suite:
         seed=_int(data, "seed", 0),
         grid_shape=tuple(grid),
         **_faults(data.get("faults"), n, n_agents, path),
+        puffs=_plume(data.get("plume")),
     )
     check(suite.sensor in SENSOR_MODELS, f"sensor={suite.sensor!r} is not one of {', '.join(SENSOR_MODELS)}")
     return suite
@@ -355,6 +367,20 @@ def _faults(raw, n_episodes: int, n_agents: int, path: Path) -> dict:
         "fault_profile": _text(raw, "profile"),
         "fail_steps": _ints(raw.get("fail_steps"), "faults.fail_steps", (n_episodes, n_agents)),
     }
+
+
+def _plume(raw) -> PuffConfig | None:
+    """The moving plume of a file's "plume" entry (none in steady-plume files)."""
+    if raw is None:
+        return None
+    check(
+        isinstance(raw, dict) and raw.get("model") == "puff" and isinstance(raw.get("config"), dict),
+        f"plume={raw!r} must be a table with model 'puff' and its config",
+    )
+    names = {f.name for f in fields(PuffConfig)}
+    stray = sorted(set(raw["config"]) - names)
+    check(not stray, f"plume.config has unknown keys {stray}; allowed: {', '.join(sorted(names))}")
+    return PuffConfig(**raw["config"])
 
 
 def _checksum(body: dict) -> str:

@@ -61,6 +61,8 @@ class PuffConfig:
     """Metres from its source beyond which a puff is culled (> 0; inf keeps it to lifetime)."""
     threshold: float = 0.0
     """Detection threshold, g/m^3 (>= 0): readings below it are 0; pass it to puff_concentration."""
+    relative_threshold: float = 0.0
+    """Detection threshold as a fraction of the map's steady peak concentration (>= 0, < 1; applied by the env)."""
     scheme: str = "briggs_rural"
     """Sigma scheme of the puffs' growth, as for the steady plume."""
 
@@ -94,6 +96,10 @@ class PuffConfig:
         check(
             _finite(self.threshold) and self.threshold >= 0,
             f"puff threshold {self.threshold!r} g/m^3 must be a finite number >= 0",
+        )
+        check(
+            _finite(self.relative_threshold) and 0 <= self.relative_threshold < 1,
+            f"puff relative_threshold {self.relative_threshold!r} must be a number >= 0 and < 1",
         )
         check_scheme(self.scheme)
         n_age = math.ceil(self.lifetime / self.time_step)
@@ -164,7 +170,8 @@ class PuffState:
     inv_z: np.ndarray | None = None
     height: np.ndarray | None = None
     """(E, S, P) view of source_h."""
-    steps: int = 0
+    steps: np.ndarray | None = None
+    """(E,) int64 steps each episode has taken: its place in the ring of slots and in its noise block."""
     scheme: str = "briggs_rural"
 
     @property
@@ -281,12 +288,43 @@ def puff_init(config: PuffConfig, sources, wind, n_episodes: int, rng) -> PuffSt
         culled=np.zeros((E, S)),
         rngs=rngs,
         noise=noise,
-        steps=0,
+        steps=np.zeros(E, dtype=np.int64),
         scheme=config.scheme,
     )
     state.height = np.broadcast_to(state.source_h[..., None], state.x.shape)
     _update_factors(state)
     return state
+
+
+_ROW_ARRAYS = (
+    "x", "y", "age", "travel", "mass", "alive", "sigma_y", "sigma_z", "source_x", "source_y", "source_h",
+    "source_q", "source_u", "stability", "heading_cos", "heading_sin", "direction", "log_speed", "released",
+    "culled", "noise", "amplitude", "inv_y", "inv_z", "steps",
+)  # fmt: skip
+"""PuffState's arrays with a leading episode axis (height is a view of source_h)."""
+
+
+def puff_select(state: PuffState, rows) -> PuffState:
+    """A new state of the episodes ``rows`` (indices, in order), copied; their Generators are shared."""
+    rows = np.asarray(rows, dtype=np.int64).reshape(-1)
+    values = {name: getattr(state, name)[rows] for name in _ROW_ARRAYS}
+    out = PuffState(**values, rngs=[state.rngs[i] for i in rows], scheme=state.scheme)
+    out.height = np.broadcast_to(out.source_h[..., None], out.x.shape)
+    return out
+
+
+def puff_put(state: PuffState, rows, other: PuffState) -> None:
+    """Write ``other``'s episodes into ``state``'s rows (indices, one per episode of ``other``)."""
+    rows = np.asarray(rows, dtype=np.int64).reshape(-1)
+    check(
+        len(rows) == other.n_episodes and other.x.shape[1:] == state.x.shape[1:],
+        f"puff_put: {other.n_episodes} episodes of shape {other.x.shape[1:]} for {len(rows)} rows of "
+        f"shape {state.x.shape[1:]}",
+    )
+    for name in _ROW_ARRAYS:
+        getattr(state, name)[rows] = getattr(other, name)
+    for i, r in zip(rows.tolist(), other.rngs):
+        state.rngs[i] = r
 
 
 def _update_sigmas(state: PuffState) -> None:
@@ -373,17 +411,22 @@ def _advect_numpy(state: PuffState, vx, vy, speed, dt: float, config: PuffConfig
 def _release_and_wind(state: PuffState, config: PuffConfig, vx, vy, speed, kernels) -> None:
     dt, k = config.time_step, config.puffs_per_step
     alive = state.alive
-    # release k puffs into the ring's next block: those slots hold puffs older than lifetime
+    # release k puffs into each episode's next block of the ring: those slots hold puffs older
+    # than lifetime (episodes started at other times sit at other places in their ring)
     head = (state.steps % config.age_slots) * k
-    block = slice(head, head + k)
+    if (head == head[0]).all():
+        block = (slice(None), slice(None), slice(int(head[0]), int(head[0]) + k))
+    else:
+        E, S = state.source_x.shape
+        block = (np.arange(E)[:, None, None], np.arange(S)[None, :, None], (head[:, None] + np.arange(k))[:, None, :])
     ages = (np.arange(k) + 0.5) * (dt / k)  # evenly spread release times within the step
     mass = state.source_q * (dt / k)
-    state.x[:, :, block] = state.source_x[..., None] + vx[..., None] * ages
-    state.y[:, :, block] = state.source_y[..., None] + vy[..., None] * ages
-    state.age[:, :, block] = ages
-    state.travel[:, :, block] = speed[..., None] * ages
-    state.mass[:, :, block] = mass[..., None]
-    alive[:, :, block] = True
+    state.x[block] = state.source_x[..., None] + vx[..., None] * ages
+    state.y[block] = state.source_y[..., None] + vy[..., None] * ages
+    state.age[block] = ages
+    state.travel[block] = speed[..., None] * ages
+    state.mass[block] = np.broadcast_to(mass[..., None], (*mass.shape, k))
+    alive[block] = True
     state.released += mass * k
     _update_sigmas(state)
     if kernels is None or state.amplitude is None:
@@ -393,9 +436,9 @@ def _release_and_wind(state: PuffState, config: PuffConfig, vx, vy, speed, kerne
         kernels[1](state.sigma_y, state.sigma_z, state.mass, alive, _SQRT_2PI_CUBED, *factors)
     # the wind for the next step: exact OU updates, x' = a x + s sqrt(1 - a^2) n
     i = state.steps % NOISE_BLOCK
-    if i == NOISE_BLOCK - 1:
-        state.noise = _draw_block(state.rngs)
-    n = state.noise[:, (i + 1) % NOISE_BLOCK]
+    for e in np.flatnonzero(i == NOISE_BLOCK - 1):  # an episode's next block, from its own Generator
+        state.noise[e] = state.rngs[e].standard_normal((NOISE_BLOCK, 2))
+    n = state.noise[np.arange(len(i)), (i + 1) % NOISE_BLOCK]
     a = math.exp(-dt / config.meander_time)
     state.direction = a * state.direction + np.deg2rad(config.meander) * math.sqrt(1 - a * a) * n[:, 0]
     b = math.exp(-dt / config.speed_time)
