@@ -11,6 +11,11 @@
 - episodes per second of wall time;
 - fault KPIs (docs/faults.md): colliding drone pairs per episode (summed over steps), moves per
   episode of all drones together (the energy spent) and drones alive at the end.
+- hidden-count KPIs (docs/hidden-count.md), only for results of the declare task (results
+  that carry ``declared``): success there is every source found *and* the search declared;
+  mean steps to declaration (over declared episodes), sources missed at declaration (mean
+  over declared episodes), the premature-declaration rate (declared with a source left, over
+  all episodes) with its Wilson interval, and the undeclared rate (ended at the cap).
 Values with no episodes to average (e.g. steps over successes when none succeeded) are None.
 """
 
@@ -41,7 +46,17 @@ KEYS = (
     "eval/moves_mean",
     "eval/alive_mean",
 )
-"""Every key summarize() returns, in display order."""
+"""Every key summarize() returns, in display order (plus ``HIDDEN_KEYS`` for the declare task)."""
+
+HIDDEN_KEYS = (
+    "eval/declare_steps_mean",
+    "eval/missed_mean",
+    "eval/premature_rate",
+    "eval/premature_ci_low",
+    "eval/premature_ci_high",
+    "eval/undeclared_rate",
+)
+"""The hidden-count KPIs summarize() adds for results of the declare task."""
 
 
 def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
@@ -64,7 +79,7 @@ def summarize(results, oracle_steps: np.ndarray | None = None) -> dict:
     k = int(success.sum())
     low, high = wilson_interval(k, n)
     wall = float(results.wall_s)
-    return {
+    out = {
         "eval/episodes": n,
         "eval/success_rate": k / n if n else None,
         "eval/success_ci_low": low if n else None,
@@ -82,6 +97,27 @@ def summarize(results, oracle_steps: np.ndarray | None = None) -> dict:
         "eval/collisions_mean": _optional_mean(results, "collisions"),
         "eval/moves_mean": _optional_mean(results, "moves"),
         "eval/alive_mean": _optional_mean(results, "alive"),
+    }
+    if getattr(results, "declared", None) is not None:
+        out.update(hidden_count_kpis(results))
+    return out
+
+
+def hidden_count_kpis(results) -> dict:
+    """The ``HIDDEN_KEYS`` of a declare-task run: ``results.declared`` (bool per episode),
+    ``results.source_counts`` (each episode's true count) and ``results.found``."""
+    declared = np.asarray(results.declared, dtype=bool)
+    missed = np.asarray(results.source_counts, dtype=np.int64) - np.asarray(results.found, dtype=np.int64)
+    n = int(declared.shape[0])
+    premature = declared & (missed > 0)
+    low, high = wilson_interval(int(premature.sum()), n)
+    return {
+        "eval/declare_steps_mean": _mean(np.asarray(results.steps, dtype=np.float64)[declared]),
+        "eval/missed_mean": _mean(missed[declared].astype(np.float64)),
+        "eval/premature_rate": float(premature.mean()) if n else None,
+        "eval/premature_ci_low": low if n else None,
+        "eval/premature_ci_high": high if n else None,
+        "eval/undeclared_rate": float((~declared).mean()) if n else None,
     }
 
 

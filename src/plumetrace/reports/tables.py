@@ -36,6 +36,13 @@ ROWS = (  # (key, label, format) in the paper's Table 2 order, then ours
     ("eval/alive_mean", "Drones alive at end (mean)", "f2"),
     ("eval/episodes_per_s", "Episodes / s", "f0"),
 )
+HIDDEN_ROWS = (  # the hidden-count task's KPIs (docs/hidden-count.md), shown only for its results
+    ("eval/declare_steps_mean", "Steps to declaration (declared)", "f2"),
+    ("eval/missed_mean", "Sources missed at declaration (mean)", "f2"),
+    ("eval/premature_rate", "Premature declarations", "pct"),
+    ("eval/premature_ci", "Premature 95% CI (Wilson)", "pci"),
+    ("eval/undeclared_rate", "Undeclared (cap reached)", "pct"),
+)
 
 
 def machine() -> str:
@@ -105,8 +112,9 @@ def read_result(path: str | Path) -> dict:
 
 
 def _cell(metrics: dict, key: str, fmt: str) -> str:
-    if fmt == "ci":
-        low, high = metrics.get("eval/success_ci_low"), metrics.get("eval/success_ci_high")
+    if fmt in ("ci", "pci"):
+        name = "success" if fmt == "ci" else "premature"
+        low, high = metrics.get(f"eval/{name}_ci_low"), metrics.get(f"eval/{name}_ci_high")
         return "-" if low is None else f"[{100 * low:.2f}, {100 * high:.2f}]%"
     value = metrics.get(key)
     if value is None or (isinstance(value, float) and math.isnan(value)):
@@ -116,7 +124,9 @@ def _cell(metrics: dict, key: str, fmt: str) -> str:
 
 def _grid(records: list[dict]) -> tuple[list[str], list[list[str]]]:
     header = ["Metric"] + [r["policy"] for r in records]
-    rows = [[label] + [_cell(r["metrics"], key, fmt) for r in records] for key, label, fmt in ROWS]
+    hidden = any(r["metrics"].get("eval/undeclared_rate") is not None for r in records)
+    shown = ROWS + HIDDEN_ROWS if hidden else ROWS
+    rows = [[label] + [_cell(r["metrics"], key, fmt) for r in records] for key, label, fmt in shown]
     return header, rows
 
 
