@@ -50,6 +50,51 @@ class BeliefConfig:
     noise draw below -1/k; the realistic sensor's miss probability replaces it)."""
 
 
+LIKELIHOODS = ("steady", "intermittent")
+"""How the planner scores a reading (``BayesConfig.likelihood``)."""
+
+
+@dataclass(frozen=True)
+class IntermittentConfig:
+    """The intermittent likelihood's constants (``likelihood="intermittent"``, see ``intermittent``)."""
+
+    meander: float | None = None
+    """Std of the wind heading's wander, degrees, that the mean field assumes (None: the task's
+    puffs' meander, 0 on a steady plume)."""
+    meander_time: float | None = None
+    """Correlation time of the heading's wander, seconds (None: the task's puffs'; inf: frozen)."""
+    wind_speed: float = 5.0
+    """Wind speed (m/s) assumed for a puff's travel time in the meander's spread (the planner is
+    not told u; inf: the frozen-heading limit, spread d sin(theta))."""
+    relative_threshold: float | None = None
+    """Detection threshold as a share of the map's steady peak (None: the task's puffs')."""
+    hit_max: float = 0.95
+    """Largest probability of a positive reading inside a hypothesis's instantaneous plume (< 1:
+    a zero never rules a hypothesis out)."""
+    spread: float = 1.0
+    """Std (nats) of a positive reading's log around its expected value given a hit."""
+    explain_hit: float = 0.05
+    """A positive reading where a confirmed source's hit probability is at least this is its
+    reading: unused for the sources that remain."""
+
+    def __post_init__(self) -> None:
+        for name in ("meander", "meander_time", "relative_threshold"):
+            value = getattr(self, name)
+            check(
+                value is None or (isinstance(value, (int, float)) and not isinstance(value, bool) and value >= 0),
+                f"intermittent {name} {value!r} must be None or a number >= 0",
+            )
+        check(self.meander is None or self.meander < 90, f"intermittent meander {self.meander!r} must be < 90 degrees")
+        check(
+            self.relative_threshold is None or self.relative_threshold < 1,
+            f"intermittent relative_threshold {self.relative_threshold!r} must be < 1",
+        )
+        check(self.wind_speed > 0, f"intermittent wind_speed {self.wind_speed!r} m/s must be > 0")
+        check(0 < self.hit_max < 1, f"intermittent hit_max {self.hit_max!r} must be > 0 and < 1")
+        check(0 < self.spread < 10, f"intermittent spread {self.spread!r} nats must be > 0 and < 10")
+        check(0 < self.explain_hit <= 1, f"intermittent explain_hit {self.explain_hit!r} must be > 0 and <= 1")
+
+
 @dataclass(frozen=True)
 class BayesConfig:
     """Settings of the Bayesian planner."""
@@ -101,23 +146,41 @@ class BayesConfig:
     share of its own peak.) Without it a far hypothesis with a large q could explain it."""
     chunk: int = 256
     """Episodes scored together (bounds temporary memory)."""
+    likelihood: str = "steady"
+    """How a reading is scored: "steady" (the steady plume plus the sensor's noise) or
+    "intermittent" (a puff plume: a hurdle model on the meandering mean field, ``intermittent``)."""
+    intermittent: IntermittentConfig = field(default_factory=IntermittentConfig)
+    """The intermittent likelihood's constants."""
+
+    def __post_init__(self) -> None:
+        check(
+            self.likelihood in LIKELIHOODS,
+            f"bayes likelihood {self.likelihood!r} must be one of {', '.join(LIKELIHOODS)}",
+        )
 
 
 def with_overrides(config: BayesConfig, overrides: list[str] | tuple[str, ...]) -> BayesConfig:
-    """``config`` with ``key=value`` overrides (a TOML value; ``belief.`` prefix for the
-    BeliefConfig fields), e.g. ``probe_samples=2048`` or ``belief.log_q_range=[-6.9, 6.9]``."""
+    """``config`` with ``key=value`` overrides (a TOML value; ``belief.`` and ``intermittent.``
+    prefixes for the BeliefConfig and IntermittentConfig fields), e.g. ``probe_samples=2048``,
+    ``belief.log_q_range=[-6.9, 6.9]`` or ``intermittent.spread=1.2``."""
+    nested = {"belief": BeliefConfig, "intermittent": IntermittentConfig}
     top: dict = {}
-    belief: dict = {}
+    inner: dict = {name: {} for name in nested}
     for item in overrides:
         check("=" in item, f"override {item!r} must look like key=value")
         key, text = (s.strip() for s in item.split("=", 1))
-        owner, name = (BeliefConfig, key.removeprefix("belief.")) if key.startswith("belief.") else (BayesConfig, key)
-        allowed = [f.name for f in dataclasses.fields(owner) if f.name != "belief"]
+        prefix, _, rest = key.partition(".")
+        owner, name = (nested[prefix], rest) if rest and prefix in nested else (BayesConfig, key)
+        allowed = [f.name for f in dataclasses.fields(owner) if f.name not in nested]
         check(name in allowed, f"unknown {owner.__name__} field {name!r} (allowed: {', '.join(allowed)})")
         try:
             value = tomllib.loads(f"v = {text}")["v"]
         except tomllib.TOMLDecodeError:
             raise PlumetraceError(f"override {item!r}: {text!r} is not a TOML value") from None
-        (belief if owner is BeliefConfig else top)[name] = tuple(value) if isinstance(value, list) else value
+        value = tuple(value) if isinstance(value, list) else value
+        (top if owner is BayesConfig else inner[prefix])[name] = value
     config = dataclasses.replace(config, **top)
-    return dataclasses.replace(config, belief=dataclasses.replace(config.belief, **belief)) if belief else config
+    for prefix, values in inner.items():
+        if values:
+            config = dataclasses.replace(config, **{prefix: dataclasses.replace(getattr(config, prefix), **values)})
+    return config

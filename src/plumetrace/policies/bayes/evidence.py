@@ -10,6 +10,7 @@ import numpy as np
 
 from plumetrace.envs.sensors import Z_BOUND
 from plumetrace.policies.bayes import belief as B
+from plumetrace.policies.bayes import intermittent
 from plumetrace.policies.bayes.config import DELTA, MIN_POS_LOG, NEG, SOURCE_FLOOR_MARGIN, ZERO_LOG
 from plumetrace.policies.bayes.model import Model
 from plumetrace.policies.bayes.state import Belief, History
@@ -21,6 +22,8 @@ def observe(
     """Update the rows' belief with readings y (R, N) at cells (R, N, 3). ``record``: also append
     them to the history and lower the floor estimate (the main belief; the next-source belief
     reads the same history)."""
+    if m.hit is not None:
+        return intermittent.observe(m, bel, hist, rows, y, cells, record)
     rebuild = np.zeros(len(rows), bool)
     if record:
         hist.append(rows, y, cells)
@@ -162,6 +165,8 @@ def footprint_reach(m: Model, hist: History, rows, logy) -> np.ndarray | None:
 
 def rebuild_row(m: Model, bel: Belief, hist: History, row: int) -> None:
     """Recompute a row's belief from its whole reading history and its confirmations."""
+    if m.hit is not None:
+        return intermittent.rebuild_row(m, bel, hist, row)
     rows = np.array([row])
     n = int(hist.length[row])
     y = hist.y[row, :n].reshape(1, n)
@@ -199,6 +204,8 @@ def score(m: Model, bel: Belief, hist: History, rows, mask_visited: bool = True)
     """Scores (R, n_hyp) of the next source's hypotheses, their log q, the cell marginal
     log P(source at cell) (R, n_cells) and the best class per cell. Where the found count is
     told, a visited cell holds no unfound source, so its hypotheses are out (``mask_visited``)."""
+    if m.hit is not None:
+        return intermittent.score(m, bel, hist, rows, mask_visited)
     cfg = m.config.belief
     log_else = np.where(remaining(m, bel, rows) <= 1, cfg.log_else_one, cfg.log_else_many)
     score_, lq = B.scores(

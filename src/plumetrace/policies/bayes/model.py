@@ -13,6 +13,7 @@ from plumetrace.errors import check
 from plumetrace.policies.base import TaskInfo
 from plumetrace.policies.bayes.belief import PlumeLattice
 from plumetrace.policies.bayes.config import BayesConfig
+from plumetrace.policies.bayes.intermittent import HitModel, hit_model
 
 
 @dataclass(frozen=True)
@@ -37,6 +38,9 @@ class Model:
     """Whether a zero reading may come from a floor or a miss (not only from underflow)."""
     log_violation: float
     """Log-probability of a reading below what a hypothesis predicts (a miss, with soft zeros)."""
+    hit: HitModel | None = None
+    """The intermittent likelihood's tables (``likelihood="intermittent"``; the lattice's table is
+    then the meandering plume's mean field); None: the steady likelihood."""
 
     @classmethod
     def from_task(cls, task: TaskInfo, config: BayesConfig, sensor: str | SensorConfig | None) -> Model:
@@ -46,6 +50,8 @@ class Model:
         check(isinstance(named, SensorConfig), f"sensor {sensor!r} must be a model name or a SensorConfig")
         lattice = PlumeLattice(task.grid_shape, task.cell_size, task.scheme, task.wind_direction)
         soft_zeros = named.relative_floor > 0 or named.detection_floor > 0 or named.miss_probability > 0
+        hit = hit_model(task, config, lattice) if config.likelihood == "intermittent" else None
+        soft_zeros = soft_zeros or hit is not None  # the probes then aim above the smallest reading
         if soft_zeros:
             log_violation = float(np.log(max(named.miss_probability, 1e-3)))
         else:
@@ -60,4 +66,5 @@ class Model:
             faults=bool(getattr(task, "faults", False)),
             soft_zeros=soft_zeros,
             log_violation=log_violation,
+            hit=hit,
         )
