@@ -93,7 +93,7 @@ def test_the_core_is_lean_and_the_extras_add_the_rest():
     assert names("learn") == {"torch", "tensorboard"} and names("bayes") == {"numba"}
     assert names("ray") == {"ray", "torch", "tensorboard"}
     assert any("tune" in r.extras for r in _extra_requirements(project, "ray") if r.name == "ray")
-    assert names("all") == names("learn") | names("bayes") | names("ray") | names("sb3")
+    assert names("all") == names("learn") | names("bayes") | names("ray") | names("sb3") | names("view")
     assert names("examples") >= names("all") | {"torchrl", "tensordict", "dm-tree"}
     assert "'.[all,examples,test]'" in (ROOT / "Makefile").read_text(), "make test installs every extra"
 

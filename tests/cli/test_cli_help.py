@@ -32,6 +32,7 @@ def test_every_command_is_listed():
         "evaluate",
         "compare",
         "simulate",
+        "view",
         "train",
         "reproduce",
         "demo",

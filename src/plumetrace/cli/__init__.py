@@ -11,12 +11,12 @@ from __future__ import annotations
 import os
 import sys
 
-from plumetrace.cli import compare, demo, evaluate, maps, models, reproduce, simulate, suite, train
+from plumetrace.cli import compare, demo, evaluate, maps, models, reproduce, simulate, suite, train, view
 from plumetrace.cli.common import Parser
 from plumetrace.errors import PlumetraceError
 from plumetrace.memory import tune_for_batches
 
-COMMANDS = (maps, suite, evaluate, compare, simulate, train, reproduce, demo, models)
+COMMANDS = (maps, suite, evaluate, compare, simulate, view, train, reproduce, demo, models)
 """The subcommand modules, in the order ``--help`` lists them."""
 
 

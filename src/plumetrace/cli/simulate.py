@@ -1,6 +1,6 @@
 """``plumetrace simulate``: one episode of a policy on one map, drawn as a 3-D trajectory figure
 (PNG), an animated GIF of the swarm and, for the Bayesian planner, its belief; the episode's
-record goes to episode.json."""
+record goes to episode.json, and with --html the interactive view (cli.view) to that file."""
 
 from __future__ import annotations
 
@@ -13,6 +13,25 @@ from plumetrace.envs.sensors import SENSOR_MODELS
 
 def register(sub) -> None:
     p = sub.add_parser("simulate", help="run one episode and draw the swarm's paths (PNG + GIF)")
+    add_episode_arguments(p)
+    p.add_argument(
+        "--out",
+        default="out/simulate",
+        metavar="FOLDER",
+        help="FOLDER for trajectory.png, trajectory.gif, episode.json (default: out/simulate)",
+    )
+    p.add_argument(
+        "--html",
+        metavar="FILE",
+        help="also write the interactive 3-D view of the episode to FILE (.html, one offline file; "
+        "the [view] extra; docs/view.md)",
+    )
+    p.set_defaults(run=run)
+
+
+def add_episode_arguments(p) -> None:
+    """The arguments of one episode (policy, map or scenario, swarm, cap, seed, sensor, faults),
+    shared by ``simulate`` and ``view``."""
     add_policy_arguments(p, exclusive=True)
     where = p.add_mutually_exclusive_group(required=True)
     where.add_argument("--map", type=int, help="map id in the dataset")
@@ -30,13 +49,6 @@ def register(sub) -> None:
         metavar="PROFILE",
         help="UAV faults: none (default), failures, blackouts, battery, harsh or a TOML file (docs/faults.md)",
     )
-    p.add_argument(
-        "--out",
-        default="out/simulate",
-        metavar="FOLDER",
-        help="FOLDER for trajectory.png, trajectory.gif, episode.json (default: out/simulate)",
-    )
-    p.set_defaults(run=run)
 
 
 def scenario_from(args):
@@ -62,11 +74,20 @@ def simulate(args) -> dict[str, Path]:
     from plumetrace.reports.trajectory import trajectory_animation, trajectory_figure
 
     check_writable_folder("simulate", args.out)
+    html = getattr(args, "html", None)
+    if html:
+        from plumetrace.cli.view import check_html_out
+
+        check_html_out("simulate --html", html)
     dataset, map_id, label = scenario_from(args)
     suite = one_episode_suite(dataset, map_id, args.agents, args.max_steps, args.seed, args.sensor, label, args.faults)
     policy, name = build_policy(args, suite, dataset), policy_name(args)
     if hasattr(policy, "record_belief"):  # the Bayesian planner: also draw its belief
         policy.record_belief = True
+    if html:  # the view also shows what each drone read at each step: watch the steps
+        from plumetrace.cli.view import Watch
+
+        policy = watch = Watch(policy)
     episode = simulate_episode(policy, suite, dataset, name)
     results, path, found = episode.results, episode.path, episode.found
     out = Path(args.out)
@@ -89,9 +110,16 @@ def simulate(args) -> dict[str, Path]:
         from plumetrace.reports.belief import belief_figure
 
         writers[paths["belief"]] = lambda tmp: belief_figure(dataset, map_id, path, policy.belief_history, out=tmp)
+    if html:
+        from plumetrace.cli.view import trace_of
+        from plumetrace.reports.view import episode_html
+
+        paths["view"] = Path(html)
+        page = episode_html(dataset, map_id, trace_of(watch, episode, name), title=title)
+        writers[paths["view"]] = lambda tmp: Path(tmp).write_text(page, encoding="utf-8")
     stale = [] if paths["belief"] in writers else [paths.pop("belief")]  # an earlier planner run's belief
     write_set(writers, remove=stale)
-    return {kind: paths[kind] for kind in ("figure", "animation", "belief", "episode") if kind in paths}
+    return {kind: paths[kind] for kind in ("figure", "animation", "belief", "view", "episode") if kind in paths}
 
 
 def run(args) -> int:

@@ -1,0 +1,652 @@
+"""The interactive episode view: one self-contained HTML file (plotly, works offline) of one
+episode, for ``plumetrace view`` and ``plumetrace simulate --html``.
+
+    trace = EpisodeTrace(path=..., readings=..., found_steps=..., alive=..., belief=...)
+    write_episode_view("episode.html", dataset, map_id, trace, title="bayes on map 0")
+
+It draws, in one 3-D scene that turns and zooms: the map's plume as log-scaled isosurfaces of
+the concentration, the sources (red, green once found), the wind as an arrow on the ground, the
+no-fly cells (grey) where the map has them, each drone's whole path (faint) and its path so far
+with its position now (a cross once it has failed), the puffs of a moving plume when given, and
+the Bayesian planner's belief when given: its most probable cells at that step, sized and
+coloured by P(source in the cell). Beside it, each drone's reading per step and, with a belief,
+its largest cell probability and the mass of the cells drawn; dashed lines mark the found events
+and failures. A slider and a play button step through the episode; a table below gives each
+drone's cell, reading and state at that step.
+
+To keep the file small, the page carries the paths as integers, readings and probabilities to a
+few significant digits, and of the belief only the ``top_cells`` most probable cells of each step;
+the drawing is done in the page (a restyle of the moving traces per step), not as one plotly
+frame per step. The page exposes ``window.plumetraceView`` (``step()``, ``setStep(t)``,
+``nSteps``) for tests and scripts.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from plumetrace.envs import render as draw
+from plumetrace.errors import check
+from plumetrace.reports.view_page import page_html, plotly_modules, significant, write_page
+from plumetrace.scenarios.dataset import MapDataset
+
+TOP_CELLS = 48
+"""Belief cells sent per step (the most probable)."""
+MAX_PUFFS = 150
+"""Puffs sent per step (the heaviest)."""
+MAX_PLUME_CELLS = 160_000
+"""Plume cells given to the isosurface; a larger grid is subsampled evenly."""
+DECADES = 3.0
+"""Decades of concentration below the map's peak that the isosurfaces span."""
+DEAD_COLOUR = "#7f7f7f"
+FOUND_COLOUR = "#2ca02c"
+UNFOUND_COLOUR = "#d62728"
+
+
+@dataclass(frozen=True)
+class EpisodeTrace:
+    """What the view draws of one episode, beside its map."""
+
+    path: np.ndarray
+    """(T+1, N, 3) int cells of every drone, the start first."""
+    found_steps: np.ndarray | None = None
+    """(M,) step at which each source was first found, -1 never (None: no found events)."""
+    readings: np.ndarray | None = None
+    """(T+1, N) each drone's sensor reading at its cell of that step (None: not recorded)."""
+    alive: np.ndarray | None = None
+    """(T+1, N) bool, which drones fly at each step (None: all, throughout)."""
+    belief: list | None = None
+    """Per step, the planner's (n_cells,) P(source at cell) (the Bayesian planner's
+    ``belief_history``; steps past its end show the last one)."""
+    puffs: list | None = None
+    """Per step, the moving plume's live puffs as an (P_t, 4) array of x, y, z (metres) and grams."""
+    policy: str = "policy"
+    """The policy's name, for the title."""
+
+
+def check_trace(dataset: MapDataset, map_id: int, trace: EpisodeTrace) -> EpisodeTrace:
+    """The trace with its arrays checked against the map (one-line errors)."""
+    map_id = dataset.check_map_id(map_id)
+    path = np.asarray(trace.path)
+    check(
+        path.ndim == 3 and path.shape[2] == 3 and path.shape[0] >= 1 and path.shape[1] >= 1,
+        f"path of shape {path.shape} must be (T+1, N, 3) cells",
+    )
+    check(
+        bool(np.all((path >= 0) & (path < np.array(dataset.grid.shape)))), f"path leaves the grid {dataset.grid.shape}"
+    )
+    steps, n = path.shape[:2]
+    for name in ("readings", "alive"):
+        value = getattr(trace, name)
+        if value is not None:
+            shape = np.shape(value)
+            check(shape == (steps, n), f"{name} of shape {shape} must be (T+1, N) = {(steps, n)}")
+    if trace.readings is not None:
+        check(bool(np.all(np.isfinite(trace.readings))), "readings must be finite")
+    if trace.found_steps is not None:
+        check(
+            np.shape(trace.found_steps) == (dataset.n_sources,),
+            f"found_steps {list(trace.found_steps)!r} must give one step per source ({dataset.n_sources})",
+        )
+    if trace.belief is not None:
+        check(len(trace.belief) >= 1, "the belief history is empty")
+        shapes = {np.shape(b) for b in trace.belief}
+        check(
+            shapes == {(dataset.grid.n_cells,)},
+            f"belief steps of shapes {sorted(shapes)} must each be ({dataset.grid.n_cells},), one P per cell",
+        )
+    if trace.puffs is not None:
+        check(len(trace.puffs) == steps, f"puffs for {len(trace.puffs)} steps; the path has {steps}")
+        for p in trace.puffs:
+            check(np.ndim(p) == 2 and np.shape(p)[1] == 4, f"puffs of shape {np.shape(p)} must be (P, 4)")
+    return trace
+
+
+def episode_data(dataset: MapDataset, map_id: int, trace: EpisodeTrace, top_cells: int = TOP_CELLS) -> dict:
+    """The page's own data (JSON-ready): paths as integers, rounded readings, the belief's top
+    cells per step, fail steps, found steps and puffs."""
+    check(isinstance(top_cells, int) and top_cells >= 1, f"top_cells {top_cells!r} must be an integer >= 1")
+    path = np.asarray(trace.path, dtype=np.int64)
+    steps, n = path.shape[:2]
+    count = int(dataset.source_counts[map_id])
+    found = [-1] * count if trace.found_steps is None else [int(s) for s in np.asarray(trace.found_steps)[:count]]
+    data = {
+        "steps": steps - 1,
+        "agents": n,
+        "dx": float(dataset.grid.cell_size),
+        "path": path.reshape(-1).tolist(),
+        "found": found,
+        "sources": dataset.cells[map_id][:count].tolist(),
+        "colours": [draw.agent_colour(a) for a in range(n)],
+        "readings": None if trace.readings is None else significant(np.asarray(trace.readings).reshape(-1)),
+        "fail": _fail_steps(trace.alive, n),
+        "belief": None,
+        "puffs": None,
+    }
+    if trace.belief is not None:
+        data["belief"] = _belief_data(trace.belief, min(top_cells, dataset.grid.n_cells), dataset.grid.shape)
+    if trace.puffs is not None:
+        data["puffs"] = [_puff_data(p) for p in trace.puffs]
+    return data
+
+
+def _fail_steps(alive, n: int) -> list[int]:
+    """Per drone, the first step it no longer flies (-1: it flies to the end)."""
+    if alive is None:
+        return [-1] * n
+    alive = np.asarray(alive, dtype=bool)
+    down = ~alive
+    return [int(np.argmax(down[:, a])) if down[:, a].any() else -1 for a in range(n)]
+
+
+def _belief_data(belief, k: int, shape) -> dict:
+    """Per step the ``k`` most probable cells (flat ids, most probable first) and their P."""
+    cells, probs, peak, mass = [], [], [], []
+    for b in belief:
+        b = np.asarray(b, dtype=np.float64)
+        top = np.argpartition(-b, k - 1)[:k] if k < b.size else np.arange(b.size)
+        top = top[np.argsort(-b[top], kind="stable")]
+        p = b[top]
+        keep = p > 0
+        cells.append(top[keep].tolist())
+        probs.append(significant(p[keep], 3))
+        peak.append(float(f"{float(p[0]) if p.size else 0.0:.4g}"))
+        total = float(b.sum())
+        mass.append(float(f"{(float(p.sum()) / total) if total > 0 else 0.0:.4g}"))
+    return {"cells": cells, "p": probs, "peak": peak, "mass": mass, "shape": list(shape), "k": k}
+
+
+def _puff_data(puffs) -> list:
+    """A step's puffs, the heaviest MAX_PUFFS, as [x..., y..., z..., grams...] rounded."""
+    p = np.asarray(puffs, dtype=np.float64).reshape(-1, 4)
+    if len(p) > MAX_PUFFS:
+        p = p[np.argsort(-p[:, 3], kind="stable")[:MAX_PUFFS]]
+    return [significant(p[:, 0]), significant(p[:, 1]), significant(p[:, 2]), significant(p[:, 3], 3)]
+
+
+def _plume_trace(go, field: np.ndarray, dx: float):
+    """Isosurfaces of log10 concentration over the top DECADES below the peak, or None (no plume)."""
+    peak = float(field.max())
+    if not peak > 0:
+        return None
+    stride = max(1, math.ceil((field.size / MAX_PLUME_CELLS) ** (1 / 3)))
+    sub = field[::stride, ::stride, ::stride]
+    top = math.log10(peak)
+    value = np.log10(np.maximum(sub, peak * 10 ** -(DECADES + 1))).astype(np.float32)
+    idx = np.indices(sub.shape, dtype=np.float32) * np.float32(stride * dx)
+    return go.Isosurface(
+        x=idx[0].ravel(),
+        y=idx[1].ravel(),
+        z=idx[2].ravel(),
+        value=value.ravel(),
+        isomin=top - DECADES,
+        isomax=top - 0.25,
+        surface_count=4,
+        opacity=0.22,
+        caps=dict(x_show=False, y_show=False, z_show=False),
+        colorscale="Viridis",
+        colorbar=dict(title=dict(text="log10 C (g/m^3)", side="right"), len=0.45, x=0.635, y=0.75, thickness=12),
+        name="plume",
+        showlegend=True,
+        hoverinfo="skip",
+        scene="scene",
+    )
+
+
+def _wind_traces(go, shape, wind_direction: float, dx: float) -> list:
+    heading = np.array([math.cos(math.radians(wind_direction)), math.sin(math.radians(wind_direction))])
+    nx, ny, _ = shape
+    centre = np.array([(nx - 1) / 2, (ny - 1) / 2]) * dx
+    length = 0.3 * min(nx, ny) * dx
+    tail = centre - heading * length / 2
+    tip = centre + heading * length / 2
+    label = draw.wind_label(wind_direction)
+    return [
+        go.Scatter3d(
+            x=[tail[0], tip[0]],
+            y=[tail[1], tip[1]],
+            z=[0, 0],
+            mode="lines+text",
+            text=[label, ""],
+            textposition="bottom center",
+            line=dict(color="#333", width=6),
+            name=label,
+            legendgroup="wind",
+            hoverinfo="name",
+        ),
+        go.Cone(
+            x=[tip[0]],
+            y=[tip[1]],
+            z=[0],
+            u=[heading[0]],
+            v=[heading[1]],
+            w=[0],
+            anchor="tail",
+            sizemode="absolute",
+            sizeref=0.12 * length,
+            colorscale=[[0, "#333"], [1, "#333"]],
+            showscale=False,
+            name=label,
+            legendgroup="wind",
+            showlegend=False,
+            hoverinfo="skip",
+        ),
+    ]
+
+
+def _no_fly_trace(go, blocked, dx: float):
+    cells = np.argwhere(np.asarray(blocked, dtype=bool))
+    if len(cells) == 0:
+        return None
+    xyz = (cells * dx).astype(np.float32)
+    return go.Scatter3d(
+        x=xyz[:, 0],
+        y=xyz[:, 1],
+        z=xyz[:, 2],
+        mode="markers",
+        marker=dict(symbol="square", size=5, color="#555", opacity=0.35),
+        name=f"no-fly cells ({len(cells)})",
+        hoverinfo="name",
+    )
+
+
+def episode_figure(dataset: MapDataset, map_id: int, trace: EpisodeTrace, data: dict):
+    """The plotly Figure at step 0, and the indices of its moving traces (into ``data['traces']``)."""
+    go, _ = plotly_modules("the episode view")
+    dx = float(dataset.grid.cell_size)
+    shape = tuple(dataset.grid.shape)
+    path = np.asarray(trace.path, dtype=np.float64) * dx
+    steps, n = path.shape[:2]
+    traces: list = []
+    moving: dict[str, object] = {}
+
+    plume = _plume_trace(go, dataset.fields[map_id], dx)
+    if plume is not None:
+        traces.append(plume)
+    blocked = getattr(dataset, "blocked", None)
+    if blocked is not None:
+        no_fly = _no_fly_trace(go, blocked[map_id], dx)
+        if no_fly is not None:
+            traces.append(no_fly)
+    traces += _wind_traces(go, shape, dataset.config.wind_direction, dx)
+    for a in range(n):  # the whole path, faint
+        traces.append(
+            go.Scatter3d(
+                x=path[:, a, 0],
+                y=path[:, a, 1],
+                z=path[:, a, 2],
+                mode="lines",
+                line=dict(color=data["colours"][a], width=2),
+                opacity=0.18,
+                name=f"drone {a}: whole path",
+                legendgroup=f"drone{a}",
+                showlegend=False,
+                hoverinfo="skip",
+            )
+        )
+    sources = np.asarray(data["sources"], dtype=np.float64) * dx
+    moving["sources"] = len(traces)
+    traces.append(
+        go.Scatter3d(
+            x=sources[:, 0],
+            y=sources[:, 1],
+            z=sources[:, 2],
+            mode="markers",
+            marker=dict(symbol="diamond", size=9, color=UNFOUND_COLOUR, line=dict(color="black", width=1)),
+            name="sources (green: found)",
+            text=[f"source {m}" for m in range(len(sources))],
+            hoverinfo="text",
+        )
+    )
+    moving["trails"] = list(range(len(traces), len(traces) + n))
+    for a in range(n):
+        traces.append(
+            go.Scatter3d(
+                x=path[:1, a, 0],
+                y=path[:1, a, 1],
+                z=path[:1, a, 2],
+                mode="lines",
+                line=dict(color=data["colours"][a], width=5),
+                name=f"drone {a}",
+                legendgroup=f"drone{a}",
+                hoverinfo="skip",
+            )
+        )
+    moving["heads"] = len(traces)
+    traces.append(
+        go.Scatter3d(
+            x=path[0, :, 0],
+            y=path[0, :, 1],
+            z=path[0, :, 2],
+            mode="markers",
+            marker=dict(symbol="circle", size=6, color=data["colours"], line=dict(color="black", width=1)),
+            name="drones now (x: failed)",
+            text=[f"drone {a}" for a in range(n)],
+            hoverinfo="text",
+        )
+    )
+    if data["belief"] is not None:
+        peak = max(max(p) if p else 0.0 for p in data["belief"]["p"]) or 1.0
+        moving["belief"] = len(traces)
+        data["belief"]["cmax"] = peak
+        traces.append(
+            go.Scatter3d(
+                x=[],
+                y=[],
+                z=[],
+                mode="markers",
+                marker=dict(
+                    symbol="square",
+                    size=[],
+                    color=[],
+                    cmin=0.0,
+                    cmax=peak,
+                    colorscale=[[0.0, "#fdae61"], [0.5, "#e34a33"], [1.0, "#7f0000"]],
+                    opacity=0.55,
+                    colorbar=dict(title=dict(text="belief P", side="right"), len=0.45, x=0.635, y=0.25, thickness=12),
+                ),
+                name=f"belief: top {data['belief']['k']} cells",
+                hoverinfo="text",
+            )
+        )
+    if data["puffs"] is not None:
+        moving["puffs"] = len(traces)
+        traces.append(
+            go.Scatter3d(
+                x=[],
+                y=[],
+                z=[],
+                mode="markers",
+                marker=dict(symbol="circle", size=[], color="#1f77b4", opacity=0.35),
+                name="puffs (moving plume)",
+                hoverinfo="text",
+            )
+        )
+    _reading_traces(go, traces, moving, data, steps)
+    data["traces"] = moving
+    layout = _layout(shape, dx, data)
+    return go.Figure(data=traces, layout=layout)
+
+
+def _reading_traces(go, traces: list, moving: dict, data: dict, steps: int) -> None:
+    n = data["agents"]
+    t = np.arange(steps)
+    if data["readings"] is not None:
+        readings = np.asarray(data["readings"]).reshape(steps, n)
+        for a in range(n):
+            traces.append(
+                go.Scatter(
+                    x=t,
+                    y=readings[:, a],
+                    mode="lines",
+                    line=dict(color=data["colours"][a], width=1.3),
+                    name=f"drone {a} reading",
+                    legendgroup=f"drone{a}",
+                    showlegend=False,
+                    xaxis="x",
+                    yaxis="y",
+                )
+            )
+        moving["now"] = len(traces)
+        traces.append(
+            go.Scatter(
+                x=[0] * n,
+                y=readings[0].tolist(),
+                mode="markers",
+                marker=dict(color=data["colours"], size=8, line=dict(color="black", width=1)),
+                name="readings now",
+                showlegend=False,
+                xaxis="x",
+                yaxis="y",
+                hoverinfo="x+y",
+            )
+        )
+    if data["belief"] is not None:
+        b = data["belief"]
+        for key, label, colour in (("peak", "largest cell P", "#d62728"), ("mass", f"mass of top {b['k']}", "#ff7f0e")):
+            traces.append(
+                go.Scatter(
+                    x=np.arange(len(b[key])),
+                    y=b[key],
+                    mode="lines",
+                    line=dict(color=colour, width=1.5),
+                    name=f"belief: {label}",
+                    xaxis="x2",
+                    yaxis="y2",
+                )
+            )
+
+
+def _layout(shape, dx: float, data: dict) -> dict:
+    nx, ny, nz = shape
+    has_readings, has_belief = data["readings"] is not None, data["belief"] is not None
+    steps = data["steps"]
+    shapes = []
+    top = [0.56, 1.0] if has_belief else [0.0, 1.0]
+    low = [0.0, 0.42] if has_readings else [0.0, 1.0]
+    axes = []
+    if has_readings:
+        axes.append(("x", "y"))
+    if has_belief:
+        axes.append(("x2", "y2"))
+    for xa, ya in axes:  # the step cursor, then found events and failures on each panel
+        shapes.append(_vline(0, xa, ya, "#000", "solid", 1.5))
+        for step in data["found"]:
+            if step >= 0:
+                shapes.append(_vline(step, xa, ya, FOUND_COLOUR, "dash", 1.2))
+        for step in data["fail"]:
+            if step >= 0:
+                shapes.append(_vline(step, xa, ya, DEAD_COLOUR, "dot", 1.2))
+    data["cursors"] = [i for i, s in enumerate(shapes) if s["line"]["dash"] == "solid"]
+    layout = dict(
+        template="plotly_white",
+        margin=dict(l=10, r=10, t=10, b=40),
+        legend=dict(x=0.0, y=1.0, bgcolor="rgba(255,255,255,0.7)", font=dict(size=11)),
+        scene=dict(
+            domain=dict(x=[0.0, 0.6], y=[0.0, 1.0]),
+            xaxis=dict(title="x (m)", range=[-0.5 * dx, (nx - 0.5) * dx]),
+            yaxis=dict(title="y (m)", range=[-0.5 * dx, (ny - 0.5) * dx]),
+            zaxis=dict(title="z (m)", range=[0, (nz - 0.5) * dx]),
+            aspectmode="data",
+            camera=dict(eye=dict(x=-1.4, y=-1.5, z=0.9)),
+            uirevision="keep",
+        ),
+        shapes=shapes,
+        uirevision="keep",
+        hovermode="closest",
+    )
+    if has_readings:
+        layout["xaxis"] = dict(domain=[0.73, 1.0], range=[0, max(steps, 1)], anchor="y", title="step")
+        layout["yaxis"] = dict(domain=top, anchor="x", title="reading (g/m^3)")
+    if has_belief:
+        layout["xaxis2"] = dict(domain=[0.73, 1.0], range=[0, max(steps, 1)], anchor="y2", title="step")
+        layout["yaxis2"] = dict(domain=low, anchor="x2", title="belief", range=[0, 1.02])
+    return layout
+
+
+def _vline(x: float, xref: str, yref: str, colour: str, dash: str, width: float) -> dict:
+    return dict(
+        type="line",
+        x0=x,
+        x1=x,
+        xref=xref,
+        y0=0,
+        y1=1,
+        yref=f"{yref} domain",
+        line=dict(color=colour, dash=dash, width=width),
+    )
+
+
+CONTROLS = (
+    '<button id="play" type="button">&#9654; play</button>'
+    '<input id="step" type="range" min="0" max="{steps}" value="0" step="1" aria-label="step">'
+    '<span id="steplabel">step 0 / {steps}</span>'
+    '<label>speed <select id="speed"><option value="1">1 step</option><option value="5" selected>5 steps</option>'
+    '<option value="20">20 steps</option></select> per frame</label>'
+)
+
+PRELUDE = r"""
+const E = DATA, T = E.steps, N = E.agents, dx = E.dx, idx = E.traces;
+const slider = document.getElementById('step'), label = document.getElementById('steplabel');
+const playButton = document.getElementById('play'), speed = document.getElementById('speed');
+const status = document.getElementById('status');
+let current = 0, timer = null;
+function cell(t, a, d) { return E.path[(t * N + a) * 3 + d]; }
+function flies(a, t) { return E.fail[a] < 0 || t < E.fail[a]; }
+function beliefAt(t) { return Math.min(t, E.belief.cells.length - 1); }
+function fmt(v) { return v === 0 ? '0' : Number(v).toPrecision(3); }
+function esc(s) { return String(s).replace(/[&<>]/g, c => ({'&': '&amp;', '<': '&lt;', '>': '&gt;'})[c]); }
+function frame(t) {  // the moving 3-D traces at step t: their ids and per-trace attributes
+  const ids = [], X = [], Y = [], Z = [], C = [], S = [], Sy = [], Tx = [];
+  for (let a = 0; a < N; a++) {  // each drone's path so far
+    const x = [], y = [], z = [];
+    for (let s = 0; s <= t; s++) { x.push(cell(s, a, 0) * dx); y.push(cell(s, a, 1) * dx); z.push(cell(s, a, 2) * dx); }
+    ids.push(idx.trails[a]); X.push(x); Y.push(y); Z.push(z);
+    C.push(E.colours[a]); S.push(4); Sy.push('circle'); Tx.push('');
+  }
+  const hx = [], hy = [], hz = [], hc = [], hs = [], ht = [];
+  for (let a = 0; a < N; a++) {
+    hx.push(cell(t, a, 0) * dx); hy.push(cell(t, a, 1) * dx); hz.push(cell(t, a, 2) * dx);
+    const up = flies(a, t);
+    hc.push(up ? E.colours[a] : '#7f7f7f'); hs.push(up ? 'circle' : 'x');
+    let text = 'drone ' + a + ' (' + cell(t, a, 0) + ', ' + cell(t, a, 1) + ', ' + cell(t, a, 2) + ')';
+    if (E.readings) text += ' reading ' + fmt(E.readings[t * N + a]);
+    ht.push(text + (up ? '' : ' failed'));
+  }
+  ids.push(idx.heads); X.push(hx); Y.push(hy); Z.push(hz); C.push(hc); S.push(7); Sy.push(hs); Tx.push(ht);
+  const found = E.found.map(s => s >= 0 && s <= t);
+  ids.push(idx.sources); X.push(E.sources.map(c => c[0] * dx)); Y.push(E.sources.map(c => c[1] * dx));
+  Z.push(E.sources.map(c => c[2] * dx)); C.push(found.map(f => f ? '#2ca02c' : '#d62728')); S.push(9);
+  Sy.push('diamond'); Tx.push(E.found.map((s, m) => 'source ' + m + (s >= 0 ? ' found at step ' + s : ' not found')));
+  let beliefLine = '';
+  if (E.belief) {
+    const b = beliefAt(t), cells = E.belief.cells[b], p = E.belief.p[b];
+    const [nx, ny, nz] = E.belief.shape, bx = [], by = [], bz = [], bs = [], bt = [];
+    for (let i = 0; i < cells.length; i++) {
+      const f = cells[i], k = f % nz, j = Math.floor(f / nz) % ny, c = Math.floor(f / (ny * nz));
+      bx.push(c * dx); by.push(j * dx); bz.push(k * dx);
+      bs.push(3 + 14 * Math.sqrt(p[i] / E.belief.cmax));
+      bt.push('(' + c + ', ' + j + ', ' + k + ') P ' + p[i]);
+    }
+    ids.push(idx.belief); X.push(bx); Y.push(by); Z.push(bz); C.push(p); S.push(bs); Sy.push('square'); Tx.push(bt);
+    beliefLine = 'belief (step ' + b + '): largest cell P ' + E.belief.peak[b] + ', top ' + cells.length +
+      ' cells hold ' + (100 * E.belief.mass[b]).toFixed(1) + ' % of the mass';
+  }
+  if (E.puffs) {
+    const q = E.puffs[t], ps = q[3].map(g => 2 + 3 * Math.log10(1 + g));
+    ids.push(idx.puffs); X.push(q[0]); Y.push(q[1]); Z.push(q[2]); C.push('#1f77b4'); S.push(ps); Sy.push('circle');
+    Tx.push(q[3].map(g => 'puff ' + g + ' g'));
+  }
+  return {ids: ids, update: {x: X, y: Y, z: Z, 'marker.color': C, 'marker.size': S, 'marker.symbol': Sy, text: Tx},
+    found: found, beliefLine: beliefLine};
+}
+function draw(t, plotted) {
+  t = Math.max(0, Math.min(T, Math.round(t)));
+  current = t;
+  const f = frame(t), found = f.found, beliefLine = f.beliefLine;
+  if (plotted !== false) Plotly.restyle(gd, f.update, f.ids);
+  if (plotted !== false && idx.now !== undefined) {
+    const ry = []; for (let a = 0; a < N; a++) ry.push(E.readings[t * N + a]);
+    Plotly.restyle(gd, {x: [new Array(N).fill(t)], y: [ry]}, [idx.now]);
+  }
+  if (plotted !== false && E.cursors.length) {
+    const update = {};
+    for (const i of E.cursors) { update['shapes[' + i + '].x0'] = t; update['shapes[' + i + '].x1'] = t; }
+    Plotly.relayout(gd, update);
+  }
+  slider.value = t;
+  label.textContent = 'step ' + t + ' / ' + T;
+  let rows = '';
+  for (let a = 0; a < N; a++) {
+    const up = flies(a, t);
+    rows += '<tr><td><span class="swatch" style="background:' + E.colours[a] + '"></span>drone ' + a + '</td><td>(' +
+      cell(t, a, 0) + ', ' + cell(t, a, 1) + ', ' + cell(t, a, 2) + ')</td><td>' +
+      (E.readings ? fmt(E.readings[t * N + a]) : '-') + '</td><td>' +
+      (up ? 'flying' : 'failed at step ' + E.fail[a]) + '</td></tr>';
+  }
+  const events = E.found.map((s, m) => 'source ' + m + ': ' + (s >= 0 ? 'found at step ' + s : 'not found'));
+  status.innerHTML = '<b>step ' + t + '</b>: found ' + found.filter(Boolean).length + ' / ' + found.length +
+    ' sources. ' + esc(events.join('; ')) + '<table><tr><th>drone</th><th>cell (i, j, k)</th><th>reading (g/m^3)</th>' +
+    '<th>state</th></tr>' + rows + '</table><div class="note">' + esc(beliefLine) + '</div>';
+}
+function stop() { if (timer !== null) { clearInterval(timer); timer = null; } playButton.innerHTML = '&#9654; play'; }
+function play() {
+  if (current >= T) draw(0);
+  playButton.innerHTML = '&#10074;&#10074; pause';
+  timer = setInterval(function () {
+    const next = Math.min(T, current + Number(speed.value));
+    draw(next);
+    if (next >= T) stop();
+  }, 120);
+}
+(function () {  // the figure at step 0 before it is first drawn: one drawing, not two
+  const f = frame(0);
+  f.ids.forEach(function (id, n) {
+    for (const key in f.update) {
+      const parts = key.split('.');
+      let o = FIGURE.data[id];
+      for (let i = 0; i < parts.length - 1; i++) { o[parts[i]] = o[parts[i]] || {}; o = o[parts[i]]; }
+      o[parts[parts.length - 1]] = f.update[key][n];
+    }
+  });
+})();
+"""
+
+SCRIPT = r"""
+playButton.addEventListener('click', function () { if (timer === null) play(); else stop(); });
+slider.addEventListener('input', function () { stop(); draw(Number(slider.value)); });
+window.plumetraceView = {nSteps: T, step: function () { return current; }, setStep: function (t) { stop(); draw(t); },
+  traces: idx};
+draw(0, false);  // the figure was drawn at step 0 (PRELUDE): the table and labels only
+"""
+
+
+def episode_html(
+    dataset: MapDataset, map_id: int, trace: EpisodeTrace, title: str | None = None, top_cells: int = TOP_CELLS
+) -> str:
+    """The episode view's page text (see the module docstring)."""
+    plotly_modules("the episode view")
+    map_id = dataset.check_map_id(map_id)
+    trace = check_trace(dataset, map_id, trace)
+    data = episode_data(dataset, map_id, trace, top_cells)
+    figure = episode_figure(dataset, map_id, trace, data)
+    steps, n = np.shape(trace.path)[:2]
+    found = sum(1 for s in data["found"] if s >= 0)
+    subtitle = (
+        f"map {map_id}, {dataset.grid.shape[0]} x {dataset.grid.shape[1]} x {dataset.grid.shape[2]} cells of "
+        f"{dataset.grid.cell_size:g} m, {n} drones, {steps - 1} steps, {found} / {len(data['found'])} sources found, "
+        f"{draw.wind_label(dataset.config.wind_direction)}. Drag to turn the scene; the slider steps through "
+        "the episode."
+    )
+    return page_html(
+        title or f"{trace.policy} on map {map_id}",
+        figure,
+        data=data,
+        script=SCRIPT,
+        prelude=PRELUDE,
+        controls=CONTROLS.format(steps=steps - 1),
+        subtitle=subtitle,
+        needed_by="the episode view",
+    )
+
+
+def write_episode_view(
+    out: str | Path,
+    dataset: MapDataset,
+    map_id: int,
+    trace: EpisodeTrace,
+    title: str | None = None,
+    top_cells: int = TOP_CELLS,
+) -> Path:
+    """Write the episode view to ``out`` (.html, atomically); returns its Path."""
+    return write_page(out, episode_html(dataset, map_id, trace, title, top_cells))
+
+
+def describe(path: str | Path) -> str:
+    """A one-line note of a written view, for the command line."""
+    path = Path(path)
+    return f"{path} ({path.stat().st_size / 1e6:.1f} MB)"
