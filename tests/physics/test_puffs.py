@@ -267,16 +267,23 @@ def test_sigma_cutoff_error_is_within_its_bound(k):
 
 
 def test_benchmark_script_runs_once():
-    """benchmarks/puff_speed.py at a tiny size: it runs and prints both rows (no timing asserted)."""
+    """benchmarks/puff_speed.py at a tiny size: it runs and prints every row (no timing asserted)."""
     import subprocess
     import sys
     from pathlib import Path
 
     script = Path(__file__).resolve().parents[2] / "benchmarks" / "puff_speed.py"
-    args = ["--seconds", "0.01", "--episodes", "4", "--lifetime", "2"]
+    args = ["--seconds", "0.01", "--episodes", "4"]
     proc = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    assert "steady core n_envs=4" in proc.stdout and "puffs n_envs=4" in proc.stdout
+    for row in (
+        "core steady E=4",
+        "core puffs E=4",
+        "physics puffs E=4 numpy",
+        "single env steady",
+        "single env puffs",
+    ):
+        assert row in proc.stdout
 
 
 @pytest.mark.parametrize("heading", [30.0, 90.0, 225.0])
@@ -299,3 +306,26 @@ def test_a_wind_heading_rotates_the_puff_field(heading):
     np.testing.assert_allclose(fields[1], fields[0], rtol=1e-9)
     steady = concentration(src, rotated[0, 0], rotated[0, 1], rotated[0, 2], wind_direction=heading)
     assert abs(fields[1][0] / steady - 1) < 1e-5
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_age_tables_give_the_per_step_sigmas(backend):
+    """With a steady wind speed a puff's sigmas are looked up by its age (u * age is its travel):
+    the field must be the one of the per-step formula (a meandering speed, tiny, keeps that path),
+    to float rounding (travel summed step by step against u * age: relative 1e-9 measured 1e-13)."""
+    sources = [[_source("D", q=1.0), _source("B", x=3.0, y=2.0, q=2.0)]] * 3
+    tabled = PuffConfig(time_step=0.2, puffs_per_step=3, lifetime=4.0, meander=12.0, meander_time=2.0)
+    plain = PuffConfig(
+        time_step=0.2, puffs_per_step=3, lifetime=4.0, meander=12.0, meander_time=2.0, speed_meander=1e-300
+    )
+    a = puff_init(tabled, sources, 30.0, 3, np.random.default_rng(4))
+    b = puff_init(plain, sources, 30.0, 3, np.random.default_rng(4))
+    assert a.aged is not None and b.aged is None
+    points = np.random.default_rng(0).uniform([0, -4, 0], [10, 6, 4], size=(3, 50, 3))
+    for _ in range(45):  # past the ring's length: slots are reused
+        puff_step(a, tabled, backend)
+        puff_step(b, plain, backend)
+        got = puff_concentration(a, points, backend=backend)
+        want = puff_concentration(b, points, backend=backend)
+        np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-300)
+    assert (got > 0).mean() > 0.2

@@ -88,6 +88,40 @@ def _factors(sigma_y, sigma_z, mass, alive, c, amplitude, inv_y, inv_z):
                 inv_z[e, s, p] = 0.5 / (sz * sz)
 
 
+def _aged_point_puff_sum(points, x, y, height, alive, last, k, n_ages, amp, inv_y, inv_z, cutoff, out):
+    """_point_puff_sum for a state with age tables (steady speed): amp, inv_y and inv_z are (E, S, P)
+    in age order, and slot p = b k + j of the ring holds age index ((last[e] - b) mod n_ages) k + j,
+    ``last`` the episodes' last release steps. Dead slots are skipped."""
+    for e in range(out.shape[0]):
+        r = last[e] % n_ages
+        for n in range(out.shape[1]):
+            px, py, pz = points[e, n, 0], points[e, n, 1], points[e, n, 2]
+            total = 0.0
+            for s in range(x.shape[1]):
+                below, above = pz - height[e, s], pz + height[e, s]
+                below2, above2 = below * below, above * above
+                for b in range(n_ages):  # the ring's blocks: no integer division per slot
+                    i = r - b if r >= b else r - b + n_ages
+                    for j in range(k):
+                        p = b * k + j
+                        if not alive[e, s, p]:
+                            continue
+                        dx = px - x[e, s, p]
+                        dy = py - y[e, s, p]
+                        q = i * k + j
+                        lateral = (dx * dx + dy * dy) * inv_y[e, s, q]
+                        if lateral > cutoff:
+                            continue
+                        iz = inv_z[e, s, q]
+                        low = below2 * iz + lateral
+                        high = above2 * iz + lateral
+                        t = math.exp(-low) if low <= cutoff else 0.0
+                        if high <= cutoff:
+                            t += math.exp(-high)
+                        total += amp[e, s, q] * t
+            out[e, n] = total
+
+
 @functools.cache
 def step_kernels():
     """The compiled (``_advect``, ``_factors``), or None without numba."""
@@ -107,3 +141,13 @@ def point_puff_sum():
     except ImportError:
         return None
     return numba.njit(cache=True, nogil=True)(_point_puff_sum)
+
+
+@functools.cache
+def aged_point_puff_sum():
+    """The compiled ``_aged_point_puff_sum``, or None without numba."""
+    try:
+        import numba
+    except ImportError:
+        return None
+    return numba.njit(cache=True, nogil=True)(_aged_point_puff_sum)

@@ -30,7 +30,7 @@ import numpy as np
 from plumetrace.errors import PlumetraceError, check
 from plumetrace.physics.dispersion import check_scheme, sigmas
 from plumetrace.physics.plume import Source, _finite, wind_axes
-from plumetrace.physics.puff_kernels import EXACT_CUTOFF, point_puff_sum, step_kernels
+from plumetrace.physics.puff_kernels import EXACT_CUTOFF, aged_point_puff_sum, point_puff_sum, step_kernels
 
 NOISE_BLOCK = 256
 """Steps of wind noise an episode's Generator draws at a time (fixed: it sets the draw order)."""
@@ -172,6 +172,14 @@ class PuffState:
     """(E, S, P) view of source_h."""
     steps: np.ndarray | None = None
     """(E,) int64 steps each episode has taken: its place in the ring of slots and in its noise block."""
+    aged: tuple | None = None
+    """With a steady wind speed: (E, S, P) tables, in age order, of sigma_y, sigma_z, amplitude
+    (when alive), 1/(2 sy^2) and 1/(2 sz^2); a puff's factors are then a lookup by its age, made
+    where the concentration is summed, not a sigma formula per puff and step (the per-slot arrays
+    sigma_y ... inv_z are then filled only by puff_factors). None when the speed meanders (travel
+    is then path-dependent)."""
+    puffs_per_step: int = 1
+    """k of the config: slot p of the ring is the (p mod k)-th puff of its release step."""
     scheme: str = "briggs_rural"
 
     @property
@@ -289,11 +297,36 @@ def puff_init(config: PuffConfig, sources, wind, n_episodes: int, rng) -> PuffSt
         rngs=rngs,
         noise=noise,
         steps=np.zeros(E, dtype=np.int64),
+        puffs_per_step=config.puffs_per_step,
         scheme=config.scheme,
     )
     state.height = np.broadcast_to(state.source_h[..., None], state.x.shape)
+    if config.speed_meander == 0:
+        state.aged = _age_tables(state, config)
     _update_factors(state)
     return state
+
+
+def _age_tables(state: PuffState, config: PuffConfig) -> tuple:
+    """The per-age factor tables of a steady-speed state: the puff of age index q (q // k steps
+    after its release step, k-th of its step) has travelled u * age(q), so its sigmas and factors
+    are fixed for the episode's life."""
+    k = config.puffs_per_step
+    q = np.arange(config.slots)
+    ages = (q // k) * config.time_step + ((q % k) + 0.5) * (config.time_step / k)
+    travel = state.source_u[..., None] * ages  # (E, S, P)
+    sigma_y, sigma_z = np.empty_like(travel), np.empty_like(travel)
+    flat = state.stability.reshape(-1)
+    for c in np.unique(flat):
+        rows = flat == c
+        sy, sz = sigmas(travel.reshape(flat.size, -1)[rows], str(c), state.scheme)
+        sigma_y.reshape(flat.size, -1)[rows], sigma_z.reshape(flat.size, -1)[rows] = sy, sz
+    mass = (state.source_q * (config.time_step / k))[..., None]
+    sy2 = sigma_y * sigma_y
+    amplitude = sy2 * _SQRT_2PI_CUBED
+    amplitude *= sigma_z
+    amplitude = mass / amplitude
+    return sigma_y, sigma_z, amplitude, 0.5 / sy2, 0.5 / (sigma_z * sigma_z)
 
 
 _ROW_ARRAYS = (
@@ -308,7 +341,14 @@ def puff_select(state: PuffState, rows) -> PuffState:
     """A new state of the episodes ``rows`` (indices, in order), copied; their Generators are shared."""
     rows = np.asarray(rows, dtype=np.int64).reshape(-1)
     values = {name: getattr(state, name)[rows] for name in _ROW_ARRAYS}
-    out = PuffState(**values, rngs=[state.rngs[i] for i in rows], scheme=state.scheme)
+    aged = None if state.aged is None else tuple(t[rows] for t in state.aged)
+    out = PuffState(
+        **values,
+        rngs=[state.rngs[i] for i in rows],
+        aged=aged,
+        puffs_per_step=state.puffs_per_step,
+        scheme=state.scheme,
+    )
     out.height = np.broadcast_to(out.source_h[..., None], out.x.shape)
     return out
 
@@ -321,8 +361,11 @@ def puff_put(state: PuffState, rows, other: PuffState) -> None:
         f"puff_put: {other.n_episodes} episodes of shape {other.x.shape[1:]} for {len(rows)} rows of "
         f"shape {state.x.shape[1:]}",
     )
+    check((state.aged is None) == (other.aged is None), "puff_put: both states need the same wind-speed model")
     for name in _ROW_ARRAYS:
         getattr(state, name)[rows] = getattr(other, name)
+    for table, new in zip(state.aged or (), other.aged or ()):
+        table[rows] = new
     for i, r in zip(rows.tolist(), other.rngs):
         state.rngs[i] = r
 
@@ -340,6 +383,29 @@ def _update_sigmas(state: PuffState) -> None:
     for c in classes:
         rows = np.flatnonzero(flat == c)
         sigma_y[rows], sigma_z[rows] = sigmas(travel[rows], str(c), state.scheme)
+
+
+def puff_factors(state: PuffState) -> PuffState:
+    """Fill the per-slot sigma_y, sigma_z, amplitude, inv_y and inv_z of a state with age tables
+    (puff_step leaves them to the sum; a state without tables has them already). Returns state.
+    Slot p of the ring holds the puff of age index ((r - p // k) mod A) * k + p % k, r the
+    episode's last release step, A the slots' steps."""
+    if state.aged is None:
+        return state
+    k = state.puffs_per_step
+    n_ages = state.x.shape[2] // k
+    p = np.arange(state.x.shape[2])
+    q = ((state.steps[:, None] - 1 - p // k) % n_ages) * k + p % k  # (E, P)
+    index = q[:, None, :]
+    sigma_y, sigma_z, amplitude, inv_y, inv_z = state.aged
+    state.sigma_y = np.take_along_axis(sigma_y, index, axis=2)
+    state.sigma_z = np.take_along_axis(sigma_z, index, axis=2)
+    amp = np.take_along_axis(amplitude, index, axis=2)
+    amp *= state.alive
+    state.amplitude = amp
+    state.inv_y = np.take_along_axis(inv_y, index, axis=2)
+    state.inv_z = np.take_along_axis(inv_z, index, axis=2)
+    return state
 
 
 def _update_factors(state: PuffState) -> None:
@@ -428,12 +494,13 @@ def _release_and_wind(state: PuffState, config: PuffConfig, vx, vy, speed, kerne
     state.mass[block] = np.broadcast_to(mass[..., None], (*mass.shape, k))
     alive[block] = True
     state.released += mass * k
-    _update_sigmas(state)
-    if kernels is None or state.amplitude is None:
-        _update_factors(state)
-    else:
-        factors = (state.amplitude, state.inv_y, state.inv_z)
-        kernels[1](state.sigma_y, state.sigma_z, state.mass, alive, _SQRT_2PI_CUBED, *factors)
+    if state.aged is None:  # with age tables the factors are looked up where the sum is made
+        _update_sigmas(state)
+        if kernels is None or state.amplitude is None:
+            _update_factors(state)
+        else:
+            factors = (state.amplitude, state.inv_y, state.inv_z)
+            kernels[1](state.sigma_y, state.sigma_z, state.mass, alive, _SQRT_2PI_CUBED, *factors)
     # the wind for the next step: exact OU updates, x' = a x + s sqrt(1 - a^2) n
     i = state.steps % NOISE_BLOCK
     for e in np.flatnonzero(i == NOISE_BLOCK - 1):  # an episode's next block, from its own Generator
@@ -511,10 +578,17 @@ def puff_concentration(
     )
     total = np.empty(points.shape[:2])
     if kernel is not None:
-        arrays = (state.x, state.y, state.source_h, state.amplitude, state.inv_y, state.inv_z)
         cutoff = EXACT_CUTOFF if cutoff_sigmas is None else min(EXACT_CUTOFF, 0.5 * cutoff_sigmas**2)
-        kernel(np.ascontiguousarray(points), *arrays, cutoff, total)
+        if state.aged is not None:
+            _, _, amp, inv_y, inv_z = state.aged
+            ring = (state.steps - 1, state.puffs_per_step, state.x.shape[2] // state.puffs_per_step)
+            arrays = (state.x, state.y, state.source_h, state.alive, *ring, amp, inv_y, inv_z)
+            aged_point_puff_sum()(np.ascontiguousarray(points), *arrays, cutoff, total)
+        else:
+            arrays = (state.x, state.y, state.source_h, state.amplitude, state.inv_y, state.inv_z)
+            kernel(np.ascontiguousarray(points), *arrays, cutoff, total)
         return np.where(total >= threshold, total, 0.0) if threshold > 0 else total
+    puff_factors(state)
     # blocks of episodes keep the (block, N, S*P) buffers in cache; every row is computed alone
     block = max(1, CONCENTRATION_BLOCK // max(1, points.shape[1] * state.x[0].size))
     for start in range(0, E, block):
