@@ -39,6 +39,13 @@ def register(sub) -> None:
         metavar="DEG",
         help="with --plume puff: std of the wind heading's wander, degrees (default: 10)",
     )
+    make.add_argument(
+        "--task",
+        default="paper",
+        choices=("paper", "declare"),
+        help="paper (default: the episode ends at the last find) or declare (the count is hidden and the "
+        "swarm declares the end: docs/hidden-count.md)",
+    )
     make.add_argument("--out", required=True, metavar="FILE", help="suite FILE to write (.json)")
     make.set_defaults(run=run_make)
 
@@ -65,12 +72,13 @@ def run_make(args) -> int:
         dataset_label=label,
         faults=args.faults,
         puffs=puffs,
+        task=args.task,
     )
     path = save_suite(suite, args.out)
     print(
         f"suite {suite.fingerprint()}: {suite.n_episodes} episodes on {len(set(suite.map_ids.tolist()))} "
         f"{args.split} maps, N={suite.n_agents}, cap {suite.max_steps}, faults {suite.fault_profile}, "
-        f"plume {_plume_label(suite)} -> {path}"
+        f"plume {_plume_label(suite)}" + (f", task {suite.task}" if suite.task != "paper" else "") + f" -> {path}"
     )
     return 0
 

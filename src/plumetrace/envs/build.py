@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from plumetrace.envs.core import EnvConfig, PlumeCore
+from plumetrace.envs.declare import DEFAULT_MISS_PENALTY
 from plumetrace.envs.faults import FaultConfig, resolve_profile
 from plumetrace.envs.moving import moving_plume
 from plumetrace.envs.sensors import SENSOR_MODELS, SensorConfig
@@ -46,6 +47,11 @@ class EnvSettings:
     plume: str | PuffConfig | None = None
     """"steady" (None: the maps' own fields), "puff" (the moving plume of envs/moving.moving_plume)
     or a PuffConfig (docs/physics.md)."""
+    task: str = "paper"
+    """"paper" (the episode ends at the last find) or "declare" (hidden count: a seventh action
+    DECLARE ends it; docs/hidden-count.md)."""
+    miss_penalty: float = DEFAULT_MISS_PENALTY
+    """Declare task: reward lost per source unfound at the declaration."""
 
 
 PLUMES = ("steady", "puff")
@@ -121,6 +127,8 @@ def build_core(settings: EnvSettings, track_visits: bool = False) -> PlumeCore:
         observe_found_count=bool(settings.observe_found_count),
         faults=FaultConfig() if settings.faults is None else resolve_profile(settings.faults)[1],
         puffs=resolve_plume(settings.plume, dataset),
+        task=settings.task,
+        miss_penalty=settings.miss_penalty,
     )
     return PlumeCore(
         dataset, config, resolve_map_ids(dataset, settings.split, settings.map_ids), track_visits=track_visits

@@ -17,6 +17,11 @@ cell is a step there, so it counts); the found set is shared. One global reward 
 that makes parking on a found source better than searching, and learners find that out. An
 episode terminates when all sources are found and is truncated at ``max_steps``.
 
+The hidden-count task (``EnvConfig.task = "declare"``, envs/declare.py, docs/hidden-count.md):
+a seventh action DECLARE ends the episode; it is not ended by the last find, and a declaration
+with sources left costs ``miss_penalty`` per missed source. Maps with a varying count have
+padding source slots (scenarios/dataset.py); they start found, in either task.
+
 Faults (``EnvConfig.faults``, envs/faults.py, docs/faults.md) and no-fly cells (the maps'
 ``blocked`` cells) are off by default; the core branches once per step on ``self.faulty``, so
 the fault-free step is the plain one above. The plume is the maps' steady field unless
@@ -31,6 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from plumetrace.envs import moving
+from plumetrace.envs.declare import DEFAULT_MISS_PENALTY, TASKS, declarations, move_table
 from plumetrace.envs.faults import FAILED_READING, FaultConfig, collision_pairs, draw_failure_steps, undo_shared_moves
 from plumetrace.envs.reset_inputs import given_fail_steps, given_map_index, given_noise_k, given_starts
 from plumetrace.envs.sensors import SensorConfig
@@ -65,6 +71,11 @@ class EnvConfig:
     """UAV faults (drone failure, dropouts, battery, collisions); all off by default."""
     puffs: PuffConfig | None = None
     """The moving plume (puffs on a meandering wind, envs/moving.py); None is the maps' steady plume."""
+    task: str = "paper"
+    """"paper" (the episode ends at the last find) or "declare" (the count is hidden and the swarm
+    ends the search with a seventh action, DECLARE: envs/declare.py)."""
+    miss_penalty: float = DEFAULT_MISS_PENALTY
+    """Declare task: reward lost per source still unfound when the swarm declares."""
 
     def __post_init__(self) -> None:
         check(
@@ -85,6 +96,20 @@ class EnvConfig:
             self.puffs is None or isinstance(self.puffs, PuffConfig),
             f"puffs {self.puffs!r} must be a PuffConfig or None",
         )
+        check(self.task in TASKS, f"task {self.task!r} is not one of {', '.join(TASKS)}")
+        check(
+            isinstance(self.miss_penalty, (int, float)) and np.isfinite(self.miss_penalty) and self.miss_penalty >= 0,
+            f"miss_penalty {self.miss_penalty!r} must be a finite number >= 0",
+        )
+        check(
+            not (self.task == "declare" and self.observe_found_count),
+            "observe_found_count is not allowed with task 'declare' (its bound would tell the source count)",
+        )
+
+    @property
+    def n_actions(self) -> int:
+        """Actions per drone: the six moves, and DECLARE in the declare task."""
+        return N_ACTIONS + (self.task == "declare")
 
     @property
     def obs_size(self) -> int:
@@ -113,6 +138,7 @@ class CoreState:
     heard: np.ndarray | None = None  # (E, N, 4) last (reading, x, y, z) of each drone that arrived
     age: np.ndarray | None = None  # (E, N) int64 steps since that message
     puffs: PuffState | None = None  # the moving plume's puffs and wind, with EnvConfig.puffs
+    declared: np.ndarray | None = None  # (E,) bool: the swarm declared in the last step (declare task)
 
     @property
     def n_envs(self) -> int:
@@ -145,6 +171,15 @@ class PlumeCore:
         self.source_cells = dataset.cells[self.map_ids]  # (n_maps, M, 3)
         self.source_flat = self.source_cells @ self.strides  # (n_maps, M)
         self.n_sources = dataset.n_sources
+        padding = dataset.padding[self.map_ids]
+        self.padding = padding if padding.any() else None
+        """(n_maps, M) bool: the source slots past each map's count (they start found); None
+        when every map has M sources."""
+        self.source_counts = dataset.source_counts[self.map_ids]
+        """(n_maps,) int64: each core map's own source count."""
+        self.declare = self.config.task == "declare"
+        """Whether this is the hidden-count task (DECLARE, envs/declare.py)."""
+        self.n_actions = self.config.n_actions
         self.track_visits = track_visits
         self.n_cells = int(self.fields.shape[1])
         blocked = getattr(dataset, "blocked", None)
@@ -171,12 +206,13 @@ class PlumeCore:
 
     def _build_tables(self) -> None:
         coords = np.stack(np.unravel_index(np.arange(self.n_cells), tuple(self.grid_shape)), axis=-1)
-        new = coords[:, None, :] + MOVES[None]  # (cells, 6, 3)
-        inside = ((new >= 0) & (new < self.grid_shape)).all(axis=-1)  # (cells, 6)
-        self.flat_step = np.where(inside, MOVES @ self.strides, 0).reshape(-1)
-        """(cells * 6,) the flat-index change of each (cell, action); 0 where the move would leave the grid."""
-        self._coord_step = np.where(inside, MOVES.sum(axis=1), 0).reshape(-1)  # -1, 0 or +1
-        self._action_axis = np.abs(MOVES).argmax(axis=1)  # (6,) which coordinate a move changes
+        moves = move_table(MOVES, self.config.task)  # (A, 3): DECLARE stays put
+        new = coords[:, None, :] + moves[None]  # (cells, A, 3)
+        inside = ((new >= 0) & (new < self.grid_shape)).all(axis=-1)  # (cells, A)
+        self.flat_step = np.where(inside, moves @ self.strides, 0).reshape(-1)
+        """(cells * A,) the flat-index change of each (cell, action); 0 where the move would leave the grid."""
+        self._coord_step = np.where(inside, moves.sum(axis=1), 0).reshape(-1)  # -1, 0 or +1
+        self._action_axis = np.abs(moves).argmax(axis=1)  # (A,) which coordinate a move changes
         self._fields_flat = self.fields.reshape(-1)  # (maps * cells,)
         on_source = np.zeros(self.fields.shape, dtype=bool)
         np.put_along_axis(on_source, self.source_flat, True, axis=1)
@@ -186,10 +222,10 @@ class PlumeCore:
         self._offsets: dict[tuple[int, int], np.ndarray] = {}
         self._coords = coords
         if self.blocked is not None:
-            targets = np.arange(self.n_cells)[:, None] + self.flat_step.reshape(self.n_cells, N_ACTIONS)
-            allowed = inside[None] & ~self.blocked[:, targets]  # (maps, cells, 6)
+            targets = np.arange(self.n_cells)[:, None] + self.flat_step.reshape(self.n_cells, self.n_actions)
+            allowed = inside[None] & ~self.blocked[:, targets]  # (maps, cells, A)
             self._allowed = allowed
-            self._map_flat_step = np.where(allowed, self.flat_step.reshape(self.n_cells, N_ACTIONS), 0).reshape(-1)
+            self._map_flat_step = np.where(allowed, self.flat_step.reshape(self.n_cells, self.n_actions), 0).reshape(-1)
             free = ~self.blocked
             self._n_free = free.sum(axis=1)
             check(bool(np.all(self._n_free >= 1)), "every map needs at least one cell that is not blocked")
@@ -233,6 +269,8 @@ class PlumeCore:
             readings=np.zeros((n_envs, n_agents)),
             visited=np.zeros((n_envs, self.n_cells), dtype=bool) if self.track_visits else None,
         )
+        if self.declare:
+            state.declared = np.zeros(n_envs, dtype=bool)
         if self.faulty:
             state.alive = np.ones((n_envs, n_agents), dtype=bool)
             state.fail_steps = np.zeros((n_envs, n_agents), dtype=np.int64)
@@ -277,8 +315,10 @@ class PlumeCore:
             noise_k = given_noise_k(noise_k, n)
         state.map_index[rows] = map_index
         state.positions[rows] = starts
-        state.found[rows] = False
+        state.found[rows] = False if self.padding is None else self.padding[map_index]
         state.steps[rows] = 0
+        if state.declared is not None:
+            state.declared[rows] = False
         state.noise_k[rows] = noise_k
         flat = self.flat(state.positions[rows])
         if state.visited is not None:
@@ -381,14 +421,15 @@ class PlumeCore:
         n_envs, n_agents = positions.shape[:2]
         check(actions.shape == (n_envs, n_agents), f"actions of shape {actions.shape} must be ({n_envs}, {n_agents})")
         check(
-            actions.dtype.kind in "iu" and (actions.size == 0 or (actions.min() >= 0 and actions.max() < N_ACTIONS)),
-            f"actions must be integers in 0..{N_ACTIONS - 1}",
+            actions.dtype.kind in "iu"
+            and (actions.size == 0 or (actions.min() >= 0 and actions.max() < self.n_actions)),
+            f"actions must be integers in 0..{self.n_actions - 1}",
         )
         actions = actions.astype(np.int64, copy=False)
         if self.faulty:
             return self._step_faults(state, actions, rng, dropped, sense)
         flat = self.flat(positions)  # (E, N)
-        table = flat * N_ACTIONS
+        table = flat * self.n_actions
         table += actions
         coord_index = self._action_axis.take(actions)
         coord_index += self._agent_offsets(n_envs, n_agents)
@@ -400,15 +441,20 @@ class PlumeCore:
         on_source = self._on_source.take(cells)
         if on_source.any():
             self._update_found(state, flat, on_source, reward)
+        if self.declare:
+            declarations(self, state, actions, reward)
         terminated, truncated = self._end_step(state, flat, cells, rng, sense)
         return reward, terminated, truncated
 
     def _end_step(self, state: CoreState, flat, cells, rng, sense):
         """Count the step, the episode flags, visits and the new readings (both step paths)."""
         state.steps += 1
-        terminated = state.found[:, 0].copy()
-        for m in range(1, self.n_sources):
-            terminated &= state.found[:, m]
+        if self.declare:
+            terminated = state.declared.copy()
+        else:
+            terminated = state.found[:, 0].copy()
+            for m in range(1, self.n_sources):
+                terminated &= state.found[:, m]
         truncated = state.steps >= self.config.max_steps
         truncated &= ~terminated
         if state.visited is not None:
@@ -430,9 +476,9 @@ class PlumeCore:
         base = (state.map_index * self.n_cells)[:, None]
         acting = state.alive & (state.fail_steps != state.steps[:, None] + 1)  # a failing drone does not move
         if self.blocked is not None:
-            delta = self._map_flat_step.take((flat + base) * N_ACTIONS + actions)
+            delta = self._map_flat_step.take((flat + base) * self.n_actions + actions)
         else:
-            delta = self.flat_step.take(flat * N_ACTIONS + actions)
+            delta = self.flat_step.take(flat * self.n_actions + actions)
         new = flat + np.where(acting, delta, 0)
         if self.faults.collision_rule == "forbid":
             new = undo_shared_moves(flat, new)
@@ -448,6 +494,8 @@ class PlumeCore:
             self._update_found(state, np.where(acting, new, -1), on_source, reward)
         if self.faults.collision_rule == "penalise":
             reward -= self.faults.collision_penalty * pairs
+        if self.declare:
+            declarations(self, state, actions, reward, acting)
         terminated, truncated = self._end_step(state, new, cells, rng, sense)
         state.alive = acting
         if self.faults.battery_moves > 0:
@@ -501,8 +549,16 @@ class PlumeCore:
             per_agent[:, :, 0] = state.readings
             per_agent[:, :, 1:] = state.positions
         if self.config.observe_found_count:
-            obs[:, -1] = found_count(state.found)
+            obs[:, -1] = self.found_count(state)
         return obs
+
+    def found_count(self, state: CoreState) -> np.ndarray:
+        """Real sources found per episode (E,) int64 (the padding slots of maps with a varying
+        count start found and are not counted)."""
+        count = found_count(state.found)
+        if self.padding is not None:
+            count -= self.padding.sum(axis=1)[state.map_index]
+        return count
 
     def own_view(self, state: CoreState, observation: np.ndarray, agent: int) -> np.ndarray:
         """The joint observation (E, obs_size) as drone ``agent`` sees it: its own entry is
@@ -519,7 +575,8 @@ class PlumeCore:
         return view
 
     def action_mask(self, state: CoreState) -> np.ndarray:
-        """(E, N, 6) bool: the moves that stay on the grid (and, with no-fly cells, out of them).
+        """(E, N, A) bool: the moves that stay on the grid (and, with no-fly cells, out of them),
+        A = 6, or 7 in the declare task (DECLARE is always allowed).
         A failed drone's row is unchanged: its actions are ignored, whatever they are."""
         if self.blocked is not None:
             return self._allowed[state.map_index[:, None], self.flat(state.positions)]

@@ -11,6 +11,7 @@ from gymnasium import spaces
 from plumetrace.envs import render as draw
 from plumetrace.envs.build import episode_options, shell_core
 from plumetrace.envs.core import N_ACTIONS, OBS_PER_AGENT, PlumeCore
+from plumetrace.envs.declare import DEFAULT_MISS_PENALTY
 from plumetrace.envs.faults import FAILED_READING
 from plumetrace.envs.single import SingleEpisode
 from plumetrace.errors import PlumetraceError, check
@@ -27,20 +28,20 @@ def reading_bound(core: PlumeCore) -> float:
     return float(core.field_max.max() * (1 + 6 * sensor.noise_high) + 6 * sensor.background_std)
 
 
-def action_space(n_agents: int, action_mode: str) -> spaces.Space:
-    """One env's action space: MultiDiscrete([6] * N) ("multi") or Discrete(6**N) ("joint"); one
-    drone acts with Discrete(6) in either mode (what single-agent learners take; both forms of
-    its move, 3 and [3], are accepted)."""
+def action_space(n_agents: int, action_mode: str, n_actions: int = N_ACTIONS) -> spaces.Space:
+    """One env's action space: MultiDiscrete([A] * N) ("multi") or Discrete(A**N) ("joint"), A = 6
+    moves (7 with DECLARE in the declare task); one drone acts with Discrete(A) in either mode
+    (what single-agent learners take; both forms of its move, 3 and [3], are accepted)."""
     if action_mode == "joint":
         check(
-            N_ACTIONS**n_agents <= MAX_JOINT_ACTIONS,
-            f"action_mode 'joint' with n_agents {n_agents} has 6**{n_agents} actions; "
-            f"at most {MAX_JOINT_ACTIONS} are allowed (n_agents <= 8)",
+            n_actions**n_agents <= MAX_JOINT_ACTIONS,
+            f"action_mode 'joint' with n_agents {n_agents} has {n_actions}**{n_agents} actions; "
+            f"at most {MAX_JOINT_ACTIONS} are allowed",
         )
-        return spaces.Discrete(N_ACTIONS**n_agents)
+        return spaces.Discrete(n_actions**n_agents)
     if n_agents == 1:
-        return spaces.Discrete(N_ACTIONS)
-    return spaces.MultiDiscrete(np.full(n_agents, N_ACTIONS, dtype=np.int64))
+        return spaces.Discrete(n_actions)
+    return spaces.MultiDiscrete(np.full(n_agents, n_actions, dtype=np.int64))
 
 
 def observation_space(core: PlumeCore) -> spaces.Box:
@@ -75,10 +76,13 @@ def state_space(core: PlumeCore) -> spaces.Box:
 def global_state(core: PlumeCore, state, row: int = 0) -> np.ndarray:
     """The global state vector of one episode row (see state_space)."""
     alive = [state.alive[row].astype(np.float64)] if core.config.faults.enabled else []
+    found = state.found[row]
+    if core.declare and core.padding is not None:  # a padding slot (found from the start) would tell the count
+        found = found & ~core.padding[state.map_index[row]]
     return np.concatenate(
         [
             state.positions[row].reshape(-1).astype(np.float64),
-            state.found[row].astype(np.float64),
+            found.astype(np.float64),
             state.readings[row],
             *alive,
         ]
@@ -130,6 +134,10 @@ class PlumeTraceEnv(gym.Env):
 
     ## Episode End
     Terminated when every source has been found; truncated after ``max_steps`` joint steps.
+    With ``task="declare"`` (the hidden count, docs/hidden-count.md) each drone has a seventh
+    action, 6 DECLARE: the episode terminates when a live drone takes it (the declaring drone
+    stays put), not at the last find, and the declaration costs ``miss_penalty`` per source
+    still unfound; ``is_success`` is then every source found and declared, False before the end.
     Stepping an ended episode without ``reset()`` is refused. A failed drone (faults) does not
     end the episode: its actions are ignored from then on and ``info["alive"]`` says so; an
     episode whose drones have all failed runs on to the cap.
@@ -141,7 +149,8 @@ class PlumeTraceEnv(gym.Env):
     ``observe_found_count``, ``action_mask_in_info``, ``action_mode`` ("multi" or "joint"),
     ``faults`` (a FaultConfig, a profile name or a TOML file: docs/faults.md), ``plume``
     ("steady", the default; "puff", the moving plume of puffs on a meandering wind; or a
-    PuffConfig: docs/physics.md), ``render_mode`` ("rgb_array": a top and a side view drawn with NumPy;
+    PuffConfig: docs/physics.md), ``task`` ("paper" or "declare") and ``miss_penalty``,
+    ``render_mode`` ("rgb_array": a top and a side view drawn with NumPy;
     "ansi": a text grid; "human": the text grid printed to stdout at every reset and step, as
     Gymnasium's human mode does). ``render(mode)`` takes an optional mode (RLlib's PettingZoo
     wrappers pass one): None or the env's own mode renders as usual.
@@ -177,6 +186,8 @@ class PlumeTraceEnv(gym.Env):
         action_mode: str = "multi",
         faults=None,
         plume=None,
+        task: str = "paper",
+        miss_penalty: float = DEFAULT_MISS_PENALTY,
     ):
         check(action_mode in ACTION_MODES, f"action_mode {action_mode!r} is not one of {', '.join(ACTION_MODES)}")
         self.core = shell_core(
@@ -193,12 +204,15 @@ class PlumeTraceEnv(gym.Env):
             scenario=scenario,
             faults=faults,
             plume=plume,
+            task=task,
+            miss_penalty=miss_penalty,
         )
         self.action_mask_in_info = bool(action_mask_in_info)
         self.render_mode = render_mode
         self.n_agents = self.core.n_agents
         self.action_mode = action_mode
-        self.action_space = action_space(self.n_agents, action_mode)
+        self.n_actions = self.core.n_actions
+        self.action_space = action_space(self.n_agents, action_mode, self.n_actions)
         self.observation_space = observation_space(self.core)
         self.episode = SingleEpisode(self.core)
         """The episode and its steps (the core's one-episode path)."""
@@ -247,7 +261,7 @@ class PlumeTraceEnv(gym.Env):
     def step(self, action):
         check(self._ready, "call reset() before step()")
         check(not self._done, "the episode has ended (terminated or truncated); call reset() before step()")
-        moves = action_moves(action, self.n_agents, self.action_mode)
+        moves = action_moves(action, self.n_agents, self.action_mode, self.n_actions)
         reward, terminated, truncated = self.episode.step(moves, self.np_random)
         self._done = terminated or truncated
         if self._seen is not None:
@@ -264,7 +278,8 @@ class PlumeTraceEnv(gym.Env):
     def _info(self) -> dict:
         episode = self.episode
         info = {"found": episode.n_found, "steps": episode.steps, "map_id": self.map_id}
-        info["is_success"] = episode.n_found == self.core.n_sources
+        declared = bool(episode.state.declared[0]) if self.core.declare else None
+        info["is_success"] = success(self.core, episode.n_found, episode.map_index, declared)
         if self.action_mask_in_info:
             info["action_mask"] = episode.action_mask().astype(np.int8)
         if self.core.faulty:
@@ -320,33 +335,44 @@ def check_render_mode(mode, render_mode) -> None:
     )
 
 
-def action_moves(action, n_agents: int, action_mode: str) -> list[int]:
+def success(core: PlumeCore, n_found, map_index, declared=None):
+    """``is_success``: every source of the map found (its own count) and, in the declare task
+    (``declared`` given), the search declared: never True before the end, so it tells no count.
+    Scalars or arrays (E,) alike."""
+    done = np.asarray(n_found) == core.source_counts[map_index]
+    if declared is not None:
+        done = done & declared
+    return done if np.ndim(done) else bool(done)
+
+
+def action_moves(action, n_agents: int, action_mode: str, n_actions: int = N_ACTIONS) -> list[int]:
     """Per-drone moves of an action of the env's action space; anything else is refused (the
     messages are built only then: this runs every step)."""
     if action_mode == "joint":
         a = action
         if isinstance(a, np.ndarray) and a.size == 1 and a.dtype.kind in "iu":
             a = a.reshape(-1)[0]
-        if not (_is_integer(a) and 0 <= a < N_ACTIONS**n_agents):
+        if not (_is_integer(a) and 0 <= a < n_actions**n_agents):
             raise PlumetraceError(
-                f"action {action!r} must be an integer in 0..{N_ACTIONS**n_agents - 1} (joint mode, 6**{n_agents})"
+                f"action {action!r} must be an integer in 0..{n_actions**n_agents - 1} "
+                f"(joint mode, {n_actions}**{n_agents})"
             )
-        return joint_to_moves(int(a), n_agents)
+        return joint_to_moves(int(a), n_agents, n_actions)
     if isinstance(action, np.ndarray):
         if not (action.dtype.kind in "iu" and action.size == n_agents):
-            raise PlumetraceError(f"action {action.tolist()!r} ({action.dtype}) {_one_move_each(n_agents)}")
+            raise PlumetraceError(f"action {action.tolist()!r} ({action.dtype}) {_one_move_each(n_agents, n_actions)}")
         moves = action.reshape(-1).tolist()
     elif isinstance(action, (list, tuple)):
         if not (len(action) == n_agents and all(_is_integer(v) for v in action)):
-            raise PlumetraceError(f"action {list(action)!r} {_one_move_each(n_agents)}")
+            raise PlumetraceError(f"action {list(action)!r} {_one_move_each(n_agents, n_actions)}")
         moves = [int(v) for v in action]
     else:
         if not (n_agents == 1 and _is_integer(action)):
-            raise PlumetraceError(f"action {action!r} {_one_move_each(n_agents)}")
+            raise PlumetraceError(f"action {action!r} {_one_move_each(n_agents, n_actions)}")
         moves = [int(action)]
     for m in moves:
-        if not 0 <= m < N_ACTIONS:
-            raise PlumetraceError(f"action {moves!r} must hold moves in 0..{N_ACTIONS - 1}")
+        if not 0 <= m < n_actions:
+            raise PlumetraceError(f"action {moves!r} must hold moves in 0..{n_actions - 1}")
     return moves
 
 
@@ -354,22 +380,23 @@ def _is_integer(value) -> bool:
     return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
 
 
-def _one_move_each(n_agents: int) -> str:
-    return f"must hold one move per drone: {n_agents} integers in 0..{N_ACTIONS - 1}"
+def _one_move_each(n_agents: int, n_actions: int = N_ACTIONS) -> str:
+    return f"must hold one move per drone: {n_agents} integers in 0..{n_actions - 1}"
 
 
-def joint_to_moves(action: int, n_agents: int) -> list[int]:
-    """Per-drone moves of a joint action: drone i's move is digit i of ``action`` in base 6."""
+def joint_to_moves(action: int, n_agents: int, n_actions: int = N_ACTIONS) -> list[int]:
+    """Per-drone moves of a joint action: drone i's move is digit i of ``action`` in base A (6;
+    7 in the declare task)."""
     moves = []
     for _ in range(n_agents):
-        action, move = divmod(action, N_ACTIONS)
+        action, move = divmod(action, n_actions)
         moves.append(move)
     return moves
 
 
-def moves_to_joint(moves) -> int:
+def moves_to_joint(moves, n_actions: int = N_ACTIONS) -> int:
     """The joint action of per-drone moves (the inverse of joint_to_moves)."""
-    return int(sum(int(m) * N_ACTIONS**i for i, m in enumerate(moves)))
+    return int(sum(int(m) * n_actions**i for i, m in enumerate(moves)))
 
 
 def joint_mask(per_drone: np.ndarray) -> np.ndarray:

@@ -11,6 +11,9 @@ in that step and leaves ``agents``; the others go on (all failed: the episode is
 drone's observation is the swarm's joint picture with its own entry current (a drone knows its
 own cell and reading; only teammates' messages drop out).
 
+With ``task="declare"`` (the hidden count, docs/hidden-count.md) each drone's space is
+Discrete(7): 6 DECLARE ends the episode for the whole swarm (any live drone may take it).
+
 ``max_cycles`` is PettingZoo's name for the step cap and an alias of ``max_steps``. Render modes
 as PlumeTraceEnv: "rgb_array", "ansi" and "human" (the text grid printed to stdout at every
 reset and step); ``render(mode)`` takes the optional mode RLlib's PettingZoo wrappers pass.
@@ -30,7 +33,7 @@ from pettingzoo import ParallelEnv
 
 from plumetrace.envs import render as draw
 from plumetrace.envs.build import episode_options, shell_core
-from plumetrace.envs.core import N_ACTIONS
+from plumetrace.envs.declare import DEFAULT_MISS_PENALTY
 from plumetrace.envs.gym_env import (
     RENDER_MODES,
     _is_integer,
@@ -70,6 +73,8 @@ class PlumeTraceParallelEnv(ParallelEnv):
         max_cycles: int | None = None,
         faults=None,
         plume=None,
+        task: str = "paper",
+        miss_penalty: float = DEFAULT_MISS_PENALTY,
     ):
         check(
             max_steps is None or max_cycles is None or max_steps == max_cycles,
@@ -90,13 +95,15 @@ class PlumeTraceParallelEnv(ParallelEnv):
             scenario=scenario,
             faults=faults,
             plume=plume,
+            task=task,
+            miss_penalty=miss_penalty,
         )
         self.action_mask_in_info = bool(action_mask_in_info)
         self.render_mode = render_mode
         self.possible_agents = [f"drone_{i}" for i in range(self.core.n_agents)]
         self.agents: list[str] = []
         self._observation_space = observation_space(self.core)
-        self._action_spaces = {a: spaces.Discrete(N_ACTIONS) for a in self.possible_agents}
+        self._action_spaces = {a: spaces.Discrete(self.core.n_actions) for a in self.possible_agents}
         self.state_space = state_space(self.core)
         self.np_random, _ = seeding.np_random(None)
         self.core_state = None
@@ -141,8 +148,8 @@ class PlumeTraceParallelEnv(ParallelEnv):
         moves = {}
         for agent, move in actions.items():
             move = move.reshape(-1)[0] if isinstance(move, np.ndarray) and move.size == 1 else move
-            if not (_is_integer(move) and 0 <= move < N_ACTIONS):
-                raise PlumetraceError(f"action {move!r} of {agent} must be an integer in 0..{N_ACTIONS - 1}")
+            if not (_is_integer(move) and 0 <= move < self.core.n_actions):
+                raise PlumetraceError(f"action {move!r} of {agent} must be an integer in 0..{self.core.n_actions - 1}")
             moves[agent] = int(move)
         return np.array([[moves.get(a, 0) for a in self.possible_agents]], dtype=np.int64)
 
@@ -191,7 +198,7 @@ class PlumeTraceParallelEnv(ParallelEnv):
     def _infos(self) -> dict:
         s = self.core_state
         info = {
-            "found": int(s.found[0].sum()),
+            "found": int(self.core.found_count(s)[0]),
             "steps": int(s.steps[0]),
             "map_id": int(self.core.map_ids[s.map_index[0]]),
         }

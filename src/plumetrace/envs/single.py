@@ -4,8 +4,9 @@ At one episode the batched NumPy step is mostly call overhead, so the core offer
 for the single-episode shells. It applies the rules of :class:`PlumeCore.step` (moves over the
 core's step table, the shared found set, both reward rules, termination and truncation, the
 sensor's draws in the same order) to Python lists, and builds the CoreState only when it is read.
-With faults, no-fly cells or the moving plume (puffs) it steps through ``PlumeCore.step`` itself. The parity tests
-(tests/envs/test_env_parity.py) check that both paths agree exactly, readings included.
+With faults, no-fly cells, the moving plume (puffs) or the declare task it steps through
+``PlumeCore.step`` itself. The parity tests (tests/envs/test_env_parity.py) check that both
+paths agree exactly, readings included.
 
     episode = SingleEpisode(core)
     episode.reset(rng)                       # the core's reset at E = 1
@@ -36,8 +37,8 @@ class SingleEpisode:
         self._n_sources = core.n_sources
         self._sensor = core.config.sensor
         self._plain_sensor = self._sensor.reads_plain(core.n_agents)
-        self.through_core = core.faulty or core.moving
-        """Whether steps go through ``PlumeCore.step`` (faults, no-fly cells or puffs)."""
+        self.through_core = core.faulty or core.moving or core.declare
+        """Whether steps go through ``PlumeCore.step`` (faults, no-fly cells, puffs, the declare task)."""
         self.map_index = 0
         """The episode's map, as an index into the core's maps."""
         self.flat: list[int] = []
@@ -60,7 +61,8 @@ class SingleEpisode:
         self._field_row = core.fields[self.map_index]
         self._sources = core.source_flat[self.map_index].tolist()
         self.flat = core.flat(state.positions)[0].tolist()
-        self._found = [False] * self._n_sources
+        self._found = state.found[0].tolist()  # padding slots (varying counts) start found
+        self._n_real = self._n_sources - sum(self._found)
         self.n_found = 0
         self.steps = 0
         self._k = float(state.noise_k[0])
@@ -108,7 +110,7 @@ class SingleEpisode:
         else:
             reward = 0.0 if (on_source and self._literal) else STEP_PENALTY
         self.steps += 1
-        terminated = self.n_found == self._n_sources
+        terminated = self.n_found == self._n_real
         truncated = not terminated and self.steps >= self._max_steps
         self._read(rng)
         self._synced = False
@@ -120,7 +122,7 @@ class SingleEpisode:
         reward, terminated, truncated = self.core.step(state, np.array([moves], dtype=np.int64), rng)
         self.flat = self.core.flat(state.positions)[0].tolist()
         self._found = state.found[0].tolist()
-        self.n_found = int(state.found[0].sum())
+        self.n_found = int(self.core.found_count(state)[0])
         self.steps = int(state.steps[0])
         self._readings = state.readings[0].tolist()
         return float(reward[0]), bool(terminated[0]), bool(truncated[0])

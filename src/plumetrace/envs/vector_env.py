@@ -23,8 +23,9 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from plumetrace.envs.build import EnvSettings, build_core, episode_options
-from plumetrace.envs.core import N_ACTIONS, EnvConfig, found_count
-from plumetrace.envs.gym_env import ACTION_MODES, action_space, joint_mask, observation_space
+from plumetrace.envs.core import EnvConfig
+from plumetrace.envs.declare import DEFAULT_MISS_PENALTY
+from plumetrace.envs.gym_env import ACTION_MODES, action_space, joint_mask, observation_space, success
 from plumetrace.errors import PlumetraceError, check, check_size
 
 STEP_COPIES = 4
@@ -41,7 +42,8 @@ class PlumeTraceVectorEnv(VectorEnv):
     arrays with ``found``, ``steps``, ``map_id``, ``is_success`` (and ``action_mask``; with faults
     ``alive``, ``moves`` and ``collisions``), each with its ``_key`` mask, as Gymnasium's vector
     envs do. ``num_envs`` is refused before anything is allocated when its arrays would not fit
-    in the memory this machine has.
+    in the memory this machine has. With ``task="declare"`` (docs/hidden-count.md) a drone's
+    actions are 0..6 (6 DECLARE; joint: base 7) and ``is_success`` needs the declaration.
     """
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
@@ -66,6 +68,8 @@ class PlumeTraceVectorEnv(VectorEnv):
         action_mode: str = "multi",
         faults=None,
         plume=None,
+        task: str = "paper",
+        miss_penalty: float = DEFAULT_MISS_PENALTY,
     ):
         check(
             isinstance(num_envs, (int, np.integer)) and num_envs >= 1, f"num_envs {num_envs!r} must be an integer >= 1"
@@ -89,6 +93,8 @@ class PlumeTraceVectorEnv(VectorEnv):
             scenario=scenario,
             faults=faults,
             plume=plume,
+            task=task,
+            miss_penalty=miss_penalty,
         )
         self.core = build_core(settings)
         check_num_envs(self.core, int(num_envs))
@@ -98,8 +104,9 @@ class PlumeTraceVectorEnv(VectorEnv):
         self.render_mode = None
         self.single_observation_space = observation_space(self.core)
         self.action_mode = action_mode
-        self.single_action_space = action_space(self.n_agents, action_mode)
-        self._digits = N_ACTIONS ** np.arange(self.n_agents, dtype=np.int64)
+        self.n_actions = self.core.n_actions
+        self.single_action_space = action_space(self.n_agents, action_mode, self.n_actions)
+        self._digits = self.n_actions ** np.arange(self.n_agents, dtype=np.int64)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.state = None
@@ -163,15 +170,13 @@ class PlumeTraceVectorEnv(VectorEnv):
                 f"actions of shape {actions.shape} ({actions.dtype}) must be ({E},) integer joint actions",
             )
             joint = actions.astype(np.int64, copy=False)
-            check(
-                bool(np.all((joint >= 0) & (joint < N_ACTIONS**n))),
-                f"joint actions must be in 0..{N_ACTIONS**n - 1}",
-            )
-            actions = (joint[:, None] // self._digits[None, :]) % N_ACTIONS
+            A = self.n_actions
+            check(bool(np.all((joint >= 0) & (joint < A**n))), f"joint actions must be in 0..{A**n - 1}")
+            actions = (joint[:, None] // self._digits[None, :]) % A
         if actions.shape != (E, n) and not (n == 1 and actions.shape == (E,)):
             allowed = f"({E}, {n})" + (f" or ({E},)" if n == 1 else "")
             raise PlumetraceError(f"actions of shape {actions.shape} must be {allowed} (num_envs, n_agents)")
-        check(actions.dtype.kind in "iu", f"actions ({actions.dtype}) must be integers in 0..{N_ACTIONS - 1}")
+        check(actions.dtype.kind in "iu", f"actions ({actions.dtype}) must be integers in 0..{self.n_actions - 1}")
         actions = actions.astype(np.int64, copy=False).reshape(E, n)
         reward, terminated, truncated = self.core.step(self.state, actions, self.np_random)
         restart = self._autoreset
@@ -192,9 +197,10 @@ class PlumeTraceVectorEnv(VectorEnv):
 
     def _infos(self) -> dict:
         s = self.state
-        found = found_count(s.found)
+        found = self.core.found_count(s)
         info = {"found": found, "steps": s.steps.copy(), "map_id": self.core.map_ids[s.map_index]}
-        info["is_success"] = found == self.core.n_sources  # every source found (SB3 reads it at the end)
+        # every source found (and, declare task, declared); SB3 reads it at the end
+        info["is_success"] = success(self.core, found, s.map_index, s.declared)
         if self.action_mask_in_info:
             info["action_mask"] = self.core.action_mask(s).astype(np.int8)  # 1 = legal
         if self.core.faulty:

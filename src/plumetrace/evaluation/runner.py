@@ -61,6 +61,8 @@ OUTCOMES = (
 )
 """The per-episode outcome arrays of EpisodeResults that the batches fill: name, dtype and the
 value a batch starts each episode from (a name: that setting of the suite)."""
+DECLARE_OUTCOMES = (("declared", bool, False),)
+"""The declare task's outcome (kept only for its suites)."""
 
 
 @dataclass
@@ -106,6 +108,11 @@ class EpisodeResults:
     """Moves (cell changes) of all drones together: the energy spent, int64."""
     alive: np.ndarray | None = None
     """Drones still flying when the episode ended, int64 (N without faults)."""
+    declared: np.ndarray | None = None
+    """Declare task (the hidden count): whether the swarm declared the search complete, bool;
+    None for the paper's task. ``success`` is then every source found and declared."""
+    source_counts: np.ndarray | None = None
+    """Declare task: each episode's true source count, int64 (None for the paper's task)."""
 
     @property
     def n_episodes(self) -> int:
@@ -121,6 +128,7 @@ def suite_core(suite: Suite, dataset: MapDataset) -> PlumeCore:
         sensor=SensorConfig.named(suite.sensor),
         faults=suite.faults,
         puffs=suite.puffs,
+        task=getattr(suite, "task", "paper"),
     )
     return PlumeCore(dataset, config)
 
@@ -189,6 +197,10 @@ def suite_results(name: str, suite, dataset, outcomes: dict, wall: float, layout
     """A suite's EpisodeResults from its outcome arrays (``OUTCOMES``), with the suite's facts and
     the oracle's bound per episode."""
     bound = oracle_steps(suite.starts, dataset.cells[suite.map_ids], dataset.grid.shape, dataset.blocked, suite.map_ids)
+    if getattr(suite, "task", "paper") == "declare":
+        outcomes = {**outcomes, "source_counts": dataset.source_counts[suite.map_ids]}
+    else:
+        outcomes = {k: v for k, v in outcomes.items() if k != "declared"}
     return EpisodeResults(
         policy=name,
         suite=suite.fingerprint(),
@@ -208,7 +220,7 @@ def suite_results(name: str, suite, dataset, outcomes: dict, wall: float, layout
 def _gather(batch_results, n: int, record_paths: bool, bar) -> tuple[dict, list | None]:
     """The n episodes' outcome arrays (and paths, when recorded) from ``(rows, results)`` batches
     arriving in any order; ``bar`` counts the episodes in."""
-    out = {key: np.zeros(n, dtype=dtype) for key, dtype, _ in OUTCOMES}
+    out = {key: np.zeros(n, dtype=dtype) for key, dtype, _ in OUTCOMES + DECLARE_OUTCOMES}
     paths: list | None = [None] * n if record_paths else None
     for rows, batch in batch_results:
         for key in out:
@@ -320,8 +332,9 @@ class _Batch:
         _mark(self.visited, self.live, self.flat)
         self.results = {
             key: np.full(E, getattr(suite, start) if isinstance(start, str) else start, dtype=dtype)
-            for key, dtype, start in OUTCOMES
+            for key, dtype, start in OUTCOMES + DECLARE_OUTCOMES
         }
+        self.counts = core.source_counts[suite.map_ids[rows]]  # per batch row
 
     def step(self, policy, t: int, dropout: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The policy's actions and the core's step ``t``; returns reward, terminated, truncated and
@@ -355,8 +368,16 @@ class _Batch:
         _mark(self.visited, rows_active, self.flat[active])
         ended = ~done & (terminated | truncated)
         res["steps"][live[ended]] = t + 1
-        res["success"][live[ended]] = terminated[ended]
-        res["found"][live[ended]] = state.found[ended].sum(axis=1)
+        if self.core.declare:  # success: every source found and the search declared
+            found = self.core.found_count(state)[ended]
+            res["found"][live[ended]] = found
+            res["declared"][live[ended]] = state.declared[ended]
+            res["success"][live[ended]] = terminated[ended] & (found == self.counts[live[ended]])
+        else:
+            res["success"][live[ended]] = terminated[ended]
+            res["found"][live[ended]] = (
+                state.found[ended].sum(axis=1) if self.core.padding is None else self.core.found_count(state)[ended]
+            )
         if state.alive is not None:
             res["alive"][live[ended]] = state.alive[ended].sum(axis=1)
         done |= ended

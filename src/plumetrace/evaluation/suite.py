@@ -20,6 +20,8 @@ File format (version 1): one JSON document
 ``"plume": {"model": "puff", "config": {PuffConfig fields}}`` is present only for a moving-plume
 suite (envs/moving.py); each episode's puffs then come from its noise seed, so every policy meets
 the same puffs and wind.
+``"task": "declare"`` (the hidden count, docs/hidden-count.md) is written in the same way, only
+for that task; files without it are the paper's task.
 
 JSON keeps the file byte-identical for the same inputs (an .npz zip carries timestamps) and
 readable; 10,000 episodes take about 0.5 MB. A damaged or edited file fails its checksum.
@@ -34,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
+from plumetrace.envs.declare import TASKS
 from plumetrace.envs.faults import FaultConfig, draw_failure_steps, resolve_profile
 from plumetrace.envs.sensors import SENSOR_MODELS
 from plumetrace.errors import PlumetraceError, check, check_sizes
@@ -80,6 +83,8 @@ class Suite:
     """Failure step of every drone, (n, N) int64, 0 = never; None when faults are off."""
     puffs: PuffConfig | None = None
     """The moving plume every episode runs on (envs/moving.py); None: the maps' steady plume."""
+    task: str = "paper"
+    """"paper" (told count) or "declare" (hidden count: the swarm declares the end)."""
 
     @property
     def n_episodes(self) -> int:
@@ -120,6 +125,8 @@ class Suite:
                 "noise_seeds": self.noise_seeds.tolist(),
             },
         }
+        if self.task != "paper":
+            body["task"] = self.task
         if self.faults.enabled:
             body["faults"] = {
                 "profile": self.fault_profile,
@@ -171,6 +178,7 @@ def make_suite(
     dataset_label: str = "default",
     faults="none",
     puffs: PuffConfig | None = None,
+    task: str = "paper",
 ) -> Suite:
     """Draw a suite: maps of ``split`` in equal shares (shuffled), uniform start cells (off the
     no-fly cells), noise seeds, then the failure steps of ``faults`` (a profile name, a TOML
@@ -180,6 +188,7 @@ def make_suite(
     the episodes (maps, starts, noise seeds) do not depend on the faults.
     """
     profile, fault_config = resolve_profile(faults)
+    check(task in TASKS, f"task {task!r} is not one of {', '.join(TASKS)}")
     for name, value, low in (("episodes", n_episodes, 1), ("agents", n_agents, 1), ("max_steps", max_steps, 1)):
         check(isinstance(value, (int, np.integer)) and value >= low, f"{name} {value!r} must be an integer >= {low}")
     check(sensor in SENSOR_MODELS, f"sensor {sensor!r} is not one of {', '.join(SENSOR_MODELS)}")
@@ -213,6 +222,7 @@ def make_suite(
         fault_profile=profile if fault_config.enabled else "none",
         fail_steps=fail_steps,
         puffs=puffs,
+        task=task,
     )
 
 
@@ -347,7 +357,9 @@ def _suite_of(data: dict, path: Path) -> Suite:
         grid_shape=tuple(grid),
         **_faults(data.get("faults"), n, n_agents, path),
         puffs=_plume(data.get("plume")),
+        task=data.get("task", "paper"),
     )
+    check(suite.task in TASKS, f"task={suite.task!r} is not one of {', '.join(TASKS)}")
     check(suite.sensor in SENSOR_MODELS, f"sensor={suite.sensor!r} is not one of {', '.join(SENSOR_MODELS)}")
     return suite
 
