@@ -209,3 +209,35 @@ def check_writable_folder(command: str, out: str) -> None:
         existing is None or os.access(existing, os.W_OK | os.X_OK),
         f"{command} --out {out!r}: {str(existing)!r} is not writable",
     )
+
+
+PLUMES = ("steady", "puff")
+
+
+def add_plume_arguments(p) -> None:
+    """--plume and --meander: the plume the episodes run on (suite make, simulate, view)."""
+    p.add_argument(
+        "--plume",
+        default="steady",
+        choices=PLUMES,
+        help="the maps' steady plume (default) or the moving plume of puffs on a meandering wind (docs/physics.md)",
+    )
+    p.add_argument(
+        "--meander",
+        type=float,
+        default=None,
+        metavar="DEG",
+        help="with --plume puff: std of the wind heading's wander, degrees (default: 10)",
+    )
+
+
+def plume_from(args, dataset):
+    """The PuffConfig (None: steady) that --plume and --meander name for ``dataset``'s maps."""
+    from plumetrace.errors import check
+
+    check(args.plume == "puff" or args.meander is None, "--meander needs --plume puff")
+    if args.plume != "puff":
+        return None
+    from plumetrace.envs.moving import DEFAULT_MEANDER, moving_plume
+
+    return moving_plume(dataset, meander=DEFAULT_MEANDER if args.meander is None else args.meander)

@@ -7,7 +7,15 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from plumetrace.cli.common import add_policy_arguments, build_policy, check_writable_folder, dataset_from, policy_name
+from plumetrace.cli.common import (
+    add_plume_arguments,
+    add_policy_arguments,
+    build_policy,
+    check_writable_folder,
+    dataset_from,
+    plume_from,
+    policy_name,
+)
 from plumetrace.envs.sensors import SENSOR_MODELS
 
 
@@ -49,6 +57,7 @@ def add_episode_arguments(p) -> None:
         metavar="PROFILE",
         help="UAV faults: none (default), failures, blackouts, battery, harsh or a TOML file (docs/faults.md)",
     )
+    add_plume_arguments(p)
 
 
 def scenario_from(args):
@@ -80,7 +89,17 @@ def simulate(args) -> dict[str, Path]:
 
         check_html_out("simulate --html", html)
     dataset, map_id, label = scenario_from(args)
-    suite = one_episode_suite(dataset, map_id, args.agents, args.max_steps, args.seed, args.sensor, label, args.faults)
+    suite = one_episode_suite(
+        dataset,
+        map_id,
+        args.agents,
+        args.max_steps,
+        args.seed,
+        args.sensor,
+        label,
+        args.faults,
+        plume_from(args, dataset),
+    )
     policy, name = build_policy(args, suite, dataset), policy_name(args)
     if hasattr(policy, "record_belief"):  # the Bayesian planner: also draw its belief
         policy.record_belief = True
@@ -103,8 +122,12 @@ def simulate(args) -> dict[str, Path]:
     }
     writers = {
         paths["episode"]: lambda tmp: Path(tmp).write_text(json.dumps(episode.record) + "\n", encoding="utf-8"),
-        paths["figure"]: lambda tmp: trajectory_figure(dataset, map_id, path, found, out=tmp, title=title),
-        paths["animation"]: lambda tmp: trajectory_animation(dataset, map_id, path, found, out=tmp),
+        paths["figure"]: lambda tmp: trajectory_figure(
+            dataset, map_id, path, found, out=tmp, title=title, puffs=episode.puffs
+        ),
+        paths["animation"]: lambda tmp: trajectory_animation(
+            dataset, map_id, path, found, out=tmp, puffs=episode.puffs
+        ),
     }
     if getattr(policy, "belief_history", None):
         from plumetrace.reports.belief import belief_figure

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from plumetrace.cli.common import Parser, dataset_from
+from plumetrace.cli.common import Parser, add_plume_arguments, dataset_from, plume_from
 from plumetrace.envs.sensors import SENSOR_MODELS
 
 SPLITS = ("train", "test", "all")
@@ -26,19 +26,7 @@ def register(sub) -> None:
         help="UAV faults every episode runs under: none (default), failures, blackouts, battery, "
         "harsh, or a TOML file of fault options (docs/faults.md)",
     )
-    make.add_argument(
-        "--plume",
-        default="steady",
-        choices=("steady", "puff"),
-        help="the plume the episodes run on: the maps' steady plume (default) or moving puffs (docs/physics.md)",
-    )
-    make.add_argument(
-        "--meander",
-        type=float,
-        default=None,
-        metavar="DEG",
-        help="with --plume puff: std of the wind heading's wander, degrees (default: 10)",
-    )
+    add_plume_arguments(make)
     make.add_argument(
         "--task",
         default="paper",
@@ -51,16 +39,10 @@ def register(sub) -> None:
 
 
 def run_make(args) -> int:
-    from plumetrace.errors import check
     from plumetrace.evaluation.suite import make_suite, save_suite
 
-    check(args.plume == "puff" or args.meander is None, "--meander needs --plume puff")
     dataset, label = dataset_from(args.dataset)
-    puffs = None
-    if args.plume == "puff":
-        from plumetrace.envs.moving import DEFAULT_MEANDER, moving_plume
-
-        puffs = moving_plume(dataset, meander=DEFAULT_MEANDER if args.meander is None else args.meander)
+    puffs = plume_from(args, dataset)
     suite = make_suite(
         dataset,
         n_episodes=args.episodes,

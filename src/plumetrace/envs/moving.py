@@ -105,3 +105,18 @@ def wind_heading(core, state) -> np.ndarray:
     if state.puffs is None:
         return np.full(state.n_envs, mean % 360.0)
     return (mean + np.rad2deg(state.puffs.direction)) % 360.0
+
+
+def puff_track(maps, map_id: int, config: PuffConfig, seed: int, n_steps: int) -> list[np.ndarray]:
+    """The live puffs' centres (K_t, 3), metres, at steps 0..n_steps of the episode on map
+    ``map_id`` (a dataset id) whose puffs come from ``seed`` (a suite's noise seed): the puffs its
+    drones met, which do not depend on their moves (for figures)."""
+    rngs = episode_puff_rngs([seed])
+    state = start_puffs(config, [maps.sources(int(map_id))], maps.config.wind_direction, rngs)
+    track = []
+    for t in range(n_steps + 1):
+        if t:
+            puff_step(state, config)
+        live = state.alive[0]
+        track.append(np.stack([state.x[0][live], state.y[0][live], state.height[0][live]], axis=-1))
+    return track

@@ -8,9 +8,11 @@ from typing import NamedTuple
 import numpy as np
 
 from plumetrace.envs.faults import draw_failure_steps, resolve_profile
+from plumetrace.envs.moving import puff_track
 from plumetrace.errors import check, check_sizes
 from plumetrace.evaluation.runner import EpisodeResults, run_suite
 from plumetrace.evaluation.suite import Suite, draw_starts
+from plumetrace.physics.puffs import PuffConfig
 from plumetrace.scenarios.dataset import MapDataset
 from plumetrace.seeding import Streams
 
@@ -24,9 +26,11 @@ def one_episode_suite(
     sensor: str = "paper",
     label: str = "scenario",
     faults="none",
+    puffs: PuffConfig | None = None,
 ) -> Suite:
     """A one-episode suite on ``map_id``: start cells (off the no-fly cells), noise seed and the
-    failure steps of ``faults`` (a profile name, TOML file or FaultConfig) from ``seed``."""
+    failure steps of ``faults`` (a profile name, TOML file or FaultConfig) from ``seed``, on the
+    moving plume ``puffs`` (None: steady)."""
     dataset.check_map_id(map_id)
     check(isinstance(n_agents, int) and n_agents >= 1, f"agents {n_agents!r} must be an integer >= 1")
     check(isinstance(max_steps, int) and max_steps >= 1, f"max_steps {max_steps!r} must be an integer >= 1")
@@ -62,6 +66,7 @@ def one_episode_suite(
         faults=fault_config,
         fault_profile=profile if fault_config.enabled else "none",
         fail_steps=fail_steps,
+        puffs=puffs,
     )
 
 
@@ -73,12 +78,14 @@ def found_steps(path: np.ndarray, cells: np.ndarray) -> np.ndarray:
 
 class EpisodeRun(NamedTuple):
     """One recorded episode: the runner's results, the path (T+1, N, 3), the step each source was
-    found at (-1 never) and the episode's record (a JSON-ready dict)."""
+    found at (-1 never), the episode's record (a JSON-ready dict) and, on a moving plume, the live
+    puffs' centres (K_t, 3) metres at each step (None on the steady plume)."""
 
     results: EpisodeResults
     path: np.ndarray
     found: np.ndarray
     record: dict
+    puffs: list | None = None
 
 
 def simulate_episode(policy, suite: Suite, dataset: MapDataset, name: str) -> EpisodeRun:
@@ -98,6 +105,8 @@ def simulate_episode(policy, suite: Suite, dataset: MapDataset, name: str) -> Ep
         "found_steps": found.tolist(),
         "path": path.tolist(),
     }
+    if suite.puffs is not None:
+        record["plume"] = {"model": "puff", "meander": suite.puffs.meander}
     if suite.faults.enabled:
         record.update(
             faults=suite.fault_profile,
@@ -106,4 +115,7 @@ def simulate_episode(policy, suite: Suite, dataset: MapDataset, name: str) -> Ep
             collisions=int(results.collisions[0]),
             moves=int(results.moves[0]),
         )
-    return EpisodeRun(results, path, found, record)
+    puffs = None
+    if suite.puffs is not None:  # the puffs do not depend on the drones: replay them from the seed
+        puffs = puff_track(dataset, map_id, suite.puffs, int(suite.noise_seeds[0]), len(path) - 1)
+    return EpisodeRun(results, path, found, record, puffs)

@@ -24,6 +24,7 @@ import numpy as np
 
 from plumetrace.envs.core import OBS_PER_AGENT, CoreState, PlumeCore
 from plumetrace.envs.sensors import SensorConfig
+from plumetrace.physics.puffs import PuffConfig
 
 
 @dataclass(frozen=True)
@@ -51,6 +52,13 @@ class TaskInfo:
     faults: bool = False
     """Whether faults are on: the observation then carries alive flags and message ages
     (docs/faults.md; read them with ``fault_view``)."""
+    declare: bool = False
+    """Whether the count is hidden and the swarm must declare the end (the declare task,
+    docs/hidden-count.md): ``n_sources`` is then only the most a map may have, and action 6
+    (DECLARE) ends the episode."""
+    puffs: PuffConfig | None = None
+    """The moving plume's settings (meander, threshold...; docs/physics.md), None on the steady
+    plume; never the puffs themselves."""
 
     @classmethod
     def from_core(cls, core: PlumeCore) -> TaskInfo:
@@ -66,6 +74,8 @@ class TaskInfo:
             observe_found_count=core.config.observe_found_count,
             sensor=core.config.sensor,
             faults=core.config.faults.enabled,
+            declare=core.declare,
+            puffs=core.config.puffs,
         )
 
 

@@ -149,8 +149,11 @@ def trajectory_figure(
     colour_by: str = "agent",
     title: str | None = None,
     dpi: int = 120,
+    puffs=None,
 ):
-    """Draw the swarm's 3-D paths (T, N, 3 cells) over map ``map_id``'s plume (paper Fig. 5).
+    """Draw the swarm's 3-D paths (T, N, 3 cells) over map ``map_id``'s plume (paper Fig. 5); on a
+    moving plume, ``puffs`` (the live puffs' centres (K_t, 3) in metres at every step, as
+    ``EpisodeRun.puffs``) draws those of the last step over the steady (mean) plume.
 
     Saves a PNG to ``out`` (atomically) and returns its Path; with ``out=None`` returns the
     matplotlib Figure instead.
@@ -160,6 +163,8 @@ def trajectory_figure(
     fig, ax = _scene(dataset, map_id, (7.5, 6.0), dpi)
     dx = dataset.grid.cell_size
     draw.draw_paths(ax, paths, dx, colour_by=colour_by)
+    if puffs is not None:
+        _puff_scatter(ax, dataset, puffs[-1], f"puffs at step {len(puffs) - 1}")
     draw.draw_sources(ax, dataset.cells[map_id], _found_mask(found_steps, dataset.n_sources), dx)
     if found_steps is not None:
         for cell, step in zip(dataset.cells[map_id], _steps(found_steps)):
@@ -175,6 +180,19 @@ def trajectory_figure(
     return out
 
 
+def _inside(dataset: MapDataset, centres: np.ndarray) -> np.ndarray:
+    """The puff centres (K, 3) that lie over the grid (the axes would stretch to the others)."""
+    extent = (np.asarray(dataset.grid.shape) - 1) * dataset.grid.cell_size
+    keep = ((centres >= 0) & (centres <= extent)).all(axis=1)
+    return centres[keep] if len(centres) else np.zeros((0, 3))
+
+
+def _puff_scatter(ax, dataset: MapDataset, centres: np.ndarray, label: str):
+    """The puffs as small grey dots over the mean plume."""
+    shown = _inside(dataset, np.asarray(centres, dtype=np.float64).reshape(-1, 3))
+    return ax.scatter(*shown.T, s=6, c="0.35", alpha=0.6, edgecolors="none", depthshade=False, label=label)
+
+
 def _steps(found_steps) -> list[int]:
     return [-1 if s is None else int(s) for s in found_steps]
 
@@ -188,10 +206,12 @@ def trajectory_animation(
     fps: int = 8,
     max_frames: int = 120,
     dpi: int = 80,
+    puffs=None,
 ) -> Path:
     """An animated GIF of the episode (matplotlib PillowWriter): the paths grow step by step and
-    sources turn green when found. Long episodes are subsampled to ``max_frames`` frames
-    (the last step is always shown). Written atomically; returns the Path."""
+    sources turn green when found; on a moving plume the puffs (``puffs``, as trajectory_figure's)
+    move with the steps. Long episodes are subsampled to ``max_frames`` frames (the last step is
+    always shown). Written atomically; returns the Path."""
     from matplotlib.animation import FuncAnimation
 
     paths = _check_paths(dataset, map_id, paths)
@@ -211,12 +231,16 @@ def trajectory_animation(
     ]
     cells = dataset.cells[map_id]
     stars = ax.scatter(*(cells.T * dx), c=["red"] * len(cells), marker="*", s=260, edgecolors="black", depthshade=False)
+    check(puffs is None or len(puffs) == n_steps, f"puffs: {0 if puffs is None else len(puffs)} steps for {n_steps}")
+    cloud = None if puffs is None else _puff_scatter(ax, dataset, puffs[0], "puffs")
     ax.legend(loc="upper left", fontsize=7)
 
     def update(t):
         for a, (line, head) in enumerate(zip(lines, heads)):
             line.set_data_3d(*xyz[: t + 1, a].T)
             head.set_data_3d(*xyz[t : t + 1, a].T)
+        if cloud is not None:
+            cloud._offsets3d = tuple(_inside(dataset, puffs[t]).T)
         found = _found_mask(found_steps, dataset.n_sources, upto=int(t))
         stars.set_facecolor(np.where(found, "tab:green", "red").tolist())
         ax.set_title(f"map {map_id}: step {t}, found {int(found.sum())}/{len(found)}")
