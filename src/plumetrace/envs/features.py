@@ -34,6 +34,11 @@ the visited share of the corridor 2..reach cells ahead follows, and with ``visit
 visited share of the whole half of the grid beyond the drone's plane in each move's direction
 (1.0 where nothing lies beyond): where the unsearched space is, which a lone drone needs once its
 neighbourhood is searched.
+
+With ``evidence_top`` = k (beyond the paper) every agent also gets its offsets to the k cells
+where a source is most likely given every reading the swarm has taken (the evidence map of
+learning/evidence.py, which its caller keeps and summarises), and the swarm the likelihood gaps
+between them and how spread the evidence is.
 """
 
 from __future__ import annotations
@@ -61,6 +66,8 @@ _BOUNDS = {
     "delta_coarse": (-2 * DELTA_SCALE[0], 2 * DELTA_SCALE[0]),
     "delta_fine": (-2 * DELTA_SCALE[1], 2 * DELTA_SCALE[1]),
 }
+_OFFSET_COLUMN = re.compile(r"ev\d+_d[xyz]")
+"""The evidence offsets' keys: in [-1, 1]."""
 """Range of a column by its key (name after the drone prefix); every other column is in [0, 1]."""
 
 
@@ -82,6 +89,8 @@ class FeatureSpec:
     """Every drone's alive flag and message age (all alive and current on a task without faults)."""
     wind_frame: bool = False
     """Cells are seen, and moves taken, in the wind's frame (the wind along +x; envs/frame.py)."""
+    evidence_top: int = 0
+    """Per drone its offsets to this many most likely source cells of the swarm's evidence map (0 = off)."""
 
     def __post_init__(self) -> None:
         check(
@@ -89,6 +98,10 @@ class FeatureSpec:
             f"feature visit_reach={self.visit_reach!r} must be an integer >= 1",
         )
         check(self.visits or not self.visit_global, "feature visit_global=true needs visits=true")
+        check(
+            isinstance(self.evidence_top, int) and self.evidence_top >= 0,
+            f"feature evidence_top={self.evidence_top!r} must be an integer >= 0",
+        )
 
     def to_dict(self) -> dict:
         """Plain values for a model file."""
@@ -121,6 +134,10 @@ class FeatureSpec:
         names += [f"a{i}.visit_{g}{m}" for i in agents for g in self.visit_groups for m in range(len(MOVES))]
         if self.faults:
             names += [f"a{i}.alive" for i in agents] + [f"a{i}.age" for i in agents]
+        if self.evidence_top:
+            k = self.evidence_top
+            names += [f"a{i}.ev{j}_d{axis}" for i in agents for j in range(k) for axis in "xyz"]
+            names += [f"ev{j}_gap" for j in range(1, k)] + ["ev_share"]
         return names + (["found"] if self.found_count else [])
 
     def size(self, n_agents: int) -> int:
@@ -129,7 +146,8 @@ class FeatureSpec:
 
     def bounds(self, n_agents: int) -> tuple[np.ndarray, np.ndarray]:
         """(low, high) float32 of every column (a Gymnasium Box's bounds)."""
-        ranges = [_BOUNDS.get(_DRONE_COLUMN.sub("", name, count=1), (0.0, 1.0)) for name in self.names(n_agents)]
+        keys = [_DRONE_COLUMN.sub("", name, count=1) for name in self.names(n_agents)]
+        ranges = [(-1.0, 1.0) if _OFFSET_COLUMN.fullmatch(key) else _BOUNDS.get(key, (0.0, 1.0)) for key in keys]
         low, high = np.array(ranges, dtype=np.float32).reshape(-1, 2).T
         return low.copy(), high.copy()
 
@@ -143,19 +161,24 @@ class FeatureSpec:
         previous: np.ndarray | None = None,
         first: np.ndarray | None = None,
         visits: np.ndarray | None = None,
+        evidence: np.ndarray | None = None,
     ) -> np.ndarray:
         """Raw joint observations (E, obs_size) -> the spec's features (E, size) float32.
 
         ``found`` (E,) sources found, given exactly with ``found_count``; ``previous`` (E,
         obs_size) the raw observations of the step before, exactly with ``delta`` (rows where
         ``first`` (E,) is True get zero deltas); ``visits`` (neighbour_visits of the swarm's
-        visited cells), exactly with ``visits``. Cells are taken as given: a wind-frame model's
-        caller turns them first."""
-        wanted = (self.found_count, self.delta, self.visits)
-        for name, value, want in zip(("found", "previous", "visits"), (found, previous, visits), wanted):
+        visited cells), exactly with ``visits``; ``evidence`` (the evidence map's summary,
+        learning/evidence.py), exactly with ``evidence_top``. Cells are taken as given: a
+        wind-frame model's caller turns them first."""
+        wanted = (self.found_count, self.delta, self.visits, bool(self.evidence_top))
+        names = ("found", "previous", "visits", "evidence")
+        for name, value, want in zip(names, (found, previous, visits, evidence), wanted):
             if (value is not None) != want:
                 raise PlumetraceError(f"features {self}: {name} must be given exactly when the spec has it")
-        return scale_observation(obs, n_agents, grid_shape, n_sources, found, previous, first, visits, self.faults)
+        return scale_observation(
+            obs, n_agents, grid_shape, n_sources, found, previous, first, visits, self.faults, evidence
+        )
 
     def scale_raw(
         self,
@@ -291,13 +314,15 @@ def scale_observation(
     first: np.ndarray | None = None,
     visits: np.ndarray | None = None,
     faults: bool = False,
+    evidence: np.ndarray | None = None,
 ) -> np.ndarray:
     """Raw joint observations (E, obs_size) -> network features (E, F) float32.
 
     The kernel of FeatureSpec.scale. ``found`` (E,) is the number of sources found, appended when
     given. ``previous`` (E, obs_size) raw observations of the step before add the delta features;
     rows where ``first`` (E,) is True get zero deltas. ``visits`` (E, V) are appended as given,
-    and ``faults`` adds every drone's alive flag and message age.
+    ``faults`` adds every drone's alive flag and message age, and ``evidence`` (E, K) follows as
+    given.
     """
     out = _scale(obs, n_agents, grid_shape)
     if previous is not None:
@@ -312,6 +337,8 @@ def scale_observation(
         out = np.concatenate([out, visits], axis=1)
     if faults:
         out = np.concatenate([out, fault_features(obs, n_agents)], axis=1)
+    if evidence is not None:
+        out = np.concatenate([out, evidence], axis=1)
     if found is not None:
         out = np.concatenate([out, (np.asarray(found, dtype=np.float64) / n_sources)[:, None]], axis=1)
     return out.astype(np.float32)

@@ -74,6 +74,9 @@ class LearnerConfig:
     """lambda of the Q(lambda) targets of the rollout path (the replay path uses n_step)."""
     reward_scale: float = 1.0
     """Rewards are multiplied by this in the targets (the task's reward is reported unscaled)."""
+    evidence_top: int = 0
+    """Tell each drone its offsets to this many most likely source cells of the swarm's evidence
+    map, and how spread the map is (learning/evidence.py; 0 = off; beyond the paper)."""
     average_policy: bool = False
     """Validate and save the Polyak average of the online weights (the target network, rate tau)
     instead of the latest weights: a steadier greedy policy (beyond the paper)."""
@@ -83,7 +86,10 @@ class LearnerConfig:
         check_at_least(
             self,
             "learner",
-            {1: ("hidden", "embed", "action_embed", "batch_size", "seq_len", "n_step", "visit_reach"), 0: ("burn_in",)},
+            {
+                1: ("hidden", "embed", "action_embed", "batch_size", "seq_len", "n_step", "visit_reach"),
+                0: ("burn_in", "evidence_top"),
+            },
         )
         check(self.lr > 0, f"learner lr={self.lr!r} must be > 0")
         check(0 <= self.gamma <= 1, f"learner gamma={self.gamma!r} must be in [0, 1]")

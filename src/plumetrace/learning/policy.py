@@ -16,6 +16,10 @@ read from ``env_state.found`` -- the same number the env's observe_found_count o
 append, i.e. the drones are told how many sources have been confirmed. Nothing else of the env
 state is ever read.
 
+evidence_top: a model with evidence features (learning/evidence.py) keeps the swarm's evidence
+map per row in its memory, built from the same observations the network reads, so training and
+evaluation compute it alike; a row's map starts afresh with its episode.
+
 wind_frame: a model trained in the wind's frame (learning/frame.py) sees cells turned so that
 the wind blows along +x, and its moves are turned back before they reach the env; the heading
 comes from the task (TaskInfo.wind_direction, the swarm's anemometer).
@@ -31,9 +35,10 @@ import torch
 from plumetrace.envs.core import N_ACTIONS, OBS_PER_AGENT
 from plumetrace.envs.features import FeatureSpec, action_masks, mark_visited, neighbour_visits
 from plumetrace.errors import check
+from plumetrace.learning.evidence import EvidenceModel, reading_level
 from plumetrace.learning.frame import WindFrame
 from plumetrace.learning.networks import NO_ACTION, QNetwork
-from plumetrace.policies.base import TaskInfo, split_observation
+from plumetrace.policies.base import TaskInfo, fault_view, split_observation
 
 NEG = -1e9
 
@@ -55,6 +60,9 @@ class QMemory:
     visited: np.ndarray | None = None
     """(E, n_cells) bool cells the swarm has stood on this episode, up to the previous observation
     (for visit features)."""
+    evidence: np.ndarray | None = None
+    """(E, n_cells) float32 evidence map of the readings up to the previous observation, visited
+    cells masked (for evidence features; learning/evidence.py)."""
 
 
 class QPolicy:
@@ -87,6 +95,13 @@ class QPolicy:
             self._near = [names.index(f"a{i}.visit_near{m}") for i in range(task.n_agents) for m in range(N_ACTIONS)]
         self.rng = rng if rng is not None else np.random.default_rng(0)
         self.frame = WindFrame(task.wind_direction, task.grid_shape, enabled=features.wind_frame)
+        self.evidence = None
+        if features.evidence_top:  # in the learner's frame, where the wind blows what is left of its heading
+            heading = task.wind_direction - 90.0 * self.frame.turns
+            self.evidence = EvidenceModel(
+                self.frame.grid_shape, task.cell_size, task.scheme, heading, features.evidence_top
+            )
+        self._last_map = None  # (observation, previous map, first rows, map): inputs' map for advance
 
     @property
     def rows_first_rng(self) -> bool:
@@ -114,6 +129,7 @@ class QPolicy:
             pick(state.hold),
             pick(state.prev_obs),
             pick(state.visited),
+            pick(state.evidence),
         )
 
     def inputs(self, observation: np.ndarray, memory: QMemory, episode_start: np.ndarray, env_state=None):
@@ -146,8 +162,37 @@ class QPolicy:
                 spec.visit_global,
             )
         framed = self.frame.observation(observation, n)
-        features = spec.scale(framed, n, self.frame.grid_shape, self.task.n_sources, found, previous, first, visits)
+        evidence = None
+        if spec.evidence_top:
+            start = np.asarray(episode_start, dtype=bool)
+            evidence = self.evidence.summary(
+                self._evidence(memory, start, observation, framed), split_observation(framed, n)[1]
+            )
+        features = spec.scale(
+            framed, n, self.frame.grid_shape, self.task.n_sources, found, previous, first, visits, evidence
+        )
         return features, action_masks(framed, n, self.frame.grid_shape)
+
+    def _evidence(self, memory: QMemory, start: np.ndarray, observation: np.ndarray, framed: np.ndarray):
+        """The evidence map (E, n_cells) with the readings of ``observation`` added, afresh where
+        ``start``; the memory's map is left as it was. The last one is kept, so that ``advance``
+        right after ``inputs`` on the same observation and memory does not compute it again."""
+        last = self._last_map
+        if last is not None and last[0] is observation and last[1] is memory.evidence:
+            if np.array_equal(last[2], start):
+                return last[3]
+        n = self.task.n_agents
+        if memory.evidence is None:
+            evidence, first = np.zeros((len(observation), self.evidence.n_cells), np.float32), np.ones_like(start)
+        else:
+            evidence, first = memory.evidence.copy(), start
+        readings, cells = split_observation(framed, n)
+        levels = reading_level(readings)
+        if self.task.faults:  # a failed drone's or a stale message's reading was counted already, or is none
+            levels = np.where(fault_view(observation, n)[1], levels, len(self.evidence.table) - 1)
+        self.evidence.advance(evidence, levels, cells, first)
+        self._last_map = (observation, memory.evidence, start.copy(), evidence)
+        return evidence
 
     def _visited(self, memory: QMemory, first: np.ndarray, cells: np.ndarray) -> np.ndarray:
         """The swarm's visited cells including ``cells`` (E, N, 3), afresh where ``first``."""
@@ -160,12 +205,14 @@ class QPolicy:
 
     def advance(self, memory: QMemory, observation: np.ndarray, episode_start: np.ndarray) -> QMemory:
         """The memory's observation history moved on past ``observation`` (no network call)."""
-        visited = None
+        start = np.asarray(episode_start, dtype=bool)
+        visited = evidence = None
         if self.features.visits:
-            visited = self._visited(
-                memory, np.asarray(episode_start, dtype=bool), split_observation(observation, self.task.n_agents)[1]
-            )
-        return QMemory(memory.h, memory.c, memory.prev_action, memory.hold, observation, visited)
+            visited = self._visited(memory, start, split_observation(observation, self.task.n_agents)[1])
+        if self.features.evidence_top:
+            framed = self.frame.observation(observation, self.task.n_agents)
+            evidence = self._evidence(memory, start, observation, framed)
+        return QMemory(memory.h, memory.c, memory.prev_action, memory.hold, observation, visited, evidence)
 
     def act(self, observation: np.ndarray, state: QMemory, episode_start: np.ndarray, env_state=None):
         features, masks = self.inputs(observation, state, episode_start, env_state)
@@ -198,7 +245,9 @@ class QPolicy:
             actions, hold = self._explore(actions, masks, state.prev_action, hold)
         actions = actions.astype(np.int64)
         memory = (
-            self.advance(QMemory(h, c, actions.copy(), hold, state.prev_obs, state.visited), observation, start)
+            self.advance(
+                QMemory(h, c, actions.copy(), hold, state.prev_obs, state.visited, state.evidence), observation, start
+            )
             if observation is not None
             else QMemory(h, c, actions.copy(), hold)
         )
@@ -269,6 +318,7 @@ def _restarted(state: QMemory, start: np.ndarray) -> QMemory:
         state.hold,
         state.prev_obs,
         state.visited,
+        state.evidence,
     )
 
 

@@ -311,6 +311,7 @@ def learner_features(config: LearnerConfig, found_count: bool) -> FeatureSpec:
         visit_global=config.visit_global,
         faults=config.fault_features,
         wind_frame=config.wind_frame,
+        evidence_top=config.evidence_top,
     )
 
 

@@ -3,7 +3,9 @@
     config = run_config("addrqn", "fast", n_agents=2, seed=0, overrides=["learner.lr=3e-4"])
 
 ``presets/learners.toml`` holds ``[algos.NAME]`` (the three flags of each named learner) and
-``[presets.NAME.learner]`` / ``[presets.NAME.train]`` (hyper-parameters). An override is
+``[presets.NAME.learner]`` / ``[presets.NAME.train]`` (hyper-parameters); each bundled
+``presets/learners_*.toml`` adds presets of its own, and a preset with ``base = "OTHER"`` starts
+from preset OTHER's tables and changes the keys it names. An override is
 ``key=value`` with key ``learner.FIELD``, ``train.FIELD`` or a bare FIELD name (unique across
 both); the value is parsed as TOML (``true``, ``3e-4``, ``"paper"``) or taken as a string.
 Unknown keys and bad values are one-line PlumetraceErrors.
@@ -20,7 +22,16 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from plumetrace.config import build_dataclass, check_at_least, check_finite, load_preset, load_toml, section, to_plain
+from plumetrace.config import (
+    PRESETS_DIR,
+    build_dataclass,
+    check_at_least,
+    check_finite,
+    load_preset,
+    load_toml,
+    section,
+    to_plain,
+)
 from plumetrace.envs.faults import resolve_profile
 from plumetrace.envs.sensors import SENSOR_MODELS
 from plumetrace.errors import PlumetraceError, check, check_sizes
@@ -291,6 +302,8 @@ def run_bytes(config: RunConfig, n_features: int, n_cells: int, **sizes: int) ->
     # online, target, gradient, Adam's two moments and a saved copy
     total = 6 * 4.0 * network_parameters(lc, N, F, hidden=h)
     total += E * (16.0 * N * h + 16.0 * F + n_cells)  # acting memory, inputs and visited cells per row
+    if lc.evidence_top:
+        total += E * 3 * 4.0 * n_cells  # the evidence map per row, its next value and the summary's mask
     if tc.experience == "replay":
         window = lc.burn_in + lc.seq_len + 1
         capacity = max(window, v["train.replay_size"] // E)
@@ -313,8 +326,32 @@ def check_run_size(config: RunConfig, n_features: int, n_cells: int) -> None:
 
 
 def preset_names() -> list[str]:
-    """The hyper-parameter presets of presets/learners.toml."""
-    return sorted(section(load_preset(PRESET_FILE), "presets"))
+    """The hyper-parameter presets of presets/learners.toml and presets/learners_*.toml."""
+    return sorted(learner_presets())
+
+
+def learner_presets() -> dict:
+    """Every hyper-parameter preset by name: those of presets/learners.toml, then those of each
+    presets/learners_*.toml (a name used twice is refused in one line)."""
+    presets = section(load_preset(PRESET_FILE), "presets")
+    for path in sorted(PRESETS_DIR.glob(f"{PRESET_FILE}_*.toml")):
+        for name, table in section(load_toml(path), "presets").items():
+            check(name not in presets, f"preset {name!r} of {path.name} is already defined")
+            presets[name] = table
+    return presets
+
+
+def preset_tables(presets: dict, name: str, seen: tuple = ()) -> tuple[dict, dict]:
+    """The learner and train tables of preset ``name``, over those of its ``base`` if it has one."""
+    check(name in presets, f"preset {name!r} is not one of {', '.join(sorted(presets))}")
+    check(name not in seen, f"preset {name!r} is its own base")
+    table = presets[name]
+    learner, train = {}, {}
+    if "base" in table:
+        learner, train = preset_tables(presets, str(table["base"]), (*seen, name))
+    learner = {**learner, **section(table, "learner", required=False)}
+    train = {**train, **section(table, "train", required=False)}
+    return learner, train
 
 
 def run_config(
@@ -325,12 +362,10 @@ def run_config(
     overrides: list[str] | tuple[str, ...] = (),
 ) -> RunConfig:
     """The resolved config of a run (see the module docstring)."""
-    data = load_preset(PRESET_FILE)
-    algos, presets = section(data, "algos"), section(data, "presets")
+    algos = section(load_preset(PRESET_FILE), "algos")
     check(algo in algos, f"algo {algo!r} is not one of {', '.join(algos)}")
-    check(preset in presets, f"preset {preset!r} is not one of {', '.join(presets)}")
-    learner = {**section(presets[preset], "learner", required=False), **algos[algo]}
-    train = dict(section(presets[preset], "train", required=False))
+    learner, train = preset_tables(learner_presets(), preset)
+    learner = {**learner, **algos[algo]}
     if n_agents is not None:
         train["n_agents"] = n_agents
     tables = {"learner": learner, "train": train}
