@@ -13,7 +13,8 @@ Rule detail from the core: a source counts when an agent stands on it *after a m
 that starts on a source needs 1 step if a move off the grid is possible from there (it stays
 put and the move counts), otherwise 2 (step away and back). No trajectory of any policy can find
 all sources in fewer joint steps, so this is the lower bound every policy's steps are divided by.
-The policy reads the core's state (``env_state``), which fair searchers never do. Under faults it
+The policy reads the core's state (``env_state``), which fair searchers never do. In the declare
+task (docs/hidden-count.md) it knows the count: it declares in the step after its last find. Under faults it
 takes the drones' true cells from there, and when a drone fails the survivors re-plan over the
 sources not yet found (the same exact plan, from where they stand). On maps with no-fly cells the
 moves between cells are shortest paths around them (breadth-first distances from each source,
@@ -27,6 +28,7 @@ import itertools
 import numpy as np
 
 from plumetrace.envs.core import MOVES, CoreState, PlumeCore
+from plumetrace.envs.declare import DECLARE
 from plumetrace.errors import check
 from plumetrace.policies.base import Selectable, TaskInfo, split_observation
 from plumetrace.scenarios.generate import MAX_SOURCES
@@ -317,6 +319,8 @@ class OraclePolicy(Selectable):
         at_target = (diff == 0).all(-1)  # only before the first move: start on a source
         stay = np.where(blocked >= 0, blocked, np.where(pos[..., 0] > 0, 1, 0))
         actions = np.where(at_target | done, stay, actions)
+        if getattr(self.task, "declare", False):  # every source found (padding slots start found)
+            actions[env_state.found.all(axis=1)] = DECLARE
         state["moved"] = np.ones_like(moved)
         return actions.astype(np.int64), state
 

@@ -42,7 +42,20 @@ PRIVILEGED = frozenset({"oracle"})
 """Policies that read the core's state (they need ``core=`` and are bounds, not searchers)."""
 
 
+COUNT_AWARE = frozenset({"oracle", "bayes"})
+"""Policies with their own end in the declare task (the oracle knows the count; the planner infers
+it); the others get the coverage rule of ``policies.declaring``."""
+
+
 def make_policy(name: str, task: TaskInfo, rng: np.random.Generator, **kwargs) -> Policy:
-    """The policy registered as ``name``, built for ``task``; unknown names list the allowed ones."""
+    """The policy registered as ``name``, built for ``task``; unknown names list the allowed ones.
+    In the declare task (``task.declare``) a searcher without its own end declares by coverage
+    (``coverage=`` sets the share; policies.declaring)."""
     check(name in POLICIES, f"policy {name!r} is not one of {', '.join(sorted(POLICIES))}")
-    return POLICIES[name](task, rng, **kwargs)
+    coverage = kwargs.pop("coverage", None)
+    policy = POLICIES[name](task, rng, **kwargs)
+    if getattr(task, "declare", False) and name not in COUNT_AWARE:
+        from plumetrace.policies.declaring import DEFAULT_COVERAGE, CoverageStop
+
+        return CoverageStop(policy, task, DEFAULT_COVERAGE if coverage is None else coverage)
+    return policy

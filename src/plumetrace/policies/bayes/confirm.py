@@ -21,18 +21,29 @@ def finds_in_reward(reward: np.ndarray) -> np.ndarray:
     return np.maximum(np.rint(np.asarray(reward, dtype=np.float64) / FIND_REWARD), 0).astype(np.int64)
 
 
-def take_found_count(st: BayesState, n_src: int, start: np.ndarray, env_state, reward) -> None:
+def take_found_count(st: BayesState, n_src: int, start: np.ndarray, env_state, reward, hidden: bool = False) -> None:
     """Record the found count of this step: from ``env_state`` (its found set only), else from
-    the global ``reward``, else nothing (untold: -1). Rises become pending finds."""
+    the global ``reward``, else nothing (untold: -1). Rises become pending finds.
+
+    A map with fewer sources than slots (a varying count) has its padding slots found from the
+    start; finds are the rises from there. Told the count (``hidden`` False), the padding is the
+    count: those slots are ``Belief.absent``; in the declare task (``hidden``) it is not read."""
     hist, finds = st.history, st.finds
     if env_state is not None:
-        found = env_state.found.sum(axis=1)
+        total = env_state.found.sum(axis=1)
+        if start.any():
+            finds.base[start] = total[start]
+            if not hidden:
+                st.belief.absent[start] = total[start]
+                if st.shadow is not None:
+                    st.shadow.absent[start] = total[start]
+        found = total - finds.base
     elif reward is not None:
         found = np.where(start, 0, np.maximum(hist.n_found, 0) + finds_in_reward(reward))
     else:
         hist.n_found[:] = -1
         return
-    finds.ended = (found >= n_src) & ~start
+    finds.ended = (found + (0 if hidden else finds.base) >= n_src) & ~start
     told = ~start & (hist.n_found >= 0)
     finds.pending[told] += np.maximum(found[told] - hist.n_found[told], 0)
     hist.n_found = np.asarray(found, dtype=np.int64)

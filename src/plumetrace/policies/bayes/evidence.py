@@ -197,7 +197,7 @@ def rebuild_row(m: Model, bel: Belief, hist: History, row: int) -> None:
 
 def remaining(m: Model, bel: Belief, rows) -> np.ndarray:
     """(R,) sources not yet confirmed."""
-    return m.n_src - (bel.conf_hyp[rows] >= 0).sum(axis=1)
+    return m.n_src - (bel.conf_hyp[rows] >= 0).sum(axis=1) - bel.absent[rows]
 
 
 def score(m: Model, bel: Belief, hist: History, rows, mask_visited: bool = True):

@@ -15,8 +15,14 @@ Each joint step, per episode:
    second belief (``BayesState.shadow``) in which that cell's best hypothesis is taken as
    confirmed, so they search for the next source meanwhile.
 
+5. The count (``count``): told, the episode ends at the last find. In the declare task
+   (``TaskInfo.declare``, docs/hidden-count.md) the planner keeps a belief over the count too:
+   P(a source remains) from the belief's mass left, and the swarm declares (action 6) once it
+   falls below ``stop_risk``.
+
 Of ``env_state`` only the found set is read (a test checks it): its count, and whether an
-episode has ended. In a plain Gymnasium / PettingZoo loop the global reward tells the same
+episode has ended (in the declare task: only its rises, never the padding slots a map with
+fewer sources than slots starts with). In a plain Gymnasium / PettingZoo loop the global reward tells the same
 (``act(..., reward=...)``). Under UAV faults (docs/faults.md) only current entries (alive, message
 of this step) are folded and mark visited cells: a stale entry or a failed drone's sentinel is
 unused (NaN in the history), so no evidence counts twice. A drone out of contact is planned from
@@ -30,9 +36,10 @@ from __future__ import annotations
 import numpy as np
 
 from plumetrace.envs.core import CoreState
+from plumetrace.envs.declare import DECLARE
 from plumetrace.envs.sensors import SensorConfig
 from plumetrace.policies.base import Selectable, TaskInfo, fault_view, split_observation
-from plumetrace.policies.bayes import confirm, evidence, goals
+from plumetrace.policies.bayes import confirm, count, evidence, goals
 from plumetrace.policies.bayes.config import NEG, STALE, BayesConfig
 from plumetrace.policies.bayes.model import Model
 from plumetrace.policies.bayes.state import BayesState, Belief, Finds, History, Swarm
@@ -59,6 +66,8 @@ class BayesPolicy(Selectable):
         """When True, episode row 0's belief (P(source at cell), (n_cells,)) is kept every step
         in ``belief_history`` (for `plumetrace simulate`, which draws it)."""
         self.belief_history: list[np.ndarray] = []
+        self.hidden = bool(getattr(task, "declare", False))
+        """Whether the count is hidden (the declare task): the planner then declares the end."""
 
     # ---- memory -----------------------------------------------------------------------------
     def initial_state(self, n_envs: int) -> BayesState:
@@ -102,10 +111,12 @@ class BayesPolicy(Selectable):
             state.reset_rows(np.flatnonzero(start))
         readings, pos, alive, current = self._fault_view(observation, state, readings, cells, start)
         self._mark_visited(state, cells, start, current)
-        confirm.take_found_count(state, self.model.n_src, start, env_state, reward)
+        confirm.take_found_count(state, self.model.n_src, start, env_state, reward, hidden=self.hidden)
         planning = ~state.ended if alive is None else ~state.ended & alive.any(axis=1)
         rows = np.flatnonzero(planning)
         actions = np.zeros((observation.shape[0], n_agents), dtype=np.int64)
+        if self.hidden:  # every slot found: nothing can remain
+            actions[state.ended] = DECLARE
         if len(rows) == 0:
             return actions, state
         self._observe(state, rows, readings[rows], cells[rows])
@@ -161,6 +172,10 @@ class BayesPolicy(Selectable):
         (R, N) get goals."""
         m = self.model
         score, lq, cell_logp, best = confirm.confirm(m, st, rows, pos)
+        stop = np.zeros(len(rows), bool)
+        if self.hidden:
+            st.finds.p_remain[rows] = count.remain_probability(m, st, rows, score)
+            stop = st.finds.p_remain[rows] < self.config.stop_risk
         if self.record_belief and rows[0] == 0:
             self.belief_history.append(np.exp(cell_logp[0].astype(np.float64)))
         avail = np.ones(pos.shape[:2], bool) if alive is None else alive
@@ -187,7 +202,7 @@ class BayesPolicy(Selectable):
                 cell_logp[rest],
             )
         probe_goal[rows[~planned]] = np.where(free[:, :, None], goal, -1)[~planned]
-        return goals.move_towards(pos, goal, m.grid)
+        return np.where(stop[:, None], DECLARE, goals.move_towards(pos, goal, m.grid))
 
     def _plan_next_source(self, st: BayesState, rows, pos, lq, cell_logp, best, goal, free, alive=None):
         """Where the belief's best cell is likely (P >= ``condition_prob``) and another source

@@ -151,6 +151,8 @@ class Belief(RowTable):
     """Their log q."""
     source_floor: np.ndarray = column(np.inf, np.float64)
     """Relative floor: log of the floor the confirmed sources imply (+inf: none)."""
+    absent: np.ndarray = column(0, np.int64)
+    """Source slots known to be empty (a map with fewer sources than slots, its count told)."""
 
     def set_positives(self, rows: np.ndarray, cells: np.ndarray, logy: np.ndarray, at: np.ndarray) -> None:
         """Write positive readings (cells, log residuals) into the rows' slots ``at``."""
@@ -173,6 +175,11 @@ class Finds(RowTable):
     """Untold: cells that may not be confirmed again."""
     ended: np.ndarray = column(False, bool)
     """Episodes whose sources are all found."""
+    p_remain: np.ndarray = column(1.0, np.float64)
+    """Declare task: P(a source remains unfound) at the last plan (``count``)."""
+    base: np.ndarray = column(0, np.int64)
+    """The found set's count at the episode's start (its padding slots: a map with fewer
+    sources than slots); finds are the rises from it."""
 
 
 @dataclass

@@ -1,0 +1,53 @@
+"""The count of sources, when it is hidden (the declare task, docs/hidden-count.md), and when to
+stop.
+
+A belief over the count as well as the places. With k sources found (and confirmed), the count
+M is k or more: a uniform prior over 1..M_max (``TaskInfo.n_sources``, the most a map of the
+task may have) leaves prior weights 1 for every M >= max(k, 1). The evidence for one source
+more is the belief's own normaliser: the mean, over the (class, cell) hypotheses of the next
+source (uniform prior) and over its log q (log-uniform prior), of each hypothesis's likelihood
+of every reading relative to "no further source" (``belief.scores`` leaves out the common
+-log(width) of the q range; this module puts it back). A hypothesis no reading constrains
+scores 1, one that a zero reading or a stood-on cell rules out next to 0, so the ratio ``f`` is
+the share of the prior's mass the swarm has not yet ruled out: the posterior mass left. j more
+sources have evidence ``f**j`` (each hides in the mass left, independently), so
+
+    P(a source remains) = sum_{j>=1} f**j / (1 + sum_{j>=1} f**j),   j up to M_max - k,
+
+and it is 1 while some positive reading is not explained by the confirmed sources (only an
+unfound source can have made it) or before the first find. The planner declares the search
+complete when it falls below ``BayesConfig.stop_risk``; told the count, it never needs to.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from plumetrace.policies.bayes.model import Model
+from plumetrace.policies.bayes.state import BayesState
+
+
+def log_mass_left(m: Model, score: np.ndarray) -> np.ndarray:
+    """(R,) log f: log of the mean likelihood ratio of one more source over the hypotheses, from
+    the main belief's scores (R, n_hyp) (visited cells out)."""
+    q_lo, q_hi = m.config.belief.log_q_range
+    s = score.astype(np.float64)
+    top = s.max(axis=1)
+    total = np.log(np.exp(s - top[:, None]).sum(axis=1)) + top
+    return total - np.log(s.shape[1]) - np.log(q_hi - q_lo)
+
+
+def remain_probability(m: Model, st: BayesState, rows: np.ndarray, score: np.ndarray) -> np.ndarray:
+    """(R,) P(a source remains unfound) for the rows (see the module docstring)."""
+    found = np.maximum(st.history.n_found[rows], 0)
+    left = m.n_src - found  # how many more the prior allows
+    log_f = np.minimum(log_mass_left(m, score), 0.0)
+    f = np.exp(log_f)
+    p = np.zeros(len(rows))
+    for i in range(len(rows)):
+        j = np.arange(1, int(left[i]) + 1)
+        more = float(np.sum(f[i] ** j)) if len(j) else 0.0
+        p[i] = more / (1.0 + more)
+    unexplained = st.belief.n_pos[rows] > 0  # a positive reading no confirmed source explains
+    p = np.where(unexplained | (found == 0), 1.0, p)
+    return np.where(left <= 0, 0.0, p)
