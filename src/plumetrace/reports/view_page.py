@@ -26,7 +26,8 @@ h1 { font-size: 18px; margin: 0 0 2px; }
 #controls { display: flex; align-items: center; gap: 10px; padding: 6px 16px; font-size: 14px; }
 #controls input[type=range] { flex: 1; }
 #controls button { min-width: 80px; }
-#view { width: 100%; height: 720px; }
+#view { width: 100%; }
+#before { padding: 0 16px; }
 #status { padding: 4px 16px 16px; font-size: 13px; }
 table { border-collapse: collapse; margin: 6px 0; font-size: 13px; }
 th, td { border-bottom: 1px solid #ddd; padding: 3px 10px; text-align: right; }
@@ -57,14 +58,17 @@ def page_html(
     prelude: str = "",
     controls: str = "",
     subtitle: str = "",
+    before: str = "",
     after: str = "",
+    height: int = 720,
     needed_by: str = "the HTML view",
 ) -> str:
-    """The page's text: a header, ``controls`` (HTML), the figure in ``<div id="view">``, a
-    ``<div id="status">`` and ``after`` (HTML). ``data`` is given to ``script`` as the constant
-    DATA; ``prelude`` runs before the figure is drawn (it may change FIGURE), ``script`` once it is
-    (with ``gd``, the plot's element); ``window.plumetraceReady`` is true from then on. The page
-    marks ``plumetrace:start``, ``:plot``, ``:plotted`` and ``:ready`` on the performance timeline."""
+    """The page's text: a header, ``controls`` and ``before`` (HTML), the figure in
+    ``<div id="view">`` (``height`` pixels), a ``<div id="status">`` and ``after`` (HTML).
+    ``data`` is given to the scripts as the constant DATA; ``prelude`` runs before the figure is
+    drawn (it may change FIGURE), ``script`` once it is (with ``gd``, the plot's element);
+    ``window.plumetraceReady`` is true from then on. The page marks ``plumetrace:start``,
+    ``:plot``, ``:plotted`` and ``:ready`` on the performance timeline."""
     _, pio = plotly_modules(needed_by)
     from plotly.offline import get_plotlyjs
 
@@ -80,7 +84,8 @@ def page_html(
             "</head><body>",
             f'<header><h1>{_html.escape(title)}</h1><div class="sub">{_html.escape(subtitle)}</div></header>',
             f'<div id="controls">{controls}</div>' if controls else "",
-            '<div id="view"></div>',
+            f'<div id="before">{before}</div>' if before else "",
+            f'<div id="view" style="height: {int(height)}px"></div>',
             '<div id="status"></div>',
             after,
             "<script>performance.mark('plumetrace:start');</script>",
