@@ -74,3 +74,21 @@ def test_simulate_and_suite_make_take_the_plume(maps, tmp_path, capsys):
     assert main(["suite", "make", "--dataset", str(data), "--meander", "5", "--out", str(tmp_path / "x.json")]) == 2
     assert capsys.readouterr().err.strip() == "plumetrace: error: --meander needs --plume puff"
     assert not (tmp_path / "x.json").exists()
+
+
+def test_results_on_the_moving_plume_name_it_in_the_protocol_line(maps, tmp_path, capsys):
+    data = save(maps, tmp_path / "maps.npz")
+    suites = {}
+    for plume in ("steady", "puff"):
+        suites[plume] = tmp_path / f"{plume}.json"
+        args = ["suite", "make", "--dataset", str(data), "--episodes", "4", "--max-steps", "30"]
+        assert main([*args, "--plume", plume, "--out", str(suites[plume])]) == 0
+        out = tmp_path / plume
+        assert (
+            main(["evaluate", "--policy", "greedy", "--suite", str(suites[plume]), "--out", str(out), "--quiet"]) == 0
+        )
+    capsys.readouterr()
+    assert main(["compare", str(tmp_path / "steady" / "greedy.json"), str(tmp_path / "puff" / "greedy.json")]) == 0
+    text = capsys.readouterr().out
+    assert text.count("plume puff, meander 10 deg") == 1
+    assert "WARNING: results come from different suites" in text

@@ -40,6 +40,8 @@ def evaluation_meta(suite, dataset, label: str, suite_file, results=None) -> dic
     }
     if suite.faults.enabled:  # a run without faults (profile "none") records no fault profile
         meta["faults"] = suite.fault_profile
+    if suite.puffs is not None:  # a steady-plume run records no plume, as before puffs existed
+        meta["plume"] = f"puff, meander {suite.puffs.meander:g} deg"
     if results is not None and getattr(results, "layout", None):
         meta["layout"] = dict(results.layout)
     return meta
