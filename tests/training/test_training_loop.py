@@ -72,10 +72,14 @@ FAULTS = {
     "train.noisy_share": 0.5,
 }
 """Training under failures and absent drones, with noise injection (the fault state is in the checkpoint)."""
+PUFFS = {"train.plume": '"puff"', "train.meander": 15.0}
+"""Training on the moving plume (the puffs and their Generators are in the checkpoint)."""
 
 
 @pytest.mark.parametrize(
-    "sets", [{}, BEYOND_PAPER, ROLLOUT, FAULTS], ids=["paper-options", "beyond-paper-options", "rollout", "faults"]
+    "sets",
+    [{}, BEYOND_PAPER, ROLLOUT, FAULTS, PUFFS, {**ROLLOUT, **PUFFS}],
+    ids=["paper-options", "beyond-paper-options", "rollout", "faults", "puffs", "rollout-puffs"],
 )
 def test_resume_continues_as_uninterrupted(tmp_path, tiny_maps, sets):
     full = train(_config(tiny_maps, **sets), tmp_path / "full", progress=False)

@@ -168,8 +168,6 @@ class PuffState:
     """Per-puff factors for puff_concentration, made by puff_step (amplitude 0 when dead)."""
     inv_y: np.ndarray | None = None
     inv_z: np.ndarray | None = None
-    height: np.ndarray | None = None
-    """(E, S, P) view of source_h."""
     steps: np.ndarray | None = None
     """(E,) int64 steps each episode has taken: its place in the ring of slots and in its noise block."""
     aged: tuple | None = None
@@ -185,6 +183,11 @@ class PuffState:
     @property
     def n_episodes(self) -> int:
         return self.x.shape[0]
+
+    @property
+    def height(self) -> np.ndarray:
+        """(E, S, P) view of source_h: every puff of a source travels at its height."""
+        return np.broadcast_to(self.source_h[..., None], self.x.shape)
 
     def wind_velocity(self, speed_meander: float) -> tuple[np.ndarray, np.ndarray]:
         """(E, S) velocity components (m/s) of the current wind at each source."""
@@ -300,7 +303,6 @@ def puff_init(config: PuffConfig, sources, wind, n_episodes: int, rng) -> PuffSt
         puffs_per_step=config.puffs_per_step,
         scheme=config.scheme,
     )
-    state.height = np.broadcast_to(state.source_h[..., None], state.x.shape)
     if config.speed_meander == 0:
         state.aged = _age_tables(state, config)
     _update_factors(state)
@@ -334,7 +336,7 @@ _ROW_ARRAYS = (
     "source_q", "source_u", "stability", "heading_cos", "heading_sin", "direction", "log_speed", "released",
     "culled", "noise", "amplitude", "inv_y", "inv_z", "steps",
 )  # fmt: skip
-"""PuffState's arrays with a leading episode axis (height is a view of source_h)."""
+"""PuffState's arrays with a leading episode axis."""
 
 
 def puff_select(state: PuffState, rows) -> PuffState:
@@ -349,7 +351,6 @@ def puff_select(state: PuffState, rows) -> PuffState:
         puffs_per_step=state.puffs_per_step,
         scheme=state.scheme,
     )
-    out.height = np.broadcast_to(out.source_h[..., None], out.x.shape)
     return out
 
 

@@ -33,9 +33,11 @@ from plumetrace.config import (
     to_plain,
 )
 from plumetrace.envs.faults import resolve_profile
+from plumetrace.envs.moving import moving_plume
 from plumetrace.envs.sensors import SENSOR_MODELS
 from plumetrace.errors import PlumetraceError, check, check_sizes
 from plumetrace.learning.config import LearnerConfig, network_parameters
+from plumetrace.physics.puffs import PuffConfig
 
 PRESET_FILE = "learners"
 ALGOS = ("dqn", "drqn", "ddrqn", "adrqn", "addrqn")
@@ -132,6 +134,11 @@ class TrainConfig:
     faults: str = "none"
     """UAV faults of the training env and its validation suite: a profile name (none, failures,
     blackouts, battery, harsh) or a TOML file (docs/faults.md); "none" is the paper's task."""
+    plume: str = "steady"
+    """The plume of the training env and its validation suite: "steady" (the paper's) or "puff"
+    (the moving plume of puffs on a meandering wind, docs/physics.md)."""
+    meander: float = 10.0
+    """With plume "puff": std of the wind heading's wander, degrees."""
     observe_found_count: bool = False
     """Give the agents the number of sources found so far (beyond the paper)."""
     mirror_maps: bool = False
@@ -171,6 +178,10 @@ class TrainConfig:
     """Joint env-batch steps between metric rows."""
     checkpoint_every: int = 5000
     """Joint env-batch steps between run checkpoints."""
+
+    def puffs(self, maps) -> PuffConfig | None:
+        """The moving plume of the run on ``maps`` (a MapDataset), None on the steady plume."""
+        return moving_plume(maps, meander=self.meander) if self.plume == "puff" else None
 
     def __post_init__(self) -> None:
         check_finite(self, "train")
@@ -226,8 +237,10 @@ class TrainConfig:
         )
 
     def _check_observations(self) -> None:
-        """The fault profile and the sensor model the agents observe through."""
+        """The fault profile, the plume and the sensor model the agents observe through."""
         resolve_profile(self.faults)  # a one-line error for an unknown profile or a bad file
+        check(self.plume in ("steady", "puff"), f"train plume={self.plume!r} is not one of steady, puff")
+        check(0 <= self.meander < 90, f"train meander={self.meander!r} degrees must be >= 0 and < 90")
         check(self.sensor in SENSOR_MODELS, f"train sensor={self.sensor!r} is not one of {', '.join(SENSOR_MODELS)}")
         check(
             math.isfinite(self.noisy_share) and 0 <= self.noisy_share <= 1,

@@ -95,6 +95,7 @@ def validation_suite(data: TrainingData, config: RunConfig) -> Suite:
         sensor=tc.sensor,
         dataset_label=tc.dataset,
         faults=tc.faults,
+        puffs=tc.puffs(data.dataset),
     )
     return replace(
         suite,

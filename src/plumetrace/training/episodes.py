@@ -82,6 +82,7 @@ class EpisodeBatch:
             sensor=SensorConfig.named(tc.sensor),
             observe_found_count=tc.observe_found_count,
             faults=resolve_profile(tc.faults)[1],
+            puffs=tc.puffs(data.dataset),
         )
         # the realistic sensor's floor and misses only: the run's own sensor has drawn the noise
         self.injected = replace(SensorConfig.named("realistic"), noise_low=0.0, noise_high=0.0)

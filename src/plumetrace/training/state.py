@@ -80,7 +80,7 @@ def to_data(value):
     if isinstance(value, np.random.Generator):
         return value.bit_generator.state
     if isinstance(value, np.ndarray):
-        return torch.from_numpy(np.array(value))
+        return value.tolist() if value.dtype.kind == "U" else torch.from_numpy(np.array(value))
     if isinstance(value, np.generic):
         return value.item()
     if isinstance(value, torch.Tensor):
@@ -115,8 +115,16 @@ def restore(template, data, where: str):
         except (TypeError, ValueError, KeyError):
             raise PlumetraceError(f"{where} is not a random generator's state") from None
         return template
+    if isinstance(template, np.ndarray) and template.dtype.kind == "U":  # text (the puffs' stability classes)
+        text = np.array(data, dtype=template.dtype) if isinstance(data, list) else None
+        check(text is not None and text.shape == template.shape, f"{where} does not fit this run")
+        return text
     if isinstance(template, (np.ndarray, torch.Tensor)):
         return _restore_array(template, data, where)
+    if isinstance(template, tuple) or (isinstance(template, list) and template and _structured(template[0])):
+        check(isinstance(data, list) and len(data) == len(template), f"{where} is not a list of {len(template)}")
+        out = [restore(t, d, f"{where}[{i}]") for i, (t, d) in enumerate(zip(template, data))]
+        return tuple(out) if isinstance(template, tuple) else out
     if isinstance(template, (deque, list)):
         check(isinstance(data, list), f"{where} is not a list")
         return deque(data, maxlen=template.maxlen) if isinstance(template, deque) else data
@@ -132,6 +140,11 @@ def restore(template, data, where: str):
     if template is None and isinstance(data, torch.Tensor):  # an optional array the fresh state has not made yet
         return data.numpy()
     return data
+
+
+def _structured(value) -> bool:
+    """Whether list items like ``value`` are restored one by one (generators, arrays, records)."""
+    return isinstance(value, (np.random.Generator, np.ndarray, torch.Tensor)) or dataclasses.is_dataclass(value)
 
 
 def _restore_array(template, data, where: str):
