@@ -61,3 +61,15 @@ def test_compare_shows_the_hidden_rows_only_for_declare_results():
     text = compare_markdown([paper, hidden])
     assert "Premature declarations" in text and "Steps to declaration" in text
     assert "25.00%" in text  # the premature and undeclared rates of the declare result
+
+
+def test_protocol_line_names_the_declare_task():
+    paper = result_record("greedy", summarize(results()), {"suite": "a", "n_sources": 2})
+    hidden = result_record(
+        "bayes",
+        summarize(results(declared=[True] * 4, counts=[2, 1, 3, 1])),
+        {"suite": "b", "n_sources": "1-4", "task": "declare"},
+    )
+    text = compare_markdown([paper, hidden])
+    assert "M=1-4 sources" in text and "task declare (count hidden)" in text
+    assert "task" not in compare_markdown([paper]).split("Suite")[1]

@@ -33,7 +33,7 @@ def evaluation_meta(suite, dataset, label: str, suite_file, results=None) -> dic
         "dataset": label,
         "episodes": suite.n_episodes,
         "n_agents": suite.n_agents,
-        "n_sources": dataset.n_sources,
+        "n_sources": source_range(dataset),
         "max_steps": suite.max_steps,
         "sensor": suite.sensor,
         "machine": machine(),
@@ -42,9 +42,17 @@ def evaluation_meta(suite, dataset, label: str, suite_file, results=None) -> dic
         meta["faults"] = suite.fault_profile
     if suite.puffs is not None:  # a steady-plume run records no plume, as before puffs existed
         meta["plume"] = f"puff, meander {suite.puffs.meander:g} deg"
+    if getattr(suite, "task", "paper") != "paper":  # a run of the paper's task records no task
+        meta["task"] = suite.task
     if results is not None and getattr(results, "layout", None):
         meta["layout"] = dict(results.layout)
     return meta
+
+
+def source_range(dataset):
+    """Sources per map: M, or "LO-HI" for a dataset whose maps draw their count."""
+    c = dataset.config
+    return f"{c.n_sources}-{c.max_sources}" if getattr(c, "varying", False) else dataset.n_sources
 
 
 def evaluation_record(name: str, results, suite, dataset, label: str, suite_file) -> dict:

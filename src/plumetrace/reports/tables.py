@@ -151,18 +151,30 @@ def screen_table(records: list[dict]) -> str:
     return "\n".join(lines) + "\n" + _protocol(records)
 
 
-PROTOCOL_KEYS = ("suite", "episodes", "n_agents", "n_sources", "max_steps", "sensor", "faults", "plume", "machine")
+PROTOCOL_KEYS = (
+    "suite",
+    "episodes",
+    "n_agents",
+    "n_sources",
+    "max_steps",
+    "sensor",
+    "faults",
+    "plume",
+    "task",
+    "machine",
+)
 """What a protocol line states about the run behind a result; results that agree on all of them share a line."""
 
 
 def _protocol_fields(record: dict) -> tuple[str, ...]:
-    defaults = {"faults": "none", "plume": "steady"}  # runs without faults or puffs record neither (evaluation.records)
+    defaults = {"faults": "none", "plume": "steady", "task": "paper"}  # unrecorded when off (evaluation.records)
     return tuple(str(record.get(key, defaults.get(key, "?"))) for key in PROTOCOL_KEYS)
 
 
 def _protocol_text(fields: tuple[str, ...]) -> str:
-    suite, episodes, agents, sources, cap, sensor, faults, plume, where = fields
+    suite, episodes, agents, sources, cap, sensor, faults, plume, task, where = fields
     moving = "" if plume == "steady" else f", plume {plume}"
+    moving += "" if task == "paper" else f", task {task} (count hidden)"
     return (
         f"Suite {suite}: {episodes} episodes, N={agents} agents, M={sources} sources, cap {cap} steps, "
         f"sensor {sensor}, faults {faults}{moving}; machine: {where}."
