@@ -2,7 +2,7 @@
 docs/hidden-count.md): the classical searchers search as they always do, and the swarm declares
 the search complete once it has stood on a set share of the grid's cells.
 
-    policy = CoverageStop(Lawnmower(task, rng), task, coverage=0.4)
+    policy = CoverageStop(Lawnmower(task, rng), task, coverage=0.25)
 
 Coverage is the one thing every searcher has: a classical searcher holds no belief over where a
 source could still hide, so the rule is the sweep's own measure of having looked. Cells count
@@ -19,9 +19,9 @@ from plumetrace.envs.declare import DECLARE
 from plumetrace.errors import check
 from plumetrace.policies.base import TaskInfo, fault_view, split_observation
 
-DEFAULT_COVERAGE = 0.4
-"""Share of the grid's cells a classical swarm visits before it declares (a sweep of the
-paper's grid by two drones reaches a little under half of it within the evaluation cap)."""
+DEFAULT_COVERAGE = 0.25
+"""Share of the grid's cells a classical swarm visits before it declares (what a sweep of the
+paper's grid by two drones covers well within the evaluation cap)."""
 
 
 class CoverageStop:

@@ -14,8 +14,10 @@ sources have evidence ``f**j`` (each hides in the mass left, independently), so
 
     P(a source remains) = sum_{j>=1} f**j / (1 + sum_{j>=1} f**j),   j up to M_max - k,
 
-and it is 1 while some positive reading is not explained by the confirmed sources (only an
-unfound source can have made it) or before the first find. The planner declares the search
+and it is 1 before the first find. A positive reading the confirmed sources do not explain
+counts for a further source only through the hypotheses that explain it: the scores leave it
+to "elsewhere" at ``log_else`` per reading, and so does the null (a confirmed source's fitted q
+or class can leave a residual; a drone standing still reads it again every step). The planner declares the search
 complete when it falls below ``BayesConfig.stop_risk``; told the count, it never needs to.
 """
 
@@ -23,31 +25,36 @@ from __future__ import annotations
 
 import numpy as np
 
+from plumetrace.policies.bayes import evidence
 from plumetrace.policies.bayes.model import Model
 from plumetrace.policies.bayes.state import BayesState
 
 
-def log_mass_left(m: Model, score: np.ndarray) -> np.ndarray:
+def log_mass_left(m: Model, score: np.ndarray, residual: np.ndarray | None = None) -> np.ndarray:
     """(R,) log f: log of the mean likelihood ratio of one more source over the hypotheses, from
-    the main belief's scores (R, n_hyp) (visited cells out)."""
+    the main belief's scores (R, n_hyp) (visited cells out). ``residual`` (R,): the log-likelihood
+    the scores give the positive readings no confirmed source explains when a hypothesis leaves
+    them to "elsewhere"; the null (no further source) leaves them there too, so it is taken out."""
     q_lo, q_hi = m.config.belief.log_q_range
     s = score.astype(np.float64)
     top = s.max(axis=1)
     total = np.log(np.exp(s - top[:, None]).sum(axis=1)) + top
-    return total - np.log(s.shape[1]) - np.log(q_hi - q_lo)
+    out = total - np.log(s.shape[1]) - np.log(q_hi - q_lo)
+    return out if residual is None else out - residual
 
 
 def remain_probability(m: Model, st: BayesState, rows: np.ndarray, score: np.ndarray) -> np.ndarray:
     """(R,) P(a source remains unfound) for the rows (see the module docstring)."""
     found = np.maximum(st.history.n_found[rows], 0)
     left = m.n_src - found  # how many more the prior allows
-    log_f = np.minimum(log_mass_left(m, score), 0.0)
-    f = np.exp(log_f)
+    cfg = m.config.belief
+    log_else = np.where(evidence.remaining(m, st.belief, rows) <= 1, cfg.log_else_one, cfg.log_else_many)
+    log_f = log_mass_left(m, score, st.belief.n_pos[rows] * log_else)
     p = np.zeros(len(rows))
     for i in range(len(rows)):
         j = np.arange(1, int(left[i]) + 1)
-        more = float(np.sum(f[i] ** j)) if len(j) else 0.0
+        with np.errstate(over="ignore"):
+            more = float(np.sum(np.exp(np.minimum(j * log_f[i], 700.0)))) if len(j) else 0.0
         p[i] = more / (1.0 + more)
-    unexplained = st.belief.n_pos[rows] > 0  # a positive reading no confirmed source explains
-    p = np.where(unexplained | (found == 0), 1.0, p)
+    p = np.where(found == 0, 1.0, p)
     return np.where(left <= 0, 0.0, p)
