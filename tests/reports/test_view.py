@@ -42,7 +42,7 @@ def page_data(path: Path) -> dict:
 
 def page_figure(path: Path) -> dict:
     text = Path(path).read_text(encoding="utf-8")
-    match = re.search(r"const FIGURE = (.*?);\nconst DATA", text, re.S)
+    match = re.search(r"const FIGURE = (.*?);\nconst SIDE", text, re.S)
     assert match, "no FIGURE in the page"
     return json.loads(match.group(1).replace("<\\/", "</"))
 
@@ -177,14 +177,15 @@ def test_a_long_episode_with_the_belief_stays_small(dataset_file):
     dataset = load(dataset_file)
     trace = synthetic_trace(dataset, 1000, 5, np.random.default_rng(0), puffs=True)
     data = episode_data(dataset, 0, trace, top_cells=48)
-    assert [len(c) for c in data["belief"]["cells"]] == [48] * 1000
+    assert all(1 <= len(c) <= 48 for c in data["belief"]["cells"])
     assert max(len(p[0]) for p in data["puffs"]) == 150  # the heaviest puffs only
     assert data["fail"] == [333, -1, -1, -1, -1]
     text = episode_html(dataset, 0, trace)
     assert len(text.encode()) < 20e6
     belief = np.asarray(trace.belief[7])
     top = np.array(data["belief"]["cells"][7])
-    assert set(top) == set(np.argsort(-belief)[:48])
+    best = np.argsort(-belief)[:48]
+    assert set(top) == set(best[belief[best] >= belief.max() * 1e-4])  # of the top cells, those not negligible
     np.testing.assert_allclose(data["belief"]["p"][7], belief[top], rtol=1e-2)
 
 

@@ -20,7 +20,7 @@ RESULTS = Path(__file__).resolve().parents[2] / "benchmarks" / "results"
 def figure_of(path: Path) -> dict:
     text = Path(path).read_text(encoding="utf-8")
     assert not re.search(r"<script[^>]*\bsrc\s*=", text, re.I), "a script loaded from elsewhere"
-    match = re.search(r"const FIGURE = (.*?);\nconst DATA", text, re.S)
+    match = re.search(r"const FIGURE = (.*?);\nconst SIDE", text, re.S)
     return json.loads(match.group(1).replace("<\\/", "</"))
 
 

@@ -36,6 +36,8 @@ from plumetrace.scenarios.dataset import MapDataset
 
 TOP_CELLS = 48
 """Belief cells sent per step (the most probable)."""
+BELIEF_FLOOR = 1e-4
+"""Of those, the cells below this share of the step's largest P are left out (nothing to see)."""
 MAX_PUFFS = 150
 """Puffs sent per step (the heaviest)."""
 MAX_PLUME_CELLS = 160_000
@@ -151,7 +153,8 @@ def _belief_data(belief, k: int, shape) -> dict:
         top = np.argpartition(-b, k - 1)[:k] if k < b.size else np.arange(b.size)
         top = top[np.argsort(-b[top], kind="stable")]
         p = b[top]
-        keep = p > 0
+        keep = p >= (p[0] if p.size else 0.0) * BELIEF_FLOOR
+        keep &= p > 0
         cells.append(top[keep].tolist())
         probs.append(significant(p[keep], 3))
         peak.append(float(f"{float(p[0]) if p.size else 0.0:.4g}"))
@@ -189,7 +192,7 @@ def _plume_trace(go, field: np.ndarray, dx: float):
         opacity=0.22,
         caps=dict(x_show=False, y_show=False, z_show=False),
         colorscale="Viridis",
-        colorbar=dict(title=dict(text="log10 C (g/m^3)", side="right"), len=0.45, x=0.635, y=0.75, thickness=12),
+        colorbar=dict(title=dict(text="log10 C (g/m^3)", side="right"), len=0.45, x=0.92, y=0.75, thickness=12),
         name="plume",
         showlegend=True,
         hoverinfo="skip",
@@ -255,7 +258,8 @@ def _no_fly_trace(go, blocked, dx: float):
 
 
 def episode_figure(dataset: MapDataset, map_id: int, trace: EpisodeTrace, data: dict):
-    """The plotly Figure at step 0, and the indices of its moving traces (into ``data['traces']``)."""
+    """The plotly Figures at step 0: the 3-D scene and the side panels (readings, belief; None
+    without either), and the indices of their moving traces (into ``data['traces']``)."""
     go, _ = plotly_modules("the episode view")
     dx = float(dataset.grid.cell_size)
     shape = tuple(dataset.grid.shape)
@@ -347,7 +351,7 @@ def episode_figure(dataset: MapDataset, map_id: int, trace: EpisodeTrace, data: 
                     cmax=peak,
                     colorscale=[[0.0, "#fdae61"], [0.5, "#e34a33"], [1.0, "#7f0000"]],
                     opacity=0.55,
-                    colorbar=dict(title=dict(text="belief P", side="right"), len=0.45, x=0.635, y=0.25, thickness=12),
+                    colorbar=dict(title=dict(text="belief P", side="right"), len=0.45, x=0.92, y=0.25, thickness=12),
                 ),
                 name=f"belief: top {data['belief']['k']} cells",
                 hoverinfo="text",
@@ -366,10 +370,11 @@ def episode_figure(dataset: MapDataset, map_id: int, trace: EpisodeTrace, data: 
                 hoverinfo="text",
             )
         )
-    _reading_traces(go, traces, moving, data, steps)
+    side: list = []
+    _reading_traces(go, side, moving, data, steps)
     data["traces"] = moving
-    layout = _layout(shape, dx, data)
-    return go.Figure(data=traces, layout=layout)
+    scene_layout, side_layout = _layout(shape, dx, data)
+    return go.Figure(data=traces, layout=scene_layout), (go.Figure(data=side, layout=side_layout) if side else None)
 
 
 def _reading_traces(go, traces: list, moving: dict, data: dict, steps: int) -> None:
@@ -389,6 +394,7 @@ def _reading_traces(go, traces: list, moving: dict, data: dict, steps: int) -> N
                     showlegend=False,
                     xaxis="x",
                     yaxis="y",
+                    hovertemplate=f"drone {a}: step %{{x}}, reading %{{y:.3g}}<extra></extra>",
                 )
             )
         moving["now"] = len(traces)
@@ -442,12 +448,12 @@ def _layout(shape, dx: float, data: dict) -> dict:
             if step >= 0:
                 shapes.append(_vline(step, xa, ya, DEAD_COLOUR, "dot", 1.2))
     data["cursors"] = [i for i, s in enumerate(shapes) if s["line"]["dash"] == "solid"]
-    layout = dict(
+    scene = dict(
         template="plotly_white",
-        margin=dict(l=10, r=10, t=10, b=40),
+        margin=dict(l=0, r=0, t=10, b=10),
         legend=dict(x=0.0, y=1.0, bgcolor="rgba(255,255,255,0.7)", font=dict(size=11)),
         scene=dict(
-            domain=dict(x=[0.0, 0.6], y=[0.0, 1.0]),
+            domain=dict(x=[0.0, 0.9], y=[0.0, 1.0]),
             xaxis=dict(title="x (m)", range=[-0.5 * dx, (nx - 0.5) * dx]),
             yaxis=dict(title="y (m)", range=[-0.5 * dx, (ny - 0.5) * dx]),
             zaxis=dict(title="z (m)", range=[0, (nz - 0.5) * dx]),
@@ -455,17 +461,24 @@ def _layout(shape, dx: float, data: dict) -> dict:
             camera=dict(eye=dict(x=-1.4, y=-1.5, z=0.9)),
             uirevision="keep",
         ),
+        uirevision="keep",
+        hovermode="closest",
+    )
+    side = dict(
+        template="plotly_white",
+        margin=dict(l=60, r=10, t=10, b=60),
+        legend=dict(orientation="h", x=0.0, y=-0.1, yanchor="top", font=dict(size=11)),
         shapes=shapes,
         uirevision="keep",
         hovermode="closest",
     )
     if has_readings:
-        layout["xaxis"] = dict(domain=[0.73, 1.0], range=[0, max(steps, 1)], anchor="y", title="step")
-        layout["yaxis"] = dict(domain=top, anchor="x", title="reading (g/m^3)")
+        side["xaxis"] = dict(domain=[0.0, 1.0], range=[0, max(steps, 1)], anchor="y", title="step")
+        side["yaxis"] = dict(domain=top, anchor="x", title="reading (g/m^3)")
     if has_belief:
-        layout["xaxis2"] = dict(domain=[0.73, 1.0], range=[0, max(steps, 1)], anchor="y2", title="step")
-        layout["yaxis2"] = dict(domain=low, anchor="x2", title="belief", range=[0, 1.02])
-    return layout
+        side["xaxis2"] = dict(domain=[0.0, 1.0], range=[0, max(steps, 1)], anchor="y2", title="step")
+        side["yaxis2"] = dict(domain=low, anchor="x2", title="belief", range=[0, 1.02])
+    return scene, side
 
 
 def _vline(x: float, xref: str, yref: str, colour: str, dash: str, width: float) -> dict:
@@ -549,14 +562,13 @@ function draw(t, plotted) {
   current = t;
   const f = frame(t), found = f.found, beliefLine = f.beliefLine;
   if (plotted !== false) Plotly.restyle(gd, f.update, f.ids);
-  if (plotted !== false && idx.now !== undefined) {
-    const ry = []; for (let a = 0; a < N; a++) ry.push(E.readings[t * N + a]);
-    Plotly.restyle(gd, {x: [new Array(N).fill(t)], y: [ry]}, [idx.now]);
-  }
-  if (plotted !== false && E.cursors.length) {
-    const update = {};
-    for (const i of E.cursors) { update['shapes[' + i + '].x0'] = t; update['shapes[' + i + '].x1'] = t; }
-    Plotly.relayout(gd, update);
+  if (plotted !== false && side !== null) {  // the side panels: one update, its own redraw
+    const cursor = {};
+    for (const i of E.cursors) { cursor['shapes[' + i + '].x0'] = t; cursor['shapes[' + i + '].x1'] = t; }
+    if (idx.now !== undefined) {
+      const ry = []; for (let a = 0; a < N; a++) ry.push(E.readings[t * N + a]);
+      Plotly.update(side, {x: [new Array(N).fill(t)], y: [ry]}, cursor, [idx.now]);
+    } else Plotly.relayout(side, cursor);
   }
   slider.value = t;
   label.textContent = 'step ' + t + ' / ' + T;
@@ -613,7 +625,7 @@ def episode_html(
     map_id = dataset.check_map_id(map_id)
     trace = check_trace(dataset, map_id, trace)
     data = episode_data(dataset, map_id, trace, top_cells)
-    figure = episode_figure(dataset, map_id, trace, data)
+    figure, side = episode_figure(dataset, map_id, trace, data)
     steps, n = np.shape(trace.path)[:2]
     found = sum(1 for s in data["found"] if s >= 0)
     subtitle = (
@@ -625,6 +637,7 @@ def episode_html(
     return page_html(
         title or f"{trace.policy} on map {map_id}",
         figure,
+        side=side,
         data=data,
         script=SCRIPT,
         prelude=PRELUDE,

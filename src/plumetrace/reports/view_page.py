@@ -26,7 +26,9 @@ h1 { font-size: 18px; margin: 0 0 2px; }
 #controls { display: flex; align-items: center; gap: 10px; padding: 6px 16px; font-size: 14px; }
 #controls input[type=range] { flex: 1; }
 #controls button { min-width: 80px; }
-#view { width: 100%; }
+#plots { display: flex; width: 100%; }
+#view { flex: 1 1 62%; min-width: 0; }
+#side { flex: 1 1 38%; min-width: 0; }
 #before { padding: 0 16px; }
 #status { padding: 4px 16px 16px; font-size: 13px; }
 table { border-collapse: collapse; margin: 6px 0; font-size: 13px; }
@@ -53,6 +55,7 @@ def _script_json(value) -> str:
 def page_html(
     title: str,
     figure,
+    side=None,
     data: dict | None = None,
     script: str = "",
     prelude: str = "",
@@ -64,7 +67,8 @@ def page_html(
     needed_by: str = "the HTML view",
 ) -> str:
     """The page's text: a header, ``controls`` and ``before`` (HTML), the figure in
-    ``<div id="view">`` (``height`` pixels), a ``<div id="status">`` and ``after`` (HTML).
+    ``<div id="view">`` (``height`` pixels; ``side``, a second figure, beside it in ``<div
+    id="side">``), a ``<div id="status">`` and ``after`` (HTML).
     ``data`` is given to the scripts as the constant DATA; ``prelude`` runs before the figure is
     drawn (it may change FIGURE), ``script`` once it is (with ``gd``, the plot's element);
     ``window.plumetraceReady`` is true from then on. The page marks ``plumetrace:start``,
@@ -73,6 +77,7 @@ def page_html(
     from plotly.offline import get_plotlyjs
 
     figure_json = pio.to_json(figure, validate=False, remove_uids=True)
+    side_json = "null" if side is None else pio.to_json(side, validate=False, remove_uids=True)
     data_json = json.dumps(data or {}, separators=(",", ":"), allow_nan=False)
     return "\n".join(
         [
@@ -85,19 +90,25 @@ def page_html(
             f'<header><h1>{_html.escape(title)}</h1><div class="sub">{_html.escape(subtitle)}</div></header>',
             f'<div id="controls">{controls}</div>' if controls else "",
             f'<div id="before">{before}</div>' if before else "",
-            f'<div id="view" style="height: {int(height)}px"></div>',
+            f'<div id="plots"><div id="view" style="height: {int(height)}px"></div>'
+            + (f'<div id="side" style="height: {int(height)}px"></div>' if side is not None else "")
+            + "</div>",
             '<div id="status"></div>',
             after,
             "<script>performance.mark('plumetrace:start');</script>",
             f'<script type="text/javascript">{get_plotlyjs()}</script>',
             f'<script type="text/javascript">const FIGURE = {_script_json(figure_json)};\n'
+            f"const SIDE = {_script_json(side_json)};\n"
             f"const DATA = {_script_json(data_json)};</script>",
             '<script type="text/javascript">',
             "window.plumetraceReady = false;",
             "performance.mark('plumetrace:plot');",
-            "const gd = document.getElementById('view');",
+            "const gd = document.getElementById('view'), side = document.getElementById('side');",
+            "const CONFIG = {responsive: true, displaylogo: false};",
             prelude,
-            "Plotly.newPlot(gd, FIGURE.data, FIGURE.layout, {responsive: true, displaylogo: false}).then(function () {",
+            "Plotly.newPlot(gd, FIGURE.data, FIGURE.layout, CONFIG).then(function () {",
+            "return SIDE === null ? null : Plotly.newPlot(side, SIDE.data, SIDE.layout, CONFIG);",
+            "}).then(function () {",
             "performance.mark('plumetrace:plotted');",
             script,
             "performance.mark('plumetrace:ready');",

@@ -1,0 +1,183 @@
+"""The episode view's file size and how long it takes to open in headless Chromium.
+
+    nice -n 10 .venv/bin/python benchmarks/view_size.py [--steps 1000] [--agents 5] [--opens 5] [--json out.json]
+    .venv/bin/python benchmarks/view_size.py --shots docs/images     # the screenshots of docs/view.md
+
+The page: a --steps-step episode of --agents drones on the first map of the paper's dataset, with
+a belief per step over all its cells. The path is a random walk (seeded), each
+drone's reading is the map's concentration at its cell, one drone fails a third of the way in,
+one source is found halfway, and the belief of each step is a flat random draw over the cells
+(so that every top cell is sent, the largest page):
+the page carries only the top cells of a belief, so its size depends on the steps, the drones and
+the number of top cells sent, not on where the belief is (a planner's real episodes are shorter).
+
+Open time: Debian's Chromium (/usr/bin/chromium, headless, software WebGL), driven by playwright,
+loads the file --opens times in one browser (each in a new page, after one untimed open); the
+time is from the navigation's start to the page's ``plumetrace:ready`` mark (plotly.js parsed,
+the 3-D scene and the panels drawn, the controls live). Given are the median and the best, with
+the milestones of the median open, the one-minute load average, and the mean time one slider
+move takes to redraw (over MOVES moves spread over the episode).
+
+--shots FOLDER instead writes the screenshots of the docs: view.png (the Bayesian planner and
+three drones on a map of the paper's dataset, a third of the way in) and results.png (the results
+view of benchmarks/results/*.json).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from common import load_average
+
+ROOT = Path(__file__).resolve().parents[1]
+CHROMIUM = "/usr/bin/chromium"
+MOVES = 20
+CHROMIUM_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+
+
+def synthetic_page(out: Path, steps: int, agents: int, top_cells: int, seed: int = 0) -> Path:
+    from plumetrace.reports.view import EpisodeTrace, write_episode_view
+    from plumetrace.scenarios import default_dataset
+
+    dataset = default_dataset()
+    rng = np.random.default_rng(seed)
+    shape = np.array(dataset.grid.shape)
+    moves = np.zeros((steps, agents, 3), dtype=np.int64)
+    axis = rng.integers(0, 3, size=(steps, agents))
+    np.put_along_axis(moves, axis[..., None], rng.choice([-1, 1], size=(steps, agents, 1)), axis=2)
+    start = rng.integers(0, shape, size=(1, agents, 3))
+    path = np.clip(np.cumsum(np.concatenate([start, moves]), axis=0), 0, shape - 1)
+    field = dataset.fields[0]
+    readings = field[tuple(path.reshape(-1, 3).T)].reshape(steps + 1, agents)
+    alive = np.ones((steps + 1, agents), dtype=bool)
+    alive[steps // 3 :, 0] = False
+    found = np.full(dataset.n_sources, -1)
+    found[0] = steps // 2
+    belief = [rng.dirichlet(np.ones(dataset.grid.n_cells)) for _ in range(steps)]  # every top cell kept
+    trace = EpisodeTrace(path, found, readings, alive, belief, policy="synthetic")
+    return write_episode_view(out, dataset, 0, trace, f"{steps} steps, {agents} drones, with the belief", top_cells)
+
+
+def open_times(page_file: Path, opens: int, viewport=(1400, 900)) -> dict:
+    from playwright.sync_api import sync_playwright
+
+    rows = []
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        for i in range(opens + 1):
+            page = browser.new_page(viewport={"width": viewport[0], "height": viewport[1]})
+            errors: list[str] = []
+            page.on("pageerror", lambda e, errors=errors: errors.append(str(e)))
+            page.goto(page_file.resolve().as_uri())
+            page.wait_for_function("window.plumetraceReady === true", timeout=120_000, polling=10)
+            marks = dict(page.evaluate("performance.getEntriesByType('mark').map(m => [m.name, m.startTime])"))
+            row = {k.split(":")[1]: round(v / 1000, 3) for k, v in marks.items()}
+            if i == opens:  # the last open also times slider moves
+                steps = page.evaluate("window.plumetraceView.nSteps")
+                start = time.perf_counter()
+                for t in np.linspace(1, steps, MOVES).round().astype(int):
+                    page.evaluate(f"window.plumetraceView.setStep({int(t)})")
+                    page.evaluate("new Promise(r => requestAnimationFrame(() => r()))")
+                row["slider_move_s"] = round((time.perf_counter() - start) / MOVES, 3)
+            assert not errors, errors
+            if i:
+                rows.append(row)
+            page.close()
+        browser.close()
+    ready = [r["ready"] for r in rows]
+    median = sorted(rows, key=lambda r: r["ready"])[len(rows) // 2]
+    return {
+        "ready_median_s": statistics.median(ready),
+        "ready_best_s": min(ready),
+        "median_open": median,
+        "slider_move_s": rows[-1]["slider_move_s"],
+    }
+
+
+def shots(folder: Path) -> None:
+    from playwright.sync_api import sync_playwright
+
+    from plumetrace.cli import main
+
+    folder.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        episode = Path(tmp) / "view.html"
+        argv = ["view", "--policy", "bayes", "--map", "3", "--agents", "3", "--seed", "1", "--out", str(episode)]
+        assert main(argv) == 0
+        results = Path(tmp) / "results.html"
+        stored = sorted(str(p) for p in (ROOT / "benchmarks" / "results").glob("*.json"))
+        assert main(["compare", *stored, "--html", str(results)]) == 0
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+            page = browser.new_page(viewport={"width": 1400, "height": 900})
+            page.goto(episode.as_uri())
+            page.wait_for_function("window.plumetraceReady === true", timeout=120_000)
+            steps = page.evaluate("window.plumetraceView.nSteps")
+            page.evaluate(f"window.plumetraceView.setStep({max(1, steps // 3)})")
+            page.wait_for_timeout(500)
+            page.screenshot(path=str(folder / "view.png"))
+            page.close()
+            page = browser.new_page(viewport={"width": 1400, "height": 900})
+            page.goto(results.as_uri())
+            page.wait_for_function("window.plumetraceReady === true", timeout=120_000)
+            page.wait_for_timeout(300)
+            page.screenshot(path=str(folder / "results.png"), full_page=True)
+            browser.close()
+    print(f"screenshots -> {folder / 'view.png'}, {folder / 'results.png'}")
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=1000)
+    parser.add_argument("--agents", type=int, default=5)
+    parser.add_argument("--top-cells", type=int, default=48)
+    parser.add_argument("--opens", type=int, default=5)
+    parser.add_argument("--json", metavar="FILE")
+    parser.add_argument("--shots", metavar="FOLDER", help="write the docs' screenshots there instead")
+    args = parser.parse_args(argv)
+    if args.shots:
+        shots(Path(args.shots))
+        return 0
+    with tempfile.TemporaryDirectory() as tmp:
+        page = Path(tmp) / "view.html"
+        start = time.perf_counter()
+        synthetic_page(page, args.steps, args.agents, args.top_cells)
+        made = time.perf_counter() - start
+        size = page.stat().st_size
+        load = load_average()
+        timing = open_times(page, args.opens)
+    out = {
+        "steps": args.steps,
+        "agents": args.agents,
+        "top_cells": args.top_cells,
+        "bytes": size,
+        "made_s": round(made, 2),
+        "load_before": round(load, 2),
+        "load_after": round(load_average(), 2),
+        **timing,
+    }
+    print(json.dumps(out, indent=2))
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
