@@ -27,7 +27,7 @@ def main() -> None:
     p.add_argument("--agents", type=int, default=2)
     p.add_argument("--max-steps", type=int, default=1000)
     p.add_argument("--workers", type=int, default=1)
-    p.add_argument("--baselines", default="oracle,lawnmower,greedy", help="comma-separated other policies ('' for none)")
+    p.add_argument("--baselines", default="oracle,lawnmower,greedy", help="comma-separated others ('' for none)")
     p.add_argument("--out", default="benchmarks/results/hidden_count/results.json")
     args = p.parse_args()
 
