@@ -67,6 +67,9 @@ class RolloutBatch:
     """(N, E, H) recurrent state the rollout started from."""
     c0: torch.Tensor
     """(N, E, H) cell state the rollout started from."""
+    sources: torch.Tensor | None = None
+    """(E, T, M, 3) int64 cells of the sources not yet found at each step's input, in the
+    learner's frame, -1 where found (for the source head; None without it)."""
 
     @property
     def next_mask(self) -> torch.Tensor:
@@ -75,13 +78,15 @@ class RolloutBatch:
 
     def rows(self, idx: torch.Tensor) -> RolloutBatch:
         """The env rows ``idx`` (a minibatch); the recurrent states hold the rows on axis 1."""
-        return RolloutBatch(
-            **{
-                f.name: getattr(self, f.name)[:, idx] if f.name in ("h0", "c0") else getattr(self, f.name)[idx]
-                for f in fields(self)
-            }
-        )
+
+        def pick(name: str, value):
+            if value is None:
+                return None
+            return value[:, idx] if name in ("h0", "c0") else value[idx]
+
+        return RolloutBatch(**{f.name: pick(f.name, getattr(self, f.name)) for f in fields(self)})
 
     def to(self, device) -> RolloutBatch:
         """The same batch on ``device``."""
-        return RolloutBatch(**{f.name: getattr(self, f.name).to(device) for f in fields(self)})
+        values = {f.name: getattr(self, f.name) for f in fields(self)}
+        return RolloutBatch(**{name: None if v is None else v.to(device) for name, v in values.items()})

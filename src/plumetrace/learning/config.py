@@ -77,6 +77,10 @@ class LearnerConfig:
     evidence_top: int = 0
     """Tell each drone its offsets to this many most likely source cells of the swarm's evidence
     map, and how spread the map is (learning/evidence.py; 0 = off; beyond the paper)."""
+    source_head: float = 0.0
+    """Weight of an auxiliary loss: a head on the LSTM state predicts the cells of the sources not
+    yet found, per axis, trained on the true sources (privileged during training, unused when
+    acting; rollout path; 0 = off; beyond the paper)."""
     average_policy: bool = False
     """Validate and save the Polyak average of the online weights (the target network, rate tau)
     instead of the latest weights: a steadier greedy policy (beyond the paper)."""
@@ -98,6 +102,8 @@ class LearnerConfig:
         check(self.grad_clip >= 0, f"learner grad_clip={self.grad_clip!r} must be >= 0")
         check(0 <= self.lam <= 1, f"learner lam={self.lam!r} must be in [0, 1]")
         check(self.reward_scale > 0, f"learner reward_scale={self.reward_scale!r} must be > 0")
+        check(self.source_head >= 0, f"learner source_head={self.source_head!r} must be >= 0")
+        check(self.recurrent or not self.source_head, "learner source_head > 0 needs recurrent=true (the LSTM state)")
         check(self.visit_features or not self.visit_global, "learner visit_global=true needs visit_features=true")
         check(self.shared or not self.teammates, "learner teammates=true needs shared=true (one network for all)")
 

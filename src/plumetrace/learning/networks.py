@@ -22,6 +22,8 @@ Two options beyond the paper (the ``fast`` preset uses both):
   data, and its LSTM runs all agents' rows in one call.
 - ``layer_norm=True``: LayerNorm (per agent affine) on the embedding and the LSTM output, as in
   PQN (Gallici et al. 2025), which keeps Q-learning without a target network stable.
+- ``source_axes=(nx, ny, nz)``: an auxiliary head on the LSTM output, logits of the sources'
+  cells per axis (``source_logits``); only the training loss reads it (learner.source_head).
 - ``teammates=TeamLayout`` (with ``shared``; the published follow-up's permutation-invariant
   teammate encoder): no agent index and no joint input layer. Agent i's embedding is
   W_own [own block, swarm columns] + W_mate mean_j(block_j) + W_mix mean_j relu(W_pair [block_j,
@@ -93,6 +95,7 @@ class QNetwork(nn.Module):
         shared: bool = False,
         layer_norm: bool = False,
         teammates=None,
+        source_axes: tuple = (),
     ):
         super().__init__()
         self.n_agents, self.hidden = n_agents, hidden
@@ -140,6 +143,9 @@ class QNetwork(nn.Module):
             else:
                 self.mid_w, self.mid_b = _stacked(k, width, hidden)
             self.head_w, self.head_b = _stacked(k, hidden, N_ACTIONS)
+            self.source_axes = tuple(int(n) for n in source_axes)
+            if self.source_axes:  # drawn last: the other weights are those of a network without it
+                self.src_w, self.src_b = _stacked(k, hidden, sum(self.source_axes))
 
     def _w(self, w: torch.Tensor) -> torch.Tensor:
         """A stacked weight with its agent axis broadcast to N (a view when shared)."""
@@ -191,6 +197,10 @@ class QNetwork(nn.Module):
             y = _layer_norm(y, self._w(self.ln_out[0]), self._w(self.ln_out[1]))
         return _dense(y, self._w(self.head_w), self._w(self.head_b))
 
+    def source_logits(self, y: torch.Tensor) -> torch.Tensor:
+        """Logits (N, ..., nx + ny + nz) of the sources' cells per axis from the LSTM output."""
+        return _dense(y, self._w(self.src_w), self._w(self.src_b))
+
     def _feed_forward(self, z: torch.Tensor) -> torch.Tensor:
         return self.head(torch.relu(_dense(z, self._w(self.mid_w), self._w(self.mid_b))))
 
@@ -220,10 +230,11 @@ class QNetwork(nn.Module):
             cs.append(c)
         return self.head(torch.stack(outs)), (torch.cat(hs), torch.cat(cs))
 
-    def unroll(self, x: torch.Tensor, prev_action: torch.Tensor, start: torch.Tensor, state):
+    def unroll(self, x: torch.Tensor, prev_action: torch.Tensor, start: torch.Tensor, state, outputs: bool = False):
         """Q (N, B, T, 6) over rollouts that may hold episode starts: x (N, B, T, F), start (B, T)
         bool zeroes the recurrent state before that step (the rollout path's sequences cross
-        episode boundaries). Step by step, with the same weights as ``step``."""
+        episode boundaries). Step by step, with the same weights as ``step``. With ``outputs``
+        the LSTM outputs (N, B, T, H) follow (recurrent networks only)."""
         z = self.embed(x, prev_action)  # every step at once; only the recurrence loops
         if not self.recurrent:
             return self._feed_forward(z), state
@@ -233,7 +244,8 @@ class QNetwork(nn.Module):
         for t in range(z.shape[2]):
             h, c = self._recur(z[:, :, t], (h * keep[:, :, t], c * keep[:, :, t]))
             hs.append(h)
-        return self.head(torch.stack(hs, dim=2)), (h, c)
+        y = torch.stack(hs, dim=2)
+        return (self.head(y), (h, c), y) if outputs else (self.head(y), (h, c))
 
     @staticmethod
     def _weights(lstm: nn.LSTM):

@@ -353,7 +353,7 @@ def load_policy(
         f"model {str(path)!r} was trained on grid {tuple(model['grid_shape'])}; the task's is {task.grid_shape}",
     )
     columns = features.names(task.n_agents)
-    network = make_network(learner, task.n_agents, len(columns), columns=columns)
+    network = make_network(learner, task.n_agents, len(columns), columns=columns, grid_shape=task.grid_shape)
     load_weights(network, model["state_dict"], f"model file {str(path)!r}")
     network.eval()
     return QPolicy(network, task, features, learner.mask_invalid, epsilon=epsilon, rng=rng, novelty=novelty)

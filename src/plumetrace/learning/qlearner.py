@@ -49,10 +49,11 @@ class QLearner:
         seed: int = 0,
         device: str = "cpu",
         columns: list[str] | None = None,
+        grid_shape: tuple = (),
     ):
         self.config = config
         self.device = torch.device(device)
-        self.online = make_network(config, n_agents, n_features, seed, columns).to(self.device)
+        self.online = make_network(config, n_agents, n_features, seed, columns, grid_shape).to(self.device)
         self.target = copy.deepcopy(self.online)
         for p in self.target.parameters():
             p.requires_grad_(False)
@@ -198,7 +199,8 @@ class QLearner:
         N = self.online.n_agents
         x = batch.obs.unsqueeze(0).expand(N, -1, -1, -1)  # (N, B, T + 1, F)
         prev = batch.prev_action.permute(2, 0, 1)  # (N, B, T + 1)
-        q_all, _ = self.online.unroll(x, prev, batch.start, (batch.h0, batch.c0))
+        aux = cfg.source_head > 0 and batch.sources is not None
+        q_all, _, *outputs = self.online.unroll(x, prev, batch.start, (batch.h0, batch.c0), outputs=aux)
         action = batch.action.permute(2, 0, 1)  # (N, B, T)
         q_sa = q_all[:, :, :-1].gather(-1, action.unsqueeze(-1)).squeeze(-1)
         with torch.no_grad():
@@ -227,6 +229,9 @@ class QLearner:
         err = q_sa - y
         per = err.pow(2) if cfg.loss == "mse" else torch.nn.functional.huber_loss(q_sa, y, reduction="none", delta=1.0)
         loss = per.mean(dim=(1, 2)).sum()  # per agent, summed (shared weights get every agent's gradient)
+        source_loss = source_cross_entropy(self.online, outputs[0][:, :, :-1], batch.sources) if aux else None
+        if aux:
+            loss = loss + cfg.source_head * source_loss
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         if cfg.grad_clip > 0:
@@ -235,11 +240,12 @@ class QLearner:
         if cfg.average_policy:
             self.soft_update()
         self.n_updates += 1
-        return {
+        metrics = {
             "loss": float(per.detach().mean()),
             "q_mean": float(q_sa.detach().mean()),
             "td_abs": float(err.detach().abs().mean()),
         }
+        return {**metrics, "source_loss": float(source_loss.detach())} if aux else metrics
 
     @property
     def policy_network(self) -> QNetwork:
@@ -274,11 +280,36 @@ class QLearner:
         self.n_updates = int(data["n_updates"])
 
 
+def source_cross_entropy(network: QNetwork, y: torch.Tensor, sources: torch.Tensor) -> torch.Tensor:
+    """The source head's loss: per axis, the cross-entropy of its softmax over the axis's cells
+    against the unfound sources' coordinates (each unfound source an equal share), averaged over
+    the agents, the steps with an unfound source and the axes. y (N, B, T, H) LSTM outputs,
+    sources (B, T, M, 3) int64 cells in the learner's frame, -1 where found."""
+    logits = network.source_logits(y)  # (N, B, T, nx + ny + nz)
+    unfound = (sources[..., 0] >= 0).to(y.dtype)  # (B, T, M)
+    count = unfound.sum(dim=-1)  # (B, T)
+    total, start = y.new_zeros(()), 0
+    for axis, size in enumerate(network.source_axes):
+        logp = torch.log_softmax(logits[..., start : start + size], dim=-1)  # (N, B, T, size)
+        start += size
+        coord = sources[..., axis].clamp(min=0)  # (B, T, M)
+        picked = logp.gather(-1, coord.unsqueeze(0).expand(logp.shape[0], -1, -1, -1))  # (N, B, T, M)
+        total = total - (picked * unfound).sum(dim=-1).div(count.clamp(min=1.0)).mean(dim=0).sum()
+    steps = (count > 0).sum().clamp(min=1)
+    return total / (steps * len(network.source_axes))
+
+
 def make_network(
-    config: LearnerConfig, n_agents: int, n_features: int, seed: int = 0, columns: list[str] | None = None
+    config: LearnerConfig,
+    n_agents: int,
+    n_features: int,
+    seed: int = 0,
+    columns: list[str] | None = None,
+    grid_shape: tuple = (),
 ) -> QNetwork:
     """The stacked per-agent Q-network a LearnerConfig describes; the teammate encoder reads its
-    drones' blocks from the feature ``columns`` (FeatureSpec.names)."""
+    drones' blocks from the feature ``columns`` (FeatureSpec.names), the source head (with
+    source_head) has one logit per cell of each axis of ``grid_shape``."""
     teammates = None
     if config.teammates:
         check(
@@ -298,6 +329,7 @@ def make_network(
         shared=config.shared,
         layer_norm=config.layer_norm,
         teammates=teammates,
+        source_axes=tuple(grid_shape) if config.source_head else (),
     )
 
 

@@ -100,6 +100,7 @@ class RolloutCollector:
                 step.q,
                 step.masks,
                 end_q,
+                step.sources,
             )
             episodes.finish(state, step)
         feats, masks = actor.inputs(episodes.core.observation(state.env), state.memory, state.episode_start, state.env)

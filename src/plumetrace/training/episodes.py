@@ -53,6 +53,9 @@ class Step:
     """(E,) bool: the step cap was reached."""
     next_obs: np.ndarray
     """(E, obs) raw observation after the step (before any restart)."""
+    sources: np.ndarray | None = None
+    """(E, M, 3) cells of the sources not yet found before the step, in the learner's frame, -1
+    where found (with learner.source_head: the privileged targets of the source head)."""
 
     @property
     def end(self) -> np.ndarray:
@@ -121,6 +124,7 @@ class EpisodeBatch:
         feats, masks = actor.inputs(obs, state.memory, state.episode_start, env)
         prev = np.where(state.episode_start[:, None], NO_ACTION, state.memory.prev_action)
         t_in = env.steps.copy()
+        sources = self.unfound_sources(state) if self.config.learner.source_head else None
         actor.epsilon = self.epsilon(state)
         actions, q, state.memory = actor.act_features(feats, masks, state.memory, state.episode_start, obs, with_q=True)
         sense = (lambda s: self.sensed(state, s)) if self.config.train.noisy_share else None
@@ -137,7 +141,14 @@ class EpisodeBatch:
             terminated,
             truncated,
             core.observation(env),
+            sources,
         )
+
+    def unfound_sources(self, state: LoopState) -> np.ndarray:
+        """(E, M, 3) int64 cells of every row's sources not yet found, in the actor's frame, -1
+        where found (training only: the evaluation never sees a source's cell)."""
+        cells = self.actor.frame.cells(self.core.source_cells[state.env.map_index])
+        return np.where(state.env.found[:, :, None], -1, cells)
 
     def last_q(self, state: LoopState, step: Step) -> np.ndarray:
         """(E, N, 6) Q-values of the state each truncated episode ended in (zero elsewhere): its

@@ -33,6 +33,7 @@ import torch
 from plumetrace.errors import PlumetraceError, check
 from plumetrace.evaluation.runner import run_suite
 from plumetrace.learning.checkpoint import fit_error, save_model
+from plumetrace.learning.frame import WindFrame
 from plumetrace.learning.policy import QPolicy
 from plumetrace.learning.qlearner import QLearner, learner_features
 from plumetrace.progress import progress_bar
@@ -100,7 +101,14 @@ class Trainer:
         columns = self.features.names(tc.n_agents)
         self.n_features = len(columns)
         check_run_size(config, self.n_features, self.data.dataset.grid.n_cells)  # before any array is made
-        self.learner = QLearner(lc, tc.n_agents, self.n_features, seed=config.seed, device=tc.device, columns=columns)
+        check(
+            not lc.source_head or tc.experience == "rollout",
+            'learner source_head > 0 needs train.experience="rollout" (the replay path has no source targets)',
+        )
+        frame = WindFrame(self.data.dataset.config.wind_direction, self.data.dataset.grid.shape, lc.wind_frame)
+        self.learner = QLearner(
+            lc, tc.n_agents, self.n_features, config.seed, tc.device, columns, grid_shape=frame.grid_shape
+        )
         if tc.init_from:
             self.learner.start_from(tc.init_from, columns)
         self.episodes = EpisodeBatch(
@@ -283,8 +291,9 @@ class Trainer:
                 }
             )
         if state.losses:
-            for key in ("loss", "q_mean", "td_abs"):
-                row[f"train/{key}"] = float(np.mean([m[key] for m in state.losses]))
+            for key in ("loss", "q_mean", "td_abs", "source_loss"):
+                if key in state.losses[0]:
+                    row[f"train/{key}"] = float(np.mean([m[key] for m in state.losses]))
         row.update(extra)
         state.window, state.losses = [], []
         state.rows.append(row)

@@ -39,10 +39,11 @@ class RolloutBuffer:
         """Start a rollout from the acting memory's recurrent state (before its first step)."""
         self.steps, self.h0, self.c0 = [], h0, c0
 
-    def add(self, obs, prev_action, start, action, reward, terminated, end, q, mask, end_q) -> None:
+    def add(self, obs, prev_action, start, action, reward, terminated, end, q, mask, end_q, sources=None) -> None:
         """One joint step of every row: input, previous actions (E, N), starts (E,), actions
         (E, N), reward/terminated/end (E,), the acting Q-values (E, N, 6) and legal masks of the
-        input, and the Q-values of truncated rows' last states (E, N, 6; anything elsewhere)."""
+        input, the Q-values of truncated rows' last states (E, N, 6; anything elsewhere), and
+        the unfound sources' cells (E, M, 3) for the source head (or None)."""
         self.steps.append(
             dict(
                 obs=obs,
@@ -55,6 +56,7 @@ class RolloutBuffer:
                 q=q,
                 mask=mask,
                 end_q=end_q,
+                sources=sources,
             )
         )
 
@@ -79,4 +81,5 @@ class RolloutBuffer:
             end_q=stack("end_q"),
             h0=self.h0,
             c0=self.c0,
+            sources=None if self.steps[0]["sources"] is None else stack("sources"),
         )

@@ -44,6 +44,7 @@ COLUMNS = (
     "val/found_mean",
     "val/best_success_rate",
     "val/best_steps_mean",
+    "train/source_loss",
 )
 """metrics.csv columns, in order; empty where a row has no value (e.g. no validation)."""
 TIMING_COLUMNS = ("wall_s", "train/env_steps_per_s", "train/updates_per_s")
