@@ -37,8 +37,9 @@ the q-free terms, log(1 - p_hit) of each zero plus log p_hit of each assigned po
 the reset value, reads as 0); ``zb1`` stays ``NEG``. A positive reading is assigned to h when
 log p_hit plus a perfect fit's log density beats ``log_else`` (another remaining source made it),
 else it costs h ``log_else``, as in the steady belief; the Gaussian in log q is integrated in
-closed form over the prior's range. A positive reading where a confirmed source's p_hit is at
-least ``explain_hit`` is that source's: unused for the rest; zeros factor over sources and are
+closed form over the prior's range. A positive reading that a confirmed source could have made
+(some class at its cell passes the same gate, or has p_hit of at least ``explain_hit``) is that
+source's: unused for the rest; zeros factor over sources and are
 folded as they come. Confirmations are never dropped by a reading (a zero is always possible).
 """
 
@@ -310,8 +311,9 @@ def log_else(m, bel, rows) -> np.ndarray:
 
 def classify(m, bel, rows, y, cells):
     """Per reading (R, N): kind 2 zero, 1 positive for the remaining sources, 0 unused (NaN, or
-    a confirmed source's: its p_hit there is at least ``explain_hit``); and log y."""
-    hm = m.hit
+    a confirmed source's: some class at its cell has a p_hit there that passes the same gate as
+    the remaining hypotheses, since a find pins the cell but not the class); and log y."""
+    hm, L = m.hit, m.lattice
     with np.errstate(divide="ignore", invalid="ignore"):
         logy = np.log(y)
     kinds = np.zeros(y.shape, np.int8)
@@ -320,9 +322,12 @@ def classify(m, bel, rows, y, cells):
     hyp = bel.conf_hyp[rows]
     have = hyp >= 0
     if have.any() and pos.any():
-        k = m.lattice.base(cells)[:, :, None] + m.lattice.offsets[np.where(have, hyp, 0)][:, None, :]
-        lh = np.where(have[:, None, :], hm.log_hit.take(k), -np.inf)  # (R, N, M)
-        pos &= ~(lh >= hm.log_explain).any(axis=2)
+        cell = np.where(have, hyp, 0) % L.n_cells  # (R, M)
+        every = cell[:, :, None] + L.n_cells * np.arange(L.n_classes)  # (R, M, classes)
+        k = L.base(cells)[:, :, None, None] + L.offsets[every][:, None]  # (R, N, M, classes)
+        lh = np.where(have[:, None, :, None], hm.log_hit.take(k), -np.inf)
+        gate = log_else(m, bel, rows) - hm.log_fit
+        pos &= ~(lh.max(axis=(2, 3)) >= np.minimum(gate, hm.log_explain)[:, None])
     kinds[pos] = 1
     return kinds, logy
 
