@@ -15,7 +15,9 @@ Open time: Debian's Chromium (/usr/bin/chromium, headless, software WebGL), driv
 loads the file --opens times in one browser (each in a new page, after one untimed open); the
 time is from the navigation's start to the page's ``plumetrace:ready`` mark (plotly.js parsed,
 the 3-D scene and the panels drawn, the controls live). Given are the median and the best, with
-the milestones of the median open, the one-minute load average, and the mean time one slider
+the milestones of the median open, the CPU seconds the Chromium processes spent on an open (all
+its processes; on a busy machine the steadier figure), the one-minute load average, and the mean
+time one slider
 move takes to redraw (over MOVES moves spread over the episode).
 
 --shots FOLDER instead writes the screenshots of the docs: view.png (the Bayesian planner and
@@ -75,6 +77,33 @@ def synthetic_page(out: Path, steps: int, agents: int, top_cells: int, seed: int
     return write_episode_view(out, dataset, 0, trace, f"{steps} steps, {agents} drones, with the belief", top_cells)
 
 
+def chromium_cpu_s() -> float:
+    """CPU seconds (user + system) so far of the Chromium processes under this one."""
+    import os
+
+    ticks = os.sysconf("SC_CLK_TCK")
+    parent, cpu, name = {}, {}, {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            text = stat.read_text()
+        except OSError:
+            continue
+        pid, rest = text.split(" (", 1)
+        comm, fields = rest.rsplit(") ", 1)
+        fields = fields.split()
+        parent[int(pid)], name[int(pid)] = int(fields[1]), comm
+        cpu[int(pid)] = (int(fields[11]) + int(fields[12])) / ticks
+
+    def under_me(pid: int) -> bool:
+        while pid > 1:
+            pid = parent.get(pid, 0)
+            if pid == os.getpid():
+                return True
+        return False
+
+    return sum(cpu[p] for p in cpu if "chrom" in name[p].lower() and under_me(p))
+
+
 def open_times(page_file: Path, opens: int, viewport=(1400, 900)) -> dict:
     from playwright.sync_api import sync_playwright
 
@@ -85,10 +114,13 @@ def open_times(page_file: Path, opens: int, viewport=(1400, 900)) -> dict:
             page = browser.new_page(viewport={"width": viewport[0], "height": viewport[1]})
             errors: list[str] = []
             page.on("pageerror", lambda e, errors=errors: errors.append(str(e)))
-            page.goto(page_file.resolve().as_uri())
-            page.wait_for_function("window.plumetraceReady === true", timeout=120_000, polling=10)
+            cpu = chromium_cpu_s()
+            page.goto(page_file.resolve().as_uri(), timeout=180_000)
+            page.wait_for_function("window.plumetraceReady === true", timeout=180_000, polling=10)
+            cpu = chromium_cpu_s() - cpu
             marks = dict(page.evaluate("performance.getEntriesByType('mark').map(m => [m.name, m.startTime])"))
             row = {k.split(":")[1]: round(v / 1000, 3) for k, v in marks.items()}
+            row["chromium_cpu_s"] = round(cpu, 2)
             if i == opens:  # the last open also times slider moves
                 steps = page.evaluate("window.plumetraceView.nSteps")
                 start = time.perf_counter()
@@ -105,6 +137,7 @@ def open_times(page_file: Path, opens: int, viewport=(1400, 900)) -> dict:
     median = sorted(rows, key=lambda r: r["ready"])[len(rows) // 2]
     return {
         "ready_median_s": statistics.median(ready),
+        "chromium_cpu_median_s": statistics.median(r["chromium_cpu_s"] for r in rows),
         "ready_best_s": min(ready),
         "median_open": median,
         "slider_move_s": rows[-1]["slider_move_s"],
@@ -127,16 +160,16 @@ def shots(folder: Path) -> None:
         with sync_playwright() as p:
             browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
             page = browser.new_page(viewport={"width": 1400, "height": 900})
-            page.goto(episode.as_uri())
-            page.wait_for_function("window.plumetraceReady === true", timeout=120_000)
+            page.goto(episode.as_uri(), timeout=180_000)
+            page.wait_for_function("window.plumetraceReady === true", timeout=180_000)
             steps = page.evaluate("window.plumetraceView.nSteps")
             page.evaluate(f"window.plumetraceView.setStep({max(1, steps // 3)})")
             page.wait_for_timeout(500)
             page.screenshot(path=str(folder / "view.png"))
             page.close()
             page = browser.new_page(viewport={"width": 1400, "height": 900})
-            page.goto(results.as_uri())
-            page.wait_for_function("window.plumetraceReady === true", timeout=120_000)
+            page.goto(results.as_uri(), timeout=180_000)
+            page.wait_for_function("window.plumetraceReady === true", timeout=180_000)
             page.wait_for_timeout(300)
             page.screenshot(path=str(folder / "results.png"), full_page=True)
             browser.close()

@@ -53,7 +53,7 @@ class Page:
         self.page.on("console", lambda m: self.errors.append(m.text) if m.type == "error" else None)
         self.page.on("pageerror", lambda e: self.errors.append(str(e)))
         self.page.route("**/*", self._route)
-        self.page.goto(Path(path).resolve().as_uri())
+        self.page.goto(Path(path).resolve().as_uri(), timeout=READY_MS)
         self.page.wait_for_function("window.plumetraceReady === true", timeout=READY_MS, polling=50)
 
     def _route(self, route):
