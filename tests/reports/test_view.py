@@ -224,3 +224,36 @@ def test_bad_traces_are_refused(dataset_file, tmp_path, change, named):
 
 def test_the_small_maps_have_the_cells_the_tests_assume(dataset_file):
     assert load(dataset_file).grid.n_cells == 280
+
+
+@pytest.mark.parametrize("command", ["view", "simulate"])
+def test_the_puffs_of_a_moving_plume_move_with_the_step(dataset_file, command):
+    """view and simulate --html on --plume puff: the page's puffs per step are the episode's own
+    (envs.moving.puff_track replays them from the suite's noise seed) and they move."""
+    from plumetrace.envs.moving import moving_plume, puff_track
+    from plumetrace.evaluation.simulate import one_episode_suite
+    from plumetrace.reports.view import MAX_PUFFS
+
+    episode = ["--policy", "greedy", "--scenario", str(dataset_file), "--agents", "2", "--max-steps", "25"]
+    episode += ["--seed", "4", "--plume", "puff", "--meander", "10"]
+    if command == "view":
+        assert main(["view", *episode, "--out", "puffs.html"]) == 0
+    else:
+        assert main(["simulate", *episode, "--out", "sim", "--html", "puffs.html"]) == 0
+    data = page_data(Path("puffs.html"))
+    steps = data["steps"]
+    assert data["puffs"] is not None and len(data["puffs"]) == steps + 1
+    dataset = load(dataset_file)
+    suite = one_episode_suite(dataset, 0, 2, 25, 4, "paper", "small", "none", moving_plume(dataset, meander=10))
+    track = puff_track(dataset, 0, suite.puffs, int(suite.noise_seeds[0]), steps)
+    for t in (0, steps // 2, steps):
+        drawn = np.array(data["puffs"][t][:3]).T  # (P, 3) x, y, z
+        assert 0 < len(drawn) == min(len(track[t]), MAX_PUFFS)
+        gap = np.abs(drawn[:, None, :] - track[t][None, :, :]).max(axis=2)  # drawn puff x replayed puff
+        assert gap.min(axis=1).max() < 0.01  # each drawn puff is one of the replay's (4 digits)
+        if len(track[t]) <= MAX_PUFFS:
+            assert gap.min(axis=0).max() < 0.01  # and every replayed puff is drawn
+    first, later = (np.array(data["puffs"][t][:2]) for t in (0, steps))
+    assert first.shape != later.shape or np.abs(first - later).max() > 0.5  # the puffs moved
+    names = [t.get("name", "") for t in page_figure(Path("puffs.html"))["data"]]
+    assert "puffs (moving plume)" in names

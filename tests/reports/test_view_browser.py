@@ -141,6 +141,30 @@ def test_the_episode_view_loads_and_the_slider_moves_the_drawing(browser, episod
         page.close()
 
 
+def test_the_puffs_of_a_moving_plume_move_with_the_slider(browser, tmp_path):
+    from plumetrace.cli import main
+
+    dataset = tmp_path / "small.npz"
+    assert main(["maps", "generate", "--out", str(dataset), "--grid", "10", "9", "6", "--n-maps", "1", "--quiet"]) == 0
+    argv = ["view", "--policy", "greedy", "--scenario", str(dataset), "--agents", "2", "--max-steps", "30"]
+    assert main([*argv, "--plume", "puff", "--meander", "10", "--out", str(tmp_path / "puffs.html")]) == 0
+    page = Page(browser, tmp_path / "puffs.html")
+    try:
+        assert page.errors == [] and page.fetched == []
+        puffs, steps = page.js("DATA.puffs"), page.js("DATA.steps")
+        drawn = f"gd.data[{page.js('DATA.traces.puffs')}]"
+        seen = []
+        for target in (0, steps):
+            move_slider(page, target)
+            xyz = page.js(f"[{drawn}.x, {drawn}.y, {drawn}.z]")
+            np.testing.assert_allclose(np.array(xyz, dtype=np.float64), np.array(puffs[target][:3]))
+            seen.append(np.array(xyz[0], dtype=np.float64))
+        assert seen[0].shape != seen[1].shape or np.abs(seen[0] - seen[1]).max() > 0.5  # they moved
+        assert page.errors == []
+    finally:
+        page.close()
+
+
 def test_the_results_view_loads(browser, tmp_path):
     from plumetrace.reports.view_results import write_results_view
 

@@ -132,7 +132,7 @@ def trace_of(watch: Watch, episode, name: str):
 
 def view(args) -> Path:
     """Run the episode and write the page; returns its Path."""
-    from plumetrace.cli.common import build_policy, policy_name
+    from plumetrace.cli.common import build_policy, plume_from, policy_name
     from plumetrace.cli.simulate import scenario_from
     from plumetrace.evaluation.simulate import one_episode_suite, simulate_episode
     from plumetrace.reports.view import write_episode_view
@@ -143,7 +143,17 @@ def view(args) -> Path:
         f"--top-cells {args.top_cells!r} must be an integer >= 1",
     )
     dataset, map_id, label = scenario_from(args)
-    suite = one_episode_suite(dataset, map_id, args.agents, args.max_steps, args.seed, args.sensor, label, args.faults)
+    suite = one_episode_suite(
+        dataset,
+        map_id,
+        args.agents,
+        args.max_steps,
+        args.seed,
+        args.sensor,
+        label,
+        args.faults,
+        plume_from(args, dataset),
+    )
     policy, name = build_policy(args, suite, dataset), policy_name(args)
     if hasattr(policy, "record_belief"):  # the Bayesian planner: also show its belief
         policy.record_belief = True
@@ -153,6 +163,7 @@ def view(args) -> Path:
     title = (
         f"{name} on map {map_id}: {'all found' if results.success[0] else 'not all found'} "
         f"in {int(results.steps[0])} steps (oracle {int(results.oracle_steps[0])})"
+        + ("" if suite.puffs is None else f", moving plume (meander {suite.puffs.meander:g} deg)")
     )
     return write_episode_view(args.out, dataset, map_id, trace_of(watch, episode, name), title, args.top_cells)
 
