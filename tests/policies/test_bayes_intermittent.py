@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from plumetrace.envs.core import EnvConfig, PlumeCore
+from plumetrace.envs.moving import moving_plume
 from plumetrace.errors import PlumetraceError
 from plumetrace.physics import Source
 from plumetrace.physics.plume import single_plume
@@ -192,10 +193,13 @@ def test_zeros_inside_the_mean_plume_rule_the_source_out_under_the_steady_likeli
     assert intermittent[near.ravel()].sum() > 0.5
 
 
-def test_default_is_the_steady_likelihood_and_settings_are_checked():
+def test_default_follows_the_plume_and_settings_are_checked():
     src = Source(x=3, y=8, height=3, emission_rate=10, wind_speed=4, stability="D")
-    _, task = _task(src)
-    assert BayesConfig().likelihood == "steady" and BayesPolicy(task).model.hit is None
+    dataset, task = _task(src)
+    assert BayesConfig().likelihood == "auto" and BayesPolicy(task).model.hit is None
+    moving = TaskInfo.from_core(PlumeCore(dataset, EnvConfig(n_agents=1, max_steps=200, puffs=moving_plume(dataset))))
+    assert BayesPolicy(moving).model.hit is not None  # auto: intermittent on a moving plume
+    assert BayesPolicy(moving, config=BayesConfig(likelihood="steady")).model.hit is None
     config = with_overrides(BayesConfig(), ['likelihood="intermittent"', "intermittent.spread=1.2"])
     assert config.likelihood == "intermittent" and config.intermittent.spread == 1.2
     for bad in (dict(likelihood="puffs"),):

@@ -50,7 +50,7 @@ class BeliefConfig:
     noise draw below -1/k; the realistic sensor's miss probability replaces it)."""
 
 
-LIKELIHOODS = ("steady", "intermittent")
+LIKELIHOODS = ("auto", "steady", "intermittent")
 """How the planner scores a reading (``BayesConfig.likelihood``)."""
 
 
@@ -146,9 +146,10 @@ class BayesConfig:
     share of its own peak.) Without it a far hypothesis with a large q could explain it."""
     chunk: int = 256
     """Episodes scored together (bounds temporary memory)."""
-    likelihood: str = "steady"
-    """How a reading is scored: "steady" (the steady plume plus the sensor's noise) or
-    "intermittent" (a puff plume: a hurdle model on the meandering mean field, ``intermittent``)."""
+    likelihood: str = "auto"
+    """How a reading is scored: "steady" (the steady plume plus the sensor's noise),
+    "intermittent" (a puff plume: a hurdle model on the meandering mean field, ``intermittent``),
+    or "auto": intermittent when the task's plume is moving (TaskInfo.puffs), else steady."""
     intermittent: IntermittentConfig = field(default_factory=IntermittentConfig)
     """The intermittent likelihood's constants."""
 

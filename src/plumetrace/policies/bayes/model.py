@@ -50,7 +50,9 @@ class Model:
         check(isinstance(named, SensorConfig), f"sensor {sensor!r} must be a model name or a SensorConfig")
         lattice = PlumeLattice(task.grid_shape, task.cell_size, task.scheme, task.wind_direction)
         soft_zeros = named.relative_floor > 0 or named.detection_floor > 0 or named.miss_probability > 0
-        hit = hit_model(task, config, lattice) if config.likelihood == "intermittent" else None
+        moving = getattr(task, "puffs", None) is not None
+        intermittent = config.likelihood == "intermittent" or (config.likelihood == "auto" and moving)
+        hit = hit_model(task, config, lattice) if intermittent else None
         soft_zeros = soft_zeros or hit is not None  # the probes then aim above the smallest reading
         if soft_zeros:
             log_violation = float(np.log(max(named.miss_probability, 1e-3)))
