@@ -92,3 +92,26 @@ def test_results_on_the_moving_plume_name_it_in_the_protocol_line(maps, tmp_path
     text = capsys.readouterr().out
     assert text.count("plume puff, meander 10 deg") == 1
     assert "WARNING: results come from different suites" in text
+
+
+def test_the_moving_plume_benchmark_runs_once(tmp_path):
+    """benchmarks/moving_plume.py at a tiny size: one result per policy and plume, the oracle
+    finds every source on each plume, and the results name their plume."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[2] / "benchmarks" / "moving_plume.py"
+    args = ["--episodes", "6", "--bayes-episodes", "2", "--meanders", "10", "--policies", "oracle,random"]
+    args += ["--checkpoints", "", "--out", str(tmp_path)]
+    proc = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    for plume in ("steady", "puff-m10"):
+        for name in ("oracle", "random", "bayes"):
+            assert (tmp_path / plume / f"{name}.json").is_file()
+        oracle = json.loads((tmp_path / plume / "oracle.json").read_text())
+        assert oracle["metrics"]["eval/success_rate"] == 1.0
+    assert json.loads((tmp_path / "puff-m10" / "bayes.json").read_text())["plume"] == "puff, meander 10 deg"
+    table = (tmp_path / "table.md").read_text()
+    assert "| policy | steady | puff-m10 |" in table and "| bayes |" in table

@@ -1,0 +1,99 @@
+"""Every policy on the steady plume and on moving plumes of several meander strengths.
+
+    nice -n 10 .venv/bin/python benchmarks/moving_plume.py --episodes 500 --meanders 5,10,20 \\
+        --bayes-episodes 200 --checkpoints addrqn-fast-n2 [--out benchmarks/results/moving]
+
+One suite per plume, all drawn from the same seed (so the same maps, starts and noise seeds; the
+puffs of an episode come from its noise seed): the paper's steady plume and `suite make --plume
+puff --meander M` for each M. Every policy runs on every suite: the classical searchers and the
+oracle on --episodes episodes, the Bayesian planner (its default likelihood, "auto": steady on
+the steady plume, intermittent on puffs) and each --checkpoints model (a packaged name or a model
+file) on the first --bayes-episodes (the planner costs milliseconds per step). Each result goes to
+OUT/<plume>/<policy>.json for `plumetrace compare`; the table printed (and written to
+OUT/table.md) gives success (%) and mean steps over successful episodes per policy and plume.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from plumetrace.envs.moving import moving_plume
+from plumetrace.evaluation.records import evaluation_record
+from plumetrace.evaluation.runner import make_suite_policy, run_suite
+from plumetrace.evaluation.suite import make_suite
+from plumetrace.files import write_text
+from plumetrace.learning.pretrained import load_suite_policy, packaged_models
+from plumetrace.reports.tables import machine, write_result
+from plumetrace.scenarios import default_dataset
+from plumetrace.seeding import Streams
+
+from common import load_average
+
+SEARCHERS = ("oracle", "cast_surge", "greedy", "spiral_surge", "lawnmower", "random")
+
+
+def model_file(name: str) -> Path:
+    """A packaged model's file (by name) or a model file path."""
+    return packaged_models().get(name) or Path(name)
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--episodes", type=int, default=500, help="episodes per suite for the searchers")
+    p.add_argument("--bayes-episodes", type=int, default=200, help="first episodes for the planner and models")
+    p.add_argument("--meanders", default="5,10,20", help="comma-separated meander strengths (degrees)")
+    p.add_argument("--seed", type=int, default=0, help="seed of every suite")
+    p.add_argument("--policies", default=",".join(SEARCHERS), help="comma-separated searchers")
+    p.add_argument("--checkpoints", default="addrqn-fast-n2", help="comma-separated models ('' for none)")
+    p.add_argument("--no-bayes", action="store_true", help="leave the planner out")
+    p.add_argument("--workers", type=int, default=1, help="processes per evaluation")
+    p.add_argument("--out", default="benchmarks/results/moving")
+    args = p.parse_args(argv)
+    dataset = default_dataset()
+    plumes = {"steady": None} | {
+        f"puff-m{float(m):g}": moving_plume(dataset, float(m)) for m in args.meanders.split(",") if m
+    }
+    print(f"machine: {machine()}", flush=True)
+    table: dict[str, dict[str, str]] = {}
+    for label, puffs in plumes.items():
+        suite = make_suite(dataset, n_episodes=args.episodes, seed=args.seed, puffs=puffs)
+        small = suite.select(slice(0, min(args.bayes_episodes, suite.n_episodes)))
+        runs = [
+            (name, suite, lambda s, name=name: make_suite_policy(name, s, dataset)) for name in args.policies.split(",")
+        ]
+        if not args.no_bayes:
+            runs.append(("bayes", small, lambda s: make_suite_policy("bayes", s, dataset)))
+        for ckpt in filter(None, args.checkpoints.split(",")):
+            name = Path(ckpt).parent.name if ckpt.endswith(".pt") else ckpt
+            file = model_file(ckpt)
+            runs.append(
+                (name, small, lambda s, f=file: load_suite_policy(f, s, dataset, Streams(0).generator("policy")))
+            )
+        for name, s, build in runs:
+            start, cpu = time.perf_counter(), time.process_time()
+            results = run_suite(build(s), s, dataset, progress=False, name=name, workers=args.workers)
+            record = evaluation_record(name, results, s, dataset, "default", "(in memory)")
+            write_result(Path(args.out) / label, record)
+            k = record["metrics"]
+            success, steps = 100 * k["eval/success_rate"], k["eval/steps_success_mean"]
+            table.setdefault(name, {})[label] = f"{success:.1f} % / {steps:.1f}" if success else "0 % / -"
+            print(
+                f"{label:>10} {name:>15}: {s.n_episodes} episodes, {success:5.1f} %, {steps:6.1f} steps "
+                f"({time.perf_counter() - start:.0f} s wall, {time.process_time() - cpu:.0f} s CPU, "
+                f"load {load_average():.1f})",
+                flush=True,
+            )
+    lines = [
+        "| policy | " + " | ".join(plumes) + " |",
+        "|---|" + "---:|" * len(plumes),
+        *(f"| {name} | " + " | ".join(row.get(lbl, "") for lbl in plumes) + " |" for name, row in table.items()),
+    ]
+    text = "\n".join(lines) + "\n"
+    print(text)
+    write_text(Path(args.out) / "table.md", text)
+
+
+if __name__ == "__main__":
+    main()
