@@ -6,16 +6,18 @@
 One suite per plume, all drawn from the same seed (so the same maps, starts and noise seeds; the
 puffs of an episode come from its noise seed): the paper's steady plume and `suite make --plume
 puff --meander M` for each M. Every policy runs on every suite: the classical searchers and the
-oracle on --episodes episodes, the Bayesian planner (its default likelihood, "auto": steady on
-the steady plume, intermittent on puffs) and each --checkpoints model (a packaged name or a model
-file) on the first --bayes-episodes (the planner costs milliseconds per step). Each result goes to
+oracle and each --checkpoints model (a packaged name or a model file) on --episodes episodes, the
+Bayesian planner (its default likelihood, "auto": steady on the steady plume, intermittent on
+puffs) on the first --bayes-episodes (it costs milliseconds per step). Each result goes to
 OUT/<plume>/<policy>.json for `plumetrace compare`; the table printed (and written to
-OUT/table.md) gives success (%) and mean steps over successful episodes per policy and plume.
+OUT/table.md) holds every result under OUT, so runs of a few policies add to it: success (%) and
+mean steps over successful episodes, with the episodes run, per policy and plume.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import time
 from pathlib import Path
 
@@ -39,10 +41,37 @@ def model_file(name: str) -> Path:
     return packaged_models().get(name) or Path(name)
 
 
+def cell(record: dict) -> tuple[float, float]:
+    """Success (%) and mean steps over successful episodes of a result record."""
+    k = record["metrics"]
+    return 100 * k["eval/success_rate"], k["eval/steps_success_mean"]
+
+
+def table_markdown(out: Path) -> str:
+    """Every result under OUT/<plume>/ as one table: success % / steps, a column per plume (steady
+    first, then by meander), a row per policy (the searchers, the planner, then the models); (n) the episodes run."""
+
+    def meander(d: Path) -> float:
+        return float(d.name[len("puff-m") :]) if d.name.startswith("puff-m") else -1.0
+
+    plumes = sorted((d for d in out.iterdir() if d.is_dir()), key=meander)
+    rows: dict[str, dict[str, str]] = {}
+    for d in plumes:
+        for f in sorted(d.glob("*.json")):
+            record = json.loads(f.read_text(encoding="utf-8"))
+            (success, steps), n = cell(record), record["episodes"]
+            text = f"{success:.1f} % / {steps:.1f} ({n})" if success else f"0 % / - ({n})"
+            rows.setdefault(record["policy"], {})[d.name] = text
+    order = [n for n in (*SEARCHERS, "bayes") if n in rows] + [n for n in rows if n not in (*SEARCHERS, "bayes")]
+    lines = ["| policy | " + " | ".join(d.name for d in plumes) + " |", "|---|" + "---:|" * len(plumes)]
+    lines += [f"| {n} | " + " | ".join(rows[n].get(d.name, "") for d in plumes) + " |" for n in order]
+    return "\n".join(lines) + "\n"
+
+
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--episodes", type=int, default=500, help="episodes per suite for the searchers")
-    p.add_argument("--bayes-episodes", type=int, default=200, help="first episodes for the planner and models")
+    p.add_argument("--bayes-episodes", type=int, default=200, help="first episodes of each suite for the planner")
     p.add_argument("--meanders", default="5,10,20", help="comma-separated meander strengths (degrees)")
     p.add_argument("--seed", type=int, default=0, help="seed of every suite")
     p.add_argument("--policies", default=",".join(SEARCHERS), help="comma-separated searchers")
@@ -56,7 +85,6 @@ def main(argv=None) -> None:
         f"puff-m{float(m):g}": moving_plume(dataset, float(m)) for m in args.meanders.split(",") if m
     }
     print(f"machine: {machine()}", flush=True)
-    table: dict[str, dict[str, str]] = {}
     for label, puffs in plumes.items():
         suite = make_suite(dataset, n_episodes=args.episodes, seed=args.seed, puffs=puffs)
         small = suite.select(slice(0, min(args.bayes_episodes, suite.n_episodes)))
@@ -76,21 +104,14 @@ def main(argv=None) -> None:
             results = run_suite(build(s), s, dataset, progress=False, name=name, workers=args.workers)
             record = evaluation_record(name, results, s, dataset, "default", "(in memory)")
             write_result(Path(args.out) / label, record)
-            k = record["metrics"]
-            success, steps = 100 * k["eval/success_rate"], k["eval/steps_success_mean"]
-            table.setdefault(name, {})[label] = f"{success:.1f} % / {steps:.1f}" if success else "0 % / -"
+            success, steps = cell(record)
             print(
                 f"{label:>10} {name:>15}: {s.n_episodes} episodes, {success:5.1f} %, {steps:6.1f} steps "
                 f"({time.perf_counter() - start:.0f} s wall, {time.process_time() - cpu:.0f} s CPU, "
                 f"load {load_average():.1f})",
                 flush=True,
             )
-    lines = [
-        "| policy | " + " | ".join(plumes) + " |",
-        "|---|" + "---:|" * len(plumes),
-        *(f"| {name} | " + " | ".join(row.get(lbl, "") for lbl in plumes) + " |" for name, row in table.items()),
-    ]
-    text = "\n".join(lines) + "\n"
+    text = table_markdown(Path(args.out))
     print(text)
     write_text(Path(args.out) / "table.md", text)
 
