@@ -10,7 +10,14 @@ import pytest
 from plumetrace.errors import PlumetraceError
 from plumetrace.physics import Source, concentration, sigmas
 from plumetrace.physics.puff_kernels import point_puff_sum
-from plumetrace.physics.puffs import NOISE_BLOCK, PuffConfig, puff_concentration, puff_init, puff_step
+from plumetrace.physics.puffs import (
+    NOISE_BLOCK,
+    PuffConfig,
+    puff_concentration,
+    puff_factors,
+    puff_init,
+    puff_step,
+)
 
 pytestmark = pytest.mark.filterwarnings("error::RuntimeWarning")  # no nan/inf on the way
 BACKENDS = ["numpy"] + (["numba"] if point_puff_sum() is not None else [])
@@ -234,21 +241,59 @@ def test_numba_and_numpy_sums_agree():
 
 
 @pytest.mark.skipif(point_puff_sum() is None, reason="numba (the [bayes] extra) is not installed")
-@pytest.mark.parametrize("cull_distance", [6.0, math.inf])
-def test_numba_and_numpy_steps_agree_bit_for_bit(cull_distance):
-    """puff_step's compiled passes do the NumPy path's operations in its order: after 60 steps
-    (culling by distance and by age, two classes per episode) every array is equal, not close."""
-    config = PuffConfig(time_step=0.25, puffs_per_step=2, lifetime=6.0, meander=15.0, cull_distance=cull_distance)
+@pytest.mark.parametrize(
+    ("cull_distance", "puffs_per_step", "speed_meander"),
+    [(6.0, 2, 0.0), (math.inf, 2, 0.0), (6.0, 9, 0.4), (4.0, 2, 0.4)],
+)
+def test_numba_and_numpy_steps_agree_bit_for_bit(cull_distance, puffs_per_step, speed_meander):
+    """puff_step's compiled pass does the NumPy path's operations in its order: after 300 steps
+    (culling by distance and by age, two classes per episode, past a redraw of the wind noise;
+    216 slots with 9 puffs per step, so the culled grams' pairwise sum splits its halves; a
+    wandering speed, so the factors are per slot) every array is equal, not close."""
+    config = PuffConfig(
+        time_step=0.25, puffs_per_step=puffs_per_step, lifetime=6.0, meander=15.0, cull_distance=cull_distance,
+        speed_meander=speed_meander, speed_time=2.0,
+    )  # fmt: skip
     sources = [[_source(a, x=i), _source(b, y=2.0, q=0.5)] for i, (a, b) in enumerate(["AD", "CF", "EB"])]
     states = {b: puff_init(config, sources, [0.0, 30.0, 200.0], 3, np.random.default_rng(5)) for b in BACKENDS}
-    for _ in range(60):
+    for _ in range(300):
         for backend, state in states.items():
             puff_step(state, config, backend=backend)
     fast, slow = states["numba"], states["numpy"]
     assert slow.culled.sum() > 0  # culling happened (by age, and by distance when finite)
     assert slow.alive.all() == math.isinf(cull_distance)
-    for name in ("x", "y", "age", "travel", "alive", "mass", "amplitude", "inv_y", "inv_z", "culled", "direction"):
+    names = ("x", "y", "age", "travel", "alive", "mass", "released", "culled", "direction", "log_speed", "steps")
+    names += ("noise",) + (("sigma_y", "sigma_z", "amplitude", "inv_y", "inv_z") if speed_meander else ())
+    for name in names:
         np.testing.assert_array_equal(getattr(fast, name), getattr(slow, name), err_msg=name)
+    for a, b in zip(puff_factors(fast).__dict__.items(), puff_factors(slow).__dict__.items()):
+        if isinstance(a[1], np.ndarray):
+            np.testing.assert_array_equal(a[1], b[1], err_msg=a[0])
+
+
+@pytest.mark.skipif(point_puff_sum() is None, reason="numba (the [bayes] extra) is not installed")
+def test_the_compiled_pairwise_sum_is_numpys():
+    """The culled grams are summed in the compiled step as NumPy sums a row: float for float, at
+    lengths below 8, within a block of 128, and split in halves above (sums of mixed magnitudes,
+    where another order would round differently)."""
+    import numba
+
+    from plumetrace.physics.puff_kernels import fused_step_kernel
+
+    fused_step_kernel()  # binds the compiled helpers
+    from plumetrace.physics import puff_kernels
+
+    pairwise = puff_kernels._pairwise_sum
+    assert isinstance(pairwise, numba.core.registry.CPUDispatcher)
+    rng = np.random.default_rng(0)
+    differ = 0
+    for n in (1, 7, 8, 13, 112, 128, 129, 216, 1000, 4099):
+        rows = rng.standard_normal((20, n)) * 10.0 ** rng.integers(-8, 8, size=(20, n))
+        want = rows.sum(axis=-1)
+        got = np.array([pairwise(np.ascontiguousarray(r), n) for r in rows])
+        np.testing.assert_array_equal(got, want, err_msg=f"n={n}")
+        differ += int((np.cumsum(rows, axis=-1)[:, -1] != want).sum())
+    assert differ > 0  # a plain running sum would not have passed
 
 
 @pytest.mark.skipif(point_puff_sum() is None, reason="numba (the [bayes] extra) is not installed")

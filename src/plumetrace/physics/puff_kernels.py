@@ -11,6 +11,8 @@ from __future__ import annotations
 import functools
 import math
 
+import numpy as np
+
 EXACT_CUTOFF = 745.2
 """exp(-t) rounds to exactly 0.0 in float64 for t > 745.14: skipping such terms changes nothing."""
 
@@ -73,6 +75,132 @@ def _advect(x, y, age, travel, alive, vx, vy, speed, dt, lifetime, source_x, sou
                     alive[e, s, p] = False
                     any_dying = True
     return any_dying
+
+
+def _block_sum(a, lo, n):
+    """NumPy's pairwise sum of a[lo:lo + n] for n <= 128: 8 partial sums, then the rest in order."""
+    if n < 8:
+        res = 0.0
+        for i in range(lo, lo + n):
+            res += a[i]
+        return res
+    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+    i = 8
+    end = n - n % 8
+    while i < end:
+        j = lo + i
+        r0 += a[j]
+        r1 += a[j + 1]
+        r2 += a[j + 2]
+        r3 += a[j + 3]
+        r4 += a[j + 4]
+        r5 += a[j + 5]
+        r6 += a[j + 6]
+        r7 += a[j + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[lo + i]
+        i += 1
+    return res
+
+
+def _pairwise_sum(a, n):
+    """NumPy's pairwise sum of a[:n] (its reduction of a contiguous axis: blocks of up to 128 as
+    _block_sum, halved at a multiple of 8 above), float for float; no recursion (numba's cache
+    cannot link a recursive kernel), an explicit stack of (start, length) instead, -1 = add."""
+    if n <= 128:
+        return _block_sum(a, 0, n)
+    starts = np.empty(128, dtype=np.int64)
+    lengths = np.empty(128, dtype=np.int64)
+    values = np.empty(128)
+    top, depth = 0, 0
+    starts[0], lengths[0] = 0, n
+    while top >= 0:
+        lo, m = starts[top], lengths[top]
+        top -= 1
+        if m < 0:  # both halves are on the value stack: add them
+            depth -= 1
+            values[depth - 1] = values[depth - 1] + values[depth]
+        elif m <= 128:
+            values[depth] = _block_sum(a, lo, m)
+            depth += 1
+        else:
+            half = m // 2
+            half -= half % 8
+            starts[top + 1], lengths[top + 1] = 0, -1
+            starts[top + 2], lengths[top + 2] = lo + half, m - half
+            starts[top + 3], lengths[top + 3] = lo, half
+            top += 3
+    return values[0]
+
+
+def _step_rows(
+    x, y, age, travel, mass, alive, vx, vy, speed, dt, lifetime, source_x, source_y, cull2, culled,
+    steps, age_slots, release_ages, source_q, release_mass, released, noise, direction, log_speed,
+    a, da, b, db, e0, e1,
+):  # fmt: skip
+    """puff_step on episodes e0..e1-1 in one pass (the NumPy path's operations in its order, per row):
+    advect, age and cull every slot (as _advect), add the culled grams (NumPy's pairwise sum over
+    the slots), release into the episode's next block of the ring, count the released grams, then
+    the wind's OU update from the episode's noise block (redrawn by the caller when due) and the
+    step count."""
+    S, P = x.shape[1], x.shape[2]
+    k = release_ages.shape[0]
+    n_block = noise.shape[1]
+    buffer = np.zeros(P)
+    for e in range(e0, e1):
+        head = (steps[e] % age_slots) * k
+        for s in range(S):
+            step_x, step_y, step_d = vx[e, s] * dt, vy[e, s] * dt, speed[e, s] * dt
+            sx, sy = source_x[e, s], source_y[e, s]
+            row_died = False
+            for p in range(P):
+                xp = x[e, s, p] + step_x
+                yp = y[e, s, p] + step_y
+                x[e, s, p] = xp
+                y[e, s, p] = yp
+                t = age[e, s, p] + dt
+                age[e, s, p] = t
+                travel[e, s, p] += step_d
+                ox = xp - sx
+                oy = yp - sy
+                if alive[e, s, p] and (t > lifetime or ox * ox + oy * oy > cull2):
+                    alive[e, s, p] = False
+                    buffer[p] = mass[e, s, p]
+                    row_died = True
+                else:
+                    buffer[p] = 0.0
+            if row_died:  # a row with no deaths would add +0.0: unchanged
+                culled[e, s] += _pairwise_sum(buffer, P)
+            m = source_q[e, s] * release_mass
+            for j in range(k):
+                r = release_ages[j]
+                x[e, s, head + j] = sx + vx[e, s] * r
+                y[e, s, head + j] = sy + vy[e, s] * r
+                age[e, s, head + j] = r
+                travel[e, s, head + j] = speed[e, s] * r
+                mass[e, s, head + j] = m
+                alive[e, s, head + j] = True
+            released[e, s] += m * k
+        i = (steps[e] % n_block + 1) % n_block
+        direction[e] = a * direction[e] + da * noise[e, i, 0]
+        log_speed[e] = b * log_speed[e] + db * noise[e, i, 1]
+        steps[e] += 1
+
+
+def _step(
+    x, y, age, travel, mass, alive, vx, vy, speed, dt, lifetime, source_x, source_y, cull2, culled,
+    steps, age_slots, release_ages, source_q, release_mass, released, noise, direction, log_speed,
+    a, da, b, db,
+):  # fmt: skip
+    """_step_rows over every episode."""
+    _step_rows(
+        x, y, age, travel, mass, alive, vx, vy, speed, dt, lifetime, source_x, source_y, cull2, culled,
+        steps, age_slots, release_ages, source_q, release_mass, released, noise, direction, log_speed,
+        a, da, b, db, 0, x.shape[0],
+    )  # fmt: skip
 
 
 def _factors(sigma_y, sigma_z, mass, alive, c, amplitude, inv_y, inv_z):
@@ -151,3 +279,20 @@ def aged_point_puff_sum():
     except ImportError:
         return None
     return numba.njit(cache=True, nogil=True)(_aged_point_puff_sum)
+
+
+@functools.cache
+def fused_step_kernel():
+    """The compiled ``_step``: puff_step's advection, culling, release and wind update in one
+    pass; None without numba. The helpers it calls are bound to their compiled versions first
+    (numba resolves a kernel's globals when it compiles it)."""
+    try:
+        import numba
+    except ImportError:
+        return None
+    global _block_sum, _pairwise_sum, _step_rows
+    jit = numba.njit(cache=True, nogil=True)
+    _block_sum = jit(_block_sum)
+    _pairwise_sum = jit(_pairwise_sum)
+    _step_rows = jit(_step_rows)
+    return jit(_step)

@@ -30,7 +30,13 @@ import numpy as np
 from plumetrace.errors import PlumetraceError, check
 from plumetrace.physics.dispersion import check_scheme, sigmas
 from plumetrace.physics.plume import Source, _finite, wind_axes
-from plumetrace.physics.puff_kernels import EXACT_CUTOFF, aged_point_puff_sum, point_puff_sum, step_kernels
+from plumetrace.physics.puff_kernels import (
+    EXACT_CUTOFF,
+    aged_point_puff_sum,
+    fused_step_kernel,
+    point_puff_sum,
+    step_kernels,
+)
 
 NOISE_BLOCK = 256
 """Steps of wind noise an episode's Generator draws at a time (fixed: it sets the draw order)."""
@@ -441,6 +447,10 @@ def puff_step(state: PuffState, config: PuffConfig, backend: str = "auto") -> Pu
     dt = config.time_step
     vx, vy = state.wind_velocity(config.speed_meander)
     speed = np.hypot(vx, vy)
+    fused = fused_step_kernel() if kernels is not None else None
+    if fused is not None:
+        _fused_step(state, config, vx, vy, speed, fused, kernels)
+        return state
     alive = state.alive
     if kernels is not None:
         dying = np.empty_like(alive)
@@ -452,6 +462,34 @@ def puff_step(state: PuffState, config: PuffConfig, backend: str = "auto") -> Pu
         _advect_numpy(state, vx, vy, speed, dt, config)
     _release_and_wind(state, config, vx, vy, speed, kernels)
     return state
+
+
+def _redraw_noise(state: PuffState) -> np.ndarray:
+    """Refill the noise block of each episode about to read past its end, from its own Generator."""
+    i = state.steps % NOISE_BLOCK
+    for e in np.flatnonzero(i == NOISE_BLOCK - 1):
+        state.noise[e] = state.rngs[e].standard_normal((NOISE_BLOCK, 2))
+
+
+def _fused_step(state: PuffState, config: PuffConfig, vx, vy, speed, fused, kernels) -> None:
+    """puff_step's numba path in one compiled pass (physics/puff_kernels._step_rows): the same
+    operations as _advect_numpy and _release_and_wind, row by row, so the same floats."""
+    dt, k = config.time_step, config.puffs_per_step
+    _redraw_noise(state)
+    cull2 = config.cull_distance**2 if math.isfinite(config.cull_distance) else math.inf
+    a = math.exp(-dt / config.meander_time)
+    b = math.exp(-dt / config.speed_time)
+    fused(
+        state.x, state.y, state.age, state.travel, state.mass, state.alive, vx, vy, speed, dt, config.lifetime,
+        state.source_x, state.source_y, cull2, state.culled, state.steps, config.age_slots,
+        (np.arange(k) + 0.5) * (dt / k), state.source_q, dt / k, state.released, state.noise,
+        state.direction, state.log_speed,
+        a, np.deg2rad(config.meander) * math.sqrt(1 - a * a), b, config.speed_meander * math.sqrt(1 - b * b),
+    )  # fmt: skip
+    if state.aged is None:  # with age tables the factors are looked up where the sum is made
+        _update_sigmas(state)
+        factors = (state.amplitude, state.inv_y, state.inv_z)
+        kernels[1](state.sigma_y, state.sigma_z, state.mass, state.alive, _SQRT_2PI_CUBED, *factors)
 
 
 def _advect_numpy(state: PuffState, vx, vy, speed, dt: float, config: PuffConfig) -> None:
@@ -503,9 +541,8 @@ def _release_and_wind(state: PuffState, config: PuffConfig, vx, vy, speed, kerne
             factors = (state.amplitude, state.inv_y, state.inv_z)
             kernels[1](state.sigma_y, state.sigma_z, state.mass, alive, _SQRT_2PI_CUBED, *factors)
     # the wind for the next step: exact OU updates, x' = a x + s sqrt(1 - a^2) n
+    _redraw_noise(state)  # an episode's next block, from its own Generator
     i = state.steps % NOISE_BLOCK
-    for e in np.flatnonzero(i == NOISE_BLOCK - 1):  # an episode's next block, from its own Generator
-        state.noise[e] = state.rngs[e].standard_normal((NOISE_BLOCK, 2))
     n = state.noise[np.arange(len(i)), (i + 1) % NOISE_BLOCK]
     a = math.exp(-dt / config.meander_time)
     state.direction = a * state.direction + np.deg2rad(config.meander) * math.sqrt(1 - a * a) * n[:, 0]
