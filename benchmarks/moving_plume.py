@@ -97,7 +97,7 @@ def main(argv=None) -> None:
             name = Path(ckpt).parent.name if ckpt.endswith(".pt") else ckpt
             file = model_file(ckpt)
             runs.append(
-                (name, small, lambda s, f=file: load_suite_policy(f, s, dataset, Streams(0).generator("policy")))
+                (name, suite, lambda s, f=file: load_suite_policy(f, s, dataset, Streams(0).generator("policy")))
             )
         for name, s, build in runs:
             start, cpu = time.perf_counter(), time.process_time()
