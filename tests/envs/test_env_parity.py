@@ -31,6 +31,8 @@ CONFIGS = [
         max_steps=10,
         faults=FaultConfig(failures=1, failure_step_high=8, collision_rule="penalise", collision_penalty=0.5),
     ),
+    dict(n_agents=2, sensor="paper", max_steps=40, plume="puff"),
+    dict(n_agents=3, sensor="realistic", max_steps=25, observe_found_count=True, plume="puff"),
 ]
 N_EPISODES = 25
 

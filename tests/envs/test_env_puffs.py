@@ -157,3 +157,42 @@ def test_the_gymnasium_env_and_the_core_read_the_same_puffs():
         oa = a.step(act)[0]
         ob = b.step(act)[0]
         np.testing.assert_array_equal(oa, ob)
+
+
+@pytest.mark.parametrize(
+    ("sensor", "overrides"),
+    [("paper", {}), ("realistic", {}), ("ideal", {"speed_meander": 0.3, "puffs_per_step": 3, "threshold": 1e-4})],
+)
+def test_the_gymnasium_env_steps_the_puffs_as_the_core(maps, sensor, overrides):
+    """The Gymnasium env reads the moving plume through its one-episode path (envs/moving.py
+    OneEpisodePuffs); the core at E = 1 with the same seed and actions gives the same
+    observations, rewards, flags, anemometer and puffs, bit for bit, over several episodes and
+    past a redraw of an episode's wind noise (300 steps from a spin-up of 56)."""
+    from plumetrace.envs.build import EnvSettings, build_core
+    from plumetrace.envs.gym_env import PlumeTraceEnv
+
+    kwargs = dict(dataset=maps, sensor=sensor, max_steps=300, plume=moving_plume(maps, meander=20.0, **overrides))
+    env = PlumeTraceEnv(**kwargs)
+    core = build_core(EnvSettings(**kwargs))
+    assert env.episode.through_core is (env.episode._puffs is None)
+    rng = np.random.default_rng(11)
+    actions = np.random.default_rng(0)
+    obs, info = env.reset(seed=11)
+    state = core.reset(1, rng)
+    ends, steps = 0, 0
+    while ends < 3 or steps < 400:
+        np.testing.assert_array_equal(obs, core.observation(state)[0])
+        assert info["wind_heading"] == core.wind_heading(state)[0]
+        action = actions.integers(6, size=2)
+        obs, reward, terminated, truncated, info = env.step(action)
+        ref = core.step(state, action[None], rng)
+        assert (reward, terminated, truncated) == (ref[0][0], ref[1][0], ref[2][0])
+        np.testing.assert_array_equal(env.state.readings, state.readings)
+        steps += 1
+        if terminated or truncated:
+            for name in ("x", "y", "alive", "culled", "direction", "noise", "steps"):
+                np.testing.assert_array_equal(getattr(env.state.puffs, name), getattr(state.puffs, name))
+            ends += 1
+            obs, info = env.reset()
+            state = core.reset(1, rng)
+    assert ends >= 1 and steps >= 400

@@ -286,7 +286,7 @@ class PlumeTraceEnv(gym.Env):
             state = episode.state
             info.update(alive=state.alive[0].copy(), moves=state.moves[0].copy(), collisions=int(state.collisions[0]))
         if self.core.moving:  # the anemometer: the wandering wind's heading, degrees from +x
-            info["wind_heading"] = float(self.core.wind_heading(episode.state)[0])
+            info["wind_heading"] = episode.wind_heading()
         return info
 
     def action_masks(self) -> np.ndarray:

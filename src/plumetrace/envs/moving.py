@@ -19,7 +19,17 @@ import math
 import numpy as np
 
 from plumetrace.errors import check
-from plumetrace.physics.puffs import PuffConfig, PuffState, puff_concentration, puff_init, puff_put, puff_step
+from plumetrace.physics.puff_kernels import point_puff_sum
+from plumetrace.physics.puffs import (
+    PuffConfig,
+    PuffState,
+    compiled_sum,
+    exponent_cutoff,
+    puff_concentration,
+    puff_init,
+    puff_put,
+    puff_step,
+)
 
 PUFF_SALT = 0x70756666  # "puff": an episode's puff Generator is SeedSequence([seed, PUFF_SALT])
 DEFAULT_MEANDER = 10.0
@@ -97,6 +107,53 @@ def puff_readings(core, puffs: PuffState, positions: np.ndarray, map_index: np.n
         floor = config.relative_threshold * core.field_max.take(map_index)
         conc[conc < floor[:, None]] = 0.0
     return conc
+
+
+class OneEpisodePuffs:
+    """The moving plume of one episode, stepped and read without the batch's checks and array
+    passes (envs/single.SingleEpisode's path): ``step()`` is puff_step and ``read(cells)`` the
+    thresholded concentrations of puff_readings at the drones' cells (flat indices), the same
+    floats as the core at E = 1. None from ``for_core`` without numba (the core's path then)."""
+
+    def __init__(self, core):
+        self.config = core.config.puffs
+        self.cell_size = float(core.dataset.config.grid.cell_size)
+        self.strides = (int(core.strides[0]), int(core.strides[1]))
+        self.field_max = core.field_max
+        self.cutoff = exponent_cutoff(CUTOFF_SIGMAS)
+        self.puffs: PuffState | None = None
+        self.floor = 0.0
+        self._out = np.empty((1, core.n_agents))
+
+    @classmethod
+    def for_core(cls, core):
+        return cls(core) if core.moving and point_puff_sum() is not None else None
+
+    def load(self, puffs: PuffState, map_index: int) -> None:
+        """A new episode: its puffs (E = 1) on the core's map ``map_index``."""
+        self.puffs = puffs
+        # puff_readings' floor: relative_threshold x the map's steady peak, as NumPy multiplies it
+        self.floor = float(self.config.relative_threshold * self.field_max[map_index])
+
+    def step(self) -> None:
+        puff_step(self.puffs, self.config)
+
+    def read(self, cells: list[int]) -> list[float]:
+        s0, s1, cell = self.strides[0], self.strides[1], self.cell_size
+        points = []
+        for f in cells:
+            x, rest = divmod(f, s0)
+            y, z = divmod(rest, s1)
+            points.append((x * cell, y * cell, z * cell))  # positions * cell_size, as the core
+        out = self._out
+        compiled_sum(self.puffs, np.array([points]), self.cutoff, out)
+        threshold, floor = self.config.threshold, self.floor
+        conc = out[0].tolist()
+        if threshold > 0:
+            conc = [c if c >= threshold else 0.0 for c in conc]
+        if self.config.relative_threshold > 0:
+            conc = [0.0 if c < floor else c for c in conc]
+        return conc
 
 
 def wind_heading(core, state) -> np.ndarray:

@@ -4,8 +4,10 @@ At one episode the batched NumPy step is mostly call overhead, so the core offer
 for the single-episode shells. It applies the rules of :class:`PlumeCore.step` (moves over the
 core's step table, the shared found set, both reward rules, termination and truncation, the
 sensor's draws in the same order) to Python lists, and builds the CoreState only when it is read.
-With faults, no-fly cells, the moving plume (puffs) or the declare task it steps through
-``PlumeCore.step`` itself. The parity tests (tests/envs/test_env_parity.py) check that both
+On the moving plume (puffs) the drones' cells are read from the episode's puffs, stepped
+once per step (envs/moving.OneEpisodePuffs: the core's puff step and readings at E = 1,
+without the batch's overhead). With faults, no-fly cells or the declare task it steps through
+``PlumeCore.step`` itself (and on puffs without numba). The parity tests (tests/envs/test_env_parity.py) check that both
 paths agree exactly, readings included.
 
     episode = SingleEpisode(core)
@@ -19,6 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from plumetrace.envs.core import FIND_REWARD, N_ACTIONS, STEP_PENALTY, CoreState, PlumeCore
+from plumetrace.envs.moving import OneEpisodePuffs
 
 _TABLE_AS_LIST = 6_000_000  # step tables up to this size are kept as a Python list (faster to index)
 
@@ -37,8 +40,11 @@ class SingleEpisode:
         self._n_sources = core.n_sources
         self._sensor = core.config.sensor
         self._plain_sensor = self._sensor.reads_plain(core.n_agents)
-        self.through_core = core.faulty or core.moving or core.declare
-        """Whether steps go through ``PlumeCore.step`` (faults, no-fly cells, puffs, the declare task)."""
+        self._puffs = None if core.faulty or core.declare else OneEpisodePuffs.for_core(core)
+        """The moving plume's own stepper (None: steady, or steps go through the core)."""
+        self.through_core = core.faulty or core.declare or (core.moving and self._puffs is None)
+        """Whether steps go through ``PlumeCore.step`` (faults, no-fly cells, the declare task, puffs
+        without numba)."""
         self.map_index = 0
         """The episode's map, as an index into the core's maps."""
         self.flat: list[int] = []
@@ -67,6 +73,8 @@ class SingleEpisode:
         self.steps = 0
         self._k = float(state.noise_k[0])
         self._readings = state.readings[0].tolist()
+        if self._puffs is not None:
+            self._puffs.load(state.puffs, self.map_index)
         self._synced = True
 
     @property
@@ -128,14 +136,23 @@ class SingleEpisode:
         return float(reward[0]), bool(terminated[0]), bool(truncated[0])
 
     def _read(self, rng: np.random.Generator) -> None:
-        """The drones' readings at their cells, with the draws ``SensorConfig.read`` makes."""
-        row = self._field_row
-        conc = [row.item(f) for f in self.flat]
+        """The drones' readings at their cells, with the draws ``SensorConfig.read`` makes (on the
+        moving plume after one puff step, as the core's step)."""
+        if self._puffs is not None:
+            self._puffs.step()
+            conc = self._puffs.read(self.flat)
+        else:
+            row = self._field_row
+            conc = [row.item(f) for f in self.flat]
         if self._plain_sensor:
             self._readings = self._sensor.read_plain(conc, self._k, rng)
             return
         readings = self.core.sense(np.array([conc]), np.array([self.map_index]), np.array([self._k]), rng)
         self._readings = readings[0].tolist()
+
+    def wind_heading(self) -> float:
+        """The anemometer's heading now (``PlumeCore.wind_heading``), without bringing the state up to date."""
+        return float(self.core.wind_heading(self._state)[0])
 
     def observation(self) -> np.ndarray:
         """The joint observation (obs_size,), as ``PlumeCore.observation`` builds it."""

@@ -1,9 +1,11 @@
-"""The compiled point-puff sum of puff_concentration (numba, the optional [bayes] extra).
+"""The compiled loops of the puff model (numba, the optional [bayes] extra; numba is imported at
+the first call, not with the physics layer, and each factory returns None without it).
 
-``point_puff_sum()`` is the compiled function, or None when numba is not installed (puff_concentration
-then takes its NumPy path); numba is imported at the first call, not with the physics layer. The two
-agree to float rounding, not bit for bit: this loop sums puffs in slot order and calls the scalar
-exp, NumPy sums pairwise with its SIMD exp (tests/physics/test_puffs.py states the tolerance).
+``fused_step_kernel()``: puff_step in one pass, the NumPy path's operations in its order, so the
+same state bit for bit (its culled-grams sum is NumPy's pairwise sum). ``point_puff_sum()`` and
+``aged_point_puff_sum()``: the concentration at points, agreeing with the NumPy path to float
+rounding, not bit for bit: they sum puffs in slot order and call the scalar exp, NumPy sums
+pairwise with its SIMD exp (tests/physics/test_puffs.py states the tolerance).
 """
 
 from __future__ import annotations
@@ -48,33 +50,6 @@ def _point_puff_sum(points, x, y, height, amp, inv_y, inv_z, cutoff, out):
                         t += math.exp(-high)
                     total += a * t
             out[e, n] = total
-
-
-def _advect(x, y, age, travel, alive, vx, vy, speed, dt, lifetime, source_x, source_y, cull2, dying):
-    """puff_step's advection, ageing and culling in one pass over (E, S, P), with the NumPy path's
-    operations in its order (so the same floats): every slot moves by (vx dt, vy dt) and ages by dt;
-    a live one dies past ``lifetime`` or ``cull2`` (squared metres; inf: never) from its source.
-    Writes ``dying`` and clears ``alive`` there; returns whether any died."""
-    any_dying = False
-    for e in range(x.shape[0]):
-        for s in range(x.shape[1]):
-            step_x, step_y, step_d = vx[e, s] * dt, vy[e, s] * dt, speed[e, s] * dt
-            for p in range(x.shape[2]):
-                xp = x[e, s, p] + step_x
-                yp = y[e, s, p] + step_y
-                x[e, s, p] = xp
-                y[e, s, p] = yp
-                a = age[e, s, p] + dt
-                age[e, s, p] = a
-                travel[e, s, p] += step_d
-                ox = xp - source_x[e, s]
-                oy = yp - source_y[e, s]
-                d = alive[e, s, p] and (a > lifetime or ox * ox + oy * oy > cull2)
-                dying[e, s, p] = d
-                if d:
-                    alive[e, s, p] = False
-                    any_dying = True
-    return any_dying
 
 
 def _block_sum(a, lo, n):
@@ -136,24 +111,31 @@ def _pairwise_sum(a, n):
     return values[0]
 
 
-def _step_rows(
-    x, y, age, travel, mass, alive, vx, vy, speed, dt, lifetime, source_x, source_y, cull2, culled,
-    steps, age_slots, release_ages, source_q, release_mass, released, noise, direction, log_speed,
-    a, da, b, db, e0, e1,
+def _step(
+    x, y, age, travel, mass, alive, cos, sin, factor, heading_cos, heading_sin, source_u, dt, lifetime,
+    source_x, source_y, cull2, culled, steps, age_slots, release_ages, source_q, release_mass, released,
+    noise, direction, log_speed, a, da, b, db,
 ):  # fmt: skip
-    """puff_step on episodes e0..e1-1 in one pass (the NumPy path's operations in its order, per row):
-    advect, age and cull every slot (as _advect), add the culled grams (NumPy's pairwise sum over
-    the slots), release into the episode's next block of the ring, count the released grams, then
-    the wind's OU update from the episode's noise block (redrawn by the caller when due) and the
-    step count."""
+    """puff_step in one pass over the episodes, with the NumPy path's operations in its order per
+    row: the wind at each source (PuffState.wind_velocity, from NumPy's cos and sin of the heading's
+    deviation and its speed factor; np.hypot is libm's hypot, as math.hypot here), advect, age and
+    cull every slot (a live one dies past ``lifetime`` or ``cull2`` squared metres from its
+    source; inf: never), add the culled grams (NumPy's pairwise sum over the slots),
+    release into the episode's next block of the ring, count the released grams, then the wind's
+    OU update from the episode's noise block (redrawn by the caller when due) and the step count."""
     S, P = x.shape[1], x.shape[2]
     k = release_ages.shape[0]
     n_block = noise.shape[1]
     buffer = np.zeros(P)
-    for e in range(e0, e1):
+    for e in range(x.shape[0]):
         head = (steps[e] % age_slots) * k
+        wind_cos = heading_cos[e] * cos[e] - heading_sin[e] * sin[e]
+        wind_sin = heading_sin[e] * cos[e] + heading_cos[e] * sin[e]
         for s in range(S):
-            step_x, step_y, step_d = vx[e, s] * dt, vy[e, s] * dt, speed[e, s] * dt
+            u = source_u[e, s] * factor[e]
+            vx, vy = u * wind_cos, u * wind_sin
+            speed = math.hypot(vx, vy)
+            step_x, step_y, step_d = vx * dt, vy * dt, speed * dt
             sx, sy = source_x[e, s], source_y[e, s]
             row_died = False
             for p in range(P):
@@ -177,10 +159,10 @@ def _step_rows(
             m = source_q[e, s] * release_mass
             for j in range(k):
                 r = release_ages[j]
-                x[e, s, head + j] = sx + vx[e, s] * r
-                y[e, s, head + j] = sy + vy[e, s] * r
+                x[e, s, head + j] = sx + vx * r
+                y[e, s, head + j] = sy + vy * r
                 age[e, s, head + j] = r
-                travel[e, s, head + j] = speed[e, s] * r
+                travel[e, s, head + j] = speed * r
                 mass[e, s, head + j] = m
                 alive[e, s, head + j] = True
             released[e, s] += m * k
@@ -188,19 +170,6 @@ def _step_rows(
         direction[e] = a * direction[e] + da * noise[e, i, 0]
         log_speed[e] = b * log_speed[e] + db * noise[e, i, 1]
         steps[e] += 1
-
-
-def _step(
-    x, y, age, travel, mass, alive, vx, vy, speed, dt, lifetime, source_x, source_y, cull2, culled,
-    steps, age_slots, release_ages, source_q, release_mass, released, noise, direction, log_speed,
-    a, da, b, db,
-):  # fmt: skip
-    """_step_rows over every episode."""
-    _step_rows(
-        x, y, age, travel, mass, alive, vx, vy, speed, dt, lifetime, source_x, source_y, cull2, culled,
-        steps, age_slots, release_ages, source_q, release_mass, released, noise, direction, log_speed,
-        a, da, b, db, 0, x.shape[0],
-    )  # fmt: skip
 
 
 def _factors(sigma_y, sigma_z, mass, alive, c, amplitude, inv_y, inv_z):
@@ -251,14 +220,13 @@ def _aged_point_puff_sum(points, x, y, height, alive, last, k, n_ages, amp, inv_
 
 
 @functools.cache
-def step_kernels():
-    """The compiled (``_advect``, ``_factors``), or None without numba."""
+def factor_kernel():
+    """The compiled ``_factors``, or None without numba."""
     try:
         import numba
     except ImportError:
         return None
-    jit = numba.njit(cache=True, nogil=True)
-    return jit(_advect), jit(_factors)
+    return numba.njit(cache=True, nogil=True)(_factors)
 
 
 @functools.cache
@@ -290,9 +258,8 @@ def fused_step_kernel():
         import numba
     except ImportError:
         return None
-    global _block_sum, _pairwise_sum, _step_rows
+    global _block_sum, _pairwise_sum
     jit = numba.njit(cache=True, nogil=True)
     _block_sum = jit(_block_sum)
     _pairwise_sum = jit(_pairwise_sum)
-    _step_rows = jit(_step_rows)
     return jit(_step)

@@ -33,9 +33,9 @@ from plumetrace.physics.plume import Source, _finite, wind_axes
 from plumetrace.physics.puff_kernels import (
     EXACT_CUTOFF,
     aged_point_puff_sum,
+    factor_kernel,
     fused_step_kernel,
     point_puff_sum,
-    step_kernels,
 )
 
 NOISE_BLOCK = 256
@@ -438,58 +438,82 @@ def puff_step(state: PuffState, config: PuffConfig, backend: str = "auto") -> Pu
     puff_concentration's; the compiled passes do the NumPy path's operations in its order, so the
     state is the same bit for bit (tests/physics/test_puffs.py).
     """
-    check(backend in ("auto", "numba", "numpy"), f"puff backend {backend!r} must be 'auto', 'numba' or 'numpy'")
-    kernels = step_kernels() if backend != "numpy" else None
-    if backend == "numba" and kernels is None:
+    if backend != "numpy":
+        check(backend in ("auto", "numba"), f"puff backend {backend!r} must be 'auto', 'numba' or 'numpy'")
+        fused = fused_step_kernel()
+        if fused is not None:
+            _fused_step(state, config, fused)
+            return state
+    if backend == "numba":
         raise PlumetraceError(
             "puff backend 'numba' needs numba, which is not installed: pip install 'plumetrace[bayes]'"
         )
     dt = config.time_step
     vx, vy = state.wind_velocity(config.speed_meander)
     speed = np.hypot(vx, vy)
-    fused = fused_step_kernel() if kernels is not None else None
-    if fused is not None:
-        _fused_step(state, config, vx, vy, speed, fused, kernels)
-        return state
-    alive = state.alive
-    if kernels is not None:
-        dying = np.empty_like(alive)
-        cull2 = config.cull_distance**2 if math.isfinite(config.cull_distance) else math.inf
-        args = (state.x, state.y, state.age, state.travel, alive, vx, vy, speed, dt, config.lifetime)
-        if kernels[0](*args, state.source_x, state.source_y, cull2, dying):
-            state.culled += np.where(dying, state.mass, 0.0).sum(axis=-1)
-    else:
-        _advect_numpy(state, vx, vy, speed, dt, config)
-    _release_and_wind(state, config, vx, vy, speed, kernels)
+    _advect_numpy(state, vx, vy, speed, dt, config)
+    _release_and_wind(state, config, vx, vy, speed)
     return state
 
 
-def _redraw_noise(state: PuffState) -> np.ndarray:
+def _redraw_noise(state: PuffState) -> None:
     """Refill the noise block of each episode about to read past its end, from its own Generator."""
-    i = state.steps % NOISE_BLOCK
-    for e in np.flatnonzero(i == NOISE_BLOCK - 1):
+    steps = state.steps
+    if len(steps) == 1:  # one episode (the Gymnasium env): no array pass
+        if int(steps[0]) % NOISE_BLOCK == NOISE_BLOCK - 1:
+            state.noise[0] = state.rngs[0].standard_normal((NOISE_BLOCK, 2))
+        return
+    for e in np.flatnonzero(steps % NOISE_BLOCK == NOISE_BLOCK - 1):
         state.noise[e] = state.rngs[e].standard_normal((NOISE_BLOCK, 2))
 
 
-def _fused_step(state: PuffState, config: PuffConfig, vx, vy, speed, fused, kernels) -> None:
-    """puff_step's numba path in one compiled pass (physics/puff_kernels._step_rows): the same
-    operations as _advect_numpy and _release_and_wind, row by row, so the same floats."""
+_CONSTANTS: dict[int, tuple] = {}
+"""id(config) -> (config, its _step_constants): a dict lookup per step, not a dataclass hash."""
+
+
+def _step_constants(config: PuffConfig) -> tuple:
+    """The compiled step's per-config constants: dt, lifetime, squared cull distance, age slots,
+    release ages and grams per unit rate, and the OU factors (a, its noise scale, b, its scale)."""
+    entry = _CONSTANTS.get(id(config))
+    if entry is None or entry[0] is not config:
+        if len(_CONSTANTS) >= 64:
+            _CONSTANTS.clear()
+        entry = _CONSTANTS[id(config)] = (config, _make_constants(config))
+    return entry[1]
+
+
+def _make_constants(config: PuffConfig) -> tuple:
     dt, k = config.time_step, config.puffs_per_step
-    _redraw_noise(state)
     cull2 = config.cull_distance**2 if math.isfinite(config.cull_distance) else math.inf
     a = math.exp(-dt / config.meander_time)
     b = math.exp(-dt / config.speed_time)
+    release_ages = (np.arange(k) + 0.5) * (dt / k)
+    release_ages.flags.writeable = False
+    # the NumPy path's expressions: np.deg2rad(meander) * sqrt(1 - a^2), speed_meander * sqrt(1 - b^2)
+    scales = (a, np.deg2rad(config.meander) * math.sqrt(1 - a * a), b, config.speed_meander * math.sqrt(1 - b * b))
+    return (dt, config.lifetime, cull2, config.age_slots, release_ages, dt / k, *scales)
+
+
+def _fused_step(state: PuffState, config: PuffConfig, fused) -> None:
+    """puff_step's numba path in one compiled pass (physics/puff_kernels._step): the operations of
+    wind_velocity, _advect_numpy and _release_and_wind, row by row, so the same floats."""
+    dt, lifetime, cull2, age_slots, release_ages, release_mass, a, da, b, db = _step_constants(config)
+    _redraw_noise(state)
+    direction = state.direction
+    factor = np.exp(state.log_speed - 0.5 * config.speed_meander**2)
     fused(
-        state.x, state.y, state.age, state.travel, state.mass, state.alive, vx, vy, speed, dt, config.lifetime,
-        state.source_x, state.source_y, cull2, state.culled, state.steps, config.age_slots,
-        (np.arange(k) + 0.5) * (dt / k), state.source_q, dt / k, state.released, state.noise,
-        state.direction, state.log_speed,
-        a, np.deg2rad(config.meander) * math.sqrt(1 - a * a), b, config.speed_meander * math.sqrt(1 - b * b),
+        state.x, state.y, state.age, state.travel, state.mass, state.alive, np.cos(direction), np.sin(direction),
+        factor, state.heading_cos, state.heading_sin, state.source_u, dt, lifetime, state.source_x,
+        state.source_y, cull2, state.culled, state.steps, age_slots, release_ages, state.source_q, release_mass,
+        state.released, state.noise, direction, state.log_speed, a, da, b, db,
     )  # fmt: skip
     if state.aged is None:  # with age tables the factors are looked up where the sum is made
         _update_sigmas(state)
-        factors = (state.amplitude, state.inv_y, state.inv_z)
-        kernels[1](state.sigma_y, state.sigma_z, state.mass, state.alive, _SQRT_2PI_CUBED, *factors)
+        if state.amplitude is None or state.amplitude.shape != state.x.shape:
+            _update_factors(state)
+        else:
+            factors = (state.amplitude, state.inv_y, state.inv_z)
+            factor_kernel()(state.sigma_y, state.sigma_z, state.mass, state.alive, _SQRT_2PI_CUBED, *factors)
 
 
 def _advect_numpy(state: PuffState, vx, vy, speed, dt: float, config: PuffConfig) -> None:
@@ -513,7 +537,7 @@ def _advect_numpy(state: PuffState, vx, vy, speed, dt: float, config: PuffConfig
         alive &= ~dying
 
 
-def _release_and_wind(state: PuffState, config: PuffConfig, vx, vy, speed, kernels) -> None:
+def _release_and_wind(state: PuffState, config: PuffConfig, vx, vy, speed) -> None:
     dt, k = config.time_step, config.puffs_per_step
     alive = state.alive
     # release k puffs into each episode's next block of the ring: those slots hold puffs older
@@ -535,11 +559,7 @@ def _release_and_wind(state: PuffState, config: PuffConfig, vx, vy, speed, kerne
     state.released += mass * k
     if state.aged is None:  # with age tables the factors are looked up where the sum is made
         _update_sigmas(state)
-        if kernels is None or state.amplitude is None:
-            _update_factors(state)
-        else:
-            factors = (state.amplitude, state.inv_y, state.inv_z)
-            kernels[1](state.sigma_y, state.sigma_z, state.mass, alive, _SQRT_2PI_CUBED, *factors)
+        _update_factors(state)
     # the wind for the next step: exact OU updates, x' = a x + s sqrt(1 - a^2) n
     _redraw_noise(state)  # an episode's next block, from its own Generator
     i = state.steps % NOISE_BLOCK
@@ -583,6 +603,24 @@ def _block_concentration(state: PuffState, rows: slice, points: np.ndarray) -> n
     return above.sum(axis=-1)
 
 
+def exponent_cutoff(cutoff_sigmas: float | None) -> float:
+    """The compiled sums' exponent cutoff for ``cutoff_sigmas`` (None: exp's underflow to 0)."""
+    return EXACT_CUTOFF if cutoff_sigmas is None else min(EXACT_CUTOFF, 0.5 * cutoff_sigmas**2)
+
+
+def compiled_sum(state: PuffState, points: np.ndarray, cutoff: float, out: np.ndarray) -> None:
+    """puff_concentration's numba sum into ``out`` (E, N), unchecked: points (E, N, 3) C-contiguous
+    float64, ``cutoff`` from exponent_cutoff, numba installed."""
+    if state.aged is not None:
+        _, _, amp, inv_y, inv_z = state.aged
+        ring = (state.steps - 1, state.puffs_per_step, state.x.shape[2] // state.puffs_per_step)
+        arrays = (state.x, state.y, state.source_h, state.alive, *ring, amp, inv_y, inv_z)
+        aged_point_puff_sum()(points, *arrays, cutoff, out)
+    else:
+        arrays = (state.x, state.y, state.source_h, state.amplitude, state.inv_y, state.inv_z)
+        point_puff_sum()(points, *arrays, cutoff, out)
+
+
 def puff_concentration(
     state: PuffState, points, threshold: float = 0.0, backend: str = "auto", cutoff_sigmas: float | None = None
 ) -> np.ndarray:
@@ -616,15 +654,7 @@ def puff_concentration(
     )
     total = np.empty(points.shape[:2])
     if kernel is not None:
-        cutoff = EXACT_CUTOFF if cutoff_sigmas is None else min(EXACT_CUTOFF, 0.5 * cutoff_sigmas**2)
-        if state.aged is not None:
-            _, _, amp, inv_y, inv_z = state.aged
-            ring = (state.steps - 1, state.puffs_per_step, state.x.shape[2] // state.puffs_per_step)
-            arrays = (state.x, state.y, state.source_h, state.alive, *ring, amp, inv_y, inv_z)
-            aged_point_puff_sum()(np.ascontiguousarray(points), *arrays, cutoff, total)
-        else:
-            arrays = (state.x, state.y, state.source_h, state.amplitude, state.inv_y, state.inv_z)
-            kernel(np.ascontiguousarray(points), *arrays, cutoff, total)
+        compiled_sum(state, np.ascontiguousarray(points), exponent_cutoff(cutoff_sigmas), total)
         return np.where(total >= threshold, total, 0.0) if threshold > 0 else total
     puff_factors(state)
     # blocks of episodes keep the (block, N, S*P) buffers in cache; every row is computed alone
