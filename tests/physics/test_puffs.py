@@ -374,3 +374,39 @@ def test_age_tables_give_the_per_step_sigmas(backend):
         want = puff_concentration(b, points, backend=backend)
         np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-300)
     assert (got > 0).mean() > 0.2
+
+
+@pytest.mark.skipif(point_puff_sum() is None, reason="numba (the [bayes] extra) is not installed")
+@pytest.mark.parametrize("cutoff_sigmas", [None, 3.0])
+def test_the_compiled_aged_sum_adds_each_points_terms_in_slot_order(cutoff_sigmas):
+    """The compiled sum with age tables loads each puff once for all of an episode's points; each
+    point's sum must still be the one of a plain loop over points, then sources, ring blocks and
+    puffs (slot order), term for term: bit for bit against that loop in Python (math.exp is libm's
+    exp, as numba's)."""
+    config = PuffConfig(time_step=0.25, puffs_per_step=2, lifetime=5.0, meander=15.0)
+    sources = [[_source(a, x=i, y=-i), _source(b, x=-2.0, y=1.0 + i, q=0.5)] for i, (a, b) in enumerate(["AD", "CF"])]
+    state = _run(puff_init(config, sources, [0.0, 100.0], 2, np.random.default_rng(3)), config, 37)
+    points = np.random.default_rng(4).uniform((-3.0, -6.0, 0.0), (9.0, 6.0, 5.0), size=(2, 5, 3))
+    got = puff_concentration(state, points, backend="numba", cutoff_sigmas=cutoff_sigmas)
+    cutoff = 745.2 if cutoff_sigmas is None else min(745.2, 0.5 * cutoff_sigmas**2)
+    _, _, amp, inv_y, inv_z = state.aged
+    k, n_ages = config.puffs_per_step, config.age_slots
+    want = np.zeros((2, 5))
+    for e in range(2):
+        r = int(state.steps[e] - 1) % n_ages
+        for n, (px, py, pz) in enumerate(points[e]):
+            total = 0.0
+            for s in range(2):
+                below2, above2 = (pz - state.source_h[e, s]) ** 2, (pz + state.source_h[e, s]) ** 2
+                for p in range(config.slots):
+                    if not state.alive[e, s, p]:
+                        continue
+                    q = ((r - p // k) % n_ages) * k + p % k
+                    dx, dy = px - state.x[e, s, p], py - state.y[e, s, p]
+                    lateral = (dx * dx + dy * dy) * inv_y[e, s, q]
+                    low, high = below2 * inv_z[e, s, q] + lateral, above2 * inv_z[e, s, q] + lateral
+                    if lateral <= cutoff and low <= cutoff:
+                        total += amp[e, s, q] * (math.exp(-low) + (math.exp(-high) if high <= cutoff else 0.0))
+            want[e, n] = total
+    assert (want > 0).mean() > 0.15  # measured 0.2 at 3 sigmas, 0.5 without a cutoff
+    np.testing.assert_array_equal(got, want)

@@ -188,35 +188,46 @@ def _factors(sigma_y, sigma_z, mass, alive, c, amplitude, inv_y, inv_z):
 def _aged_point_puff_sum(points, x, y, height, alive, last, k, n_ages, amp, inv_y, inv_z, cutoff, out):
     """_point_puff_sum for a state with age tables (steady speed): amp, inv_y and inv_z are (E, S, P)
     in age order, and slot p = b k + j of the ring holds age index ((last[e] - b) mod n_ages) k + j,
-    ``last`` the episodes' last release steps. Dead slots are skipped."""
-    for e in range(out.shape[0]):
+    ``last`` the episodes' last release steps. Dead slots are skipped. Each live puff is loaded
+    once for all of an episode's points; every point still adds its terms in slot order, so its
+    sum is the one a loop over points outside would make."""
+    E, N = out.shape
+    px, py, below2, above2, total = np.empty(N), np.empty(N), np.empty(N), np.empty(N), np.empty(N)
+    for e in range(E):
         r = last[e] % n_ages
-        for n in range(out.shape[1]):
-            px, py, pz = points[e, n, 0], points[e, n, 1], points[e, n, 2]
-            total = 0.0
-            for s in range(x.shape[1]):
+        for n in range(N):
+            px[n], py[n] = points[e, n, 0], points[e, n, 1]
+            total[n] = 0.0
+        for s in range(x.shape[1]):
+            for n in range(N):
+                pz = points[e, n, 2]
                 below, above = pz - height[e, s], pz + height[e, s]
-                below2, above2 = below * below, above * above
-                for b in range(n_ages):  # the ring's blocks: no integer division per slot
-                    i = r - b if r >= b else r - b + n_ages
-                    for j in range(k):
-                        p = b * k + j
-                        if not alive[e, s, p]:
-                            continue
-                        dx = px - x[e, s, p]
-                        dy = py - y[e, s, p]
-                        q = i * k + j
-                        lateral = (dx * dx + dy * dy) * inv_y[e, s, q]
+                below2[n], above2[n] = below * below, above * above
+            for b in range(n_ages):  # the ring's blocks: no integer division per slot
+                i = r - b if r >= b else r - b + n_ages
+                for j in range(k):
+                    p = b * k + j
+                    if not alive[e, s, p]:
+                        continue
+                    xp, yp = x[e, s, p], y[e, s, p]
+                    q = i * k + j
+                    iy, iz = inv_y[e, s, q], inv_z[e, s, q]
+                    for n in range(N):
+                        dx = px[n] - xp
+                        dy = py[n] - yp
+                        lateral = (dx * dx + dy * dy) * iy
                         if lateral > cutoff:
                             continue
-                        iz = inv_z[e, s, q]
-                        low = below2 * iz + lateral
-                        high = above2 * iz + lateral
-                        t = math.exp(-low) if low <= cutoff else 0.0
+                        low = below2[n] * iz + lateral
+                        if low > cutoff:  # so is high: the term adds amp x 0.0, which changes no sum
+                            continue
+                        high = above2[n] * iz + lateral
+                        t = math.exp(-low)
                         if high <= cutoff:
                             t += math.exp(-high)
-                        total += amp[e, s, q] * t
-            out[e, n] = total
+                        total[n] += amp[e, s, q] * t
+        for n in range(N):
+            out[e, n] = total[n]
 
 
 @functools.cache
