@@ -1,7 +1,7 @@
 """The episode view's file size and how long it takes to open in headless Chromium.
 
     nice -n 10 .venv/bin/python benchmarks/view_size.py [--steps 1000] [--agents 5] [--opens 5] [--json out.json]
-    .venv/bin/python benchmarks/view_size.py --shots docs/images     # the screenshots of docs/view.md
+    nice -n 10 .venv/bin/python benchmarks/view_size.py --shots docs/figures   # the docs' screenshots
 
 The page: a --steps-step episode of --agents drones on the first map of the paper's dataset, with
 a belief per step over all its cells. The path is a random walk (seeded), each
@@ -21,13 +21,15 @@ time one slider
 move takes to redraw (over MOVES moves spread over the episode).
 
 --shots FOLDER instead writes the screenshots of the docs: view.png (the Bayesian planner and
-three drones on a map of the paper's dataset, a third of the way in) and results.png (the results
-view of benchmarks/results/*.json).
+three drones on a map of the paper's dataset, a third of the way in), puffs.png (the greedy
+searcher on the moving plume, halfway) and results.png (the results view of
+benchmarks/results/*.json), each as a PNG of at most 256 colours.
 """
 
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import statistics
 import sys
@@ -144,6 +146,41 @@ def open_times(page_file: Path, opens: int, viewport=(1400, 900)) -> dict:
     }
 
 
+SHOTS = {
+    "view.png": (["view", "--policy", "bayes", "--map", "3", "--agents", "3", "--seed", "1"], 1 / 3),
+    "puffs.png": (
+        [
+            "view",
+            "--policy",
+            "greedy",
+            "--map",
+            "3",
+            "--agents",
+            "3",
+            "--max-steps",
+            "80",
+            "--seed",
+            "1",
+            "--plume",
+            "puff",
+            "--meander",
+            "10",
+        ],
+        1 / 2,
+    ),
+}
+"""Screenshot -> (the view's arguments, the share of the episode it shows)."""
+
+
+def screenshot(page, out: Path, full_page: bool = False) -> None:
+    """A screenshot as a PNG of at most 256 colours (a third of the size, the same to the eye)."""
+    from PIL import Image
+
+    png = page.screenshot(full_page=full_page)
+    image = Image.open(io.BytesIO(png)).convert("RGB").quantize(256, method=Image.Quantize.MEDIANCUT)
+    image.save(out, optimize=True)
+
+
 def shots(folder: Path) -> None:
     from playwright.sync_api import sync_playwright
 
@@ -151,29 +188,32 @@ def shots(folder: Path) -> None:
 
     folder.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:
-        episode = Path(tmp) / "view.html"
-        argv = ["view", "--policy", "bayes", "--map", "3", "--agents", "3", "--seed", "1", "--out", str(episode)]
-        assert main(argv) == 0
+        pages = {}
+        for name, (argv, share) in SHOTS.items():
+            pages[name] = Path(tmp) / name.replace(".png", ".html"), share
+            assert main([*argv, "--out", str(pages[name][0])]) == 0
         results = Path(tmp) / "results.html"
         stored = sorted(str(p) for p in (ROOT / "benchmarks" / "results").glob("*.json"))
         assert main(["compare", *stored, "--html", str(results)]) == 0
         with sync_playwright() as p:
             browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-            page = browser.new_page(viewport={"width": 1400, "height": 900})
-            page.goto(episode.as_uri(), timeout=180_000)
-            page.wait_for_function("window.plumetraceReady === true", timeout=180_000)
-            steps = page.evaluate("window.plumetraceView.nSteps")
-            page.evaluate(f"window.plumetraceView.setStep({max(1, steps // 3)})")
-            page.wait_for_timeout(500)
-            page.screenshot(path=str(folder / "view.png"))
-            page.close()
+            for name, (episode, share) in pages.items():
+                page = browser.new_page(viewport={"width": 1400, "height": 900})
+                page.goto(episode.as_uri(), timeout=180_000)
+                page.wait_for_function("window.plumetraceReady === true", timeout=180_000, polling=100)
+                steps = page.evaluate("window.plumetraceView.nSteps")
+                page.evaluate(f"window.plumetraceView.setStep({max(1, round(steps * share))})")
+                page.wait_for_timeout(500)
+                screenshot(page, folder / name)
+                page.close()
             page = browser.new_page(viewport={"width": 1400, "height": 900})
             page.goto(results.as_uri(), timeout=180_000)
-            page.wait_for_function("window.plumetraceReady === true", timeout=180_000)
+            page.wait_for_function("window.plumetraceReady === true", timeout=180_000, polling=100)
             page.wait_for_timeout(300)
-            page.screenshot(path=str(folder / "results.png"), full_page=True)
+            screenshot(page, folder / "results.png", full_page=True)
             browser.close()
-    print(f"screenshots -> {folder / 'view.png'}, {folder / 'results.png'}")
+    for name in [*SHOTS, "results.png"]:
+        print(f"screenshot: {folder / name} ({(folder / name).stat().st_size / 1e3:.0f} kB)")
 
 
 def main(argv=None) -> int:

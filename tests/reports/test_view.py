@@ -246,9 +246,11 @@ def test_the_puffs_of_a_moving_plume_move_with_the_step(dataset_file, command):
     dataset = load(dataset_file)
     suite = one_episode_suite(dataset, 0, 2, 25, 4, "paper", "small", "none", moving_plume(dataset, meander=10))
     track = puff_track(dataset, 0, suite.puffs, int(suite.noise_seeds[0]), steps)
+    far = np.array(dataset.grid.shape) - 0.5  # cells of 1 m: the page keeps the puffs over the grid
+    track = [c[np.all((c >= -0.5) & (c <= far), axis=1)] for c in track]
     for t in (0, steps // 2, steps):
         drawn = np.array(data["puffs"][t][:3]).T  # (P, 3) x, y, z
-        assert 0 < len(drawn) == min(len(track[t]), MAX_PUFFS)
+        assert 0 < len(drawn) == min(len(track[t]), MAX_PUFFS)  # the heaviest when there are more
         gap = np.abs(drawn[:, None, :] - track[t][None, :, :]).max(axis=2)  # drawn puff x replayed puff
         assert gap.min(axis=1).max() < 0.01  # each drawn puff is one of the replay's (4 digits)
         if len(track[t]) <= MAX_PUFFS:

@@ -39,7 +39,7 @@ TOP_CELLS = 48
 BELIEF_FLOOR = 1e-4
 """Of those, the cells below this share of the step's largest P are left out (nothing to see)."""
 MAX_PUFFS = 150
-"""Puffs sent per step (the heaviest)."""
+"""Puffs sent per step (the heaviest of those over the grid; the others are out of sight)."""
 MAX_PLUME_CELLS = 160_000
 """Plume cells given to the isosurface; a larger grid is subsampled evenly."""
 DECADES = 3.0
@@ -132,7 +132,10 @@ def episode_data(dataset: MapDataset, map_id: int, trace: EpisodeTrace, top_cell
     if trace.belief is not None:
         data["belief"] = _belief_data(trace.belief, min(top_cells, dataset.grid.n_cells), dataset.grid.shape)
     if trace.puffs is not None:
-        data["puffs"] = [_puff_data(p) for p in trace.puffs]
+        dx = float(dataset.grid.cell_size)
+        box = np.full(3, -0.5 * dx), (np.array(dataset.grid.shape) - 0.5) * dx
+        data["puffs"] = [_puff_data(p, box) for p in trace.puffs]
+        data["puffMax"] = max((max(p[3]) for p in data["puffs"] if p[3]), default=0.0) or 1.0  # sizes by it
     return data
 
 
@@ -163,9 +166,11 @@ def _belief_data(belief, k: int, shape) -> dict:
     return {"cells": cells, "p": probs, "peak": peak, "mass": mass, "shape": list(shape), "k": k}
 
 
-def _puff_data(puffs) -> list:
-    """A step's puffs, the heaviest MAX_PUFFS, as [x..., y..., z..., grams...] rounded."""
+def _puff_data(puffs, box) -> list:
+    """A step's puffs over the grid (centres in ``box``, its (low, high) corners in metres: the
+    cells and half a cell around), the heaviest MAX_PUFFS, as [x..., y..., z..., grams...] rounded."""
     p = np.asarray(puffs, dtype=np.float64).reshape(-1, 4)
+    p = p[np.all((p[:, :3] >= box[0]) & (p[:, :3] <= box[1]), axis=1)]
     if len(p) > MAX_PUFFS:
         p = p[np.argsort(-p[:, 3], kind="stable")[:MAX_PUFFS]]
     return [significant(p[:, 0]), significant(p[:, 1]), significant(p[:, 2]), significant(p[:, 3], 3)]
@@ -365,7 +370,7 @@ def episode_figure(dataset: MapDataset, map_id: int, trace: EpisodeTrace, data: 
                 y=[],
                 z=[],
                 mode="markers",
-                marker=dict(symbol="circle", size=[], color="#1f77b4", opacity=0.35),
+                marker=dict(symbol="circle", size=[], color="#1f77b4", opacity=0.5),
                 name="puffs (moving plume)",
                 hoverinfo="text",
             )
@@ -457,7 +462,8 @@ def _layout(shape, dx: float, data: dict) -> dict:
             xaxis=dict(title="x (m)", range=[-0.5 * dx, (nx - 0.5) * dx]),
             yaxis=dict(title="y (m)", range=[-0.5 * dx, (ny - 0.5) * dx]),
             zaxis=dict(title="z (m)", range=[0, (nz - 0.5) * dx]),
-            aspectmode="data",
+            aspectmode="manual",  # the grid's proportions, whatever the traces hold
+            aspectratio=dict(x=1.0, y=ny / nx, z=nz / nx),
             camera=dict(eye=dict(x=-1.4, y=-1.5, z=0.9)),
             uirevision="keep",
         ),
@@ -550,7 +556,7 @@ function frame(t) {  // the moving 3-D traces at step t: their ids and per-trace
       ' cells hold ' + (100 * E.belief.mass[b]).toFixed(1) + ' % of the mass';
   }
   if (E.puffs) {
-    const q = E.puffs[t], ps = q[3].map(g => 2 + 3 * Math.log10(1 + g));
+    const q = E.puffs[t], ps = q[3].map(g => 3 + 7 * Math.sqrt(g / E.puffMax));
     ids.push(idx.puffs); X.push(q[0]); Y.push(q[1]); Z.push(q[2]); C.push('#1f77b4'); S.push(ps); Sy.push('circle');
     Tx.push(q[3].map(g => 'puff ' + g + ' g'));
   }
