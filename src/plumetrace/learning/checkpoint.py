@@ -3,7 +3,8 @@
 - A *model file* (``best.pt``, ``final.pt``, models/...): what acting needs -- the online network's
   weights, the learner settings, the task it was trained for and the features it expects (its
   FeatureSpec as a table; files written before it was stored imply it by their learner settings,
-  learning/qlearner.py ``saved_features``). Plain tensors and Python scalars only, so it loads
+  learning/qlearner.py ``saved_features``), and ``n_actions`` when it is not the paper's 6 (7: a
+  model of the declare task, with DECLARE). Plain tensors and Python scalars only, so it loads
   with ``torch.load(weights_only=True)``.
 - A *run checkpoint* (``checkpoint.pt``) is the training loop's: training/run_folder.py.
 """
@@ -51,6 +52,7 @@ def save_model(
     grid_shape,
     features: FeatureSpec | None = None,
     extra: dict | None = None,
+    n_actions: int = 6,
 ) -> Path:
     """Write a model file (see the module docstring)."""
     obj = {
@@ -66,6 +68,8 @@ def save_model(
     }
     if features is not None:
         obj["features"] = features.to_dict()
+    if n_actions != 6:  # the paper's model files stay as they were
+        obj["n_actions"] = int(n_actions)
     return save_data(obj, path)
 
 
@@ -118,6 +122,8 @@ def check_model(model: dict) -> None:
         f"grid_shape={grid!r} must be three integers >= 1",
     )
     check(isinstance(model.get("extra", {}), dict), "extra must be a table")
+    n_actions = model.get("n_actions", 6)
+    check(type(n_actions) is int and n_actions in (6, 7), f"n_actions={n_actions!r} must be 6 or 7")
     check(isinstance(model.get("features", {}), dict), "features must be a table of feature options")
     try:
         learner, features = saved_learner(model), saved_features(model)

@@ -31,8 +31,13 @@ Two options beyond the paper (the ``fast`` preset uses both):
   teammate is live while its alive flag is set). No weight depends on N, so one model acts for
   any team size, and a failed teammate drops out of the means instead of leaving a hole.
 
+``n_actions``: Q-values per agent, 6 moves, or 7 in the declare task (envs/declare.py: DECLARE
+is action 6). The previous-action table keeps its 7 rows either way: a declaration ends the
+episode, so DECLARE is never a previous action within one (a failed drone's ignored DECLARE
+reads as "none").
+
 Shapes: agents N first, then batch B, then time T: x (N, B, T, F), prev_action (N, B, T) int64
-with N_ACTIONS meaning "none"; Q (N, B, T, 6). Recurrent state: (h, c), each (N, B, H).
+with N_ACTIONS meaning "none"; Q (N, B, T, A). Recurrent state: (h, c), each (N, B, H).
 """
 
 from __future__ import annotations
@@ -96,9 +101,13 @@ class QNetwork(nn.Module):
         layer_norm: bool = False,
         teammates=None,
         source_axes: tuple = (),
+        n_actions: int = N_ACTIONS,
     ):
         super().__init__()
-        self.n_agents, self.hidden = n_agents, hidden
+        check(
+            n_actions in (N_ACTIONS, N_ACTIONS + 1), f"n_actions {n_actions!r} must be {N_ACTIONS} or {N_ACTIONS + 1}"
+        )
+        self.n_agents, self.hidden, self.n_actions = n_agents, hidden, int(n_actions)
         self.recurrent, self.action_input = recurrent, action_input
         self.shared, self.layer_norm = shared, layer_norm
         self.teammates = teammates
@@ -142,7 +151,7 @@ class QNetwork(nn.Module):
                 self.lstms = nn.ModuleList(nn.LSTM(width, hidden, batch_first=True) for _ in range(k))
             else:
                 self.mid_w, self.mid_b = _stacked(k, width, hidden)
-            self.head_w, self.head_b = _stacked(k, hidden, N_ACTIONS)
+            self.head_w, self.head_b = _stacked(k, hidden, self.n_actions)
             self.source_axes = tuple(int(n) for n in source_axes)
             if self.source_axes:  # drawn last: the other weights are those of a network without it
                 self.src_w, self.src_b = _stacked(k, hidden, sum(self.source_axes))

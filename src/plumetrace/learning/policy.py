@@ -14,7 +14,13 @@ found_count: a model trained with the found count in its input needs it at test 
 the observation does not carry it (evaluation suites use the paper's observation), the count is
 read from ``env_state.found`` -- the same number the env's observe_found_count option would
 append, i.e. the drones are told how many sources have been confirmed. Nothing else of the env
-state is ever read.
+state is ever read. In the declare task (TaskInfo.declare) the count is the finds so far,
+the rises of ``env_state.found`` since the episode's first step (kept in the memory), over the
+most sources a map of the task may have: what the swarm learns from its finds, not the count.
+
+declare task: the network has a seventh Q-value, DECLARE (envs/declare.py), always legal;
+greedy choices may declare, exploration's random actions are moves only (a uniform draw over 7
+actions would end most exploring episodes within a few steps).
 
 evidence_top: a model with evidence features (learning/evidence.py) keeps the swarm's evidence
 map per row in its memory, built from the same observations the network reads, so training and
@@ -63,6 +69,9 @@ class QMemory:
     evidence: np.ndarray | None = None
     """(E, n_cells) float32 evidence map of the readings up to the previous observation, visited
     cells masked (for evidence features; learning/evidence.py)."""
+    found_base: np.ndarray | None = None
+    """(E,) int64 declare task: the found slots at the episode's first step (the padding of a
+    map with fewer sources), so that the found count is the finds since."""
 
 
 class QPolicy:
@@ -80,6 +89,13 @@ class QPolicy:
         novelty: float = 0.0,
     ):
         check(network.n_agents == task.n_agents, f"the model has {network.n_agents} agents, the task {task.n_agents}")
+        self.n_actions = N_ACTIONS + int(task.declare)
+        actions = getattr(network, "n_actions", N_ACTIONS)  # (a stand-in without a head: the moves)
+        check(
+            actions == self.n_actions,
+            f"the model has {actions} actions, the task {self.n_actions} "
+            f"({'declare: 6 moves and DECLARE' if task.declare else 'paper: 6 moves'})",
+        )
         self.network, self.task = network, task
         self.features, self.mask_invalid = features, bool(mask_invalid)
         self.epsilon = float(epsilon)
@@ -113,7 +129,13 @@ class QPolicy:
     def initial_state(self, n_envs: int) -> QMemory:
         h, c = self.network.initial_state(n_envs)
         n = self.task.n_agents
-        return QMemory(h, c, np.full((n_envs, n), NO_ACTION, dtype=np.int64), np.zeros((n_envs, n), dtype=np.int64))
+        return QMemory(
+            h,
+            c,
+            np.full((n_envs, n), NO_ACTION, dtype=np.int64),
+            np.zeros((n_envs, n), dtype=np.int64),
+            found_base=np.zeros(n_envs, dtype=np.int64) if self.task.declare else None,
+        )
 
     def select_rows(self, state: QMemory, keep: np.ndarray) -> QMemory:
         """The memory of the rows ``keep`` only, in order (the runner drops finished episodes)."""
@@ -130,6 +152,7 @@ class QPolicy:
             pick(state.prev_obs),
             pick(state.visited),
             pick(state.evidence),
+            pick(state.found_base),
         )
 
     def inputs(self, observation: np.ndarray, memory: QMemory, episode_start: np.ndarray, env_state=None):
@@ -143,6 +166,8 @@ class QPolicy:
             per_drone = n * OBS_PER_AGENT + 2 * n * int(self.task.faults)  # faults add alive flags and ages
             if observation.shape[1] == per_drone + 1:
                 found = observation[:, -1]
+            elif self.task.declare:
+                found = self._finds(memory, first, env_state)
             else:
                 check(env_state is not None, "this model needs the found count (env_state) to act")
                 found = env_state.found.sum(axis=1)
@@ -171,7 +196,18 @@ class QPolicy:
         features = spec.scale(
             framed, n, self.frame.grid_shape, self.task.n_sources, found, previous, first, visits, evidence
         )
-        return features, action_masks(framed, n, self.frame.grid_shape)
+        masks = action_masks(framed, n, self.frame.grid_shape)
+        if self.task.declare:  # DECLARE is always legal
+            masks = np.concatenate([masks, np.ones((*masks.shape[:2], 1), dtype=bool)], axis=-1)
+        return features, masks
+
+    def _finds(self, memory: QMemory, first: np.ndarray, env_state) -> np.ndarray:
+        """(E,) declare task: sources found since the episode's first step (its ``first`` rows
+        set the memory's base, in place: the slots found then are a map's padding)."""
+        check(env_state is not None, "this model needs the found count (env_state) to act")
+        found = env_state.found.sum(axis=1)
+        memory.found_base[first] = found[first]
+        return found - memory.found_base
 
     def _evidence(self, memory: QMemory, start: np.ndarray, observation: np.ndarray, framed: np.ndarray):
         """The evidence map (E, n_cells) with the readings of ``observation`` added, afresh where
@@ -212,7 +248,9 @@ class QPolicy:
         if self.features.evidence_top:
             framed = self.frame.observation(observation, self.task.n_agents)
             evidence = self._evidence(memory, start, observation, framed)
-        return QMemory(memory.h, memory.c, memory.prev_action, memory.hold, observation, visited, evidence)
+        return QMemory(
+            memory.h, memory.c, memory.prev_action, memory.hold, observation, visited, evidence, memory.found_base
+        )
 
     def act(self, observation: np.ndarray, state: QMemory, episode_start: np.ndarray, env_state=None):
         features, masks = self.inputs(observation, state, episode_start, env_state)
@@ -238,7 +276,7 @@ class QPolicy:
         actions = (
             q.argmax(axis=-1)
             if not self.novelty
-            else novel_greedy(q, features[:, self._near].reshape(q.shape) > 0.5, masks, self.novelty)
+            else novel_greedy(q, self._seen(features, q.shape), masks, self.novelty)
         )
         hold = np.zeros_like(actions) if state.hold is None else np.where(start[:, None], 0, state.hold)
         if self.epsilon > 0:
@@ -246,10 +284,12 @@ class QPolicy:
         actions = actions.astype(np.int64)
         memory = (
             self.advance(
-                QMemory(h, c, actions.copy(), hold, state.prev_obs, state.visited, state.evidence), observation, start
+                QMemory(h, c, actions.copy(), hold, state.prev_obs, state.visited, state.evidence, state.found_base),
+                observation,
+                start,
             )
             if observation is not None
-            else QMemory(h, c, actions.copy(), hold)
+            else QMemory(h, c, actions.copy(), hold, found_base=state.found_base)
         )
         return (actions, q, memory) if with_q else (actions, memory)
 
@@ -263,6 +303,13 @@ class QPolicy:
         if episode_start is not None:
             state = _restarted(state, np.asarray(episode_start, dtype=bool))
         return self._q(features, masks, state)[0]
+
+    def _seen(self, features: np.ndarray, shape: tuple) -> np.ndarray:
+        """(E, N, A) the moves into cells the swarm has stood on (visit_near), DECLARE as seen."""
+        seen = features[:, self._near].reshape(*shape[:2], N_ACTIONS) > 0.5
+        if self.task.declare:
+            seen = np.concatenate([seen, np.ones((*shape[:2], 1), dtype=bool)], axis=-1)
+        return seen
 
     def _q(self, features: np.ndarray, masks: np.ndarray, state: QMemory):
         """Q-values (E, N, 6) as NumPy (illegal moves at NEG when masked) and the new (h, c)."""
@@ -283,8 +330,9 @@ class QPolicy:
         rng = self.rng
         start_new = (hold == 0) & (rng.random(greedy.shape) < self.epsilon)
         duration = rng.integers(1, self.explore_repeat + 1, size=greedy.shape)
-        if self.mask_invalid:
-            random_actions = np.where(masks, rng.random(masks.shape), -1.0).argmax(axis=-1)
+        if self.mask_invalid:  # moves only (DECLARE's column left out)
+            moves = masks[..., :N_ACTIONS]
+            random_actions = np.where(moves, rng.random(moves.shape), -1.0).argmax(axis=-1)
         else:
             random_actions = rng.integers(N_ACTIONS, size=greedy.shape)
         holding = hold > 0
@@ -319,6 +367,7 @@ def _restarted(state: QMemory, start: np.ndarray) -> QMemory:
         state.prev_obs,
         state.visited,
         state.evidence,
+        state.found_base,
     )
 
 
@@ -353,7 +402,15 @@ def load_policy(
         f"model {str(path)!r} was trained on grid {tuple(model['grid_shape'])}; the task's is {task.grid_shape}",
     )
     columns = features.names(task.n_agents)
-    network = make_network(learner, task.n_agents, len(columns), columns=columns, grid_shape=task.grid_shape)
+    n_actions = int(model.get("n_actions", N_ACTIONS))
+    check(
+        n_actions == N_ACTIONS + int(task.declare),
+        f"model {str(path)!r} was trained for the {'declare' if n_actions > N_ACTIONS else 'paper'} task "
+        f"({n_actions} actions); the suite's task is {'declare' if task.declare else 'paper'}",
+    )
+    network = make_network(
+        learner, task.n_agents, len(columns), columns=columns, grid_shape=task.grid_shape, n_actions=n_actions
+    )
     load_weights(network, model["state_dict"], f"model file {str(path)!r}")
     network.eval()
     return QPolicy(network, task, features, learner.mask_invalid, epsilon=epsilon, rng=rng, novelty=novelty)

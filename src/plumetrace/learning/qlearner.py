@@ -22,6 +22,7 @@ import math
 
 import torch
 
+from plumetrace.envs.core import N_ACTIONS
 from plumetrace.envs.features import FeatureSpec, team_layout
 from plumetrace.errors import PlumetraceError, check
 from plumetrace.learning.batches import RolloutBatch, SequenceBatch
@@ -50,26 +51,33 @@ class QLearner:
         device: str = "cpu",
         columns: list[str] | None = None,
         grid_shape: tuple = (),
+        n_actions: int = N_ACTIONS,
     ):
         self.config = config
         self.device = torch.device(device)
-        self.online = make_network(config, n_agents, n_features, seed, columns, grid_shape).to(self.device)
+        self.online = make_network(config, n_agents, n_features, seed, columns, grid_shape, n_actions).to(self.device)
         self.target = copy.deepcopy(self.online)
         for p in self.target.parameters():
             p.requires_grad_(False)
         self.optimizer = torch.optim.Adam(self.online.parameters(), lr=config.lr)
         self.n_updates = 0
 
-    def start_from(self, path, columns: list[str]) -> None:
+    def start_from(self, path, columns: list[str], declare_q: float = 0.0) -> None:
         """Online and target weights from a model file (fine-tuning). ``columns`` names this run's
         input features (FeatureSpec.names); a model trained with fewer of them (e.g. without
         fault features) starts with zero weights on the new ones, so it first acts exactly as it
-        did. Any other difference of shape is refused in one line."""
+        did. A paper model (6 actions) starting a declare run gets a DECLARE output of zero
+        weights and bias ``declare_q`` (a missed source's scaled cost: it first searches as it
+        did). Any other difference of shape is refused in one line."""
         from plumetrace.learning.checkpoint import fit_error, load_model
 
         model = load_model(path)
         try:
             state = self._start_state(model, columns, path)
+            if state["head_w"].shape[-1] == N_ACTIONS and self.online.n_actions == N_ACTIONS + 1:
+                w, b = state["head_w"], state["head_b"]
+                state["head_w"] = torch.cat([w, w.new_zeros(*w.shape[:-1], 1)], dim=-1)
+                state["head_b"] = torch.cat([b, b.new_full((*b.shape[:-1], 1), float(declare_q))], dim=-1)
         except (KeyError, IndexError, RuntimeError) as exc:  # a weight missing or misshapen in the file
             raise PlumetraceError(
                 f"train init_from={str(path)!r}: its weights do not fit this run's network "
@@ -306,10 +314,12 @@ def make_network(
     seed: int = 0,
     columns: list[str] | None = None,
     grid_shape: tuple = (),
+    n_actions: int = N_ACTIONS,
 ) -> QNetwork:
     """The stacked per-agent Q-network a LearnerConfig describes; the teammate encoder reads its
     drones' blocks from the feature ``columns`` (FeatureSpec.names), the source head (with
-    source_head) has one logit per cell of each axis of ``grid_shape``."""
+    source_head) has one logit per cell of each axis of ``grid_shape``; ``n_actions`` Q-values
+    per agent (the task's: 7 in the declare task)."""
     teammates = None
     if config.teammates:
         check(
@@ -330,6 +340,7 @@ def make_network(
         layer_norm=config.layer_norm,
         teammates=teammates,
         source_axes=tuple(grid_shape) if config.source_head else (),
+        n_actions=n_actions,
     )
 
 

@@ -31,7 +31,7 @@ class ReplayCollector:
         tc, lc = config.train, config.learner
         self.config, self.episodes, self.learner = config, episodes, learner
         capacity = max(lc.burn_in + lc.seq_len + 1, tc.replay_size // tc.n_envs)
-        self.replay = SequenceReplay(tc.n_envs, capacity, tc.n_agents, n_features)
+        self.replay = SequenceReplay(tc.n_envs, capacity, tc.n_agents, n_features, episodes.core.n_actions)
 
     def collect(self, state: LoopState) -> None:
         """One joint step of every row into the replay."""

@@ -32,6 +32,7 @@ from plumetrace.config import (
     section,
     to_plain,
 )
+from plumetrace.envs.declare import DEFAULT_MISS_PENALTY, TASKS
 from plumetrace.envs.faults import resolve_profile
 from plumetrace.envs.moving import moving_plume
 from plumetrace.envs.sensors import SENSOR_MODELS
@@ -140,7 +141,14 @@ class TrainConfig:
     meander: float = 10.0
     """With plume "puff": std of the wind heading's wander, degrees."""
     observe_found_count: bool = False
-    """Give the agents the number of sources found so far (beyond the paper)."""
+    """Give the agents the number of sources found so far (beyond the paper); in the declare
+    task the finds so far over the most sources a map may have (the count stays hidden)."""
+    task: str = "paper"
+    """The task of the training env and its validation suite: "paper" (the episode ends at the
+    last find) or "declare" (the count hidden, a seventh action DECLARE ends it; train on a
+    dataset of varying counts, docs/hidden-count.md)."""
+    miss_penalty: float = DEFAULT_MISS_PENALTY
+    """Declare task: reward lost per source still unfound at the declaration."""
     mirror_maps: bool = False
     """Also train on every training map mirrored across y (the wind axis is a symmetry; beyond the paper)."""
     start_curriculum: int = 0
@@ -240,6 +248,8 @@ class TrainConfig:
         """The fault profile, the plume and the sensor model the agents observe through."""
         resolve_profile(self.faults)  # a one-line error for an unknown profile or a bad file
         check(self.plume in ("steady", "puff"), f"train plume={self.plume!r} is not one of steady, puff")
+        check(self.task in TASKS, f"train task={self.task!r} is not one of {', '.join(TASKS)}")
+        check(self.miss_penalty >= 0, f"train miss_penalty={self.miss_penalty!r} must be >= 0")
         check(0 <= self.meander < 90, f"train meander={self.meander!r} degrees must be >= 0 and < 90")
         check(self.sensor in SENSOR_MODELS, f"train sensor={self.sensor!r} is not one of {', '.join(SENSOR_MODELS)}")
         check(

@@ -96,6 +96,7 @@ def validation_suite(data: TrainingData, config: RunConfig) -> Suite:
         dataset_label=tc.dataset,
         faults=tc.faults,
         puffs=tc.puffs(data.dataset),
+        task=tc.task,
     )
     return replace(
         suite,

@@ -83,9 +83,11 @@ class EpisodeBatch:
             n_agents=tc.n_agents,
             max_steps=tc.max_steps,
             sensor=SensorConfig.named(tc.sensor),
-            observe_found_count=tc.observe_found_count,
+            observe_found_count=tc.observe_found_count and tc.task == "paper",  # declare: the actor counts finds
             faults=resolve_profile(tc.faults)[1],
             puffs=tc.puffs(data.dataset),
+            task=tc.task,
+            miss_penalty=tc.miss_penalty,
         )
         # the realistic sensor's floor and misses only: the run's own sensor has drawn the noise
         self.injected = replace(SensorConfig.named("realistic"), noise_low=0.0, noise_high=0.0)
@@ -170,8 +172,11 @@ class EpisodeBatch:
         """Book the episodes that ended and restart their rows."""
         end = step.end
         state.ep_return += step.reward
+        success = step.terminated
+        if self.core.declare:  # declared with every source found (padding slots start found)
+            success = success & state.env.found.all(axis=1)
         for i in np.flatnonzero(end):
-            record = (float(state.ep_return[i]), int(state.env.steps[i]), bool(step.terminated[i]))
+            record = (float(state.ep_return[i]), int(state.env.steps[i]), bool(success[i]))
             state.recent.append(record)
             state.window.append(record)
         state.episodes += int(end.sum())

@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from plumetrace.envs.core import N_ACTIONS
 from plumetrace.errors import PlumetraceError, check
 from plumetrace.evaluation.runner import run_suite
 from plumetrace.learning.checkpoint import fit_error, save_model
@@ -106,11 +107,19 @@ class Trainer:
             'learner source_head > 0 needs train.experience="rollout" (the replay path has no source targets)',
         )
         frame = WindFrame(self.data.dataset.config.wind_direction, self.data.dataset.grid.shape, lc.wind_frame)
+        self.n_actions = N_ACTIONS + int(tc.task == "declare")  # DECLARE in the declare task
         self.learner = QLearner(
-            lc, tc.n_agents, self.n_features, config.seed, tc.device, columns, grid_shape=frame.grid_shape
+            lc,
+            tc.n_agents,
+            self.n_features,
+            config.seed,
+            tc.device,
+            columns,
+            grid_shape=frame.grid_shape,
+            n_actions=self.n_actions,
         )
         if tc.init_from:
-            self.learner.start_from(tc.init_from, columns)
+            self.learner.start_from(tc.init_from, columns, declare_q=-lc.reward_scale * tc.miss_penalty)
         self.episodes = EpisodeBatch(
             config, self.data, self.learner.online, self.features, rng["exploration"], map_seed
         )
@@ -311,6 +320,7 @@ class Trainer:
             cfg.train.observe_found_count,
             self.task.grid_shape,
             features=self.features,
+            n_actions=self.n_actions,
             extra={
                 "config": json.dumps(cfg.to_dict()),
                 "updates": self.learner.n_updates,

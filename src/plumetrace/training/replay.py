@@ -38,7 +38,7 @@ from plumetrace.training.state import restore
 class SequenceReplay:
     """Per-env ring buffers of transitions (see the module docstring)."""
 
-    def __init__(self, n_envs: int, capacity: int, n_agents: int, n_features: int):
+    def __init__(self, n_envs: int, capacity: int, n_agents: int, n_features: int, n_actions: int = N_ACTIONS):
         self.n_envs, self.capacity, self.n_agents = n_envs, capacity, n_agents
         E, C, N = n_envs, capacity, n_agents
         self.obs = np.zeros((E, C, n_features), dtype=np.float32)
@@ -48,7 +48,7 @@ class SequenceReplay:
         self.reward = np.zeros((E, C), dtype=np.float32)
         self.terminated = np.zeros((E, C), dtype=bool)
         self.end = np.zeros((E, C), dtype=bool)
-        self.next_mask = np.zeros((E, C, N, N_ACTIONS), dtype=bool)
+        self.next_mask = np.zeros((E, C, N, n_actions), dtype=bool)
         self.t_in_episode = np.zeros((E, C), dtype=np.int32)
         self.head = 0  # next position written
         self.filled = 0  # transitions stored per row
