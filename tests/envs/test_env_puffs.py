@@ -160,17 +160,28 @@ def test_the_gymnasium_env_and_the_core_read_the_same_puffs():
 
 
 @pytest.mark.parametrize(
-    ("sensor", "overrides"),
-    [("paper", {}), ("realistic", {}), ("ideal", {"speed_meander": 0.3, "puffs_per_step": 3, "threshold": 1e-4})],
+    ("sensor", "overrides", "wind"),
+    [
+        ("paper", {}, None),
+        ("realistic", {}, None),
+        ("ideal", {"speed_meander": 0.3, "puffs_per_step": 3, "threshold": 1e-4}, None),
+        ("paper", {}, 200.0),
+    ],
 )
-def test_the_gymnasium_env_steps_the_puffs_as_the_core(maps, sensor, overrides):
+def test_the_gymnasium_env_steps_the_puffs_as_the_core(maps, sensor, overrides, wind):
     """The Gymnasium env reads the moving plume through its one-episode path (envs/moving.py
     OneEpisodePuffs); the core at E = 1 with the same seed and actions gives the same
     observations, rewards, flags, anemometer and puffs, bit for bit, over several episodes and
-    past a redraw of an episode's wind noise (300 steps from a spin-up of 56)."""
+    past a redraw of an episode's wind noise (300 steps from a spin-up of 56); also on maps whose
+    mean wind is turned (the anemometer's heading made in Python floats)."""
     from plumetrace.envs.build import EnvSettings, build_core
     from plumetrace.envs.gym_env import PlumeTraceEnv
+    from plumetrace.scenarios import GeneratorConfig, GridConfig, generate
 
+    if wind is not None:
+        maps = generate(
+            GeneratorConfig(grid=GridConfig(nx=10, ny=10, nz=5), n_maps=4, n_train=2, wind_direction=wind, seed=2)
+        )
     kwargs = dict(dataset=maps, sensor=sensor, max_steps=300, plume=moving_plume(maps, meander=20.0, **overrides))
     env = PlumeTraceEnv(**kwargs)
     core = build_core(EnvSettings(**kwargs))

@@ -120,6 +120,7 @@ class OneEpisodePuffs:
         self.cell_size = float(core.dataset.config.grid.cell_size)
         self.strides = (int(core.strides[0]), int(core.strides[1]))
         self.field_max = core.field_max
+        self.mean_heading = float(core.dataset.config.wind_direction)
         self.cutoff = exponent_cutoff(CUTOFF_SIGMAS)
         self.puffs: PuffState | None = None
         self.floor = 0.0
@@ -137,6 +138,11 @@ class OneEpisodePuffs:
 
     def step(self) -> None:
         puff_step(self.puffs, self.config)
+
+    def heading(self) -> float:
+        """wind_heading's value for this episode, in Python floats: math.degrees multiplies by
+        the same 180 / pi as np.rad2deg, and float % is NumPy's floor remainder."""
+        return (self.mean_heading + math.degrees(self.puffs.direction.item(0))) % 360.0
 
     def read(self, cells: list[int]) -> list[float]:
         s0, s1, cell = self.strides[0], self.strides[1], self.cell_size

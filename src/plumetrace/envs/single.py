@@ -152,6 +152,8 @@ class SingleEpisode:
 
     def wind_heading(self) -> float:
         """The anemometer's heading now (``PlumeCore.wind_heading``), without bringing the state up to date."""
+        if self._puffs is not None:
+            return self._puffs.heading()
         return float(self.core.wind_heading(self._state)[0])
 
     def observation(self) -> np.ndarray:
