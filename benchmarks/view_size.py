@@ -15,13 +15,15 @@ Open time: Debian's Chromium (/usr/bin/chromium, headless, software WebGL), driv
 loads the file --opens times in one browser (each in a new page, after one untimed open); the
 time is from the navigation's start to the page's ``plumetrace:ready`` mark (plotly.js parsed,
 the 3-D scene and the panels drawn, the controls live). Given are the median and the best, with
-the milestones of the median open, the CPU seconds the Chromium processes spent on an open (all
-its processes; on a busy machine the steadier figure), the one-minute load average, and the mean
-time one slider
-move takes to redraw (over MOVES moves spread over the episode).
+the milestones of the median open (``plot``: plotly.js and the page's data parsed; ``plotted``:
+the 3-D scene and the side panels drawn), the CPU seconds the Chromium processes spent on an open
+(all of them and by process; on a busy machine the steadier figure), the one-minute load average,
+and the mean time one slider move takes to redraw (over MOVES moves spread over the episode).
+The ``floor`` page, opened in turn with it, holds plotly.js and a one-point 3-D scene only: what
+any plotly page with a 3-D scene costs in the same browser at the same load.
 
 --shots FOLDER instead writes the screenshots of the docs: view.png (the Bayesian planner and
-three drones on a map of the paper's dataset, a third of the way in), puffs.png (the greedy
+three drones on a map of the paper's dataset, halfway), puffs.png (the greedy
 searcher on the moving plume, halfway) and results.png (the results view of
 benchmarks/results/*.json), each as a PNG of at most 256 colours.
 """
@@ -79,22 +81,28 @@ def synthetic_page(out: Path, steps: int, agents: int, top_cells: int, seed: int
     return write_episode_view(out, dataset, 0, trace, f"{steps} steps, {agents} drones, with the belief", top_cells)
 
 
-def chromium_cpu_s() -> float:
-    """CPU seconds (user + system) so far of the Chromium processes under this one."""
+def chromium_cpu_s() -> dict[str, float]:
+    """CPU seconds (user + system) so far of the Chromium processes under this one, by process
+    type (renderer: the page's scripts and layout; gpu-process: the software WebGL; browser)."""
     import os
+    import re
 
     ticks = os.sysconf("SC_CLK_TCK")
-    parent, cpu, name = {}, {}, {}
+    parent, cpu, kind = {}, {}, {}
     for stat in Path("/proc").glob("[0-9]*/stat"):
         try:
             text = stat.read_text()
+            command = (stat.parent / "cmdline").read_bytes().decode(errors="replace")
         except OSError:
             continue
         pid, rest = text.split(" (", 1)
         comm, fields = rest.rsplit(") ", 1)
         fields = fields.split()
-        parent[int(pid)], name[int(pid)] = int(fields[1]), comm
-        cpu[int(pid)] = (int(fields[11]) + int(fields[12])) / ticks
+        parent[int(pid)] = int(fields[1])
+        if "chrom" in comm.lower():
+            found = re.search(r"--type=([a-z-]+)", command)
+            kind[int(pid)] = found.group(1) if found else "browser"
+            cpu[int(pid)] = (int(fields[11]) + int(fields[12])) / ticks
 
     def under_me(pid: int) -> bool:
         while pid > 1:
@@ -103,51 +111,74 @@ def chromium_cpu_s() -> float:
                 return True
         return False
 
-    return sum(cpu[p] for p in cpu if "chrom" in name[p].lower() and under_me(p))
+    out: dict[str, float] = {}
+    for pid, seconds in cpu.items():
+        if under_me(pid):
+            out[kind[pid]] = out.get(kind[pid], 0.0) + seconds
+    return out
 
 
-def open_times(page_file: Path, opens: int, viewport=(1400, 900)) -> dict:
+def floor_page(out: Path) -> Path:
+    """The same page machinery with plotly.js and a one-point 3-D scene only: what any such page costs."""
+    import plotly.graph_objects as go
+
+    from plumetrace.reports.view_page import page_html, write_page
+
+    figure = go.Figure(go.Scatter3d(x=[0], y=[0], z=[0], mode="markers"))
+    return write_page(out, page_html("floor", figure, script="window.plumetraceView = {nSteps: 0};"))
+
+
+def open_times(pages: dict[str, Path], opens: int, viewport=(1400, 900)) -> dict:
+    """Each page opened ``opens`` times (after one untimed open), the pages in turn so that they
+    meet the same load; the last open of the episode page also times slider moves."""
     from playwright.sync_api import sync_playwright
 
-    rows = []
+    rows: dict[str, list] = {name: [] for name in pages}
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        version = browser.version
         for i in range(opens + 1):
-            page = browser.new_page(viewport={"width": viewport[0], "height": viewport[1]})
-            errors: list[str] = []
-            page.on("pageerror", lambda e, errors=errors: errors.append(str(e)))
-            cpu = chromium_cpu_s()
-            page.goto(page_file.resolve().as_uri(), timeout=180_000)
-            page.wait_for_function("window.plumetraceReady === true", timeout=180_000, polling=10)
-            cpu = chromium_cpu_s() - cpu
-            marks = dict(page.evaluate("performance.getEntriesByType('mark').map(m => [m.name, m.startTime])"))
-            row = {k.split(":")[1]: round(v / 1000, 3) for k, v in marks.items()}
-            row["chromium_cpu_s"] = round(cpu, 2)
-            if i == opens:  # the last open also times slider moves
-                steps = page.evaluate("window.plumetraceView.nSteps")
-                start = time.perf_counter()
-                for t in np.linspace(1, steps, MOVES).round().astype(int):
-                    page.evaluate(f"window.plumetraceView.setStep({int(t)})")
-                    page.evaluate("new Promise(r => requestAnimationFrame(() => r()))")
-                row["slider_move_s"] = round((time.perf_counter() - start) / MOVES, 3)
-            assert not errors, errors
-            if i:
-                rows.append(row)
-            page.close()
+            for name, page_file in pages.items():
+                page = browser.new_page(viewport={"width": viewport[0], "height": viewport[1]})
+                errors: list[str] = []
+                page.on("pageerror", lambda e, errors=errors: errors.append(str(e)))
+                before = chromium_cpu_s()
+                page.goto(page_file.resolve().as_uri(), timeout=180_000)
+                page.wait_for_function("window.plumetraceReady === true", timeout=180_000, polling=100)
+                after = chromium_cpu_s()
+                marks = dict(page.evaluate("performance.getEntriesByType('mark').map(m => [m.name, m.startTime])"))
+                row = {k.split(":")[1]: round(v / 1000, 3) for k, v in marks.items()}
+                spent = {k: max(0.0, after[k] - before.get(k, 0.0)) for k in after}  # a process may end
+                row["chromium_cpu_s"] = round(sum(spent.values()), 2)
+                row["cpu_by_process_s"] = {k: round(v, 2) for k, v in sorted(spent.items()) if v >= 0.01}
+                if i == opens and page.evaluate("window.plumetraceView.nSteps") > 0:
+                    steps = page.evaluate("window.plumetraceView.nSteps")
+                    start = time.perf_counter()
+                    for t in np.linspace(1, steps, MOVES).round().astype(int):
+                        page.evaluate(f"window.plumetraceView.setStep({int(t)})")
+                        page.evaluate("new Promise(r => requestAnimationFrame(() => r()))")
+                    row["slider_move_s"] = round((time.perf_counter() - start) / MOVES, 3)
+                assert not errors, errors
+                if i:
+                    rows[name].append(row)
+                page.close()
         browser.close()
-    ready = [r["ready"] for r in rows]
-    median = sorted(rows, key=lambda r: r["ready"])[len(rows) // 2]
-    return {
-        "ready_median_s": statistics.median(ready),
-        "chromium_cpu_median_s": statistics.median(r["chromium_cpu_s"] for r in rows),
-        "ready_best_s": min(ready),
-        "median_open": median,
-        "slider_move_s": rows[-1]["slider_move_s"],
-    }
+    out = {"chromium": version}
+    for name, got in rows.items():
+        ready = [r["ready"] for r in got]
+        out[name] = {
+            "ready_median_s": statistics.median(ready),
+            "ready_best_s": min(ready),
+            "chromium_cpu_median_s": statistics.median(r["chromium_cpu_s"] for r in got),
+            "median_open": sorted(got, key=lambda r: r["ready"])[len(got) // 2],
+        }
+        if "slider_move_s" in got[-1]:
+            out[name]["slider_move_s"] = got[-1]["slider_move_s"]
+    return out
 
 
 SHOTS = {
-    "view.png": (["view", "--policy", "bayes", "--map", "3", "--agents", "3", "--seed", "1"], 1 / 3),
+    "view.png": (["view", "--policy", "bayes", "--map", "3", "--agents", "3", "--seed", "1"], 1 / 2),
     "puffs.png": (
         [
             "view",
@@ -234,8 +265,11 @@ def main(argv=None) -> int:
         synthetic_page(page, args.steps, args.agents, args.top_cells)
         made = time.perf_counter() - start
         size = page.stat().st_size
+        floor = floor_page(Path(tmp) / "floor.html")
         load = load_average()
-        timing = open_times(page, args.opens)
+        timing = open_times({"episode": page, "floor": floor}, args.opens)
+    from plotly.offline import get_plotlyjs_version
+
     out = {
         "steps": args.steps,
         "agents": args.agents,
@@ -244,6 +278,7 @@ def main(argv=None) -> int:
         "made_s": round(made, 2),
         "load_before": round(load, 2),
         "load_after": round(load_average(), 2),
+        "plotly.js": get_plotlyjs_version(),
         **timing,
     }
     print(json.dumps(out, indent=2))
