@@ -29,14 +29,20 @@ CHROMIUM_ARGS = [
 """Chromium as a test runs it: headless, software WebGL, and nothing of its own on the network."""
 READY_MS = 120_000  # a generous bound on a loaded 2-core machine with software WebGL; no time is asserted
 
-pytestmark = pytest.mark.skipif(
-    not CHROMIUM.is_file(), reason=f"no Chromium at {CHROMIUM} (CI installs Debian's chromium: .ci/run)"
-)
+REQUIRED = os.environ.get("PLUMETRACE_BROWSER_TESTS") == "required"
+"""Set by .ci/run once it has Chromium: then a missing browser or playwright fails these tests
+instead of skipping them."""
 
 
 @pytest.fixture(scope="module")
 def browser():
-    sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is in the [test] extra")
+    give_up = pytest.fail if REQUIRED else pytest.skip
+    if not CHROMIUM.is_file():
+        give_up(f"no Chromium at {CHROMIUM} (CI installs Debian's chromium: .ci/run)")
+    try:
+        from playwright import sync_api
+    except ImportError:
+        give_up("playwright is not installed (it is in the [test] extra)")
     with sync_api.sync_playwright() as p:
         browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
         yield browser
