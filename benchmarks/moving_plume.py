@@ -4,14 +4,16 @@
         --bayes-episodes 200 --checkpoints addrqn-fast-n2 [--out benchmarks/results/moving]
 
 One suite per plume, all drawn from the same seed (so the same maps, starts and noise seeds; the
-puffs of an episode come from its noise seed): the paper's steady plume and `suite make --plume
-puff --meander M` for each M. Every policy runs on every suite: the classical searchers and the
-oracle and each --checkpoints model (a packaged name or a model file) on --episodes episodes, the
-Bayesian planner (its default likelihood, "auto": steady on the steady plume, intermittent on
-puffs) on the first --bayes-episodes (it costs milliseconds per step). Each result goes to
-OUT/<plume>/<policy>.json for `plumetrace compare`; the table printed (and written to
-OUT/table.md) holds every result under OUT, so runs of a few policies add to it: success (%) and
-mean steps over successful episodes, with the episodes run, per policy and plume.
+puffs of an episode come from its noise seed): the paper's steady plume, `suite make --plume puff
+--meander M` for each M and, with --realistic, the steady plume read by the realistic sensor (its
+floor of 1e-3 of the map's peak is the puffs' detection threshold). Every policy runs on every
+suite: the classical searchers, the oracle and each --checkpoints model (a packaged name or a
+model file) on --episodes episodes, the Bayesian planner (its default likelihood, "auto": steady
+on the steady plume, intermittent on puffs) on the first --bayes-episodes (it costs milliseconds
+per step). Each result goes to OUT/<plume>/<policy>.json for `plumetrace compare`; the table
+printed (and written to OUT/table.md) holds every result under OUT, so runs of a few policies
+add to it: success (%) and mean steps over successful episodes, with the episodes run, per policy
+and plume.
 """
 
 from __future__ import annotations
@@ -54,7 +56,7 @@ def table_markdown(out: Path) -> str:
     def meander(d: Path) -> float:
         return float(d.name[len("puff-m") :]) if d.name.startswith("puff-m") else -1.0
 
-    plumes = sorted((d for d in out.iterdir() if d.is_dir()), key=meander)
+    plumes = sorted((d for d in out.iterdir() if d.is_dir()), key=lambda d: (meander(d), d.name))
     rows: dict[str, dict[str, str]] = {}
     for d in plumes:
         for f in sorted(d.glob("*.json")):
@@ -76,17 +78,25 @@ def main(argv=None) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of every suite")
     p.add_argument("--policies", default=",".join(SEARCHERS), help="comma-separated searchers")
     p.add_argument("--checkpoints", default="addrqn-fast-n2", help="comma-separated models ('' for none)")
+    p.add_argument(
+        "--realistic",
+        action="store_true",
+        help="also the steady plume with the realistic sensor (a 1e-3 floor, as the puffs' threshold)",
+    )
     p.add_argument("--no-bayes", action="store_true", help="leave the planner out")
     p.add_argument("--workers", type=int, default=1, help="processes per evaluation")
     p.add_argument("--out", default="benchmarks/results/moving")
     args = p.parse_args(argv)
     dataset = default_dataset()
-    plumes = {"steady": None} | {
-        f"puff-m{float(m):g}": moving_plume(dataset, float(m)) for m in args.meanders.split(",") if m
-    }
+    plumes = (
+        {"steady": None}
+        | ({"steady-realistic": None} if args.realistic else {})
+        | {f"puff-m{float(m):g}": moving_plume(dataset, float(m)) for m in args.meanders.split(",") if m}
+    )
     print(f"machine: {machine()}", flush=True)
     for label, puffs in plumes.items():
-        suite = make_suite(dataset, n_episodes=args.episodes, seed=args.seed, puffs=puffs)
+        sensor = "realistic" if label == "steady-realistic" else "paper"
+        suite = make_suite(dataset, n_episodes=args.episodes, seed=args.seed, sensor=sensor, puffs=puffs)
         small = suite.select(slice(0, min(args.bayes_episodes, suite.n_episodes)))
         runs = [
             (name, suite, lambda s, name=name: make_suite_policy(name, s, dataset)) for name in args.policies.split(",")
