@@ -124,3 +124,27 @@ def test_an_integer_where_the_checkpoint_had_a_float_resumes(tmp_path, checkpoin
     out.mkdir()
     RunFolder(out).save_checkpoint({k: v for k, v in data.items() if k not in ("format", "version")})
     assert resume(out, progress=False, stop_after_updates=6).updates >= 6
+
+
+def test_a_part_this_run_does_not_use_may_be_missing_from_an_older_checkpoint():
+    """restore: a field whose fresh value is None (an option off in this run, e.g. a part added to
+    the loop state after the file was written) may be missing; any other missing field is a
+    one-line error naming it."""
+    import dataclasses
+
+    import numpy as np
+
+    from plumetrace.training.state import restore, to_data
+
+    @dataclasses.dataclass
+    class Part:
+        steps: np.ndarray
+        extra: np.ndarray | None = None
+
+    data = to_data(Part(np.arange(3)))
+    del data["extra"]
+    back = restore(Part(np.zeros(3, dtype=np.int64)), data, "memory")
+    assert back.extra is None and back.steps.tolist() == [0, 1, 2]
+    del data["steps"]
+    with pytest.raises(PlumetraceError, match="memory has no 'steps'"):
+        restore(Part(np.zeros(3, dtype=np.int64)), data, "memory")

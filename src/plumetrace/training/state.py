@@ -97,15 +97,17 @@ def to_data(value):
 def restore(template, data, where: str):
     """``data`` (from ``to_data``) read back into the types of ``template``, a freshly built value
     of the same run; ``where`` names the value in errors. A missing key or a value that does not
-    fit (another type, shape or dtype) is a one-line PlumetraceError. A scalar must have the
-    template's type (an int fits a float; a bool is no int); a None template takes any data."""
+    fit (another type, shape or dtype) is a one-line PlumetraceError; a key may be missing where the
+    template holds None (a part this run does not use, added after the file was written). A
+    scalar must have the template's type (an int fits a float; a bool is no int); a None template
+    takes any data."""
     if dataclasses.is_dataclass(template):
         check(isinstance(data, dict), f"{where} is not a table")
-        for f in dataclasses.fields(template):
-            check(f.name in data, f"{where} has no {f.name!r}")
+        for f in dataclasses.fields(template):  # a part off in this run (None) may predate the file
+            check(f.name in data or getattr(template, f.name) is None, f"{where} has no {f.name!r}")
         return type(template)(
             **{
-                f.name: restore(getattr(template, f.name), data[f.name], f"{where}.{f.name}")
+                f.name: restore(getattr(template, f.name), data.get(f.name), f"{where}.{f.name}")
                 for f in dataclasses.fields(template)
             }
         )
