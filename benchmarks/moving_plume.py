@@ -99,7 +99,9 @@ def main(argv=None) -> None:
         suite = make_suite(dataset, n_episodes=args.episodes, seed=args.seed, sensor=sensor, puffs=puffs)
         small = suite.select(slice(0, min(args.bayes_episodes, suite.n_episodes)))
         runs = [
-            (name, suite, lambda s, name=name: make_suite_policy(name, s, dataset)) for name in args.policies.split(",")
+            (name, suite, lambda s, name=name: make_suite_policy(name, s, dataset))
+            for name in args.policies.split(",")
+            if name
         ]
         if not args.no_bayes:
             runs.append(("bayes", small, lambda s: make_suite_policy("bayes", s, dataset)))
