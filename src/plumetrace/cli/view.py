@@ -24,8 +24,9 @@ def register(sub) -> None:
         help="run one episode and write its interactive 3-D view (one offline HTML file)",
         description="Run one episode (the arguments of `plumetrace simulate`) and write its interactive "
         "3-D view: the plume, sources, wind, no-fly cells, the drones' paths with a time slider and play "
-        "button, each drone's reading per step, found events and failures and, for --policy bayes, the "
-        "planner's belief per step. One self-contained HTML file (plotly.js embedded; docs/view.md).",
+        "button, each drone's reading per step, found events and failures, for --policy bayes the "
+        "planner's belief per step and, with --plume puff, the live puffs of each step. One self-contained "
+        "HTML file (plotly.js embedded; docs/view.md).",
     )
     add_episode_arguments(p)
     p.add_argument("--out", default="out/view.html", metavar="FILE", help="the page (default: out/view.html)")
