@@ -120,6 +120,19 @@ def test_exploration_never_declares_and_greedy_may(varying_maps):
     assert (actions == DECLARE).all()
 
 
+def test_a_share_of_random_actions_declares(varying_maps):
+    dataset = load(varying_maps)
+    core, policy = _declare_policy(dataset, epsilon=1.0)
+    policy.declare_explore = 0.25
+    state = core.reset(400, np.random.default_rng(3))
+    actions, _ = policy.act(core.observation(state), policy.initial_state(400), np.ones(400, dtype=bool), state)
+    share = (actions == DECLARE).mean()
+    assert 0.2 < share < 0.3  # 800 draws at 0.25
+    paper = TaskInfo.from_core(PlumeCore(dataset, EnvConfig(n_agents=2, max_steps=50)))
+    with pytest.raises(PlumetraceError, match="declare_explore 0.1 must be in .0, 1., and 0 outside the declare task"):
+        QPolicy(make_network(LearnerConfig(hidden=8, embed=4), 2, 10), paper, policy.features, declare_explore=0.1)
+
+
 def test_a_network_of_the_other_task_is_refused(varying_maps):
     with pytest.raises(PlumetraceError, match="the model has 6 actions, the task 7"):
         _declare_policy(load(varying_maps), n_actions=6)

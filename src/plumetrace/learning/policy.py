@@ -19,8 +19,9 @@ the rises of ``env_state.found`` since the episode's first step (kept in the mem
 most sources a map of the task may have: what the swarm learns from its finds, not the count.
 
 declare task: the network has a seventh Q-value, DECLARE (envs/declare.py), always legal;
-greedy choices may declare, exploration's random actions are moves only (a uniform draw over 7
-actions would end most exploring episodes within a few steps).
+greedy choices may declare; exploration's random actions are moves, and DECLARE only for a
+share ``declare_explore`` of them (a uniform draw over 7 actions would end most exploring
+episodes within a few steps, and none would never teach what declaring is worth).
 
 evidence_top: a model with evidence features (learning/evidence.py) keeps the swarm's evidence
 map per row in its memory, built from the same observations the network reads, so training and
@@ -39,6 +40,7 @@ import numpy as np
 import torch
 
 from plumetrace.envs.core import N_ACTIONS, OBS_PER_AGENT
+from plumetrace.envs.declare import DECLARE
 from plumetrace.envs.features import FeatureSpec, action_masks, mark_visited, neighbour_visits
 from plumetrace.errors import check
 from plumetrace.learning.evidence import EvidenceModel, reading_level
@@ -87,6 +89,7 @@ class QPolicy:
         rng: np.random.Generator | None = None,
         explore_repeat: int = 1,
         novelty: float = 0.0,
+        declare_explore: float = 0.0,
     ):
         check(network.n_agents == task.n_agents, f"the model has {network.n_agents} agents, the task {task.n_agents}")
         self.n_actions = N_ACTIONS + int(task.declare)
@@ -95,6 +98,11 @@ class QPolicy:
             actions == self.n_actions,
             f"the model has {actions} actions, the task {self.n_actions} "
             f"({'declare: 6 moves and DECLARE' if task.declare else 'paper: 6 moves'})",
+        )
+        self.declare_explore = float(declare_explore)
+        check(
+            0 <= self.declare_explore < 1 and (task.declare or not self.declare_explore),
+            f"declare_explore {declare_explore!r} must be in [0, 1), and 0 outside the declare task",
         )
         self.network, self.task = network, task
         self.features, self.mask_invalid = features, bool(mask_invalid)
@@ -335,6 +343,8 @@ class QPolicy:
             random_actions = np.where(moves, rng.random(moves.shape), -1.0).argmax(axis=-1)
         else:
             random_actions = rng.integers(N_ACTIONS, size=greedy.shape)
+        if self.declare_explore:  # declare task: a share of the random actions declare
+            random_actions = np.where(rng.random(greedy.shape) < self.declare_explore, DECLARE, random_actions)
         holding = hold > 0
         keep = holding & (prev < N_ACTIONS)
         if self.mask_invalid:

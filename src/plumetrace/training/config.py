@@ -149,6 +149,9 @@ class TrainConfig:
     dataset of varying counts, docs/hidden-count.md)."""
     miss_penalty: float = DEFAULT_MISS_PENALTY
     """Declare task: reward lost per source still unfound at the declaration."""
+    declare_explore: float = 0.02
+    """Declare task: the share of exploration's random actions that are DECLARE (the others are
+    moves; without any, a learner would never find out what declaring is worth)."""
     mirror_maps: bool = False
     """Also train on every training map mirrored across y (the wind axis is a symmetry; beyond the paper)."""
     start_curriculum: int = 0
@@ -250,6 +253,7 @@ class TrainConfig:
         check(self.plume in ("steady", "puff"), f"train plume={self.plume!r} is not one of steady, puff")
         check(self.task in TASKS, f"train task={self.task!r} is not one of {', '.join(TASKS)}")
         check(self.miss_penalty >= 0, f"train miss_penalty={self.miss_penalty!r} must be >= 0")
+        check(0 <= self.declare_explore < 1, f"train declare_explore={self.declare_explore!r} must be in [0, 1)")
         check(0 <= self.meander < 90, f"train meander={self.meander!r} degrees must be >= 0 and < 90")
         check(self.sensor in SENSOR_MODELS, f"train sensor={self.sensor!r} is not one of {', '.join(SENSOR_MODELS)}")
         check(

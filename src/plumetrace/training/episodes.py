@@ -102,6 +102,7 @@ class EpisodeBatch:
             epsilon=1.0,
             rng=rng,
             explore_repeat=tc.explore_repeat,
+            declare_explore=tc.declare_explore if tc.task == "declare" else 0.0,
         )
 
     def use_maps(self, map_seed: int | None) -> PlumeCore:
