@@ -56,3 +56,17 @@ def test_classical_searchers_declare_by_coverage(varying):
     full = run_suite(make_suite_policy("lawnmower", suite, varying, coverage=1.0), suite, varying, progress=False)
     assert (full.found >= results.found).all()
     assert (full.found < full.source_counts).mean() <= premature
+
+
+def test_a_declare_results_episodes_csv_has_declared_and_the_count(varying):
+    from plumetrace.reports.tables import episodes_csv
+
+    suite = make_suite(varying, n_episodes=6, max_steps=20, seed=2, task="declare")
+    results = run_suite(make_suite_policy("lawnmower", suite, varying), suite, varying, progress=False)
+    rows = [line.split(",") for line in episodes_csv(results).splitlines()]
+    assert rows[0][-2:] == ["declared", "n_sources"]
+    assert [int(r[-2]) for r in rows[1:]] == results.declared.astype(int).tolist()
+    assert [int(r[-1]) for r in rows[1:]] == varying.source_counts[suite.map_ids].tolist()
+    told = make_suite(varying, n_episodes=6, max_steps=20, seed=2)
+    paper = episodes_csv(run_suite(make_suite_policy("lawnmower", told, varying), told, varying, progress=False))
+    assert "declared" not in paper.splitlines()[0]

@@ -218,12 +218,15 @@ def summary_csv(records: list[dict]) -> str:
 
 
 def episodes_csv(results) -> str:
-    """One row per episode of an EpisodeResults."""
+    """One row per episode of an EpisodeResults (a declare-task run adds ``declared`` and the
+    episode's true count ``n_sources``)."""
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     faults = [k for k in ("collisions", "moves", "alive") if getattr(results, k, None) is not None]
+    declare = getattr(results, "declared", None) is not None and getattr(results, "source_counts", None) is not None
+    hidden = ["declared", "n_sources"] if declare else []
     writer.writerow(
-        ["episode", "map_id", "success", "steps", "reward", "found", "visited_share", "oracle_steps", *faults]
+        ["episode", "map_id", "success", "steps", "reward", "found", "visited_share", "oracle_steps", *faults, *hidden]
     )
     for i in range(results.n_episodes):
         writer.writerow(
@@ -237,6 +240,7 @@ def episodes_csv(results) -> str:
                 f"{results.visited_share[i]:.6f}",
                 int(results.oracle_steps[i]),
                 *(int(getattr(results, k)[i]) for k in faults),
+                *((int(results.declared[i]), int(results.source_counts[i])) if declare else ()),
             ]
         )
     return buf.getvalue()
