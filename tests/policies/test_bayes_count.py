@@ -20,7 +20,7 @@ def varying():
 
 
 def test_stop_risk_is_checked():
-    assert BayesConfig().stop_risk == 0.01
+    assert BayesConfig().stop_risk == 0.003
     for bad in (0.0, 1.0, -0.1):
         with pytest.raises(PlumetraceError, match="stop_risk"):
             BayesConfig(stop_risk=bad)

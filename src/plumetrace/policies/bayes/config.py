@@ -153,9 +153,10 @@ class BayesConfig:
     intermittent: IntermittentConfig = field(default_factory=IntermittentConfig)
     """The intermittent likelihood's constants."""
 
-    stop_risk: float = 0.01
+    stop_risk: float = 0.003
     """Declare task (the count hidden, docs/hidden-count.md): the swarm declares the search
-    complete once the posterior probability that a source remains falls below this (``count``)."""
+    complete once the posterior probability that a source remains falls below this (``count``;
+    its trade-off between steps and missed sources is in docs/results.md)."""
 
     def __post_init__(self) -> None:
         check(0 < self.stop_risk < 1, f"bayes stop_risk {self.stop_risk!r} must be > 0 and < 1")
