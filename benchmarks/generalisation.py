@@ -10,7 +10,8 @@ accepts for any team size):
 - ``maps-seed7``: a dataset generated with seed 7 (its test split), wind at 0 degrees;
 - ``wind-90`` / ``wind-180`` / ``wind-270``: datasets of seed 0 with the wind turned;
 - ``maps-seed8-wind-180``: a dataset of seed 8 with the wind at 180 degrees.
-A benchmark, not a test: it prints a table and writes a JSON record.
+A benchmark, not a test: it prints a table and writes a JSON record, with the policy's CPU time per
+episode-step on each suite (``--workers 1``: this process's time over episodes x mean steps).
 """
 
 from __future__ import annotations
@@ -60,8 +61,12 @@ def evaluate(
         seed=1 if name == "test-seed1" else 0,
         faults=faults,
     )
+    cpu = time.process_time()
     res = run_model(checkpoint, suite, dataset, name, workers=workers, epsilon=epsilon, novelty=novelty)
-    return {"suite": name, "fingerprint": suite.fingerprint(), **summarize(res)}
+    cpu = time.process_time() - cpu  # this process only: with --workers > 1 the workers' time is not in it
+    row = {"suite": name, "fingerprint": suite.fingerprint(), **summarize(res)}
+    steps = row["eval/steps_mean"] * row["eval/episodes"]
+    return {**row, "cpu_s": cpu, "cpu_us_per_episode_step": 1e6 * cpu / steps if workers == 1 else None}
 
 
 def main(argv=None) -> int:
@@ -99,7 +104,8 @@ def main(argv=None) -> int:
             f"{name:11s} {row['eval/episodes']:6d} ep  success {100 * row['eval/success_rate']:6.2f} % "
             f"[{100 * row['eval/success_ci_low']:.2f}, {100 * row['eval/success_ci_high']:.2f}]  "
             f"steps {row['eval/steps_mean']:7.2f} (successes {row['eval/steps_success_mean'] or float('nan'):6.2f})"
-            f"  {time.perf_counter() - start:5.0f} s",
+            f"  {time.perf_counter() - start:5.0f} s"
+            + (f", {row['cpu_us_per_episode_step']:.1f} CPU us/episode-step" if row["cpu_us_per_episode_step"] else ""),
             flush=True,
         )
     if args.out:
