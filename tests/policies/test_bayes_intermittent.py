@@ -210,3 +210,53 @@ def test_default_follows_the_plume_and_settings_are_checked():
             IntermittentConfig(**bad)
     with pytest.raises(PlumetraceError, match="relative detection threshold"):  # a steady task tells none
         BayesPolicy(task, config=BayesConfig(likelihood="intermittent"))
+
+
+def _two_source_task():
+    strong = Source(x=3, y=8, height=3, emission_rate=20, wind_speed=4, stability="F")
+    weak = Source(x=2, y=3, height=10, emission_rate=5, wind_speed=6, stability="A")
+    return TaskInfo.from_core(PlumeCore(from_sources([strong, weak]), EnvConfig(n_agents=1, max_steps=200)))
+
+
+def test_a_higher_threshold_level_narrows_the_footprint_and_one_source_keeps_one_level():
+    """The second threshold level (``peak_ratio`` times the share: the map's peak is another
+    source's) has a smaller hit probability everywhere, strictly smaller somewhere, and weights
+    1 / M and 1 - 1 / M; with one source, or peak_ratio = 1, there is one level."""
+    m = BayesPolicy(_two_source_task(), config=_config(peak_ratio=10.0)).model
+    hm = m.hit
+    assert hm.two_levels
+    finite = np.isfinite(hm.log_hit)
+    assert (hm.log_hit_high <= hm.log_hit + 1e-6).all()
+    assert (hm.log_hit_high[finite] < hm.log_hit[finite] - 0.1).mean() > 0.05
+    assert np.exp(hm.log_weights) == pytest.approx([0.5, 0.5])
+    single = BayesPolicy(_two_source_task(), config=_config()).model.hit  # the default: one level
+    assert single.log_weights == (0.0, -math.inf) and not single.two_levels
+    src = Source(x=3, y=8, height=3, emission_rate=10, wind_speed=4, stability="D")
+    one = BayesPolicy(_task(src)[1], config=_config(peak_ratio=10.0))
+    assert one.model.hit.log_weights == (0.0, -math.inf)
+    with pytest.raises(PlumetraceError, match="peak_ratio"):
+        IntermittentConfig(peak_ratio=0.5)
+
+
+def test_zeros_are_scored_at_either_threshold_level_for_the_whole_episode():
+    """Zeros only: a hypothesis's score is log(w1 prod(1 - p1) + w2 prod(1 - p2)) over the
+    readings (the level fixed over the episode, not drawn per reading), so zeros inside the
+    own-threshold footprint but outside the higher level's cost a weak source at most log 2."""
+    task = _two_source_task()
+    policy = BayesPolicy(task, config=_config(peak_ratio=10.0))
+    m = policy.model
+    cells = [(5, 3, 10), (6, 3, 10), (6, 4, 10), (7, 3, 9), (8, 2, 10), (9, 3, 11), (10, 3, 10)]
+    state = policy.initial_state(1)
+    for t, cell in enumerate(cells):
+        _, state = policy.act(np.array([[0.0, *cell, 0.0]]), state, np.array([t == 0]))
+    score = evidence.score(m, state.belief, state.history, np.array([0]), mask_visited=False)[0]
+    hm, L = m.hit, m.lattice
+    k = L.base(np.array(cells))
+    w1, w2 = np.exp(hm.log_weights)
+    weak = 0 * L.n_cells + L.flat(np.array([2, 3, 10]))  # class A at the weak source's cell
+    for h in (weak, 3 * L.n_cells + L.flat(np.array([3, 3, 10]))):
+        z1 = float(np.sum(hm.log_miss[k + L.offsets[h]], dtype=np.float64))
+        z2 = float(np.sum(hm.log_miss_high[k + L.offsets[h]], dtype=np.float64))
+        assert score[0, h] == pytest.approx(math.log(w1 * math.exp(z1) + w2 * math.exp(z2)), abs=1e-4)
+    z1 = float(np.sum(hm.log_miss[k + L.offsets[weak]], dtype=np.float64))
+    assert z1 < -5 and score[0, weak] > z1 + 3  # the own level alone would all but rule it out

@@ -76,6 +76,12 @@ class IntermittentConfig:
     explain_hit: float = 0.05
     """A positive reading where a confirmed source's hit probability is at least this is its
     reading: unused for the sources that remain."""
+    peak_ratio: float = 1.0
+    """With several sources the map's steady peak, which sets the threshold, may be another
+    source's: > 1 scores a hypothesis both with the threshold at ``relative_threshold`` of its
+    own peak (weight 1 / n_sources: it is the strongest) and at this many times that (the
+    rest), the level fixed over the episode (1, the default: one level, the threshold always its
+    own; docs/bayesian.md has what 10 measured)."""
 
     def __post_init__(self) -> None:
         for name in ("meander", "meander_time", "relative_threshold"):
@@ -93,6 +99,11 @@ class IntermittentConfig:
         check(0 < self.hit_max < 1, f"intermittent hit_max {self.hit_max!r} must be > 0 and < 1")
         check(0 < self.spread < 10, f"intermittent spread {self.spread!r} nats must be > 0 and < 10")
         check(0 < self.explain_hit <= 1, f"intermittent explain_hit {self.explain_hit!r} must be > 0 and <= 1")
+        share = self.relative_threshold or 0.0
+        check(
+            isinstance(self.peak_ratio, (int, float)) and 1 <= self.peak_ratio and share * self.peak_ratio < 1,
+            f"intermittent peak_ratio {self.peak_ratio!r} must be >= 1 and keep the threshold below the peak",
+        )
 
 
 @dataclass(frozen=True)

@@ -161,10 +161,10 @@ def detect(m: Model, bel: Belief, hist: History, rows, cells, hyp) -> np.ndarray
         lq = lo + st.a1[rows[:, None], hyp] / np.maximum(n, 1)
     known = B.explains(n, lq, cfg.belief)
     lq = np.where(known, lq, 0).astype(f32)
+    # the intermittent likelihood keeps no bounds (its zb1 is the higher threshold level's sum)
+    bound = -st.zb1[rows[:, None], hyp] if m.hit is None else np.float32(q_hi)
     with np.errstate(invalid="ignore"):
-        upper = np.minimum(
-            np.minimum(np.where(np.isfinite(lo), lo - DELTA, q_hi), -st.zb1[rows[:, None], hyp]), q_hi
-        ).astype(f32)
+        upper = np.minimum(np.minimum(np.where(np.isfinite(lo), lo - DELTA, q_hi), bound), q_hi).astype(f32)
     inv_width = (1.0 / np.maximum(upper - f32(q_lo), f32(1e-3))).astype(f32)
     logc = confirmed_log_c(m, bel, rows, cells)  # (R, C, M)
     tot = np.logaddexp.reduce(logc, axis=2) if logc.shape[2] > 1 else logc[:, :, 0]

@@ -25,16 +25,24 @@ hypothesis out. The threshold is a share (``relative_threshold``) of the map's s
 taken as the share of the hypothesis's own steady peak q G(class, H) (G the unit plume's largest
 value over the lattice's offsets), C_cl / thr does not depend on q: p_hit is a table over
 (class, offset, z, H) like log g, and zeros do not bound q at all (a stronger source has a
-proportionally higher threshold). With several sources the map's peak is the strongest one's,
-so a weaker source's own threshold is higher than assumed: its zeros cost it somewhat more than
-they should.
+proportionally higher threshold).
+
+Threshold levels. With several sources the map's peak is the strongest one's, so a weaker
+source's threshold is a larger share of its own peak and its footprint smaller: scored at its
+own peak's share alone, the zeros a swarm reads all over that larger footprint rule a weak
+source out (traced: the wide class-A source of test map 22, whose own peak lies far below its
+map's, at -237 nats after 300 steps). So each hypothesis is scored at two levels, the share of its own peak (weight
+1 / M, M the sources: it is the strongest) and ``peak_ratio`` times it (the rest), the level
+fixed over the episode: the q-free terms are summed per level and the score takes
+log(w1 e^z1 + w2 e^z2). The positives' fit in log q uses the own level's ``log_cond``.
 
 Per hypothesis the belief keeps, in the ``Stats`` fields (same arrays as the steady belief, other
 meanings, so ``goals`` reads them unchanged): ``n`` the positive readings assigned to it, ``lo``
 the first residual d = log y - log_cond (``HitModel.log_cond``) and ``a1``, ``a2`` the first two moments of
 d - lo (so ``lo + a1 / n`` is the mean log q, as ``goals.detect`` reads it), ``zb2`` the sum of
 the q-free terms, log(1 - p_hit) of each zero plus log p_hit of each assigned positive (``NEG``,
-the reset value, reads as 0); ``zb1`` stays ``NEG``. A positive reading is assigned to h when
+the reset value, reads as 0) and ``zb1`` the same sum at the higher threshold level
+(``goals.detect`` reads no bound from it). A positive reading is assigned to h when
 log p_hit plus a perfect fit's log density beats ``log_else`` (another remaining source made it),
 else it costs h ``log_else``, as in the steady belief; the Gaussian in log q is integrated in
 closed form over the prior's range. A positive reading that a confirmed source could have made
@@ -76,10 +84,21 @@ class HitModel:
     """Std (nats) of a positive reading's log around it."""
     log_explain: float
     """log of ``explain_hit``."""
+    log_hit_high: np.ndarray
+    """log p_hit and log(1 - p_hit) at the higher threshold level (``peak_ratio`` times the
+    share; equal to ``log_hit``, ``log_miss`` with one level)."""
+    log_miss_high: np.ndarray
+    log_weights: tuple[float, float]
+    """log weights of the two levels (own threshold, higher one); (0, -inf) with one level."""
     meander: float
     """The heading's wander (degrees), correlation time (s) and threshold share the tables assume."""
     meander_time: float
     relative_threshold: float
+
+    @property
+    def two_levels(self) -> bool:
+        """Whether hypotheses are scored at two threshold levels (``peak_ratio`` > 1, several sources)."""
+        return self.log_weights[1] > -math.inf
 
     @property
     def log_fit(self) -> float:
@@ -182,6 +201,10 @@ def hit_model(task, config: BayesConfig, lattice: B.PlumeLattice) -> HitModel:
         "the task's puffs have none; set intermittent.relative_threshold",
     )
     check(meander_time > 0, f"intermittent meander_time {meander_time!r} s must be > 0")
+    check(
+        share * ic.peak_ratio < 1,
+        f"intermittent peak_ratio {ic.peak_ratio!r} times the threshold share {share!r} must be < 1",
+    )
     log_mean, log_hit, log_miss = hit_tables(
         lattice.grid_shape,
         task.cell_size,
@@ -193,6 +216,22 @@ def hit_model(task, config: BayesConfig, lattice: B.PlumeLattice) -> HitModel:
         relative_threshold=share,
         hit_max=ic.hit_max,
     )
+    n_src = int(getattr(task, "n_sources", 1))
+    if ic.peak_ratio > 1 and n_src > 1:
+        _, log_hit_high, log_miss_high = hit_tables(
+            lattice.grid_shape,
+            task.cell_size,
+            task.scheme,
+            task.wind_direction,
+            meander=meander,
+            meander_time=meander_time,
+            wind_speed=ic.wind_speed,
+            relative_threshold=share * ic.peak_ratio,
+            hit_max=ic.hit_max,
+        )
+        log_weights = (-math.log(n_src), math.log1p(-1.0 / n_src))
+    else:
+        log_hit_high, log_miss_high, log_weights = log_hit, log_miss, (0.0, -math.inf)
     with np.errstate(invalid="ignore"):
         log_cond = np.where(np.isfinite(log_hit), log_mean - log_hit - 0.5 * ic.spread**2, np.inf)
     lattice.table = log_mean.astype(np.float32).reshape(-1)
@@ -203,6 +242,9 @@ def hit_model(task, config: BayesConfig, lattice: B.PlumeLattice) -> HitModel:
         log_cond=log_cond.astype(np.float32).reshape(-1),
         spread=float(ic.spread),
         log_explain=math.log(ic.explain_hit),
+        log_hit_high=log_hit_high.astype(np.float32).reshape(-1),
+        log_miss_high=log_miss_high.astype(np.float32).reshape(-1),
+        log_weights=log_weights,
         meander=meander,
         meander_time=meander_time,
         relative_threshold=share,
@@ -213,18 +255,26 @@ def hit_model(task, config: BayesConfig, lattice: B.PlumeLattice) -> HitModel:
 
 
 @numba.njit(cache=True, nogil=True)
-def fold_kernel(lo, n, a1, a2, z, rows, base, logy, gate, log_hit, log_miss, log_cond, offsets):
+def fold_kernel(lo, n, a1, a2, z, z_high, rows, base, logy, gate, log_hit, log_miss, log_cond, log_hit_high,
+                log_miss_high, offsets, two):  # fmt: skip
     """Fold readings into every hypothesis, in order (logy -inf: a zero; else a positive,
-    assigned to a hypothesis whose log p_hit is at least gate[i])."""
+    assigned to a hypothesis whose log p_hit is at least gate[i]); z and, if ``two``, z_high at
+    the two threshold levels."""
     neg = NEG
     for i in range(rows.shape[0]):
         r, b, y, g = rows[i], base[i], np.float64(logy[i]), gate[i]
         if y == -np.inf:
             for h in range(offsets.shape[0]):
+                k = b + offsets[h]
                 old = np.float64(z[r, h])
                 if old == neg:
                     old = 0.0
-                z[r, h] = old + log_miss[b + offsets[h]]
+                z[r, h] = old + log_miss[k]
+                if two:
+                    old = np.float64(z_high[r, h])
+                    if old == neg:
+                        old = 0.0
+                    z_high[r, h] = old + log_miss_high[k]
             continue
         for h in range(offsets.shape[0]):
             k = b + offsets[h]
@@ -236,6 +286,11 @@ def fold_kernel(lo, n, a1, a2, z, rows, base, logy, gate, log_hit, log_miss, log
             if old == neg:
                 old = 0.0
             z[r, h] = old + lh
+            if two:
+                old = np.float64(z_high[r, h])
+                if old == neg:
+                    old = 0.0
+                z_high[r, h] = old + log_hit_high[k]
             cnt = n[r, h]
             if cnt == 0:
                 lo[r, h], a1[r, h], a2[r, h] = d, 0.0, 0.0
@@ -263,9 +318,10 @@ def _log_ndtr_diff(a, b):
 
 
 @numba.njit(cache=True, nogil=True)
-def score_kernel(lo, n, a1, a2, z, rows, n_pos, log_else, q_lo, q_hi, spread, ll, lq_out):
+def score_kernel(lo, n, a1, a2, z, z_high, rows, n_pos, log_else, q_lo, q_hi, spread, lw, lw_high, ll, lq_out):
     """Log score and mean log q of every hypothesis (see the module docstring)."""
     neg = NEG
+    two = lw_high > -np.inf
     log_norm = math.log(spread) + 0.5 * math.log(2.0 * math.pi)
     inv_2s2 = 1.0 / (2.0 * spread * spread)
     log_width = math.log(q_hi - q_lo)
@@ -275,6 +331,13 @@ def score_kernel(lo, n, a1, a2, z, rows, n_pos, log_else, q_lo, q_hi, spread, ll
             zz = np.float64(z[r, h])
             if zz == neg:
                 zz = 0.0
+            if two:
+                zh = np.float64(z_high[r, h])
+                if zh == neg:
+                    zh = 0.0
+                a, c = lw + zz, lw_high + zh
+                top = max(a, c)
+                zz = top + math.log1p(math.exp(min(a, c) - top)) if top > -np.inf else top
             cnt = np.float64(n[r, h])
             if cnt > 0:
                 mean = a1[r, h] / cnt
@@ -348,6 +411,7 @@ def fold(m, bel, rows, kinds, logy, cells) -> None:
         st.a1,
         st.a2,
         st.zb2,
+        st.zb1,
         entry_rows,
         L.base(cells).reshape(-1)[use],
         values.astype(np.float64),
@@ -355,7 +419,10 @@ def fold(m, bel, rows, kinds, logy, cells) -> None:
         hm.log_hit,
         hm.log_miss,
         hm.log_cond,
+        hm.log_hit_high,
+        hm.log_miss_high,
         L.offsets,
+        hm.two_levels,
     )
     for a in range(N):
         p = kinds[:, a] == 1
@@ -396,6 +463,7 @@ def rebuild_row(m, bel, hist, row: int) -> None:
             st.a1,
             st.a2,
             st.zb2,
+            st.zb1,
             np.full(int(use.sum()), row, np.int64),
             L.base(cells[0][use]),
             np.where(kinds[0] == 2, -np.inf, logy[0])[use].astype(np.float64),
@@ -403,7 +471,10 @@ def rebuild_row(m, bel, hist, row: int) -> None:
             hm.log_hit,
             hm.log_miss,
             hm.log_cond,
+            hm.log_hit_high,
+            hm.log_miss_high,
             L.offsets,
+            hm.two_levels,
         )
     p = kinds[0] == 1
     k = int(p.sum())
@@ -425,12 +496,14 @@ def score(m, bel, hist, rows, mask_visited: bool = True):
         st.a1,
         st.a2,
         st.zb2,
+        st.zb1,
         rows,
         np.asarray(bel.n_pos[rows], np.float64),
         np.asarray(log_else(m, bel, rows), np.float64),
         float(q_lo),
         float(q_hi),
         m.hit.spread,
+        *m.hit.log_weights,
         ll,
         lq,
     )
