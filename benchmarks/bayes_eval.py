@@ -108,6 +108,13 @@ def parse_args() -> argparse.Namespace:
         help="how the planner learns of finds: the runner's env_state (default), or only the "
         "global reward of each step, as in a plain Gymnasium/PettingZoo loop",
     )
+    p.add_argument(
+        "--save-every",
+        type=int,
+        default=0,
+        help="run the episodes in slices of this many and write --json / --out after each, with the "
+        "episodes so far (a long run stopped early keeps what it ran; default 0: one run)",
+    )
     p.add_argument("--json", help="also write the numbers to this file")
     p.add_argument("--out", help="also write a result file (<name>.json) for `plumetrace compare` here")
     p.add_argument("--name", default="bayes", help="policy name in the result file (default: bayes)")
@@ -216,6 +223,26 @@ def finds(res, dataset, vis: np.ndarray, max_steps: int) -> dict:
     }
 
 
+def concat_results(parts: list):
+    """One EpisodeResults of consecutive slices of a suite (arrays and paths joined, wall times added)."""
+    import dataclasses
+
+    if len(parts) == 1:
+        return parts[0]
+    joined = {}
+    for f in dataclasses.fields(parts[0]):
+        first = getattr(parts[0], f.name)
+        if isinstance(first, np.ndarray):
+            joined[f.name] = np.concatenate([getattr(r, f.name) for r in parts])
+        elif isinstance(first, list):
+            joined[f.name] = [x for r in parts for x in getattr(r, f.name)]
+        elif f.name == "wall_s":
+            joined[f.name] = sum(r.wall_s for r in parts)
+        else:
+            joined[f.name] = first
+    return dataclasses.replace(parts[0], **joined)
+
+
 def write_outputs(args, out: dict, res, suite, dataset) -> None:
     """Print the JSON and the Markdown row; write ``--json`` and the ``--out`` result file."""
     print(json.dumps({k: v for k, v in out.items() if k != "per_episode"}, indent=1))
@@ -262,23 +289,30 @@ def main() -> None:
     policy = BayesPolicy(suite_task(suite, dataset), None, config=config, sensor=args.sensor)
     counter = timed_policy(policy, args.told)
     t0, before = time.perf_counter(), cpu_usage()
-    res = run_suite(
-        policy,
-        suite,
-        dataset,
-        batch_size=args.batch_size,
-        progress=False,
-        name="bayes",
-        record_paths=args.finds,
-        workers=args.workers,
-    )
-    wall = time.perf_counter() - t0
-    cpu = {k: v - before[k] for k, v in cpu_usage().items()}
-    vis = visibility(dataset, res.map_ids)
-    out = summary(args, res, counter, wall, cpu, vis)
-    if args.finds:
-        out["finds"] = finds(res, dataset, vis, args.max_steps)
-    write_outputs(args, out, res, suite, dataset)
+    n, k = suite.n_episodes, args.save_every if args.save_every > 0 else suite.n_episodes
+    parts = []
+    for lo in range(0, n, k):
+        part = suite.select(slice(lo, min(lo + k, n)))
+        parts.append(
+            run_suite(
+                policy,
+                part,
+                dataset,
+                batch_size=args.batch_size,
+                progress=False,
+                name="bayes",
+                record_paths=args.finds,
+                workers=args.workers,
+            )
+        )
+        res = concat_results(parts)
+        wall = time.perf_counter() - t0
+        cpu = {key: v - before[key] for key, v in cpu_usage().items()}
+        vis = visibility(dataset, res.map_ids)
+        out = summary(args, res, counter, wall, cpu, vis)
+        if args.finds:
+            out["finds"] = finds(res, dataset, vis, args.max_steps)
+        write_outputs(args, out, res, suite.select(slice(0, res.n_episodes)), dataset)
 
 
 if __name__ == "__main__":
