@@ -54,7 +54,7 @@ def table_markdown(out: Path) -> str:
     first, then by meander), a row per policy (the searchers, the planner, then the models); (n) the episodes run."""
 
     def meander(d: Path) -> float:
-        return float(d.name[len("puff-m") :]) if d.name.startswith("puff-m") else -1.0
+        return float(d.name[len("puff-m") :].split("-")[0]) if d.name.startswith("puff-m") else -1.0
 
     plumes = sorted((d for d in out.iterdir() if d.is_dir()), key=lambda d: (meander(d), d.name))
     rows: dict[str, dict[str, str]] = {}
@@ -86,12 +86,28 @@ def main(argv=None) -> None:
     p.add_argument("--no-bayes", action="store_true", help="leave the planner out")
     p.add_argument("--workers", type=int, default=1, help="processes per evaluation")
     p.add_argument("--out", default="benchmarks/results/moving")
+    p.add_argument(
+        "--puff",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a PuffConfig setting of the moving plumes, e.g. relative_threshold=0 (repeatable)",
+    )
+    p.add_argument("--tag", default="", help="appended to the moving plumes' folder names, e.g. --tag=-thr0")
     args = p.parse_args(argv)
+    puff_settings = {}
+    for item in args.puff:
+        key, _, value = item.partition("=")
+        puff_settings[key] = int(value) if key == "puffs_per_step" else float(value)
     dataset = default_dataset()
     plumes = (
         {"steady": None}
         | ({"steady-realistic": None} if args.realistic else {})
-        | {f"puff-m{float(m):g}": moving_plume(dataset, float(m)) for m in args.meanders.split(",") if m}
+        | {
+            f"puff-m{float(m):g}{args.tag}": moving_plume(dataset, float(m), **puff_settings)
+            for m in args.meanders.split(",")
+            if m
+        }
     )
     print(f"machine: {machine()}", flush=True)
     for label, puffs in plumes.items():
