@@ -143,6 +143,9 @@ class EvidenceModel:
         self.strides = np.array([ny * nz, nz, 1], dtype=np.int64)
         near = np.stack(np.meshgrid(*([np.arange(-1, 2)] * 3), indexing="ij"), axis=-1).reshape(-1, 3)
         self.near = near[np.abs(near).sum(axis=1) > 0]  # the 26 neighbours a summary cell suppresses
+        around = np.clip(self.coords[:, None, :] + self.near, 0, np.array(self.grid_shape) - 1)
+        self.around = np.concatenate([np.arange(self.n_cells)[:, None], around @ self.strides], axis=1)
+        """(n_cells, 27): each cell and its neighbours (clipped to the grid), the cells a pick suppresses."""
 
     def size(self, n_agents: int) -> int:
         """Columns of ``summary`` for an N-drone task."""
@@ -180,8 +183,7 @@ class EvidenceModel:
             best[:, j] = evidence.argmax(axis=1)
             value[:, j] = evidence[rows, best[:, j]]
             if j < k - 1:  # suppress the cell and its neighbours for the next pick
-                around = np.clip(self.coords[best[:, j]][:, None, :] + self.near, 0, np.array(self.grid_shape) - 1)
-                flat = np.concatenate([best[:, j, None], around @ self.strides], axis=1)
+                flat = self.around[best[:, j]]
                 saved.append((flat, evidence[rows[:, None], flat]))
                 evidence[rows[:, None], flat] = -np.inf
         for flat, old in reversed(saved):
