@@ -74,7 +74,8 @@ class QLearner:
         model = load_model(path)
         try:
             state = self._start_state(model, columns, path)
-            if state["head_w"].shape[-1] == N_ACTIONS and self.online.n_actions == N_ACTIONS + 1:
+            head = state.get("head_w")  # a missing head is load_state_dict's "Missing key" below
+            if head is not None and head.shape[-1] == N_ACTIONS and self.online.n_actions == N_ACTIONS + 1:
                 w, b = state["head_w"], state["head_b"]
                 state["head_w"] = torch.cat([w, w.new_zeros(*w.shape[:-1], 1)], dim=-1)
                 state["head_b"] = torch.cat([b, b.new_full((*b.shape[:-1], 1), float(declare_q))], dim=-1)
