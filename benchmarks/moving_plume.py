@@ -50,13 +50,15 @@ def cell(record: dict) -> tuple[float, float]:
 
 
 def table_markdown(out: Path) -> str:
-    """Every result under OUT/<plume>/ as one table: success % / steps, a column per plume (steady
-    first, then by meander), a row per policy (the searchers, the planner, then the models); (n) the episodes run."""
+    """Every result under OUT/steady*/ and OUT/puff-m*/ as one table: success % / steps, a column
+    per plume (steady first, then by meander), a row per policy (the searchers, the planner, then
+    the models); (n) the episodes run."""
 
     def meander(d: Path) -> float:
         return float(d.name[len("puff-m") :].split("-")[0]) if d.name.startswith("puff-m") else -1.0
 
-    plumes = sorted((d for d in out.iterdir() if d.is_dir()), key=lambda d: (meander(d), d.name))
+    folders = (d for d in out.iterdir() if d.is_dir() and d.name.startswith(("steady", "puff-m")))
+    plumes = sorted(folders, key=lambda d: (meander(d), d.name))
     rows: dict[str, dict[str, str]] = {}
     for d in plumes:
         for f in sorted(d.glob("*.json")):
