@@ -74,11 +74,21 @@ def scenario_from(args):
     return dataset, int(args.map), label
 
 
+def episode_suite_from(args):
+    """The scenario's dataset, its map id and the one-episode suite the arguments name (simulate,
+    view)."""
+    from plumetrace.evaluation.simulate import one_episode_suite
+
+    dataset, map_id, label = scenario_from(args)
+    settings = (args.agents, args.max_steps, args.seed, args.sensor, label, args.faults)
+    return dataset, map_id, one_episode_suite(dataset, map_id, *settings, plume_from(args, dataset))
+
+
 def simulate(args) -> dict[str, Path]:
     """Run the episode and write trajectory.png, trajectory.gif (belief.png) and episode.json to
     args.out, as one set (files.write_set): an interrupted or failed write leaves the previous
     run's set as it was, and episode.json is new only once the figures are."""
-    from plumetrace.evaluation.simulate import one_episode_suite, simulate_episode
+    from plumetrace.evaluation.simulate import simulate_episode
     from plumetrace.files import write_set
     from plumetrace.reports.trajectory import trajectory_animation, trajectory_figure
 
@@ -88,18 +98,7 @@ def simulate(args) -> dict[str, Path]:
         from plumetrace.cli.view import check_html_out
 
         check_html_out("simulate --html", html)
-    dataset, map_id, label = scenario_from(args)
-    suite = one_episode_suite(
-        dataset,
-        map_id,
-        args.agents,
-        args.max_steps,
-        args.seed,
-        args.sensor,
-        label,
-        args.faults,
-        plume_from(args, dataset),
-    )
+    dataset, map_id, suite = episode_suite_from(args)
     policy, name = build_policy(args, suite, dataset), policy_name(args)
     if hasattr(policy, "record_belief"):  # the Bayesian planner: also draw its belief
         policy.record_belief = True

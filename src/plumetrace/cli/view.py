@@ -133,9 +133,9 @@ def trace_of(watch: Watch, episode, name: str):
 
 def view(args) -> Path:
     """Run the episode and write the page; returns its Path."""
-    from plumetrace.cli.common import build_policy, plume_from, policy_name
-    from plumetrace.cli.simulate import scenario_from
-    from plumetrace.evaluation.simulate import one_episode_suite, simulate_episode
+    from plumetrace.cli.common import build_policy, policy_name
+    from plumetrace.cli.simulate import episode_suite_from
+    from plumetrace.evaluation.simulate import simulate_episode
     from plumetrace.reports.view import write_episode_view
 
     check_html_out("view --out", args.out)
@@ -143,18 +143,7 @@ def view(args) -> Path:
         isinstance(args.top_cells, int) and args.top_cells >= 1,
         f"--top-cells {args.top_cells!r} must be an integer >= 1",
     )
-    dataset, map_id, label = scenario_from(args)
-    suite = one_episode_suite(
-        dataset,
-        map_id,
-        args.agents,
-        args.max_steps,
-        args.seed,
-        args.sensor,
-        label,
-        args.faults,
-        plume_from(args, dataset),
-    )
+    dataset, map_id, suite = episode_suite_from(args)
     policy, name = build_policy(args, suite, dataset), policy_name(args)
     if hasattr(policy, "record_belief"):  # the Bayesian planner: also show its belief
         policy.record_belief = True
