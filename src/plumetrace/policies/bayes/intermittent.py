@@ -64,6 +64,7 @@ from plumetrace.physics import STABILITY_CLASSES, sigmas
 from plumetrace.physics.plume import plume_frame
 from plumetrace.policies.bayes import belief as B
 from plumetrace.policies.bayes.config import NEG, BayesConfig
+from plumetrace.policies.bayes.intermittent_kernels import fold_kernel, score_kernel
 
 numba = require("numba", extra="bayes", needed_by="the Bayesian planner (--policy bayes)")
 
@@ -205,20 +206,9 @@ def hit_model(task, config: BayesConfig, lattice: B.PlumeLattice) -> HitModel:
         share * ic.peak_ratio < 1,
         f"intermittent peak_ratio {ic.peak_ratio!r} times the threshold share {share!r} must be < 1",
     )
-    log_mean, log_hit, log_miss = hit_tables(
-        lattice.grid_shape,
-        task.cell_size,
-        task.scheme,
-        task.wind_direction,
-        meander=meander,
-        meander_time=meander_time,
-        wind_speed=ic.wind_speed,
-        relative_threshold=share,
-        hit_max=ic.hit_max,
-    )
-    n_src = int(getattr(task, "n_sources", 1))
-    if ic.peak_ratio > 1 and n_src > 1:
-        _, log_hit_high, log_miss_high = hit_tables(
+
+    def tables(relative_threshold):
+        return hit_tables(
             lattice.grid_shape,
             task.cell_size,
             task.scheme,
@@ -226,9 +216,14 @@ def hit_model(task, config: BayesConfig, lattice: B.PlumeLattice) -> HitModel:
             meander=meander,
             meander_time=meander_time,
             wind_speed=ic.wind_speed,
-            relative_threshold=share * ic.peak_ratio,
+            relative_threshold=relative_threshold,
             hit_max=ic.hit_max,
         )
+
+    log_mean, log_hit, log_miss = tables(share)
+    n_src = int(getattr(task, "n_sources", 1))
+    if ic.peak_ratio > 1 and n_src > 1:
+        _, log_hit_high, log_miss_high = tables(share * ic.peak_ratio)
         log_weights = (-math.log(n_src), math.log1p(-1.0 / n_src))
     else:
         log_hit_high, log_miss_high, log_weights = log_hit, log_miss, (0.0, -math.inf)
@@ -249,113 +244,6 @@ def hit_model(task, config: BayesConfig, lattice: B.PlumeLattice) -> HitModel:
         meander_time=meander_time,
         relative_threshold=share,
     )
-
-
-# ---- the compiled loops -------------------------------------------------------------------------
-
-
-@numba.njit(cache=True, nogil=True)
-def fold_kernel(lo, n, a1, a2, z, z_high, rows, base, logy, gate, log_hit, log_miss, log_cond, log_hit_high,
-                log_miss_high, offsets, two):  # fmt: skip
-    """Fold readings into every hypothesis, in order (logy -inf: a zero; else a positive,
-    assigned to a hypothesis whose log p_hit is at least gate[i]); z and, if ``two``, z_high at
-    the two threshold levels."""
-    neg = NEG
-    for i in range(rows.shape[0]):
-        r, b, y, g = rows[i], base[i], np.float64(logy[i]), gate[i]
-        if y == -np.inf:
-            for h in range(offsets.shape[0]):
-                k = b + offsets[h]
-                old = np.float64(z[r, h])
-                if old == neg:
-                    old = 0.0
-                z[r, h] = old + log_miss[k]
-                if two:
-                    old = np.float64(z_high[r, h])
-                    if old == neg:
-                        old = 0.0
-                    z_high[r, h] = old + log_miss_high[k]
-            continue
-        for h in range(offsets.shape[0]):
-            k = b + offsets[h]
-            lh = np.float64(log_hit[k])
-            if lh < g:  # another source's reading (costs log_else when scored)
-                continue
-            d = y - log_cond[k]
-            old = np.float64(z[r, h])
-            if old == neg:
-                old = 0.0
-            z[r, h] = old + lh
-            if two:
-                old = np.float64(z_high[r, h])
-                if old == neg:
-                    old = 0.0
-                z_high[r, h] = old + log_hit_high[k]
-            cnt = n[r, h]
-            if cnt == 0:
-                lo[r, h], a1[r, h], a2[r, h] = d, 0.0, 0.0
-            else:
-                off = d - np.float64(lo[r, h])
-                a1[r, h] += off
-                a2[r, h] += off * off
-            n[r, h] = cnt + 1
-
-
-@numba.njit(cache=True, nogil=True)
-def _log_ndtr(x):
-    if x > -20.0:
-        return math.log(0.5 * math.erfc(-x / math.sqrt(2.0)))
-    return -0.5 * x * x - math.log(-x) - 0.5 * math.log(2.0 * math.pi)
-
-
-@numba.njit(cache=True, nogil=True)
-def _log_ndtr_diff(a, b):
-    """log(Phi(b) - Phi(a)), a < b."""
-    if a > 0.0:
-        a, b = -b, -a
-    lb, la = _log_ndtr(b), _log_ndtr(a)
-    return lb + math.log1p(-math.exp(min(la - lb, 0.0)) + 1e-300)
-
-
-@numba.njit(cache=True, nogil=True)
-def score_kernel(lo, n, a1, a2, z, z_high, rows, n_pos, log_else, q_lo, q_hi, spread, lw, lw_high, ll, lq_out):
-    """Log score and mean log q of every hypothesis (see the module docstring)."""
-    neg = NEG
-    two = lw_high > -np.inf
-    log_norm = math.log(spread) + 0.5 * math.log(2.0 * math.pi)
-    inv_2s2 = 1.0 / (2.0 * spread * spread)
-    log_width = math.log(q_hi - q_lo)
-    for i in range(rows.shape[0]):
-        r, npos, le = rows[i], n_pos[i], log_else[i]
-        for h in range(lo.shape[1]):
-            zz = np.float64(z[r, h])
-            if zz == neg:
-                zz = 0.0
-            if two:
-                zh = np.float64(z_high[r, h])
-                if zh == neg:
-                    zh = 0.0
-                a, c = lw + zz, lw_high + zh
-                top = max(a, c)
-                zz = top + math.log1p(math.exp(min(a, c) - top)) if top > -np.inf else top
-            cnt = np.float64(n[r, h])
-            if cnt > 0:
-                mean = a1[r, h] / cnt
-                d_bar = lo[r, h] + mean
-                sse = max(a2[r, h] - a1[r, h] * mean, 0.0)
-                k = math.sqrt(cnt) / spread
-                fit = (
-                    -(cnt - 1.0) * log_norm
-                    - 0.5 * math.log(cnt)
-                    - sse * inv_2s2
-                    + _log_ndtr_diff((q_lo - d_bar) * k, (q_hi - d_bar) * k)
-                    - log_width
-                )
-                lq_out[i, h] = min(max(d_bar, q_lo), q_hi)
-            else:
-                fit = 0.0
-                lq_out[i, h] = q_lo
-            ll[i, h] = zz + fit + (npos - cnt) * le
 
 
 # ---- the belief's updates (``evidence`` dispatches here) ------------------------------------------
