@@ -30,7 +30,8 @@ def main() -> None:
     from plumetrace.envs.moving import moving_plume, start_puffs
     from plumetrace.physics import STABILITY_CLASSES
     from plumetrace.physics.plume import single_plume
-    from plumetrace.physics.puffs import puff_concentration, puff_step
+    from plumetrace.physics.puff_field import puff_concentration
+    from plumetrace.physics.puffs import puff_step
     from plumetrace.policies.bayes.intermittent import hit_tables
 
     dataset = dataset_from(None)[0]

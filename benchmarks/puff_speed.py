@@ -29,7 +29,8 @@ from common import bench_core, load_average, rates
 
 def bench_physics(dataset, config, n_envs: int, seconds: float, backend: str) -> tuple[float, float]:
     from plumetrace.envs.moving import CUTOFF_SIGMAS, start_puffs
-    from plumetrace.physics.puffs import puff_concentration, puff_step
+    from plumetrace.physics.puff_field import puff_concentration
+    from plumetrace.physics.puffs import puff_step
 
     sources = [dataset.sources(e % dataset.n_maps) for e in range(n_envs)]
     rngs = [np.random.SeedSequence(e) for e in range(n_envs)]

@@ -9,15 +9,9 @@ import pytest
 
 from plumetrace.errors import PlumetraceError
 from plumetrace.physics import Source, concentration, sigmas
+from plumetrace.physics.puff_field import puff_concentration, puff_factors
 from plumetrace.physics.puff_kernels import point_puff_sum
-from plumetrace.physics.puffs import (
-    NOISE_BLOCK,
-    PuffConfig,
-    puff_concentration,
-    puff_factors,
-    puff_init,
-    puff_step,
-)
+from plumetrace.physics.puffs import NOISE_BLOCK, PuffConfig, puff_init, puff_step
 
 pytestmark = pytest.mark.filterwarnings("error::RuntimeWarning")  # no nan/inf on the way
 BACKENDS = ["numpy"] + (["numba"] if point_puff_sum() is not None else [])

@@ -15,7 +15,8 @@ from plumetrace.envs.moving import moving_plume
 from plumetrace.errors import PlumetraceError
 from plumetrace.physics import Source
 from plumetrace.physics.plume import single_plume
-from plumetrace.physics.puffs import PuffConfig, puff_concentration, puff_init, puff_step
+from plumetrace.physics.puff_field import puff_concentration
+from plumetrace.physics.puffs import PuffConfig, puff_init, puff_step
 from plumetrace.policies.base import TaskInfo
 from plumetrace.policies.bayes import BayesConfig, BayesPolicy, evidence
 from plumetrace.policies.bayes import belief as B

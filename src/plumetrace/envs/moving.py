@@ -19,17 +19,9 @@ import math
 import numpy as np
 
 from plumetrace.errors import check
+from plumetrace.physics.puff_field import compiled_sum, exponent_cutoff, puff_concentration
 from plumetrace.physics.puff_kernels import point_puff_sum
-from plumetrace.physics.puffs import (
-    PuffConfig,
-    PuffState,
-    compiled_sum,
-    exponent_cutoff,
-    puff_concentration,
-    puff_init,
-    puff_put,
-    puff_step,
-)
+from plumetrace.physics.puffs import PuffConfig, PuffState, puff_init, puff_put, puff_step
 
 PUFF_SALT = 0x70756666  # "puff": an episode's puff Generator is SeedSequence([seed, PUFF_SALT])
 DEFAULT_MEANDER = 10.0
