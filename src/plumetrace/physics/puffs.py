@@ -1,4 +1,4 @@
-"""Puffs: a moving, meandering, intermittent plume (the physics alone; no env uses it yet).
+"""Puffs: a moving, meandering, intermittent plume (the physics; envs/moving.py runs it in the core).
 
 Each source releases ``puffs_per_step`` puffs per time step, each carrying ``emission_rate *
 time_step / puffs_per_step`` grams. A puff is advected by the episode's wind: the mean heading
