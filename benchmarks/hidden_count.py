@@ -6,12 +6,13 @@ count on the same episodes, with the oracle and classical searchers as rows.
     nice -n 10 .venv/bin/python benchmarks/hidden_count.py --episodes 300 --risks 0.1,0.03,0.01,0.003
 
 Maps: the paper's generator with each map's count drawn from --sources (default 1-4; 40 maps,
-seed 0, the test split). Suite: the first --episodes of a --suite-episodes (10,000) suite, seed 1,
-N=2, cap 1000; the told and the hidden suite hold the same episodes (maps, starts, noise seeds),
-the hidden one with task "declare". Episodes run in chunks of --chunk; after each chunk every
-run's result so far (the first K episodes) is written to --out: <name>.json (for `plumetrace
-compare`), <name>_episodes.csv (declared and each episode's count included) and summary.json
-(the Markdown table's rows), so a long run stopped early leaves a whole result of what it ran.
+--map-seed 0, wind --wind 0 degrees, the test split). Suite: the first --episodes of a
+--suite-episodes (10,000) suite, --suite-seed 1, N=2, cap 1000; the told and the hidden suite
+hold the same episodes (maps, starts, noise seeds), the hidden one with task "declare". Episodes
+run in chunks of --chunk; after each chunk every run's result so far (the first K episodes) is
+written to --out: <name>.json (for `plumetrace compare`), <name>_episodes.csv (declared and each
+episode's count included) and summary.json (the Markdown table's rows), so a long run stopped
+early leaves a whole result of what it ran.
 """
 
 from __future__ import annotations
@@ -84,6 +85,9 @@ def main() -> None:
     p.add_argument("--chunk", type=int, default=500, help="episodes per chunk (results written after each)")
     p.add_argument("--risks", default="0.01", help="BayesConfig.stop_risk values, comma-separated")
     p.add_argument("--sources", default="1-4", help="count range LO-HI of the maps")
+    p.add_argument("--map-seed", type=int, default=0, help="seed of the generated maps (default 0)")
+    p.add_argument("--wind", type=float, default=0.0, help="wind heading of the maps, degrees (default 0)")
+    p.add_argument("--suite-seed", type=int, default=1, help="seed of the suite (default 1)")
     p.add_argument("--agents", type=int, default=2)
     p.add_argument("--max-steps", type=int, default=1000)
     p.add_argument("--workers", type=int, default=1)
@@ -100,9 +104,11 @@ def main() -> None:
     from plumetrace.scenarios import GeneratorConfig, generate
 
     low, high = (int(v) for v in args.sources.split("-"))
-    dataset = generate(GeneratorConfig(n_sources=low, max_sources=high if high > low else None, seed=0))
-    label = f"generate(n_sources={low}, max_sources={high}, seed=0)"
-    common = dict(n_episodes=args.suite_episodes, n_agents=args.agents, max_steps=args.max_steps, seed=1)
+    most = high if high > low else None
+    maps = GeneratorConfig(n_sources=low, max_sources=most, seed=args.map_seed, wind_direction=args.wind)
+    dataset = generate(maps)
+    label = f"generate(n_sources={low}, max_sources={high}, seed={args.map_seed}, wind_direction={args.wind:g})"
+    common = dict(n_episodes=args.suite_episodes, n_agents=args.agents, max_steps=args.max_steps, seed=args.suite_seed)
     told_suite = make_suite(dataset, **common)
     hidden_suite = make_suite(dataset, **common, task="declare")
     runs = [("bayes-told", told_suite, {}, None)]
