@@ -30,7 +30,7 @@ from plumetrace.evaluation.suite import make_suite
 from plumetrace.files import write_text
 from plumetrace.learning.pretrained import load_suite_policy, packaged_models
 from plumetrace.reports.tables import machine, write_result
-from plumetrace.scenarios import default_dataset
+from plumetrace.scenarios import GeneratorConfig, default_dataset, generate
 from plumetrace.seeding import Streams
 
 from common import load_average
@@ -78,6 +78,8 @@ def main(argv=None) -> None:
     p.add_argument("--bayes-episodes", type=int, default=200, help="first episodes of each suite for the planner")
     p.add_argument("--meanders", default="5,10,20", help="comma-separated meander strengths (degrees)")
     p.add_argument("--seed", type=int, default=0, help="seed of every suite")
+    p.add_argument("--map-seed", type=int, help="generated maps of this seed instead of the paper's (test split)")
+    p.add_argument("--wind", type=float, default=0.0, help="the generated maps' wind heading, degrees")
     p.add_argument("--policies", default=",".join(SEARCHERS), help="comma-separated searchers")
     p.add_argument("--checkpoints", default="addrqn-fast-n2", help="comma-separated models ('' for none)")
     p.add_argument(
@@ -101,7 +103,9 @@ def main(argv=None) -> None:
     for item in args.puff:
         key, _, value = item.partition("=")
         puff_settings[key] = int(value) if key == "puffs_per_step" else float(value)
-    dataset = default_dataset()
+    fresh = args.map_seed is not None or args.wind
+    maps = GeneratorConfig(seed=args.map_seed or 0, wind_direction=args.wind)
+    dataset = generate(maps) if fresh else default_dataset()
     plumes = (
         {"steady": None}
         | ({"steady-realistic": None} if args.realistic else {})
