@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from dataclasses import fields
 from pathlib import Path
 
 from plumetrace.envs.moving import moving_plume
@@ -29,6 +30,7 @@ from plumetrace.evaluation.runner import make_suite_policy, run_suite
 from plumetrace.evaluation.suite import make_suite
 from plumetrace.files import write_text
 from plumetrace.learning.pretrained import load_suite_policy, packaged_models
+from plumetrace.physics.puffs import PuffConfig
 from plumetrace.reports.tables import machine, write_result
 from plumetrace.scenarios import GeneratorConfig, default_dataset, generate
 from plumetrace.seeding import Streams
@@ -100,9 +102,15 @@ def main(argv=None) -> None:
     p.add_argument("--tag", default="", help="appended to the moving plumes' folder names, e.g. --tag=-thr0")
     args = p.parse_args(argv)
     puff_settings = {}
+    names = {f.name for f in fields(PuffConfig)}
     for item in args.puff:
         key, _, value = item.partition("=")
-        puff_settings[key] = int(value) if key == "puffs_per_step" else float(value)
+        if key not in names:
+            p.error(f"--puff {item!r}: {key!r} is not a PuffConfig setting ({', '.join(sorted(names))})")
+        try:
+            puff_settings[key] = int(value) if key == "puffs_per_step" else float(value)
+        except ValueError:
+            p.error(f"--puff {item!r}: {value!r} is not a number")
     fresh = args.map_seed is not None or args.wind
     maps = GeneratorConfig(seed=args.map_seed or 0, wind_direction=args.wind)
     dataset = generate(maps) if fresh else default_dataset()
