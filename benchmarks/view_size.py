@@ -20,7 +20,9 @@ the 3-D scene and the side panels drawn), the CPU seconds the Chromium processes
 (all of them and by process; on a busy machine the steadier figure), the one-minute load average,
 and the mean time one slider move takes to redraw (over MOVES moves spread over the episode).
 The ``floor`` page, opened in turn with it, holds plotly.js and a one-point 3-D scene only: what
-any plotly page with a 3-D scene costs in the same browser at the same load.
+any plotly page with a 3-D scene costs in the same browser at the same load. The ``episode_full``
+page is the episode page with the full plotly.js of the plotly package in place of the gl3d
+partial bundle the view embeds (reports.view_page.plotly_js): what the bundle saves.
 
 --shots FOLDER instead writes the screenshots of the docs: view.png (the Bayesian planner and
 three drones on a map of the paper's dataset, halfway), puffs.png (the greedy
@@ -126,6 +128,19 @@ def floor_page(out: Path) -> Path:
 
     figure = go.Figure(go.Scatter3d(x=[0], y=[0], z=[0], mode="markers"))
     return write_page(out, page_html("floor", figure, script="window.plumetraceView = {nSteps: 0};"))
+
+
+def full_plotly_copy(page: Path, out: Path) -> Path:
+    """``page`` with the installed plotly package's full plotly.js in place of the gl3d bundle."""
+    from plotly.offline import get_plotlyjs
+
+    from plumetrace.reports.view_page import GL3D_BUNDLE
+
+    text = page.read_text(encoding="utf-8")
+    bundle = GL3D_BUNDLE.read_text(encoding="utf-8")
+    assert text.count(bundle) == 1, "the episode page does not embed the gl3d bundle"
+    out.write_text(text.replace(bundle, get_plotlyjs()), encoding="utf-8")
+    return out
 
 
 def open_times(pages: dict[str, Path], opens: int, viewport=(1400, 900)) -> dict:
@@ -266,19 +281,25 @@ def main(argv=None) -> int:
         made = time.perf_counter() - start
         size = page.stat().st_size
         floor = floor_page(Path(tmp) / "floor.html")
+        full = full_plotly_copy(page, Path(tmp) / "view_full.html")
+        full_size = full.stat().st_size
         load = load_average()
-        timing = open_times({"episode": page, "floor": floor}, args.opens)
+        timing = open_times({"episode": page, "episode_full": full, "floor": floor}, args.opens)
     from plotly.offline import get_plotlyjs_version
+
+    from plumetrace.reports.view_page import GL3D_BUNDLE
 
     out = {
         "steps": args.steps,
         "agents": args.agents,
         "top_cells": args.top_cells,
         "bytes": size,
+        "bytes_full_plotly": full_size,
         "made_s": round(made, 2),
         "load_before": round(load, 2),
         "load_after": round(load_average(), 2),
         "plotly.js": get_plotlyjs_version(),
+        "plotly.js gl3d bundle": GL3D_BUNDLE.read_text(encoding="utf-8")[:200].split(" v", 1)[1].split()[0],
         **timing,
     }
     print(json.dumps(out, indent=2))

@@ -50,7 +50,7 @@ def page_figure(path: Path) -> dict:
 def assert_self_contained(text: str) -> None:
     assert not re.search(r"<script[^>]*\bsrc\s*=", text, re.I), "a script loaded from elsewhere"
     assert not re.search(r"<link[^>]*\bhref\s*=\s*[\"']?https?:", text, re.I), "a stylesheet loaded from the net"
-    assert "Plotly.newPlot" in text and len(text) > 2_000_000  # plotly.js itself is inside
+    assert "Plotly.newPlot" in text and len(text) > 1_500_000  # plotly.js itself is inside
 
 
 def one_line_error(capsys, *named):
@@ -68,7 +68,8 @@ def test_view_writes_one_offline_file_with_the_episode(dataset_file, capsys):
     page = Path("v/episode.html")
     text = page.read_text(encoding="utf-8")
     assert_self_contained(text)
-    assert 2e6 < page.stat().st_size < 8e6
+    assert "plotly.js (gl3d - minified)" in text  # the partial bundle, not the full library
+    assert 1.5e6 < page.stat().st_size < 8e6
     data = page_data(page)
     steps, n = data["steps"], data["agents"]
     assert n == 3 and 1 <= steps <= 30
@@ -83,6 +84,27 @@ def test_view_writes_one_offline_file_with_the_episode(dataset_file, capsys):
     assert data["belief"] is None and data["puffs"] is None
     kinds = [t["type"] for t in page_figure(page)["data"]]
     assert kinds.count("isosurface") == 1 and "cone" in kinds
+
+
+def test_the_vendored_plotly_bundle_is_the_one_its_readme_names():
+    import hashlib
+
+    from plumetrace.reports.view_page import GL3D_BUNDLE
+
+    readme = (GL3D_BUNDLE.parent / "README.md").read_text(encoding="utf-8")
+    digest = re.search(r"sha256 `([0-9a-f]{64})`", readme).group(1)
+    assert hashlib.sha256(GL3D_BUNDLE.read_bytes()).hexdigest() == digest
+    version = re.search(r"plotly.js-gl3d-dist-min@([0-9.]+)", readme).group(1)
+    assert f"plotly.js (gl3d - minified) v{version}" in GL3D_BUNDLE.read_text(encoding="utf-8")[:200]
+
+
+def test_a_page_with_traces_outside_the_bundle_embeds_the_full_plotly():
+    go = pytest.importorskip("plotly.graph_objects")
+    from plumetrace.reports.view_page import plotly_js
+
+    gl3d = plotly_js(go.Figure(go.Scatter3d(x=[0], y=[0], z=[0])), None)
+    full = plotly_js(go.Figure(go.Scatter3d(x=[0], y=[0], z=[0])), go.Figure(go.Bar(x=[0], y=[1])))
+    assert "(gl3d - minified)" in gl3d[:200] and "(gl3d" not in full[:200] and len(full) > 2 * len(gl3d)
 
 
 def test_watching_changes_nothing_in_the_episode(dataset_file, tmp_path):

@@ -48,6 +48,7 @@ def test_compare_html_has_the_table_intervals_steps_and_curves(inputs, capsys, m
     text = Path("out/results.html").read_text(encoding="utf-8")
     assert text.count("<tr>") == 14  # the header and the thirteen metrics
     assert "addrqn-team-eps0.01" in text and "Suite " in text
+    assert "(gl3d - minified)" not in text  # bars and boxes need the full plotly.js
     data = figure_of(Path("out/results.html"))["data"]
     bars = [t for t in data if t["type"] == "bar"]
     assert len(bars) == 1 and bars[0]["x"] == ["addrqn-team-eps0.01", "greedy"]

@@ -3,6 +3,11 @@ offline, from a file, with no network), the figure and the page's own data go in
 small script of the page's own drives it. The episode view (reports.view) and the results view
 (reports.view_results) are built on it.
 
+Which plotly.js: a page whose traces are all of plotly.js's gl3d partial bundle (GL3D_TRACES:
+the episode views) embeds that bundle, vendored beside this module (vendor/README.md says which
+release and how to refresh it), a third of the full library and the larger part of the time a
+page takes to open; any other page embeds the full plotly.js of the installed plotly package.
+
     html = page_html(title, figure, data=..., script=..., controls=..., subtitle=...)
     write_page(path, html)
 
@@ -17,6 +22,9 @@ from pathlib import Path
 
 from plumetrace.errors import check
 from plumetrace.extras import require
+
+GL3D_BUNDLE = Path(__file__).with_name("vendor") / "plotly-gl3d.min.js"
+GL3D_TRACES = frozenset({"cone", "isosurface", "mesh3d", "scatter", "scatter3d", "streamtube", "surface", "volume"})
 
 STYLE = """
 body { font-family: system-ui, -apple-system, "Segoe UI", sans-serif; margin: 0; color: #222; background: #fff; }
@@ -47,6 +55,17 @@ def plotly_modules(needed_by: str):
     return go, pio
 
 
+def plotly_js(*figures) -> str:
+    """The plotly.js to embed for ``figures`` (None skipped): the gl3d partial bundle when every
+    trace is one of GL3D_TRACES, otherwise the installed plotly package's full plotly.js."""
+    types = {trace.type for figure in figures if figure is not None for trace in figure.data}
+    if types <= GL3D_TRACES:
+        return GL3D_BUNDLE.read_text(encoding="utf-8")
+    from plotly.offline import get_plotlyjs
+
+    return get_plotlyjs()
+
+
 def _script_json(value) -> str:
     """JSON that is safe inside a <script> element."""
     return value.replace("</", "<\\/")
@@ -74,8 +93,6 @@ def page_html(
     ``window.plumetraceReady`` is true from then on. The page marks ``plumetrace:start``,
     ``:plot``, ``:plotted`` and ``:ready`` on the performance timeline."""
     _, pio = plotly_modules(needed_by)
-    from plotly.offline import get_plotlyjs
-
     figure_json = pio.to_json(figure, validate=False, remove_uids=True)
     side_json = "null" if side is None else pio.to_json(side, validate=False, remove_uids=True)
     data_json = json.dumps(data or {}, separators=(",", ":"), allow_nan=False)
@@ -96,7 +113,7 @@ def page_html(
             '<div id="status"></div>',
             after,
             "<script>performance.mark('plumetrace:start');</script>",
-            f'<script type="text/javascript">{get_plotlyjs()}</script>',
+            f'<script type="text/javascript">{plotly_js(figure, side)}</script>',
             f'<script type="text/javascript">const FIGURE = {_script_json(figure_json)};\n'
             f"const SIDE = {_script_json(side_json)};\n"
             f"const DATA = {_script_json(data_json)};</script>",
