@@ -43,21 +43,13 @@ from pathlib import Path
 
 import numpy as np
 
+from plumetrace.reports.view_page import HEADLESS_CHROMIUM_ARGS
+
 from common import load_average
 
 ROOT = Path(__file__).resolve().parents[1]
 CHROMIUM = "/usr/bin/chromium"
 MOVES = 20
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
 
 
 def synthetic_page(out: Path, steps: int, agents: int, top_cells: int, seed: int = 0) -> Path:
@@ -150,7 +142,7 @@ def open_times(pages: dict[str, Path], opens: int, viewport=(1400, 900)) -> dict
 
     rows: dict[str, list] = {name: [] for name in pages}
     with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=list(HEADLESS_CHROMIUM_ARGS))
         version = browser.version
         for i in range(opens + 1):
             for name, page_file in pages.items():
@@ -242,7 +234,7 @@ def shots(folder: Path) -> None:
         stored = sorted(str(p) for p in (ROOT / "benchmarks" / "results").glob("*.json"))
         assert main(["compare", *stored, "--html", str(results)]) == 0
         with sync_playwright() as p:
-            browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+            browser = p.chromium.launch(executable_path=CHROMIUM, args=list(HEADLESS_CHROMIUM_ARGS))
             for name, (episode, share) in pages.items():
                 page = browser.new_page(viewport={"width": 1400, "height": 900})
                 page.goto(episode.as_uri(), timeout=180_000)

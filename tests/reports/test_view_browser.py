@@ -15,18 +15,9 @@ import pytest
 
 pytest.importorskip("plotly")
 
+from plumetrace.reports.view_page import HEADLESS_CHROMIUM_ARGS  # noqa: E402
+
 CHROMIUM = Path(os.environ.get("PLUMETRACE_CHROMIUM", "/usr/bin/chromium"))
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
-"""Chromium as a test runs it: headless, software WebGL, and nothing of its own on the network."""
 READY_MS = 120_000  # a generous bound on a loaded 2-core machine with software WebGL; no time is asserted
 
 REQUIRED = os.environ.get("PLUMETRACE_BROWSER_TESTS") == "required"
@@ -44,7 +35,7 @@ def browser():
     except ImportError:
         give_up("playwright is not installed (it is in the [test] extra)")
     with sync_api.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
+        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=list(HEADLESS_CHROMIUM_ARGS))
         yield browser
         browser.close()
 

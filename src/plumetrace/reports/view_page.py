@@ -25,6 +25,19 @@ from plumetrace.extras import require
 
 GL3D_BUNDLE = Path(__file__).with_name("vendor") / "plotly-gl3d.min.js"
 GL3D_TRACES = frozenset({"cone", "isosurface", "mesh3d", "scatter", "scatter3d", "streamtube", "surface", "volume"})
+HEADLESS_CHROMIUM_ARGS = (
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+)
+"""Chromium's flags to open these pages headless (the tests, benchmarks/view_size.py): software
+WebGL, and nothing of the browser's own on the network (on a closed network its background
+requests fail, many at a time)."""
 
 STYLE = """
 body { font-family: system-ui, -apple-system, "Segoe UI", sans-serif; margin: 0; color: #222; background: #fff; }
