@@ -140,3 +140,25 @@ def test_a_network_of_the_other_task_is_refused(varying_maps):
         make_network(LearnerConfig(hidden=8, embed=4), 2, 10, n_actions=8)
     with pytest.raises(PlumetraceError, match="train task='told' is not one of paper, declare"):
         _config(varying_maps, **{"train.task": '"told"'})
+
+
+def test_declare_q_reports_the_declare_gap_by_sources_left(tmp_path, varying_maps, capsys):
+    """benchmarks/declare_q.py on a tiny declare model: every live drone-step is counted once,
+    under the number of its map's sources unfound then."""
+    import importlib.util
+    from pathlib import Path
+
+    train(_config(varying_maps, **DECLARE_RUN, **{"train.max_updates": 4}), tmp_path / "run", progress=False)
+    script = Path(__file__).resolve().parents[2] / "benchmarks" / "declare_q.py"
+    spec = importlib.util.spec_from_file_location("declare_q", script)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    capsys.readouterr()
+    module.main([str(tmp_path / "run" / "final.pt"), "--dataset", varying_maps, "--episodes", "6", "--steps", "9"])
+    lines = capsys.readouterr().out.splitlines()
+    counts = [int(x) for x in lines[1].split(": ")[1].split(" episodes")[0].strip("[]").split(", ")]
+    rows = [line.strip("|").split("|") for line in lines[4:]]
+    left = {int(r[0]): int(r[1].replace(",", "")) for r in rows}
+    assert sum(counts) == 6 and max(left) == max(k + 1 for k, c in enumerate(counts) if c)
+    assert 6 * 2 <= sum(left.values()) <= 6 * 2 * 9  # two drones, each episode lives 1..9 steps
+    assert all(0.0 <= float(r[6]) <= 1.0 for r in rows)
