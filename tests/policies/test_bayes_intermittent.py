@@ -237,6 +237,13 @@ def test_a_higher_threshold_level_narrows_the_footprint_and_one_source_keeps_one
     assert one.model.hit.log_weights == (0.0, -math.inf)
     with pytest.raises(PlumetraceError, match="peak_ratio"):
         IntermittentConfig(peak_ratio=0.5)
+    three = BayesPolicy(_two_source_task(), config=_config(peak_ratio=10.0, levels=3)).model.hit
+    assert np.exp(three.log_weights) == pytest.approx([0.5, 0.25, 0.25]) and three.n_more == 1
+    assert (three.log_hit_more[0] <= three.log_hit_high + 1e-6).all()  # a third level narrows it again
+    with pytest.raises(PlumetraceError, match="levels"):
+        IntermittentConfig(levels=1)
+    with pytest.raises(PlumetraceError, match="peak_ratio"):  # 1e-3 x 100^2 reaches the peak
+        IntermittentConfig(relative_threshold=1e-3, peak_ratio=100.0, levels=3)
 
 
 def test_zeros_are_scored_at_either_threshold_level_for_the_whole_episode():
@@ -261,3 +268,115 @@ def test_zeros_are_scored_at_either_threshold_level_for_the_whole_episode():
         assert score[0, h] == pytest.approx(math.log(w1 * math.exp(z1) + w2 * math.exp(z2)), abs=1e-4)
     z1 = float(np.sum(hm.log_miss[k + L.offsets[weak]], dtype=np.float64))
     assert z1 < -5 and score[0, weak] > z1 + 3  # the own level alone would all but rule it out
+
+
+def _level_mixture(m, kinds, logy, cells, h, top, levels, ratio):
+    """Brute force of a hypothesis's score with level weights from a strongest peak: the hurdle
+    model summed per level and integrated over log q, the level j where q G lies
+    ratio^(j -+ 1/2) below exp(top) (``top`` less half a level: the own level above it)."""
+    hm, L = m.hit, m.lattice
+    q_lo, q_hi = m.config.belief.log_q_range
+    s, le = hm.spread, m.config.belief.log_else_one  # one source remains
+    mu = np.linspace(q_lo, q_hi, 400_001)
+    hits = np.stack([hm.log_hit, hm.log_hit_high, *hm.log_hit_more])  # (levels, table)
+    misses = np.stack([hm.log_miss, hm.log_miss_high, *hm.log_miss_more])
+    k = L.base(cells[0]) + L.offsets[h]
+    z, dev, n_else = np.zeros(levels), [], 0
+    for kind, y, i in zip(kinds[0], logy[0], k):
+        if kind == 2:
+            z += misses[:, i]
+        elif kind == 1 and hm.log_hit[i] >= le - hm.log_fit:
+            z += hits[:, i]
+            dev.append(y - float(hm.log_cond[i]))
+        elif kind == 1:
+            n_else += 1
+    dens = np.sum([-0.5 * ((d - mu) / s) ** 2 - math.log(s * math.sqrt(2 * math.pi)) for d in dev] or [0 * mu], 0)
+    t = top - float(hm.log_peak[h])
+    level = z[np.clip(np.ceil((t - mu) / math.log(ratio)), 0, levels - 1).astype(int)]
+    peak = (dens + level).max()
+    return peak + math.log(np.trapezoid(np.exp(dens + level - peak), mu) / (q_hi - q_lo)) + n_else * le, t
+
+
+_CELLS = np.array([[(5, 3, 10), (6, 3, 10), (6, 4, 10), (7, 3, 9), (8, 2, 10), (9, 3, 11), (10, 3, 10)]])
+_YS = np.array([[0.02, 0.0, 0.005, 0.0, 0.0, 0.01, 0.0]])
+
+
+def _hypotheses(L, bel):
+    """Two hypotheses near the weak source with positives, and the one the zeros cost most of those with none."""
+    zeros_only = np.where(bel.stats.n[0] == 0, bel.stats.zb2[0], 0.0)
+    zeros_only[bel.stats.zb2[0] == np.float32(-1e30)] = 0.0
+    assert zeros_only.min() < -1.0  # a hypothesis that the zeros cost and no positive is assigned to
+    return L.flat(np.array([2, 3, 10])), 3 * L.n_cells + L.flat(np.array([3, 3, 10])), int(zeros_only.argmin())
+
+
+@pytest.mark.parametrize(("levels", "q"), [(2, 5.0), (3, 5.0), (2, 50.0)])
+def test_with_a_confirmed_source_the_level_follows_the_hypothesis_q_against_its_peak(levels, q):
+    """``level_weights="sources"``: with a source confirmed (class, log q), a hypothesis's score
+    integrates over log q with level j (threshold peak_ratio^j times its own peak's share) where
+    its own peak lies peak_ratio^(j -+ 1/2) below the confirmed one's (capped by the smallest
+    positive reading over the threshold share), the last level below that
+    and the own level above, checked by brute force for hypotheses with and without positive
+    readings; with none confirmed the fixed weights stay."""
+    from plumetrace.policies.bayes import intermittent
+
+    task, ratio = _two_source_task(), 10.0
+    policy = BayesPolicy(task, config=_config(peak_ratio=ratio, levels=levels, level_weights="sources"))
+    m = policy.model
+    hm, L = m.hit, m.lattice
+    YS = 1000 * _YS  # the smallest positive over the share, 5000, lies above q G = 5 G here
+    assert hm.n_more == levels - 2 and len(hm.log_weights) == levels
+    state = policy.initial_state(1)
+    bel, hist, rows = state.belief, state.history, np.array([0])
+    strong = 5 * L.n_cells + L.flat(np.array([3, 8, 3]))  # class F at the strong source's cell
+    evidence.observe(m, bel, hist, rows, YS, _CELLS)
+    none = evidence.score(m, bel, hist, rows, mask_visited=False)[0]
+    off = BayesPolicy(task, config=_config(peak_ratio=ratio, levels=levels))  # the fixed weights
+    st = off.initial_state(1)
+    evidence.observe(off.model, st.belief, st.history, rows, YS, _CELLS)
+    assert (none == evidence.score(off.model, st.belief, st.history, rows, mask_visited=False)[0]).all()
+    # confirm the strong source, then fold the same readings afresh
+    state = policy.initial_state(1)
+    bel, hist = state.belief, state.history
+    bel.conf_hyp[0, 0], bel.conf_lq[0, 0] = strong, math.log(q)
+    evidence.observe(m, bel, hist, rows, YS, _CELLS)
+    score = evidence.score(m, bel, hist, rows, mask_visited=False)[0]
+    kinds, logy = intermittent.classify(m, bel, rows, YS, _CELLS)
+    peak, bound = math.log(q) + float(hm.log_peak[strong]), math.log(YS[YS > 0].min() / SHARE)
+    assert (peak > bound) == (q > 10)  # the readings cap the confirmed source's peak at q = 50
+    top = min(peak, bound) - 0.5 * math.log(ratio)
+    splits = []
+    for h in _hypotheses(L, bel):
+        want, t = _level_mixture(m, kinds, logy, _CELLS, h, top, levels, ratio)
+        assert score[0, h] == pytest.approx(want, abs=2e-3)
+        splits.append(t)
+    q_lo, q_hi = m.config.belief.log_q_range
+    assert any(q_lo < t - (levels - 2) * math.log(ratio) < q_hi for t in splits)  # every level has a share
+    assert (score != none).any()
+
+
+def test_the_smallest_positive_reading_bounds_the_strongest_peak():
+    """``level_weights="readings"``: the strongest peak is the smallest positive reading over
+    the threshold share (the threshold lies below it); before any positive the fixed weights
+    stay."""
+    from plumetrace.policies.bayes import intermittent
+
+    task, ratio = _two_source_task(), 10.0
+    policy = BayesPolicy(task, config=_config(peak_ratio=ratio, level_weights="readings"))
+    off = BayesPolicy(task, config=_config(peak_ratio=ratio))
+    m, rows = policy.model, np.array([0])
+    zeros = (_CELLS[:, _YS[0] == 0], np.zeros((1, int((_YS[0] == 0).sum()))))
+    scores = []
+    for p in (policy, off):
+        st = p.initial_state(1)
+        evidence.observe(p.model, st.belief, st.history, rows, zeros[1], zeros[0])
+        scores.append(evidence.score(p.model, st.belief, st.history, rows, mask_visited=False)[0])
+    assert (scores[0] == scores[1]).all()
+    state = policy.initial_state(1)
+    bel, hist = state.belief, state.history
+    bel.conf_hyp[0, 0] = 5 * m.lattice.n_cells + m.lattice.flat(np.array([3, 8, 3]))  # one source remains
+    evidence.observe(m, bel, hist, rows, _YS, _CELLS)
+    score = evidence.score(m, bel, hist, rows, mask_visited=False)[0]
+    kinds, logy = intermittent.classify(m, bel, rows, _YS, _CELLS)
+    top = math.log(_YS[_YS > 0].min() / SHARE) - 0.5 * math.log(ratio)
+    for h in _hypotheses(m.lattice, bel):
+        assert score[0, h] == pytest.approx(_level_mixture(m, kinds, logy, _CELLS, h, top, 2, ratio)[0], abs=2e-3)
