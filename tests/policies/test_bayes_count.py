@@ -35,10 +35,32 @@ def test_untouched_belief_leaves_all_the_mass_and_a_source_remains(varying):
     state.history.n_found[:] = [0, 1, 3]
     p = count.remain_probability(policy.model, state, np.arange(3), score)
     assert p[0] == 1.0  # nothing found yet: a source remains
-    assert p[1] == pytest.approx(2 / 3)  # f = 1, one or two more: (1 + 1) / (1 + 1 + 1)
+    assert p[1] == pytest.approx(5 / 6)  # f = 1, one or two more: (C(2,1) + C(3,2)) / (1 + 2 + 3)
     assert p[2] == 0.0  # every slot found
     ruled_out = np.full_like(score, -40.0)
     assert count.remain_probability(policy.model, state, np.arange(3), ruled_out)[1] < 1e-10
+
+
+@pytest.mark.parametrize("found", [1, 2])
+def test_remain_probability_matches_the_count_of_source_sets(varying, found):
+    """With r of the N cells open (every other cell ruled out) and k found, the exact posterior
+    over the maps' sets of M distinct cells drawn uniformly (M uniform) weighs k + j sources by
+    C(r, j) / C(N, k + j); the count belief must agree (its f**j alone is k + 1 times too small
+    for one more)."""
+    from math import comb
+
+    core = PlumeCore(varying, EnvConfig(task="declare"))
+    policy = BayesPolicy(TaskInfo.from_core(core))
+    L = policy.model.lattice
+    n_cells, open_cells, most = L.n_cells, 4, policy.model.n_src
+    state = policy.initial_state(1)
+    state.history.n_found[:] = found
+    q_lo, q_hi = policy.model.config.belief.log_q_range
+    score = np.full((1, L.n_classes, n_cells), -200.0, np.float32)
+    score[:, :, :open_cells] = np.log(q_hi - q_lo)  # ratio 1: nothing rules these cells out
+    p = count.remain_probability(policy.model, state, np.arange(1), score.reshape(1, -1))[0]
+    weight = [comb(open_cells, j) / comb(n_cells, found + j) for j in range(most - found + 1)]
+    assert p == pytest.approx(sum(weight[1:]) / sum(weight), rel=0.05)
 
 
 def _run(dataset, task, n=24, **kw):

@@ -10,18 +10,24 @@ of every reading relative to "no further source" (``belief.scores`` leaves out t
 -log(width) of the q range; this module puts it back). A hypothesis no reading constrains
 scores 1, one that a zero reading or a stood-on cell rules out next to 0, so the ratio ``f`` is
 the share of the prior's mass the swarm has not yet ruled out: the posterior mass left. j more
-sources have evidence ``f**j`` (each hides in the mass left, independently), so
+sources hide in the mass left with evidence ``f**j``; and as the maps' sources are an unordered
+set of cells drawn uniformly (``draw_sources``), k found of k + j sources weighs C(k + j, j)
+against k of k (any j of the k + j may be the hidden ones), so
 
-    P(a source remains) = sum_{j>=1} f**j / (1 + sum_{j>=1} f**j),   j up to M_max - k,
+    P(a source remains) = sum_{j>=1} C(k+j, j) f**j / (1 + sum_{j>=1} C(k+j, j) f**j),   j up to M_max - k,
 
-and it is 1 before the first find. A positive reading the confirmed sources do not explain
-counts for a further source only through the hypotheses that explain it: the scores leave it
-to "elsewhere" at ``log_else`` per reading, and so does the null (a confirmed source's fitted q
-or class can leave a residual; a drone standing still reads it again every step). The planner declares the search
-complete when it falls below ``BayesConfig.stop_risk``; told the count, it never needs to.
+and it is 1 before the first find (without C, P(one more) would be k + 1 times too small: the
+planner declared early more often than its stop_risk, docs/results.md). A positive reading the
+confirmed sources do not explain counts for a further source only through the hypotheses that
+explain it: the scores leave it to "elsewhere" at ``log_else`` per reading, and so does the null
+(a confirmed source's fitted q or class can leave a residual; a drone standing still reads it
+again every step). The planner declares the search complete when it falls below
+``BayesConfig.stop_risk``; told the count, it never needs to.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -43,6 +49,12 @@ def log_mass_left(m: Model, score: np.ndarray, residual: np.ndarray | None = Non
     return out if residual is None else out - residual
 
 
+def log_binomial(n: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """log C(n, j), elementwise (small non-negative integers, n >= j)."""
+    lg = np.vectorize(math.lgamma, otypes=[np.float64])
+    return lg(n + 1.0) - lg(j + 1.0) - lg(n - j + 1.0)
+
+
 def remain_probability(m: Model, st: BayesState, rows: np.ndarray, score: np.ndarray) -> np.ndarray:
     """(R,) P(a source remains unfound) for the rows (see the module docstring)."""
     found = np.maximum(st.history.n_found[rows], 0)
@@ -53,8 +65,9 @@ def remain_probability(m: Model, st: BayesState, rows: np.ndarray, score: np.nda
     p = np.zeros(len(rows))
     for i in range(len(rows)):
         j = np.arange(1, int(left[i]) + 1)
+        log_c = log_binomial(found[i] + j, j)
         with np.errstate(over="ignore"):
-            more = float(np.sum(np.exp(np.minimum(j * log_f[i], 700.0)))) if len(j) else 0.0
+            more = float(np.sum(np.exp(np.minimum(log_c + j * log_f[i], 700.0)))) if len(j) else 0.0
         p[i] = more / (1.0 + more)
     p = np.where(found == 0, 1.0, p)
     return np.where(left <= 0, 0.0, p)
