@@ -84,7 +84,7 @@ def test_a_zero_that_a_miss_explains_costs_a_hypothesis_the_miss_probability():
     cfg = BeliefConfig()
     q_lo, q_hi = cfg.log_q_range
     inside = q_lo + 2.0  # a bound on log q inside the prior's range
-    st = Stats.empty(1, n_hyp=4, n_more=0)
+    st = Stats.empty(1, n_hyp=4)
     st.zb1[0] = [NEG, -inside, 100.0, 100.0]  # no bound; one inside; one far below the prior; two far below
     st.zb2[0] = [NEG, NEG, NEG, 90.0]
     args = (st, np.array([0]), np.zeros(1), np.zeros(1), cfg, np.log(0.05))
@@ -122,7 +122,7 @@ def test_a_positive_reading_outside_a_hypothesis_own_footprint_is_not_explained_
     assert drop > 2.0 and lattice.peak()[h] - lattice.log_g_at(near[0], np.array(h)) < 1.0
     reach = -np.array([float(drop) - 1.0], np.float32)  # excludes the far cell, keeps the near one
     for cell, explained in ((near, True), (far, False)):
-        gated, plain = (Stats.empty(1, n_hyp=lattice.n_hyp, n_more=0) for _ in range(2))
+        gated, plain = Stats.empty(1, n_hyp=lattice.n_hyp), Stats.empty(1, n_hyp=lattice.n_hyp)
         B.fold_positive(lattice, gated, np.array([0]), cell, np.array([0.0], np.float32), reach=reach)
         B.fold_positive(lattice, plain, np.array([0]), cell, np.array([0.0], np.float32))
         assert np.isfinite(plain.lo[0, h])
@@ -164,7 +164,7 @@ def test_row_tables_reset_and_select_every_field():
     state.reset_rows(np.array([1]))
     for name, arr in _arrays(state).items():
         np.testing.assert_array_equal(arr[1], fresh[name][1], err_msg=name)
-        assert arr[0].size == 0 or not np.array_equal(arr[0], fresh[name][0]), name  # zl: none on a steady plume
+        assert not np.array_equal(arr[0], fresh[name][0]), name
 
 
 def test_config_overrides_set_planner_and_belief_fields_and_refuse_unknown_ones():

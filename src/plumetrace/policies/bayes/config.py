@@ -54,10 +54,6 @@ LIKELIHOODS = ("auto", "steady", "intermittent")
 """How the planner scores a reading (``BayesConfig.likelihood``)."""
 
 
-LEVEL_WEIGHTS = ("fixed", "sources", "readings")
-"""How the intermittent likelihood weights its threshold levels (``IntermittentConfig.level_weights``)."""
-
-
 @dataclass(frozen=True)
 class IntermittentConfig:
     """The intermittent likelihood's constants (``likelihood="intermittent"``, see ``intermittent``)."""
@@ -86,17 +82,6 @@ class IntermittentConfig:
     own peak (weight 1 / n_sources: it is the strongest) and at this many times that (the
     rest), the level fixed over the episode (1, the default: one level, the threshold always its
     own; docs/bayesian.md has what 10 measured)."""
-    levels: int = 2
-    """Threshold levels when ``peak_ratio`` > 1: the share of a hypothesis's own peak times
-    ``peak_ratio`` to the power 0, 1, ..., levels - 1 (fixed weights: 1 / n_sources for the
-    first, the rest shared evenly by the others)."""
-    level_weights: str = "fixed"
-    """How a hypothesis's levels are weighted: "fixed" (above), or by the share of its q's
-    density where its own peak q G lies peak_ratio^(j -+ 1/2) below the strongest peak P as the
-    belief knows it (level j; fixed weights while P is unknown): "readings", P the smallest
-    positive reading so far over the threshold share (the threshold lies below every positive);
-    "sources", the confirmed sources' largest q G (their class and log q as confirmed), capped
-    by that bound."""
 
     def __post_init__(self) -> None:
         for name in ("meander", "meander_time", "relative_threshold"):
@@ -114,19 +99,9 @@ class IntermittentConfig:
         check(0 < self.hit_max < 1, f"intermittent hit_max {self.hit_max!r} must be > 0 and < 1")
         check(0 < self.spread < 10, f"intermittent spread {self.spread!r} nats must be > 0 and < 10")
         check(0 < self.explain_hit <= 1, f"intermittent explain_hit {self.explain_hit!r} must be > 0 and <= 1")
-        check(
-            isinstance(self.levels, int) and not isinstance(self.levels, bool) and self.levels >= 2,
-            f"intermittent levels {self.levels!r} must be an integer >= 2",
-        )
-        check(
-            self.level_weights in LEVEL_WEIGHTS,
-            f"intermittent level_weights {self.level_weights!r} must be one of {', '.join(LEVEL_WEIGHTS)}",
-        )
         share = self.relative_threshold or 0.0
         check(
-            isinstance(self.peak_ratio, (int, float))
-            and 1 <= self.peak_ratio
-            and share * self.peak_ratio ** (self.levels - 1) < 1,
+            isinstance(self.peak_ratio, (int, float)) and 1 <= self.peak_ratio and share * self.peak_ratio < 1,
             f"intermittent peak_ratio {self.peak_ratio!r} must be >= 1 and keep the threshold below the peak",
         )
 

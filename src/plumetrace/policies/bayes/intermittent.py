@@ -31,27 +31,20 @@ Threshold levels. With several sources the map's peak is the strongest one's, so
 source's threshold is a larger share of its own peak and its footprint smaller: scored at its
 own peak's share alone, the zeros a swarm reads all over that larger footprint rule a weak
 source out (traced: the wide class-A source of test map 22, whose own peak lies far below its
-map's, at -237 nats after 300 steps). So with ``peak_ratio`` > 1 each hypothesis is scored at
-``levels`` levels, the share of its own peak times peak_ratio^j, j = 0, 1, ..., the level fixed
-over the episode: the q-free terms are summed per level and the score mixes them, log sum_j
-w_j e^(z_j). The weights are fixed (1 / M for the own level, M the sources: it is the
-strongest; the rest shared by the others) or (``level_weights``) come from the strongest peak
-P as the belief knows it (the smallest positive reading over the threshold share, which
-bounds it, or the confirmed sources' largest q G, their class and log q as confirmed, capped
-by that bound): level j is the one where the hypothesis's own peak q G lies peak_ratio^(j -+
-1/2) below P, so w_j is the share of its q density (the prior's, or its positives' Gaussian in
-log q) in that range of log q, and the mixture is the integral over q of the level its q
-implies. The positives' fit in log q uses the own level's ``log_cond``.
+map's, at -237 nats after 300 steps). So each hypothesis is scored at two levels, the share of its own peak (weight
+1 / M, M the sources: it is the strongest) and ``peak_ratio`` times it (the rest), the level
+fixed over the episode: the q-free terms are summed per level and the score takes
+log(w1 e^z1 + w2 e^z2). The positives' fit in log q uses the own level's ``log_cond``.
 
 Per hypothesis the belief keeps, in the ``Stats`` fields (same arrays as the steady belief, other
 meanings, so ``goals`` reads them unchanged): ``n`` the positive readings assigned to it, ``lo``
 the first residual d = log y - log_cond (``HitModel.log_cond``) and ``a1``, ``a2`` the first two moments of
 d - lo (so ``lo + a1 / n`` is the mean log q, as ``goals.detect`` reads it), ``zb2`` the sum of
 the q-free terms, log(1 - p_hit) of each zero plus log p_hit of each assigned positive (``NEG``,
-the reset value, reads as 0), ``zb1`` the same sum at the second threshold level
-(``goals.detect`` reads no bound from it) and ``zl`` at the levels beyond. A positive reading
-is assigned to h when log p_hit plus a perfect fit's log density beats ``log_else`` (another
-remaining source made it), else it costs h ``log_else``, as in the steady belief; the Gaussian in log q is integrated in
+the reset value, reads as 0) and ``zb1`` the same sum at the higher threshold level
+(``goals.detect`` reads no bound from it). A positive reading is assigned to h when
+log p_hit plus a perfect fit's log density beats ``log_else`` (another remaining source made it),
+else it costs h ``log_else``, as in the steady belief; the Gaussian in log q is integrated in
 closed form over the prior's range. A positive reading that a confirmed source could have made
 (some class at its cell passes the same gate, or has p_hit of at least ``explain_hit``) is that
 source's: unused for the rest; zeros factor over sources and are
@@ -96,32 +89,17 @@ class HitModel:
     """log p_hit and log(1 - p_hit) at the higher threshold level (``peak_ratio`` times the
     share; equal to ``log_hit``, ``log_miss`` with one level)."""
     log_miss_high: np.ndarray
-    log_hit_more: np.ndarray
-    """(levels - 2, table) log p_hit and log(1 - p_hit) at the levels beyond the second
-    (``peak_ratio`` to the power 2, 3, ...)."""
-    log_miss_more: np.ndarray
-    log_weights: tuple[float, ...]
-    """Fixed log weights of the levels (own threshold, higher ones); (0, -inf) with one level."""
+    log_weights: tuple[float, float]
+    """log weights of the two levels (own threshold, higher one); (0, -inf) with one level."""
     meander: float
     """The heading's wander (degrees), correlation time (s) and threshold share the tables assume."""
     meander_time: float
     relative_threshold: float
-    log_peak: np.ndarray
-    """(n_hyp,) float64 log G of each hypothesis: its unit steady plume's own peak."""
-    level_step: float
-    """log ``peak_ratio``, the log ratio of successive levels."""
-    level_weights: str
-    """``IntermittentConfig.level_weights``: "fixed", or where the strongest peak comes from."""
 
     @property
     def two_levels(self) -> bool:
-        """Whether hypotheses are scored at several threshold levels (``peak_ratio`` > 1, several sources)."""
+        """Whether hypotheses are scored at two threshold levels (``peak_ratio`` > 1, several sources)."""
         return self.log_weights[1] > -math.inf
-
-    @property
-    def n_more(self) -> int:
-        """Levels beyond the second (``Stats.zl`` holds their sums)."""
-        return self.log_hit_more.shape[0]
 
     @property
     def log_fit(self) -> float:
@@ -157,16 +135,10 @@ def _window_kernel(cross, w, sm, out):
             out[i] = 1.0 - 0.5 * math.erfc((wi - c) / (s * r2)) - 0.5 * math.erfc((wi + c) / (s * r2))
 
 
-def hit_tables(grid_shape, cell_size: float, scheme: str, wind_direction: float, **kw):
+def hit_tables(grid_shape, cell_size: float, scheme: str, wind_direction: float, *, meander: float,
+               meander_time: float, wind_speed: float, relative_threshold: float, hit_max: float):  # fmt: skip
     """(log g_mean, log p_hit, log(1 - p_hit)) float64 arrays [class, a, b, z, H] in the layout of
-    ``belief.unit_plume_table`` (-inf, -inf, 0 where the receptor is not downwind); keywords
-    ``meander``, ``meander_time``, ``wind_speed``, ``relative_threshold``, ``hit_max``."""
-    return _tables(grid_shape, cell_size, scheme, wind_direction, **kw)[:3]
-
-
-def _tables(grid_shape, cell_size: float, scheme: str, wind_direction: float, *, meander: float,
-            meander_time: float, wind_speed: float, relative_threshold: float, hit_max: float):  # fmt: skip
-    """``hit_tables``' three tables and log G [class, H], the unit steady plume's own peak."""
+    ``belief.unit_plume_table`` (-inf, -inf, 0 where the receptor is not downwind)."""
     nx, ny, nz = grid_shape
     a = (np.arange(2 * nx - 1) - (nx - 1)) * cell_size
     b = (np.arange(2 * ny - 1) - (ny - 1)) * cell_size
@@ -181,7 +153,6 @@ def _tables(grid_shape, cell_size: float, scheme: str, wind_direction: float, *,
     log_mean = np.full(shape, -np.inf)
     log_hit = np.full(shape, -np.inf)
     log_miss = np.zeros(shape)
-    log_peak = np.empty((len(STABILITY_CLASSES), nz))
     A, Bn = down.shape
     for s, cls in enumerate(STABILITY_CLASSES):
         sy, sz = sigmas(safe, cls, scheme)
@@ -190,7 +161,6 @@ def _tables(grid_shape, cell_size: float, scheme: str, wind_direction: float, *,
         centre = (-np.log(2 * np.pi * sy * sz))[:, :, None, None] + vert  # the instantaneous centre line
         steady = centre - (cross**2 / (2 * sy**2))[:, :, None, None]
         peak = np.where(inside[:, :, None, None], steady, -np.inf).max(axis=(0, 1, 2))  # (H,): G(class, H)
-        log_peak[s] = peak
         se2 = sy**2 + sm2
         mean = (-np.log(2 * np.pi * np.sqrt(se2) * sz) - cross**2 / (2 * se2))[:, :, None, None] + vert
         ratio = centre - peak[None, None, None, :] - math.log(relative_threshold)
@@ -209,7 +179,7 @@ def _tables(grid_shape, cell_size: float, scheme: str, wind_direction: float, *,
         with np.errstate(divide="ignore"):
             log_hit[s] = np.where(ok, np.log(p), -np.inf)
         log_miss[s] = np.where(ok, np.log1p(-p), 0.0)
-    return log_mean, log_hit, log_miss, log_peak
+    return log_mean, log_hit, log_miss
 
 
 def _task_value(own, puffs, name: str, fallback: float) -> float:
@@ -233,13 +203,12 @@ def hit_model(task, config: BayesConfig, lattice: B.PlumeLattice) -> HitModel:
     )
     check(meander_time > 0, f"intermittent meander_time {meander_time!r} s must be > 0")
     check(
-        share * ic.peak_ratio ** (ic.levels - 1) < 1,
-        f"intermittent peak_ratio {ic.peak_ratio!r} to the power levels - 1 = {ic.levels - 1} times the "
-        f"threshold share {share!r} must be < 1",
+        share * ic.peak_ratio < 1,
+        f"intermittent peak_ratio {ic.peak_ratio!r} times the threshold share {share!r} must be < 1",
     )
 
     def tables(relative_threshold):
-        return _tables(
+        return hit_tables(
             lattice.grid_shape,
             task.cell_size,
             task.scheme,
@@ -251,20 +220,13 @@ def hit_model(task, config: BayesConfig, lattice: B.PlumeLattice) -> HitModel:
             hit_max=ic.hit_max,
         )
 
-    log_mean, log_hit, log_miss, log_peak = tables(share)
+    log_mean, log_hit, log_miss = tables(share)
     n_src = int(getattr(task, "n_sources", 1))
-    n_lev = ic.levels if ic.peak_ratio > 1 and n_src > 1 else 1
-    high = [tables(share * ic.peak_ratio**j)[1:3] for j in range(1, n_lev)]
-    if high:
-        (log_hit_high, log_miss_high), more = high[0], high[1:]
-        rest = math.log1p(-1.0 / n_src) - math.log(n_lev - 1)
-        log_weights = (-math.log(n_src),) + (rest,) * (n_lev - 1)
+    if ic.peak_ratio > 1 and n_src > 1:
+        _, log_hit_high, log_miss_high = tables(share * ic.peak_ratio)
+        log_weights = (-math.log(n_src), math.log1p(-1.0 / n_src))
     else:
-        log_hit_high, log_miss_high, log_weights, more = log_hit, log_miss, (0.0, -math.inf), []
-
-    def stack(i):
-        return np.stack([t[i].astype(np.float32).reshape(-1) for t in more]) if more else np.zeros((0, 1), np.float32)
-
+        log_hit_high, log_miss_high, log_weights = log_hit, log_miss, (0.0, -math.inf)
     with np.errstate(invalid="ignore"):
         log_cond = np.where(np.isfinite(log_hit), log_mean - log_hit - 0.5 * ic.spread**2, np.inf)
     lattice.table = log_mean.astype(np.float32).reshape(-1)
@@ -277,15 +239,10 @@ def hit_model(task, config: BayesConfig, lattice: B.PlumeLattice) -> HitModel:
         log_explain=math.log(ic.explain_hit),
         log_hit_high=log_hit_high.astype(np.float32).reshape(-1),
         log_miss_high=log_miss_high.astype(np.float32).reshape(-1),
-        log_hit_more=stack(0),
-        log_miss_more=stack(1),
         log_weights=log_weights,
         meander=meander,
         meander_time=meander_time,
         relative_threshold=share,
-        log_peak=log_peak[:, lattice.coords[:, 2]].reshape(-1),
-        level_step=math.log(ic.peak_ratio),
-        level_weights=ic.level_weights,
     )
 
 
@@ -343,7 +300,6 @@ def fold(m, bel, rows, kinds, logy, cells) -> None:
         st.a2,
         st.zb2,
         st.zb1,
-        st.zl,
         entry_rows,
         L.base(cells).reshape(-1)[use],
         values.astype(np.float64),
@@ -353,8 +309,6 @@ def fold(m, bel, rows, kinds, logy, cells) -> None:
         hm.log_cond,
         hm.log_hit_high,
         hm.log_miss_high,
-        hm.log_hit_more,
-        hm.log_miss_more,
         L.offsets,
         hm.two_levels,
     )
@@ -398,7 +352,6 @@ def rebuild_row(m, bel, hist, row: int) -> None:
             st.a2,
             st.zb2,
             st.zb1,
-            st.zl,
             np.full(int(use.sum()), row, np.int64),
             L.base(cells[0][use]),
             np.where(kinds[0] == 2, -np.inf, logy[0])[use].astype(np.float64),
@@ -408,8 +361,6 @@ def rebuild_row(m, bel, hist, row: int) -> None:
             hm.log_cond,
             hm.log_hit_high,
             hm.log_miss_high,
-            hm.log_hit_more,
-            hm.log_miss_more,
             L.offsets,
             hm.two_levels,
         )
@@ -420,24 +371,6 @@ def rebuild_row(m, bel, hist, row: int) -> None:
         bel.set_positives(np.full(k, row), cells[0][p], logy[0][p], np.arange(k))
 
 
-def strongest_log_peak(m, bel, hist, rows) -> np.ndarray:
-    """(R,) log of the strongest steady peak as the rows' beliefs know it (``level_weights``):
-    the smallest positive reading so far over the threshold share (the threshold lies below
-    every positive, so the peak lies below that), for "sources" capping the confirmed sources'
-    largest own peak q G (their class and log q as confirmed; only those whose q readings
-    pinned); -inf where unknown (and with fixed weights)."""
-    hm = m.hit
-    if hm.level_weights == "fixed":
-        return np.full(len(rows), -np.inf)
-    bound = hist.floor_log[rows] - math.log(hm.relative_threshold)  # +inf before any positive
-    if hm.level_weights == "readings":
-        return np.where(np.isfinite(bound), bound, -np.inf)
-    hyp, lq = bel.conf_hyp[rows], bel.conf_lq[rows]
-    known = (hyp >= 0) & (lq > m.config.belief.log_q_range[0])
-    peak = np.where(known, lq + hm.log_peak[np.where(hyp >= 0, hyp, 0)], -np.inf).max(axis=1, initial=-np.inf)
-    return np.minimum(peak, bound)
-
-
 def score(m, bel, hist, rows, mask_visited: bool = True):
     """``evidence.score`` for the intermittent likelihood."""
     rows = np.asarray(rows, np.int64)
@@ -445,8 +378,6 @@ def score(m, bel, hist, rows, mask_visited: bool = True):
     q_lo, q_hi = m.config.belief.log_q_range
     ll = np.empty((len(rows), st.lo.shape[1]), np.float32)
     lq = np.empty_like(ll)
-    hm = m.hit
-    top = strongest_log_peak(m, bel, hist, rows)
     score_kernel(
         st.lo,
         st.n,
@@ -454,17 +385,13 @@ def score(m, bel, hist, rows, mask_visited: bool = True):
         st.a2,
         st.zb2,
         st.zb1,
-        st.zl,
         rows,
         np.asarray(bel.n_pos[rows], np.float64),
         np.asarray(log_else(m, bel, rows), np.float64),
         float(q_lo),
         float(q_hi),
         m.hit.spread,
-        np.asarray(hm.log_weights, np.float64),
-        top - 0.5 * hm.level_step,
-        hm.level_step,
-        hm.log_peak,
+        *m.hit.log_weights,
         ll,
         lq,
     )

@@ -17,13 +17,12 @@ numba = require("numba", extra="bayes", needed_by="the Bayesian planner (--polic
 
 
 @numba.njit(cache=True, nogil=True)
-def fold_kernel(lo, n, a1, a2, z, z_high, z_more, rows, base, logy, gate, log_hit, log_miss, log_cond,
-                log_hit_high, log_miss_high, log_hit_more, log_miss_more, offsets, two):  # fmt: skip
+def fold_kernel(lo, n, a1, a2, z, z_high, rows, base, logy, gate, log_hit, log_miss, log_cond, log_hit_high,
+                log_miss_high, offsets, two):  # fmt: skip
     """Fold readings into every hypothesis, in order (logy -inf: a zero; else a positive,
     assigned to a hypothesis whose log p_hit is at least gate[i]); z and, if ``two``, z_high at
-    the first two threshold levels and z_more[:, j] at level j + 2 (tables log_*_more[j])."""
+    the two threshold levels."""
     neg = NEG
-    n_more = z_more.shape[1]
     for i in range(rows.shape[0]):
         r, b, y, g = rows[i], base[i], np.float64(logy[i]), gate[i]
         if y == -np.inf:
@@ -38,11 +37,6 @@ def fold_kernel(lo, n, a1, a2, z, z_high, z_more, rows, base, logy, gate, log_hi
                     if old == neg:
                         old = 0.0
                     z_high[r, h] = old + log_miss_high[k]
-                for j in range(n_more):
-                    old = np.float64(z_more[r, j, h])
-                    if old == neg:
-                        old = 0.0
-                    z_more[r, j, h] = old + log_miss_more[j, k]
             continue
         for h in range(offsets.shape[0]):
             k = b + offsets[h]
@@ -59,11 +53,6 @@ def fold_kernel(lo, n, a1, a2, z, z_high, z_more, rows, base, logy, gate, log_hi
                 if old == neg:
                     old = 0.0
                 z_high[r, h] = old + log_hit_high[k]
-            for j in range(n_more):
-                old = np.float64(z_more[r, j, h])
-                if old == neg:
-                    old = 0.0
-                z_more[r, j, h] = old + log_hit_more[j, k]
             cnt = n[r, h]
             if cnt == 0:
                 lo[r, h], a1[r, h], a2[r, h] = d, 0.0, 0.0
@@ -91,67 +80,41 @@ def _log_ndtr_diff(a, b):
 
 
 @numba.njit(cache=True, nogil=True)
-def _log_share(a, b, d_bar, k, q_lo, q_hi, total):
-    """log of the share of log q's density on [a, b] within [q_lo, q_hi]: N(d_bar, 1 / k^2) there
-    (its log mass ``total``), or uniform (k = 0); each tail computed apart, so a share that
-    rounds to 1 leaves its complement's log finite."""
-    a, b = max(a, q_lo), min(b, q_hi)
-    if b <= a:
-        return -np.inf
-    if k == 0.0:
-        return math.log((b - a) / (q_hi - q_lo))
-    return min(_log_ndtr_diff((a - d_bar) * k, (b - d_bar) * k) - total, 0.0)
-
-
-@numba.njit(cache=True, nogil=True)
-def score_kernel(lo, n, a1, a2, z, z_high, z_more, rows, n_pos, log_else, q_lo, q_hi, spread, lw, split, step,
-                 log_peak, ll, lq_out):  # fmt: skip
-    """Log score and mean log q of every hypothesis (see ``intermittent``'s docstring). With
-    several levels (lw (levels,) their fixed log weights, lw[1] > -inf), the q-free sums of the
-    levels (z, z_high, z_more[:, j]) are mixed: by lw, or where split[i] is finite
-    (``level_weights``) by the share of q's density in each level's range, level 0
-    above t = split[i] - log_peak[h] and level j in [t - j step, t - (j - 1) step)."""
+def score_kernel(lo, n, a1, a2, z, z_high, rows, n_pos, log_else, q_lo, q_hi, spread, lw, lw_high, ll, lq_out):
+    """Log score and mean log q of every hypothesis (see ``intermittent``'s docstring)."""
     neg = NEG
-    n_lev = lw.shape[0]
-    two = n_lev > 1 and lw[1] > -np.inf
+    two = lw_high > -np.inf
     log_norm = math.log(spread) + 0.5 * math.log(2.0 * math.pi)
     inv_2s2 = 1.0 / (2.0 * spread * spread)
     log_width = math.log(q_hi - q_lo)
     for i in range(rows.shape[0]):
         r, npos, le = rows[i], n_pos[i], log_else[i]
-        adaptive = two and split[i] > -np.inf
         for h in range(lo.shape[1]):
             zz = np.float64(z[r, h])
             if zz == neg:
                 zz = 0.0
+            if two:
+                zh = np.float64(z_high[r, h])
+                if zh == neg:
+                    zh = 0.0
+                a, c = lw + zz, lw_high + zh
+                top = max(a, c)
+                zz = top + math.log1p(math.exp(min(a, c) - top)) if top > -np.inf else top
             cnt = np.float64(n[r, h])
-            d_bar, k, total = 0.0, 0.0, 0.0
             if cnt > 0:
                 mean = a1[r, h] / cnt
                 d_bar = lo[r, h] + mean
                 sse = max(a2[r, h] - a1[r, h] * mean, 0.0)
                 k = math.sqrt(cnt) / spread
-                total = _log_ndtr_diff((q_lo - d_bar) * k, (q_hi - d_bar) * k)
-                fit = -(cnt - 1.0) * log_norm - 0.5 * math.log(cnt) - sse * inv_2s2 + total - log_width
+                fit = (
+                    -(cnt - 1.0) * log_norm
+                    - 0.5 * math.log(cnt)
+                    - sse * inv_2s2
+                    + _log_ndtr_diff((q_lo - d_bar) * k, (q_hi - d_bar) * k)
+                    - log_width
+                )
                 lq_out[i, h] = min(max(d_bar, q_lo), q_hi)
             else:
                 fit = 0.0
                 lq_out[i, h] = q_lo
-            if two:
-                t = split[i] - log_peak[h]
-                acc = -np.inf
-                for j in range(n_lev):
-                    zj = zz if j == 0 else np.float64(z_high[r, h] if j == 1 else z_more[r, j - 2, h])
-                    if zj == neg:
-                        zj = 0.0
-                    if adaptive:
-                        top = q_hi if j == 0 else t - (j - 1) * step
-                        bottom = q_lo if j == n_lev - 1 else t - j * step
-                        v = _log_share(bottom, top, d_bar, k, q_lo, q_hi, total) + zj
-                    else:
-                        v = lw[j] + zj
-                    m = max(acc, v)
-                    if m > -np.inf:
-                        acc = m + math.log1p(math.exp(min(acc, v) - m))
-                zz = acc
             ll[i, h] = zz + fit + (npos - cnt) * le

@@ -73,7 +73,6 @@ class BayesPolicy(Selectable):
     def initial_state(self, n_envs: int) -> BayesState:
         m, L = self.model, self.model.lattice
         sizes = {"n_hyp": L.n_hyp, "n_cells": L.n_cells, "n_src": m.n_src, "n_agents": m.n_agents}
-        sizes["n_more"] = m.hit.n_more if m.hit is not None else 0
         next_source = self.config.condition_prob <= 1 and m.n_src >= 2 and m.n_agents >= 2
         return BayesState(
             history=History.empty(n_envs, **sizes),

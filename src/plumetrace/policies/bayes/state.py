@@ -102,8 +102,6 @@ class Stats(RowTable):
     """Largest log g - log bound over bounded readings (NEG: none)."""
     zb2: np.ndarray = column(NEG, np.float32, "n_hyp")
     """Second largest."""
-    zl: np.ndarray = column(NEG, np.float32, "n_more", "n_hyp")
-    """The intermittent likelihood's sums at its levels beyond the second (``HitModel.n_more``; none otherwise)."""
 
 
 @dataclass
