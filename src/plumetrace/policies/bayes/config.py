@@ -168,16 +168,9 @@ class BayesConfig:
     """Declare task (the count hidden, docs/hidden-count.md): the swarm declares the search
     complete once the posterior probability that a source remains falls below this (``count``;
     its trade-off between steps and missed sources is in docs/results.md)."""
-    refit_every: int = 0
-    """Declare task: every this many steps, refit each confirmed source's (class, q) to all the
-    readings with the others' fields taken out, one source at a time (0 = never)."""
 
     def __post_init__(self) -> None:
         check(0 < self.stop_risk < 1, f"bayes stop_risk {self.stop_risk!r} must be > 0 and < 1")
-        check(
-            isinstance(self.refit_every, int) and self.refit_every >= 0,
-            f"bayes refit_every {self.refit_every!r} must be an integer >= 0",
-        )
         check(
             self.likelihood in LIKELIHOODS,
             f"bayes likelihood {self.likelihood!r} must be one of {', '.join(LIKELIHOODS)}",

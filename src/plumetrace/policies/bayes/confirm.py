@@ -119,19 +119,3 @@ def confirm_untold(m: Model, st: BayesState, rows: np.ndarray):
             evidence.rebuild_row(m, bel, hist, int(r))
         score, lq, cell_logp, best = evidence.score(m, bel, hist, rows)
     return score, lq, cell_logp, best
-
-
-def refit(m: Model, st: BayesState, rows: np.ndarray) -> None:
-    """Refit each confirmed source of the rows, one at a time: its best (class, q) at its cell
-    given every reading with the other confirmed sources' fields taken out."""
-    bel, nc = st.belief, m.lattice.n_cells
-    for r in rows:
-        for slot in np.flatnonzero(bel.conf_hyp[r] >= 0):
-            cell = int(bel.conf_hyp[r, slot] % nc)
-            bel.conf_hyp[r, slot] = -1
-            evidence.rebuild_row(m, bel, st.history, int(r))
-            _, lq, _, best = evidence.score(m, bel, st.history, np.array([r]), mask_visited=False)
-            h = int(best[0, cell]) * nc + cell
-            bel.conf_hyp[r, slot] = h
-            bel.conf_lq[r, slot] = lq[0, h]
-            evidence.rebuild_row(m, bel, st.history, int(r))

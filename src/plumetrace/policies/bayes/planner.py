@@ -173,13 +173,6 @@ class BayesPolicy(Selectable):
         m = self.model
         score, lq, cell_logp, best = confirm.confirm(m, st, rows, pos)
         stop = np.zeros(len(rows), bool)
-        every = self.config.refit_every
-        if self.hidden and every:
-            steps = st.history.length[rows] // m.n_agents
-            due = rows[(steps % every == 0) & (st.belief.conf_hyp[rows] >= 0).any(axis=1)]
-            if len(due):
-                confirm.refit(m, st, due)
-                score, lq, cell_logp, best = confirm.confirm(m, st, rows, pos)
         if self.hidden:
             st.finds.p_remain[rows] = count.remain_probability(m, st, rows, score)
             stop = st.finds.p_remain[rows] < self.config.stop_risk
