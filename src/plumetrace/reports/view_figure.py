@@ -197,44 +197,30 @@ def episode_figure(dataset: MapDataset, map_id: int, trace: EpisodeTrace, data: 
         peak = max(max(p) if p else 0.0 for p in data["belief"]["p"]) or 1.0
         moving["belief"] = len(traces)
         data["belief"]["cmax"] = peak
-        traces.append(
-            go.Scatter3d(
-                x=[],
-                y=[],
-                z=[],
-                mode="markers",
-                marker=dict(
-                    symbol="square",
-                    size=[],
-                    color=[],
-                    cmin=0.0,
-                    cmax=peak,
-                    colorscale=[[0.0, "#fdae61"], [0.5, "#e34a33"], [1.0, "#7f0000"]],
-                    opacity=0.55,
-                    colorbar=dict(title=dict(text="belief P", side="right"), len=0.45, x=0.92, y=0.25, thickness=12),
-                ),
-                name=f"belief: top {data['belief']['k']} cells",
-                hoverinfo="text",
-            )
+        marker = dict(
+            symbol="square",
+            color=[],
+            cmin=0.0,
+            cmax=peak,
+            colorscale=[[0.0, "#fdae61"], [0.5, "#e34a33"], [1.0, "#7f0000"]],
+            opacity=0.55,
+            colorbar=dict(title=dict(text="belief P", side="right"), len=0.45, x=0.92, y=0.25, thickness=12),
         )
+        traces.append(_per_step_markers(go, marker, f"belief: top {data['belief']['k']} cells"))
     if data["puffs"] is not None:
         moving["puffs"] = len(traces)
-        traces.append(
-            go.Scatter3d(
-                x=[],
-                y=[],
-                z=[],
-                mode="markers",
-                marker=dict(symbol="circle", size=[], color="#1f77b4", opacity=0.5),
-                name="puffs (moving plume)",
-                hoverinfo="text",
-            )
-        )
+        marker = dict(symbol="circle", color="#1f77b4", opacity=0.5)
+        traces.append(_per_step_markers(go, marker, "puffs (moving plume)"))
     side: list = []
     _reading_traces(go, side, moving, data, steps)
     data["traces"] = moving
     scene_layout, side_layout = _layout(shape, dx, data)
     return go.Figure(data=traces, layout=scene_layout), (go.Figure(data=side, layout=side_layout) if side else None)
+
+
+def _per_step_markers(go, marker: dict, name: str):
+    """An empty 3-D marker trace that the page fills at every step (positions, sizes, text)."""
+    return go.Scatter3d(x=[], y=[], z=[], mode="markers", marker={**marker, "size": []}, name=name, hoverinfo="text")
 
 
 def _reading_traces(go, traces: list, moving: dict, data: dict, steps: int) -> None:

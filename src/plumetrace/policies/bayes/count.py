@@ -49,12 +49,6 @@ def log_mass_left(m: Model, score: np.ndarray, residual: np.ndarray | None = Non
     return out if residual is None else out - residual
 
 
-def log_binomial(n: np.ndarray, j: np.ndarray) -> np.ndarray:
-    """log C(n, j), elementwise (small non-negative integers, n >= j)."""
-    lg = np.vectorize(math.lgamma, otypes=[np.float64])
-    return lg(n + 1.0) - lg(j + 1.0) - lg(n - j + 1.0)
-
-
 def remain_probability(m: Model, st: BayesState, rows: np.ndarray, score: np.ndarray) -> np.ndarray:
     """(R,) P(a source remains unfound) for the rows (see the module docstring)."""
     found = np.maximum(st.history.n_found[rows], 0)
@@ -65,7 +59,7 @@ def remain_probability(m: Model, st: BayesState, rows: np.ndarray, score: np.nda
     p = np.zeros(len(rows))
     for i in range(len(rows)):
         j = np.arange(1, int(left[i]) + 1)
-        log_c = log_binomial(found[i] + j, j)
+        log_c = np.log([math.comb(int(found[i]) + k, k) for k in j])
         with np.errstate(over="ignore"):
             more = float(np.sum(np.exp(np.minimum(log_c + j * log_f[i], 700.0)))) if len(j) else 0.0
         p[i] = more / (1.0 + more)
